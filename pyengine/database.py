@@ -1,0 +1,324 @@
+"""The motion database: many clips in meters, at one frame rate, on one skeleton.
+
+Every clip is converted on entry, so everything downstream (distances, graphs, the engine) can
+assume meters, a single frame time and identical joint layouts:
+
+- units: given per clip (``unit="cm"``) or detected from the rest-pose height and reported;
+- frame rate: clips at another rate are resampled to the database's (slerp for rotations);
+- skeleton: every clip must have the reference skeleton's joints and parents (an optional
+  ``rename`` map helps); joint order and rotation orders are rewritten to the reference's.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pyengine._core import Motion, SkeletonError, load_bvh, load_bvh_many
+
+UNIT_TO_METERS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+_UNIT_ALIASES = {
+    "meter": "m",
+    "meters": "m",
+    "metre": "m",
+    "metres": "m",
+    "centimeter": "cm",
+    "centimeters": "cm",
+    "millimeter": "mm",
+    "millimeters": "mm",
+    "inch": "in",
+    "inches": "in",
+}
+
+
+class DatabaseError(ValueError):
+    """A clip cannot join the database; the message names the clip and the reason."""
+
+
+def _unit_name(unit: str) -> str:
+    u = unit.strip().lower()
+    u = _UNIT_ALIASES.get(u, u)
+    if u not in UNIT_TO_METERS:
+        raise DatabaseError(f"unknown unit {unit!r}: expected one of {', '.join(UNIT_TO_METERS)}")
+    return u
+
+
+@dataclass(frozen=True, slots=True)
+class Music:
+    """The music a clip was danced to: tempo, meter and where the first downbeat falls."""
+
+    bpm: float
+    beats_per_measure: int = 4
+    first_downbeat: float = 0.0
+    """Seconds from the clip's first frame to the first downbeat."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.bpm) and self.bpm > 0):
+            raise DatabaseError(f"music tempo must be a positive number of BPM, got {self.bpm}")
+        if self.beats_per_measure < 1:
+            raise DatabaseError(
+                f"beats per measure must be at least 1, got {self.beats_per_measure}"
+            )
+        if not (math.isfinite(self.first_downbeat) and self.first_downbeat >= 0):
+            raise DatabaseError(f"first downbeat must be >= 0 s, got {self.first_downbeat}")
+
+    @property
+    def beat_seconds(self) -> float:
+        """Seconds per beat."""
+        return 60.0 / self.bpm
+
+    @property
+    def measure_seconds(self) -> float:
+        """Seconds per measure."""
+        return self.beats_per_measure * self.beat_seconds
+
+    def frames_per_measure(self, frame_time: float) -> float:
+        """Frames per measure at ``frame_time`` seconds per frame (not rounded)."""
+        return self.measure_seconds / frame_time
+
+
+@dataclass(frozen=True, slots=True)
+class Clip:
+    """One clip of the database, converted, with what was decided about it."""
+
+    name: str
+    motion: Motion
+    """In meters, at the database frame time, on the database skeleton."""
+    source: str
+    source_frame_time: float
+    unit: str
+    """The unit of the source file: ``m``, ``cm``, ``mm`` or ``in``."""
+    unit_detected: bool
+    """True if the unit was guessed from the rest-pose height rather than given."""
+    music: Music | None = None
+    notes: tuple[str, ...] = field(default=())
+    """Human-readable notes on conversions (units, resampling, skeleton mapping)."""
+
+    @property
+    def num_frames(self) -> int:
+        """Frames after conversion."""
+        return self.motion.num_frames
+
+    @property
+    def duration(self) -> float:
+        """Seconds from the first to the last frame."""
+        return self.motion.duration
+
+
+class Database:
+    """Clips of one skeleton, in meters, at one frame rate.
+
+    ``frame_time`` fixes the database rate; by default the first clip's rate is used.
+    ``reference`` fixes the skeleton; by default the first clip's. ``rename`` maps joint names
+    of incoming clips to the reference's names.
+    """
+
+    def __init__(
+        self,
+        frame_time: float | None = None,
+        *,
+        reference: Motion | None = None,
+        rename: Mapping[str, str] | None = None,
+    ) -> None:
+        if frame_time is not None and not (math.isfinite(frame_time) and frame_time > 0):
+            raise DatabaseError(f"frame time must be positive seconds, got {frame_time}")
+        self._frame_time = frame_time
+        self._reference = reference
+        self._rename = dict(rename or {})
+        self._clips: list[Clip] = []
+
+    # -- building -------------------------------------------------------------------------
+
+    def add(
+        self,
+        motion: Motion | str | Path,
+        *,
+        name: str | None = None,
+        unit: str | None = None,
+        music: Music | None = None,
+    ) -> Clip:
+        """Add one clip (a `Motion` or a BVH path), converting it; returns the stored clip."""
+        m = motion if isinstance(motion, Motion) else load_bvh(motion)
+        clip_name = name or Path(m.source).stem or f"clip{len(self._clips)}"
+        if any(c.name == clip_name for c in self._clips):
+            raise DatabaseError(f"clip {clip_name!r}: a clip with this name is already loaded")
+        notes: list[str] = []
+        if unit is None:
+            detected = m.detect_units()
+            if detected is None:
+                raise DatabaseError(
+                    f"clip {clip_name!r} ({m.source}): cannot tell its units from a rest-pose "
+                    f"height of {m.rest_height():.4g}; give unit='m', 'cm', 'mm' or 'in'"
+                )
+            unit_name, was_detected = detected, True
+            notes.append(f"units detected as {detected} (rest height {m.rest_height():.4g})")
+        else:
+            unit_name, was_detected = _unit_name(unit), False
+        factor = UNIT_TO_METERS[unit_name]
+        converted = m.scaled(factor) if factor != 1.0 else m
+        if self._reference is None:
+            self._reference = converted
+        elif not converted.same_skeleton_layout(self._reference):
+            try:
+                converted = converted.conformed(self._reference, self._rename)
+            except SkeletonError as e:
+                raise DatabaseError(f"clip {clip_name!r} ({m.source}): {e}") from e
+            notes.append("skeleton mapped to the reference layout")
+        if self._frame_time is None:
+            self._frame_time = converted.frame_time
+        if abs(converted.frame_time - self._frame_time) > 1e-9 * self._frame_time:
+            notes.append(
+                f"resampled from {1 / converted.frame_time:.6g} to {1 / self._frame_time:.6g} fps"
+            )
+            converted = converted.resampled(self._frame_time)
+        clip = Clip(
+            name=clip_name,
+            motion=converted,
+            source=m.source,
+            source_frame_time=m.frame_time,
+            unit=unit_name,
+            unit_detected=was_detected,
+            music=music,
+            notes=tuple(notes),
+        )
+        self._clips.append(clip)
+        return clip
+
+    def add_files(
+        self,
+        paths: Iterable[str | Path],
+        *,
+        unit: str | None = None,
+        music: Music | None = None,
+    ) -> list[Clip]:
+        """Add BVH files and folders (every ``*.bvh`` inside, sorted), parsing them in parallel."""
+        files = _expand(paths)
+        motions = load_bvh_many(files)
+        return [self.add(m, unit=unit, music=music) for m in motions]
+
+    @classmethod
+    def from_manifest(cls, path: str | Path) -> Database:
+        """A database described by a TOML manifest.
+
+        ``[database]`` may set ``frame_rate`` (fps) and ``rename`` (a table); each ``[[clip]]``
+        has ``file`` (relative to the manifest) and optionally ``name``, ``unit``, ``bpm``,
+        ``beats_per_measure`` and ``first_downbeat`` (seconds).
+        """
+        p = Path(path)
+        try:
+            doc = tomllib.loads(p.read_text(encoding="utf-8"))
+        except tomllib.TOMLDecodeError as e:
+            raise DatabaseError(f"{p}: not a valid TOML manifest: {e}") from e
+        head = doc.get("database", {})
+        rate = head.get("frame_rate")
+        db = cls(1.0 / float(rate) if rate else None, rename=head.get("rename"))
+        clips = doc.get("clip", [])
+        if not clips:
+            raise DatabaseError(f"{p}: the manifest lists no [[clip]] entries")
+        for k, entry in enumerate(clips):
+            if "file" not in entry:
+                raise DatabaseError(f"{p}: [[clip]] number {k + 1} has no 'file'")
+            music = None
+            if "bpm" in entry:
+                music = Music(
+                    bpm=float(entry["bpm"]),
+                    beats_per_measure=int(entry.get("beats_per_measure", 4)),
+                    first_downbeat=float(entry.get("first_downbeat", 0.0)),
+                )
+            db.add(p.parent / entry["file"], name=entry.get("name"), unit=entry.get("unit"), music=music)
+        return db
+
+    @classmethod
+    def load(cls, *sources: str | Path, unit: str | None = None) -> Database:
+        """A database from a manifest (``.toml``), or from BVH files and folders."""
+        if len(sources) == 1 and Path(sources[0]).suffix == ".toml":
+            return cls.from_manifest(sources[0])
+        if len(sources) == 1 and (Path(sources[0]) / "manifest.toml").is_file():
+            return cls.from_manifest(Path(sources[0]) / "manifest.toml")
+        db = cls()
+        db.add_files(sources, unit=unit)
+        return db
+
+    # -- reading --------------------------------------------------------------------------
+
+    @property
+    def clips(self) -> tuple[Clip, ...]:
+        """The clips, in the order they were added."""
+        return tuple(self._clips)
+
+    @property
+    def frame_time(self) -> float:
+        """Seconds per frame of every clip."""
+        if self._frame_time is None:
+            raise DatabaseError("the database is empty: it has no frame rate yet")
+        return self._frame_time
+
+    @property
+    def frame_rate(self) -> float:
+        """Frames per second of every clip."""
+        return 1.0 / self.frame_time
+
+    @property
+    def reference(self) -> Motion:
+        """The clip whose skeleton every clip follows."""
+        if self._reference is None:
+            raise DatabaseError("the database is empty: it has no skeleton yet")
+        return self._reference
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Joint names of the database skeleton."""
+        return self.reference.joint_names
+
+    @property
+    def total_frames(self) -> int:
+        """Frames over all clips."""
+        return sum(c.num_frames for c in self._clips)
+
+    def __len__(self) -> int:
+        return len(self._clips)
+
+    def __iter__(self) -> Iterator[Clip]:
+        return iter(self._clips)
+
+    def __getitem__(self, key: int | str) -> Clip:
+        if isinstance(key, int):
+            return self._clips[key]
+        for c in self._clips:
+            if c.name == key:
+                return c
+        raise KeyError(f"no clip named {key!r}; clips are {[c.name for c in self._clips]}")
+
+    def report(self) -> list[str]:
+        """One line per clip: frames, duration, source rate and unit, music, conversions."""
+        lines = []
+        for c in self._clips:
+            music = (
+                f", {c.music.bpm:g} BPM {c.music.beats_per_measure}/4" if c.music is not None else ""
+            )
+            how = "detected" if c.unit_detected else "given"
+            notes = f" [{'; '.join(c.notes)}]" if c.notes else ""
+            lines.append(
+                f"{c.name}: {c.num_frames} frames, {c.duration:.2f} s, source "
+                f"{1 / c.source_frame_time:.6g} fps in {c.unit} ({how}){music}{notes}"
+            )
+        return lines
+
+
+def _expand(paths: Iterable[str | Path]) -> list[Path]:
+    files: list[Path] = []
+    for raw in paths:
+        p = Path(raw)
+        if p.is_dir():
+            found = sorted(q for q in p.rglob("*") if q.suffix.lower() == ".bvh" and q.is_file())
+            if not found:
+                raise DatabaseError(f"{p}: folder holds no .bvh files")
+            files.extend(found)
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise DatabaseError(f"{p}: no such file or folder")
+    return files

@@ -1,0 +1,416 @@
+//! A motion: a skeleton, a frame time and the channel values of every frame.
+//!
+//! Channel values are the source of truth (degrees and file units, `f64`), so a file loads and
+//! saves back exactly; rotations, translations and positions are derived from them.
+
+use std::collections::HashMap;
+
+use glam::{DQuat, DVec3, Quat, Vec3};
+use rayon::prelude::*;
+
+use crate::error::CoreError;
+use crate::rotation::{
+    channels_from_dquat, dquat_from_channels, half_angle_sin_cos, quat_from_half_sin_cos,
+};
+use crate::skeleton::{Channel, Skeleton};
+
+/// Frames per rayon task: big enough to amortise scheduling, small enough to balance 2+ cores.
+pub(crate) const FRAMES_PER_TASK: usize = 64;
+
+/// A clip of motion-capture data.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Motion {
+    /// The skeleton, with each joint's channel layout.
+    pub skeleton: Skeleton,
+    /// Seconds between frames, exactly as the file says (never rounded to an integer fps).
+    pub frame_time: f64,
+    channels: Vec<f64>,
+}
+
+impl Motion {
+    /// A motion from its parts.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] if the value count is not a multiple of the channel
+    /// count, a value is not finite, or `frame_time` is not positive and finite.
+    pub fn new(skeleton: Skeleton, frame_time: f64, channels: Vec<f64>) -> Result<Self, CoreError> {
+        let c = skeleton.num_channels();
+        if !(frame_time.is_finite() && frame_time > 0.0) {
+            return Err(CoreError::InvalidArgument(format!(
+                "frame time must be positive and finite, got {frame_time}"
+            )));
+        }
+        if (c == 0 && !channels.is_empty()) || (c > 0 && channels.len() % c != 0) {
+            return Err(CoreError::InvalidArgument(format!(
+                "{} channel values is not a whole number of frames of {c} channels",
+                channels.len()
+            )));
+        }
+        if let Some(k) = channels.iter().position(|v| !v.is_finite()) {
+            return Err(CoreError::InvalidArgument(format!(
+                "channel value {k} is not finite ({})",
+                channels[k]
+            )));
+        }
+        Ok(Motion {
+            skeleton,
+            frame_time,
+            channels,
+        })
+    }
+
+    /// A motion with `frames` copies of the rest pose (OFFSETs, all rotations zero).
+    #[must_use]
+    pub fn rest(skeleton: Skeleton, frame_time: f64, frames: usize) -> Self {
+        let mut frame = vec![0.0; skeleton.num_channels()];
+        for j in &skeleton.joints {
+            for (axis, ci) in j.position_channels() {
+                frame[ci] = j.offset[axis.index()];
+            }
+        }
+        let channels = frame.repeat(frames);
+        Motion {
+            skeleton,
+            frame_time,
+            channels,
+        }
+    }
+
+    /// Number of frames.
+    #[must_use]
+    pub fn num_frames(&self) -> usize {
+        let c = self.skeleton.num_channels();
+        self.channels.len().checked_div(c).unwrap_or(0)
+    }
+
+    /// Channels per frame.
+    #[must_use]
+    pub fn num_channels(&self) -> usize {
+        self.skeleton.num_channels()
+    }
+
+    /// All channel values, frame-major `(frames, channels)`.
+    #[must_use]
+    pub fn channels(&self) -> &[f64] {
+        &self.channels
+    }
+
+    /// The channel values of one frame.
+    #[must_use]
+    pub fn frame(&self, f: usize) -> &[f64] {
+        let c = self.num_channels();
+        &self.channels[f * c..(f + 1) * c]
+    }
+
+    /// Duration in seconds from the first to the last frame.
+    #[must_use]
+    #[allow(clippy::cast_precision_loss)]
+    pub fn duration(&self) -> f64 {
+        self.num_frames().saturating_sub(1) as f64 * self.frame_time
+    }
+
+    /// Local joint rotations, `(frames, joints)` in `f32`.
+    #[must_use]
+    pub fn local_rotations(&self) -> Vec<Quat> {
+        let j = self.skeleton.num_joints();
+        let mut out = vec![Quat::IDENTITY; self.num_frames() * j];
+        let plans: Vec<(Vec<_>, Vec<usize>)> = self
+            .skeleton
+            .joints
+            .iter()
+            .map(|jt| {
+                let rc: Vec<_> = jt.rotation_channels().collect();
+                (
+                    rc.iter().map(|r| r.0).collect(),
+                    rc.iter().map(|r| r.1).collect(),
+                )
+            })
+            .collect();
+        if j == 0 {
+            return out;
+        }
+        let nc = self.num_channels();
+        out.par_chunks_mut(j * FRAMES_PER_TASK)
+            .enumerate()
+            .for_each(|(task, chunk)| {
+                let (mut sin, mut cos) = (vec![0.0f64; nc], vec![0.0f64; nc]);
+                for (k, frame_out) in chunk.chunks_mut(j).enumerate() {
+                    half_angle_sin_cos(self.frame(task * FRAMES_PER_TASK + k), &mut sin, &mut cos);
+                    for (q, (axes, idx)) in frame_out.iter_mut().zip(&plans) {
+                        *q = quat_from_half_sin_cos(axes, idx, &sin, &cos);
+                    }
+                }
+            });
+        out
+    }
+
+    /// Local joint translations (OFFSET with position channels replacing components),
+    /// `(frames, joints)`, in `f64`.
+    #[must_use]
+    pub fn local_translations(&self) -> Vec<DVec3> {
+        let jn = self.skeleton.num_joints();
+        let mut out = Vec::with_capacity(self.num_frames() * jn);
+        for f in 0..self.num_frames() {
+            let ch = self.frame(f);
+            for jt in &self.skeleton.joints {
+                let mut t = jt.offset;
+                for (axis, ci) in jt.position_channels() {
+                    t[axis.index()] = ch[ci];
+                }
+                out.push(t);
+            }
+        }
+        out
+    }
+
+    /// Local rotations in `f64`, `(frames, joints)`.
+    #[must_use]
+    pub fn local_drotations(&self) -> Vec<DQuat> {
+        let mut out = Vec::with_capacity(self.num_frames() * self.skeleton.num_joints());
+        let mut deg = [0.0; 3];
+        for f in 0..self.num_frames() {
+            let ch = self.frame(f);
+            for jt in &self.skeleton.joints {
+                let mut axes = [crate::Axis::X; 3];
+                let mut n = 0;
+                for (a, ci) in jt.rotation_channels() {
+                    axes[n] = a;
+                    deg[n] = ch[ci];
+                    n += 1;
+                }
+                out.push(dquat_from_channels(&axes[..n], &deg[..n]));
+            }
+        }
+        out
+    }
+
+    /// Local translations as `f32`, for FK.
+    #[must_use]
+    #[allow(clippy::cast_possible_truncation)]
+    pub fn local_translations_f32(&self) -> Vec<Vec3> {
+        self.local_translations()
+            .iter()
+            .map(DVec3::as_vec3)
+            .collect()
+    }
+
+    /// The same motion with lengths multiplied by `factor` (OFFSETs and position channels).
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] if `factor` is not positive and finite.
+    pub fn scaled(&self, factor: f64) -> Result<Motion, CoreError> {
+        if !(factor.is_finite() && factor > 0.0) {
+            return Err(CoreError::InvalidArgument(format!(
+                "scale factor must be positive and finite, got {factor}"
+            )));
+        }
+        let mut m = self.clone();
+        m.skeleton.scale(factor);
+        let c = m.num_channels();
+        let pos: Vec<usize> = m
+            .skeleton
+            .joints
+            .iter()
+            .flat_map(|j| j.position_channels().map(|(_, ci)| ci).collect::<Vec<_>>())
+            .collect();
+        if c > 0 {
+            for frame in m.channels.chunks_mut(c) {
+                for &ci in &pos {
+                    frame[ci] *= factor;
+                }
+            }
+        }
+        Ok(m)
+    }
+
+    /// Frames `start..end` as a new motion.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] if the range is empty or out of bounds.
+    pub fn slice(&self, start: usize, end: usize) -> Result<Motion, CoreError> {
+        if start >= end || end > self.num_frames() {
+            return Err(CoreError::InvalidArgument(format!(
+                "frame range {start}..{end} is empty or outside 0..{}",
+                self.num_frames()
+            )));
+        }
+        let c = self.num_channels();
+        Ok(Motion {
+            skeleton: self.skeleton.clone(),
+            frame_time: self.frame_time,
+            channels: self.channels[start * c..end * c].to_vec(),
+        })
+    }
+
+    /// A motion from local rotations and translations `(frames, joints)`, written into this
+    /// skeleton's channel layout. Euler angles are unwrapped frame to frame so curves stay
+    /// continuous; translations fill the position channels (other components keep OFFSET).
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] on mismatched lengths or a bad frame time.
+    pub fn from_local(
+        skeleton: Skeleton,
+        frame_time: f64,
+        rotations: &[DQuat],
+        translations: &[DVec3],
+    ) -> Result<Motion, CoreError> {
+        let jn = skeleton.num_joints();
+        if rotations.len() != translations.len() || (jn > 0 && rotations.len() % jn != 0) {
+            return Err(CoreError::InvalidArgument(format!(
+                "{} rotations and {} translations do not make whole frames of {jn} joints",
+                rotations.len(),
+                translations.len()
+            )));
+        }
+        let frames = rotations.len().checked_div(jn).unwrap_or(0);
+        let c = skeleton.num_channels();
+        let mut channels = vec![0.0; frames * c];
+        let mut prev = vec![0.0; c];
+        for f in 0..frames {
+            let out = &mut channels[f * c..(f + 1) * c];
+            for (j, jt) in skeleton.joints.iter().enumerate() {
+                let k = f * jn + j;
+                for (axis, ci) in jt.position_channels() {
+                    out[ci] = translations[k][axis.index()];
+                }
+                let rc: Vec<_> = jt.rotation_channels().collect();
+                if rc.is_empty() {
+                    continue;
+                }
+                let axes: Vec<_> = rc.iter().map(|r| r.0).collect();
+                let reference: Vec<f64> = rc.iter().map(|r| prev[r.1]).collect();
+                let mut ang = [0.0; 3];
+                channels_from_dquat(&axes, rotations[k], &reference, &mut ang);
+                for (n, (_, ci)) in rc.iter().enumerate() {
+                    out[*ci] = ang[n];
+                }
+            }
+            prev.copy_from_slice(out);
+        }
+        Motion::new(skeleton, frame_time, channels)
+    }
+
+    /// The motion resampled to `frame_time`: rotations slerped (3-axis joints) or their
+    /// angles interpolated (1- and 2-axis joints, which stay in their family), positions
+    /// interpolated linearly. The duration is kept up to one new frame.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] if `frame_time` is not positive and finite.
+    #[allow(
+        clippy::cast_possible_truncation,
+        clippy::cast_sign_loss,
+        clippy::cast_precision_loss
+    )]
+    pub fn resampled(&self, frame_time: f64) -> Result<Motion, CoreError> {
+        if !(frame_time.is_finite() && frame_time > 0.0) {
+            return Err(CoreError::InvalidArgument(format!(
+                "frame time must be positive and finite, got {frame_time}"
+            )));
+        }
+        let n = self.num_frames();
+        if n <= 1 || (frame_time - self.frame_time).abs() <= 1e-12 * self.frame_time {
+            let mut m = self.clone();
+            m.frame_time = frame_time;
+            return Ok(m);
+        }
+        let new_n = (self.duration() / frame_time + 1e-9).floor() as usize + 1;
+        let c = self.num_channels();
+        let joints = &self.skeleton.joints;
+        let mut channels = vec![0.0; new_n * c];
+        let mut ang = [0.0; 3];
+        for g in 0..new_n {
+            let u = (g as f64 * frame_time / self.frame_time).min((n - 1) as f64);
+            let i0 = (u.floor() as usize).min(n - 2);
+            let a = u - i0 as f64;
+            let (f0, f1) = (self.frame(i0), self.frame(i0 + 1));
+            let out = &mut channels[g * c..(g + 1) * c];
+            for k in 0..c {
+                out[k] = f0[k] + a * (f1[k] - f0[k]);
+            }
+            for jt in joints {
+                let rc: Vec<_> = jt.rotation_channels().collect();
+                if rc.len() != 3 {
+                    continue;
+                }
+                let axes = [rc[0].0, rc[1].0, rc[2].0];
+                let d0 = [f0[rc[0].1], f0[rc[1].1], f0[rc[2].1]];
+                let d1 = [f1[rc[0].1], f1[rc[1].1], f1[rc[2].1]];
+                let q0 = dquat_from_channels(&axes, &d0);
+                let mut q1 = dquat_from_channels(&axes, &d1);
+                if q0.dot(q1) < 0.0 {
+                    q1 = -q1;
+                }
+                let q = q0.slerp(q1, a);
+                let reference = [out[rc[0].1], out[rc[1].1], out[rc[2].1]];
+                channels_from_dquat(&axes, q, &reference, &mut ang);
+                for (m, (_, ci)) in rc.iter().enumerate() {
+                    out[*ci] = ang[m];
+                }
+            }
+        }
+        Motion::new(self.skeleton.clone(), frame_time, channels)
+    }
+
+    /// This motion on `reference`'s skeleton: joints reordered and renamed to the reference,
+    /// rotations rewritten in the reference's channel orders, this clip's own bone lengths kept.
+    ///
+    /// # Errors
+    /// [`CoreError::SkeletonMismatch`] if the hierarchies differ (see [`Skeleton::match_to`]),
+    /// or a joint moves with position channels that the reference joint does not have.
+    pub fn conformed(
+        &self,
+        reference: &Skeleton,
+        rename: &HashMap<String, String>,
+    ) -> Result<Motion, CoreError> {
+        let map = self.skeleton.match_to(reference, rename)?;
+        let mut skeleton = reference.clone();
+        for (rj, &i) in skeleton.joints.iter_mut().zip(&map) {
+            rj.offset = self.skeleton.joints[i].offset;
+        }
+        // End Sites follow their parents; keep this clip's own.
+        let mut inverse = vec![0; map.len()];
+        for (r, &i) in map.iter().enumerate() {
+            inverse[i] = r;
+        }
+        skeleton.end_sites = self
+            .skeleton
+            .end_sites
+            .iter()
+            .map(|e| crate::EndSite {
+                parent: inverse[e.parent],
+                offset: e.offset,
+            })
+            .collect();
+        skeleton.end_sites.sort_by_key(|e| e.parent);
+        let jn = map.len();
+        let (rot, trans) = (self.local_drotations(), self.local_translations());
+        let frames = self.num_frames();
+        for (r, &i) in map.iter().enumerate() {
+            let src = &self.skeleton.joints[i];
+            let has_pos = reference.joints[r]
+                .channels
+                .iter()
+                .any(|c| matches!(c, Channel::Position(_)));
+            let moves = src.position_channels().any(|(axis, ci)| {
+                (0..frames).any(|f| (self.frame(f)[ci] - src.offset[axis.index()]).abs() > 1e-9)
+            });
+            if moves && !has_pos {
+                return Err(CoreError::SkeletonMismatch(format!(
+                    "joint '{}' has moving position channels but the reference skeleton's \
+                     joint has none",
+                    reference.joints[r].name
+                )));
+            }
+        }
+        let mut new_rot = Vec::with_capacity(frames * jn);
+        let mut new_trans = Vec::with_capacity(frames * jn);
+        let src_jn = self.skeleton.num_joints();
+        for f in 0..frames {
+            for &i in &map {
+                new_rot.push(rot[f * src_jn + i]);
+                new_trans.push(trans[f * src_jn + i]);
+            }
+        }
+        Motion::from_local(skeleton, self.frame_time, &new_rot, &new_trans)
+    }
+}

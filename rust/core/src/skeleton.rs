@@ -1,0 +1,252 @@
+//! The skeleton: joints in file order (parents first), their OFFSETs and channel layouts.
+
+use std::collections::HashMap;
+
+use glam::DVec3;
+
+use crate::error::CoreError;
+
+/// A coordinate axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Axis {
+    /// X.
+    X,
+    /// Y (up).
+    Y,
+    /// Z.
+    Z,
+}
+
+impl Axis {
+    /// 0 for X, 1 for Y, 2 for Z.
+    #[must_use]
+    pub fn index(self) -> usize {
+        match self {
+            Axis::X => 0,
+            Axis::Y => 1,
+            Axis::Z => 2,
+        }
+    }
+
+    /// The axis letter, as written in BVH channel names.
+    #[must_use]
+    pub fn letter(self) -> char {
+        match self {
+            Axis::X => 'X',
+            Axis::Y => 'Y',
+            Axis::Z => 'Z',
+        }
+    }
+}
+
+/// One BVH channel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Channel {
+    /// `Xposition`, `Yposition` or `Zposition`: replaces that OFFSET component.
+    Position(Axis),
+    /// `Xrotation`, `Yrotation` or `Zrotation`: degrees about that axis.
+    Rotation(Axis),
+}
+
+impl Channel {
+    /// Parse a channel name such as `Zrotation` (case-insensitive, as files in the wild vary).
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<Channel> {
+        let lower = name.to_ascii_lowercase();
+        let axis = match lower.as_bytes().first()? {
+            b'x' => Axis::X,
+            b'y' => Axis::Y,
+            b'z' => Axis::Z,
+            _ => return None,
+        };
+        match &lower[1..] {
+            "position" => Some(Channel::Position(axis)),
+            "rotation" => Some(Channel::Rotation(axis)),
+            _ => None,
+        }
+    }
+
+    /// The canonical BVH name of the channel.
+    #[must_use]
+    pub fn name(self) -> String {
+        match self {
+            Channel::Position(a) => format!("{}position", a.letter()),
+            Channel::Rotation(a) => format!("{}rotation", a.letter()),
+        }
+    }
+}
+
+/// A ROOT or JOINT.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Joint {
+    /// The name as written in the file (trimmed); may contain `:`, `-` or spaces.
+    pub name: String,
+    /// Index of the parent joint; `None` for a root.
+    pub parent: Option<usize>,
+    /// The OFFSET, in the file's units.
+    pub offset: DVec3,
+    /// The joint's channels, in file order.
+    pub channels: Vec<Channel>,
+    /// Index of this joint's first channel within a frame's values.
+    pub first_channel: usize,
+}
+
+impl Joint {
+    /// The rotation axes in channel order, with each one's channel index within the frame.
+    pub fn rotation_channels(&self) -> impl Iterator<Item = (Axis, usize)> + '_ {
+        self.channels
+            .iter()
+            .enumerate()
+            .filter_map(|(k, c)| match c {
+                Channel::Rotation(a) => Some((*a, self.first_channel + k)),
+                Channel::Position(_) => None,
+            })
+    }
+
+    /// The position axes, with each one's channel index within the frame.
+    pub fn position_channels(&self) -> impl Iterator<Item = (Axis, usize)> + '_ {
+        self.channels
+            .iter()
+            .enumerate()
+            .filter_map(|(k, c)| match c {
+                Channel::Position(a) => Some((*a, self.first_channel + k)),
+                Channel::Rotation(_) => None,
+            })
+    }
+
+    /// The rotation axes in channel order.
+    #[must_use]
+    pub fn rotation_order(&self) -> Vec<Axis> {
+        self.rotation_channels().map(|(a, _)| a).collect()
+    }
+}
+
+/// An End Site: the tip of a bone, with an OFFSET from its parent joint and no channels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EndSite {
+    /// The joint the End Site hangs from.
+    pub parent: usize,
+    /// The OFFSET from the parent.
+    pub offset: DVec3,
+}
+
+/// Joints in file (depth-first) order, so every parent comes before its children.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Skeleton {
+    /// ROOT and JOINT entries in file order.
+    pub joints: Vec<Joint>,
+    /// End Sites in file order.
+    pub end_sites: Vec<EndSite>,
+}
+
+impl Skeleton {
+    /// Number of joints (End Sites excluded).
+    #[must_use]
+    pub fn num_joints(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// Total channel count of one frame.
+    #[must_use]
+    pub fn num_channels(&self) -> usize {
+        self.joints.iter().map(|j| j.channels.len()).sum()
+    }
+
+    /// Parent indices, -1 for roots.
+    #[must_use]
+    pub fn parents(&self) -> Vec<i32> {
+        self.joints
+            .iter()
+            .map(|j| {
+                j.parent
+                    .map_or(-1, |p| i32::try_from(p).unwrap_or(i32::MAX))
+            })
+            .collect()
+    }
+
+    /// The index of the joint with this name.
+    #[must_use]
+    pub fn joint_index(&self, name: &str) -> Option<usize> {
+        self.joints.iter().position(|j| j.name == name)
+    }
+
+    /// Multiply every OFFSET (End Sites included) by `factor`.
+    pub fn scale(&mut self, factor: f64) {
+        for j in &mut self.joints {
+            j.offset *= factor;
+        }
+        for e in &mut self.end_sites {
+            e.offset *= factor;
+        }
+    }
+
+    /// Recompute `first_channel` from the channel lists (after edits).
+    pub fn renumber_channels(&mut self) {
+        let mut next = 0;
+        for j in &mut self.joints {
+            j.first_channel = next;
+            next += j.channels.len();
+        }
+    }
+
+    /// For each joint of `reference`, the index of the joint of `self` that plays its part.
+    ///
+    /// `rename` maps this skeleton's joint names to the reference's names (names not in the map
+    /// are kept). The two skeletons must have the same joints and the same parent of every
+    /// joint; the order may differ.
+    ///
+    /// # Errors
+    /// [`CoreError::SkeletonMismatch`] naming the first joint that is missing, extra or has
+    /// another parent.
+    pub fn match_to(
+        &self,
+        reference: &Skeleton,
+        rename: &HashMap<String, String>,
+    ) -> Result<Vec<usize>, CoreError> {
+        let mapped: Vec<&str> = self
+            .joints
+            .iter()
+            .map(|j| rename.get(&j.name).map_or(j.name.as_str(), String::as_str))
+            .collect();
+        let mut by_name: HashMap<&str, usize> = HashMap::with_capacity(mapped.len());
+        for (i, n) in mapped.iter().enumerate() {
+            if by_name.insert(n, i).is_some() {
+                return Err(CoreError::SkeletonMismatch(format!(
+                    "joint name '{n}' appears twice after renaming"
+                )));
+            }
+        }
+        let mut out = Vec::with_capacity(reference.joints.len());
+        for rj in &reference.joints {
+            let Some(&i) = by_name.get(rj.name.as_str()) else {
+                return Err(CoreError::SkeletonMismatch(format!(
+                    "joint '{}' of the reference skeleton is missing",
+                    rj.name
+                )));
+            };
+            let ref_parent = rj.parent.map(|p| reference.joints[p].name.as_str());
+            let parent = self.joints[i].parent.map(|p| mapped[p]);
+            if ref_parent != parent {
+                return Err(CoreError::SkeletonMismatch(format!(
+                    "joint '{}' has parent {} but the reference skeleton has {}",
+                    rj.name,
+                    parent.map_or_else(|| "none (a root)".to_string(), |p| format!("'{p}'")),
+                    ref_parent.map_or_else(|| "none (a root)".to_string(), |p| format!("'{p}'")),
+                )));
+            }
+            out.push(i);
+        }
+        if self.joints.len() != reference.joints.len() {
+            let extra = mapped
+                .iter()
+                .find(|n| reference.joint_index(n).is_none())
+                .map_or_else(String::new, |n| format!(" (for example '{n}')"));
+            return Err(CoreError::SkeletonMismatch(format!(
+                "{} joints where the reference skeleton has {}{extra}",
+                self.joints.len(),
+                reference.joints.len()
+            )));
+        }
+        Ok(out)
+    }
+}
