@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pyengine._core import BvhError
 from pyengine.data import default_data_dir
 from pyengine.database import Database, DatabaseError
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
 
 
 def _cmd_database(args: argparse.Namespace) -> int:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
 from pyengine.database import Database
@@ -14,21 +13,19 @@ _ENV = "DUET_DATA_DIR"
 def default_data_dir() -> Path:
     """The folder of the embedded default takes (with its ``manifest.toml``).
 
-    Looked up in order: ``$DUET_DATA_DIR``; the repository's ``data/default`` beside the package
-    (a source checkout or editable install); ``data/default`` installed with the wheel.
+    ``$DUET_DATA_DIR`` overrides it; otherwise it is ``default_data/`` inside the package (the
+    repository's ``data/default`` links there, and the wheel ships it).
     """
     candidates = []
     if os.environ.get(_ENV):
         candidates.append(Path(os.environ[_ENV]))
-    here = Path(__file__).resolve().parent
-    candidates.append(here.parent / "data" / "default")
-    candidates.extend(Path(p) / "data" / "default" for p in sys.path if p)
+    candidates.append(Path(__file__).resolve().parent / "default_data")
     for c in candidates:
         if (c / "manifest.toml").is_file():
             return c
     raise FileNotFoundError(
         "the default motion data was not found (looked in "
-        + ", ".join(str(c) for c in candidates[:3])
+        + ", ".join(str(c) for c in candidates)
         + f"); set {_ENV} to a folder holding manifest.toml"
     )
 

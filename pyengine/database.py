@@ -13,11 +13,14 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pyengine._core import Motion, SkeletonError, load_bvh, load_bvh_many
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable, Iterator, Mapping
 
 UNIT_TO_METERS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 _UNIT_ALIASES = {
@@ -228,7 +231,12 @@ class Database:
                     beats_per_measure=int(entry.get("beats_per_measure", 4)),
                     first_downbeat=float(entry.get("first_downbeat", 0.0)),
                 )
-            db.add(p.parent / entry["file"], name=entry.get("name"), unit=entry.get("unit"), music=music)
+            db.add(
+                p.parent / entry["file"],
+                name=entry.get("name"),
+                unit=entry.get("unit"),
+                music=music,
+            )
         return db
 
     @classmethod
@@ -297,7 +305,9 @@ class Database:
         lines = []
         for c in self._clips:
             music = (
-                f", {c.music.bpm:g} BPM {c.music.beats_per_measure}/4" if c.music is not None else ""
+                f", {c.music.bpm:g} BPM {c.music.beats_per_measure}/4"
+                if c.music is not None
+                else ""
             )
             how = "detected" if c.unit_detected else "given"
             notes = f" [{'; '.join(c.notes)}]" if c.notes else ""

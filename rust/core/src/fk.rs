@@ -20,32 +20,42 @@ pub struct Pose {
     pub end_sites: Vec<Vec3>,
 }
 
-/// Per-joint data hoisted out of the frame loop.
+/// Per-joint data hoisted out of the frame loop (fixed-size, so the loop stays branch-light).
 struct JointPlan {
     parent: Option<usize>,
     offset: Vec3A,
-    positions: Vec<(usize, usize)>,
-    axes: Vec<Axis>,
-    rotation_channels: Vec<usize>,
+    positions: [(usize, usize); 3],
+    num_positions: usize,
+    axes: [Axis; 3],
+    rotation_channels: [usize; 3],
+    num_rotations: usize,
 }
 
-#[allow(clippy::cast_possible_truncation)]
 fn plans(skeleton: &Skeleton) -> Vec<JointPlan> {
     skeleton
         .joints
         .iter()
         .map(|j| {
-            let rc: Vec<_> = j.rotation_channels().collect();
-            JointPlan {
+            let mut p = JointPlan {
                 parent: j.parent,
                 offset: Vec3A::from(j.offset.as_vec3()),
-                positions: j
-                    .position_channels()
-                    .map(|(a, ci)| (a.index(), ci))
-                    .collect(),
-                axes: rc.iter().map(|r| r.0).collect(),
-                rotation_channels: rc.iter().map(|r| r.1).collect(),
+                positions: [(0, 0); 3],
+                num_positions: 0,
+                axes: [Axis::X; 3],
+                rotation_channels: [0; 3],
+                num_rotations: 0,
+            };
+            // The parser rejects duplicate channels, so there are at most 3 of each kind.
+            for (a, ci) in j.position_channels().take(3) {
+                p.positions[p.num_positions] = (a.index(), ci);
+                p.num_positions += 1;
             }
+            for (a, ci) in j.rotation_channels().take(3) {
+                p.axes[p.num_rotations] = a;
+                p.rotation_channels[p.num_rotations] = ci;
+                p.num_rotations += 1;
+            }
+            p
         })
         .collect()
 }
@@ -64,72 +74,77 @@ pub fn forward_kinematics(motion: &Motion, want_rotations: bool) -> Pose {
         .iter()
         .map(|e| (e.parent, Vec3A::from(e.offset.as_vec3())))
         .collect();
-    let mut positions = vec![Vec3::ZERO; frames * jn];
-    let mut end_sites = vec![Vec3::ZERO; frames * en];
-    let mut rotations = if want_rotations {
-        vec![Quat::IDENTITY; frames * jn]
-    } else {
-        Vec::new()
-    };
     if jn == 0 || frames == 0 {
-        return Pose {
-            positions,
-            rotations,
-            end_sites,
-        };
+        return Pose::default();
     }
-    let tasks = frames.div_ceil(FRAMES_PER_TASK);
-    let pos_chunks = positions.chunks_mut(jn * FRAMES_PER_TASK);
-    let end_chunks: Vec<&mut [Vec3]> = if en == 0 {
-        (0..tasks).map(|_| <&mut [Vec3]>::default()).collect()
-    } else {
-        end_sites.chunks_mut(en * FRAMES_PER_TASK).collect()
-    };
-    let rot_chunks: Vec<&mut [Quat]> = if want_rotations {
-        rotations.chunks_mut(jn * FRAMES_PER_TASK).collect()
-    } else {
-        (0..tasks).map(|_| <&mut [Quat]>::default()).collect()
-    };
-    pos_chunks
-        .zip(end_chunks)
-        .zip(rot_chunks)
-        .enumerate()
-        .par_bridge()
-        .for_each(|(task, ((pos, ends_out), rot_out))| {
-            let mut gq = vec![Quat::IDENTITY; jn];
-            let mut gp = vec![Vec3A::ZERO; jn];
-            let nc = motion.num_channels();
-            let (mut sin, mut cos) = (vec![0.0f64; nc], vec![0.0f64; nc]);
-            for k in 0..pos.len() / jn {
-                let ch = motion.frame(task * FRAMES_PER_TASK + k);
-                half_angle_sin_cos(ch, &mut sin, &mut cos);
-                for (j, p) in plan.iter().enumerate() {
-                    let mut t = p.offset;
-                    for &(axis, ci) in &p.positions {
-                        t[axis] = ch[ci] as f32;
-                    }
-                    let q = quat_from_half_sin_cos(&p.axes, &p.rotation_channels, &sin, &cos);
-                    if let Some(par) = p.parent {
-                        gp[j] = gp[par] + gq[par] * t;
-                        gq[j] = gq[par] * q;
-                    } else {
-                        gp[j] = t;
-                        gq[j] = q;
-                    }
+    // Joints, then End Sites, then (optionally) rotations, per frame, in one buffer per task:
+    // one indexed parallel loop, split into the three outputs afterwards.
+    let stride = jn + en;
+    let mut points = vec![Vec3::ZERO; frames * stride];
+    let mut rotations = vec![Quat::IDENTITY; if want_rotations { frames * jn } else { 0 }];
+    let rot_stride = if want_rotations { jn } else { 0 };
+    let work = |task: usize, pts: &mut [Vec3], rots: &mut [Quat]| {
+        let nc = motion.num_channels();
+        let (mut sin, mut cos) = (vec![0.0f64; nc], vec![0.0f64; nc]);
+        let mut gq = vec![Quat::IDENTITY; jn];
+        let mut gp = vec![Vec3A::ZERO; jn];
+        for k in 0..pts.len() / stride {
+            let ch = motion.frame(task * FRAMES_PER_TASK + k);
+            half_angle_sin_cos(ch, &mut sin, &mut cos);
+            for (j, p) in plan.iter().enumerate() {
+                let mut t = p.offset;
+                for &(axis, ci) in &p.positions[..p.num_positions] {
+                    t[axis] = ch[ci] as f32;
                 }
-                for (dst, src) in pos[k * jn..(k + 1) * jn].iter_mut().zip(&gp) {
-                    *dst = Vec3::from(*src);
-                }
-                if !rot_out.is_empty() {
-                    rot_out[k * jn..(k + 1) * jn].copy_from_slice(&gq);
-                }
-                if en > 0 {
-                    for (dst, &(par, off)) in ends_out[k * en..(k + 1) * en].iter_mut().zip(&ends) {
-                        *dst = Vec3::from(gp[par] + gq[par] * off);
-                    }
+                let q = quat_from_half_sin_cos(
+                    &p.axes[..p.num_rotations],
+                    &p.rotation_channels[..p.num_rotations],
+                    &sin,
+                    &cos,
+                );
+                if let Some(par) = p.parent {
+                    gp[j] = gp[par] + gq[par] * t;
+                    gq[j] = gq[par] * q;
+                } else {
+                    gp[j] = t;
+                    gq[j] = q;
                 }
             }
-        });
+            let out = &mut pts[k * stride..(k + 1) * stride];
+            for (dst, src) in out[..jn].iter_mut().zip(&gp) {
+                *dst = Vec3::from(*src);
+            }
+            for (dst, &(par, off)) in out[jn..].iter_mut().zip(&ends) {
+                *dst = Vec3::from(gp[par] + gq[par] * off);
+            }
+            if rot_stride > 0 {
+                rots[k * jn..(k + 1) * jn].copy_from_slice(&gq);
+            }
+        }
+    };
+    if want_rotations {
+        points
+            .par_chunks_mut(stride * FRAMES_PER_TASK)
+            .zip(rotations.par_chunks_mut(jn * FRAMES_PER_TASK))
+            .enumerate()
+            .for_each(|(task, (pts, rots))| work(task, pts, rots));
+    } else {
+        points
+            .par_chunks_mut(stride * FRAMES_PER_TASK)
+            .enumerate()
+            .for_each(|(task, pts)| work(task, pts, &mut []));
+    }
+    let (positions, end_sites) = if en == 0 {
+        (points, Vec::new())
+    } else {
+        let mut pos = Vec::with_capacity(frames * jn);
+        let mut end = Vec::with_capacity(frames * en);
+        for f in points.chunks_exact(stride) {
+            pos.extend_from_slice(&f[..jn]);
+            end.extend_from_slice(&f[jn..]);
+        }
+        (pos, end)
+    };
     Pose {
         positions,
         rotations,

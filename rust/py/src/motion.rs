@@ -38,14 +38,24 @@ impl PyMotion {
     }
 }
 
-fn vec3s_to_array(v: &[Vec3], outer: usize, inner: usize) -> PyResult<Array3<f32>> {
-    let flat: Vec<f32> = bytemuck::cast_slice(v).to_vec();
-    Array::from_shape_vec((outer, inner, 3), flat).map_err(|e| PyValueError::new_err(e.to_string()))
+/// `(outer, inner, N)` float32 array from glam vectors, reusing the allocation when it can.
+fn flat_array<T: bytemuck::Pod>(
+    v: Vec<T>,
+    outer: usize,
+    inner: usize,
+    n: usize,
+) -> PyResult<Array3<f32>> {
+    let flat: Vec<f32> = bytemuck::allocation::try_cast_vec(v)
+        .unwrap_or_else(|(_, v): (_, Vec<T>)| bytemuck::cast_slice(&v).to_vec());
+    Array::from_shape_vec((outer, inner, n), flat).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
-fn quats_to_array(v: &[Quat], outer: usize, inner: usize) -> PyResult<Array3<f32>> {
-    let flat: Vec<f32> = bytemuck::cast_slice(v).to_vec();
-    Array::from_shape_vec((outer, inner, 4), flat).map_err(|e| PyValueError::new_err(e.to_string()))
+fn vec3s_to_array(v: Vec<Vec3>, outer: usize, inner: usize) -> PyResult<Array3<f32>> {
+    flat_array(v, outer, inner, 3)
+}
+
+fn quats_to_array(v: Vec<Quat>, outer: usize, inner: usize) -> PyResult<Array3<f32>> {
+    flat_array(v, outer, inner, 4)
 }
 
 #[pymethods]
@@ -166,7 +176,7 @@ impl PyMotion {
         let m = Arc::clone(&self.inner);
         let pose = py.enter(move || Ok(fk::forward_kinematics(&m, false)))?;
         Ok(vec3s_to_array(
-            &pose.positions,
+            pose.positions,
             self.inner.num_frames(),
             self.inner.skeleton.num_joints(),
         )?
@@ -178,7 +188,7 @@ impl PyMotion {
         let m = Arc::clone(&self.inner);
         let pose = py.enter(move || Ok(fk::forward_kinematics(&m, false)))?;
         Ok(vec3s_to_array(
-            &pose.end_sites,
+            pose.end_sites,
             self.inner.num_frames(),
             self.inner.skeleton.end_sites.len(),
         )?
@@ -190,7 +200,7 @@ impl PyMotion {
         let m = Arc::clone(&self.inner);
         let pose = py.enter(move || Ok(fk::forward_kinematics(&m, true)))?;
         Ok(quats_to_array(
-            &pose.rotations,
+            pose.rotations,
             self.inner.num_frames(),
             self.inner.skeleton.num_joints(),
         )?
@@ -201,12 +211,10 @@ impl PyMotion {
     fn local_rotations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<f32>>> {
         let m = Arc::clone(&self.inner);
         let q = py.enter(move || Ok(m.local_rotations()))?;
-        Ok(quats_to_array(
-            &q,
-            self.inner.num_frames(),
-            self.inner.skeleton.num_joints(),
-        )?
-        .into_pyarray(py))
+        Ok(
+            quats_to_array(q, self.inner.num_frames(), self.inner.skeleton.num_joints())?
+                .into_pyarray(py),
+        )
     }
 
     /// Local joint translations `(F, J, 3)` float64: OFFSETs with position channels applied.
@@ -397,7 +405,7 @@ pub fn forward_kinematics<'py>(
         .map_or_else(Vec::new, |s| bytemuck::cast_slice(s).to_vec());
     let (pos, rot) = py.detach(move || fk::forward_kinematics_local(&par, &r, &t));
     Ok((
-        vec3s_to_array(&pos, frames, jn)?.into_pyarray(py),
-        quats_to_array(&rot, frames, jn)?.into_pyarray(py),
+        vec3s_to_array(pos, frames, jn)?.into_pyarray(py),
+        quats_to_array(rot, frames, jn)?.into_pyarray(py),
     ))
 }

@@ -1,0 +1,71 @@
+"""An independent float64 BVH reference: the `bvh` 0.3 package parses, numpy does FK.
+
+Per-joint intrinsic rotation order in channel order, position channels replacing OFFSET
+components, translation before rotation. Written from bvh-conventions.md, sharing no code with
+the Rust core.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from bvh import Bvh
+
+
+def rot(axis: str, deg: np.ndarray) -> np.ndarray:
+    """(F, 3, 3) rotation matrices about `axis` by `deg` degrees."""
+    r = np.radians(deg)
+    c, s = np.cos(r), np.sin(r)
+    m = np.zeros((len(deg), 3, 3))
+    i = "XYZ".index(axis)
+    j, k = [a for a in range(3) if a != i]
+    m[:, i, i] = 1.0
+    m[:, j, j] = c
+    m[:, k, k] = c
+    m[:, j, k] = -s
+    m[:, k, j] = s
+    if axis == "Y":  # keep the right-handed sign for rotations about Y
+        m[:, j, k], m[:, k, j] = s, -s
+    return m
+
+
+def reference_fk(text: str) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Joint names, world positions (F, J, 3) and world rotation matrices (F, J, 3, 3)."""
+    mocap = Bvh(text)
+    names = mocap.get_joints_names()
+    frames = np.array(mocap.frames, dtype=np.float64)
+    f = frames.shape[0]
+    pos = np.zeros((f, len(names), 3))
+    rmat = np.zeros((f, len(names), 3, 3))
+    col = 0
+    for j, name in enumerate(names):
+        t = np.tile(np.array(mocap.joint_offset(name), dtype=np.float64), (f, 1))
+        r = np.tile(np.eye(3), (f, 1, 1))
+        for ch in mocap.joint_channels(name):
+            v = frames[:, col]
+            col += 1
+            axis = ch[0].upper()
+            if ch.lower().endswith("position"):
+                t[:, "XYZ".index(axis)] = v
+            else:
+                r = r @ rot(axis, v)
+        p = mocap.joint_parent_index(name)
+        if p < 0:
+            pos[:, j] = t
+            rmat[:, j] = r
+        else:
+            pos[:, j] = pos[:, p] + np.einsum("fab,fb->fa", rmat[:, p], t)
+            rmat[:, j] = rmat[:, p] @ r
+    return names, pos, rmat
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """xyzw quaternions (..., 4) to rotation matrices (..., 3, 3)."""
+    x, y, z, w = (q[..., i].astype(np.float64) for i in range(4))
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
