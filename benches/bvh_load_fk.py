@@ -22,6 +22,10 @@ import numpy as np
 
 import pyengine
 
+# The `bvh` 0.3 + numpy peer is the same reference FK the tests check against.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.reference import reference_fk
+
 if TYPE_CHECKING:
     from collections.abc import Callable
 
@@ -47,47 +51,9 @@ def pybvh_load_fk(path: Path) -> np.ndarray:
     return pybvh.read_bvh_file(path, warn_on_world_up_disagreement=False).joint_positions()
 
 
-def _rot(axis: str, deg: np.ndarray) -> np.ndarray:
-    r = np.radians(deg)
-    c, s = np.cos(r), np.sin(r)
-    m = np.zeros((len(deg), 3, 3))
-    i = "XYZ".index(axis)
-    j, k = (1, 2) if i == 0 else (2, 0) if i == 1 else (0, 1)
-    m[:, i, i] = 1.0
-    m[:, j, j] = c
-    m[:, k, k] = c
-    m[:, j, k] = -s
-    m[:, k, j] = s
-    return m
-
-
 def bvh03_load_fk(path: Path) -> np.ndarray:
-    """`bvh` 0.3 parses; numpy does FK vectorised over frames (per-joint channel order)."""
-    from bvh import Bvh
-
-    mocap = Bvh(path.read_text())
-    names = mocap.get_joints_names()
-    frames = np.array(mocap.frames, dtype=np.float64)
-    n = frames.shape[0]
-    pos = np.zeros((n, len(names), 3))
-    rot = np.zeros((n, len(names), 3, 3))
-    col = 0
-    for j, name in enumerate(names):
-        t = np.tile(np.array(mocap.joint_offset(name), dtype=np.float64), (n, 1))
-        r = np.broadcast_to(np.eye(3), (n, 3, 3))
-        for ch in mocap.joint_channels(name):
-            if ch.endswith("position"):
-                t[:, "XYZ".index(ch[0])] = frames[:, col]
-            else:
-                r = r @ _rot(ch[0], frames[:, col])
-            col += 1
-        p = mocap.joint_parent_index(name)
-        if p < 0:
-            pos[:, j], rot[:, j] = t, r
-        else:
-            pos[:, j] = pos[:, p] + np.einsum("fab,fb->fa", rot[:, p], t)
-            rot[:, j] = rot[:, p] @ r
-    return pos
+    """`bvh` 0.3 parses; numpy does FK vectorised over frames (the tests' reference)."""
+    return reference_fk(path.read_text())[1]
 
 
 def single_core_parse(files: list[Path], repeat: int) -> dict[str, float]:
