@@ -334,10 +334,15 @@ pub fn load_bvh_many(py: Python<'_>, paths: Vec<PathBuf>) -> PyResult<Vec<PyMoti
         .collect())
 }
 
-/// Parse BVH text (`str` or `bytes`); `name` is used in error messages.
+/// Parse BVH text (`str` or `bytes`); `name` (default `<string>`) is used in error messages.
 #[pyfunction]
-#[pyo3(signature = (text, name="<string>".to_string()))]
-pub fn loads_bvh(py: Python<'_>, text: &Bound<'_, PyAny>, name: String) -> PyResult<PyMotion> {
+#[pyo3(signature = (text, name=None))]
+pub fn loads_bvh(
+    py: Python<'_>,
+    text: &Bound<'_, PyAny>,
+    name: Option<String>,
+) -> PyResult<PyMotion> {
+    let name = name.unwrap_or_else(|| "<string>".to_string());
     let bytes: Vec<u8> = if let Ok(s) = text.extract::<String>() {
         s.into_bytes()
     } else {
