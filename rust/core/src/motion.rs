@@ -5,14 +5,17 @@
 
 use std::collections::HashMap;
 
-use glam::{DQuat, DVec3, Quat, Vec3};
+use glam::{DQuat, DVec3, Quat};
 use rayon::prelude::*;
 
 use crate::error::CoreError;
 use crate::rotation::{
     channels_from_dquat, dquat_from_channels, half_angle_sin_cos, quat_from_half_sin_cos,
 };
-use crate::skeleton::{Channel, Skeleton};
+use crate::skeleton::{Axis, Channel, Skeleton};
+
+/// A joint's rotation channels: axis and channel index, in channel order.
+type RotationChannels = Vec<(Axis, usize)>;
 
 /// Frames per rayon task: big enough to amortise scheduling, small enough to balance 2+ cores.
 pub(crate) const FRAMES_PER_TASK: usize = 64;
@@ -171,7 +174,7 @@ impl Motion {
         for f in 0..self.num_frames() {
             let ch = self.frame(f);
             for jt in &self.skeleton.joints {
-                let mut axes = [crate::Axis::X; 3];
+                let mut axes = [Axis::X; 3];
                 let mut n = 0;
                 for (a, ci) in jt.rotation_channels() {
                     axes[n] = a;
@@ -182,16 +185,6 @@ impl Motion {
             }
         }
         out
-    }
-
-    /// Local translations as `f32`, for FK.
-    #[must_use]
-    #[allow(clippy::cast_possible_truncation)]
-    pub fn local_translations_f32(&self) -> Vec<Vec3> {
-        self.local_translations()
-            .iter()
-            .map(DVec3::as_vec3)
-            .collect()
     }
 
     /// The same motion with lengths multiplied by `factor` (OFFSETs and position channels).
@@ -266,23 +259,30 @@ impl Motion {
         let c = skeleton.num_channels();
         let mut channels = vec![0.0; frames * c];
         let mut prev = vec![0.0; c];
+        // Each joint's rotation channels, hoisted out of the frame loop.
+        let layout: Vec<(RotationChannels, Vec<Axis>)> = skeleton
+            .joints
+            .iter()
+            .map(|jt| {
+                let rc: Vec<_> = jt.rotation_channels().collect();
+                let axes = rc.iter().map(|r| r.0).collect();
+                (rc, axes)
+            })
+            .collect();
+        let (mut reference, mut ang) = ([0.0; 3], [0.0; 3]);
         for f in 0..frames {
             let out = &mut channels[f * c..(f + 1) * c];
-            for (j, jt) in skeleton.joints.iter().enumerate() {
+            for (j, (jt, (rc, axes))) in skeleton.joints.iter().zip(&layout).enumerate() {
                 let k = f * jn + j;
                 for (axis, ci) in jt.position_channels() {
                     out[ci] = translations[k][axis.index()];
                 }
-                let rc: Vec<_> = jt.rotation_channels().collect();
-                if rc.is_empty() {
-                    continue;
+                for (r, &(_, ci)) in reference.iter_mut().zip(rc) {
+                    *r = prev[ci];
                 }
-                let axes: Vec<_> = rc.iter().map(|r| r.0).collect();
-                let reference: Vec<f64> = rc.iter().map(|r| prev[r.1]).collect();
-                let mut ang = [0.0; 3];
-                channels_from_dquat(&axes, rotations[k], &reference, &mut ang);
-                for (n, (_, ci)) in rc.iter().enumerate() {
-                    out[*ci] = ang[n];
+                channels_from_dquat(axes, rotations[k], &reference[..rc.len()], &mut ang);
+                for (n, &(_, ci)) in rc.iter().enumerate() {
+                    out[ci] = ang[n];
                 }
             }
             prev.copy_from_slice(out);
@@ -318,6 +318,13 @@ impl Motion {
         let joints = &self.skeleton.joints;
         let mut channels = vec![0.0; new_n * c];
         let mut ang = [0.0; 3];
+        // Joints with three rotation axes are slerped; the others keep interpolated angles.
+        let three_axis: Vec<[(Axis, usize); 3]> = joints
+            .iter()
+            .filter_map(|jt| {
+                <[(Axis, usize); 3]>::try_from(jt.rotation_channels().collect::<Vec<_>>()).ok()
+            })
+            .collect();
         for g in 0..new_n {
             let u = (g as f64 * frame_time / self.frame_time).min((n - 1) as f64);
             let i0 = (u.floor() as usize).min(n - 2);
@@ -327,11 +334,7 @@ impl Motion {
             for k in 0..c {
                 out[k] = f0[k] + a * (f1[k] - f0[k]);
             }
-            for jt in joints {
-                let rc: Vec<_> = jt.rotation_channels().collect();
-                if rc.len() != 3 {
-                    continue;
-                }
+            for rc in &three_axis {
                 let axes = [rc[0].0, rc[1].0, rc[2].0];
                 let d0 = [f0[rc[0].1], f0[rc[1].1], f0[rc[2].1]];
                 let d1 = [f1[rc[0].1], f1[rc[1].1], f1[rc[2].1]];

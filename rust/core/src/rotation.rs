@@ -81,18 +81,6 @@ pub fn quat_from_half_sin_cos(axes: &[Axis], idx: &[usize], sin: &[f64], cos: &[
 }
 
 #[inline]
-#[allow(clippy::cast_possible_truncation)]
-fn axis_quat_f32(axis: Axis, half_radians: f64) -> Quat {
-    let (s, c) = sin_cos(half_radians);
-    let (s, c) = (s as f32, c as f32);
-    match axis {
-        Axis::X => Quat::from_xyzw(s, 0.0, 0.0, c),
-        Axis::Y => Quat::from_xyzw(0.0, s, 0.0, c),
-        Axis::Z => Quat::from_xyzw(0.0, 0.0, s, c),
-    }
-}
-
-#[inline]
 fn axis_quat_f64(axis: Axis, radians: f64) -> DQuat {
     let (s, c) = (radians * 0.5).sin_cos();
     match axis {
@@ -100,20 +88,6 @@ fn axis_quat_f64(axis: Axis, radians: f64) -> DQuat {
         Axis::Y => DQuat::from_xyzw(0.0, s, 0.0, c),
         Axis::Z => DQuat::from_xyzw(0.0, 0.0, s, c),
     }
-}
-
-/// The rotation of `axes` (channel order) by `degrees`, in `f32`.
-///
-/// Sines are taken in `f64` and only the result is rounded to `f32`, so large angles (files
-/// with unwrapped 720-degree spins) keep their precision.
-#[inline]
-#[must_use]
-pub fn quat_from_channels(axes: &[Axis], degrees: &[f64]) -> Quat {
-    let mut q = Quat::IDENTITY;
-    for (&axis, &deg) in axes.iter().zip(degrees) {
-        q *= axis_quat_f32(axis, deg.to_radians() * 0.5);
-    }
-    q
 }
 
 /// The rotation of `axes` (channel order) by `degrees`, in `f64`.
@@ -210,12 +184,6 @@ pub fn channels_from_dquat(axes: &[Axis], q: DQuat, reference: &[f64], out: &mut
             out[..3].copy_from_slice(&best);
         }
     }
-}
-
-/// `q` or `-q`, whichever has `w >= 0`.
-#[must_use]
-pub fn canonical(q: Quat) -> Quat {
-    if q.w < 0.0 { -q } else { q }
 }
 
 #[cfg(test)]
@@ -322,7 +290,9 @@ mod tests {
     fn f32_and_f64_agree_for_large_angles() {
         let axes = [Axis::Z, Axis::X, Axis::Y];
         let ang = [7200.5, -3600.25, 1080.125];
-        let a = quat_from_channels(&axes, &ang).as_dquat();
+        let (mut sin, mut cos) = ([0.0; 3], [0.0; 3]);
+        half_angle_sin_cos(&ang, &mut sin, &mut cos);
+        let a = quat_from_half_sin_cos(&axes, &[0, 1, 2], &sin, &cos).as_dquat();
         let b = dquat_from_channels(&axes, &ang);
         assert!(a.dot(b).abs() > 1.0 - 1e-6);
     }

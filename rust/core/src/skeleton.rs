@@ -113,12 +113,6 @@ impl Joint {
                 Channel::Rotation(_) => None,
             })
     }
-
-    /// The rotation axes in channel order.
-    #[must_use]
-    pub fn rotation_order(&self) -> Vec<Axis> {
-        self.rotation_channels().map(|(a, _)| a).collect()
-    }
 }
 
 /// An End Site: the tip of a bone, with an OFFSET from its parent joint and no channels.
