@@ -34,3 +34,50 @@ def test_missing_path_and_usage(tmp_path: Path, capsys: pytest.CaptureFixture[st
     with pytest.raises(SystemExit) as e:
         main(["no-such-command"])
     assert e.value.code == 2
+
+
+def test_build_then_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "default.duetgraph"
+    assert main(["build", "-q", "-o", str(out), "--threshold", "1%"]) == 0
+    built = capsys.readouterr().out
+    assert f"wrote {out}" in built
+    assert "1th percentile" in built
+    assert main(["info", str(out)]) == 0
+    info = capsys.readouterr().out
+    # The same statistics, read back from the file.
+    assert built.splitlines()[1:] == info.splitlines()[1:]
+
+
+def test_measure_build_and_bad_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "m.duetgraph"
+    assert main(["build", "-q", "--measure", "-o", str(out), "--weight", "Head=0.5"]) == 0
+    assert "200 frames per measure" in capsys.readouterr().out
+    assert main(["build", "-q", "-o", str(out), "--weight", "Nose=1"]) == 1
+    assert "'Nose'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["build", "--threshold", "lots"])
+    bad = tmp_path / "bad.duetgraph"
+    bad.write_bytes(b"DUETGRPH\x01\0\0\0")
+    assert main(["info", str(bad)]) == 1
+    assert "truncated" in capsys.readouterr().err
+
+
+@pytest.mark.salsa
+def test_ctrl_c_during_build_writes_nothing(salsa_dir: Path, tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "salsa.duetgraph"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pyengine", "build", "-q", str(salsa_dir), "-o", str(out)],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(2.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    assert list(tmp_path.iterdir()) == []

@@ -656,28 +656,10 @@ pub fn write(motion: &Motion) -> String {
     s
 }
 
-/// Write `motion` to `path` atomically: a temporary file beside it, then a rename, so an
-/// interrupted save never leaves a truncated file in place of a good one.
+/// Write `motion` to `path` atomically (see [`crate::write_atomic`]).
 ///
 /// # Errors
 /// [`CoreError::Io`] if the file cannot be written.
 pub fn write_file(motion: &Motion, path: &Path) -> Result<(), CoreError> {
-    let io = |e: std::io::Error| CoreError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    };
-    let file_name = path.file_name().ok_or_else(|| CoreError::Io {
-        path: path.display().to_string(),
-        message: "not a file path".to_string(),
-    })?;
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(file_name);
-    tmp_name.push(format!(".{}.tmp", std::process::id()));
-    let tmp = path.with_file_name(tmp_name);
-    let text = write(motion);
-    let result = std::fs::write(&tmp, text.as_bytes()).and_then(|()| std::fs::rename(&tmp, path));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
+    crate::write_atomic(path, write(motion).as_bytes())
 }

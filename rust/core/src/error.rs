@@ -37,6 +37,17 @@ pub enum CoreError {
     /// An argument is out of its valid range.
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
+    /// A long computation was stopped through its progress handle.
+    #[error("cancelled")]
+    Cancelled,
+    /// A graph file is not one, is truncated, corrupt or from another format version.
+    #[error("{path}: {message}")]
+    GraphFile {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        message: String,
+    },
     /// Reading or writing a file failed.
     #[error("{path}: {message}")]
     Io {

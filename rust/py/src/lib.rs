@@ -7,6 +7,7 @@
 
 mod error;
 mod gil;
+mod graph;
 mod motion;
 
 use pyo3::prelude::*;
@@ -17,7 +18,15 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add("BvhError", py.get_type::<error::BvhError>())?;
     m.add("SkeletonError", py.get_type::<error::SkeletonError>())?;
+    m.add("GraphFileError", py.get_type::<error::GraphFileError>())?;
     m.add_class::<motion::PyMotion>()?;
+    m.add_class::<graph::PyMotionGraph>()?;
+    m.add_function(wrap_pyfunction!(graph::frame_distance, m)?)?;
+    m.add_function(wrap_pyfunction!(graph::distance_matrix, m)?)?;
+    m.add_function(wrap_pyfunction!(graph::default_joint_weight, m)?)?;
+    m.add_function(wrap_pyfunction!(graph::build_graph, m)?)?;
+    m.add_function(wrap_pyfunction!(graph::load_graph, m)?)?;
+    m.add_function(wrap_pyfunction!(graph::graph_from_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(motion::load_bvh, m)?)?;
     m.add_function(wrap_pyfunction!(motion::load_bvh_many, m)?)?;
     m.add_function(wrap_pyfunction!(motion::loads_bvh, m)?)?;

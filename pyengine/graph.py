@@ -1,0 +1,348 @@
+"""Frame distances and motion graphs: the Python face of the core's graph builder.
+
+The distance (Kovar, Gleicher and Pighin 2002) compares the ``k`` frames starting at ``A_i``
+with the ``k`` frames ending at ``B_j`` as weighted clouds of joint positions, after the
+rotation about the vertical axis and the floor translation that align them best:
+
+    D = min over theta, x0, z0 of  sum_i w_i |p_i - T(p'_i)|^2
+
+in the motions' own units (squared). Weights are per joint, by name; see `joint_weights`.
+
+Thresholds (`build_graph`):
+
+- a number is **absolute**: keep candidates with ``D <= threshold``;
+- a string ``"N%"`` is **relative**: keep candidates below the N-th percentile of the
+  distances of all valid frame pairs (free graphs: every pair outside the trivial band;
+  measure-synchronous graphs: every pair of measure boundaries).
+
+`MotionGraph.threshold` reports the value used either way, and `MotionGraph.report` also
+gives it as an RMS point distance in meters, ``sqrt(D / (k * sum of weights))``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, NamedTuple
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    Progress,
+    TaskID,
+    TaskProgressColumn,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from pyengine import _core
+from pyengine._core import GraphFileError, Motion, MotionGraph, default_joint_weight
+from pyengine.database import Database, DatabaseError, Music
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Mapping, Sequence
+
+    import numpy as np
+    import numpy.typing as npt
+
+DEFAULT_WINDOW_SECONDS = 1.0 / 3.0
+"""Kovar's window, about a third of a second."""
+
+DEFAULT_THRESHOLD = "0.5%"
+"""Free graphs: the 0.5th percentile of all pair distances (about 2 cm RMS on the default
+data, 7 cm on the CMU salsa takes)."""
+
+DEFAULT_MEASURE_THRESHOLD = "10%"
+"""Measure-synchronous graphs: the 10th percentile of the boundary-pair distances (fewer,
+better-matched pairs, since boundaries are chosen by the music, not by the motion)."""
+
+STAGES = ("distances", "transitions", "annotations")
+"""The stages a build reports to its progress callback, in order."""
+
+
+class FrameDistance(NamedTuple):
+    """A windowed distance and the alignment of the B window that achieves it."""
+
+    distance: float
+    theta: float
+    """Rotation about +Y, radians."""
+    x0: float
+    z0: float
+
+
+def window_frames(frame_time: float, seconds: float = DEFAULT_WINDOW_SECONDS) -> int:
+    """The window length in frames for ``seconds`` at ``frame_time`` (at least 2)."""
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise ValueError(f"the window must be a positive number of seconds, got {seconds}")
+    return max(2, round(seconds / frame_time))
+
+
+def joint_weights(
+    joint_names: Sequence[str], weights: Mapping[str, float] | None = None
+) -> list[float]:
+    """Per-joint distance weights: name-based defaults, overridden by ``weights``.
+
+    Defaults: the root 2, hips and legs 1.5, fingers, toes and eyes 0.1, everything else 1.
+    A name in ``weights`` that is not a joint is an error (a typo would silently do nothing).
+    """
+    out = [default_joint_weight(n, i == 0) for i, n in enumerate(joint_names)]
+    if weights:
+        index = {n: i for i, n in enumerate(joint_names)}
+        unknown = [n for n in weights if n not in index]
+        if unknown:
+            raise ValueError(
+                f"weights name joints the skeleton does not have: {', '.join(map(repr, unknown))}"
+            )
+        for name, w in weights.items():
+            if not (math.isfinite(w) and w >= 0):
+                raise ValueError(f"weight of joint {name!r} must be a number >= 0, got {w}")
+            out[index[name]] = float(w)
+    if sum(out) <= 0:
+        raise ValueError("all joint weights are zero")
+    return out
+
+
+def frame_distance(
+    a: Motion,
+    i: int,
+    b: Motion,
+    j: int,
+    window: int | None = None,
+    weights: Mapping[str, float] | None = None,
+) -> FrameDistance:
+    """``D(a_i, b_j)``: the ``window`` frames starting at frame ``i`` of ``a`` against the
+    ``window`` frames ending at frame ``j`` of ``b``, with the aligning ``(theta, x0, z0)``.
+
+    ``window`` is in frames (default: a third of a second at ``a``'s rate). Units are the
+    motions' own.
+    """
+    k = window if window is not None else window_frames(a.frame_time)
+    w = joint_weights(a.joint_names, weights)
+    return FrameDistance(*_core.frame_distance(a, i, b, j, k, w))
+
+
+_MATRIX_LIMIT = 1 << 27
+
+
+def distance_matrix(
+    a: Motion,
+    b: Motion | None = None,
+    window: int | None = None,
+    weights: Mapping[str, float] | None = None,
+) -> npt.NDArray[np.float64]:
+    """The full distance matrix of ``a`` against ``b`` (default: ``a`` itself).
+
+    Element ``[i, c]`` is ``D(a_i, b_{c + k - 1})``: rows are windows starting at frame ``i``,
+    columns windows ending at frame ``c + k - 1``; shape ``(Fa - k + 1, Fb - k + 1)``. For
+    inputs small enough to hold it (at most 2**27 elements); `build_graph` streams instead.
+    """
+    other = a if b is None else b
+    k = window if window is not None else window_frames(a.frame_time)
+    cells = max(0, a.num_frames - k + 1) * max(0, other.num_frames - k + 1)
+    if cells > _MATRIX_LIMIT:
+        raise ValueError(
+            f"a {a.num_frames} x {other.num_frames}-frame distance matrix has {cells} elements, "
+            f"more than {_MATRIX_LIMIT}; use build_graph, which never holds the whole matrix"
+        )
+    return _core.distance_matrix(a, other, k, joint_weights(a.joint_names, weights))
+
+
+def _threshold_rule(threshold: float | str) -> tuple[str, float]:
+    if isinstance(threshold, str):
+        text = threshold.strip()
+        if not text.endswith("%"):
+            raise ValueError(
+                f"threshold {threshold!r}: give a number (absolute) or a percentile like '1%'"
+            )
+        try:
+            q = float(text[:-1]) / 100.0
+        except ValueError:
+            raise ValueError(f"threshold {threshold!r} is not a percentage") from None
+        if not 0 < q <= 1:
+            raise ValueError(f"threshold {threshold!r}: the percentile must be in (0, 100]")
+        return ("quantile", q)
+    value = float(threshold)
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"an absolute threshold must be a finite distance >= 0, got {threshold}")
+    return ("absolute", value)
+
+
+def _measure_spec(
+    database: Database, measure: bool | int | Music | None
+) -> tuple[int, list[int]] | None:
+    if measure is None or measure is False:
+        return None
+    ft = database.frame_time
+    if isinstance(measure, bool):
+        missing = [c.name for c in database if c.music is None]
+        if missing:
+            raise DatabaseError(
+                "measure-synchronous graphs need every clip's tempo; no music for "
+                + ", ".join(missing)
+                + " (give bpm in the manifest, or pass measure=Music(...))"
+            )
+        musics = [c.music for c in database if c.music is not None]
+    elif isinstance(measure, Music):
+        musics = [measure] * len(database)
+    else:
+        if measure < 2:
+            raise ValueError(f"a measure must be at least 2 frames, got {measure}")
+        return (int(measure), [0] * len(database))
+    sizes = [m.frames_per_measure(ft) for m in musics]
+    frames = round(sizes[0])
+    for clip, size in zip(database, sizes, strict=True):
+        if round(size) != frames:
+            raise DatabaseError(
+                f"clip {clip.name!r} has {size:.2f} frames per measure, the first clip "
+                f"{sizes[0]:.2f}; a measure-synchronous graph needs one measure length"
+            )
+    downbeats = [round(m.first_downbeat / ft) for m in musics]
+    return (frames, downbeats)
+
+
+class _Bar:
+    """A rich progress bar on stderr for a build, one task per stage."""
+
+    def __init__(self) -> None:
+        self.progress = Progress(
+            TextColumn("[bold]{task.description:<12}"),
+            BarColumn(),
+            TaskProgressColumn(),
+            TimeElapsedColumn(),
+            TextColumn("eta"),
+            TimeRemainingColumn(),
+            console=Console(file=sys.stderr),
+        )
+        self.task: TaskID | None = None
+        self.stage = -1
+
+    def __call__(self, done: int, total: int, stage: int) -> None:
+        if self.task is None:
+            self.progress.start()
+        if stage != self.stage:
+            self._finish_task()
+            name = STAGES[min(stage, len(STAGES) - 1)]
+            self.task = self.progress.add_task(name, total=max(total, 1))
+            self.stage = stage
+        if self.task is not None:
+            self.progress.update(self.task, completed=done, total=max(total, 1))
+
+    def _finish_task(self) -> None:
+        if self.task is not None:
+            t = self.progress.tasks[-1]
+            self.progress.update(self.task, completed=t.total)
+
+    def close(self, ok: bool) -> None:
+        if self.task is not None:
+            if ok:
+                self._finish_task()
+            self.progress.stop()
+
+
+def build_graph(
+    database: Database,
+    window: float = DEFAULT_WINDOW_SECONDS,
+    threshold: float | str | None = None,
+    weights: Mapping[str, float] | None = None,
+    measure: bool | int | Music | None = None,
+    band: float | None = None,
+    progress: bool | Callable[[int, int, str], None] = True,
+) -> MotionGraph:
+    """Build the motion graph of a database.
+
+    - ``window``: seconds (default 1/3); also the length of every blend.
+    - ``threshold``: absolute ``D`` or a percentile string (module docs); default
+      `DEFAULT_THRESHOLD`, or `DEFAULT_MEASURE_THRESHOLD` for measure-synchronous graphs.
+    - ``weights``: per-joint overrides of the default weights (`joint_weights`).
+    - ``measure``: ``True`` for a measure-synchronous graph from each clip's `Music`, a
+      `Music` for all clips, or a number of frames per measure (downbeat at frame 0).
+    - ``band``: seconds around the trivial diagonal of a clip with itself that are not
+      candidates (default: the window).
+    - ``progress``: ``True`` for a progress bar on stderr, ``False`` for none, or a callable
+      ``(done, total, stage)``. Ctrl-C stops the build with `KeyboardInterrupt`.
+    """
+    if len(database) == 0:
+        raise DatabaseError("the database is empty: add clips before building a graph")
+    ft = database.frame_time
+    k = window_frames(ft, window)
+    spec = _measure_spec(database, measure)
+    rule = _threshold_rule(
+        threshold
+        if threshold is not None
+        else (DEFAULT_MEASURE_THRESHOLD if spec else DEFAULT_THRESHOLD)
+    )
+    band_frames = k if band is None else max(0, round(band / ft))
+    w = joint_weights(database.joint_names, weights)
+    clips = [(c.name, c.motion) for c in database]
+    bar: _Bar | None = None
+    callback: Callable[[int, int, int], None] | None = None
+    if progress is True:
+        bar = _Bar()
+        callback = bar
+    elif callable(progress):
+        user = progress
+
+        def callback(done: int, total: int, stage: int) -> None:
+            user(done, total, STAGES[min(stage, len(STAGES) - 1)])
+
+    ok = False
+    try:
+        graph = _core.build_graph(clips, k, w, rule, band_frames, spec, callback)
+        ok = True
+        return graph
+    finally:
+        if bar is not None:
+            bar.close(ok)
+
+
+def load_graph(path: str | Path) -> MotionGraph:
+    """Read a graph file written by `MotionGraph.save` (raises `GraphFileError` if bad)."""
+    return _core.load_graph(Path(path))
+
+
+def graph_report(graph: MotionGraph) -> list[str]:
+    """Human-readable lines: size, threshold (also as an RMS distance), pruning."""
+    k = graph.window
+    rms = math.sqrt(graph.threshold / (k * sum(graph.weights))) if graph.threshold > 0 else 0.0
+    rule, value = graph.threshold_rule
+    how = f"{value * 100:g}th percentile" if rule == "quantile" else "absolute"
+    pruned = graph.pruned
+    frames = graph.database_frames
+    kind = (
+        f"measure-synchronous, {graph.measure_frames} frames per measure"
+        if graph.measure_frames
+        else "free"
+    )
+    return [
+        f"{graph.num_nodes} nodes, {graph.num_edges} edges, {graph.num_transitions} "
+        f"transitions ({kind})",
+        f"database: {len(graph.clip_names)} clips, {frames} frames at "
+        f"{1 / graph.frame_time:.6g} fps",
+        f"window {k} frames ({k * graph.frame_time:.3f} s), trivial band {graph.band} frames",
+        f"threshold D <= {graph.threshold:.6g} ({how}; RMS point distance {rms * 100:.2f} cm)",
+        f"candidates {graph.candidates} from {graph.pairs} frame pairs, "
+        f"{graph.transitions_before_pruning} under the threshold",
+        f"pruned to the largest strongly connected component: {pruned['nodes']} nodes, "
+        f"{pruned['edges']} edges, {pruned['transitions']} transitions, {pruned['frames']} "
+        f"of {frames} database frames ({100 * pruned['frames'] / max(frames, 1):.1f}%)",
+    ]
+
+
+__all__ = [
+    "DEFAULT_MEASURE_THRESHOLD",
+    "DEFAULT_THRESHOLD",
+    "DEFAULT_WINDOW_SECONDS",
+    "STAGES",
+    "FrameDistance",
+    "GraphFileError",
+    "MotionGraph",
+    "build_graph",
+    "distance_matrix",
+    "frame_distance",
+    "graph_report",
+    "joint_weights",
+    "load_graph",
+    "window_frames",
+]

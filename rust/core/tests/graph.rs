@@ -1,0 +1,238 @@
+//! Motion graphs built from the embedded default takes: connectivity, measure synchrony,
+//! playback continuity and the graph file.
+#![allow(missing_docs)]
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+
+use duet_core::distance::{Progress, default_joint_weight};
+use duet_core::graph::{
+    Floor, GraphClip, GraphParams, MeasureSpec, MotionGraph, Threshold, blend_weight,
+};
+use duet_core::{CoreError, bvh, graph_file};
+use glam::DVec3;
+
+fn default_clips() -> Vec<GraphClip> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../pyengine/default_data");
+    ["steps_and_turns", "waves", "travel", "salsa", "party"]
+        .iter()
+        .map(|n| {
+            let m = bvh::read_file(&dir.join(format!("{n}.bvh"))).expect("default take");
+            GraphClip::new((*n).to_string(), m.scaled(0.01).expect("scaled"))
+        })
+        .collect()
+}
+
+fn params(clips: &[GraphClip], measure: Option<usize>) -> GraphParams {
+    let sk = &clips[0].motion.skeleton;
+    GraphParams {
+        window: 33,
+        weights: sk
+            .joints
+            .iter()
+            .map(|j| default_joint_weight(&j.name, j.parent.is_none()))
+            .collect(),
+        threshold: Threshold::Quantile(if measure.is_some() { 0.1 } else { 0.005 }),
+        band: 33,
+        measure: measure.map(|frames| MeasureSpec {
+            frames,
+            first_downbeat: vec![0; clips.len()],
+        }),
+    }
+}
+
+fn build(measure: Option<usize>) -> MotionGraph {
+    let clips = default_clips();
+    let p = params(&clips, measure);
+    MotionGraph::build(clips, &p, &Progress::default()).expect("graph")
+}
+
+/// Breadth-first reach from node 0, forwards or backwards.
+fn reach(g: &MotionGraph, forward: bool) -> usize {
+    let n = g.nodes.len();
+    let mut adj = vec![Vec::new(); n];
+    for e in &g.edges {
+        let (a, b) = (e.from as usize, e.to as usize);
+        if forward {
+            adj[a].push(b);
+        } else {
+            adj[b].push(a);
+        }
+    }
+    let mut seen = vec![false; n];
+    seen[0] = true;
+    let mut todo = VecDeque::from([0]);
+    let mut count = 1;
+    while let Some(v) = todo.pop_front() {
+        for &w in &adj[v] {
+            if !seen[w] {
+                seen[w] = true;
+                count += 1;
+                todo.push_back(w);
+            }
+        }
+    }
+    count
+}
+
+fn walk(g: &MotionGraph, steps: usize, mut seed: u64) -> Vec<u32> {
+    let mut node = 0u32;
+    let mut out = Vec::new();
+    for _ in 0..steps {
+        seed = seed
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        let r = g.out_edges(node);
+        let n = u64::from(r.end - r.start);
+        #[allow(clippy::cast_possible_truncation)]
+        let e = r.start + ((seed >> 33) % n) as u32;
+        out.push(e);
+        node = g.edges[e as usize].to;
+    }
+    out
+}
+
+#[test]
+fn free_graph_is_strongly_connected_with_consistent_edges() {
+    let g = build(None);
+    assert!(
+        g.transitions.len() > 50,
+        "{} transitions",
+        g.transitions.len()
+    );
+    assert_eq!(reach(&g, true), g.nodes.len());
+    assert_eq!(reach(&g, false), g.nodes.len());
+    for (i, e) in g.edges.iter().enumerate() {
+        assert!(e.frames > 0);
+        assert!(g.out_edges(e.from).contains(&u32::try_from(i).unwrap()));
+        let to = g.nodes[e.to as usize];
+        match e.transition {
+            None => {
+                // A clip piece ends where its end node is, in the same clip.
+                assert_eq!((to.clip, to.frame), (e.clip, e.tail.end));
+                assert_eq!(g.nodes[e.from as usize].frame, e.tail.start);
+            }
+            Some(t) => {
+                let t = g.transitions[t as usize];
+                assert_eq!((to.clip, to.frame), (t.to_clip, t.to_frame + 1));
+                assert!(t.distance <= g.info.threshold * (1.0 + 1e-3));
+            }
+        }
+    }
+}
+
+#[test]
+fn measure_graph_walks_keep_a_boundary_every_measure() {
+    let g = build(Some(200));
+    assert_eq!(reach(&g, true), g.nodes.len());
+    assert_eq!(reach(&g, false), g.nodes.len());
+    assert!(g.nodes.iter().all(|n| n.frame % 200 == 0));
+    let w = walk(&g, 500, 9);
+    assert!(w.iter().all(|&e| g.edges[e as usize].frames == 200));
+    assert!(w.iter().any(|&e| g.edges[e as usize].transition.is_some()));
+}
+
+#[test]
+fn blends_start_at_the_source_and_end_exactly_at_the_destination() {
+    assert!((blend_weight(0, 33) - 1.0).abs() < 3.0 / (33.0 * 33.0));
+    assert!(blend_weight(32, 33).abs() < 1e-12);
+    let g = build(None);
+    let (e, edge) = g
+        .edges
+        .iter()
+        .enumerate()
+        .find(|(_, e)| e.transition.is_some())
+        .expect("a transition edge");
+    let t = g.transitions[edge.transition.unwrap() as usize];
+    let k = g.info.window;
+    let last = g.edge_pose(e, k - 1);
+    // The last blended frame is the destination frame, aligned.
+    let dest = &g.clips[t.to_clip as usize];
+    let mut want = duet_core::graph::LocalPose {
+        rotations: dest.motion.local_rotations()[t.to_frame as usize * last.rotations.len()..]
+            [..last.rotations.len()]
+            .to_vec(),
+        translations: dest.motion.local_translations()
+            [t.to_frame as usize * last.rotations.len()..][..last.rotations.len()]
+            .iter()
+            .map(|v| v.as_vec3())
+            .collect(),
+    };
+    want.transform(&t.align);
+    for (a, b) in last.rotations.iter().zip(&want.rotations) {
+        assert!(a.dot(*b).abs() > 1.0 - 1e-5, "{a} vs {b}");
+    }
+    assert!((last.translations[0] - want.translations[0]).length() < 1e-4);
+}
+
+#[test]
+fn floor_composition_applies_right_to_left() {
+    let a = Floor {
+        theta: 0.7,
+        x0: 1.0,
+        z0: -2.0,
+    };
+    let b = Floor {
+        theta: -2.1,
+        x0: 0.3,
+        z0: 0.5,
+    };
+    let p = DVec3::new(0.4, 1.2, -0.9);
+    let ab = a.then_after(&b);
+    assert!((ab.apply(p) - a.apply(b.apply(p))).length() < 1e-12);
+}
+
+#[test]
+fn graph_file_round_trips_and_refuses_damage() {
+    let g = build(None);
+    let bytes = graph_file::to_bytes(&g);
+    let back = graph_file::from_bytes(&bytes, "mem").expect("round trip");
+    assert_eq!(back.nodes, g.nodes);
+    assert_eq!(back.edges, g.edges);
+    assert_eq!(back.transitions, g.transitions);
+    assert_eq!(back.info, g.info);
+    let expect = |b: &[u8], what: &str| match graph_file::from_bytes(b, "f") {
+        Err(CoreError::GraphFile { message, .. }) => {
+            assert!(
+                message.contains(what),
+                "{message:?} should mention {what:?}"
+            );
+        }
+        other => panic!("expected a graph file error about {what}, got {other:?}"),
+    };
+    expect(&bytes[..bytes.len() - 7], "truncated");
+    expect(&bytes[..20], "truncated");
+    expect(b"BVH", "not a Duet graph file");
+    let mut flipped = bytes.clone();
+    let mid = flipped.len() / 2;
+    flipped[mid] ^= 1;
+    expect(&flipped, "checksum");
+    let mut version = bytes.clone();
+    version[8] = 9;
+    expect(&version, "version 9");
+    let dir = std::env::temp_dir().join(format!("duet-graph-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("g.duetgraph");
+    graph_file::save(&g, &path).unwrap();
+    assert_eq!(graph_file::load(&path).unwrap().edges.len(), g.edges.len());
+    assert_eq!(
+        std::fs::read_dir(&dir).unwrap().count(),
+        1,
+        "no temporary file is left"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn cancelling_stops_a_build() {
+    let clips = default_clips();
+    let p = params(&clips, None);
+    let progress = Progress::default();
+    progress
+        .cancel
+        .store(true, std::sync::atomic::Ordering::Relaxed);
+    assert_eq!(
+        MotionGraph::build(clips, &p, &progress).unwrap_err(),
+        CoreError::Cancelled
+    );
+}

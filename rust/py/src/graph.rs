@@ -1,0 +1,486 @@
+//! Frame distances and the motion graph.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use duet_core::distance::{self, Progress};
+use duet_core::graph::{Edge, Floor, GraphClip, GraphParams, MeasureSpec, MotionGraph, Threshold};
+use duet_core::{CoreError, Motion, fk, graph_file};
+use glam::Vec3;
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray2};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict};
+
+use crate::gil::EnterCore;
+use crate::motion::PyMotion;
+
+/// Global joint positions of frames `range` of a motion, frame-major.
+fn positions(m: &Motion, start: usize, end: usize) -> Result<Vec<Vec3>, CoreError> {
+    Ok(fk::forward_kinematics(&m.slice(start, end)?, false).positions)
+}
+
+fn check_frame(what: &str, f: isize, frames: usize) -> PyResult<usize> {
+    usize::try_from(f)
+        .ok()
+        .filter(|&f| f < frames)
+        .ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "{what} {f} is outside the motion's {frames} frames"
+            ))
+        })
+}
+
+/// `(D, theta, x0, z0)` for the window starting at frame `i` of `a` and the window ending at
+/// frame `j` of `b`, `window` frames long, with one weight per joint.
+#[pyfunction]
+#[allow(clippy::needless_pass_by_value)]
+pub fn frame_distance(
+    py: Python<'_>,
+    a: PyRef<'_, PyMotion>,
+    i: isize,
+    b: PyRef<'_, PyMotion>,
+    j: isize,
+    window: usize,
+    weights: Vec<f64>,
+) -> PyResult<(f64, f64, f64, f64)> {
+    let (ma, mb) = (a.inner.clone(), b.inner.clone());
+    let i = check_frame("frame i", i, ma.num_frames())?;
+    let j = check_frame("frame j", j, mb.num_frames())?;
+    if ma.skeleton.num_joints() != mb.skeleton.num_joints() {
+        return Err(PyValueError::new_err(format!(
+            "the motions have {} and {} joints; distances compare the same skeleton",
+            ma.skeleton.num_joints(),
+            mb.skeleton.num_joints()
+        )));
+    }
+    if window == 0 || i + window > ma.num_frames() || j + 1 < window {
+        return Err(PyValueError::new_err(format!(
+            "a {window}-frame window starting at frame {i} of a ({} frames) and one ending at \
+             frame {j} of b ({} frames) do not fit",
+            ma.num_frames(),
+            mb.num_frames()
+        )));
+    }
+    let al = py.enter(move || {
+        let p = ma.skeleton.num_joints();
+        let pa = positions(&ma, i, i + window)?;
+        let pb = positions(&mb, j + 1 - window, j + 1)?;
+        distance::frame_distance(&pa, 0, &pb, window - 1, p, &weights, window)
+    })?;
+    Ok((al.distance, al.theta, al.x0, al.z0))
+}
+
+/// The distance matrix of `a` against `b` (float64): element `(i, c)` is `D(a_i, b_{c+k-1})`.
+#[pyfunction]
+#[allow(clippy::needless_pass_by_value)]
+pub fn distance_matrix<'py>(
+    py: Python<'py>,
+    a: PyRef<'_, PyMotion>,
+    b: PyRef<'_, PyMotion>,
+    window: usize,
+    weights: Vec<f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (ma, mb) = (a.inner.clone(), b.inner.clone());
+    let (rows, cols, data) = py.enter(move || {
+        let p = ma.skeleton.num_joints();
+        if mb.skeleton.num_joints() != p {
+            return Err(CoreError::InvalidArgument(format!(
+                "the motions have {p} and {} joints; distances compare the same skeleton",
+                mb.skeleton.num_joints()
+            )));
+        }
+        let pa = fk::forward_kinematics(&ma, false).positions;
+        let pb = fk::forward_kinematics(&mb, false).positions;
+        distance::distance_matrix(&pa, &pb, p, &weights, window, &Progress::default())
+    })?;
+    let arr = Array2::from_shape_vec((rows, cols), data)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(arr.into_pyarray(py))
+}
+
+/// The default distance weight of a joint, from its name.
+#[pyfunction]
+pub fn default_joint_weight(name: &str, is_root: bool) -> f64 {
+    distance::default_joint_weight(name, is_root)
+}
+
+/// A motion graph built from a database: nodes, edges with their annotations, transitions.
+/// Immutable.
+#[pyclass(name = "MotionGraph", module = "pyengine._core", frozen)]
+pub struct PyMotionGraph {
+    pub(crate) inner: Arc<MotionGraph>,
+}
+
+fn edge_kind(e: &Edge) -> &'static str {
+    if e.transition.is_some() {
+        "transition"
+    } else {
+        "clip"
+    }
+}
+
+#[pymethods]
+impl PyMotionGraph {
+    /// Number of nodes.
+    #[getter]
+    fn num_nodes(&self) -> usize {
+        self.inner.nodes.len()
+    }
+
+    /// Number of edges (clip pieces and transitions).
+    #[getter]
+    fn num_edges(&self) -> usize {
+        self.inner.edges.len()
+    }
+
+    /// Number of transitions kept.
+    #[getter]
+    fn num_transitions(&self) -> usize {
+        self.inner.transitions.len()
+    }
+
+    /// Seconds per frame.
+    #[getter]
+    fn frame_time(&self) -> f64 {
+        self.inner.frame_time
+    }
+
+    /// Window and blend length, frames.
+    #[getter]
+    fn window(&self) -> usize {
+        self.inner.info.window
+    }
+
+    /// Trivial band, frames.
+    #[getter]
+    fn band(&self) -> usize {
+        self.inner.info.band
+    }
+
+    /// The distance threshold used (the definition's units: weighted squared meters).
+    #[getter]
+    fn threshold(&self) -> f64 {
+        self.inner.info.threshold
+    }
+
+    /// The threshold rule asked for: `("absolute", value)` or `("quantile", fraction)`.
+    #[getter]
+    fn threshold_rule(&self) -> (&'static str, f64) {
+        match self.inner.info.threshold_rule {
+            Threshold::Absolute(v) => ("absolute", v),
+            Threshold::Quantile(q) => ("quantile", q),
+        }
+    }
+
+    /// Frames per measure in a measure-synchronous graph, else None.
+    #[getter]
+    fn measure_frames(&self) -> Option<usize> {
+        self.inner.info.measure_frames
+    }
+
+    /// Valid frame pairs compared.
+    #[getter]
+    fn pairs(&self) -> u64 {
+        self.inner.info.pairs
+    }
+
+    /// Candidate transitions found (local minima, or boundary pairs in measure mode).
+    #[getter]
+    fn candidates(&self) -> usize {
+        self.inner.info.candidates
+    }
+
+    /// Transitions under the threshold before pruning.
+    #[getter]
+    fn transitions_before_pruning(&self) -> usize {
+        self.inner.info.transitions_before
+    }
+
+    /// What pruning to the largest strongly connected component removed:
+    /// nodes, edges, transitions and database frames no kept edge plays.
+    #[getter]
+    fn pruned<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let p = self.inner.info.pruned;
+        let d = PyDict::new(py);
+        d.set_item("nodes", p.nodes)?;
+        d.set_item("edges", p.edges)?;
+        d.set_item("transitions", p.transitions)?;
+        d.set_item("frames", p.frames)?;
+        Ok(d)
+    }
+
+    /// Per-joint weights of the distance.
+    #[getter]
+    fn weights(&self) -> Vec<f64> {
+        self.inner.info.weights.clone()
+    }
+
+    /// Clip names, in database order.
+    #[getter]
+    fn clip_names(&self) -> Vec<String> {
+        self.inner.clips.iter().map(|c| c.name.clone()).collect()
+    }
+
+    /// Joint names of the skeleton.
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.inner
+            .skeleton
+            .joints
+            .iter()
+            .map(|j| j.name.clone())
+            .collect()
+    }
+
+    /// Frames of the database.
+    #[getter]
+    fn database_frames(&self) -> usize {
+        self.inner.database_frames()
+    }
+
+    /// One clip's motion.
+    fn clip_motion(&self, index: usize) -> PyResult<PyMotion> {
+        let c = self.inner.clips.get(index).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "clip {index} does not exist; the graph has {} clips",
+                self.inner.clips.len()
+            ))
+        })?;
+        Ok(PyMotion::new(c.motion.clone(), c.name.clone()))
+    }
+
+    /// Nodes as `(N, 2)` int64: clip index and frame.
+    fn nodes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let flat: Vec<i64> = self
+            .inner
+            .nodes
+            .iter()
+            .flat_map(|n| [i64::from(n.clip), i64::from(n.frame)])
+            .collect();
+        let arr = Array2::from_shape_vec((self.inner.nodes.len(), 2), flat)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(arr.into_pyarray(py))
+    }
+
+    /// Edges as `(E, 4)` int64: from node, to node, frames, transition index (-1 for none).
+    fn edge_table<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let flat: Vec<i64> = self
+            .inner
+            .edges
+            .iter()
+            .flat_map(|e| {
+                [
+                    i64::from(e.from),
+                    i64::from(e.to),
+                    i64::from(e.frames),
+                    e.transition.map_or(-1, i64::from),
+                ]
+            })
+            .collect();
+        let arr = Array2::from_shape_vec((self.inner.edges.len(), 4), flat)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(arr.into_pyarray(py))
+    }
+
+    /// Indices of the edges leaving a node.
+    fn out_edges(&self, node: usize) -> PyResult<Vec<u32>> {
+        if node >= self.inner.nodes.len() {
+            return Err(PyValueError::new_err(format!(
+                "node {node} does not exist; the graph has {} nodes",
+                self.inner.nodes.len()
+            )));
+        }
+        #[allow(clippy::cast_possible_truncation)]
+        Ok(self.inner.out_edges(node as u32).collect())
+    }
+
+    /// One edge and its annotations, as a dict (see the Python `Edge` type).
+    fn edge<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
+        let e = self.inner.edges.get(index).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "edge {index} does not exist; the graph has {} edges",
+                self.inner.edges.len()
+            ))
+        })?;
+        let a = &e.annotations;
+        let d = PyDict::new(py);
+        d.set_item("index", index)?;
+        d.set_item("source", e.from)?;
+        d.set_item("target", e.to)?;
+        d.set_item("kind", edge_kind(e))?;
+        d.set_item("transition", e.transition)?;
+        d.set_item("clip", e.clip)?;
+        d.set_item("tail", (e.tail.start, e.tail.end))?;
+        d.set_item("align", (e.align.theta, e.align.x0, e.align.z0))?;
+        d.set_item("frames", e.frames)?;
+        d.set_item("duration", a.duration)?;
+        d.set_item("displacement", a.displacement.to_vec())?;
+        d.set_item("speed_mean", a.speed_mean)?;
+        d.set_item("speed_max", a.speed_max)?;
+        d.set_item("accel_mean", a.accel_mean)?;
+        d.set_item("accel_max", a.accel_max)?;
+        d.set_item("head_end", a.head_end.to_vec())?;
+        let traj: Vec<f32> = a.trajectory.iter().flatten().copied().collect();
+        let arr = Array2::from_shape_vec((a.trajectory.len(), 3), traj)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        d.set_item("trajectory", arr.into_pyarray(py))?;
+        d.set_item("energy", a.energy)?;
+        d.set_item("extension", a.extension)?;
+        Ok(d)
+    }
+
+    /// One transition: `(from_clip, from_frame, to_clip, to_frame, distance, theta, x0, z0)`.
+    #[allow(clippy::type_complexity)]
+    fn transition(&self, index: usize) -> PyResult<(u32, u32, u32, u32, f64, f64, f64, f64)> {
+        let t = self.inner.transitions.get(index).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "transition {index} does not exist; the graph has {}",
+                self.inner.transitions.len()
+            ))
+        })?;
+        Ok((
+            t.from_clip,
+            t.from_frame,
+            t.to_clip,
+            t.to_frame,
+            t.distance,
+            t.align.theta,
+            t.align.x0,
+            t.align.z0,
+        ))
+    }
+
+    /// The motion of a walk: the edges played in order (each starting where the previous one
+    /// ends), placed on the stage by `start = (theta, x0, z0)`.
+    #[pyo3(signature = (edges, start = (0.0, 0.0, 0.0)))]
+    fn synthesize(
+        &self,
+        py: Python<'_>,
+        edges: Vec<u32>,
+        start: (f64, f64, f64),
+    ) -> PyResult<PyMotion> {
+        let g = self.inner.clone();
+        let floor = Floor {
+            theta: start.0,
+            x0: start.1,
+            z0: start.2,
+        };
+        let m = py.enter(move || g.synthesize(&edges, floor))?;
+        Ok(PyMotion::new(m, "<walk>".to_string()))
+    }
+
+    /// Write the graph file atomically (temporary file, then rename).
+    fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
+        let g = self.inner.clone();
+        py.enter(move || graph_file::save(&g, &path))
+    }
+
+    /// The graph file's bytes.
+    fn to_bytes<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        let g = self.inner.clone();
+        let bytes = py.detach(move || graph_file::to_bytes(&g));
+        PyBytes::new(py, &bytes)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "<MotionGraph {} nodes, {} edges, {} transitions>",
+            self.inner.nodes.len(),
+            self.inner.edges.len(),
+            self.inner.transitions.len()
+        )
+    }
+}
+
+/// Read a graph file.
+#[pyfunction]
+pub fn load_graph(py: Python<'_>, path: PathBuf) -> PyResult<PyMotionGraph> {
+    let g = py.enter(move || graph_file::load(&path))?;
+    Ok(PyMotionGraph { inner: Arc::new(g) })
+}
+
+/// A graph from a graph file's bytes; `name` appears in error messages.
+#[pyfunction]
+#[pyo3(signature = (data, name = "<bytes>"))]
+pub fn graph_from_bytes(py: Python<'_>, data: &[u8], name: &str) -> PyResult<PyMotionGraph> {
+    let (data, name) = (data.to_vec(), name.to_string());
+    let g = py.enter(move || graph_file::from_bytes(&data, &name))?;
+    Ok(PyMotionGraph { inner: Arc::new(g) })
+}
+
+/// Build a graph. `clips` are `(name, Motion)` on one skeleton and frame rate, in meters.
+/// `threshold` is `("absolute", D)` or `("quantile", q)`; `measure` is
+/// `(frames per measure, first downbeat frame of each clip)`. `progress(done, total, stage)`
+/// is called about ten times a second from the calling thread; Ctrl-C stops the build.
+#[pyfunction]
+#[pyo3(signature = (clips, window, weights, threshold, band, measure = None, progress = None))]
+#[allow(clippy::needless_pass_by_value, clippy::too_many_arguments)]
+pub fn build_graph(
+    py: Python<'_>,
+    clips: Vec<(String, PyRef<'_, PyMotion>)>,
+    window: usize,
+    weights: Vec<f64>,
+    threshold: (String, f64),
+    band: usize,
+    measure: Option<(usize, Vec<usize>)>,
+    progress: Option<Bound<'_, PyAny>>,
+) -> PyResult<PyMotionGraph> {
+    let rule = match threshold.0.as_str() {
+        "absolute" => Threshold::Absolute(threshold.1),
+        "quantile" => Threshold::Quantile(threshold.1),
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "threshold rule {other:?}: expected 'absolute' or 'quantile'"
+            )));
+        }
+    };
+    let params = GraphParams {
+        window,
+        weights,
+        threshold: rule,
+        band,
+        measure: measure.map(|(frames, first_downbeat)| MeasureSpec {
+            frames,
+            first_downbeat,
+        }),
+    };
+    let motions: Vec<(String, Arc<Motion>)> = clips
+        .iter()
+        .map(|(n, m)| (n.clone(), m.inner.clone()))
+        .collect();
+    let state = Progress::default();
+    let result = std::thread::scope(|s| -> PyResult<MotionGraph> {
+        let worker = s.spawn(|| {
+            let clips = motions
+                .iter()
+                .map(|(n, m)| GraphClip::new(n.clone(), (**m).clone()))
+                .collect();
+            MotionGraph::build(clips, &params, &state)
+        });
+        let stop = |e: PyErr| {
+            state.cancel.store(true, Ordering::Relaxed);
+            e
+        };
+        while !worker.is_finished() {
+            py.detach(|| std::thread::sleep(Duration::from_millis(100)));
+            py.check_signals().map_err(stop)?;
+            if let Some(cb) = &progress {
+                let done = state.done.load(Ordering::Relaxed);
+                let total = state.total.load(Ordering::Relaxed);
+                let stage = state.stage.load(Ordering::Relaxed);
+                cb.call1((done, total, stage)).map_err(stop)?;
+            }
+        }
+        worker
+            .join()
+            .map_err(|_| PyValueError::new_err("internal error: the graph build panicked"))?
+            .map_err(crate::error::to_py)
+    })?;
+    Ok(PyMotionGraph {
+        inner: Arc::new(result),
+    })
+}
