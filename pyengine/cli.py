@@ -82,6 +82,11 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_sources(p: argparse.ArgumentParser) -> None:
+    p.add_argument("sources", nargs="*", type=Path, help="BVH files, folders or a manifest")
+    p.add_argument("--unit", help="unit of every file (m, cm, mm, in); detected if omitted")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``duet``."""
     p = argparse.ArgumentParser(
@@ -94,8 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Load BVH files, folders or a manifest.toml (default: the embedded data), "
         "convert them to meters and one frame rate, and report every clip.",
     )
-    d.add_argument("sources", nargs="*", type=Path, help="BVH files, folders or a manifest")
-    d.add_argument("--unit", help="unit of every file (m, cm, mm, in); detected if omitted")
+    _add_sources(d)
     d.set_defaults(func=_cmd_database)
     b = sub.add_parser(
         "build",
@@ -103,11 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Build the motion graph of a database (default: the embedded data) and "
         "save it. Shows a progress bar; Ctrl-C stops it and writes nothing.",
     )
-    b.add_argument("sources", nargs="*", type=Path, help="BVH files, folders or a manifest")
+    _add_sources(b)
     b.add_argument(
         "-o", "--output", type=Path, default=Path("motion.duetgraph"), help="graph file to write"
     )
-    b.add_argument("--unit", help="unit of every file (m, cm, mm, in); detected if omitted")
     b.add_argument("--window", type=float, default=1 / 3, help="window and blend length, seconds")
     b.add_argument(
         "--threshold",

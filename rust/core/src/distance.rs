@@ -345,7 +345,7 @@ impl Prepared {
 }
 
 /// Rows of G (frames of the row set) per matrix-multiply call.
-const CHUNK: usize = 128;
+const CHUNK: usize = 256;
 
 /// Receives one row of distances of a strip: `d[h + 1]` is `D(i, c_lo + h)`, `+inf` where a
 /// window is invalid; `band` is the row's trivial band (columns, possibly empty).
@@ -388,10 +388,29 @@ struct ColTerms<'a> {
 /// The closed form of the module docs, for one element.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn combine(r: &RowTerms, a: f64, b: f64, y: f64, sx: f64, sz: f64, syy: f64, qxz: f64) -> f64 {
+#[allow(clippy::cast_possible_truncation)]
+fn combine<const EXACT: bool>(
+    r: &RowTerms,
+    a: f64,
+    b: f64,
+    y: f64,
+    sx: f64,
+    sz: f64,
+    syy: f64,
+    qxz: f64,
+) -> f64 {
     let a = a - (r.sx * sx + r.sz * sz) * r.inv_w;
     let b = b - (r.sx * sz - sx * r.sz) * r.inv_w;
-    r.syy + syy - 2.0 * y + r.qxz + qxz - 2.0 * (a * a + b * b).sqrt()
+    let m2 = a * a + b * b;
+    // The square root is the slowest step; in f32 it costs a third and errs by about 1e-7 of
+    // sqrt(a² + b²) (comparable to the f32 products), plenty for finding minima, which are
+    // then re-evaluated exactly. The matrix the API returns uses the f64 root.
+    let m = if EXACT {
+        m2.sqrt()
+    } else {
+        f64::from((m2 as f32).sqrt())
+    };
+    r.syy + syy - 2.0 * y + r.qxz + qxz - 2.0 * m
 }
 
 /// One step down every diagonal of the window sums, fused with the combine:
@@ -399,7 +418,7 @@ fn combine(r: &RowTerms, a: f64, b: f64, y: f64, sx: f64, sz: f64, syy: f64, qxz
 /// `D(i, c)`, for the strip's columns `h = 1 .. n`. SIMD-dispatched at run time.
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma", "aarch64+neon"))]
 #[allow(clippy::too_many_arguments)]
-fn row_kernel(
+fn row_kernel<const EXACT: bool>(
     k: usize,
     cg: usize,
     add: GRow<'_>,
@@ -441,14 +460,14 @@ fn row_kernel(
         nb[h] = gb;
         ny[h] = gy;
         // An invalid column window has qxz = +inf, so its distance is +inf too.
-        out[h] = combine(&r, ga, gb, gy, csx[h], csz[h], csy[h], cq[h]).max(0.0);
+        out[h] = combine::<EXACT>(&r, ga, gb, gy, csx[h], csz[h], csy[h], cq[h]).max(0.0);
     }
 }
 
 /// One strip of columns `[j0, j1)` over every row: matrix products into a ring of G rows,
 /// running diagonal window sums, the combine, and the sink.
 #[allow(clippy::too_many_lines)]
-fn strip<S: RowSink>(
+fn strip<S: RowSink, const EXACT: bool>(
     rows: &Prepared,
     cols: &Prepared,
     band: usize,
@@ -549,7 +568,7 @@ fn strip<S: RowSink>(
             for (q, hv) in hn.iter_mut().enumerate() {
                 hv[h] = acc[q];
             }
-            let v = combine(
+            let v = combine::<EXACT>(
                 &terms,
                 acc[0],
                 acc[1],
@@ -562,7 +581,7 @@ fn strip<S: RowSink>(
             d[h + 1] = v.max(0.0);
         }
         if i > 0 {
-            row_kernel(
+            row_kernel::<EXACT>(
                 k,
                 cg,
                 grow(i + k - 1),
@@ -644,7 +663,7 @@ pub fn distance_matrix(
                 cols: cols.start.max(window - 1)..cols.end,
                 data: Vec::new(),
             };
-            strip(&ra, &rb, 0, false, cols, &mut sink, progress).map(|()| sink)
+            strip::<_, true>(&ra, &rb, 0, false, cols, &mut sink, progress).map(|()| sink)
         })
         .collect::<Result<_, _>>()?;
     let mut out = vec![0.0; nr * nc];
@@ -944,7 +963,8 @@ pub fn transition_candidates(
         .into_par_iter()
         .map(|cols| {
             let mut sink = MinimaSink::new(cols.start.max(window.saturating_sub(1))..cols.end);
-            strip(&prep, &prep, band, true, cols, &mut sink, progress).map(|()| sink.out)
+            strip::<_, false>(&prep, &prep, band, true, cols, &mut sink, progress)
+                .map(|()| sink.out)
         })
         .collect::<Result<_, _>>()?;
     let mut all = Candidates::default();

@@ -158,6 +158,12 @@ impl Skeleton {
             .collect()
     }
 
+    /// Joint names in order.
+    #[must_use]
+    pub fn joint_names(&self) -> Vec<String> {
+        self.joints.iter().map(|j| j.name.clone()).collect()
+    }
+
     /// The index of the joint with this name.
     #[must_use]
     pub fn joint_index(&self, name: &str) -> Option<usize> {

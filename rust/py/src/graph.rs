@@ -102,6 +102,43 @@ pub fn distance_matrix<'py>(
     Ok(arr.into_pyarray(py))
 }
 
+/// The all-pairs pass alone, over clips laid end to end: local minima of the distance outside
+/// the trivial band as `(M, 3)` float64 rows `(from frame, to frame, D)` (frames counted over
+/// the clips in order), and the number of valid pairs compared. For analysis and benchmarks.
+#[pyfunction]
+#[allow(clippy::needless_pass_by_value, clippy::cast_precision_loss)]
+pub fn transition_candidates<'py>(
+    py: Python<'py>,
+    motions: Vec<PyRef<'_, PyMotion>>,
+    window: usize,
+    weights: Vec<f64>,
+    band: usize,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, u64)> {
+    let ms: Vec<Arc<Motion>> = motions.iter().map(|m| m.inner.clone()).collect();
+    let found = py.enter(move || {
+        let p = ms.first().map_or(0, |m| m.skeleton.num_joints());
+        if ms.iter().any(|m| m.skeleton.num_joints() != p) {
+            return Err(CoreError::InvalidArgument(
+                "every motion must have the same skeleton".into(),
+            ));
+        }
+        let poses: Vec<Vec<Vec3>> = ms
+            .iter()
+            .map(|m| fk::forward_kinematics(m, false).positions)
+            .collect();
+        let views: Vec<&[Vec3]> = poses.iter().map(Vec::as_slice).collect();
+        distance::transition_candidates(&views, p, &weights, window, band, &Progress::default())
+    })?;
+    let flat: Vec<f64> = found
+        .minima
+        .iter()
+        .flat_map(|m| [f64::from(m.from), f64::from(m.to), f64::from(m.distance)])
+        .collect();
+    let arr = Array2::from_shape_vec((found.minima.len(), 3), flat)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok((arr.into_pyarray(py), found.pairs))
+}
+
 /// The default distance weight of a joint, from its name.
 #[pyfunction]
 pub fn default_joint_weight(name: &str, is_root: bool) -> f64 {
@@ -228,12 +265,7 @@ impl PyMotionGraph {
     /// Joint names of the skeleton.
     #[getter]
     fn joint_names(&self) -> Vec<String> {
-        self.inner
-            .skeleton
-            .joints
-            .iter()
-            .map(|j| j.name.clone())
-            .collect()
+        self.inner.skeleton.joint_names()
     }
 
     /// Frames of the database.
@@ -355,14 +387,15 @@ impl PyMotionGraph {
     }
 
     /// The motion of a walk: the edges played in order (each starting where the previous one
-    /// ends), placed on the stage by `start = (theta, x0, z0)`.
-    #[pyo3(signature = (edges, start = (0.0, 0.0, 0.0)))]
+    /// ends), placed on the stage by `start = (theta, x0, z0)` (default: as recorded).
+    #[pyo3(signature = (edges, start = None))]
     fn synthesize(
         &self,
         py: Python<'_>,
         edges: Vec<u32>,
-        start: (f64, f64, f64),
+        start: Option<(f64, f64, f64)>,
     ) -> PyResult<PyMotion> {
+        let start = start.unwrap_or((0.0, 0.0, 0.0));
         let g = self.inner.clone();
         let floor = Floor {
             theta: start.0,

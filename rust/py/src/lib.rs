@@ -24,6 +24,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(graph::frame_distance, m)?)?;
     m.add_function(wrap_pyfunction!(graph::distance_matrix, m)?)?;
     m.add_function(wrap_pyfunction!(graph::default_joint_weight, m)?)?;
+    m.add_function(wrap_pyfunction!(graph::transition_candidates, m)?)?;
     m.add_function(wrap_pyfunction!(graph::build_graph, m)?)?;
     m.add_function(wrap_pyfunction!(graph::load_graph, m)?)?;
     m.add_function(wrap_pyfunction!(graph::graph_from_bytes, m)?)?;

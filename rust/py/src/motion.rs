@@ -63,12 +63,7 @@ impl PyMotion {
     /// ROOT and JOINT names in file order (End Sites excluded).
     #[getter]
     fn joint_names(&self) -> Vec<String> {
-        self.inner
-            .skeleton
-            .joints
-            .iter()
-            .map(|j| j.name.clone())
-            .collect()
+        self.inner.skeleton.joint_names()
     }
 
     /// Parent index of every joint, -1 for the root.
