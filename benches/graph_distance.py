@@ -111,21 +111,23 @@ def main() -> None:
     w = joint_weights(db.joint_names)
     print(f"CMU salsa: {len(motions)} clips, {n} frames, {joints} joints, window {k} frames")
 
-    passes = []
-    for _ in range(args.repeat):
-        t = time.perf_counter()
-        minima, pairs = _core.transition_candidates(motions, k, w, k)
-        passes.append(time.perf_counter() - t)
-    duet = min(passes)
-    print(f"duet distance pass   {duet:8.3f} s  ({pairs} valid pairs, {len(minima)} local minima)")
-
     positions = np.concatenate([m.global_positions() for m in motions])
     sw = np.sqrt(np.array(w, dtype=np.float32))
     feats = np.concatenate(
         [positions[:, :, 0] * sw, positions[:, :, 1] * sw, positions[:, :, 2] * sw], axis=1
     ).astype(np.float32)
-    fl = floor(feats, joints, args.repeat)
+    # Interleaved, best of `repeat` each: a shared machine's load then hits both alike.
+    passes, floors = [], []
+    for _ in range(args.repeat):
+        t = time.perf_counter()
+        minima, pairs = _core.transition_candidates(motions, k, w, k)
+        passes.append(time.perf_counter() - t)
+        floors.append(floor(feats, joints, 1))
+    duet, fl = min(passes), min(floors)
+    print(f"duet distance pass   {duet:8.3f} s  ({pairs} valid pairs, {len(minima)} local minima)")
     print(f"numpy GEMM floor     {fl:8.3f} s  (N x N x 5P products over {TILE}-row tiles)")
+    ratios = sorted(p / f for p, f in zip(passes, floors, strict=True))
+    print(f"  pass / floor per interleaved run: {', '.join(f'{r:.2f}' for r in ratios)}")
 
     starts = []
     base = 0

@@ -347,12 +347,38 @@ impl Prepared {
 /// Rows of G (frames of the row set) per matrix-multiply call.
 const CHUNK: usize = 256;
 
+/// The element type of a row of distances: `f64` for the matrix the API returns, `f32` for
+/// the streaming minimum search (half the memory traffic, twice the SIMD lanes).
+trait Element: Copy + Send + Sync + PartialOrd + 'static {
+    const INF: Self;
+    /// Whether the combine takes its square root in `f64` (see [`combine`]).
+    const EXACT: bool;
+    fn from_f64(v: f64) -> Self;
+}
+
+impl Element for f64 {
+    const INF: Self = f64::INFINITY;
+    const EXACT: bool = true;
+    fn from_f64(v: f64) -> Self {
+        v
+    }
+}
+
+impl Element for f32 {
+    const INF: Self = f32::INFINITY;
+    const EXACT: bool = false;
+    #[allow(clippy::cast_possible_truncation)]
+    fn from_f64(v: f64) -> Self {
+        v as f32
+    }
+}
+
 /// Receives one row of distances of a strip: `d[h + 1]` is `D(i, c_lo + h)`, `+inf` where a
 /// window is invalid; `band` is the row's trivial band (columns, possibly empty).
-trait RowSink: Send {
+trait RowSink<T: Element>: Send {
     /// `d` is padded: `d[0]` and `d[last]` are `+inf`. A sink may swap the buffer for another
     /// of the same length and padding.
-    fn row(&mut self, i: usize, c_lo: usize, d: &mut Vec<f64>, band: Range<usize>);
+    fn row(&mut self, i: usize, c_lo: usize, d: &mut Vec<T>, band: Range<usize>);
     fn finish(&mut self, c_lo: usize);
 }
 
@@ -389,7 +415,8 @@ struct ColTerms<'a> {
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 #[allow(clippy::cast_possible_truncation)]
-fn combine<const EXACT: bool>(
+fn combine(
+    exact: bool,
     r: &RowTerms,
     a: f64,
     b: f64,
@@ -405,7 +432,7 @@ fn combine<const EXACT: bool>(
     // The square root is the slowest step; in f32 it costs a third and errs by about 1e-7 of
     // sqrt(a² + b²) (comparable to the f32 products), plenty for finding minima, which are
     // then re-evaluated exactly. The matrix the API returns uses the f64 root.
-    let m = if EXACT {
+    let m = if exact {
         m2.sqrt()
     } else {
         f64::from((m2 as f32).sqrt())
@@ -418,7 +445,7 @@ fn combine<const EXACT: bool>(
 /// `D(i, c)`, for the strip's columns `h = 1 .. n`. SIMD-dispatched at run time.
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma", "aarch64+neon"))]
 #[allow(clippy::too_many_arguments)]
-fn row_kernel<const EXACT: bool>(
+fn row_kernel<T: Element>(
     k: usize,
     cg: usize,
     add: GRow<'_>,
@@ -427,7 +454,7 @@ fn row_kernel<const EXACT: bool>(
     r: RowTerms,
     prev: &[Vec<f64>; 3],
     next: &mut [Vec<f64>; 3],
-    d: &mut [f64],
+    d: &mut [T],
 ) {
     // `d` is padded: column h is d[h + 1]; this fills columns 1 .. n.
     let n = d.len() - 3;
@@ -460,14 +487,15 @@ fn row_kernel<const EXACT: bool>(
         nb[h] = gb;
         ny[h] = gy;
         // An invalid column window has qxz = +inf, so its distance is +inf too.
-        out[h] = combine::<EXACT>(&r, ga, gb, gy, csx[h], csz[h], csy[h], cq[h]).max(0.0);
+        out[h] =
+            T::from_f64(combine(T::EXACT, &r, ga, gb, gy, csx[h], csz[h], csy[h], cq[h]).max(0.0));
     }
 }
 
 /// One strip of columns `[j0, j1)` over every row: matrix products into a ring of G rows,
 /// running diagonal window sums, the combine, and the sink.
 #[allow(clippy::too_many_lines)]
-fn strip<S: RowSink, const EXACT: bool>(
+fn strip<T: Element, S: RowSink<T>>(
     rows: &Prepared,
     cols: &Prepared,
     band: usize,
@@ -509,7 +537,7 @@ fn strip<S: RowSink, const EXACT: bool>(
     let mut hp = [vec![0.0f64; ch], vec![0.0f64; ch], vec![0.0f64; ch]];
     let mut hn = hp.clone();
     // Padded with +inf on both sides, for the sinks' 3 x 3 tests.
-    let mut d = vec![f64::INFINITY; ch + 2];
+    let mut d = vec![T::INF; ch + 2];
     #[allow(clippy::cast_precision_loss)]
     let inv_w = 1.0 / (wf * k as f64);
     let s = g_lo..g_lo + ch;
@@ -568,7 +596,8 @@ fn strip<S: RowSink, const EXACT: bool>(
             for (q, hv) in hn.iter_mut().enumerate() {
                 hv[h] = acc[q];
             }
-            let v = combine::<EXACT>(
+            let v = combine(
+                T::EXACT,
                 &terms,
                 acc[0],
                 acc[1],
@@ -578,10 +607,10 @@ fn strip<S: RowSink, const EXACT: bool>(
                 col_terms.syy[h],
                 col_terms.qxz[h],
             );
-            d[h + 1] = v.max(0.0);
+            d[h + 1] = T::from_f64(v.max(0.0));
         }
         if i > 0 {
-            row_kernel::<EXACT>(
+            row_kernel::<T>(
                 k,
                 cg,
                 grow(i + k - 1),
@@ -595,7 +624,7 @@ fn strip<S: RowSink, const EXACT: bool>(
         }
         std::mem::swap(&mut hp, &mut hn);
         if !rows.start_valid[i] {
-            d.fill(f64::INFINITY);
+            d.fill(T::INF);
         }
         let band_range = if same && band > 0 {
             let clip = &rows.clips[rows.clip_of[i] as usize];
@@ -663,7 +692,7 @@ pub fn distance_matrix(
                 cols: cols.start.max(window - 1)..cols.end,
                 data: Vec::new(),
             };
-            strip::<_, true>(&ra, &rb, 0, false, cols, &mut sink, progress).map(|()| sink)
+            strip::<f64, _>(&ra, &rb, 0, false, cols, &mut sink, progress).map(|()| sink)
         })
         .collect::<Result<_, _>>()?;
     let mut out = vec![0.0; nr * nc];
@@ -699,7 +728,7 @@ struct MatrixSink {
     data: Vec<f64>,
 }
 
-impl RowSink for MatrixSink {
+impl RowSink<f64> for MatrixSink {
     fn row(&mut self, _i: usize, c_lo: usize, d: &mut Vec<f64>, _band: Range<usize>) {
         if !self.cols.is_empty() {
             self.data
@@ -733,9 +762,8 @@ impl Default for Histogram {
 }
 
 impl Histogram {
-    #[allow(clippy::cast_possible_truncation)]
-    fn add(&mut self, v: f64) {
-        let bin = ((v as f32).to_bits() >> HIST_SHIFT) as usize;
+    fn add(&mut self, v: f32) {
+        let bin = (v.to_bits() >> HIST_SHIFT) as usize;
         self.counts[bin.min(HIST_BINS - 1)] += 1;
         self.samples += 1;
     }
@@ -800,10 +828,10 @@ pub struct Candidates {
 struct MinimaSink {
     own: Range<usize>,
     /// The last three rows: (row index, distances padded with `+inf` on both sides, band).
-    ring: [(usize, Vec<f64>, Range<usize>); 3],
+    ring: [(usize, Vec<f32>, Range<usize>); 3],
     filled: usize,
     mask: Vec<u8>,
-    inf_row: Vec<f64>,
+    inf_row: Vec<f32>,
     out: Candidates,
 }
 
@@ -811,7 +839,7 @@ struct MinimaSink {
 /// by one column each side). Earlier neighbours in row-major order must be strictly larger,
 /// later ones larger or equal, so a plateau yields one minimum. Branch-free, so it vectorises.
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma", "aarch64+neon"))]
-fn minima_mask(up: &[f64], mid: &[f64], down: &[f64], mask: &mut [u8]) -> (usize, u64) {
+fn minima_mask(up: &[f32], mid: &[f32], down: &[f32], mask: &mut [u8]) -> (usize, u64) {
     let n = mask.len();
     let (up, mid, down) = (&up[..n + 2], &mid[..n + 2], &down[..n + 2]);
     let (mut minima, mut finite) = (0usize, 0u64);
@@ -850,7 +878,7 @@ impl MinimaSink {
         let (row, band) = (self.ring[1].0, self.ring[1].2.clone());
         let centre = &self.ring[1].1;
         if self.inf_row.len() != centre.len() {
-            self.inf_row = vec![f64::INFINITY; centre.len()];
+            self.inf_row = vec![f32::INFINITY; centre.len()];
         }
         let up = above.map_or(&self.inf_row[..], |s| &self.ring[s].1[..]);
         let down = below.map_or(&self.inf_row[..], |s| &self.ring[s].1[..]);
@@ -894,20 +922,20 @@ impl MinimaSink {
                 self.out.minima.push(Minimum {
                     from: row as u32,
                     to: (c_lo + h) as u32,
-                    distance: centre[h + 1] as f32,
+                    distance: centre[h + 1],
                 });
             }
         }
     }
 }
 
-impl RowSink for MinimaSink {
-    fn row(&mut self, i: usize, c_lo: usize, d: &mut Vec<f64>, band: Range<usize>) {
+impl RowSink<f32> for MinimaSink {
+    fn row(&mut self, i: usize, c_lo: usize, d: &mut Vec<f32>, band: Range<usize>) {
         // Rotate: slot 2 is the newest row; the oldest buffer goes back to the strip.
         self.ring.rotate_left(1);
         let slot = &mut self.ring[2];
         if slot.1.len() != d.len() {
-            slot.1 = vec![f64::INFINITY; d.len()];
+            slot.1 = vec![f32::INFINITY; d.len()];
         }
         std::mem::swap(&mut slot.1, d);
         slot.0 = i;
@@ -963,8 +991,7 @@ pub fn transition_candidates(
         .into_par_iter()
         .map(|cols| {
             let mut sink = MinimaSink::new(cols.start.max(window.saturating_sub(1))..cols.end);
-            strip::<_, false>(&prep, &prep, band, true, cols, &mut sink, progress)
-                .map(|()| sink.out)
+            strip::<f32, _>(&prep, &prep, band, true, cols, &mut sink, progress).map(|()| sink.out)
         })
         .collect::<Result<_, _>>()?;
     let mut all = Candidates::default();
@@ -1097,8 +1124,8 @@ mod tests {
     #[test]
     fn histogram_quantiles() {
         let mut h = Histogram::default();
-        for v in 1..=1000 {
-            h.add(f64::from(v));
+        for v in 1..=1000u16 {
+            h.add(f32::from(v));
         }
         let q = h.quantile(0.5).unwrap();
         assert!((q - 500.0).abs() < 20.0, "{q}");

@@ -196,6 +196,32 @@ pub fn forward_kinematics_local(
     (pos, rot)
 }
 
+/// FK of one frame from local rotations and translations, without any threading (the
+/// engine's per-tick pose).
+#[must_use]
+pub fn forward_kinematics_frame(
+    skeleton: &Skeleton,
+    rotations: &[Quat],
+    translations: &[Vec3],
+) -> (Vec<Vec3>, Vec<Quat>) {
+    let jn = skeleton
+        .num_joints()
+        .min(rotations.len())
+        .min(translations.len());
+    let mut pos = vec![Vec3::ZERO; jn];
+    let mut rot = vec![Quat::IDENTITY; jn];
+    for (j, joint) in skeleton.joints.iter().take(jn).enumerate() {
+        if let Some(p) = joint.parent {
+            pos[j] = pos[p] + rot[p] * translations[j];
+            rot[j] = rot[p] * rotations[j];
+        } else {
+            pos[j] = translations[j];
+            rot[j] = rotations[j];
+        }
+    }
+    (pos, rot)
+}
+
 /// Rest pose: OFFSETs only, no channel applied. Joint positions then End Site positions.
 #[must_use]
 pub fn rest_positions(skeleton: &Skeleton) -> (Vec<glam::DVec3>, Vec<glam::DVec3>) {

@@ -25,6 +25,7 @@
 
 pub mod bvh;
 pub mod distance;
+pub mod engine;
 pub mod error;
 pub mod fk;
 mod gemm;

@@ -5,6 +5,7 @@
 //! and file units. Heavy calls release the GIL through [`gil::EnterCore`]; core errors become
 //! Python exceptions in one place, [`error::to_py`].
 
+mod engine;
 mod error;
 mod gil;
 mod graph;
@@ -21,6 +22,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("GraphFileError", py.get_type::<error::GraphFileError>())?;
     m.add_class::<motion::PyMotion>()?;
     m.add_class::<graph::PyMotionGraph>()?;
+    m.add_class::<engine::PySim>()?;
     m.add_function(wrap_pyfunction!(graph::frame_distance, m)?)?;
     m.add_function(wrap_pyfunction!(graph::distance_matrix, m)?)?;
     m.add_function(wrap_pyfunction!(graph::default_joint_weight, m)?)?;

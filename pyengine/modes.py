@@ -1,0 +1,183 @@
+"""The registry of improvisation modes: built-in (native) ones and Python plugins alike.
+
+A plugin is a small class with a ``choose(candidates, context)`` method; register it with
+`register_mode` or through the entry-point group ``pyengine.modes`` of an installed package
+(see docs/writing-a-mode.md). The engine calls it at every decision point.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+if TYPE_CHECKING:
+    import random
+    from collections.abc import Callable, Mapping, Sequence
+
+    import numpy as np
+    import numpy.typing as npt
+
+ENTRY_POINT_GROUP = "pyengine.modes"
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One possible next edge, as a mode sees it."""
+
+    index: int
+    """Position in the candidate list (what `choose` returns)."""
+    edge: int
+    path: npt.NDArray[np.float64]
+    """Predicted root ``(x, z, heading)`` on the stage at every frame of the edge and at its end."""
+    annotations: Mapping[str, Any]
+    """The edge's annotations (see `MotionGraph.edge`): duration, displacement, speeds, energy."""
+
+    @property
+    def end(self) -> tuple[float, float]:
+        """Where the root is predicted to be when the edge ends."""
+        return float(self.path[-1, 0]), float(self.path[-1, 1])
+
+
+@dataclass(frozen=True)
+class Context:
+    """What a mode knows when it decides."""
+
+    time: float
+    tick: int
+    stage: tuple[float, float]
+    """Stage width and depth, meters, centred at the origin."""
+    dancer: tuple[float, float, float]
+    """The dancer's root ``(x, z, heading)`` now."""
+    performer: tuple[float, float] | None
+    performer_velocity: tuple[float, float] | None
+    performer_stale: bool
+    target: tuple[float, float] | None
+    beat: float | None
+    """Phase within the measure (0..1) in a measure-synchronous graph, else None."""
+    params: Mapping[str, Any]
+    """The mode's parameters, as given to `Engine.set_mode`."""
+    rng: random.Random = field(repr=False)
+    """A generator seeded from the engine's seed: use it, so runs stay reproducible."""
+
+    def on_stage(self, x: float, z: float) -> bool:
+        """Whether ``(x, z)`` is inside the stage."""
+        return abs(x) <= self.stage[0] / 2 and abs(z) <= self.stage[1] / 2
+
+
+@runtime_checkable
+class Mode(Protocol):
+    """What a plugin implements. ``choose`` returns the index of a candidate, or
+    ``(index, scores)`` with one score per candidate for the monitor."""
+
+    def choose(
+        self, candidates: Sequence[Candidate], context: Context
+    ) -> int | tuple[int, Sequence[float]]: ...
+
+
+@dataclass(frozen=True)
+class NativeMode:
+    """A built-in mode, run in Rust; `params` are its defaults."""
+
+    name: str
+    params: Mapping[str, float]
+    doc: str
+
+
+BUILTIN: dict[str, NativeMode] = {
+    "random": NativeMode("random", {}, "a seeded random walk that stays on stage when it can"),
+    "avoid": NativeMode(
+        "avoid",
+        {"min_distance": 1.0, "horizon": 2.0, "stale_after": 1.0},
+        "random among the candidates that keep min_distance from the performer",
+    ),
+    "seek": NativeMode(
+        "seek",
+        {
+            "radius": 0.5,
+            "lookahead": 4.0,
+            "max_expansions": 400,
+            "min_distance": 1.0,
+            "horizon": 2.0,
+            "stale_after": 1.0,
+        },
+        "reach the target (branch and bound lookahead), keeping clear of the performer",
+    ),
+}
+
+_PLUGINS: dict[str, Callable[..., Mode]] = {}
+_loaded_entry_points = False
+
+
+def register_mode(name: str) -> Callable[[type], type]:
+    """Class decorator: make a mode available to `Engine.set_mode` under ``name``.
+
+    The class is instantiated with the keyword parameters given to ``set_mode``.
+    """
+
+    def deco(cls: type) -> type:
+        if name in BUILTIN:
+            raise ValueError(f"mode {name!r} is built in and cannot be replaced")
+        if not callable(getattr(cls, "choose", None)):
+            raise TypeError(f"mode {name!r}: {cls.__name__} has no choose(candidates, context)")
+        _PLUGINS[name] = cls
+        return cls
+
+    return deco
+
+
+def unregister_mode(name: str) -> None:
+    """Remove a plugin mode (tests, reloading)."""
+    _PLUGINS.pop(name, None)
+
+
+def load_entry_points(force: bool = False) -> None:
+    """Import the modes installed packages declare under ``pyengine.modes``.
+
+    A plugin that fails to import is reported with a warning and skipped.
+    """
+    global _loaded_entry_points
+    if _loaded_entry_points and not force:
+        return
+    _loaded_entry_points = True
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            cls = ep.load()
+        except Exception as e:  # any import failure of a third-party plugin
+            warnings.warn(
+                f"mode plugin {ep.name!r} ({ep.value}) failed to import: {e}",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            continue
+        if ep.name in BUILTIN:
+            warnings.warn(
+                f"mode plugin {ep.name!r} would replace a built-in mode; ignored",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            continue
+        _PLUGINS.setdefault(ep.name, cls)
+
+
+def available_modes() -> dict[str, str]:
+    """Every mode name with a one-line description."""
+    load_entry_points()
+    out = {n: m.doc for n, m in BUILTIN.items()}
+    for name, cls in sorted(_PLUGINS.items()):
+        doc = (getattr(cls, "__doc__", None) or "plugin").strip().splitlines()[0]
+        out[name] = doc
+    return out
+
+
+def plugin(name: str) -> Callable[..., Mode] | None:
+    """The plugin class registered as ``name``, if any."""
+    load_entry_points()
+    return _PLUGINS.get(name)
+
+
+def nearest(candidates: Sequence[Candidate], x: float, z: float) -> int:
+    """Index of the candidate whose end is nearest to ``(x, z)`` (a helper for plugins)."""
+    return min(candidates, key=lambda c: math.dist(c.end, (x, z))).index
