@@ -198,6 +198,10 @@ fn place(origin: [f64; 3], local: [f32; 3]) -> [f64; 3] {
 
 /// Every how many frames paths are sampled for distances (plus their last point).
 const SAMPLE: usize = 4;
+/// Walks the avoid lookahead may expand per candidate.
+const AVOID_BUDGET: usize = 48;
+/// Weight of the final clearance in the avoid lookahead's ranking.
+const ESCAPE: f64 = 0.25;
 
 /// The simulation of one virtual dancer.
 #[derive(Debug, Clone)]
@@ -547,16 +551,64 @@ impl Sim {
         ]
     }
 
-    /// Closest approach to the performer along a path (sampled), meters.
-    fn clearance(&self, p: &Performer, params: &AvoidParams, path: &[[f64; 3]]) -> f64 {
+    /// Closest approach to the performer along a path (sampled) that starts `t0` seconds
+    /// from now, meters.
+    fn clearance(&self, p: &Performer, params: &AvoidParams, path: &[[f64; 3]], t0: f64) -> f64 {
         let dt = self.graph.frame_time;
         samples_indexed(path)
             .map(|(f, q)| {
                 #[allow(clippy::cast_precision_loss)]
-                let w = self.performer_at(p, params, f as f64 * dt);
+                let w = self.performer_at(p, params, t0 + f as f64 * dt);
                 (q[0] - w[0]).hypot(q[1] - w[1])
             })
             .fold(f64::INFINITY, f64::min)
+    }
+
+    /// The best `(closest approach, clearance at the end)` a walk from `node` at `at`, `t`
+    /// seconds ahead, can keep until the horizon, ranked by `closest + ESCAPE * end` (the
+    /// second term breaks ties toward walks that get away when none keeps the distance).
+    /// Stage penalties count against the closest approach. Depth-first, greedy order (the
+    /// farthest end first), within a budget.
+    #[allow(clippy::too_many_arguments)]
+    fn best_clearance(
+        &self,
+        p: &Performer,
+        params: &AvoidParams,
+        node: u32,
+        at: [f64; 3],
+        t: f64,
+        so_far: f64,
+        budget: &mut usize,
+    ) -> f64 {
+        let end_gap = |q: &[f64; 3]| {
+            let w = self.performer_at(p, params, t);
+            (q[0] - w[0]).hypot(q[1] - w[1])
+        };
+        if t >= params.horizon || *budget == 0 {
+            return so_far.min(params.min_distance * 4.0) + ESCAPE * end_gap(&at);
+        }
+        *budget -= 1;
+        let mut kids: Vec<(f64, u32, Vec<[f64; 3]>)> = self
+            .graph
+            .out_edges(node)
+            .map(|e| {
+                let traj = &self.graph.edges[e as usize].annotations.trajectory;
+                let path: Vec<[f64; 3]> = traj.iter().map(|&q| place(at, q)).collect();
+                (-end_gap(&path[path.len() - 1]), e, path)
+            })
+            .collect();
+        kids.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut best = f64::NEG_INFINITY;
+        for (_, e, path) in kids {
+            let v = so_far
+                .min(self.clearance(p, params, &path, t) - PENALTY * self.stage_excess(&path));
+            #[allow(clippy::cast_precision_loss)]
+            let te = t + (path.len() - 1) as f64 * self.graph.frame_time;
+            let end = path[path.len() - 1];
+            let to = self.graph.edges[e as usize].to;
+            best = best.max(self.best_clearance(p, params, to, end, te, v, budget));
+        }
+        best
     }
 
     fn decide_avoid(&mut self, cands: &[Candidate], params: &AvoidParams) -> Decision {
@@ -565,12 +617,25 @@ impl Sim {
         };
         let age = (self.time() - perf.time).max(0.0);
         let stale = age > params.stale_after;
+        // A candidate is judged by the best clearance any continuation keeps over the next
+        // `horizon` seconds: one short edge alone says little about where it leads.
         let scores: Vec<f64> = cands
             .iter()
-            .map(|c| self.clearance(&perf, params, &c.path) - 10.0 * self.stage_excess(&c.path))
+            .map(|c| {
+                let first = self.clearance(&perf, params, &c.path, 0.0)
+                    - PENALTY * self.stage_excess(&c.path);
+                let end = c.path[c.path.len() - 1];
+                #[allow(clippy::cast_precision_loss)]
+                let t = (c.path.len() - 1) as f64 * self.graph.frame_time;
+                let mut budget = AVOID_BUDGET;
+                let node = self.graph.edges[c.edge as usize].to;
+                self.best_clearance(&perf, params, node, end, t, first, &mut budget)
+            })
             .collect();
+        // Safe: some continuation keeps the distance all the way (the escape term is at least
+        // ESCAPE * min_distance then, since the end is beyond it too).
         let safe: Vec<usize> = (0..cands.len())
-            .filter(|&i| scores[i] >= params.min_distance)
+            .filter(|&i| scores[i] >= params.min_distance * (1.0 + ESCAPE))
             .collect();
         let lead = if stale {
             format!("performer stale ({age:.1} s old): avoiding its last position; ")

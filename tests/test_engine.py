@@ -1,0 +1,274 @@
+"""The engine: determinism, continuity, the built-in modes, plugins, snapshots, real time."""
+
+from __future__ import annotations
+
+import math
+import random
+import warnings
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pytest
+
+import pyengine
+from pyengine.engine import Engine, TickSnapshot
+from pyengine.modes import Candidate, Context, nearest, register_mode, unregister_mode
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+    from pathlib import Path
+
+
+@pytest.fixture(scope="module")
+def graph() -> pyengine.MotionGraph:
+    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
+
+
+def record(engine: Engine, ticks: int, inputs: object = None) -> list[TickSnapshot]:
+    out: list[TickSnapshot] = []
+    with engine.subscribe(out.append):
+        for i in range(ticks):
+            if callable(inputs):
+                inputs(engine, i)
+            engine.step(1)
+    return out
+
+
+def max_source_step(g: pyengine.MotionGraph) -> float:
+    """The largest frame-to-frame joint displacement in the graph's source clips, meters."""
+    steps = (
+        np.linalg.norm(np.diff(g.clip_motion(c).global_positions(), axis=0), axis=2).max()
+        for c in range(len(g.clip_names))
+    )
+    return float(max(steps))
+
+
+def performer_on_a_circle(engine: Engine, i: int) -> None:
+    t = i * engine.graph.frame_time
+    engine.set_performer((1.5 * math.cos(0.3 * t), 1.5 * math.sin(0.3 * t)))
+    if i == 300:
+        engine.set_mode("avoid", min_distance=1.2)
+
+
+def test_same_seed_and_inputs_give_identical_ticks(graph: pyengine.MotionGraph) -> None:
+    runs = []
+    for _ in range(2):
+        e = Engine(graph, seed=42, start=(2.0, 1.0, 0.5))
+        runs.append(record(e, 900, performer_on_a_circle))
+    for a, b in zip(*runs, strict=True):
+        assert a.tick == b.tick
+        np.testing.assert_array_equal(a.positions, b.positions)
+        assert a.decision == b.decision
+    other = record(Engine(graph, seed=43, start=(2.0, 1.0, 0.5)), 900, performer_on_a_circle)
+    pairs = zip(runs[0], other, strict=True)
+    assert any(not np.array_equal(x.positions, y.positions) for x, y in pairs)
+
+
+def test_no_jump_at_edge_boundaries(graph: pyengine.MotionGraph) -> None:
+    e = Engine(graph, seed=5)
+    ticks = record(e, 4000)
+    pos = np.stack([t.positions for t in ticks]).astype(np.float64)
+    step = np.linalg.norm(np.diff(pos, axis=0), axis=2)  # (ticks - 1, joints)
+    source = max_source_step(graph)
+    boundaries = [i for i in range(1, len(ticks)) if ticks[i].edge != ticks[i - 1].edge]
+    assert len(boundaries) > 100
+    assert float(step.max()) <= source * 1.001, (float(step.max()), source)
+    # Root heading and position change continuously too.
+    roots = np.array([t.root for t in ticks])
+    assert float(np.linalg.norm(np.diff(roots, axis=0), axis=1).max()) <= source * 1.001
+
+
+def test_switching_modes_never_moves_the_current_pose(graph: pyengine.MotionGraph) -> None:
+    a, b = Engine(graph, seed=9), Engine(graph, seed=9)
+    a.step(250)
+    b.step(250)
+    b.set_mode("seek")
+    b.set_target((3.0, 2.0))
+    sa, sb = a.step(1), b.step(1)
+    # The move under way finishes the same way; only the next decision may differ.
+    if sa.decision == a.snapshot.decision and sa.edge == sb.edge:
+        np.testing.assert_array_equal(sa.positions, sb.positions)
+
+
+def min_distance_to_performer(graph: pyengine.MotionGraph, mode: str, seed: int) -> float:
+    e = Engine(graph, seed=seed, start=(2.5, 0.0, 0.0))
+    e.set_mode(mode)
+    closest = math.inf
+    for i in range(int(40 / graph.frame_time)):
+        t = i * graph.frame_time
+        p = (1.5 * math.cos(0.3 * t), 1.5 * math.sin(0.3 * t))
+        e.set_performer(p)
+        s = e.step(1)
+        closest = min(closest, math.dist((s.root[0], s.root[2]), p))
+    return closest
+
+
+def test_avoid_keeps_farther_than_random(graph: pyengine.MotionGraph) -> None:
+    avoid = [min_distance_to_performer(graph, "avoid", s) for s in range(3)]
+    walk = [min_distance_to_performer(graph, "random", s) for s in range(3)]
+    assert sum(avoid) > sum(walk)
+    assert min(avoid) > 0.7
+
+
+def test_a_stale_performer_is_reported(graph: pyengine.MotionGraph) -> None:
+    e = Engine(graph, seed=1)
+    e.set_mode("avoid", stale_after=0.5)
+    e.set_performer((3.0, 2.0))
+    s = e.step(int(2.0 / graph.frame_time))
+    assert s.performer is not None
+    assert s.performer.stale
+    assert s.note is not None
+    assert "stale" in s.note
+    assert s.decision is not None
+    assert "stale" in s.decision.reason
+
+
+def seek_trials(graph: pyengine.MotionGraph, seconds: float) -> int:
+    e = Engine(graph, seed=3)
+    rng = random.Random(0)
+    reached = 0
+    for _ in range(10):
+        target = (rng.uniform(-3, 3), rng.uniform(-2, 2))
+        e.set_target(target)
+        e.set_mode("seek")
+        for _ in range(int(seconds / graph.frame_time / 20)):
+            if e.step(20).arrived:
+                reached += 1
+                break
+    return reached
+
+
+def test_seek_reaches_targets_on_the_default_graph(graph: pyengine.MotionGraph) -> None:
+    assert seek_trials(graph, 30.0) >= 5
+
+
+@pytest.mark.salsa
+def test_salsa_engine(salsa_dir: Path) -> None:
+    g = pyengine.build_graph(pyengine.Database.load(salsa_dir), progress=False)
+    assert seek_trials(g, 20.0) >= 9
+    avoid = [min_distance_to_performer(g, "avoid", s) for s in range(2)]
+    walk = [min_distance_to_performer(g, "random", s) for s in range(2)]
+    assert sum(avoid) > sum(walk)
+    e = Engine(g, seed=2)
+    ticks = record(e, 2000)
+    pos = np.stack([t.positions for t in ticks]).astype(np.float64)
+    source = max_source_step(g)
+    assert float(np.linalg.norm(np.diff(pos, axis=0), axis=2).max()) <= source * 1.001
+
+
+def test_a_plugin_mode_decides(graph: pyengine.MotionGraph) -> None:
+    seen: list[tuple[int, Context]] = []
+
+    @register_mode("towards-corner")
+    class Corner:
+        """Head for the stage's (+x, +z) corner."""
+
+        def __init__(self, margin: float = 0.5) -> None:
+            self.margin = margin
+
+        def choose(
+            self, candidates: Sequence[Candidate], context: Context
+        ) -> tuple[int, list[float]]:
+            seen.append((len(candidates), context))
+            w, d = context.stage
+            goal = (w / 2 - self.margin, d / 2 - self.margin)
+            scores = [-math.dist(c.end, goal) for c in candidates]
+            return nearest(candidates, *goal), scores
+
+    try:
+        e = Engine(graph, seed=4)
+        e.set_mode("towards-corner", margin=1.0)
+        s = e.step(600)
+        assert seen
+        assert all(n >= 1 for n, _ in seen)
+        assert s.mode == "towards-corner"
+        assert s.mode_params == {"margin": 1.0}
+        assert s.decision is not None
+        assert s.decision.mode == "towards-corner"
+        assert s.decision.chosen == int(np.argmax(s.decision.scores))
+        assert "towards-corner" in pyengine.modes.available_modes()
+    finally:
+        unregister_mode("towards-corner")
+
+
+def test_a_broken_plugin_falls_back_to_random(graph: pyengine.MotionGraph) -> None:
+    @register_mode("broken")
+    class Broken:
+        def choose(self, candidates: Sequence[Candidate], context: Context) -> int:
+            raise ZeroDivisionError("plugin bug")
+
+    try:
+        e = Engine(graph, seed=4)
+        e.set_mode("broken")
+        with pytest.warns(RuntimeWarning, match="plugin bug"):
+            s = e.step(500)
+        assert s.tick == 500
+        assert s.mode == "random"
+        assert s.note is not None
+        assert "fell back to random" in s.note
+    finally:
+        unregister_mode("broken")
+
+
+def test_mode_errors(graph: pyengine.MotionGraph) -> None:
+    e = Engine(graph)
+    with pytest.raises(ValueError, match="unknown mode 'nope'"):
+        e.set_mode("nope")
+    with pytest.raises(ValueError, match="no parameter radius"):
+        e.set_mode("avoid", radius=2)
+    with pytest.raises(ValueError, match="min_distance"):
+        e.set_mode("avoid", min_distance=-1)
+    with pytest.raises(ValueError, match="built in"):
+        register_mode("seek")(object)
+
+
+def test_snapshots_are_immutable_copies(graph: pyengine.MotionGraph) -> None:
+    e = Engine(graph, seed=1)
+    kept: list[TickSnapshot] = []
+    sub = e.subscribe(kept.append)
+    first = e.step(1)
+    with pytest.raises(ValueError, match="read-only"):
+        first.positions[0, 0] = 99.0
+    with pytest.raises(AttributeError):
+        first.tick = 5  # type: ignore[misc]
+    e.step(10)
+    sub.unsubscribe()
+    e.step(10)
+    assert len(kept) == 11
+    assert kept[0].tick == 1
+    assert kept[-1].tick == 11
+
+
+def test_a_raising_subscriber_is_dropped(graph: pyengine.MotionGraph) -> None:
+    e = Engine(graph, seed=1)
+
+    def bad(s: TickSnapshot) -> None:
+        raise RuntimeError("frontend crashed")
+
+    e.subscribe(bad)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        s = e.step(5)
+    assert s.tick == 5
+
+
+def test_run_paces_real_time(graph: pyengine.MotionGraph) -> None:
+    e = Engine(graph, seed=1)
+    s = e.run(seconds=0.3, realtime=True)
+    assert s.tick == round(0.3 / graph.frame_time)
+    assert 0.0 <= e.alpha < 1.0
+    fast = Engine(graph, seed=1).run(seconds=20.0, realtime=False)
+    assert fast.time == pytest.approx(20.0)
+
+
+def test_measure_graph_beat_phase() -> None:
+    g = pyengine.build_graph(pyengine.load_default_database(), measure=True, progress=False)
+    e = Engine(g, seed=2)
+    ticks = record(e, 450)
+    assert ticks[0].measure == 0
+    assert ticks[-1].measure == 450 // 200
+    # A decision falls exactly on every measure boundary.
+    changes = [t.tick for i, t in enumerate(ticks[1:], 1) if t.edge != ticks[i - 1].edge]
+    assert changes == [200, 400]
+    assert ticks[198].tick == 199
+    assert ticks[198].beat_phase == pytest.approx(199 / 200)
