@@ -98,7 +98,7 @@ BUILTIN: dict[str, NativeMode] = {
         {
             "radius": 0.5,
             "lookahead": 4.0,
-            "max_expansions": 400,
+            "max_expansions": 50,
             "min_distance": 1.0,
             "horizon": 2.0,
             "stale_after": 1.0,

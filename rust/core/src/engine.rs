@@ -97,7 +97,7 @@ impl Default for SeekParams {
         SeekParams {
             radius: 0.5,
             lookahead: 4.0,
-            max_expansions: 400,
+            max_expansions: 50,
             avoid: AvoidParams::default(),
         }
     }
@@ -509,6 +509,23 @@ impl Sim {
             .fold(0.0, f64::max)
     }
 
+    fn decision(
+        &self,
+        cands: &[Candidate],
+        scores: Vec<f64>,
+        chosen: usize,
+        reason: String,
+    ) -> Decision {
+        Decision {
+            tick: self.tick,
+            mode: self.mode.name().to_string(),
+            candidates: cands.iter().map(|c| c.edge).collect(),
+            scores,
+            chosen,
+            reason,
+        }
+    }
+
     fn pick(&mut self, among: &[usize]) -> usize {
         #[allow(clippy::cast_possible_truncation)]
         among[(self.rng.next_u64() % among.len() as u64) as usize]
@@ -528,14 +545,7 @@ impl Sim {
                 format!("{why}; {} of {} stay on stage", on_stage.len(), cands.len()),
             )
         };
-        Decision {
-            tick: self.tick,
-            mode: self.mode.name().to_string(),
-            candidates: cands.iter().map(|c| c.edge).collect(),
-            scores,
-            chosen,
-            reason,
-        }
+        self.decision(cands, scores, chosen, reason)
     }
 
     /// Where the performer is predicted `t` seconds from now, and whether the data is stale.
@@ -661,14 +671,7 @@ impl Sim {
                 ),
             )
         };
-        Decision {
-            tick: self.tick,
-            mode: self.mode.name().to_string(),
-            candidates: cands.iter().map(|c| c.edge).collect(),
-            scores,
-            chosen,
-            reason,
-        }
+        self.decision(cands, scores, chosen, reason)
     }
 
     fn decide_seek(&mut self, cands: &[Candidate], params: &SeekParams) -> Decision {
@@ -688,14 +691,7 @@ impl Sim {
                 params.lookahead
             )
         };
-        Decision {
-            tick: self.tick,
-            mode: self.mode.name().to_string(),
-            candidates: cands.iter().map(|c| c.edge).collect(),
-            scores,
-            chosen,
-            reason,
-        }
+        self.decision(cands, scores, chosen, reason)
     }
 }
 
@@ -726,15 +722,20 @@ struct Search<'a> {
     target: [f64; 2],
     params: &'a SeekParams,
     rate: f64,
+    /// Frames between the samples of walks beyond the first edge (about 0.1 s).
+    stride: usize,
 }
 
 impl<'a> Search<'a> {
     fn new(sim: &'a Sim, target: [f64; 2], params: &'a SeekParams) -> Self {
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let stride = ((0.1 / sim.graph.frame_time).round() as usize).max(1);
         Search {
             sim,
             target,
             params,
             rate: sim.max_speed,
+            stride,
         }
     }
 
@@ -757,24 +758,32 @@ impl<'a> Search<'a> {
         w.arrived.is_some() || w.t >= self.params.lookahead
     }
 
-    /// Extend `w` along a placed path.
-    fn follow(&self, w: &Partial, node: u32, path: &[[f64; 3]], first: usize) -> Partial {
+    /// Extend `w` along a path given by its samples `(frame, point)` (the last one is the
+    /// end of the edge).
+    fn follow(
+        &self,
+        w: &Partial,
+        node: u32,
+        samples: &[(usize, [f64; 3])],
+        first: usize,
+    ) -> Partial {
         let dt = self.sim.graph.frame_time;
+        let (frames, at) = samples[samples.len() - 1];
         let mut next = Partial {
             node,
-            at: path[path.len() - 1],
+            at,
             #[allow(clippy::cast_precision_loss)]
-            t: w.t + (path.len() - 1) as f64 * dt,
+            t: w.t + frames as f64 * dt,
             first,
             arrived: w.arrived,
             closest: w.closest,
             penalty: w.penalty,
         };
         let perf = self.sim.performer;
-        for (f, p) in samples_indexed(path) {
+        for &(f, p) in samples {
             #[allow(clippy::cast_precision_loss)]
             let t = w.t + f as f64 * dt;
-            let d = self.dist(p);
+            let d = self.dist(&p);
             next.closest = next.closest.min(d);
             if next.arrived.is_none() && d <= self.params.radius {
                 next.arrived = Some(t);
@@ -791,16 +800,17 @@ impl<'a> Search<'a> {
         next
     }
 
-    /// Extend `w` (ending at stage pose `at`) by edge `e`.
+    /// Extend `w` (ending at stage pose `at`) by edge `e`, placing only the sampled points.
     fn walk(&self, w: &Partial, e: u32, at: [f64; 3], first: usize) -> Partial {
         let edge = &self.sim.graph.edges[e as usize];
-        let path: Vec<[f64; 3]> = edge
-            .annotations
-            .trajectory
-            .iter()
-            .map(|&p| place(at, p))
+        let traj = &edge.annotations.trajectory;
+        let last = traj.len() - 1;
+        let stride = self.stride;
+        let samples: Vec<(usize, [f64; 3])> = (0..=last)
+            .filter(|i| i % stride == 0 || *i == last)
+            .map(|i| (i, place(at, traj[i])))
             .collect();
-        self.follow(w, edge.to, &path, first)
+        self.follow(w, edge.to, &samples, first)
     }
 
     /// Per candidate, the cost (or lower bound) of the best walk found that starts with it;
@@ -823,7 +833,9 @@ impl<'a> Search<'a> {
         let mut pool: Vec<Partial> = Vec::new();
         let mut heap = BinaryHeap::new();
         for (i, c) in cands.iter().enumerate() {
-            let w = self.follow(&start, g.edges[c.edge as usize].to, &c.path, i);
+            let samples: Vec<(usize, [f64; 3])> =
+                samples_indexed(&c.path).map(|(f, p)| (f, *p)).collect();
+            let w = self.follow(&start, g.edges[c.edge as usize].to, &samples, i);
             heap.push(Reverse((Ordered(self.bound(&w)), pool.len())));
             pool.push(w);
         }

@@ -236,3 +236,44 @@ fn cancelling_stops_a_build() {
         CoreError::Cancelled
     );
 }
+
+#[test]
+fn simulation_is_deterministic_and_external_choices_are_checked() {
+    use duet_core::engine::{Mode, Sim, Stage, StepResult};
+    use std::sync::Arc;
+    let g = Arc::new(build(None));
+    let run = |seed: u64| {
+        let mut sim = Sim::new(g.clone(), seed, Stage::default(), [1.0, 0.5, 0.3]).unwrap();
+        sim.set_mode(Mode::Avoid(duet_core::engine::AvoidParams::default()));
+        sim.set_performer(Some(duet_core::engine::Performer {
+            position: [0.0, 0.0],
+            velocity: [0.1, 0.0],
+            time: 0.0,
+        }));
+        (0..600)
+            .map(|_| {
+                sim.step();
+                sim.pose().positions
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(run(7), run(7));
+    assert_ne!(run(7), run(8));
+    let mut sim = Sim::new(g.clone(), 1, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+    sim.set_mode(Mode::External);
+    if g.edges[sim.position().0 as usize].frames > 1 {
+        // Mid-edge there is nothing to choose.
+        assert!(sim.choose(0, vec![], "x", String::new()).is_err());
+    }
+    let mut steps = 0;
+    while sim.step() == StepResult::Advanced {
+        steps += 1;
+        assert!(steps < 100_000, "an edge must end");
+    }
+    let n = sim.candidates().len();
+    assert!(sim.choose(n, vec![0.0; n], "x", String::new()).is_err());
+    let tick = sim.tick();
+    sim.choose(0, vec![0.0; n], "x", "test".into()).unwrap();
+    assert_eq!(sim.tick(), tick + 1);
+    assert_eq!(sim.last_decision().unwrap().reason, "test");
+}

@@ -1,0 +1,121 @@
+"""Benchmark: the engine on the graph of the CMU salsa database (default data if absent).
+
+Run by hand (not a test): ``python benches/engine.py``. Measures:
+
+- one tick with pose output to numpy (`Sim.step(1)` + `Sim.pose()`), and a full `Engine.step`
+  with its immutable `TickSnapshot`;
+- one decision in each built-in mode (the single step that ends an edge, minus a plain tick),
+  median and 99th percentile, with a performer walking a circle and a target to seek;
+- one decision through a Python plugin (the example `orbit` mode);
+- a headless hour of simulated performance (`Engine.run(3600, realtime=False)`) in `avoid`.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import pyengine
+from pyengine._core import Sim
+from pyengine.engine import Engine
+
+ROOT = Path(__file__).resolve().parents[1]
+SALSA = ROOT.parent / "shared" / "data" / "bvh" / "cmu-salsa"
+sys.path.insert(0, str(ROOT / "examples" / "duet-mode-orbit"))
+
+
+def per_call(fn: object, n: int) -> float:
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()  # type: ignore[operator]
+    return (time.perf_counter() - t) / n
+
+
+def decisions(sim: Sim, graph: pyengine.MotionGraph, count: int) -> list[float]:
+    """Seconds of each step that ends an edge (and so runs the mode's decision)."""
+    table = graph.edge_table()
+    out = []
+    i = 0
+    while len(out) < count:
+        edge, frame = sim.position
+        t = i * graph.frame_time
+        sim.set_performer(1.5 * math.cos(0.3 * t), 1.5 * math.sin(0.3 * t), 0.0, 0.0, sim.time)
+        if frame + 1 >= table[edge, 2]:
+            t0 = time.perf_counter()
+            sim.step(1)
+            out.append(time.perf_counter() - t0)
+        else:
+            sim.step(1)
+        i += 1
+    return out
+
+
+def main() -> None:
+    if SALSA.is_dir():
+        db, name = pyengine.Database.load(SALSA), "CMU salsa"
+    else:
+        db, name = pyengine.load_default_database(), "default data"
+    t = time.perf_counter()
+    graph = pyengine.build_graph(db, progress=False)
+    print(f"{name}: graph of {graph.num_edges} edges built in {time.perf_counter() - t:.1f} s")
+
+    sim = Sim(graph, 1, (8.0, 6.0), (0.0, 0.0, 0.0))
+    tick = per_call(lambda: sim.step(1), 20000)
+    pose = per_call(lambda: (sim.step(1), sim.pose()), 20000)
+    print(f"tick (native step)            {tick * 1e6:8.2f} us")
+    print(f"tick + pose to numpy          {pose * 1e6:8.2f} us  (target < 20)")
+    eng = Engine(graph, seed=1)
+    snap = per_call(lambda: eng.step(1), 5000)
+    print(f"Engine.step(1) with snapshot  {snap * 1e6:8.2f} us")
+
+    for mode in ("random", "avoid", "seek"):
+        s = Sim(graph, 2, (8.0, 6.0), (0.0, 0.0, 0.0))
+        if mode == "random":
+            s.set_mode_random()
+        elif mode == "avoid":
+            s.set_mode_avoid(1.0, 2.0, 1.0)
+        else:
+            s.set_mode_seek(0.5, 4.0, 50, 1.0, 2.0, 1.0)
+        targets = [(3.0, 2.0), (-3.0, -2.0), (2.5, -1.5), (-2.0, 1.5)]
+        times = []
+        for k in range(4):
+            s.set_target(targets[k])
+            times += decisions(s, graph, 150)
+        times = [max(0.0, x - tick) for x in times]
+        med = statistics.median(times) * 1e6
+        p99 = sorted(times)[int(0.99 * len(times))] * 1e6
+        print(
+            f"decision {mode:<8}             {med:8.1f} us median, {p99:8.1f} us p99 (target < 200)"
+        )
+
+    from duet_mode_orbit import Orbit
+
+    pyengine.modes.register_mode("orbit")(Orbit)
+    eng = Engine(graph, seed=3)
+    eng.set_mode("orbit")
+    table = graph.edge_table()
+    plugin = []
+    while len(plugin) < 300:
+        edge, frame = eng._sim.position
+        if frame + 1 >= table[edge, 2]:
+            t0 = time.perf_counter()
+            eng.step(1)
+            plugin.append(time.perf_counter() - t0)
+        else:
+            eng.step(1)
+    print(f"decision via Python plugin    {statistics.median(plugin) * 1e6:8.1f} us median")
+
+    eng = Engine(graph, seed=4)
+    eng.set_mode("avoid")
+    eng.set_performer((0.0, 0.0))
+    t = time.perf_counter()
+    eng.run(seconds=3600, realtime=False)
+    hour = time.perf_counter() - t
+    print(f"one hour headless (avoid)     {hour:8.2f} s  (target < 20)")
+
+
+if __name__ == "__main__":
+    main()
