@@ -133,9 +133,10 @@ def test_a_stale_performer_is_reported(graph: pyengine.MotionGraph) -> None:
     assert "stale" in s.decision.reason
 
 
-def seek_trials(graph: pyengine.MotionGraph, seconds: float) -> int:
-    e = Engine(graph, seed=3)
-    rng = random.Random(0)
+def seek_trials(graph: pyengine.MotionGraph, seconds: float, seed: int) -> int:
+    """Targets (of 10 spread over the stage) reached within ``seconds`` each."""
+    e = Engine(graph, seed=seed)
+    rng = random.Random(seed)
     reached = 0
     for _ in range(10):
         target = (rng.uniform(-3, 3), rng.uniform(-2, 2))
@@ -149,15 +150,15 @@ def seek_trials(graph: pyengine.MotionGraph, seconds: float) -> int:
 
 
 def test_seek_reaches_targets_on_the_default_graph(graph: pyengine.MotionGraph) -> None:
-    # The embedded takes travel little and their free graph is full of standing loops: 3 of
-    # these 10 targets are reached within 30 s today (the salsa graph reaches 10 of 10).
-    assert seek_trials(graph, 30.0) >= 3
+    # The embedded takes travel little and their free graph is full of standing loops: 17 of
+    # these 30 targets are reached within 30 s today (the salsa graph reaches 10 of 10).
+    assert sum(seek_trials(graph, 30.0, seed) for seed in range(3)) >= 15
 
 
 @pytest.mark.salsa
 def test_salsa_engine(salsa_dir: Path) -> None:
     g = pyengine.build_graph(pyengine.Database.load(salsa_dir), progress=False)
-    assert seek_trials(g, 20.0) >= 9
+    assert seek_trials(g, 20.0, 0) >= 9
     avoid = [min_distance_to_performer(g, "avoid", s) for s in range(2)]
     walk = [min_distance_to_performer(g, "random", s) for s in range(2)]
     assert sum(avoid) > sum(walk)
