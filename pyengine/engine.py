@@ -145,7 +145,8 @@ class Engine:
         self._perf_prev: tuple[float, float, float] | None = None
         self._perf_vel = (0.0, 0.0)
         self._target: tuple[float, float] | None = None
-        self._prev_root: tuple[float, float, float] | None = None
+        self._prev_root: tuple[tuple[float, float, float], int] | None = None
+        self._vel = (0.0, 0.0, 0.0)
         self._clips = graph.clip_names
         self._edge_clip = graph.edge_table()
         self._nodes = graph.nodes()
@@ -384,14 +385,14 @@ class Engine:
         rot.setflags(write=False)
         t = self._sim.time
         r = (float(root[0]), float(root[1]), float(root[2]))
+        # Velocity over the ticks since the last snapshot (several after a batched step).
+        tick = self._sim.tick
         prev = self._prev_root
-        dt = self.graph.frame_time
-        vel = (
-            (0.0, 0.0, 0.0)
-            if prev is None
-            else tuple((a - b) / dt for a, b in zip(r, prev, strict=True))
-        )
-        self._prev_root = r
+        if prev is not None and tick > prev[1]:
+            dt = (tick - prev[1]) * self.graph.frame_time
+            vel = tuple((a - b) / dt for a, b in zip(r, prev[0], strict=True))
+            self._vel = (float(vel[0]), float(vel[1]), float(vel[2]))
+        self._prev_root = (r, tick)
         edge, frame = self._sim.position
         d = self._sim.last_decision()
         decision = None
@@ -433,7 +434,7 @@ class Engine:
             rotations=rot,
             root=r,
             heading=float(heading),
-            velocity=(float(vel[0]), float(vel[1]), float(vel[2])),
+            velocity=self._vel,
             performer=perf,
             target=target,
             arrived=self._sim.arrived,

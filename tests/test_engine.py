@@ -265,6 +265,17 @@ def test_a_raising_subscriber_is_dropped(graph: pyengine.MotionGraph) -> None:
     assert s.tick == 5
 
 
+def test_root_velocity_matches_positions(graph: pyengine.MotionGraph) -> None:
+    e = Engine(graph, seed=2)
+    a = e.step(50)
+    b = e.step(1)
+    want = [(y - x) / graph.frame_time for x, y in zip(a.root, b.root, strict=True)]
+    assert b.velocity == pytest.approx(want)
+    c = e.step(10)  # batched: the mean over the ten ticks
+    want = [(y - x) / (10 * graph.frame_time) for x, y in zip(b.root, c.root, strict=True)]
+    assert c.velocity == pytest.approx(want)
+
+
 def test_run_paces_real_time(graph: pyengine.MotionGraph) -> None:
     e = Engine(graph, seed=1)
     s = e.run(seconds=0.3, realtime=True)
