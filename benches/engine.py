@@ -17,10 +17,14 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pyengine
 from pyengine._core import Sim
 from pyengine.engine import Engine
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
 
 ROOT = Path(__file__).resolve().parents[1]
 SALSA = ROOT.parent / "shared" / "data" / "bvh" / "cmu-salsa"
@@ -34,23 +38,37 @@ def per_call(fn: object, n: int) -> float:
     return (time.perf_counter() - t) / n
 
 
-def decisions(sim: Sim, graph: pyengine.MotionGraph, count: int) -> list[float]:
+def timed_decisions(
+    position: Callable[[], tuple[int, int]],
+    step: Callable[[], object],
+    graph: pyengine.MotionGraph,
+    count: int,
+    before: Callable[[int], None] | None = None,
+) -> list[float]:
     """Seconds of each step that ends an edge (and so runs the mode's decision)."""
     table = graph.edge_table()
-    out = []
+    out: list[float] = []
     i = 0
     while len(out) < count:
-        edge, frame = sim.position
-        t = i * graph.frame_time
-        sim.set_performer(1.5 * math.cos(0.3 * t), 1.5 * math.sin(0.3 * t), 0.0, 0.0, sim.time)
+        edge, frame = position()
+        if before is not None:
+            before(i)
+        t0 = time.perf_counter()
+        step()
         if frame + 1 >= table[edge, 2]:
-            t0 = time.perf_counter()
-            sim.step(1)
             out.append(time.perf_counter() - t0)
-        else:
-            sim.step(1)
         i += 1
     return out
+
+
+def decisions(sim: Sim, graph: pyengine.MotionGraph, count: int) -> list[float]:
+    """Native decisions, with a performer walking a circle."""
+
+    def walk(i: int) -> None:
+        t = i * graph.frame_time
+        sim.set_performer(1.5 * math.cos(0.3 * t), 1.5 * math.sin(0.3 * t), 0.0, 0.0, sim.time)
+
+    return timed_decisions(lambda: sim.position, lambda: sim.step(1), graph, count, walk)
 
 
 def main() -> None:
@@ -96,16 +114,7 @@ def main() -> None:
     pyengine.modes.register_mode("orbit")(Orbit)
     eng = Engine(graph, seed=3)
     eng.set_mode("orbit")
-    table = graph.edge_table()
-    plugin = []
-    while len(plugin) < 300:
-        edge, frame = eng._sim.position
-        if frame + 1 >= table[edge, 2]:
-            t0 = time.perf_counter()
-            eng.step(1)
-            plugin.append(time.perf_counter() - t0)
-        else:
-            eng.step(1)
+    plugin = timed_decisions(lambda: eng._sim.position, lambda: eng.step(1), graph, 300)
     print(f"decision via Python plugin    {statistics.median(plugin) * 1e6:8.1f} us median")
 
     eng = Engine(graph, seed=4)

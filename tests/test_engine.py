@@ -90,14 +90,21 @@ def test_no_jump_at_edge_boundaries(graph: pyengine.MotionGraph) -> None:
 
 def test_switching_modes_never_moves_the_current_pose(graph: pyengine.MotionGraph) -> None:
     a, b = Engine(graph, seed=9), Engine(graph, seed=9)
-    a.step(250)
-    b.step(250)
+    table = graph.edge_table()
+    # Walk both to a move with frames left, then switch one of them to seek.
+    while True:
+        sa, sb = a.step(1), b.step(1)
+        if table[sa.edge, 2] - sa.frame > 3:
+            break
     b.set_mode("seek")
     b.set_target((3.0, 2.0))
-    sa, sb = a.step(1), b.step(1)
     # The move under way finishes the same way; only the next decision may differ.
-    if sa.decision == a.snapshot.decision and sa.edge == sb.edge:
+    left = int(table[sa.edge, 2] - sa.frame - 1)
+    for _ in range(left):
+        sa, sb = a.step(1), b.step(1)
+        assert sa.edge == sb.edge
         np.testing.assert_array_equal(sa.positions, sb.positions)
+    assert left >= 3
 
 
 def min_distance_to_performer(graph: pyengine.MotionGraph, mode: str, seed: int) -> float:
