@@ -208,6 +208,54 @@ def move_salsa_basic(f: Frame, amp: float) -> None:
     f.rot("RightForeArm", "Y", 50.0 * amp * env)
 
 
+def bend(f: Frame) -> None:
+    """Re-express the travel so each increment goes along the heading the body has then."""
+    d = np.diff(f.move, axis=0)
+    t = np.radians(f.turn[:-1])
+    c, s = np.cos(t), np.sin(t)
+    rotated = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+    f.move = np.concatenate([np.zeros((1, 2)), np.cumsum(rotated, axis=0)])
+
+
+def move_curve(f: Frame, amp: float, degrees: float) -> None:
+    """Walk an arc: four steps forward while the heading turns by ``degrees``."""
+    for k, leg in enumerate(["Left", "Right", "Left", "Right"]):
+        step(f, leg, k / 4, (k + 1) / 4, 28.0 * amp, 0.0, amp)
+    f.turn += degrees * smoothstep(f.u)
+    bend(f)
+    arm_swing(f, 0.8 * amp)
+    f.rot("Spine1", "Y", 0.08 * degrees * bump(f.u, 0.0, 1.0))
+
+
+def move_quarter(f: Frame, amp: float, degrees: float) -> None:
+    """A quarter turn on the spot with a step out, arms opening."""
+    for k, leg in enumerate(["Left", "Right"] if degrees > 0 else ["Right", "Left"]):
+        step(f, leg, k / 2, (k + 1) / 2, 8.0 * amp, 0.0, 0.8 * amp)
+    f.turn += degrees * smoothstep(f.u)
+    bend(f)
+    env = bump(f.u, 0.0, 1.0)
+    f.rot("LeftArm", "Z", 35.0 * amp * env)
+    f.rot("RightArm", "Z", -35.0 * amp * env)
+    breathe(f, 0.5 * amp)
+
+
+def move_side_travel(f: Frame, amp: float, direction: float) -> None:
+    """Chassé: close-and-step four times to one side, travelling about a meter."""
+    lead, trail = ("Left", "Right") if direction > 0 else ("Right", "Left")
+    for k in range(4):
+        step(f, lead, k / 4, k / 4 + 0.125, 0.0, 18.0 * amp * direction, amp)
+        step(f, trail, k / 4 + 0.125, (k + 1) / 4, 0.0, 14.0 * amp * direction, 0.7 * amp)
+    arm_swing(f, 0.5 * amp, beats=4.0)
+    breathe(f, amp)
+
+
+def move_walk_back(f: Frame, amp: float) -> None:
+    for k, leg in enumerate(["Right", "Left", "Right", "Left"]):
+        step(f, leg, k / 4, (k + 1) / 4, -22.0 * amp, 0.0, 0.8 * amp)
+    arm_swing(f, 0.6 * amp, phase=0.5)
+    breathe(f, 0.5 * amp)
+
+
 MOVES: dict[str, Callable[[Frame, float], None]] = {
     "side": move_side_steps,
     "walk": move_walk,
@@ -217,6 +265,13 @@ MOVES: dict[str, Callable[[Frame, float], None]] = {
     "wave": move_arm_wave,
     "bounce": move_bounce,
     "basic": move_salsa_basic,
+    "curve_left": lambda f, a: move_curve(f, a, 90.0),
+    "curve_right": lambda f, a: move_curve(f, a, -90.0),
+    "quarter_left": lambda f, a: move_quarter(f, a, 90.0),
+    "quarter_right": lambda f, a: move_quarter(f, a, -90.0),
+    "chasse_left": lambda f, a: move_side_travel(f, a, 1.0),
+    "chasse_right": lambda f, a: move_side_travel(f, a, -1.0),
+    "walk_back": move_walk_back,
 }
 
 TAKES: dict[str, list[str]] = {
@@ -225,6 +280,8 @@ TAKES: dict[str, list[str]] = {
     "travel": ["walk", "walk", "turn_right", "walk", "turn_left"],
     "salsa": ["basic", "basic", "spin", "side", "basic"],
     "party": ["bounce", "wave", "walk", "spin", "bounce"],
+    "wander": ["curve_left", "walk", "quarter_right", "chasse_left", "curve_right", "walk_back"],
+    "promenade": ["quarter_left", "walk", "curve_right", "chasse_right", "walk", "quarter_right"],
 }
 
 

@@ -15,7 +15,7 @@ if TYPE_CHECKING:
 def test_database_reports_the_default_data(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["database"]) == 0
     out = capsys.readouterr().out
-    assert "5 clips, 5005 frames (50.1 s) at 100 fps, 20 joints, meters" in out
+    assert "7 clips, 7407 frames (74.1 s) at 100 fps, 20 joints, meters" in out
     assert "salsa: 1001 frames, 10.00 s, source 100 fps in cm (given), 120 BPM 4/4" in out
 
 

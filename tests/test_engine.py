@@ -120,11 +120,29 @@ def min_distance_to_performer(graph: pyengine.MotionGraph, mode: str, seed: int)
     return closest
 
 
-def test_avoid_keeps_farther_than_random(graph: pyengine.MotionGraph) -> None:
+def min_distance_to_still_performer(graph: pyengine.MotionGraph, seed: int) -> float:
+    at = (1.0, 1.0)
+    e = Engine(graph, seed=seed, start=(at[0] + 2.0, at[1], 0.0))
+    e.set_mode("avoid")
+    closest = math.inf
+    for _ in range(int(30 / graph.frame_time)):
+        e.set_performer(at)
+        s = e.step(1)
+        closest = min(closest, math.dist((s.root[0], s.root[2]), at))
+    return closest
+
+
+def test_avoid_keeps_its_distance(graph: pyengine.MotionGraph) -> None:
+    # A performer standing still: the prediction is exact, so the distance always holds (the
+    # lookahead samples every 4 frames, a few centimeters of travel).
+    for seed in range(4):
+        assert min_distance_to_still_performer(graph, seed) >= 0.97
+    # One walking a circle across the dancer's start: the straight-line prediction is off,
+    # the slack it carries covers that.
     avoid = [min_distance_to_performer(graph, "avoid", s) for s in range(3)]
     walk = [min_distance_to_performer(graph, "random", s) for s in range(3)]
     assert sum(avoid) > sum(walk)
-    assert min(avoid) > 0.7
+    assert min(avoid) > 0.9
 
 
 def test_a_stale_performer_is_reported(graph: pyengine.MotionGraph) -> None:
@@ -157,9 +175,10 @@ def seek_trials(graph: pyengine.MotionGraph, seconds: float, seed: int) -> int:
 
 
 def test_seek_reaches_targets_on_the_default_graph(graph: pyengine.MotionGraph) -> None:
-    # The embedded takes travel little and their free graph is full of standing loops: 17 of
-    # these 30 targets are reached within 30 s today (the salsa graph reaches 10 of 10).
-    assert sum(seek_trials(graph, 30.0, seed) for seed in range(3)) >= 15
+    # 28 of these 30 targets are reached within 30 s today (48 of 50 over five seeds; the
+    # salsa graph reaches 10 of 10). Arcs, quarter turns and chasses in the embedded takes
+    # are what let it travel in every direction.
+    assert sum(seek_trials(graph, 30.0, seed) for seed in range(3)) >= 24
 
 
 @pytest.mark.salsa
@@ -169,6 +188,8 @@ def test_salsa_engine(salsa_dir: Path) -> None:
     avoid = [min_distance_to_performer(g, "avoid", s) for s in range(2)]
     walk = [min_distance_to_performer(g, "random", s) for s in range(2)]
     assert sum(avoid) > sum(walk)
+    assert min(avoid) > 0.9
+    assert min_distance_to_still_performer(g, 0) >= 0.97
     e = Engine(g, seed=2)
     ticks = record(e, 2000)
     pos = np.stack([t.positions for t in ticks]).astype(np.float64)

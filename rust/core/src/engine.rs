@@ -198,10 +198,13 @@ fn place(origin: [f64; 3], local: [f32; 3]) -> [f64; 3] {
 
 /// Every how many frames paths are sampled for distances (plus their last point).
 const SAMPLE: usize = 4;
-/// Walks the avoid lookahead may expand per candidate.
+/// Branching walks the avoid lookahead may expand per candidate.
 const AVOID_BUDGET: usize = 48;
-/// Weight of the final clearance in the avoid lookahead's ranking.
-const ESCAPE: f64 = 0.25;
+/// Fraction of the performer's extrapolated travel counted as uncertainty (a performer walking
+/// a 1.5 m circle leaves a 2 s straight-line prediction by about a quarter of the way).
+const SPREAD: f64 = 0.25;
+/// Clearance, in minimum distances, beyond which the avoid lookahead stops telling walks apart.
+const SAFE_MARGIN: f64 = 1.5;
 
 /// The simulation of one virtual dancer.
 #[derive(Debug, Clone)]
@@ -548,16 +551,20 @@ impl Sim {
         self.decision(cands, scores, chosen, reason)
     }
 
-    /// Where the performer is predicted `t` seconds from now, and whether the data is stale.
-    fn performer_at(&self, p: &Performer, params: &AvoidParams, t: f64) -> [f64; 2] {
+    /// Where the performer is predicted `t` seconds from now, as `[x, z, slack]`: the slack
+    /// grows with the distance extrapolated (`SPREAD` of it), since a performer who turns
+    /// leaves a straight-line prediction; clearances subtract it.
+    fn performer_at(&self, p: &Performer, params: &AvoidParams, t: f64) -> [f64; 3] {
         let age = (self.time() - p.time).max(0.0);
         if age > params.stale_after {
-            return p.position;
+            return [p.position[0], p.position[1], 0.0];
         }
         let dt = (age + t).min(params.horizon);
+        let (dx, dz) = (p.velocity[0] * dt, p.velocity[1] * dt);
         [
-            p.position[0] + p.velocity[0] * dt,
-            p.position[1] + p.velocity[1] * dt,
+            p.position[0] + dx,
+            p.position[1] + dz,
+            SPREAD * dx.hypot(dz),
         ]
     }
 
@@ -569,17 +576,44 @@ impl Sim {
             .map(|(f, q)| {
                 #[allow(clippy::cast_precision_loss)]
                 let w = self.performer_at(p, params, t0 + f as f64 * dt);
-                (q[0] - w[0]).hypot(q[1] - w[1])
+                (q[0] - w[0]).hypot(q[1] - w[1]) - w[2]
             })
             .fold(f64::INFINITY, f64::min)
     }
 
-    /// The best `(closest approach, clearance at the end)` a walk from `node` at `at`, `t`
-    /// seconds ahead, can keep until the horizon, ranked by `closest + ESCAPE * end` (the
-    /// second term breaks ties toward walks that get away when none keeps the distance).
-    /// Stage penalties count against the closest approach. Depth-first, greedy order (the
-    /// farthest end first), within a budget.
-    #[allow(clippy::too_many_arguments)]
+    /// Closest approach (sampled, stage excess counted against it) along edge `e` placed at
+    /// `at`, starting `t` seconds ahead; and the edge's end on the stage.
+    fn edge_clearance(
+        &self,
+        p: &Performer,
+        params: &AvoidParams,
+        e: u32,
+        at: [f64; 3],
+        t: f64,
+    ) -> (f64, [f64; 3]) {
+        let traj = &self.graph.edges[e as usize].annotations.trajectory;
+        let last = traj.len() - 1;
+        let dt = self.graph.frame_time;
+        let mut closest = f64::INFINITY;
+        let mut excess = 0.0_f64;
+        for f in (0..=last).filter(|f| f % SAMPLE == 0 || *f == last) {
+            let q = place(at, traj[f]);
+            #[allow(clippy::cast_precision_loss)]
+            let w = self.performer_at(p, params, t + f as f64 * dt);
+            closest = closest.min((q[0] - w[0]).hypot(q[1] - w[1]) - w[2]);
+            excess = excess.max(self.stage.excess(q[0], q[1]));
+        }
+        (closest - PENALTY * excess, place(at, traj[last]))
+    }
+
+    /// The largest closest approach to the performer that any walk from `node` (at `at`, `t`
+    /// seconds ahead, `so_far` the closest approach until then) keeps until the horizon:
+    /// best-first branch and bound. The closest approach so far bounds every continuation
+    /// from above, so the first walk taken from the queue that reaches the horizon is the
+    /// best. Values are capped at `SAFE_MARGIN` times the minimum distance: beyond it any
+    /// walk will do, and ties go to the walk that reaches farthest ahead, so a safe walk is
+    /// found by diving. Forced moves are followed at once; branching nodes spend a budget,
+    /// and when it runs out the best bound in the queue is the answer.
     fn best_clearance(
         &self,
         p: &Performer,
@@ -588,37 +622,80 @@ impl Sim {
         at: [f64; 3],
         t: f64,
         so_far: f64,
-        budget: &mut usize,
     ) -> f64 {
-        let end_gap = |q: &[f64; 3]| {
-            let w = self.performer_at(p, params, t);
-            (q[0] - w[0]).hypot(q[1] - w[1])
-        };
-        if t >= params.horizon || *budget == 0 {
-            return so_far.min(params.min_distance * 4.0) + ESCAPE * end_gap(&at);
+        use std::collections::BinaryHeap;
+        let cap = params.min_distance * SAFE_MARGIN;
+        let mut pool: Vec<(u32, [f64; 3])> = vec![(node, at)];
+        let mut heap = BinaryHeap::from([(Ordered(so_far.min(cap)), Ordered(t), 0_usize)]);
+        let mut budget = AVOID_BUDGET;
+        while let Some((Ordered(v), Ordered(t), id)) = heap.pop() {
+            if t >= params.horizon {
+                return v;
+            }
+            let (node, at) = pool[id];
+            if budget == 0 {
+                // Out of budget: the queue's best is only an upper bound, so finish it
+                // greedily (the clearest edge each time) to a walk that really exists.
+                return self.dive(p, params, node, at, t, v).min(cap);
+            }
+            budget -= 1;
+            for e in self.graph.out_edges(node) {
+                let (v, t, node, at) = self.extend(p, params, e, at, t, v);
+                pool.push((node, at));
+                heap.push((Ordered(v.min(cap)), Ordered(t), pool.len() - 1));
+            }
         }
-        *budget -= 1;
-        let mut kids: Vec<(f64, u32, Vec<[f64; 3]>)> = self
-            .graph
-            .out_edges(node)
-            .map(|e| {
-                let traj = &self.graph.edges[e as usize].annotations.trajectory;
-                let path: Vec<[f64; 3]> = traj.iter().map(|&q| place(at, q)).collect();
-                (-end_gap(&path[path.len() - 1]), e, path)
-            })
-            .collect();
-        kids.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut best = f64::NEG_INFINITY;
-        for (_, e, path) in kids {
-            let v = so_far
-                .min(self.clearance(p, params, &path, t) - PENALTY * self.stage_excess(&path));
+        f64::NEG_INFINITY
+    }
+
+    /// Walk edge `e` and the forced moves after it, until a branching node or the horizon:
+    /// `(closest approach, time, node, end)`.
+    fn extend(
+        &self,
+        p: &Performer,
+        params: &AvoidParams,
+        mut e: u32,
+        mut at: [f64; 3],
+        mut t: f64,
+        mut v: f64,
+    ) -> (f64, f64, u32, [f64; 3]) {
+        loop {
+            let (c, end) = self.edge_clearance(p, params, e, at, t);
+            let edge = &self.graph.edges[e as usize];
+            v = v.min(c);
             #[allow(clippy::cast_precision_loss)]
-            let te = t + (path.len() - 1) as f64 * self.graph.frame_time;
-            let end = path[path.len() - 1];
-            let to = self.graph.edges[e as usize].to;
-            best = best.max(self.best_clearance(p, params, to, end, te, v, budget));
+            let frames = (edge.annotations.trajectory.len() - 1) as f64;
+            t += frames * self.graph.frame_time;
+            at = end;
+            let mut next = self.graph.out_edges(edge.to);
+            if t >= params.horizon || next.len() != 1 {
+                return (v, t, edge.to, at);
+            }
+            e = next.next().unwrap_or(e);
         }
-        best
+    }
+
+    /// The closest approach of the walk from `node` that takes the clearest next edge each
+    /// time, until the horizon.
+    fn dive(
+        &self,
+        p: &Performer,
+        params: &AvoidParams,
+        mut node: u32,
+        mut at: [f64; 3],
+        mut t: f64,
+        mut v: f64,
+    ) -> f64 {
+        while t < params.horizon {
+            let best = self
+                .graph
+                .out_edges(node)
+                .map(|e| self.extend(p, params, e, at, t, v))
+                .max_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+            let Some(step) = best else { break };
+            (v, t, node, at) = step;
+        }
+        v
     }
 
     fn decide_avoid(&mut self, cands: &[Candidate], params: &AvoidParams) -> Decision {
@@ -637,15 +714,12 @@ impl Sim {
                 let end = c.path[c.path.len() - 1];
                 #[allow(clippy::cast_precision_loss)]
                 let t = (c.path.len() - 1) as f64 * self.graph.frame_time;
-                let mut budget = AVOID_BUDGET;
                 let node = self.graph.edges[c.edge as usize].to;
-                self.best_clearance(&perf, params, node, end, t, first, &mut budget)
+                self.best_clearance(&perf, params, node, end, t, first)
             })
             .collect();
-        // Safe: some continuation keeps the distance all the way (the escape term is at least
-        // ESCAPE * min_distance then, since the end is beyond it too).
         let safe: Vec<usize> = (0..cands.len())
-            .filter(|&i| scores[i] >= params.min_distance * (1.0 + ESCAPE))
+            .filter(|&i| scores[i] >= params.min_distance)
             .collect();
         let lead = if stale {
             format!("performer stale ({age:.1} s old): avoiding its last position; ")
@@ -794,7 +868,7 @@ impl<'a> Search<'a> {
                 let q = self.sim.performer_at(pf, a, t);
                 next.penalty = next
                     .penalty
-                    .max(a.min_distance - (p[0] - q[0]).hypot(p[1] - q[1]));
+                    .max(a.min_distance + q[2] - (p[0] - q[0]).hypot(p[1] - q[1]));
             }
         }
         next
