@@ -1,0 +1,601 @@
+"""A NatNet client: the live performer from Motive (or `duet natnet-serve`).
+
+One background thread owns the sockets: it drains every ready packet (so the newest frame is
+never stuck behind stale ones), decodes, keeps the newest performer pose, sends keep-alives in
+unicast and echo requests for clock sync, re-requests model definitions when the stream says
+they changed or names an unknown skeleton, and reconnects when the server goes silent. A bad
+packet is counted and skipped: nothing that arrives on the network stops ingestion.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import math
+import select
+import socket
+import struct
+import threading
+import time
+import warnings
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from pyengine.natnet.protocol import (
+    DEFAULT_COMMAND_PORT,
+    DecodeError,
+    FrameOfData,
+    Message,
+    ModelDefinitions,
+    ServerInfo,
+    Version,
+    check_version,
+    decode_frame,
+    decode_model_definitions,
+    decode_response,
+    decode_server_info,
+    encode_connect,
+    encode_request,
+    packet,
+    response_float,
+    split_header,
+)
+from pyengine.natnet.skeleton import (
+    Coordinates,
+    PerformerPose,
+    PerformerSkeleton,
+    PoseSolver,
+    VelocityEstimator,
+    make_pose,
+)
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from pyengine.engine import Engine
+    from pyengine.engine import Subscription as EngineSubscription
+
+RECV_BUFFER = 1 << 16
+RESTART_GAP = 1000
+"""A frame number this far from the last one is a restart or a seek, not a loss."""
+
+
+class NatNetTimeout(TimeoutError):
+    """No NatNet server answered (or no frame came) in time."""
+
+
+@dataclass(frozen=True)
+class NatNetStats:
+    """The client's counters at one moment."""
+
+    connected: bool
+    """A packet came from the server within the silence timeout."""
+    server: str
+    natnet_version: str
+    multicast: bool
+    frames: int
+    """Frames decoded and accepted."""
+    fps: float
+    """Frames accepted over the last second."""
+    drops: int
+    """Frames missing from gaps in the frame numbers."""
+    out_of_order: int
+    duplicates: int
+    decode_errors: int
+    unknown_messages: int
+    restarts: int
+    """The server restarted, looped or seeked (frame numbers jumped), or came back after
+    going silent."""
+    model_requests: int
+    latency_ms: float | None
+    """Mean over the last second, from camera exposure to arrival here when the clocks are
+    synchronised by echo (else the server's own system latency)."""
+    latency_max_ms: float | None
+    age: float | None
+    """Seconds since the last frame."""
+    last_error: str | None
+
+
+class Subscription:
+    def __init__(self, client: NatNetClient, callback: Callable[[PerformerPose], object]) -> None:
+        self._client, self.callback = client, callback
+
+    def unsubscribe(self) -> None:
+        self._client._unsubscribe(self)
+
+    def __enter__(self) -> Subscription:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.unsubscribe()
+
+
+class NatNetClient:
+    """Connect to a NatNet server and follow its skeleton stream.
+
+    ``multicast``, ``group`` and ``data_port`` default to what the server announces.
+    ``interface`` is the local address to join the multicast group on (default: loopback for a
+    loopback server, otherwise any). ``skeleton`` picks a skeleton by name (default: the
+    first). ``version`` asks a NatNet 4 server for another bitstream (unicast only).
+    """
+
+    def __init__(
+        self,
+        server: str = "127.0.0.1",
+        *,
+        command_port: int = DEFAULT_COMMAND_PORT,
+        data_port: int | None = None,
+        multicast: bool | None = None,
+        group: str | None = None,
+        interface: str | None = None,
+        skeleton: str | None = None,
+        coordinates: Coordinates = "auto",
+        version: Version | None = None,
+        timeout: float = 3.0,
+        keepalive: float = 1.0,
+        silence: float = 1.0,
+        name: str = "duet",
+    ) -> None:
+        self.server, self.command_port = server, command_port
+        self._want_data_port, self._want_multicast, self._want_group = data_port, multicast, group
+        loopback = server.startswith("127.") or server == "localhost"
+        self.interface = interface or ("127.0.0.1" if loopback else "0.0.0.0")
+        self.skeleton_name, self.coordinates = skeleton, coordinates
+        self._want_version = None if version is None else check_version(version)
+        self.timeout, self.keepalive, self.silence, self.name = timeout, keepalive, silence, name
+        self.info: ServerInfo | None = None
+        self.version: Version | None = None
+        self.multicast = False
+        self.frame_rate: float | None = None
+        self.models: ModelDefinitions | None = None
+        self.skeleton: PerformerSkeleton | None = None
+        self._solver: PoseSolver | None = None
+        self._cmd: socket.socket | None = None
+        self._data: socket.socket | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._pose: PerformerPose | None = None
+        self._new_pose = threading.Condition(self._lock)
+        self._subs: list[Subscription] = []
+        self._pending: collections.deque[tuple[str, Future[int | str | None]]] = collections.deque()
+        self._velocity = VelocityEstimator()
+        # Counters (the receive thread writes, `stats` reads a consistent copy under the lock).
+        self._frames = self._drops = self._ooo = self._dups = 0
+        self._errors = self._unknown = self._restarts = self._model_requests = 0
+        self._last_error: str | None = None
+        self._last_frame: int | None = None
+        self._arrivals: collections.deque[tuple[float, float | None]] = collections.deque()
+        self._last_packet = 0.0
+        self._last_frame_time: float | None = None
+        self._silent = False
+        self._want_models = True
+        self._next_models = 0.0
+        self._offset: float | None = None
+        self._echoes: collections.deque[tuple[float, float]] = collections.deque(maxlen=8)
+
+    # -- connecting ---------------------------------------------------------------------------
+
+    def connect(self) -> NatNetClient:
+        """Handshake (CONNECT, server info, frame rate, model definitions) and start receiving.
+        Raises `NatNetTimeout` naming host and ports when no server answers."""
+        if self._thread is not None:
+            return self
+        try:
+            self._cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._cmd.bind((self.interface if self.interface != "0.0.0.0" else "", 0))
+            self._cmd.setblocking(False)
+            info = self._handshake()
+        except NatNetTimeout:
+            self._close_sockets()
+            raise
+        except OSError as e:
+            self._close_sockets()
+            raise OSError(
+                f"NatNet client for {self.server}:{self.command_port}: {e.strerror or e}"
+            ) from e
+        except BaseException:
+            self._close_sockets()
+            raise
+        self.info = info
+        self.version = info.natnet_version
+        self.multicast = info.multicast if self._want_multicast is None else self._want_multicast
+        if self.multicast:
+            try:
+                self._data = self._join(
+                    self._want_group or info.multicast_group, self._want_data_port or info.data_port
+                )
+            except OSError as e:
+                self._close_sockets()
+                raise OSError(
+                    f"cannot join multicast group {self._want_group or info.multicast_group} "
+                    f"port {self._want_data_port or info.data_port} on {self.interface}: {e}"
+                ) from e
+        self._last_packet = time.monotonic()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="natnet-client", daemon=True)
+        self._thread.start()
+        if self._want_version is not None and self._want_version != self.version:
+            self._switch_bitstream(self._want_version)
+        rate = self.request("FrameRate", timeout=1.0)
+        if isinstance(rate, int):
+            r = response_float(rate)
+            self.frame_rate = r if math.isfinite(r) and r > 0 else None
+        return self
+
+    def _handshake(self) -> ServerInfo:
+        assert self._cmd is not None
+        hello = encode_connect(self.name, requested=self._want_version)
+        dest = (self.server, self.command_port)
+        deadline = time.monotonic() + self.timeout
+        resend = 0.0
+        buf = bytearray(RECV_BUFFER)
+        while True:
+            now = time.monotonic()
+            if now >= deadline:
+                data = "as announced" if self._want_data_port is None else self._want_data_port
+                how = {None: "", True: ", multicast", False: ", unicast"}[self._want_multicast]
+                raise NatNetTimeout(
+                    f"no NatNet server answered at {self.server}:{self.command_port} "
+                    f"(command port; data port {data}{how}) within {self.timeout:g} s: "
+                    "is Motive streaming there, and are the host and ports right?"
+                )
+            if now >= resend:
+                try:
+                    self._cmd.sendto(hello, dest)
+                except OSError as e:
+                    if e.errno not in (111,):  # ECONNREFUSED from an earlier send: retry
+                        raise
+                resend = now + 0.25
+            ready, _, _ = select.select([self._cmd], [], [], min(0.05, deadline - now))
+            if not ready:
+                continue
+            try:
+                n = self._cmd.recv_into(buf)
+            except (BlockingIOError, ConnectionRefusedError):
+                continue
+            try:
+                msg, payload = split_header(memoryview(buf)[:n])
+                if msg == Message.SERVERINFO:
+                    info = decode_server_info(payload)
+                    if info.natnet_version >= Version(4, 3) or info.natnet_version < Version(3, 0):
+                        raise OSError(
+                            f"server {info.application} {info.version} streams NatNet "
+                            f"{info.natnet_version}; this client reads 3.0 to 4.2"
+                        )
+                    return info
+            except DecodeError:
+                continue
+
+    def _join(self, group: str, port: int) -> socket.socket:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        if hasattr(socket, "SO_REUSEPORT"):
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        # Linux: bind the port on any address (binding the interface's address gets nothing).
+        s.bind(("", port))
+        mreq = socket.inet_aton(group) + socket.inet_aton(self.interface)
+        s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
+        s.setblocking(False)
+        return s
+
+    def _switch_bitstream(self, v: Version) -> None:
+        assert self.version is not None
+        if self.multicast or self.version < Version(4, 0):
+            warnings.warn(
+                f"NatNet {v} was asked for, but the server streams {self.version} "
+                f"{'by multicast' if self.multicast else ''}: bitstream changes need a NatNet 4 "
+                "server in unicast; keeping its version",
+                stacklevel=3,
+            )
+            return
+        reply = self.request(f"Bitstream,{v.major}.{v.minor}", timeout=1.0)
+        if reply == 0:
+            self.version = v
+            self._want_models = True
+
+    def request(self, command: str, timeout: float = 1.0) -> int | str | None:
+        """Send a NAT_REQUEST and wait for its NAT_RESPONSE (None: unrecognised or no answer
+        in time)."""
+        fut: Future[int | str | None] = Future()
+        with self._lock:
+            self._pending.append((command, fut))
+        self._send(encode_request(command))
+        try:
+            return fut.result(timeout)
+        except TimeoutError:
+            with self._lock:
+                if (command, fut) in self._pending:
+                    self._pending.remove((command, fut))
+            return None
+
+    def _send(self, data: bytes) -> None:
+        if self._cmd is None:
+            return
+        # A server that is away: the silence handling reconnects.
+        with contextlib.suppress(OSError):
+            self._cmd.sendto(data, (self.server, self.command_port))
+
+    def close(self) -> None:
+        """Stop receiving and close the sockets (the last pose stays readable)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        self._close_sockets()
+
+    def _close_sockets(self) -> None:
+        for s in (self._cmd, self._data):
+            if s is not None:
+                s.close()
+        self._cmd = self._data = None
+
+    def __enter__(self) -> NatNetClient:
+        return self.connect()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- reading --------------------------------------------------------------------------
+
+    def pose(self) -> PerformerPose | None:
+        """The newest performer pose (None before the first skeleton frame)."""
+        with self._lock:
+            return self._pose
+
+    def wait_for_pose(self, timeout: float = 3.0, after: int | None = None) -> PerformerPose:
+        """The next pose (newer than frame ``after`` when given); `NatNetTimeout` if none."""
+        deadline = time.monotonic() + timeout
+        with self._new_pose:
+            while True:
+                p = self._pose
+                if p is not None and (after is None or p.frame_number != after):
+                    return p
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    what = "a skeleton frame" if self.skeleton else "a skeleton description"
+                    raise NatNetTimeout(
+                        f"no pose from {self.server}:{self.command_port} within {timeout:g} s "
+                        f"(waiting for {what}; {self._frames} frames so far)"
+                    )
+                self._new_pose.wait(left)
+
+    def subscribe(self, callback: Callable[[PerformerPose], object]) -> Subscription:
+        """Call ``callback(pose)`` on the receive thread for every new pose. Keep it short; one
+        that raises is dropped with a warning."""
+        sub = Subscription(self, callback)
+        with self._lock:
+            self._subs.append(sub)
+        return sub
+
+    def _unsubscribe(self, sub: Subscription) -> None:
+        with self._lock:
+            if sub in self._subs:
+                self._subs.remove(sub)
+
+    def stats(self) -> NatNetStats:
+        now = time.monotonic()
+        with self._lock:
+            recent = [a for a in self._arrivals if now - a[0] <= 1.0]
+            lat = [x for _, x in recent if x is not None]
+            return NatNetStats(
+                connected=self._thread is not None and not self._silent,
+                server=f"{self.info.application} {self.info.version}" if self.info else "",
+                natnet_version=str(self.version) if self.version else "",
+                multicast=self.multicast,
+                frames=self._frames,
+                fps=float(len(recent)),
+                drops=self._drops,
+                out_of_order=self._ooo,
+                duplicates=self._dups,
+                decode_errors=self._errors,
+                unknown_messages=self._unknown,
+                restarts=self._restarts,
+                model_requests=self._model_requests,
+                latency_ms=1000.0 * sum(lat) / len(lat) if lat else None,
+                latency_max_ms=1000.0 * max(lat) if lat else None,
+                age=None if self._last_frame_time is None else now - self._last_frame_time,
+                last_error=self._last_error,
+            )
+
+    # -- the receive thread ---------------------------------------------------------------
+
+    def _run(self) -> None:
+        buf = bytearray(RECV_BUFFER + 1)
+        view = memoryview(buf)
+        next_keepalive = next_echo = next_connect = 0.0
+        while not self._stop.is_set():
+            socks = [s for s in (self._cmd, self._data) if s is not None]
+            if not socks:
+                return
+            try:
+                ready, _, _ = select.select(socks, [], [], 0.02)
+            except (OSError, ValueError):
+                return  # closed under us
+            for s in ready:
+                while True:
+                    try:
+                        n = s.recv_into(buf)
+                    except (BlockingIOError, InterruptedError):
+                        break
+                    except OSError:
+                        break  # e.g. ECONNREFUSED after a send to a server that went away
+                    self._handle(view[:n], time.monotonic())
+            now = time.monotonic()
+            if not self.multicast and now >= next_keepalive:
+                self._send(packet(Message.KEEPALIVE))
+                next_keepalive = now + self.keepalive
+            if now >= next_echo:
+                self._send(packet(Message.ECHOREQUEST, struct.pack("<Q", time.monotonic_ns())))
+                next_echo = now + 1.0
+            if now - self._last_packet > self.silence:
+                if not self._silent:
+                    with self._lock:
+                        self._silent = True
+                if now >= next_connect:
+                    # The server may have restarted and forgotten us: say hello again.
+                    self._send(encode_connect(self.name, requested=self._want_version))
+                    next_connect = now + 0.5
+            if self._want_models and now >= self._next_models:
+                self._send(packet(Message.REQUEST_MODELDEF))
+                with self._lock:
+                    self._model_requests += 1
+                self._next_models = now + 0.5
+
+    def _handle(self, pkt: memoryview, now: float) -> None:
+        self._last_packet = now
+        if self._silent:
+            with self._lock:
+                self._silent = False
+                self._restarts += 1
+            self._want_models = True
+        try:
+            if len(pkt) > RECV_BUFFER:
+                raise DecodeError(f"oversized packet of {len(pkt)}+ bytes")
+            msg, payload = split_header(pkt)
+            if msg == Message.FRAMEOFDATA:
+                assert self.version is not None
+                self._on_frame(decode_frame(payload, self.version), now)
+            elif msg == Message.MODELDEF:
+                assert self.version is not None
+                self._on_models(decode_model_definitions(payload, self.version))
+            elif msg in (Message.RESPONSE, Message.UNRECOGNIZED_REQUEST):
+                value = decode_response(payload) if msg == Message.RESPONSE else None
+                with self._lock:
+                    pending = self._pending.popleft() if self._pending else None
+                if pending is not None:
+                    pending[1].set_result(value)
+            elif msg == Message.ECHORESPONSE:
+                self._on_echo(payload, now)
+            elif msg == Message.SERVERINFO:
+                info = decode_server_info(payload)
+                if self.info is not None and info.natnet_version != self.info.natnet_version:
+                    self.version = info.natnet_version
+                self.info = info
+            elif msg == Message.DISCONNECTBYTIMEOUT:
+                self._send(encode_connect(self.name, requested=self._want_version))
+            elif msg == Message.MESSAGESTRING:
+                pass
+            else:
+                with self._lock:
+                    self._unknown += 1
+        except DecodeError as e:
+            with self._lock:
+                self._errors += 1
+                self._last_error = str(e)
+        except Exception as e:
+            with self._lock:
+                self._errors += 1
+                self._last_error = f"{type(e).__name__}: {e}"
+
+    def _on_models(self, defs: ModelDefinitions) -> None:
+        self.models = defs
+        desc = defs.skeleton(self.skeleton_name)
+        if desc is None:
+            with self._lock:
+                names = ", ".join(s.name for s in defs.skeletons) or "none"
+                self._last_error = (
+                    f"no skeleton {self.skeleton_name!r} in the model definitions ({names})"
+                    if self.skeleton_name
+                    else "the model definitions have no skeleton"
+                )
+            self._want_models = False
+            return
+        sk = PerformerSkeleton.from_description(desc)
+        if sk != self.skeleton:
+            self.skeleton, self._solver = sk, PoseSolver(sk, self.coordinates)
+            self._velocity.reset()
+        self._want_models = False
+
+    def _on_echo(self, payload: memoryview, now: float) -> None:
+        if len(payload) < 16 or self.info is None or not self.info.clock_frequency:
+            return
+        sent_ns, server_ticks = struct.unpack_from("<QQ", payload, 0)
+        recv_ns = time.monotonic_ns()
+        rtt = (recv_ns - sent_ns) / 1e9
+        if not 0 <= rtt < 1.0:
+            return
+        offset = (sent_ns + recv_ns) / 2e9 - server_ticks / self.info.clock_frequency
+        self._echoes.append((rtt, offset))
+        # The exchange with the shortest round trip bounds the offset best.
+        self._offset = min(self._echoes)[1]
+
+    def _on_frame(self, f: FrameOfData, now: float) -> None:
+        n = f.frame_number
+        with self._lock:
+            last = self._last_frame
+            if last is not None:
+                if n == last:
+                    self._dups += 1
+                    return
+                if abs(n - last) > RESTART_GAP:
+                    self._restarts += 1
+                    self._velocity.reset()
+                elif n < last:
+                    self._ooo += 1
+                    return
+                elif n > last + 1:
+                    self._drops += n - last - 1
+            self._last_frame = n
+            self._frames += 1
+            latency = transit = None
+            freq = self.info.clock_frequency if self.info else 0
+            if freq and f.stamp_transmit:
+                latency = (f.stamp_transmit - f.stamp_camera_mid_exposure) / freq
+                if self._offset is not None:
+                    arrival = now - self._offset
+                    latency = arrival - f.stamp_camera_mid_exposure / freq
+                    transit = arrival - f.stamp_transmit / freq
+            self._arrivals.append((now, latency))
+            while self._arrivals and now - self._arrivals[0][0] > 1.0:
+                self._arrivals.popleft()
+            self._last_frame_time = now
+        if f.models_changed:
+            self._want_models = True
+        solver = self._solver
+        if solver is None:
+            if f.skeletons:
+                self._want_models = True
+            return
+        bones = next((s.bones for s in f.skeletons if s.id == solver.skeleton.id), None)
+        if bones is None:
+            if f.skeletons:
+                self._want_models = True  # a skeleton we have no description for
+            return
+        pose = make_pose(solver, bones, n, f.timestamp, now, self._velocity, transit)
+        with self._new_pose:
+            self._pose = pose
+            self._new_pose.notify_all()
+            subs = list(self._subs)
+        for sub in subs:
+            try:
+                sub.callback(pose)
+            except Exception as e:
+                self._unsubscribe(sub)
+                warnings.warn(
+                    f"NatNet subscriber {sub.callback!r} raised {type(e).__name__}: {e}; "
+                    "it no longer receives poses",
+                    RuntimeWarning,
+                    stacklevel=1,
+                )
+
+
+def follow(engine: Engine, client: NatNetClient) -> EngineSubscription:
+    """Make ``client``'s performer the ``engine``'s: after each engine tick a newer pose, if
+    one came, becomes the performer (position, velocity from the stream's timestamps, whole
+    pose). No new frame means no update, so the engine's stale-performer rule sees a stream
+    that stopped. Returns the engine subscription (unsubscribe to stop following)."""
+    last: list[int | None] = [None]
+
+    def feed(_: object) -> None:
+        pose = client.pose()
+        if pose is None or pose.frame_number == last[0]:
+            return
+        last[0] = pose.frame_number
+        engine.set_performer(
+            position=(pose.root[0], pose.root[2]), velocity=pose.velocity, pose=pose.positions
+        )
+
+    return engine.subscribe(feed)
