@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import enum
 import struct
-from dataclasses import dataclass, field
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -116,6 +116,7 @@ _U16 = struct.Struct("<H")
 _HEADER = struct.Struct("<HH")
 _SUFFIX_V3 = struct.Struct("<IIdQQQ")
 _SUFFIX_PRECISION = struct.Struct("<II")
+_PARAMS_EOD = struct.Struct("<Hi")
 
 
 # -- model definitions ---------------------------------------------------------------------
@@ -170,37 +171,41 @@ class ModelDefinitions:
 # -- frames --------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class SkeletonData:
+# Per-frame records are NamedTuples: immutable like the dataclasses above, and several times
+# cheaper to build, which matters at hundreds of frames a second.
+class SkeletonData(NamedTuple):
     id: int
     bones: npt.NDArray[np.void]
     """`RIGID_BODY` records; bone ids are composite ``(skeleton << 16) | bone``."""
 
 
-@dataclass(frozen=True)
-class AssetData:
+class AssetData(NamedTuple):
     id: int
     rigid_bodies: npt.NDArray[np.void]
     markers: npt.NDArray[np.void]
 
 
-def _empty(dtype: np.dtype[np.void]) -> npt.NDArray[np.void]:
-    return np.zeros(0, dtype=dtype)
+def _empty(dtype: np.dtype[Any] | str, shape: tuple[int, ...] = (0,)) -> npt.NDArray[Any]:
+    a = np.zeros(shape, dtype=dtype)
+    a.flags.writeable = False
+    return a
 
 
-@dataclass(frozen=True)
-class FrameOfData:
+_NO_POINTS: npt.NDArray[np.float32] = _empty("<f4", (0, 3))
+_NO_BODIES: npt.NDArray[np.void] = _empty(RIGID_BODY)
+_NO_MARKERS: npt.NDArray[np.void] = _empty(MARKER)
+
+
+class FrameOfData(NamedTuple):
     """One NAT_FRAMEOFDATA."""
 
     frame_number: int
     marker_sets: tuple[tuple[str, npt.NDArray[np.float32]], ...] = ()
-    other_markers: npt.NDArray[np.float32] = field(
-        default_factory=lambda: np.zeros((0, 3), np.float32)
-    )
-    rigid_bodies: npt.NDArray[np.void] = field(default_factory=lambda: _empty(RIGID_BODY))
+    other_markers: npt.NDArray[np.float32] = _NO_POINTS
+    rigid_bodies: npt.NDArray[np.void] = _NO_BODIES
     skeletons: tuple[SkeletonData, ...] = ()
     assets: tuple[AssetData, ...] = ()
-    labeled_markers: npt.NDArray[np.void] = field(default_factory=lambda: _empty(MARKER))
+    labeled_markers: npt.NDArray[np.void] = _NO_MARKERS
     force_plates: tuple[tuple[int, tuple[npt.NDArray[np.float32], ...]], ...] = ()
     devices: tuple[tuple[int, tuple[npt.NDArray[np.float32], ...]], ...] = ()
     timecode: int = 0
@@ -298,7 +303,7 @@ class _Reader:
         return struct.unpack_from(f"<{n}f", self.buf, self.need(4 * n, name))
 
 
-def split_header(packet: bytes | memoryview) -> tuple[int, memoryview]:
+def split_header(packet: bytes | bytearray | memoryview) -> tuple[int, memoryview]:
     """``(message id, payload)`` of a packet, checking the length in the header."""
     buf = memoryview(packet)
     if len(buf) < 4:
@@ -311,7 +316,7 @@ def split_header(packet: bytes | memoryview) -> tuple[int, memoryview]:
     return msg, buf[4:]
 
 
-def decode_server_info(payload: bytes | memoryview) -> ServerInfo:
+def decode_server_info(payload: bytes | bytearray | memoryview) -> ServerInfo:
     buf = memoryview(payload)
     if len(buf) < 264:
         raise DecodeError(f"SERVERINFO: {len(buf)} bytes, expected at least 264")
@@ -358,7 +363,9 @@ def _skip_channels(r: _Reader, what: str) -> None:
         r.cstr(f"{what} channel name")
 
 
-def decode_model_definitions(payload: bytes | memoryview, version: Version) -> ModelDefinitions:
+def decode_model_definitions(
+    payload: bytes | bytearray | memoryview, version: Version
+) -> ModelDefinitions:
     """A NAT_MODELDEF payload in bitstream ``version``."""
     v = check_version(version)
     buf = memoryview(payload)
@@ -442,78 +449,146 @@ def _channels(
     return tuple(out)
 
 
-def decode_frame(payload: bytes | memoryview, version: Version) -> FrameOfData:
+_II = struct.Struct("<ii")
+_V30, _V41, _V43 = Version(3, 0), Version(4, 1), Version(4, 3)
+
+
+def _section(
+    buf: memoryview, pos: int, end: int, sized: bool, item: int, what: str
+) -> tuple[int, int, int]:
+    """A frame section's ``(count, start, stop)``: the count (and from 4.1 the byte count)
+    checked against the bytes left; ``stop`` is where the section must end (-1 before 4.1)."""
+    if sized:
+        n, size = _II.unpack_from(buf, pos)
+        if size < 0 or size > end - pos - 8:
+            raise DecodeError(f"FRAMEOFDATA: bad {what} byte count {size} at byte {pos}")
+        start, stop = pos + 8, pos + 8 + size
+    else:
+        n = _I32.unpack_from(buf, pos)[0]
+        start, stop = pos + 4, -1
+    if n < 0 or n * item > end - start:
+        raise DecodeError(f"FRAMEOFDATA: bad {what} count {n} at byte {pos}")
+    return n, start, stop
+
+
+def _closed(pos: int, stop: int, what: str) -> None:
+    if stop >= 0 and pos != stop:
+        raise DecodeError(f"FRAMEOFDATA: {what} section ends at byte {pos}, not {stop}")
+
+
+def decode_frame(payload: bytes | bytearray | memoryview, version: Version) -> FrameOfData:
     """A NAT_FRAMEOFDATA payload in bitstream ``version``. Arrays are read-only views of
-    ``payload``."""
-    v = version
-    if not (Version(3, 0) <= v < Version(4, 3)):
-        check_version(v)
-    buf = memoryview(payload)
-    r = _Reader(buf, 0, len(buf), "FRAMEOFDATA")
-    sized = v >= Version(4, 1)
+    ``payload``.
 
-    def section(name: str, item: int) -> tuple[int, int]:
-        n = r.count(f"{name} count", item)
-        end = -1
-        if sized:
-            size = r.count(f"{name} byte count", 1)
-            end = r.pos + size
-        return n, end
-
-    def close(name: str, end: int) -> None:
-        if sized and r.pos != end:
-            raise r.fail(f"{name} section of {end} bytes ends at {r.pos}")
-
-    frame_number = r.i32("frame number")
-    n, end = section("marker set", 5)
-    msets = []
-    for _ in range(n):
-        name = r.cstr("marker set name")
-        k = r.count("marker set marker count", 12)
-        msets.append((name, r.points(k, "marker set markers")))
-    close("marker set", end)
-    n, end = section("other marker", 12)
-    other = r.points(n, "other markers")
-    close("other marker", end)
-    n, end = section("rigid body", 38)
-    rbs = r.array(RIGID_BODY, n, "rigid bodies")
-    close("rigid body", end)
-    n, end = section("skeleton", 8)
-    skels = []
-    for _ in range(n):
-        sid = r.i32("skeleton id")
-        k = r.count("bone count", 38)
-        skels.append(SkeletonData(sid, r.array(RIGID_BODY, k, "bones")))
-    close("skeleton", end)
-    assets = []
-    if sized:
-        n, end = section("asset", 12)
+    Flat on purpose: it runs for every frame at 360 Hz or more, and Python's call overhead,
+    not the parsing, is its cost. `struct` raises on reads past the end; counts are checked
+    against the bytes left before any array is taken."""
+    if not (_V30 <= version < _V43):
+        check_version(version)
+    buf = payload if isinstance(payload, memoryview) else memoryview(payload)
+    end = len(buf)
+    sized = version >= _V41
+    i32 = _I32.unpack_from
+    ii = _II.unpack_from
+    frombuffer = np.frombuffer
+    pos = 0
+    what = "frame number"
+    try:
+        frame_number = i32(buf, 0)[0]
+        what = "marker set"
+        n, pos, stop = _section(buf, 4, end, sized, 5, what)
+        msets = []
         for _ in range(n):
-            aid = r.i32("asset id")
-            a_rb = r.array(RIGID_BODY, r.count("asset rigid body count", 38), "asset bodies")
-            a_mk = r.array(MARKER, r.count("asset marker count", 26), "asset markers")
-            assets.append(AssetData(aid, a_rb, a_mk))
-        close("asset", end)
-    n, end = section("labeled marker", 26)
-    labeled = r.array(MARKER, n, "labeled markers")
-    close("labeled marker", end)
-    n, end = section("force plate", 8)
-    plates = _channels(r, n, "force plate")
-    close("force plate", end)
-    n, end = section("device", 8)
-    devices = _channels(r, n, "device")
-    close("device", end)
-    tc, tcs, ts, mid, rec, tx = r.unpack(_SUFFIX_V3, "timecode and stamps")
-    ps = pf = 0
-    if sized:
-        ps, pf = (int(x) for x in r.unpack(_SUFFIX_PRECISION, "precision timestamp"))
-    params = int(r.unpack(_U16, "frame params")[0])
-    eod = r.i32("end of data")
+            k = bytes(buf[pos : pos + 256]).find(b"\0")
+            if k < 0:  # names are short; look further only when one is not
+                k = bytes(buf[pos:end]).find(b"\0")
+            if k < 0:
+                raise DecodeError(f"FRAMEOFDATA: unterminated marker set name at byte {pos}")
+            name = bytes(buf[pos : pos + k]).decode("utf-8", errors="replace")
+            pos += k + 1
+            m = i32(buf, pos)[0]
+            if m < 0 or 12 * m > end - pos - 4:
+                raise DecodeError(f"FRAMEOFDATA: bad marker count {m} at byte {pos}")
+            msets.append((name, frombuffer(buf, "<f4", 3 * m, pos + 4).reshape(m, 3)))
+            pos += 4 + 12 * m
+        _closed(pos, stop, what)
+        what = "other marker"
+        n, pos, stop = _section(buf, pos, end, sized, 12, what)
+        other = frombuffer(buf, "<f4", 3 * n, pos).reshape(n, 3)
+        pos += 12 * n
+        _closed(pos, stop, what)
+        what = "rigid body"
+        n, pos, stop = _section(buf, pos, end, sized, 38, what)
+        rbs = frombuffer(buf, RIGID_BODY, n, pos)
+        pos += 38 * n
+        _closed(pos, stop, what)
+        what = "skeleton"
+        n, pos, stop = _section(buf, pos, end, sized, 8, what)
+        skels = []
+        for _ in range(n):
+            sid, k = ii(buf, pos)
+            if k < 0 or 38 * k > end - pos - 8:
+                raise DecodeError(f"FRAMEOFDATA: bad bone count {k} at byte {pos}")
+            skels.append(SkeletonData(sid, frombuffer(buf, RIGID_BODY, k, pos + 8)))
+            pos += 8 + 38 * k
+        _closed(pos, stop, what)
+        assets = []
+        if sized:
+            what = "asset"
+            n, pos, stop = _section(buf, pos, end, sized, 12, what)
+            for _ in range(n):
+                aid, k = ii(buf, pos)
+                if k < 0 or 38 * k > end - pos - 8:
+                    raise DecodeError(f"FRAMEOFDATA: bad asset body count {k} at byte {pos}")
+                a_rb = frombuffer(buf, RIGID_BODY, k, pos + 8)
+                pos += 8 + 38 * k
+                k = i32(buf, pos)[0]
+                if k < 0 or 26 * k > end - pos - 4:
+                    raise DecodeError(f"FRAMEOFDATA: bad asset marker count {k} at byte {pos}")
+                assets.append(AssetData(aid, a_rb, frombuffer(buf, MARKER, k, pos + 4)))
+                pos += 4 + 26 * k
+            _closed(pos, stop, what)
+        what = "labeled marker"
+        n, pos, stop = _section(buf, pos, end, sized, 26, what)
+        labeled = frombuffer(buf, MARKER, n, pos)
+        pos += 26 * n
+        _closed(pos, stop, what)
+        analog = []
+        for what in ("force plate", "device"):
+            n, pos, stop = _section(buf, pos, end, sized, 8, what)
+            items = []
+            for _ in range(n):
+                did, nch = ii(buf, pos)
+                pos += 8
+                if nch < 0 or 4 * nch > end - pos:
+                    raise DecodeError(f"FRAMEOFDATA: bad {what} channel count {nch}")
+                chans = []
+                for _ in range(nch):
+                    k = i32(buf, pos)[0]
+                    if k < 0 or 4 * k > end - pos - 4:
+                        raise DecodeError(f"FRAMEOFDATA: bad {what} sample count {k}")
+                    chans.append(frombuffer(buf, "<f4", k, pos + 4))
+                    pos += 4 + 4 * k
+                items.append((did, tuple(chans)))
+            _closed(pos, stop, what)
+            analog.append(tuple(items))
+        what = "timecode and stamps"
+        tc, tcs, ts, mid, rec, tx = _SUFFIX_V3.unpack_from(buf, pos)
+        pos += _SUFFIX_V3.size
+        ps = pf = 0
+        if sized:
+            what = "precision timestamp"
+            ps, pf = _SUFFIX_PRECISION.unpack_from(buf, pos)
+            pos += 8
+        what = "frame params"
+        params, eod = _PARAMS_EOD.unpack_from(buf, pos)
+    except struct.error:
+        raise DecodeError(f"FRAMEOFDATA: truncated {what} at byte {pos}") from None
     if eod != 0:
-        r.pos -= 4
-        raise r.fail(f"end-of-data marker is {eod}, not 0")
-    if r.pos != r.end:
-        raise r.fail(f"{r.end - r.pos} bytes after the end-of-data marker")
+        raise DecodeError(f"FRAMEOFDATA: end-of-data marker is {eod}, not 0, at byte {pos + 2}")
+    pos += _PARAMS_EOD.size
+    if pos != end:
+        raise DecodeError(f"FRAMEOFDATA: {end - pos} bytes after the end-of-data marker")
     return FrameOfData(
         frame_number,
         tuple(msets),
@@ -522,21 +597,21 @@ def decode_frame(payload: bytes | memoryview, version: Version) -> FrameOfData:
         tuple(skels),
         tuple(assets),
         labeled,
-        plates,
-        devices,
-        int(tc),
-        int(tcs),
-        float(ts),
-        int(mid),
-        int(rec),
-        int(tx),
-        int(ps),
-        int(pf),
+        analog[0],
+        analog[1],
+        tc,
+        tcs,
+        ts,
+        mid,
+        rec,
+        tx,
+        ps,
+        pf,
         params,
     )
 
 
-def decode_response(payload: bytes | memoryview) -> int | str:
+def decode_response(payload: bytes | bytearray | memoryview) -> int | str:
     """A NAT_RESPONSE: a 4-byte value (as i32; see `response_float`) or a string."""
     buf = memoryview(payload)
     if len(buf) == 4:
@@ -571,7 +646,7 @@ def encode_connect(name: str = "duet", requested: Version | None = None) -> byte
     return packet(Message.CONNECT, body)
 
 
-def requested_version(connect_payload: bytes | memoryview) -> Version | None:
+def requested_version(connect_payload: bytes | bytearray | memoryview) -> Version | None:
     """The bitstream a NAT_CONNECT asks for (SDK 4.x, 269 bytes or more), if any."""
     buf = memoryview(connect_payload)
     if len(buf) < 269:

@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pyengine._core import forward_kinematics
+from pyengine.natnet.protocol import RIGID_BODY
 
 if TYPE_CHECKING:
     from pyengine.natnet.protocol import SkeletonDescription
@@ -40,11 +41,18 @@ def quat_mul(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> npt.NDAr
     )
 
 
+def _cross(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    # np.cross costs ~50 us in axis bookkeeping for a handful of rows.
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
+
+
 def quat_rotate(q: npt.NDArray[np.float64], v: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Rotate vectors ``v`` (..., 3) by unit xyzw quaternions ``q`` (..., 4)."""
     u, w = q[..., :3], q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    out: npt.NDArray[np.float64] = v + w * t + np.cross(u, t)
+    t = 2.0 * _cross(u, v)
+    out: npt.NDArray[np.float64] = v + w * t + _cross(u, t)
     return out
 
 
@@ -151,6 +159,14 @@ class PoseSolver:
         self._parents = list(skeleton.parents)
         self._par = np.array([max(p, 0) for p in skeleton.parents])
         self._child = np.array([p >= 0 for p in skeleton.parents])
+        self._child_offsets = skeleton.offsets[self._child]
+        # The usual frame lists every bone once, in id order of the description: then our
+        # parents-first order is one fixed permutation of it.
+        self._any_child = bool(self._child.any())
+        frame_ids = np.array(sorted(skeleton.bone_ids), dtype="<i4")
+        self._plain_ids = frame_ids.tobytes()
+        self._composite_ids = ((skeleton.id << 16) | frame_ids).astype("<i4").tobytes()
+        self._perm = np.argsort(np.argsort(skeleton.bone_ids))
 
     def solve(
         self, bones: npt.NDArray[np.void]
@@ -162,6 +178,59 @@ class PoseSolver:
         bool,
     ]:
         """``(local rotations, local translations, global positions, mode, complete)``."""
+        ids = bones["id"].tobytes()
+        if ids == self._composite_ids or ids == self._plain_ids:
+            return self._solve_usual(bones)
+        return self._solve_any(bones)
+
+    def _solve_usual(
+        self, bones: npt.NDArray[np.void]
+    ) -> tuple[
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float32],
+        Literal["local", "global"],
+        bool,
+    ]:
+        # Every bone once, in the description's id order: the common case, kept to a few
+        # numpy calls (their overhead, not arithmetic, is the cost at 21 bones).
+        n = self.skeleton.num_bones
+        if not bones.flags.c_contiguous:
+            bones = np.ascontiguousarray(bones)
+        # pos and rot are adjacent in each 38-byte record: one strided view, one gather.
+        block = np.ndarray((n, 7), "<f4", bones, 4, (RIGID_BODY.itemsize, 4))[self._perm]
+        pos, rot = block[:, :3], block[:, 3:]
+        norm2 = np.einsum("ij,ij->i", rot, rot)
+        if not bool((np.abs(norm2 - 1.0) < 1e-3).all()):
+            return self._finish(pos.astype(np.float64), rot.astype(np.float64), True)
+        mode = self._mode(pos)
+        if mode == "global":
+            return self._finish(pos.astype(np.float64), rot.astype(np.float64), True)
+        local_r, local_t = np.ascontiguousarray(rot), np.ascontiguousarray(pos)
+        world, _ = forward_kinematics(self._parents, local_r[None], local_t[None])
+        return local_r, local_t, world[0], "local", True
+
+    def _mode(self, pos: npt.NDArray[np.floating]) -> Literal["local", "global"]:
+        if self.coordinates != "auto":
+            return self.coordinates
+        if not self._any_child:
+            return "local"
+        d = pos[self._child] - self._child_offsets
+        return (
+            "local" if float(np.einsum("ij,ij->i", d, d).max()) <= LOCAL_TOLERANCE**2 else "global"
+        )
+
+    def _solve_any(
+        self, bones: npt.NDArray[np.void]
+    ) -> tuple[
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float32],
+        Literal["local", "global"],
+        bool,
+    ]:
+        # Bones missing, repeated, unknown or in another order: place each by its id; the
+        # missing ones keep their rest pose.
         sk = self.skeleton
         n = sk.num_bones
         ids = bones["id"] & 0xFFFF
@@ -174,36 +243,45 @@ class PoseSolver:
         pos[slot[keep]] = bones["pos"][keep]
         rot[slot[keep]] = bones["rot"][keep]
         complete = bool(keep.sum() == n and len(np.unique(slot[keep])) == n)
-        norms = np.linalg.norm(rot, axis=1, keepdims=True)
-        rot = np.where(norms > 1e-6, rot / np.maximum(norms, 1e-12), [0.0, 0.0, 0.0, 1.0])
-        mode = self.coordinates
-        if mode == "auto":
-            child = self._child
-            if not child.any():
-                mode = "local"
-            else:
-                gap = np.linalg.norm(pos[child] - sk.offsets[child], axis=1)
-                mode = "local" if float(gap.max()) <= LOCAL_TOLERANCE else "global"
+        return self._finish(pos, rot, complete)
+
+    def _finish(
+        self, pos: npt.NDArray[np.float64], rot: npt.NDArray[np.float64], complete: bool
+    ) -> tuple[
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float32],
+        Literal["local", "global"],
+        bool,
+    ]:
+        norms = np.sqrt((rot * rot).sum(axis=1))
+        bad = norms < 1e-6
+        rot[bad] = (0.0, 0.0, 0.0, 1.0)
+        norms[bad] = 1.0
+        rot /= norms[:, None]
+        mode = self._mode(pos)
         if mode == "global":
             gpos, grot = pos, rot
-            prot = grot[self._par]
-            lrot = np.where(self._child[:, None], quat_mul(conjugate(prot), grot), grot)
-            ltr = np.where(
-                self._child[:, None], quat_rotate(conjugate(prot), gpos - gpos[self._par]), gpos
+            prot = conjugate(grot[self._par])
+            child = self._child[:, None]
+            lrot = np.where(child, quat_mul(prot, grot), grot)
+            ltr = np.where(child, quat_rotate(prot, gpos - gpos[self._par]), gpos)
+            return (
+                lrot.astype(np.float32),
+                ltr.astype(np.float32),
+                gpos.astype(np.float32),
+                mode,
+                complete,
             )
-            local_r, local_t = lrot.astype(np.float32), ltr.astype(np.float32)
-            world = gpos.astype(np.float32)
-        else:
-            local_r, local_t = rot.astype(np.float32), pos.astype(np.float32)
-            world, _ = forward_kinematics(self._parents, local_r[None], local_t[None])
-            world = world[0]
-        return local_r, local_t, world, mode, complete
+        local_r, local_t = rot.astype(np.float32), pos.astype(np.float32)
+        world, _ = forward_kinematics(self._parents, local_r[None], local_t[None])
+        return local_r, local_t, world[0], mode, complete
 
 
 def heading_of(rotation: npt.NDArray[np.floating]) -> float:
     """Yaw of a rotation's +Z axis on the floor, radians (0 facing +Z)."""
-    fwd = quat_rotate(np.asarray(rotation, np.float64), np.array([0.0, 0.0, 1.0]))
-    return math.atan2(float(fwd[0]), float(fwd[2]))
+    x, y, z, w = (float(c) for c in rotation)
+    return math.atan2(2.0 * (x * z + w * y), 1.0 - 2.0 * (x * x + y * y))
 
 
 class VelocityEstimator:
