@@ -457,3 +457,79 @@ def test_the_engine_follows_the_streamed_performer(take: pyengine.Motion) -> Non
         (float(snap.performer.pose[0, 0]), float(snap.performer.pose[0, 2])), abs=1e-6
     )
     assert not snap.performer.stale
+
+
+def test_model_definitions_are_asked_again_when_the_stream_says_so(take: pyengine.Motion) -> None:
+    v = Version(4, 1)
+    fake = FakeServer(models_of(take), v)
+    try:
+        with NatNetClient(command_port=fake.port) as client:
+            fake.send(frame(take, 1, v))
+            settle(client, 1)
+            asked = fake.model_requests
+            changed = FrameOfData(
+                2,
+                skeletons=(
+                    SkeletonData(
+                        5,
+                        skeleton_frame_bones(
+                            5, take.local_translations()[2], take.local_rotations()[2]
+                        ),
+                    ),
+                ),
+                params=2,
+            )
+            fake.send(encode_frame(changed, v))
+            unknown = FrameOfData(
+                3,
+                skeletons=(
+                    SkeletonData(
+                        9,
+                        skeleton_frame_bones(
+                            9, take.local_translations()[3], take.local_rotations()[3]
+                        ),
+                    ),
+                ),
+            )
+            deadline = time.monotonic() + 3.0
+            while fake.model_requests < asked + 1 and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert fake.model_requests >= asked + 1  # "tracked models changed"
+            asked = fake.model_requests
+            fake.send(encode_frame(unknown, v))
+            deadline = time.monotonic() + 3.0
+            while fake.model_requests < asked + 1 and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert fake.model_requests >= asked + 1  # a skeleton it has no description for
+    finally:
+        fake.close()
+
+
+def test_no_packet_escapes_the_receive_loop(take: pyengine.Motion) -> None:
+    """Mutated and random packets fed straight to the client's packet handler: every one is
+    decoded or counted, none raises."""
+    rng = np.random.default_rng(11)
+    v = Version(4, 2)
+    client = NatNetClient()
+    client.version = v
+    client._on_models(models_of(take))
+    good = [frame(take, n, v) for n in range(1, 40)]
+    sent = 3000
+    for n in range(sent):
+        base = bytearray(good[n % len(good)])
+        kind = n % 3
+        if kind == 0:
+            for i in rng.integers(0, len(base), rng.integers(1, 8)):
+                base[int(i)] = int(rng.integers(0, 256))
+        elif kind == 1:
+            base = base[: int(rng.integers(0, len(base)))]
+        else:
+            base = bytearray(rng.integers(0, 256, rng.integers(0, 600), dtype=np.uint8).tobytes())
+        client._handle(memoryview(bytes(base)), time.monotonic())
+    s = client.stats()
+    counted = s.frames + s.decode_errors + s.unknown_messages + s.duplicates + s.out_of_order
+    # A mutated id can turn a packet into another message the client takes quietly (an echo,
+    # a response): nearly all, not all, are counted.
+    assert 0.9 * sent <= counted <= sent
+    assert s.decode_errors > sent // 3
+    assert s.frames > 0
