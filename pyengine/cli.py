@@ -7,6 +7,7 @@ Errors are one line on stderr and a non-zero exit code: 1 for a runtime failure,
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -18,6 +19,8 @@ from pyengine.graph import build_graph, graph_report, load_graph
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
+
+    from pyengine.show import Show
 
 
 def _cmd_database(args: argparse.Namespace) -> int:
@@ -161,6 +164,221 @@ def _cmd_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _value(text: str) -> object:
+    low = text.strip().lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _param(text: str) -> tuple[str, object]:
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return name.strip(), _value(value)
+
+
+def _pair(text: str) -> tuple[float, float]:
+    try:
+        x, z = (float(v) for v in text.replace(" ", "").split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Z in meters, got {text!r}") from None
+    return (x, z)
+
+
+def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | None]:
+    """The show `duet run` (or `duet demo`) asks for: the config file first, options over it."""
+    from pyengine.config import Config
+    from pyengine.data import default_graph
+    from pyengine.engine import Engine
+    from pyengine.natnet import NatNetClient, ReplayServer
+    from pyengine.show import DEFAULT_PUBLISH, Show, tcp_address
+
+    cfg = Config.load(args.config) if getattr(args, "config", None) else Config()
+    graph_path = getattr(args, "graph", None) or cfg.engine.get("graph")
+    graph = load_graph(graph_path) if graph_path else default_graph(progress=not args.quiet)
+    stage = args.stage or (
+        float(cfg.stage.get("width", 8.0)),
+        float(cfg.stage.get("depth", 6.0)),
+    )
+    # The demo's dancer starts clear of the replayed performer.
+    sx, sz, sh = cfg.engine.get("start", (2.0, 1.0, 0.0) if demo else (0.0, 0.0, 0.0))
+    engine = Engine(
+        graph,
+        seed=args.seed if args.seed is not None else int(cfg.engine.get("seed", 0)),
+        stage=stage,
+        start=(float(sx), float(sz), float(sh)),
+    )
+    mode = args.mode or cfg.engine.get("mode", "avoid" if demo else "random")
+    params = dict(cfg.modes.get(mode, {}))
+    params.update(dict(args.param or []))
+    engine.set_mode(mode, **params)
+    target = args.target or cfg.engine.get("target")
+    if target is not None:
+        engine.set_target((float(target[0]), float(target[1])))
+    server = client = None
+    source = "none"
+    replay = args.replay
+    if demo and replay is None:
+        replay = default_data_dir() / "wander.bvh"
+    try:
+        if replay is not None:
+            # A take replayed on loopback and ingested exactly like a Motive stream.
+            server = ReplayServer(replay, loop=True, multicast=False, command_port=0).start()
+            client = NatNetClient(command_port=server.command_port).connect()
+            v = server.version
+            source = f"replay {Path(replay).name}, NatNet {v.major}.{v.minor} on loopback"
+        elif args.natnet or cfg.natnet:
+            n = cfg.natnet
+            multicast = n.get("multicast")
+            if args.multicast is not None:
+                multicast = args.multicast == "multicast"
+            host = args.natnet or n.get("server", "127.0.0.1")
+            port = args.command_port or n.get("command_port", 1510)
+            client = NatNetClient(
+                host,
+                command_port=port,
+                data_port=args.data_port or n.get("data_port"),
+                multicast=multicast,
+                interface=n.get("interface"),
+                skeleton=n.get("skeleton"),
+            ).connect()
+            source = f"natnet {host}:{port}"
+        publish = None
+        if not args.no_publish and (args.publish or not demo):
+            publish = tcp_address(args.publish or cfg.publish.get("address", DEFAULT_PUBLISH))
+        show = Show(
+            engine,
+            client=client,
+            server=server,
+            source=source,
+            publish=publish,
+            control=cfg.publish.get("control"),
+            record=args.record,
+        )
+    except BaseException:
+        if client is not None:
+            client.close()
+        if server is not None:
+            server.stop()
+        raise
+    return show, publish
+
+
+def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
+    """Run the show, with the monitor in this terminal unless ``--frontend none``."""
+    import threading
+
+    seconds = args.seconds
+    if args.frontend == "none":
+        try:
+            show.run(seconds)
+        except KeyboardInterrupt:
+            print("duet: stopped", file=sys.stderr)
+        return 0
+    from frontends import monitor
+
+    failure: list[BaseException] = []
+
+    def engine() -> None:
+        try:
+            show.run(seconds)
+        except BaseException as e:
+            failure.append(e)
+
+    worker = threading.Thread(target=engine, name="duet-engine", daemon=True)
+    worker.start()
+    try:
+        monitor.run(
+            show.latest,
+            stage=show.engine.stage,
+            connection=connection,
+            should_stop=lambda: not worker.is_alive(),
+        )
+    except KeyboardInterrupt:
+        pass
+    finally:
+        show.stop()
+        worker.join(timeout=5.0)
+    if failure:
+        raise failure[0]
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace, demo: bool = False) -> int:
+    show, publish = _show(args, demo=demo)
+    with show:
+        if publish is not None:
+            print(
+                f"publishing on {publish}, control on {show.control_address}",
+                file=sys.stderr,
+                flush=True,
+            )
+        code = _serve(
+            show, args, None if publish is None else "-> " + publish.removeprefix("tcp://")
+        )
+        if show.recorder is not None:
+            rec = show.recorder
+            print(f"recorded {rec.frames} frames of the dancer to {rec.path}", file=sys.stderr)
+    return code
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    return _cmd_run(args, demo=True)
+
+
+def _cmd_monitor(args: argparse.Namespace) -> int:
+    from frontends import monitor
+    from pyengine.remote import RemoteEngine
+
+    with RemoteEngine(args.connect) as remote:
+        first = remote.latest(wait=args.timeout)
+        if first is None:
+            raise OSError(
+                f"no engine is publishing on {remote.address} (waited {args.timeout:g} s): "
+                "start one with duet run"
+            )
+        with contextlib.suppress(KeyboardInterrupt):
+            monitor.run(
+                lambda: remote.latest(wait=0.0),
+                seconds=args.seconds,
+                refresh=args.refresh,
+                connection="@ " + remote.address.removeprefix("tcp://"),
+            )
+    return 0
+
+
+def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
+    p.add_argument("--config", type=Path, help="stage setup file (TOML); options override it")
+    p.add_argument("--mode", help="behaviour mode (random, avoid, seek or a plugin)")
+    p.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        metavar="NAME=VALUE",
+        help="a mode parameter (repeatable), e.g. min_distance=1.2",
+    )
+    p.add_argument("--target", type=_pair, metavar="X,Z", help="the choreographer's target")
+    p.add_argument("--stage", type=_pair, metavar="W,D", help="stage width and depth, meters")
+    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
+    p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")
+    p.add_argument(
+        "--frontend",
+        choices=["monitor", "none"],
+        default="monitor" if demo else "none",
+        help="frontend in this terminal (default: %(default)s)",
+    )
+    p.add_argument("--publish", help="publish snapshots on this ZeroMQ address")
+    p.add_argument("--no-publish", action="store_true", help="do not publish")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+
 def _add_natnet_endpoint(p: argparse.ArgumentParser) -> None:
     p.add_argument("--command-port", type=int, default=1510, help="NatNet command port (1510)")
     p.add_argument(
@@ -274,6 +492,47 @@ def build_parser() -> argparse.ArgumentParser:
         help="instead of recording, fix the frame count of a recording cut by a hard kill",
     )
     r.set_defaults(func=_cmd_record)
+    run = sub.add_parser(
+        "run",
+        help="run the engine live: NatNet or a replayed take in, snapshots out",
+        description="Run the virtual dancer in real time on a graph (default: the embedded "
+        "data's), with the performer from Motive (--natnet HOST) or a replayed take "
+        "(--replay), publishing snapshots and taking control commands over ZeroMQ "
+        "(default tcp://127.0.0.1:5570, control on the next port).",
+    )
+    run.add_argument("graph", nargs="?", type=Path, help="graph file (default: embedded data)")
+    run.add_argument("--natnet", metavar="HOST", help="the Motive (NatNet) server")
+    run.add_argument("--command-port", type=int, help="NatNet command port (1510)")
+    run.add_argument("--data-port", type=int, help="NatNet data port (as announced)")
+    run.add_argument("--multicast", dest="multicast", action="store_const", const="multicast")
+    run.add_argument("--unicast", dest="multicast", action="store_const", const="unicast")
+    run.add_argument("--replay", type=Path, help="a BVH take to replay as the performer")
+    _add_show_options(run, demo=False)
+    run.set_defaults(func=_cmd_run, multicast=None)
+    demo = sub.add_parser(
+        "demo",
+        help="the whole chain on the embedded data, with the terminal monitor",
+        description="Build (or load the cached) graph of the embedded data, replay a default "
+        "performer take as a NatNet server on loopback, ingest it like a Motive stream, run "
+        "the engine in avoid mode and show the monitor. --seconds N ends it.",
+    )
+    demo.add_argument("--replay", type=Path, help="performer take (default: embedded wander)")
+    _add_show_options(demo, demo=True)
+    demo.set_defaults(
+        func=_cmd_demo, natnet=None, command_port=None, data_port=None, multicast=None
+    )
+    mon = sub.add_parser(
+        "monitor",
+        help="the terminal dashboard of a running engine",
+        description="Attach to an engine published by duet run and show its walk live.",
+    )
+    mon.add_argument(
+        "--connect", default="127.0.0.1:5570", metavar="HOST:PORT", help="engine to watch"
+    )
+    mon.add_argument("--seconds", type=float, help="stop after this long")
+    mon.add_argument("--refresh", type=float, default=8.0, help="refreshes per second")
+    mon.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the engine")
+    mon.set_defaults(func=_cmd_monitor)
     return p
 
 

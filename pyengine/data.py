@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pyengine.database import Database
+
+if TYPE_CHECKING:
+    from pyengine.graph import MotionGraph
 
 _ENV = "DUET_DATA_DIR"
 
@@ -33,3 +38,30 @@ def default_data_dir() -> Path:
 def load_default_database() -> Database:
     """The embedded default database: dance-like takes on the original lab's skeleton."""
     return Database.from_manifest(default_data_dir() / "manifest.toml")
+
+
+def default_graph(progress: bool = False) -> MotionGraph:
+    """The motion graph of the embedded data, built once and cached (``$XDG_CACHE_HOME/duet``,
+    keyed by the data's bytes and Duet's version), so later starts load it in milliseconds."""
+    from pyengine import __version__
+    from pyengine.graph import build_graph, load_graph
+
+    folder = default_data_dir()
+    digest = hashlib.sha256(__version__.encode())
+    for f in sorted(folder.iterdir()):
+        if f.is_file():
+            digest.update(f.name.encode() + f.read_bytes())
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "duet"
+    path = cache / f"default-{digest.hexdigest()[:16]}.duetgraph"
+    if path.is_file():
+        try:
+            return load_graph(path)
+        except (OSError, ValueError):
+            pass  # a damaged cache is rebuilt
+    graph = build_graph(load_default_database(), progress=progress)
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        graph.save(path)
+    except OSError:
+        pass  # a read-only home: no cache, still a graph
+    return graph

@@ -133,6 +133,8 @@ class Engine:
     ) -> None:
         self.graph = graph
         self.seed = seed
+        self.paused = False
+        """While True, `run` does not advance (and no debt builds up); `step` still does."""
         self.stage = (float(stage[0]), float(stage[1]))
         self._sim = Sim(graph, seed, self.stage, start)
         self._rng = random.Random(seed)
@@ -166,6 +168,16 @@ class Engine:
     def mode_params(self) -> Mapping[str, Any]:
         """The active mode's parameters."""
         return MappingProxyType(dict(self._params))
+
+    @property
+    def target(self) -> tuple[float, float] | None:
+        """The choreographer's target, if one is set."""
+        return self._target
+
+    @property
+    def tick(self) -> int:
+        """Ticks simulated so far."""
+        return int(self._sim.tick)
 
     def set_mode(self, name: str, **params: Any) -> None:
         """Switch to mode ``name`` (built in or plugin) with ``params``; the current move
@@ -286,9 +298,11 @@ class Engine:
         should_stop: Callable[[], bool] | None = None,
     ) -> TickSnapshot:
         """Run for ``seconds`` of simulated time (forever if None, until ``should_stop()``
-        or Ctrl-C). Real time is kept by an integer-nanosecond accumulator: after a stall at
-        most ``max_catch_up`` ticks are replayed at once and the rest of the debt is dropped,
-        so the dancer never races. ``realtime=False`` runs as fast as it can."""
+        or Ctrl-C; ``should_stop`` is called at every wake-up, a place to poll controls).
+        While `paused` the clock stands still. Real time is kept by an integer-nanosecond
+        accumulator: after a stall at most ``max_catch_up`` ticks are replayed at once and the
+        rest of the debt is dropped, so the dancer never races. ``realtime=False`` runs as fast
+        as it can."""
         dt_ns = round(self.graph.frame_time * 1e9)
         total = None if seconds is None else round(seconds / self.graph.frame_time)
         ticks = 0
@@ -297,6 +311,12 @@ class Engine:
         while total is None or ticks < total:
             if should_stop is not None and should_stop():
                 break
+            if self.paused:
+                # Time stands still: no debt builds up, the loop keeps polling.
+                time.sleep(0.005)
+                last = time.perf_counter_ns()
+                acc = 0
+                continue
             if not realtime:
                 n = 1024 if total is None else min(1024, total - ticks)
                 self.step(n)

@@ -119,10 +119,11 @@ class BvhRecorder:
             stack.extend(reversed(children.get(j, [])))
         return order
 
-    def line(self, pose: PerformerPose) -> bytes:
-        angles = euler_zxy(pose.local_rotations[self._order])
-        root = pose.local_translations[self._order[0]]
-        values = np.concatenate([root.astype(np.float64), angles.ravel()])
+    def line(
+        self, local_rotations: npt.NDArray[np.floating], root: npt.NDArray[np.floating]
+    ) -> bytes:
+        angles = euler_zxy(np.asarray(local_rotations)[self._order])
+        values = np.concatenate([np.asarray(root, np.float64), angles.ravel()])
         return (" ".join(f"{v:.6f}" for v in values) + "\n").encode("ascii")
 
     def write(self, pose: PerformerPose) -> None:
@@ -131,14 +132,25 @@ class BvhRecorder:
             raise ValueError(
                 f"pose of skeleton {pose.skeleton!r} does not match the recording's bones"
             )
-        line = self.line(pose)
+        root = pose.local_translations[self._order[0]]
+        self.write_frame(pose.frame_number, pose.local_rotations, root)
+
+    def write_frame(
+        self,
+        frame_number: int,
+        local_rotations: npt.NDArray[np.floating],
+        root: npt.NDArray[np.floating],
+    ) -> None:
+        """Append one frame: local rotations (J, 4) xyzw in the skeleton's order and the root's
+        translation; frames missing before ``frame_number`` are filled with the last one."""
+        line = self.line(local_rotations, root)
         with self._lock:
             if self._fd < 0:
                 return
             data, n = line, 1
             last = self._last_frame
             if last is not None and self._last_line is not None:
-                gap = pose.frame_number - last - 1
+                gap = frame_number - last - 1
                 if 0 < gap <= self._max_fill:
                     data = self._last_line * gap + line
                     n += gap
@@ -147,7 +159,7 @@ class BvhRecorder:
             os.write(self._fd, data)
             self.frames += n
             os.pwrite(self._fd, str(self.frames).ljust(COUNT_WIDTH).encode(), self._count_at)
-            self._last_frame, self._last_line = pose.frame_number, line
+            self._last_frame, self._last_line = frame_number, line
 
     def close(self) -> None:
         with self._lock:

@@ -1,0 +1,198 @@
+"""The rich terminal monitor (`duet monitor`): a live dashboard of the walk.
+
+`render` turns one snapshot and its telemetry into a renderable sized for the console: the
+whole dashboard in 80 x 24 (tick rate, mode and parameters, clip, edge and frame, the last
+decision with its candidates and scores, both dancers and their distance, target, measure and
+beat, NatNet statistics and a top-down map of the stage), and less of it in a smaller one (the
+map goes first, then the candidates). `run` refreshes it several times a second from any source
+of snapshots: an engine in this process or one over the network.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import TYPE_CHECKING
+
+from rich.console import Console, Group, RenderableType
+from rich.live import Live
+from rich.table import Table
+from rich.text import Text
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from pyengine.engine import TickSnapshot
+    from pyengine.wire import Telemetry
+
+    Source = Callable[[], tuple[TickSnapshot, Telemetry] | None]
+
+
+def _xz(p: tuple[float, ...] | None) -> str:
+    return "-" if p is None else f"({p[0]:+.2f}, {p[-1] if len(p) == 2 else p[2]:+.2f})"
+
+
+def stage_map(snap: TickSnapshot, stage: tuple[float, float], cols: int, rows: int) -> list[str]:
+    """A top-down character map: ``D`` the dancer, ``P`` the performer, ``X`` the target,
+    ``+`` the one-meter grid, the border the stage's edge. +X to the right, +Z down."""
+    w, d = stage
+    grid = [[" "] * cols for _ in range(rows)]
+
+    def cell(x: float, z: float) -> tuple[int, int] | None:
+        c = round((x / w + 0.5) * (cols - 1))
+        r = round((z / d + 0.5) * (rows - 1))
+        return (r, c) if 0 <= c < cols and 0 <= r < rows else None
+
+    for gx in range(-int(w // 2), int(w // 2) + 1):
+        for gz in range(-int(d // 2), int(d // 2) + 1):
+            at = cell(float(gx), float(gz))
+            if at is not None:
+                grid[at[0]][at[1]] = "+"
+    for r in range(rows):
+        grid[r][0] = grid[r][cols - 1] = "|"
+    for c in range(cols):
+        grid[0][c] = grid[rows - 1][c] = "-"
+    marks: list[tuple[tuple[float, float] | None, str]] = [
+        (snap.target, "X"),
+        (None if snap.performer is None else snap.performer.position, "P"),
+        ((snap.root[0], snap.root[2]), "D"),
+    ]
+    for pos, ch in marks:
+        if pos is not None:
+            at = cell(pos[0], pos[1])
+            if at is not None:
+                grid[at[0]][at[1]] = ch
+    return ["".join(row) for row in grid]
+
+
+def _params(snap: TickSnapshot) -> str:
+    parts = []
+    for k, v in snap.mode_params.items():
+        parts.append(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}")
+    return " ".join(parts)
+
+
+def render(
+    snap: TickSnapshot,
+    tel: Telemetry,
+    width: int = 80,
+    height: int = 24,
+    stage: tuple[float, float] = (8.0, 6.0),
+    connection: str | None = None,
+) -> RenderableType:
+    """The dashboard for one snapshot, fitted to ``width`` x ``height`` characters."""
+    state = "PAUSED" if tel.paused else "live"
+    head = Text.assemble(
+        ("Duet ", "bold magenta"),
+        (f"{state}  ", "bold red" if tel.paused else "bold green"),
+        f"tick {snap.tick}  t {snap.time:7.2f} s  ",
+        (f"{tel.actual_rate:5.1f}/{tel.target_rate:g} Hz", "cyan"),
+        f"  {connection}" if connection else "",
+    )
+    head.truncate(width, overflow="ellipsis")
+    mode = Text.assemble(("mode ", "bold"), (snap.mode, "bold yellow"), f"  {_params(snap)}")
+    mode.truncate(width, overflow="ellipsis")
+    walk = Table.grid(padding=(0, 1))
+    walk.add_column(style="bold", no_wrap=True)
+    walk.add_column(no_wrap=True, overflow="ellipsis")
+    walk.add_row("clip", f"{snap.clip}  edge {snap.edge}  frame {snap.frame}")
+    if snap.measure is not None and snap.beat_phase is not None:
+        walk.add_row("measure", f"{snap.measure + 1}  beat {1 + 4 * snap.beat_phase:.2f}")
+    walk.add_row("dancer", f"{_xz(snap.root)}  heading {math.degrees(snap.heading):+5.0f}°")
+    if snap.performer is not None:
+        p = snap.performer
+        dist = math.dist((snap.root[0], snap.root[2]), p.position)
+        stale = Text(" STALE", style="bold red") if p.stale else Text("")
+        walk.add_row("performer", Text.assemble(f"{_xz(p.position)}  distance {dist:.2f} m", stale))
+    else:
+        walk.add_row("performer", "none")
+    if snap.target is not None:
+        tgt = math.dist((snap.root[0], snap.root[2]), snap.target)
+        arrived = "  arrived" if snap.arrived else ""
+        walk.add_row("target", f"{_xz(snap.target)}  {tgt:.2f} m away{arrived}")
+    d = snap.decision
+    decision: list[RenderableType] = []
+    if d is not None:
+        reason = Text.assemble(("decision ", "bold"), f"@{d.tick}: {d.reason}")
+        reason.truncate(width, overflow="ellipsis")
+        decision.append(reason)
+        if height >= 20:
+            cands = Table(box=None, padding=(0, 1), show_edge=False, header_style="dim")
+            cands.add_column("", width=1)
+            cands.add_column("edge", justify="right")
+            cands.add_column("score", justify="right")
+            order = sorted(range(len(d.candidates)), key=lambda i: -d.scores[i])[:5]
+            if d.chosen not in order:
+                order = [d.chosen, *order[:4]]
+            for i in order:
+                mark = ">" if i == d.chosen else ""
+                style = "bold green" if i == d.chosen else ""
+                cands.add_row(mark, str(d.candidates[i]), f"{d.scores[i]:.3f}", style=style)
+            if len(d.candidates) > len(order):
+                cands.add_row("", f"+{len(d.candidates) - len(order)}", "", style="dim")
+            decision.append(cands)
+    net = Text.assemble(("natnet ", "bold"), tel.source)
+    net.truncate(width, overflow="ellipsis")
+    n = tel.natnet
+    net_stats = None
+    if n is not None:
+        lat = "-" if n.latency_ms is None else f"{n.latency_ms:.1f} ms"
+        age = "-" if n.age is None else f"{n.age:.2f} s"
+        link = Text("live", style="green") if n.connected else Text("SILENT", style="bold red")
+        net_stats = Text.assemble(
+            "       ",
+            link,
+            f"  {n.fps:.0f} fps  drops {n.drops}  errors {n.decode_errors}  "
+            f"latency {lat}  last frame {age}",
+        )
+        net_stats.truncate(width, overflow="ellipsis")
+    left: list[RenderableType] = [walk, *decision]
+    body: RenderableType
+    if width >= 70 and height >= 16:
+        cols = max(20, min(34, width - 46))
+        rows = max(7, min(13, height - 11))
+        grid = Text("\n".join(stage_map(snap, stage, cols, rows)), style="dim", no_wrap=True)
+        for ch, style in (("D", "bold magenta"), ("P", "bold cyan"), ("X", "bold yellow")):
+            grid.highlight_regex(ch, style)
+        table = Table.grid(padding=(0, 2))
+        table.add_column(width=width - cols - 2, no_wrap=True)
+        table.add_column(width=cols, no_wrap=True)
+        table.add_row(Group(*left), grid)
+        body = table
+    else:
+        body = Group(*left)
+    parts: list[RenderableType] = [head, mode, body, net]
+    if net_stats is not None:
+        parts.append(net_stats)
+    if snap.note:
+        parts.append(Text(f"note: {snap.note}", style="bold red", overflow="ellipsis"))
+    return Group(*parts)
+
+
+def run(
+    source: Source,
+    *,
+    seconds: float | None = None,
+    refresh: float = 8.0,
+    console: Console | None = None,
+    stage: tuple[float, float] = (8.0, 6.0),
+    connection: str | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> int:
+    """Refresh the dashboard from ``source`` until ``seconds`` pass, ``should_stop()`` or
+    Ctrl-C. Returns the number of frames drawn."""
+    console = console or Console()
+    drawn = 0
+    end = None if seconds is None else time.monotonic() + seconds
+    waiting = Text("waiting for the engine's first tick...", style="dim")
+    with Live(waiting, console=console, refresh_per_second=refresh, transient=False) as live:
+        while end is None or time.monotonic() < end:
+            if should_stop is not None and should_stop():
+                break
+            latest = source()
+            if latest is not None:
+                snap, tel = latest
+                live.update(render(snap, tel, console.width, console.height, stage, connection))
+                drawn += 1
+            time.sleep(1.0 / refresh)
+    return drawn

@@ -1,0 +1,109 @@
+"""The stage setup file (TOML): stage size, NatNet source, engine and mode parameters,
+publishing. Command-line options override what it says.
+
+```toml
+[stage]
+width = 8.0                  # meters, centred at the origin
+depth = 6.0
+
+[natnet]
+server = "192.168.0.10"      # Motive
+command_port = 1510
+data_port = 1511             # default: as the server announces
+multicast = true             # default: as the server announces
+interface = "192.168.0.20"   # the local address to receive on
+skeleton = "Performer"       # default: the first
+
+[engine]
+graph = "salsa.duetgraph"    # default: the embedded data
+mode = "avoid"
+seed = 0
+start = [2.0, 0.0, 0.0]      # x, z, heading
+target = [1.0, -1.5]
+
+[modes.avoid]
+min_distance = 1.2
+
+[publish]
+address = "tcp://127.0.0.1:5570"
+control = "tcp://127.0.0.1:5571"   # default: the next port
+```
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+_SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
+    "stage": {"width": (int, float), "depth": (int, float)},
+    "natnet": {
+        "server": str,
+        "command_port": int,
+        "data_port": int,
+        "multicast": bool,
+        "interface": str,
+        "skeleton": str,
+    },
+    "engine": {
+        "graph": str,
+        "mode": str,
+        "seed": int,
+        "start": list,
+        "target": list,
+    },
+    "publish": {"address": str, "control": str},
+}
+
+
+class ConfigError(ValueError):
+    """A setup file that cannot be used: names the file and the key."""
+
+
+@dataclass
+class Config:
+    stage: dict[str, Any] = field(default_factory=dict)
+    natnet: dict[str, Any] = field(default_factory=dict)
+    engine: dict[str, Any] = field(default_factory=dict)
+    modes: dict[str, dict[str, Any]] = field(default_factory=dict)
+    publish: dict[str, Any] = field(default_factory=dict)
+    source: Path | None = None
+
+    @classmethod
+    def load(cls, path: str | Path) -> Config:
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except OSError as e:
+            raise ConfigError(f"{p}: {e.strerror or e}") from e
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+            raise ConfigError(f"{p}: not valid TOML: {e}") from e
+        cfg = cls(source=p)
+        for section, body in data.items():
+            if section == "modes":
+                if not isinstance(body, dict) or not all(
+                    isinstance(v, dict) for v in body.values()
+                ):
+                    raise ConfigError(f"{p}: [modes.NAME] sections hold one mode's parameters")
+                cfg.modes = {k: dict(v) for k, v in body.items()}
+                continue
+            schema = _SCHEMA.get(section)
+            if schema is None or not isinstance(body, dict):
+                known = ", ".join([*_SCHEMA, "modes"])
+                raise ConfigError(f"{p}: unknown section [{section}] (known: {known})")
+            for key, value in body.items():
+                want = schema.get(key)
+                if want is None:
+                    raise ConfigError(
+                        f"{p}: unknown key {key!r} in [{section}] (known: {', '.join(schema)})"
+                    )
+                if not isinstance(value, want) or (want is int and isinstance(value, bool)):
+                    raise ConfigError(f"{p}: [{section}] {key} = {value!r} has the wrong type")
+            getattr(cfg, section).update(body)
+        for key, n in (("start", 3), ("target", 2)):
+            v = cfg.engine.get(key)
+            if v is not None and (len(v) != n or not all(isinstance(x, (int, float)) for x in v)):
+                raise ConfigError(f"{p}: [engine] {key} must be {n} numbers")
+        return cfg

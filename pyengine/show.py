@@ -1,0 +1,266 @@
+"""A show: the engine with its performer source, publishing, control channel and recording.
+
+`Show.run` is the real-time loop of `duet run` and `duet demo`. On every tick the snapshot
+goes to in-process frontends (`latest`) and, when publishing, out on a ZeroMQ PUB socket that
+never blocks (a slow or absent subscriber loses old snapshots; the engine never waits). Control
+commands (mode and parameters, target, pause, resume, status) arrive on a REP socket polled by
+the engine's own loop, so they apply between ticks without locks.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import msgpack
+import numpy as np
+import zmq
+
+from pyengine.natnet.record import BvhRecorder
+from pyengine.natnet.skeleton import PerformerSkeleton, conjugate, quat_mul
+from pyengine.wire import Telemetry, encode
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    import numpy.typing as npt
+
+    from pyengine.engine import Engine, TickSnapshot
+    from pyengine.natnet.client import NatNetClient
+    from pyengine.natnet.server import ReplayServer
+
+DEFAULT_PUBLISH = "tcp://127.0.0.1:5570"
+
+
+def control_address(publish: str) -> str:
+    """The control channel next to a publishing address: the port after it."""
+    head, _, port = publish.rpartition(":")
+    if not port.isdigit():
+        raise ValueError(f"publishing address {publish!r} needs a port (tcp://HOST:PORT)")
+    return f"{head}:{int(port) + 1}"
+
+
+def tcp_address(text: str) -> str:
+    """``HOST:PORT`` or a ZeroMQ address, as a ZeroMQ address."""
+    return text if "://" in text else f"tcp://{text}"
+
+
+@dataclass
+class _Rate:
+    stamps: collections.deque[float] = field(default_factory=collections.deque)
+
+    def tick(self, now: float) -> None:
+        self.stamps.append(now)
+        while self.stamps and now - self.stamps[0] > 1.0:
+            self.stamps.popleft()
+
+    def value(self, now: float) -> float:
+        while self.stamps and now - self.stamps[0] > 1.0:
+            self.stamps.popleft()
+        return float(len(self.stamps))
+
+
+class Show:
+    """Run ``engine`` live: performer from ``client``, snapshots published on ``publish``
+    (None: not at all), control on ``control`` (default: the port after ``publish``), the
+    virtual dancer recorded to ``record``."""
+
+    def __init__(
+        self,
+        engine: Engine,
+        *,
+        client: NatNetClient | None = None,
+        server: ReplayServer | None = None,
+        source: str = "none",
+        publish: str | None = None,
+        control: str | None = None,
+        record: str | Path | None = None,
+    ) -> None:
+        from pyengine.natnet.client import follow
+
+        self.engine, self.client, self.server, self.source = engine, client, server, source
+        self._ctx: zmq.Context[zmq.Socket[bytes]] | None = None
+        self._pub: zmq.Socket[bytes] | None = None
+        self._rep: zmq.Socket[bytes] | None = None
+        self.publish_address = publish
+        self.control_address = None
+        if publish is not None:
+            self._ctx = zmq.Context()
+            try:
+                self._pub = self._ctx.socket(zmq.PUB)
+                self._pub.setsockopt(zmq.SNDHWM, 4)
+                self._pub.setsockopt(zmq.LINGER, 0)
+                self._pub.bind(publish)
+                self.control_address = control or control_address(publish)
+                self._rep = self._ctx.socket(zmq.REP)
+                self._rep.setsockopt(zmq.LINGER, 0)
+                self._rep.bind(self.control_address)
+            except zmq.ZMQError as e:
+                self.close()
+                what = self.control_address if self._pub is not None else publish
+                raise OSError(f"cannot publish on {what}: {e} (is another engine running?)") from e
+        graph = engine.graph
+        ref = graph.clip_motion(0)
+        self.parents = tuple(int(p) for p in ref.parents)
+        self._rate = _Rate()
+        self._lock = threading.Lock()
+        self._latest: tuple[TickSnapshot, Telemetry] | None = None
+        self._stop = threading.Event()
+        self.published = 0
+        self.dropped = 0
+        self.recorder: BvhRecorder | None = None
+        if record is not None:
+            sk = PerformerSkeleton(
+                name="dancer",
+                id=0,
+                names=tuple(ref.joint_names),
+                bone_ids=tuple(range(1, ref.num_joints + 1)),
+                parents=self.parents,
+                offsets=np.asarray(ref.offsets, dtype=np.float64),
+            )
+            self.recorder = BvhRecorder(record, sk, graph.frame_time)
+        self._follow = follow(engine, client) if client is not None else None
+        self._sub = engine.subscribe(self._on_tick)
+
+    # -- the engine thread ----------------------------------------------------------------
+
+    def telemetry(self) -> Telemetry:
+        perf_parents = None
+        if self.client is not None and self.client.skeleton is not None:
+            perf_parents = self.client.skeleton.parents
+        return Telemetry(
+            target_rate=1.0 / self.engine.graph.frame_time,
+            actual_rate=self._rate.value(time.monotonic()),
+            paused=self.engine.paused,
+            parents=self.parents,
+            performer_parents=perf_parents,
+            natnet=None if self.client is None else self.client.stats(),
+            source=self.source,
+        )
+
+    def _on_tick(self, snap: TickSnapshot) -> None:
+        self._rate.tick(time.monotonic())
+        tel = self.telemetry()
+        with self._lock:
+            self._latest = (snap, tel)
+        if self.recorder is not None:
+            self.recorder.write_frame(
+                snap.tick, _local_rotations(snap.rotations, self.parents), np.asarray(snap.root)
+            )
+        self._send(snap, tel)
+
+    def _send(self, snap: TickSnapshot, tel: Telemetry) -> None:
+        if self._pub is None:
+            return
+        try:
+            self._pub.send(encode(snap, tel), zmq.NOBLOCK)
+            self.published += 1
+        except zmq.Again:
+            self.dropped += 1  # a subscriber fell behind: it loses this one, we go on
+
+    def _poll(self) -> bool:
+        """Between ticks: answer control requests; True to stop."""
+        rep = self._rep
+        while rep is not None:
+            try:
+                raw = rep.recv(zmq.NOBLOCK)
+            except zmq.Again:
+                break
+            try:
+                reply = self.handle(msgpack.unpackb(raw, raw=False))
+            except Exception as e:
+                reply = {"ok": False, "error": f"{type(e).__name__}: {e}"}
+            rep.send(msgpack.packb(reply, use_bin_type=True))
+        if self.engine.paused:
+            latest = self.latest()
+            if latest is not None:
+                # Paused: keep frontends up to date (and a reconnecting one informed).
+                snap, _ = latest
+                now = time.monotonic()
+                if now - getattr(self, "_last_paused_send", 0.0) > 0.1:
+                    self._last_paused_send = now
+                    self._send(snap, self.telemetry())
+        return self._stop.is_set()
+
+    def handle(self, request: Any) -> dict[str, Any]:
+        """Apply one control request (a dict with ``cmd``); returns the reply."""
+        if not isinstance(request, dict) or "cmd" not in request:
+            return {"ok": False, "error": "a request is a map with a 'cmd'"}
+        cmd = request["cmd"]
+        e = self.engine
+        if cmd == "mode":
+            params = request.get("params") or {}
+            if not isinstance(params, dict):
+                return {"ok": False, "error": "mode params must be a map"}
+            e.set_mode(str(request["name"]), **params)
+        elif cmd == "target":
+            t = request.get("target")
+            e.set_target(None if t is None else (float(t[0]), float(t[1])))
+        elif cmd == "pause":
+            e.paused = True
+        elif cmd == "resume":
+            e.paused = False
+        elif cmd != "status":
+            return {"ok": False, "error": f"unknown command {cmd!r}"}
+        return {
+            "ok": True,
+            "tick": e.tick,
+            "mode": e.mode,
+            "paused": e.paused,
+            "target": None if e.target is None else list(e.target),
+        }
+
+    # -- running ----------------------------------------------------------------------------
+
+    def latest(self) -> tuple[TickSnapshot, Telemetry] | None:
+        """The newest snapshot and telemetry (for frontends in this process)."""
+        with self._lock:
+            return self._latest
+
+    def run(self, seconds: float | None = None, realtime: bool = True) -> None:
+        """The real-time loop, until ``seconds`` of show time, `stop` or Ctrl-C."""
+        self.engine.run(seconds, realtime=realtime, should_stop=self._poll)
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def close(self) -> None:
+        """Stop everything the show owns (the recording stays complete)."""
+        if getattr(self, "_sub", None) is not None:
+            self._sub.unsubscribe()
+        if getattr(self, "_follow", None) is not None:
+            assert self._follow is not None
+            self._follow.unsubscribe()
+        if getattr(self, "recorder", None) is not None:
+            assert self.recorder is not None
+            self.recorder.close()
+        for s in (self._pub, self._rep):
+            if s is not None:
+                s.close(0)
+        self._pub = self._rep = None
+        if self._ctx is not None:
+            self._ctx.term()
+            self._ctx = None
+        if self.client is not None:
+            self.client.close()
+        if self.server is not None:
+            self.server.stop()
+
+    def __enter__(self) -> Show:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _local_rotations(
+    rotations: npt.NDArray[np.float32], parents: tuple[int, ...]
+) -> npt.NDArray[np.float64]:
+    g = rotations.astype(np.float64)
+    par = np.array([max(p, 0) for p in parents])
+    child = np.array([p >= 0 for p in parents])[:, None]
+    out: npt.NDArray[np.float64] = np.where(child, quat_mul(conjugate(g[par]), g), g)
+    return out
