@@ -18,9 +18,11 @@ from pyengine.database import Database, DatabaseError
 from pyengine.graph import build_graph, graph_report, load_graph
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Callable, Sequence
 
+    from pyengine.engine import TickSnapshot
     from pyengine.show import Show
+    from pyengine.wire import Telemetry
 
 
 def _cmd_database(args: argparse.Namespace) -> int:
@@ -283,6 +285,10 @@ def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
         return 0
     from frontends import monitor
 
+    if args.frontend in ("stage", "view3d") and not getattr(args, "screenshot", None):
+        from frontends.stage import check_display
+
+        check_display()  # before the engine starts: no display is a clear error, not a hang
     failure: list[BaseException] = []
 
     def engine() -> None:
@@ -294,12 +300,22 @@ def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
     worker = threading.Thread(target=engine, name="duet-engine", daemon=True)
     worker.start()
     try:
-        monitor.run(
-            show.latest,
-            stage=show.engine.stage,
-            connection=connection,
-            should_stop=lambda: not worker.is_alive(),
-        )
+        if args.frontend == "monitor":
+            monitor.run(
+                show.latest,
+                stage=show.engine.stage,
+                connection=connection,
+                should_stop=lambda: not worker.is_alive(),
+            )
+        else:
+            _graphical(
+                args.frontend,
+                show.latest,
+                show.submit,
+                show.engine.stage,
+                args,
+                should_stop=lambda: not worker.is_alive(),
+            )
     except KeyboardInterrupt:
         pass
     finally:
@@ -307,6 +323,67 @@ def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
         worker.join(timeout=5.0)
     if failure:
         raise failure[0]
+    return 0
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT pixels, got {text!r}") from None
+    if w < 64 or h < 64:
+        raise argparse.ArgumentTypeError(f"a window of {w}x{h} is too small")
+    return (w, h)
+
+
+def _graphical(
+    kind: str,
+    source: Callable[[], tuple[TickSnapshot, Telemetry] | None],
+    control: Callable[..., object],
+    stage: tuple[float, float],
+    args: argparse.Namespace,
+    should_stop: Callable[[], bool] | None = None,
+) -> None:
+    """The stage view or the 3D view, in a window or (``--screenshot``) as one picture."""
+    shot = getattr(args, "screenshot", None)
+    size = getattr(args, "size", None)
+    if kind == "stage":
+        from frontends import stage as flat
+
+        if shot is not None:
+            flat.screenshot(source, str(shot), size=size or (960, 720), stage=stage, settle=1.0)
+        else:
+            flat.run(
+                source, control, size=size or (1280, 860), stage=stage, should_stop=should_stop
+            )
+    else:
+        from frontends import view3d
+
+        if shot is not None:
+            view3d.screenshot(source, str(shot), size=size or (960, 720), stage=stage)
+        else:
+            view3d.run(source, size=size or (1280, 860), stage=stage, should_stop=should_stop)
+    if shot is not None:
+        print(f"wrote {shot}", file=sys.stderr)
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from pyengine.remote import RemoteEngine
+
+    if args.screenshot is None:
+        from frontends.stage import check_display
+
+        check_display()
+    with RemoteEngine(args.connect) as remote:
+        first = remote.latest(wait=args.timeout)
+        if first is None:
+            raise OSError(
+                f"no engine is publishing on {remote.address} (waited {args.timeout:g} s): "
+                "start one with duet run"
+            )
+        stage = args.stage or (8.0, 6.0)
+        with contextlib.suppress(KeyboardInterrupt):
+            _graphical(args.command, lambda: remote.latest(wait=0.0), remote.request, stage, args)
     return 0
 
 
@@ -370,10 +447,14 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")
     p.add_argument(
         "--frontend",
-        choices=["monitor", "none"],
+        choices=["monitor", "stage", "view3d", "none"],
         default="monitor" if demo else "none",
-        help="frontend in this terminal (default: %(default)s)",
+        help="frontend in this process (default: %(default)s)",
     )
+    p.add_argument(
+        "--screenshot", type=Path, help="with --frontend stage|view3d: one picture, then stop"
+    )
+    p.add_argument("--size", type=_size, help="window or picture size, e.g. 1280x860")
     p.add_argument("--publish", help="publish snapshots on this ZeroMQ address")
     p.add_argument("--no-publish", action="store_true", help="do not publish")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -533,6 +614,19 @@ def build_parser() -> argparse.ArgumentParser:
     mon.add_argument("--refresh", type=float, default=8.0, help="refreshes per second")
     mon.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the engine")
     mon.set_defaults(func=_cmd_monitor)
+    for kind, what in (
+        ("stage", "the pygame top-down stage view: click to set the target, keys for modes"),
+        ("view3d", "the moderngl 3D view of both dancers: drag to orbit, wheel to zoom"),
+    ):
+        v = sub.add_parser(kind, help=what, description=f"Attach {what}.")
+        v.add_argument(
+            "--connect", default="127.0.0.1:5570", metavar="HOST:PORT", help="engine to watch"
+        )
+        v.add_argument("--screenshot", type=Path, help="render one frame offscreen to this PNG")
+        v.add_argument("--size", type=_size, help="window or picture size, e.g. 1280x860")
+        v.add_argument("--stage", type=_pair, metavar="W,D", help="stage size (default 8,6)")
+        v.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the engine")
+        v.set_defaults(func=_cmd_view)
     return p
 
 

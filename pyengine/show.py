@@ -109,6 +109,7 @@ class Show:
         self._lock = threading.Lock()
         self._latest: tuple[TickSnapshot, Telemetry] | None = None
         self._stop = threading.Event()
+        self._requests: collections.deque[dict[str, Any]] = collections.deque()
         self.published = 0
         self.dropped = 0
         self.recorder: BvhRecorder | None = None
@@ -161,8 +162,19 @@ class Show:
         except zmq.Again:
             self.dropped += 1  # a subscriber fell behind: it loses this one, we go on
 
+    def submit(self, **request: Any) -> None:
+        """Queue a control request from another thread (an in-process frontend); the engine's
+        loop applies it between ticks, exactly as one from the network."""
+        self._requests.append(request)
+
     def _poll(self) -> bool:
         """Between ticks: answer control requests; True to stop."""
+        while self._requests:
+            req = self._requests.popleft()
+            try:
+                self.handle(req)
+            except Exception as e:
+                self.engine._note = f"control request {req!r} failed: {e}"
         rep = self._rep
         while rep is not None:
             try:

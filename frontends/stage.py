@@ -1,0 +1,321 @@
+"""The pygame top-down stage view (`duet stage`): what the choreographer looks at and steers.
+
+The stage floor with its one-meter grid and bounds, both dancers seen from above (skeletons
+projected on the floor, heading, a trail of where they have been), the avoid radius around the
+performer and the target. A click sets the target; keys switch modes and pause (H shows them).
+Drawing interpolates between the last two ticks, so motion stays smooth at 60 fps whatever the
+tick rate. `--screenshot FILE` renders one frame offscreen (SDL's dummy video driver).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import os
+import time
+from typing import TYPE_CHECKING, Any
+
+# pygame greets on import; a stage tool's output is for the operator.
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    import numpy as np
+    import numpy.typing as npt
+    import pygame
+
+    from pyengine.engine import TickSnapshot
+    from pyengine.wire import Telemetry
+
+    Source = Callable[[], tuple[TickSnapshot, Telemetry] | None]
+    Control = Callable[..., object]
+
+FLOOR = (24, 26, 32)
+GRID = (52, 56, 66)
+BOUNDS = (200, 200, 210)
+DANCER = (236, 72, 153)
+PERFORMER = (56, 189, 248)
+TARGET = (250, 204, 21)
+TEXT = (230, 230, 235)
+KEYS = [
+    ("click", "set the target"),
+    ("1 / 2 / 3", "random / avoid / seek"),
+    ("space", "pause / resume"),
+    ("c", "clear the target"),
+    ("h", "this help"),
+    ("q, esc", "quit (the engine goes on)"),
+]
+
+
+class NoDisplay(OSError):
+    """No display to open a window on."""
+
+
+def check_display() -> None:
+    """Raise `NoDisplay` when a window cannot open (and no SDL driver is forced)."""
+    if os.environ.get("SDL_VIDEODRIVER"):
+        return
+    if os.name == "posix" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise NoDisplay(
+            "no display for the stage view (DISPLAY is not set): run it where a screen is, "
+            "or make a picture with --screenshot FILE"
+        )
+
+
+class StageView:
+    """Draws snapshots onto a pygame surface of ``size`` pixels."""
+
+    def __init__(self, size: tuple[int, int], stage: tuple[float, float]) -> None:
+        import pygame
+
+        pygame.font.init()
+        self.size, self.stage = size, stage
+        w, h = size
+        margin = 40
+        self.scale = min((w - 2 * margin) / stage[0], (h - 2 * margin - 30) / stage[1])
+        self.origin = (w / 2, (h + 30) / 2)
+        self.font = pygame.font.Font(None, 22)
+        self.big = pygame.font.Font(None, 28)
+        self.trails: dict[str, collections.deque[tuple[float, float]]] = {
+            "dancer": collections.deque(maxlen=240),
+            "performer": collections.deque(maxlen=240),
+        }
+        self.show_help = False
+        self._last_tick = -1
+
+    def to_screen(self, x: float, z: float) -> tuple[int, int]:
+        """Stage meters to pixels: +X to the right, +Z down, the stage centred."""
+        return (round(self.origin[0] + x * self.scale), round(self.origin[1] + z * self.scale))
+
+    def to_stage(self, px: int, py: int) -> tuple[float, float]:
+        return ((px - self.origin[0]) / self.scale, (py - self.origin[1]) / self.scale)
+
+    def _skeleton(
+        self,
+        surf: pygame.Surface,
+        pos: npt.NDArray[np.floating],
+        parents: tuple[int, ...] | None,
+        color: tuple[int, int, int],
+    ) -> None:
+        import pygame
+
+        pts = [self.to_screen(float(p[0]), float(p[2])) for p in pos]
+        if parents is not None and len(parents) == len(pts):
+            for j, p in enumerate(parents):
+                if p >= 0:
+                    pygame.draw.line(surf, color, pts[p], pts[j], 3)
+        for q in pts:
+            pygame.draw.circle(surf, color, q, 3)
+
+    def _heading(
+        self, surf: pygame.Surface, x: float, z: float, h: float, color: tuple[int, int, int]
+    ) -> None:
+        import pygame
+
+        tip = self.to_screen(x + 0.45 * math.sin(h), z + 0.45 * math.cos(h))
+        pygame.draw.line(surf, color, self.to_screen(x, z), tip, 2)
+        pygame.draw.circle(surf, color, tip, 5)
+
+    def draw(
+        self,
+        surf: pygame.Surface,
+        snap: TickSnapshot,
+        tel: Telemetry,
+        prev: TickSnapshot | None = None,
+        alpha: float = 1.0,
+    ) -> None:
+        """One frame: ``alpha`` in [0, 1] blends ``prev`` into ``snap`` (render interpolation)."""
+        import pygame
+
+        surf.fill(FLOOR)
+        w, d = self.stage
+        for gx in range(-int(w // 2), int(w // 2) + 1):
+            pygame.draw.line(surf, GRID, self.to_screen(gx, -d / 2), self.to_screen(gx, d / 2))
+        for gz in range(-int(d // 2), int(d // 2) + 1):
+            pygame.draw.line(surf, GRID, self.to_screen(-w / 2, gz), self.to_screen(w / 2, gz))
+        tl, br = self.to_screen(-w / 2, -d / 2), self.to_screen(w / 2, d / 2)
+        pygame.draw.rect(surf, BOUNDS, pygame.Rect(tl, (br[0] - tl[0], br[1] - tl[1])), 2)
+
+        a = alpha if prev is not None and prev.positions.shape == snap.positions.shape else 1.0
+        pos = (
+            snap.positions
+            if a >= 1.0 or prev is None
+            else (prev.positions + (snap.positions - prev.positions) * a)
+        )
+        root = (float(pos[0, 0]), float(pos[0, 2]))
+        if snap.tick != self._last_tick:
+            self._last_tick = snap.tick
+            self.trails["dancer"].append(root)
+            if snap.performer is not None:
+                self.trails["performer"].append(snap.performer.position)
+        for name, color in (("dancer", DANCER), ("performer", PERFORMER)):
+            trail = [self.to_screen(*p) for p in self.trails[name]]
+            if len(trail) > 1:
+                dim = tuple(c // 2 for c in color)
+                pygame.draw.lines(surf, dim, False, trail, 2)
+
+        if snap.target is not None:
+            t = self.to_screen(*snap.target)
+            radius = float(snap.mode_params.get("radius", 0.5))
+            pygame.draw.circle(surf, TARGET, t, max(2, round(radius * self.scale)), 2)
+            pygame.draw.line(surf, TARGET, (t[0] - 9, t[1] - 9), (t[0] + 9, t[1] + 9), 3)
+            pygame.draw.line(surf, TARGET, (t[0] - 9, t[1] + 9), (t[0] + 9, t[1] - 9), 3)
+
+        perf = snap.performer
+        if perf is not None:
+            px, pz = perf.position
+            min_d = snap.mode_params.get("min_distance")
+            if min_d is not None:
+                ring = (150, 40, 40) if perf.stale else (70, 110, 140)
+                pygame.draw.circle(
+                    surf, ring, self.to_screen(px, pz), round(float(min_d) * self.scale), 1
+                )
+            if perf.pose is not None:
+                self._skeleton(surf, perf.pose, tel.performer_parents, PERFORMER)
+            else:
+                pygame.draw.circle(surf, PERFORMER, self.to_screen(px, pz), 9)
+            vx, vz = perf.velocity
+            if math.hypot(vx, vz) > 0.05:
+                self._heading(surf, px, pz, math.atan2(vx, vz), PERFORMER)
+        self._skeleton(surf, pos, tel.parents, DANCER)
+        self._heading(surf, root[0], root[1], snap.heading, DANCER)
+
+        state = "PAUSED" if tel.paused else f"{tel.actual_rate:.0f}/{tel.target_rate:g} Hz"
+        status = (
+            f"{snap.mode}  |  tick {snap.tick}  t {snap.time:.1f} s  |  {state}  |  {snap.clip}"
+        )
+        if perf is not None:
+            status += f"  |  distance {math.dist(root, perf.position):.2f} m"
+        surf.blit(self.big.render(status, True, TEXT), (12, 10))
+        hint = "H: keys" if not self.show_help else ""
+        surf.blit(self.font.render(hint, True, GRID), (self.size[0] - 70, 12))
+        if snap.note:
+            surf.blit(self.font.render(snap.note, True, (248, 113, 113)), (12, self.size[1] - 24))
+        if self.show_help:
+            box = pygame.Surface((360, 34 + 24 * len(KEYS)), pygame.SRCALPHA)
+            box.fill((0, 0, 0, 200))
+            box.blit(self.big.render("Keys", True, TEXT), (14, 8))
+            for i, (k, what) in enumerate(KEYS):
+                box.blit(self.font.render(k, True, TARGET), (14, 36 + 24 * i))
+                box.blit(self.font.render(what, True, TEXT), (120, 36 + 24 * i))
+            surf.blit(box, (self.size[0] // 2 - 180, self.size[1] // 2 - box.get_height() // 2))
+
+
+def _wait_first(source: Source, timeout: float) -> tuple[TickSnapshot, Telemetry]:
+    deadline = time.monotonic() + timeout
+    while True:
+        got = source()
+        if got is not None:
+            return got
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"no snapshot from the engine within {timeout:g} s")
+        time.sleep(0.01)
+
+
+def screenshot(
+    source: Source,
+    path: str,
+    *,
+    size: tuple[int, int] = (960, 720),
+    stage: tuple[float, float] = (8.0, 6.0),
+    timeout: float = 10.0,
+    settle: float = 0.0,
+) -> StageView:
+    """Render one frame offscreen to ``path`` (PNG) and return the view that drew it."""
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    import pygame
+
+    pygame.display.init()
+    try:
+        view = StageView(size, stage)
+        end = time.monotonic() + settle
+        snap, tel = _wait_first(source, timeout)
+        while time.monotonic() < end:  # let the trails fill in
+            snap, tel = _wait_first(source, timeout)
+            surf = pygame.Surface(size)
+            view.draw(surf, snap, tel)
+            time.sleep(1 / 60)
+        surf = pygame.Surface(size)
+        view.draw(surf, snap, tel)
+        pygame.image.save(surf, path)
+        view.last = (snap, tel)  # type: ignore[attr-defined]
+        return view
+    finally:
+        pygame.display.quit()
+
+
+def run(
+    source: Source,
+    control: Control,
+    *,
+    size: tuple[int, int] = (1280, 860),
+    stage: tuple[float, float] = (8.0, 6.0),
+    seconds: float | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    title: str = "Duet: stage",
+) -> int:
+    """The interactive window at 60 fps until closed; ``control(cmd=..., ...)`` sends the
+    choreographer's requests. Returns the frames drawn."""
+    check_display()
+    import pygame
+
+    pygame.display.init()
+    try:
+        screen = pygame.display.set_mode(size, pygame.RESIZABLE)
+        pygame.display.set_caption(title)
+        view = StageView(size, stage)
+        clock = pygame.time.Clock()
+        cur: tuple[TickSnapshot, Telemetry] | None = None
+        prev: TickSnapshot | None = None
+        arrived = time.monotonic()
+        frames = 0
+        end = None if seconds is None else time.monotonic() + seconds
+        paused = False
+        while end is None or time.monotonic() < end:
+            if should_stop is not None and should_stop():
+                break
+            for ev in pygame.event.get():
+                if ev.type == pygame.QUIT or (
+                    ev.type == pygame.KEYDOWN and ev.key in (pygame.K_q, pygame.K_ESCAPE)
+                ):
+                    return frames
+                if ev.type == pygame.VIDEORESIZE:
+                    size = (ev.w, ev.h)
+                    screen = pygame.display.set_mode(size, pygame.RESIZABLE)
+                    view = StageView(size, stage)
+                elif ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1:
+                    _send(control, cmd="target", target=list(view.to_stage(*ev.pos)))
+                elif ev.type == pygame.KEYDOWN:
+                    key: Any = ev.key
+                    if key in (pygame.K_1, pygame.K_2, pygame.K_3):
+                        name = {pygame.K_1: "random", pygame.K_2: "avoid", pygame.K_3: "seek"}[key]
+                        _send(control, cmd="mode", name=name, params={})
+                    elif key == pygame.K_SPACE:
+                        paused = cur[1].paused if cur is not None else paused
+                        _send(control, cmd="resume" if paused else "pause")
+                    elif key == pygame.K_c:
+                        _send(control, cmd="target", target=None)
+                    elif key == pygame.K_h:
+                        view.show_help = not view.show_help
+            got = source()
+            if got is not None and (cur is None or got[0].tick != cur[0].tick):
+                prev = None if cur is None else cur[0]
+                cur, arrived = got, time.monotonic()
+            if cur is not None:
+                snap, tel = cur
+                alpha = min(1.0, (time.monotonic() - arrived) * tel.target_rate)
+                view.draw(screen, snap, tel, prev, alpha)
+            pygame.display.flip()
+            frames += 1
+            clock.tick(60)
+        return frames
+    finally:
+        pygame.display.quit()
+
+
+def _send(control: Control, **request: Any) -> None:
+    try:
+        control(**request)
+    except (OSError, ValueError) as e:
+        print(f"duet stage: {e}")

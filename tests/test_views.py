@@ -1,0 +1,139 @@
+"""The graphical frontends, offscreen: the pictures show both dancers where the engine says."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pytest
+
+import pyengine
+from frontends import stage, view3d
+from pyengine.engine import Engine, TickSnapshot
+from pyengine.wire import Telemetry
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+pygame = pytest.importorskip("pygame")
+pytest.importorskip("moderngl")
+
+
+@pytest.fixture(scope="module")
+def scene() -> tuple[TickSnapshot, Telemetry]:
+    graph = pyengine.build_graph(pyengine.load_default_database(), progress=False)
+    e = Engine(graph, seed=5, start=(-2.0, -1.0, 0.0))
+    e.set_mode("avoid")
+    e.set_target((2.5, 1.8))
+    motion = graph.clip_motion(1)
+    pose = motion.global_positions()[40].copy()
+    pose[:, 0] += 1.5 - pose[0, 0]
+    pose[:, 2] += 1.0 - pose[0, 2]
+    for _ in range(120):
+        e.set_performer(pose=pose)
+        e.step(1)
+    parents = tuple(int(p) for p in motion.parents)
+    tel = Telemetry(100.0, 100.0, False, parents, parents, None, "test")
+    return e.snapshot, tel
+
+
+def load(path: Path) -> np.ndarray:
+    img = pygame.image.load(str(path))
+    return np.transpose(pygame.surfarray.array3d(img), (1, 0, 2)).astype(int)  # (h, w, rgb)
+
+
+def centroid(mask: np.ndarray) -> tuple[float, float]:
+    ys, xs = np.nonzero(mask)
+    assert len(xs) > 20, "nothing of that colour in the picture"
+    return float(xs.mean()), float(ys.mean())
+
+
+def near(color: tuple[int, int, int], img: np.ndarray, tol: int = 40) -> np.ndarray:
+    return np.abs(img - np.array(color)).sum(axis=2) < tol
+
+
+def test_the_stage_view_draws_both_dancers_where_they_are(
+    scene: tuple[TickSnapshot, Telemetry], tmp_path: Path
+) -> None:
+    snap, _ = scene
+    out = tmp_path / "stage.png"
+    view = stage.screenshot(lambda: scene, str(out), size=(960, 720), stage=(8.0, 6.0))
+    img = load(out)
+    assert img.shape == (720, 960, 3)
+    # The bounds are where the stage's corners map to (the transform the test then trusts).
+    for cx, cz in ((-4, -3), (4, -3), (4, 3), (-4, 3)):
+        x, y = view.to_screen(cx, cz)
+        patch = img[max(0, y - 2) : y + 3, max(0, x - 2) : x + 3]
+        assert near(stage.BOUNDS, patch).any()
+    dancer = np.array([view.to_screen(float(p[0]), float(p[2])) for p in snap.positions])
+    assert snap.performer is not None
+    assert snap.performer.pose is not None
+    performer = np.array([view.to_screen(float(p[0]), float(p[2])) for p in snap.performer.pose])
+    dx, dy = centroid(near(stage.DANCER, img))
+    px, py = centroid(near(stage.PERFORMER, img))
+    # Bones and joints are drawn between the projected joints: the blob's centre sits among
+    # them, far from the other dancer.
+    assert np.hypot(dx - dancer[:, 0].mean(), dy - dancer[:, 1].mean()) < 25
+    assert np.hypot(px - performer[:, 0].mean(), py - performer[:, 1].mean()) < 25
+    tx, ty = view.to_screen(*snap.target)  # type: ignore[misc]
+    assert near(stage.TARGET, img[ty - 3 : ty + 4, tx - 3 : tx + 4]).any()
+
+
+def test_the_3d_view_draws_both_dancers_where_they_are(
+    scene: tuple[TickSnapshot, Telemetry], tmp_path: Path
+) -> None:
+    out = tmp_path / "view3d.png"
+    size = (960, 720)
+    mvp, drawn = view3d.screenshot(lambda: scene, str(out), size=size)
+    img = load(out)
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    pink = (r > 90) & (r > 1.4 * g) & (r > b)  # shaded dancer
+    blue = (b > 90) & (b > 1.4 * r) & (b > g)  # shaded performer
+    assert drawn.performer is not None
+    assert drawn.performer.pose is not None
+    for mask, pos in ((pink, drawn.positions), (blue, drawn.performer.pose)):
+        pts = np.array([view3d.project(mvp, tuple(map(float, p)), size) for p in pos])
+        cx, cy = centroid(mask)
+        assert np.hypot(cx - pts[:, 0].mean(), cy - pts[:, 1].mean()) < 30
+        # Every joint lands inside the picture and on a coloured pixel or next to one.
+        hits = 0
+        for x, y in pts.astype(int):
+            win = mask[max(0, y - 4) : y + 5, max(0, x - 4) : x + 5]
+            hits += bool(win.any())
+        assert hits >= 0.9 * len(pts)
+
+
+def test_a_graphical_frontend_without_a_display_is_one_line(tmp_path: Path) -> None:
+    hidden = ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")
+    env = {k: v for k, v in os.environ.items() if k not in hidden}
+    p = subprocess.run(
+        [sys.executable, "-m", "pyengine", "stage", "--connect", "127.0.0.1:1", "--timeout", "0.2"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert p.returncode == 1
+    assert p.stderr.count("\n") == 1
+    assert "no display for the stage view" in p.stderr
+
+
+@pytest.mark.parametrize("kind", ["stage", "view3d"])
+def test_duet_run_with_a_graphical_frontend_makes_a_picture(kind: str, tmp_path: Path) -> None:
+    out = tmp_path / f"{kind}.png"
+    p = subprocess.run(
+        [sys.executable, "-m", "pyengine", "demo", "--frontend", kind, "--screenshot", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert p.returncode == 0, p.stderr
+    img = load(out)
+    assert img.shape == (720, 960, 3)
+    pink = (img[..., 0] > 150) & (img[..., 1] < 120)
+    blue = (img[..., 2] > 150) & (img[..., 0] < 120)
+    assert pink.sum() > 20
+    assert blue.sum() > 20
