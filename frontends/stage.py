@@ -15,6 +15,8 @@ import os
 import time
 from typing import TYPE_CHECKING, Any
 
+from frontends import wait_first
+
 # pygame greets on import; a stage tool's output is for the operator.
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
@@ -202,17 +204,6 @@ class StageView:
             surf.blit(box, (self.size[0] // 2 - 180, self.size[1] // 2 - box.get_height() // 2))
 
 
-def _wait_first(source: Source, timeout: float) -> tuple[TickSnapshot, Telemetry]:
-    deadline = time.monotonic() + timeout
-    while True:
-        got = source()
-        if got is not None:
-            return got
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"no snapshot from the engine within {timeout:g} s")
-        time.sleep(0.01)
-
-
 def screenshot(
     source: Source,
     path: str,
@@ -230,9 +221,9 @@ def screenshot(
     try:
         view = StageView(size, stage)
         end = time.monotonic() + settle
-        snap, tel = _wait_first(source, timeout)
+        snap, tel = wait_first(source, timeout)
         while time.monotonic() < end:  # let the trails fill in
-            snap, tel = _wait_first(source, timeout)
+            snap, tel = wait_first(source, timeout)
             surf = pygame.Surface(size)
             view.draw(surf, snap, tel)
             time.sleep(1 / 60)

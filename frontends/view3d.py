@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from frontends import wait_first
+
 # pygame greets on import; a stage tool's output is for the operator.
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
@@ -249,17 +251,6 @@ class Scene:
             res.release()
 
 
-def _wait_first(source: Source, timeout: float) -> tuple[TickSnapshot, Telemetry]:
-    deadline = time.monotonic() + timeout
-    while True:
-        got = source()
-        if got is not None:
-            return got
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"no snapshot from the engine within {timeout:g} s")
-        time.sleep(0.01)
-
-
 def screenshot(
     source: Source,
     path: str,
@@ -272,7 +263,7 @@ def screenshot(
     matrix and the snapshot drawn."""
     import moderngl
 
-    snap, tel = _wait_first(source, timeout)
+    snap, tel = wait_first(source, timeout)
     try:
         # The stubs type `backend` wrongly; it is the string naming the context provider.
         ctx = moderngl.create_standalone_context(backend="egl")  # type: ignore[arg-type]

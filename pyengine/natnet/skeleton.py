@@ -22,6 +22,14 @@ if TYPE_CHECKING:
     from pyengine.natnet.protocol import SkeletonDescription
 
 Coordinates = Literal["auto", "local", "global"]
+Solved = tuple[
+    "npt.NDArray[np.float32]",
+    "npt.NDArray[np.float32]",
+    "npt.NDArray[np.float32]",
+    Literal["local", "global"],
+    bool,
+]
+"""Local rotations, local translations, global positions, the coordinates read, complete."""
 LOCAL_TOLERANCE = 0.05
 """Meters: a frame whose child bones all sit within this of their offsets is local."""
 
@@ -168,30 +176,14 @@ class PoseSolver:
         self._composite_ids = ((skeleton.id << 16) | frame_ids).astype("<i4").tobytes()
         self._perm = np.argsort(np.argsort(skeleton.bone_ids))
 
-    def solve(
-        self, bones: npt.NDArray[np.void]
-    ) -> tuple[
-        npt.NDArray[np.float32],
-        npt.NDArray[np.float32],
-        npt.NDArray[np.float32],
-        Literal["local", "global"],
-        bool,
-    ]:
+    def solve(self, bones: npt.NDArray[np.void]) -> Solved:
         """``(local rotations, local translations, global positions, mode, complete)``."""
         ids = bones["id"].tobytes()
         if ids == self._composite_ids or ids == self._plain_ids:
             return self._solve_usual(bones)
         return self._solve_any(bones)
 
-    def _solve_usual(
-        self, bones: npt.NDArray[np.void]
-    ) -> tuple[
-        npt.NDArray[np.float32],
-        npt.NDArray[np.float32],
-        npt.NDArray[np.float32],
-        Literal["local", "global"],
-        bool,
-    ]:
+    def _solve_usual(self, bones: npt.NDArray[np.void]) -> Solved:
         # Every bone once, in the description's id order: the common case, kept to a few
         # numpy calls (their overhead, not arithmetic, is the cost at 21 bones).
         n = self.skeleton.num_bones
@@ -220,15 +212,7 @@ class PoseSolver:
             "local" if float(np.einsum("ij,ij->i", d, d).max()) <= LOCAL_TOLERANCE**2 else "global"
         )
 
-    def _solve_any(
-        self, bones: npt.NDArray[np.void]
-    ) -> tuple[
-        npt.NDArray[np.float32],
-        npt.NDArray[np.float32],
-        npt.NDArray[np.float32],
-        Literal["local", "global"],
-        bool,
-    ]:
+    def _solve_any(self, bones: npt.NDArray[np.void]) -> Solved:
         # Bones missing, repeated, unknown or in another order: place each by its id; the
         # missing ones keep their rest pose.
         sk = self.skeleton
@@ -247,13 +231,7 @@ class PoseSolver:
 
     def _finish(
         self, pos: npt.NDArray[np.float64], rot: npt.NDArray[np.float64], complete: bool
-    ) -> tuple[
-        npt.NDArray[np.float32],
-        npt.NDArray[np.float32],
-        npt.NDArray[np.float32],
-        Literal["local", "global"],
-        bool,
-    ]:
+    ) -> Solved:
         norms = np.sqrt((rot * rot).sum(axis=1))
         bad = norms < 1e-6
         rot[bad] = (0.0, 0.0, 0.0, 1.0)
