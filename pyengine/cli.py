@@ -316,6 +316,15 @@ def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
                 args,
                 should_stop=lambda: not worker.is_alive(),
             )
+            if worker.is_alive() and not getattr(args, "screenshot", None):
+                # Closing a frontend never stops the show.
+                print(
+                    "duet: the window is closed; the engine goes on (Ctrl-C stops it)",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                while worker.is_alive():
+                    worker.join(timeout=0.2)
     except KeyboardInterrupt:
         pass
     finally:

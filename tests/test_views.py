@@ -137,3 +137,67 @@ def test_duet_run_with_a_graphical_frontend_makes_a_picture(kind: str, tmp_path:
     blue = (img[..., 2] > 150) & (img[..., 0] < 120)
     assert pink.sum() > 20
     assert blue.sum() > 20
+
+
+def test_the_stage_view_turns_clicks_and_keys_into_requests(
+    scene: tuple[TickSnapshot, Telemetry], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The window's event loop, on SDL's dummy driver: a click sets the target where the
+    view's transform says, keys switch modes and pause, and the view draws at its pace."""
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    sent: list[dict[str, object]] = []
+    size = (800, 600)
+    probe = stage.StageView(size, (8.0, 6.0))
+    click = probe.to_screen(1.25, -0.75)
+    calls = [0]
+
+    def source() -> tuple[TickSnapshot, Telemetry]:
+        calls[0] += 1
+        if calls[0] == 2:  # the window is open now: queue what the choreographer does
+            for ev in (
+                pygame.event.Event(pygame.MOUSEBUTTONDOWN, button=1, pos=click),
+                pygame.event.Event(pygame.KEYDOWN, key=pygame.K_3),
+                pygame.event.Event(pygame.KEYDOWN, key=pygame.K_SPACE),
+                pygame.event.Event(pygame.KEYDOWN, key=pygame.K_h),
+                pygame.event.Event(pygame.KEYDOWN, key=pygame.K_c),
+            ):
+                pygame.event.post(ev)
+        return scene
+
+    frames = stage.run(source, lambda **r: sent.append(r), size=size, seconds=0.6)
+    assert frames >= 10
+    target = next(r for r in sent if r["cmd"] == "target" and r["target"] is not None)
+    assert target["target"] == pytest.approx([1.25, -0.75], abs=8.0 / 800)
+    assert {"cmd": "mode", "name": "seek", "params": {}} in sent
+    assert {"cmd": "pause"} in sent
+    assert {"cmd": "target", "target": None} in sent
+
+
+@pytest.mark.parametrize("kind", ["stage", "view3d"])
+def test_a_graphical_frontend_attaches_to_duet_run(kind: str, tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    take = pyengine.default_data_dir() / "wander.bvh"
+    run = subprocess.Popen(
+        [sys.executable, "-m", "pyengine", "run", "--replay", str(take), "--seconds", "20",
+         "--publish", f"tcp://127.0.0.1:{port}", "-q"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        out = tmp_path / "attached.png"
+        p = subprocess.run(
+            [sys.executable, "-m", "pyengine", kind, "--connect", f"127.0.0.1:{port}",
+             "--screenshot", str(out), "--timeout", "30"],
+            capture_output=True, text=True, timeout=90,
+        )  # fmt: skip
+        assert p.returncode == 0, p.stderr
+        img = load(out)
+        assert ((img[..., 0] > 150) & (img[..., 1] < 120)).sum() > 20  # the dancer
+        assert ((img[..., 2] > 150) & (img[..., 0] < 120)).sum() > 20  # the performer
+        assert run.poll() is None  # the engine goes on after the frontend leaves
+    finally:
+        run.kill()
+        run.communicate()
