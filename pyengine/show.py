@@ -110,6 +110,7 @@ class Show:
         self._latest: tuple[TickSnapshot, Telemetry] | None = None
         self._stop = threading.Event()
         self._requests: collections.deque[dict[str, Any]] = collections.deque()
+        self._last_paused_send = 0.0
         self.published = 0
         self.dropped = 0
         self.recorder: BvhRecorder | None = None
@@ -192,7 +193,7 @@ class Show:
                 # Paused: keep frontends up to date (and a reconnecting one informed).
                 snap, _ = latest
                 now = time.monotonic()
-                if now - getattr(self, "_last_paused_send", 0.0) > 0.1:
+                if now - self._last_paused_send > 0.1:
                     self._last_paused_send = now
                     self._send(snap, self.telemetry())
         return self._stop.is_set()

@@ -198,8 +198,12 @@ fn place(origin: [f64; 3], local: [f32; 3]) -> [f64; 3] {
 
 /// Every how many frames paths are sampled for distances (plus their last point).
 const SAMPLE: usize = 4;
-/// Branching walks the avoid lookahead may expand per candidate.
-const AVOID_BUDGET: usize = 48;
+/// Branching walks the avoid lookahead may expand per decision, shared by the candidates
+/// (each gets an equal part of what is left; one that finds a safe walk early leaves its part
+/// to the others). It bounds the cost of the worst decision, when nothing is safe.
+const AVOID_BUDGET: usize = 128;
+/// Fewest expansions a candidate gets, however many there are.
+const AVOID_MIN_SHARE: usize = 8;
 /// Fraction of the performer's extrapolated travel counted as uncertainty (a performer walking
 /// a 1.5 m circle leaves a 2 s straight-line prediction by about a quarter of the way).
 const SPREAD: f64 = 0.25;
@@ -223,6 +227,8 @@ pub struct Sim {
     last: Option<Decision>,
     arrived: bool,
     max_speed: f64,
+    /// Frames between samples of lookahead walks (about 0.1 s).
+    lookahead_stride: usize,
 }
 
 impl Sim {
@@ -258,6 +264,8 @@ impl Sim {
                 a.displacement[0].hypot(a.displacement[1]) / a.duration.max(1e-9)
             })
             .fold(0.05, f64::max);
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let lookahead_stride = ((0.1 / graph.frame_time).round() as usize).max(1);
         let mut sim = Sim {
             graph,
             stage,
@@ -272,6 +280,7 @@ impl Sim {
             last: None,
             arrived: false,
             max_speed,
+            lookahead_stride,
         };
         sim.place_at(start);
         Ok(sim)
@@ -596,7 +605,10 @@ impl Sim {
         let dt = self.graph.frame_time;
         let mut closest = f64::INFINITY;
         let mut excess = 0.0_f64;
-        for f in (0..=last).filter(|f| f % SAMPLE == 0 || *f == last) {
+        // Beyond the first edge about every 0.1 s: a centimetre of error at walking pace, and
+        // the lookahead's cost is in these samples.
+        let stride = self.lookahead_stride;
+        for f in (0..=last).filter(|f| f % stride == 0 || *f == last) {
             let q = place(at, traj[f]);
             #[allow(clippy::cast_precision_loss)]
             let w = self.performer_at(p, params, t + f as f64 * dt);
@@ -612,8 +624,10 @@ impl Sim {
     /// from above, so the first walk taken from the queue that reaches the horizon is the
     /// best. Values are capped at `SAFE_MARGIN` times the minimum distance: beyond it any
     /// walk will do, and ties go to the walk that reaches farthest ahead, so a safe walk is
-    /// found by diving. Forced moves are followed at once; branching nodes spend a budget,
-    /// and when it runs out the best bound in the queue is the answer.
+    /// found by diving. Forced moves are followed at once; branching nodes spend `budget`,
+    /// and when it runs out the best walk in the queue is finished greedily. Returns the
+    /// clearance and the expansions used.
+    #[allow(clippy::too_many_arguments)]
     fn best_clearance(
         &self,
         p: &Performer,
@@ -622,30 +636,31 @@ impl Sim {
         at: [f64; 3],
         t: f64,
         so_far: f64,
-    ) -> f64 {
+        budget: usize,
+    ) -> (f64, usize) {
         use std::collections::BinaryHeap;
         let cap = params.min_distance * SAFE_MARGIN;
         let mut pool: Vec<(u32, [f64; 3])> = vec![(node, at)];
         let mut heap = BinaryHeap::from([(Ordered(so_far.min(cap)), Ordered(t), 0_usize)]);
-        let mut budget = AVOID_BUDGET;
+        let mut used = 0;
         while let Some((Ordered(v), Ordered(t), id)) = heap.pop() {
             if t >= params.horizon {
-                return v;
+                return (v, used);
             }
             let (node, at) = pool[id];
-            if budget == 0 {
+            if used == budget {
                 // Out of budget: the queue's best is only an upper bound, so finish it
                 // greedily (the clearest edge each time) to a walk that really exists.
-                return self.dive(p, params, node, at, t, v).min(cap);
+                return (self.dive(p, params, node, at, t, v).min(cap), used);
             }
-            budget -= 1;
+            used += 1;
             for e in self.graph.out_edges(node) {
                 let (v, t, node, at) = self.extend(p, params, e, at, t, v);
                 pool.push((node, at));
                 heap.push((Ordered(v.min(cap)), Ordered(t), pool.len() - 1));
             }
         }
-        f64::NEG_INFINITY
+        (f64::NEG_INFINITY, used)
     }
 
     /// Walk edge `e` and the forced moves after it, until a branching node or the horizon:
@@ -706,16 +721,21 @@ impl Sim {
         let stale = age > params.stale_after;
         // A candidate is judged by the best clearance any continuation keeps over the next
         // `horizon` seconds: one short edge alone says little about where it leads.
+        let mut left = AVOID_BUDGET;
         let scores: Vec<f64> = cands
             .iter()
-            .map(|c| {
+            .enumerate()
+            .map(|(i, c)| {
                 let first = self.clearance(&perf, params, &c.path, 0.0)
                     - PENALTY * self.stage_excess(&c.path);
                 let end = c.path[c.path.len() - 1];
                 #[allow(clippy::cast_precision_loss)]
                 let t = (c.path.len() - 1) as f64 * self.graph.frame_time;
                 let node = self.graph.edges[c.edge as usize].to;
-                self.best_clearance(&perf, params, node, end, t, first)
+                let share = (left / (cands.len() - i)).max(AVOID_MIN_SHARE);
+                let (v, used) = self.best_clearance(&perf, params, node, end, t, first, share);
+                left = left.saturating_sub(used);
+                v
             })
             .collect();
         let safe: Vec<usize> = (0..cands.len())
