@@ -176,7 +176,7 @@ def run(
     refresh: float = 8.0,
     console: Console | None = None,
     stage: tuple[float, float] = (8.0, 6.0),
-    connection: str | None = None,
+    connection: str | Callable[[], str] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> int:
     """Refresh the dashboard from ``source`` until ``seconds`` pass, ``should_stop()`` or
@@ -192,7 +192,8 @@ def run(
             latest = source()
             if latest is not None:
                 snap, tel = latest
-                live.update(render(snap, tel, console.width, console.height, stage, connection))
+                label = connection() if callable(connection) else connection
+                live.update(render(snap, tel, console.width, console.height, stage, label))
                 drawn += 1
             time.sleep(1.0 / refresh)
     return drawn

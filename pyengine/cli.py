@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
     from pyengine.engine import TickSnapshot
+    from pyengine.remote import RemoteEngine
     from pyengine.show import Show
     from pyengine.wire import Telemetry
 
@@ -418,6 +419,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return _cmd_run(args, demo=True)
 
 
+def _link(remote: RemoteEngine) -> str:
+    """Where the monitor is attached, and whether the engine still speaks."""
+    import time
+
+    label = "@ " + remote.address.removeprefix("tcp://")
+    if remote.last_received is not None and time.monotonic() - remote.last_received > 1.0:
+        label += f" (no data for {time.monotonic() - remote.last_received:.0f} s)"
+    return label
+
+
 def _cmd_monitor(args: argparse.Namespace) -> int:
     from frontends import monitor
     from pyengine.remote import RemoteEngine
@@ -434,7 +445,7 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
                 lambda: remote.latest(wait=0.0),
                 seconds=args.seconds,
                 refresh=args.refresh,
-                connection="@ " + remote.address.removeprefix("tcp://"),
+                connection=lambda: _link(remote),
             )
     return 0
 
