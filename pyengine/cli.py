@@ -203,7 +203,11 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
     from pyengine.show import DEFAULT_PUBLISH, Show, tcp_address
 
     cfg = Config.load(args.config) if getattr(args, "config", None) else Config()
-    graph_path = getattr(args, "graph", None) or cfg.engine.get("graph")
+    graph_path = getattr(args, "graph", None)
+    if graph_path is None and cfg.engine.get("graph"):
+        # A path in the setup file is relative to the file, wherever duet runs from.
+        assert cfg.source is not None
+        graph_path = cfg.source.parent / str(cfg.engine["graph"])
     graph = load_graph(graph_path) if graph_path else default_graph(progress=not args.quiet)
     stage = args.stage or (
         float(cfg.stage.get("width", 8.0)),
