@@ -258,12 +258,16 @@ def screenshot(
     size: tuple[int, int] = (960, 720),
     stage: tuple[float, float] = (8.0, 6.0),
     timeout: float = 10.0,
+    settle: float = 0.0,
 ) -> tuple[npt.NDArray[np.float32], TickSnapshot]:
-    """Render one frame offscreen (standalone EGL context) to ``path``; returns the camera's
-    matrix and the snapshot drawn."""
+    """Render one frame offscreen (standalone EGL context) to ``path``, ``settle`` seconds
+    after the first snapshot; returns the camera's matrix and the snapshot drawn."""
     import moderngl
 
     snap, tel = wait_first(source, timeout)
+    if settle > 0:
+        time.sleep(settle)
+        snap, tel = wait_first(source, timeout)
     try:
         # The stubs type `backend` wrongly; it is the string naming the context provider.
         ctx = moderngl.create_standalone_context(backend="egl")  # type: ignore[arg-type]

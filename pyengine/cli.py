@@ -238,6 +238,7 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
             # A take replayed on loopback and ingested exactly like a Motive stream.
             server = ReplayServer(replay, loop=True, multicast=False, command_port=0).start()
             client = NatNetClient(command_port=server.command_port).connect()
+            client.wait_for_pose(5.0)  # the show starts with the performer known
             v = server.version
             source = f"replay {Path(replay).name}, NatNet {v.major}.{v.minor} on loopback"
         elif args.natnet or cfg.natnet:
@@ -374,7 +375,7 @@ def _graphical(
         from frontends import view3d
 
         if shot is not None:
-            view3d.screenshot(source, str(shot), size=size or (960, 720), stage=stage)
+            view3d.screenshot(source, str(shot), size=size or (960, 720), stage=stage, settle=1.0)
         else:
             view3d.run(source, size=size or (1280, 860), stage=stage, should_stop=should_stop)
     if shot is not None:
