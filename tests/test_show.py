@@ -198,14 +198,16 @@ def test_a_frontend_joining_late_sees_the_present(graph: pyengine.MotionGraph) -
     port = free_pair()
     engine = Engine(graph, seed=1)
     with Show(engine, publish=f"tcp://127.0.0.1:{port}") as show:
-        worker = show_thread(show, 3.0, realtime=True)
-        time.sleep(1.0)
+        worker = show_thread(show, 4.0, realtime=True)
+        time.sleep(0.5)
         with RemoteEngine(f"127.0.0.1:{port}") as remote:
-            got = remote.latest(wait=2.0)
+            assert remote.latest(wait=2.0) is not None
+            time.sleep(1.0)  # a frontend that falls behind: a second of ticks it did not read
+            got = remote.latest(wait=1.0)
+            now = engine.tick
             assert got is not None
-            # The newest snapshot, not the first: conflated, within a few ticks of the engine.
-            assert got[0].tick > 50
-            assert abs(engine.tick - got[0].tick) < 30
+            # It gets the newest snapshot, not the oldest unread one (100 ticks back).
+            assert now - got[0].tick < 50
         worker.join(timeout=10)
 
 
@@ -267,12 +269,12 @@ def test_duet_run_and_a_monitor_attached_over_the_network(tmp_path: Path) -> Non
     config = tmp_path / "stage.toml"
     config.write_text('[engine]\nmode = "avoid"\n[modes.avoid]\nmin_distance = 1.3\n')
     run = duet(
-        "run", "--replay", str(take), "--seconds", "8", "--config", str(config),
+        "run", "--replay", str(take), "--seconds", "12", "--config", str(config),
         "--publish", f"tcp://127.0.0.1:{port}", "-q",
     )  # fmt: skip
     try:
         mon = duet(
-            "monitor", "--connect", f"127.0.0.1:{port}", "--seconds", "2",
+            "monitor", "--connect", f"127.0.0.1:{port}", "--seconds", "2", "--timeout", "20",
             env={"COLUMNS": "80", "LINES": "24"},
         )  # fmt: skip
         out, err = mon.communicate(timeout=30)

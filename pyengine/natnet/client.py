@@ -184,6 +184,8 @@ class NatNetClient:
             return self
         try:
             self._cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            # Unicast frames arrive here: room for a second of them if the thread is starved.
+            self._cmd.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             self._cmd.bind((self.interface if self.interface != "0.0.0.0" else "", 0))
             self._cmd.setblocking(False)
             info = self._handshake()
