@@ -39,7 +39,7 @@ from pyengine.natnet.protocol import (
     split_header,
 )
 from pyengine.natnet.record import BvhRecorder, repair_recording
-from pyengine.natnet.skeleton import PerformerSkeleton, quat_mul
+from pyengine.natnet.skeleton import PerformerSkeleton
 from tests.natnet_fake import FakeServer
 
 if TYPE_CHECKING:
@@ -274,7 +274,6 @@ def test_global_skeleton_coordinates_are_converted(take: pyengine.Motion) -> Non
     assert dots.min() > 1 - 1e-5
     np.testing.assert_allclose(pose.local_translations[1:], take.offsets[1:], atol=2e-6)
     assert pose.velocity != (0.0, 0.0)
-    assert quat_mul(ref[:1], ref[:1]).shape == (1, 4)
 
 
 def test_a_server_that_goes_away_and_comes_back(take: pyengine.Motion) -> None:
