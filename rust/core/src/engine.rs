@@ -42,7 +42,7 @@ impl Stage {
     pub fn excess(&self, x: f64, z: f64) -> f64 {
         let dx = (x.abs() - self.width / 2.0).max(0.0);
         let dz = (z.abs() - self.depth / 2.0).max(0.0);
-        dx.hypot(dz)
+        len2(dx, dz)
     }
 }
 
@@ -261,7 +261,7 @@ impl Sim {
             .iter()
             .map(|e| {
                 let a = &e.annotations;
-                a.displacement[0].hypot(a.displacement[1]) / a.duration.max(1e-9)
+                len2(a.displacement[0], a.displacement[1]) / a.duration.max(1e-9)
             })
             .fold(0.05, f64::max);
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
@@ -488,7 +488,7 @@ impl Sim {
                 .graph
                 .edge_pose(self.edge as usize, self.frame as usize);
             let r = root_pose(&local, &self.transform);
-            if (r[0] - t[0]).hypot(r[1] - t[1]) <= p.radius {
+            if len2(r[0] - t[0], r[1] - t[1]) <= p.radius {
                 self.arrived = true;
             }
         }
@@ -573,7 +573,7 @@ impl Sim {
         [
             p.position[0] + dx,
             p.position[1] + dz,
-            SPREAD * dx.hypot(dz),
+            SPREAD * len2(dx, dz),
         ]
     }
 
@@ -585,7 +585,7 @@ impl Sim {
             .map(|(f, q)| {
                 #[allow(clippy::cast_precision_loss)]
                 let w = self.performer_at(p, params, t0 + f as f64 * dt);
-                (q[0] - w[0]).hypot(q[1] - w[1]) - w[2]
+                len2(q[0] - w[0], q[1] - w[1]) - w[2]
             })
             .fold(f64::INFINITY, f64::min)
     }
@@ -612,7 +612,7 @@ impl Sim {
             let q = place(at, traj[f]);
             #[allow(clippy::cast_precision_loss)]
             let w = self.performer_at(p, params, t + f as f64 * dt);
-            closest = closest.min((q[0] - w[0]).hypot(q[1] - w[1]) - w[2]);
+            closest = closest.min(len2(q[0] - w[0], q[1] - w[1]) - w[2]);
             excess = excess.max(self.stage.excess(q[0], q[1]));
         }
         (closest - PENALTY * excess, place(at, traj[last]))
@@ -816,14 +816,15 @@ struct Search<'a> {
     target: [f64; 2],
     params: &'a SeekParams,
     rate: f64,
-    /// Frames between the samples of walks beyond the first edge (about 0.1 s).
+    /// Frames between the samples of walks beyond the first edge (about 0.2 s: 14 cm at a
+    /// walk, well inside the arrival radius; the search's cost is in these samples).
     stride: usize,
 }
 
 impl<'a> Search<'a> {
     fn new(sim: &'a Sim, target: [f64; 2], params: &'a SeekParams) -> Self {
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-        let stride = ((0.1 / sim.graph.frame_time).round() as usize).max(1);
+        let stride = ((0.2 / sim.graph.frame_time).round() as usize).max(1);
         Search {
             sim,
             target,
@@ -834,7 +835,7 @@ impl<'a> Search<'a> {
     }
 
     fn dist(&self, p: &[f64; 3]) -> f64 {
-        (p[0] - self.target[0]).hypot(p[1] - self.target[1])
+        len2(p[0] - self.target[0], p[1] - self.target[1])
     }
 
     fn bound(&self, w: &Partial) -> f64 {
@@ -888,7 +889,7 @@ impl<'a> Search<'a> {
                 let q = self.sim.performer_at(pf, a, t);
                 next.penalty = next
                     .penalty
-                    .max(a.min_distance + q[2] - (p[0] - q[0]).hypot(p[1] - q[1]));
+                    .max(a.min_distance + q[2] - len2(p[0] - q[0], p[1] - q[1]));
             }
         }
         next
@@ -998,6 +999,12 @@ impl Ord for Ordered {
     fn cmp(&self, other: &Self) -> std::cmp::Ordering {
         self.0.total_cmp(&other.0)
     }
+}
+
+/// Length of a floor vector. `sqrt` is correctly rounded on every platform (libm's `hypot` is
+/// not), so runs stay bit-identical across machines; stage distances never overflow.
+fn len2(x: f64, z: f64) -> f64 {
+    (x * x + z * z).sqrt()
 }
 
 fn argmax(v: &[f64]) -> usize {
