@@ -19,6 +19,8 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from frontends import until
+
 if TYPE_CHECKING:
     from collections.abc import Callable
 
@@ -183,12 +185,10 @@ def run(
     Ctrl-C. Returns the number of frames drawn."""
     console = console or Console()
     drawn = 0
-    end = None if seconds is None else time.monotonic() + seconds
+    going = until(seconds, should_stop)
     waiting = Text("waiting for the engine's first tick...", style="dim")
     with Live(waiting, console=console, refresh_per_second=refresh, transient=False) as live:
-        while end is None or time.monotonic() < end:
-            if should_stop is not None and should_stop():
-                break
+        while going():
             latest = source()
             if latest is not None:
                 snap, tel = latest

@@ -15,7 +15,7 @@ import os
 import time
 from typing import TYPE_CHECKING, Any
 
-from frontends import wait_first
+from frontends import is_quit, until, wait_first
 
 # pygame greets on import; a stage tool's output is for the operator.
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -230,7 +230,6 @@ def screenshot(
         surf = pygame.Surface(size)
         view.draw(surf, snap, tel)
         pygame.image.save(surf, path)
-        view.last = (snap, tel)  # type: ignore[attr-defined]
         return view
     finally:
         pygame.display.quit()
@@ -261,15 +260,11 @@ def run(
         prev: TickSnapshot | None = None
         arrived = time.monotonic()
         frames = 0
-        end = None if seconds is None else time.monotonic() + seconds
+        going = until(seconds, should_stop)
         paused = False
-        while end is None or time.monotonic() < end:
-            if should_stop is not None and should_stop():
-                break
+        while going():
             for ev in pygame.event.get():
-                if ev.type == pygame.QUIT or (
-                    ev.type == pygame.KEYDOWN and ev.key in (pygame.K_q, pygame.K_ESCAPE)
-                ):
+                if is_quit(ev):
                     return frames
                 if ev.type == pygame.VIDEORESIZE:
                     size = (ev.w, ev.h)

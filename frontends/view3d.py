@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from frontends import wait_first
+from frontends import is_quit, until, wait_first
 
 # pygame greets on import; a stage tool's output is for the operator.
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -173,8 +173,9 @@ class Scene:
         self.ctx, self.stage = ctx, stage
         self.lines = ctx.program(vertex_shader=_LINES_VS, fragment_shader=_LINES_FS)
         self.spheres = ctx.program(vertex_shader=_SPHERE_VS, fragment_shader=_SPHERE_FS)
-        self.sphere = ctx.buffer(_sphere())
-        self.n_sphere = len(_sphere())
+        sphere = _sphere()
+        self.sphere = ctx.buffer(sphere)
+        self.n_sphere = len(sphere)
         self.camera = OrbitCamera()
         self.last_mvp: npt.NDArray[np.float32] | None = None
 
@@ -323,15 +324,11 @@ def run(
         scene = Scene(ctx, stage)
         clock = pygame.time.Clock()
         frames = 0
-        end = None if seconds is None else time.monotonic() + seconds
+        going = until(seconds, should_stop)
         dragging = False
-        while end is None or time.monotonic() < end:
-            if should_stop is not None and should_stop():
-                break
+        while going():
             for ev in pygame.event.get():
-                if ev.type == pygame.QUIT or (
-                    ev.type == pygame.KEYDOWN and ev.key in (pygame.K_q, pygame.K_ESCAPE)
-                ):
+                if is_quit(ev):
                     return frames
                 if ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1:
                     dragging = True

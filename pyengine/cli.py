@@ -383,19 +383,11 @@ def _graphical(
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from pyengine.remote import RemoteEngine
-
     if args.screenshot is None:
         from frontends.stage import check_display
 
         check_display()
-    with RemoteEngine(args.connect) as remote:
-        first = remote.latest(wait=args.timeout)
-        if first is None:
-            raise OSError(
-                f"no engine is publishing on {remote.address} (waited {args.timeout:g} s): "
-                "start one with duet run"
-            )
+    with _attach(args) as remote:
         stage = args.stage or (8.0, 6.0)
         with contextlib.suppress(KeyboardInterrupt):
             _graphical(args.command, lambda: remote.latest(wait=0.0), remote.request, stage, args)
@@ -424,6 +416,20 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return _cmd_run(args, demo=True)
 
 
+def _attach(args: argparse.Namespace) -> RemoteEngine:
+    """The engine at ``--connect``, once its first snapshot has come (else a clear error)."""
+    from pyengine.remote import RemoteEngine
+
+    remote = RemoteEngine(args.connect)
+    if remote.latest(wait=args.timeout) is None:
+        remote.close()
+        raise OSError(
+            f"no engine is publishing on {remote.address} (waited {args.timeout:g} s): "
+            "start one with duet run"
+        )
+    return remote
+
+
 def _link(remote: RemoteEngine) -> str:
     """Where the monitor is attached, and whether the engine still speaks."""
     import time
@@ -436,22 +442,14 @@ def _link(remote: RemoteEngine) -> str:
 
 def _cmd_monitor(args: argparse.Namespace) -> int:
     from frontends import monitor
-    from pyengine.remote import RemoteEngine
 
-    with RemoteEngine(args.connect) as remote:
-        first = remote.latest(wait=args.timeout)
-        if first is None:
-            raise OSError(
-                f"no engine is publishing on {remote.address} (waited {args.timeout:g} s): "
-                "start one with duet run"
-            )
-        with contextlib.suppress(KeyboardInterrupt):
-            monitor.run(
-                lambda: remote.latest(wait=0.0),
-                seconds=args.seconds,
-                refresh=args.refresh,
-                connection=lambda: _link(remote),
-            )
+    with _attach(args) as remote, contextlib.suppress(KeyboardInterrupt):
+        monitor.run(
+            lambda: remote.latest(wait=0.0),
+            seconds=args.seconds,
+            refresh=args.refresh,
+            connection=lambda: _link(remote),
+        )
     return 0
 
 

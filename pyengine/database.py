@@ -41,7 +41,9 @@ class DatabaseError(ValueError):
     """A clip cannot join the database; the message names the clip and the reason."""
 
 
-def _unit_name(unit: str) -> str:
+def unit_name(unit: str) -> str:
+    """The canonical name of a length unit (``m``, ``cm``, ``mm``, ``in``; aliases such as
+    ``centimeters`` accepted); DatabaseError for any other."""
     u = unit.strip().lower()
     u = _UNIT_ALIASES.get(u, u)
     if u not in UNIT_TO_METERS:
@@ -156,11 +158,11 @@ class Database:
                     f"clip {clip_name!r} ({m.source}): cannot tell its units from a rest-pose "
                     f"height of {m.rest_height():.4g}; give unit='m', 'cm', 'mm' or 'in'"
                 )
-            unit_name, was_detected = detected, True
+            name, was_detected = detected, True
             notes.append(f"units detected as {detected} (rest height {m.rest_height():.4g})")
         else:
-            unit_name, was_detected = _unit_name(unit), False
-        factor = UNIT_TO_METERS[unit_name]
+            name, was_detected = unit_name(unit), False
+        factor = UNIT_TO_METERS[name]
         converted = m.scaled(factor) if factor != 1.0 else m
         if self._reference is None:
             self._reference = converted
@@ -182,7 +184,7 @@ class Database:
             motion=converted,
             source=m.source,
             source_frame_time=m.frame_time,
-            unit=unit_name,
+            unit=name,
             unit_detected=was_detected,
             music=music,
             notes=tuple(notes),

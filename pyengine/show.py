@@ -20,13 +20,11 @@ import numpy as np
 import zmq
 
 from pyengine.natnet.record import BvhRecorder
-from pyengine.natnet.skeleton import PerformerSkeleton, conjugate, quat_mul
+from pyengine.natnet.skeleton import PerformerSkeleton, local_rotations
 from pyengine.wire import Telemetry, encode
 
 if TYPE_CHECKING:
     from pathlib import Path
-
-    import numpy.typing as npt
 
     from pyengine.engine import Engine, TickSnapshot
     from pyengine.natnet.client import NatNetClient
@@ -150,7 +148,7 @@ class Show:
             self._latest = (snap, tel)
         if self.recorder is not None:
             self.recorder.write_frame(
-                snap.tick, _local_rotations(snap.rotations, self.parents), np.asarray(snap.root)
+                snap.tick, local_rotations(snap.rotations, self.parents), np.asarray(snap.root)
             )
         self._send(snap, tel)
 
@@ -267,13 +265,3 @@ class Show:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _local_rotations(
-    rotations: npt.NDArray[np.float32], parents: tuple[int, ...]
-) -> npt.NDArray[np.float64]:
-    g = rotations.astype(np.float64)
-    par = np.array([max(p, 0) for p in parents])
-    child = np.array([p >= 0 for p in parents])[:, None]
-    out: npt.NDArray[np.float64] = np.where(child, quat_mul(conjugate(g[par]), g), g)
-    return out

@@ -41,17 +41,12 @@ from pyengine.natnet.protocol import (
 from pyengine.natnet.record import BvhRecorder, repair_recording
 from pyengine.natnet.skeleton import PerformerSkeleton
 from tests.natnet_fake import FakeServer
+from tests.ports import free_udp_port
 
 if TYPE_CHECKING:
     from pathlib import Path
 
 GROUP = "239.255.42.100"  # not Motive's default group: never meet a real one
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +103,7 @@ def test_the_independent_client_reads_our_stream(take: pyengine.Motion, multicas
 
     frames: list[object] = []
     descriptions: list[object] = []
-    data_port = free_port()
+    data_port = free_udp_port()
     with serve(
         take, loop=True, multicast=multicast, data_port=data_port, version=Version(4, 1)
     ) as s:
@@ -277,7 +272,7 @@ def test_global_skeleton_coordinates_are_converted(take: pyengine.Motion) -> Non
 
 
 def test_a_server_that_goes_away_and_comes_back(take: pyengine.Motion) -> None:
-    port = free_port()
+    port = free_udp_port()
     first = serve(take, command_port=port, multicast=False, loop=True)
     client = NatNetClient(command_port=port, silence=0.3).connect()
     try:
@@ -301,7 +296,7 @@ def test_a_server_that_goes_away_and_comes_back(take: pyengine.Motion) -> None:
 
 
 def test_no_server_is_a_clear_timeout() -> None:
-    port = free_port()
+    port = free_udp_port()
     with pytest.raises(NatNetTimeout, match=rf"no NatNet server answered at 127\.0\.0\.1:{port}"):
         NatNetClient(command_port=port, timeout=0.3).connect()
 
@@ -406,7 +401,7 @@ def test_an_interrupted_recording_keeps_what_it_had(
 def test_duet_natnet_serve_streams_a_take_and_ends(take: pyengine.Motion, tmp_path: Path) -> None:
     path = tmp_path / "short.bvh"
     pyengine.save_bvh(take.slice(0, 150), path)
-    port = free_port()
+    port = free_udp_port()
     proc = duet("natnet-serve", str(path), "--command-port", str(port), "--unicast", "--unit", "m")
     try:
         with NatNetClient(command_port=port, timeout=10.0) as c:

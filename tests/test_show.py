@@ -25,28 +25,10 @@ from pyengine.engine import Engine
 from pyengine.remote import EngineUnreachable, RemoteEngine
 from pyengine.show import Show
 from pyengine.wire import Telemetry, decode, encode
+from tests.ports import free_tcp_pair
 
 if TYPE_CHECKING:
     from pathlib import Path
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def free_pair() -> int:
-    """A port whose next port is free too (publish + control)."""
-    for _ in range(50):
-        p = free_port()
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            try:
-                s.bind(("127.0.0.1", p + 1))
-            except OSError:
-                continue
-        return p
-    raise RuntimeError("no two free ports in a row")
 
 
 @pytest.fixture(scope="module")
@@ -158,7 +140,7 @@ def show_thread(show: Show, seconds: float, realtime: bool) -> threading.Thread:
 
 
 def test_the_control_channel_steers_the_dancer(graph: pyengine.MotionGraph) -> None:
-    port = free_pair()
+    port = free_tcp_pair()
     target = (3.0, -2.0)
     engine = Engine(graph, seed=9, start=(-2.5, 2.0, 0.0))
     engine.paused = True
@@ -195,7 +177,7 @@ def test_the_control_channel_steers_the_dancer(graph: pyengine.MotionGraph) -> N
 
 
 def test_a_frontend_joining_late_sees_the_present(graph: pyengine.MotionGraph) -> None:
-    port = free_pair()
+    port = free_tcp_pair()
     engine = Engine(graph, seed=1)
     with Show(engine, publish=f"tcp://127.0.0.1:{port}") as show:
         worker = show_thread(show, 4.0, realtime=True)
@@ -212,7 +194,7 @@ def test_a_frontend_joining_late_sees_the_present(graph: pyengine.MotionGraph) -
 
 
 def test_an_absent_engine_is_a_clear_error() -> None:
-    port = free_pair()
+    port = free_tcp_pair()
     with RemoteEngine(f"127.0.0.1:{port}", timeout=0.3) as remote:
         with pytest.raises(EngineUnreachable, match=f"127.0.0.1:{port + 1}"):
             remote.status()
@@ -264,7 +246,7 @@ def duet(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]
 
 
 def test_duet_run_and_a_monitor_attached_over_the_network(tmp_path: Path) -> None:
-    port = free_pair()
+    port = free_tcp_pair()
     take = pyengine.default_data_dir() / "wander.bvh"
     config = tmp_path / "stage.toml"
     config.write_text('[engine]\nmode = "avoid"\n[modes.avoid]\nmin_distance = 1.3\n')
@@ -315,7 +297,7 @@ def test_duet_demo_runs_and_ends(tmp_path: Path) -> None:
     ],
 )
 def test_errors_are_one_line(args: list[str], message: str, tmp_path: Path) -> None:
-    port = free_pair()
+    port = free_tcp_pair()
     argv = [a.replace("{port}", str(port)) for a in args]
     p = duet(*argv)
     _, err = p.communicate(timeout=60)
@@ -333,7 +315,7 @@ def test_a_bad_graph_file_and_a_taken_port_are_one_line(tmp_path: Path) -> None:
     assert p.returncode == 1
     assert err.count("\n") == 1
     assert "bad.duetgraph" in err
-    port = free_pair()
+    port = free_tcp_pair()
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", port))
         s.listen()

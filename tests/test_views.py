@@ -14,6 +14,7 @@ import pyengine
 from frontends import stage, view3d
 from pyengine.engine import Engine, TickSnapshot
 from pyengine.wire import Telemetry
+from tests.ports import free_tcp_pair
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -175,11 +176,7 @@ def test_the_stage_view_turns_clicks_and_keys_into_requests(
 
 @pytest.mark.parametrize("kind", ["stage", "view3d"])
 def test_a_graphical_frontend_attaches_to_duet_run(kind: str, tmp_path: Path) -> None:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_tcp_pair()
     take = pyengine.default_data_dir() / "wander.bvh"
     run = subprocess.Popen(
         [sys.executable, "-m", "pyengine", "run", "--replay", str(take), "--seconds", "20",

@@ -27,6 +27,7 @@ import numpy as np
 
 from pyengine._core import Motion, load_bvh
 from pyengine.database import UNIT_TO_METERS
+from pyengine.database import unit_name as canonical_unit
 from pyengine.natnet.protocol import (
     DEFAULT_COMMAND_PORT,
     DEFAULT_DATA_PORT,
@@ -95,9 +96,7 @@ class ReplayServer:
             name = Path(source).stem or "take"
         if motion.num_frames == 0:
             raise ValueError(f"{motion.source}: the take has no frames to stream")
-        unit_name = unit or motion.detect_units() or "m"
-        if unit_name not in UNIT_TO_METERS:
-            raise ValueError(f"unknown unit {unit!r}: expected one of {', '.join(UNIT_TO_METERS)}")
+        unit_name = canonical_unit(unit or motion.detect_units() or "m")
         factor = UNIT_TO_METERS[unit_name]
         if factor != 1.0:
             motion = motion.scaled(factor)

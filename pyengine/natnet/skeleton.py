@@ -69,6 +69,18 @@ def conjugate(q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     return out
 
 
+def local_rotations(
+    rotations: npt.NDArray[np.floating], parents: tuple[int, ...]
+) -> npt.NDArray[np.float64]:
+    """Local rotations (J, 4) xyzw from global ones: ``conj(R[parent]) R[j]``, the root's as
+    it is."""
+    g = np.asarray(rotations, np.float64)
+    par = np.array([max(p, 0) for p in parents])
+    child = np.array([p >= 0 for p in parents])[:, None]
+    out: npt.NDArray[np.float64] = np.where(child, quat_mul(conjugate(g[par]), g), g)
+    return out
+
+
 @dataclass(frozen=True)
 class PerformerSkeleton:
     """Bones parents-first: ``names``, ``parents`` (index, -1 for the root), rest ``offsets``
@@ -242,7 +254,7 @@ class PoseSolver:
             gpos, grot = pos, rot
             prot = conjugate(grot[self._par])
             child = self._child[:, None]
-            lrot = np.where(child, quat_mul(prot, grot), grot)
+            lrot = local_rotations(grot, self.skeleton.parents)
             ltr = np.where(child, quat_rotate(prot, gpos - gpos[self._par]), gpos)
             return (
                 lrot.astype(np.float32),
