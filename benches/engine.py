@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pyengine
-from pyengine._core import Sim
+from pyengine._core import DEFAULT_STAGE, Sim
 from pyengine.engine import Engine
 
 if TYPE_CHECKING:
@@ -66,7 +66,7 @@ def decisions(sim: Sim, graph: pyengine.MotionGraph, count: int) -> list[float]:
 
     def walk(i: int) -> None:
         t = i * graph.frame_time
-        sim.set_performer(1.5 * math.cos(0.3 * t), 1.5 * math.sin(0.3 * t), 0.0, 0.0, sim.time)
+        sim.observe_performer(1.5 * math.cos(0.3 * t), 1.5 * math.sin(0.3 * t), (0.0, 0.0))
 
     return timed_decisions(lambda: sim.position, lambda: sim.step(1), graph, count, walk)
 
@@ -80,7 +80,7 @@ def main() -> None:
     graph = pyengine.build_graph(db, progress=False)
     print(f"{name}: graph of {graph.num_edges} edges built in {time.perf_counter() - t:.1f} s")
 
-    sim = Sim(graph, 1, (8.0, 6.0), (0.0, 0.0, 0.0))
+    sim = Sim(graph, 1, DEFAULT_STAGE, (0.0, 0.0, 0.0))
     tick = per_call(lambda: sim.step(1), 20000)
     pose = per_call(lambda: (sim.step(1), sim.pose()), 20000)
     print(f"tick (native step)            {tick * 1e6:8.2f} us")
@@ -90,13 +90,13 @@ def main() -> None:
     print(f"Engine.step(1) with snapshot  {snap * 1e6:8.2f} us")
 
     for mode in ("random", "avoid", "seek"):
-        s = Sim(graph, 2, (8.0, 6.0), (0.0, 0.0, 0.0))
+        s = Sim(graph, 2, DEFAULT_STAGE, (0.0, 0.0, 0.0))
         if mode == "random":
-            s.set_mode_random()
+            s.set_mode("random")
         elif mode == "avoid":
-            s.set_mode_avoid(1.0, 2.0, 1.0)
+            s.set_mode("avoid")
         else:
-            s.set_mode_seek(0.5, 4.0, 50, 1.0, 2.0, 1.0)
+            s.set_mode("seek")
         targets = [(3.0, 2.0), (-3.0, -2.0), (2.5, -1.5), (-2.0, 1.5)]
         times = []
         for k in range(4):

@@ -12,8 +12,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from pyengine.engine import TickSnapshot
-    from pyengine.wire import Telemetry
+    from pyengine.records import Telemetry, TickSnapshot
 
 
 def wait_first(

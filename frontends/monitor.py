@@ -24,8 +24,7 @@ from frontends import until
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from pyengine.engine import TickSnapshot
-    from pyengine.wire import Telemetry
+    from pyengine.records import Telemetry, TickSnapshot
 
     Source = Callable[[], tuple[TickSnapshot, Telemetry] | None]
 
@@ -79,10 +78,10 @@ def render(
     tel: Telemetry,
     width: int = 80,
     height: int = 24,
-    stage: tuple[float, float] = (8.0, 6.0),
     connection: str | None = None,
 ) -> RenderableType:
-    """The dashboard for one snapshot, fitted to ``width`` x ``height`` characters."""
+    """The dashboard for one snapshot, fitted to ``width`` x ``height`` characters; the stage
+    and the meter are the engine's, from the telemetry."""
     state = "PAUSED" if tel.paused else "live"
     head = Text.assemble(
         ("Duet ", "bold magenta"),
@@ -98,8 +97,12 @@ def render(
     walk.add_column(style="bold", no_wrap=True)
     walk.add_column(no_wrap=True, overflow="ellipsis")
     walk.add_row("clip", f"{snap.clip}  edge {snap.edge}  frame {snap.frame}")
-    if snap.measure is not None and snap.beat_phase is not None:
-        walk.add_row("measure", f"{snap.measure + 1}  beat {1 + 4 * snap.beat_phase:.2f}")
+    if snap.measure is not None:
+        if snap.beat is not None and tel.beats_per_measure:
+            beat = f"beat {snap.beat + 1} of {tel.beats_per_measure}"
+        else:
+            beat = f"{100 * (snap.measure_phase or 0.0):.0f}% through"
+        walk.add_row("measure", f"{snap.measure + 1}  {beat}")
     walk.add_row("dancer", f"{_xz(snap.root)}  heading {math.degrees(snap.heading):+5.0f}°")
     if snap.performer is not None:
         p = snap.performer
@@ -153,7 +156,7 @@ def render(
     if width >= 70 and height >= 16:
         cols = max(20, min(34, width - 46))
         rows = max(7, min(13, height - 11))
-        grid = Text("\n".join(stage_map(snap, stage, cols, rows)), style="dim", no_wrap=True)
+        grid = Text("\n".join(stage_map(snap, tel.stage, cols, rows)), style="dim", no_wrap=True)
         for ch, style in (("D", "bold magenta"), ("P", "bold cyan"), ("X", "bold yellow")):
             grid.highlight_regex(ch, style)
         table = Table.grid(padding=(0, 2))
@@ -177,7 +180,6 @@ def run(
     seconds: float | None = None,
     refresh: float = 8.0,
     console: Console | None = None,
-    stage: tuple[float, float] = (8.0, 6.0),
     connection: str | Callable[[], str] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> int:
@@ -193,7 +195,7 @@ def run(
             if latest is not None:
                 snap, tel = latest
                 label = connection() if callable(connection) else connection
-                live.update(render(snap, tel, console.width, console.height, stage, label))
+                live.update(render(snap, tel, console.width, console.height, label))
                 drawn += 1
             time.sleep(1.0 / refresh)
     return drawn

@@ -16,6 +16,7 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from frontends import is_quit, until, wait_first
+from pyengine.show.control import Pause, Resume, SetMode, SetTarget
 
 # pygame greets on import; a stage tool's output is for the operator.
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -27,11 +28,12 @@ if TYPE_CHECKING:
     import numpy.typing as npt
     import pygame
 
-    from pyengine.engine import TickSnapshot
-    from pyengine.wire import Telemetry
+    from pyengine.records import Telemetry, TickSnapshot
 
     Source = Callable[[], tuple[TickSnapshot, Telemetry] | None]
-    Control = Callable[..., object]
+    from pyengine.show.control import Request
+
+    Control = Callable[[Request], object]
 
 FLOOR = (24, 26, 32)
 GRID = (52, 56, 66)
@@ -69,6 +71,7 @@ class StageView:
     """Draws snapshots onto a pygame surface of ``size`` pixels."""
 
     def __init__(self, size: tuple[int, int], stage: tuple[float, float]) -> None:
+        """A view of ``size`` pixels fitting ``stage`` (the engine's, from its telemetry)."""
         import pygame
 
         pygame.font.init()
@@ -209,7 +212,6 @@ def screenshot(
     path: str,
     *,
     size: tuple[int, int] = (960, 720),
-    stage: tuple[float, float] = (8.0, 6.0),
     timeout: float = 10.0,
     settle: float = 0.0,
 ) -> StageView:
@@ -219,9 +221,9 @@ def screenshot(
 
     pygame.display.init()
     try:
-        view = StageView(size, stage)
-        end = time.monotonic() + settle
         snap, tel = wait_first(source, timeout)
+        view = StageView(size, tel.stage)
+        end = time.monotonic() + settle
         while time.monotonic() < end:  # let the trails fill in
             snap, tel = wait_first(source, timeout)
             surf = pygame.Surface(size)
@@ -240,7 +242,6 @@ def run(
     control: Control,
     *,
     size: tuple[int, int] = (1280, 860),
-    stage: tuple[float, float] = (8.0, 6.0),
     seconds: float | None = None,
     should_stop: Callable[[], bool] | None = None,
     title: str = "Duet: stage",
@@ -254,7 +255,7 @@ def run(
     try:
         screen = pygame.display.set_mode(size, pygame.RESIZABLE)
         pygame.display.set_caption(title)
-        view = StageView(size, stage)
+        view: StageView | None = None
         clock = pygame.time.Clock()
         cur: tuple[TickSnapshot, Telemetry] | None = None
         prev: TickSnapshot | None = None
@@ -269,20 +270,20 @@ def run(
                 if ev.type == pygame.VIDEORESIZE:
                     size = (ev.w, ev.h)
                     screen = pygame.display.set_mode(size, pygame.RESIZABLE)
-                    view = StageView(size, stage)
-                elif ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1:
-                    _send(control, cmd="target", target=list(view.to_stage(*ev.pos)))
+                    view = None  # refitted to the new size at the next frame
+                elif ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1 and view is not None:
+                    _send(control, SetTarget(view.to_stage(*ev.pos)))
                 elif ev.type == pygame.KEYDOWN:
                     key: Any = ev.key
                     if key in (pygame.K_1, pygame.K_2, pygame.K_3):
                         name = {pygame.K_1: "random", pygame.K_2: "avoid", pygame.K_3: "seek"}[key]
-                        _send(control, cmd="mode", name=name, params={})
+                        _send(control, SetMode(name))
                     elif key == pygame.K_SPACE:
                         paused = cur[1].paused if cur is not None else paused
-                        _send(control, cmd="resume" if paused else "pause")
+                        _send(control, Resume() if paused else Pause())
                     elif key == pygame.K_c:
-                        _send(control, cmd="target", target=None)
-                    elif key == pygame.K_h:
+                        _send(control, SetTarget(None))
+                    elif key == pygame.K_h and view is not None:
                         view.show_help = not view.show_help
             got = source()
             if got is not None and (cur is None or got[0].tick != cur[0].tick):
@@ -290,6 +291,11 @@ def run(
                 cur, arrived = got, time.monotonic()
             if cur is not None:
                 snap, tel = cur
+                if view is None or view.stage != tel.stage:
+                    # The engine's stage, as its telemetry says (it may restart with another).
+                    help_on = view is not None and view.show_help
+                    view = StageView(size, tel.stage)
+                    view.show_help = help_on
                 alpha = min(1.0, (time.monotonic() - arrived) * tel.target_rate)
                 view.draw(screen, snap, tel, prev, alpha)
             pygame.display.flip()
@@ -300,8 +306,8 @@ def run(
         pygame.display.quit()
 
 
-def _send(control: Control, **request: Any) -> None:
+def _send(control: Control, request: Request) -> None:
     try:
-        control(**request)
+        control(request)
     except (OSError, ValueError) as e:
         print(f"duet stage: {e}")

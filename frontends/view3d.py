@@ -27,8 +27,7 @@ if TYPE_CHECKING:
     import moderngl
     import numpy.typing as npt
 
-    from pyengine.engine import TickSnapshot
-    from pyengine.wire import Telemetry
+    from pyengine.records import Telemetry, TickSnapshot
 
     Source = Callable[[], tuple[TickSnapshot, Telemetry] | None]
 
@@ -169,8 +168,10 @@ def _uniform(prog: moderngl.Program, name: str) -> moderngl.Uniform:
 class Scene:
     """The GL resources and the drawing of one frame."""
 
-    def __init__(self, ctx: moderngl.Context, stage: tuple[float, float]) -> None:
-        self.ctx, self.stage = ctx, stage
+    def __init__(self, ctx: moderngl.Context) -> None:
+        self.ctx = ctx
+        self.stage: tuple[float, float] = (1.0, 1.0)
+        """The stage drawn, the engine's from the telemetry of the last frame."""
         self.lines = ctx.program(vertex_shader=_LINES_VS, fragment_shader=_LINES_FS)
         self.spheres = ctx.program(vertex_shader=_SPHERE_VS, fragment_shader=_SPHERE_FS)
         sphere = _sphere()
@@ -194,6 +195,7 @@ class Scene:
 
     def draw(self, snap: TickSnapshot, tel: Telemetry, size: tuple[int, int]) -> None:
         ctx = self.ctx
+        self.stage = tel.stage
         ctx.viewport = (0, 0, size[0], size[1])
         ctx.clear(*BACKGROUND, 1.0, depth=1.0)
         ctx.enable(ctx.DEPTH_TEST)
@@ -257,7 +259,6 @@ def screenshot(
     path: str,
     *,
     size: tuple[int, int] = (960, 720),
-    stage: tuple[float, float] = (8.0, 6.0),
     timeout: float = 10.0,
     settle: float = 0.0,
 ) -> tuple[npt.NDArray[np.float32], TickSnapshot]:
@@ -278,7 +279,7 @@ def screenshot(
             "(Debian: libegl1 libegl-mesa0 libgl1-mesa-dri)"
         ) from e
     try:
-        scene = Scene(ctx, stage)
+        scene = Scene(ctx)
         fbo = ctx.framebuffer(
             color_attachments=[ctx.renderbuffer(size, samples=0)],
             depth_attachment=ctx.depth_renderbuffer(size),
@@ -305,7 +306,6 @@ def run(
     source: Source,
     *,
     size: tuple[int, int] = (1280, 860),
-    stage: tuple[float, float] = (8.0, 6.0),
     seconds: float | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> int:
@@ -321,7 +321,7 @@ def run(
         pygame.display.set_mode(size, pygame.OPENGL | pygame.DOUBLEBUF)
         pygame.display.set_caption("Duet: 3D")
         ctx = moderngl.create_context()
-        scene = Scene(ctx, stage)
+        scene = Scene(ctx)
         clock = pygame.time.Clock()
         frames = 0
         going = until(seconds, should_stop)

@@ -17,24 +17,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pyengine._core import Motion, SkeletonError, load_bvh, load_bvh_many
+from pyengine._core import Motion, SkeletonError, load_bvh, load_bvh_many, unit_to_meters
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator, Mapping
-
-UNIT_TO_METERS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
-_UNIT_ALIASES = {
-    "meter": "m",
-    "meters": "m",
-    "metre": "m",
-    "metres": "m",
-    "centimeter": "cm",
-    "centimeters": "cm",
-    "millimeter": "mm",
-    "millimeters": "mm",
-    "inch": "in",
-    "inches": "in",
-}
 
 
 class DatabaseError(ValueError):
@@ -42,13 +28,17 @@ class DatabaseError(ValueError):
 
 
 def unit_name(unit: str) -> str:
-    """The canonical name of a length unit (``m``, ``cm``, ``mm``, ``in``; aliases such as
-    ``centimeters`` accepted); DatabaseError for any other."""
-    u = unit.strip().lower()
-    u = _UNIT_ALIASES.get(u, u)
-    if u not in UNIT_TO_METERS:
-        raise DatabaseError(f"unknown unit {unit!r}: expected one of {', '.join(UNIT_TO_METERS)}")
-    return u
+    """The canonical name of a length unit (``m``, ``cm``, ``mm``, ``in``; long names such
+    as ``centimetres`` accepted), from the core's unit table; DatabaseError for any other."""
+    return parse_unit(unit)[0]
+
+
+def parse_unit(unit: str) -> tuple[str, float]:
+    """``(canonical name, meters per unit)`` from the core's unit table, or DatabaseError."""
+    try:
+        return unit_to_meters(unit)
+    except ValueError as e:
+        raise DatabaseError(str(e)) from None
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,7 +152,7 @@ class Database:
             notes.append(f"units detected as {detected} (rest height {m.rest_height():.4g})")
         else:
             name, was_detected = unit_name(unit), False
-        factor = UNIT_TO_METERS[name]
+        factor = parse_unit(name)[1]
         converted = m.scaled(factor) if factor != 1.0 else m
         if self._reference is None:
             self._reference = converted

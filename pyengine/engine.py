@@ -13,90 +13,29 @@ import random
 import time
 import traceback
 import warnings
-from dataclasses import dataclass
+from collections.abc import Mapping
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from pyengine import _core
 from pyengine import modes as _modes
 from pyengine._core import MotionGraph, Sim
+from pyengine.records import Decision, PerformerState, TickSnapshot
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Mapping
+    from collections.abc import Callable, Iterator
 
     import numpy.typing as npt
+
+__all__ = ["Decision", "Engine", "PerformerState", "Subscription", "TickSnapshot"]
 
 
 def _frozen(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
     a = np.array(a, copy=True)
     a.setflags(write=False)
     return a
-
-
-@dataclass(frozen=True)
-class Decision:
-    """A mode's choice at a decision point."""
-
-    tick: int
-    mode: str
-    candidates: tuple[int, ...]
-    """Candidate edges."""
-    scores: tuple[float, ...]
-    chosen: int
-    """Index into ``candidates``."""
-    reason: str
-
-    @property
-    def edge(self) -> int:
-        """The edge chosen."""
-        return self.candidates[self.chosen]
-
-
-@dataclass(frozen=True)
-class PerformerState:
-    """The performer as the engine knows it."""
-
-    position: tuple[float, float]
-    velocity: tuple[float, float]
-    age: float
-    """Seconds since the last update."""
-    stale: bool
-    """No update for longer than the avoid rule's ``stale_after``."""
-    pose: npt.NDArray[np.float32] | None
-    """Global joint positions (J, 3) if a whole pose was given."""
-
-
-@dataclass(frozen=True)
-class TickSnapshot:
-    """Everything about one tick, as copies: a subscriber may keep or mutate nothing shared."""
-
-    tick: int
-    time: float
-    positions: npt.NDArray[np.float32]
-    """Dancer's global joint positions (J, 3), meters, on the stage (read-only)."""
-    rotations: npt.NDArray[np.float32]
-    """Global joint rotations (J, 4) xyzw (read-only)."""
-    root: tuple[float, float, float]
-    heading: float
-    """Yaw of the root's +Z axis, radians."""
-    velocity: tuple[float, float, float]
-    """Root velocity, m/s."""
-    performer: PerformerState | None
-    target: tuple[float, float] | None
-    arrived: bool
-    mode: str
-    mode_params: Mapping[str, Any]
-    decision: Decision | None
-    edge: int
-    frame: int
-    clip: str
-    measure: int | None
-    """Measures completed since the start, in a measure-synchronous graph."""
-    beat_phase: float | None
-    """Position within the current measure, 0..1, in a measure-synchronous graph."""
-    note: str | None
-    """A warning for the operator (a plugin failed, the performer is stale), else None."""
 
 
 class Subscription:
@@ -120,23 +59,26 @@ class Subscription:
 class Engine:
     """A virtual dancer on ``graph``.
 
-    ``stage`` is ``(width, depth)`` in meters centred at the origin; ``start`` places the root
-    at ``(x, z, heading)``. The same graph, seed and inputs give bit-identical ticks.
+    ``stage`` is ``(width, depth)`` in meters centred at the origin (default: the core's,
+    `pyengine._core.DEFAULT_STAGE`); ``start`` places the root at ``(x, z, heading)``. The same
+    graph, seed and inputs give bit-identical ticks.
     """
 
     def __init__(
         self,
         graph: MotionGraph,
         seed: int = 0,
-        stage: tuple[float, float] = (8.0, 6.0),
+        stage: tuple[float, float] | None = None,
         start: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         self.graph = graph
         self.seed = seed
         self.paused = False
         """While True, `run` does not advance (and no debt builds up); `step` still does."""
-        self.stage = (float(stage[0]), float(stage[1]))
-        self._sim = Sim(graph, seed, self.stage, start)
+        size = _core.DEFAULT_STAGE if stage is None else stage
+        self._sim = Sim(graph, seed, (float(size[0]), float(size[1])), start)
+        self.stage: tuple[float, float] = self._sim.stage
+        """The stage ``(width, depth)``, meters."""
         self._rng = random.Random(seed)
         self._subscribers: list[Subscription] = []
         self._mode = "random"
@@ -144,15 +86,12 @@ class Engine:
         self._plugin: _modes.Mode | None = None
         self._note: str | None = None
         self._performer_pose: npt.NDArray[np.float32] | None = None
-        self._perf_prev: tuple[float, float, float] | None = None
-        self._perf_vel = (0.0, 0.0)
         self._target: tuple[float, float] | None = None
         self._prev_root: tuple[tuple[float, float, float], int] | None = None
         self._vel = (0.0, 0.0, 0.0)
         self._clips = graph.clip_names
         self._edge_clip = graph.edge_table()
         self._nodes = graph.nodes()
-        self._measure = graph.measure_frames
         self.alpha = 0.0
         """Fraction of a tick elapsed since the last one (for renderers), set by `run`."""
         self._last: TickSnapshot = self._snapshot()
@@ -181,31 +120,22 @@ class Engine:
 
     def set_mode(self, name: str, **params: Any) -> None:
         """Switch to mode ``name`` (built in or plugin) with ``params``; the current move
-        finishes and the new mode takes the next decision, so the motion never jumps."""
+        finishes and the new mode takes the next decision, so the motion never jumps.
+
+        Built-in parameters are checked by the core against their ranges
+        (`pyengine.modes.BUILTIN`); a bad one raises ValueError and changes nothing."""
         native = _modes.BUILTIN.get(name)
         if native is not None:
-            unknown = set(params) - set(native.params)
-            if unknown:
-                raise ValueError(
-                    f"mode {name!r} has no parameter {', '.join(sorted(unknown))}; "
-                    f"it takes {', '.join(native.params) or 'none'}"
-                )
-            full = {**native.params, **params}
-            if name == "random":
-                self._sim.set_mode_random()
-            elif name == "avoid":
-                self._sim.set_mode_avoid(
-                    float(full["min_distance"]), float(full["horizon"]), float(full["stale_after"])
-                )
-            else:
-                self._sim.set_mode_seek(
-                    float(full["radius"]),
-                    float(full["lookahead"]),
-                    int(full["max_expansions"]),
-                    float(full["min_distance"]),
-                    float(full["horizon"]),
-                    float(full["stale_after"]),
-                )
+            given = []
+            for key, value in params.items():
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise ValueError(f"mode {name!r}: {key} = {value!r} is not a number")
+                given.append((key, float(value)))
+            self._sim.set_mode(name, given)
+            integer = {p.name for p in native.params if p.integer}
+            full: dict[str, Any] = {
+                k: int(v) if k in integer else v for k, v in self._sim.mode_params()
+            }
             self._plugin = None
         else:
             cls = _modes.plugin(name)
@@ -213,7 +143,7 @@ class Engine:
                 known = ", ".join(_modes.available_modes())
                 raise ValueError(f"unknown mode {name!r}; available: {known}")
             self._plugin = cls(**params)
-            self._sim.set_mode_external()
+            self._sim.set_mode("external")
             full = dict(params)
         self._mode, self._params, self._note = name, full, None
 
@@ -224,33 +154,28 @@ class Engine:
         pose: npt.ArrayLike | None = None,
     ) -> None:
         """The performer's floor position ``(x, z)`` (or a whole pose (J, 3), whose first
-        joint is the root), measured now. Without ``velocity`` it is estimated from the
+        joint is the root), measured now. Without ``velocity`` the core estimates it from the
         previous update. ``set_performer()`` with nothing forgets the performer."""
-        now = self._sim.time
         if position is None and pose is None:
             self._sim.clear_performer()
-            self._performer_pose, self._perf_prev = None, None
-            self._perf_vel = (0.0, 0.0)
+            self._performer_pose = None
             return
+        frozen = None
         if pose is not None:
             arr = np.asarray(pose, dtype=np.float32)
             if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
                 raise ValueError(f"a performer pose is (J, 3) positions, got shape {arr.shape}")
-            self._performer_pose = _frozen(arr)
+            frozen = _frozen(arr)
             if position is None:
                 position = (float(arr[0, 0]), float(arr[0, 2]))
         assert position is not None
-        x, z = float(position[0]), float(position[1])
-        if velocity is None:
-            prev = self._perf_prev
-            if prev is not None and now > prev[2]:
-                velocity = ((x - prev[0]) / (now - prev[2]), (z - prev[1]) / (now - prev[2]))
-            else:
-                # Two updates in one tick: keep the last estimate.
-                velocity = self._perf_vel if prev is not None else (0.0, 0.0)
-        self._perf_prev = (x, z, now)
-        self._perf_vel = (float(velocity[0]), float(velocity[1]))
-        self._sim.set_performer(x, z, float(velocity[0]), float(velocity[1]), now)
+        v = None if velocity is None else (float(velocity[0]), float(velocity[1]))
+        self._sim.observe_performer(float(position[0]), float(position[1]), v)
+        self._performer_pose = frozen
+
+    def warn(self, note: str) -> None:
+        """Show ``note`` to the operator in the next snapshots (a failed request, a plugin)."""
+        self._note = note
 
     def set_target(self, target: tuple[float, float] | None) -> None:
         """The choreographer's target on the stage, ``(x, z)`` meters (None to clear)."""
@@ -354,7 +279,7 @@ class Engine:
             performer_velocity=None if perf is None else perf.velocity,
             performer_stale=bool(perf and perf.stale),
             target=snap.target,
-            beat=snap.beat_phase,
+            beat=snap.measure_phase,
             params=MappingProxyType(dict(self._params)),
             rng=self._rng,
         )
@@ -362,7 +287,7 @@ class Engine:
     def _decide_in_python(self) -> None:
         raw = self._sim.candidates()
         cands = [
-            _modes.Candidate(i, int(e), _frozen(path), _LazyEdge(self.graph, int(e)))
+            _modes.Candidate(i, int(e), _frozen(path), _EdgeAnnotations(self.graph, int(e)))
             for i, (e, path) in enumerate(raw)
         ]
         assert self._plugin is not None
@@ -384,7 +309,7 @@ class Engine:
             detail = "".join(traceback.format_exception_only(type(e), e)).strip()
             self._note = f"mode {failed!r} failed ({detail}); fell back to random"
             warnings.warn(self._note, RuntimeWarning, stacklevel=3)
-            self._sim.set_mode_random()
+            self._sim.set_mode("random")
             self._plugin, self._mode, self._params = None, "random", {}
             self._sim.step(1)
 
@@ -415,37 +340,15 @@ class Engine:
         self._prev_root = (r, tick)
         edge, frame = self._sim.position
         d = self._sim.last_decision()
-        decision = None
-        if d is not None:
-            decision = Decision(
-                tick=d["tick"],
-                mode=d["mode"],
-                candidates=tuple(d["candidates"]),
-                scores=tuple(d["scores"]),
-                chosen=d["chosen"],
-                reason=d["reason"],
-            )
-        perf = None
-        age = self._sim.performer_age
+        decision = None if d is None else Decision(**d)
         note = self._note
-        if age is not None and self._perf_prev is not None:
-            stale_after = float(self._params.get("stale_after", 1.0))
-            stale = age > stale_after
-            perf = PerformerState(
-                position=(self._perf_prev[0], self._perf_prev[1]),
-                velocity=self._perf_vel,
-                age=age,
-                stale=stale,
-                pose=self._performer_pose,
-            )
-            if stale and note is None:
-                note = f"performer stale: no update for {age:.1f} s"
-        target = self._target
-        measure = phase = None
-        if self._measure:
-            # Every edge of a measure-synchronous graph is one measure long.
-            measure = self._sim.tick // self._measure
-            phase = (self._sim.tick % self._measure) / self._measure
+        perf = None
+        known = self._sim.performer()
+        if known is not None:
+            perf = PerformerState(**known, pose=self._performer_pose)
+            if perf.stale and note is None:
+                note = f"performer stale: no update for {perf.age:.1f} s"
+        meter = self._sim.meter()
         clip_index = int(self._nodes[self._edge_clip[edge, 0], 0])
         return TickSnapshot(
             tick=self._sim.tick,
@@ -456,7 +359,7 @@ class Engine:
             heading=float(heading),
             velocity=self._vel,
             performer=perf,
-            target=target,
+            target=self._target,
             arrived=self._sim.arrived,
             mode=self._mode,
             mode_params=MappingProxyType(dict(self._params)),
@@ -464,19 +367,30 @@ class Engine:
             edge=int(edge),
             frame=int(frame),
             clip=self._clips[clip_index],
-            measure=measure,
-            beat_phase=phase,
+            measure=None if meter is None else meter["measure"],
+            beat=None if meter is None else meter["beat"],
+            measure_phase=None if meter is None else meter["phase"],
             note=note,
         )
 
 
-class _LazyEdge(dict):  # type: ignore[type-arg]
-    """An edge's annotations, fetched from the graph on first access."""
+class _EdgeAnnotations(Mapping[str, Any]):
+    """An edge's annotations, read from the graph the first time any is used."""
 
     def __init__(self, graph: MotionGraph, edge: int) -> None:
-        super().__init__()
         self._graph, self._edge = graph, edge
+        self._data: dict[str, Any] | None = None
 
-    def __missing__(self, key: str) -> Any:
-        self.update(self._graph.edge(self._edge))
-        return dict.__getitem__(self, key)
+    def _load(self) -> dict[str, Any]:
+        if self._data is None:
+            self._data = self._graph.edge(self._edge)
+        return self._data
+
+    def __getitem__(self, key: str) -> Any:
+        return self._load()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._load())
+
+    def __len__(self) -> int:
+        return len(self._load())

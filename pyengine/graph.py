@@ -38,7 +38,7 @@ from rich.progress import (
 )
 
 from pyengine import _core
-from pyengine._core import GraphFileError, Motion, MotionGraph, default_joint_weight
+from pyengine._core import BUILD_STAGES, GraphFileError, Motion, MotionGraph, default_joint_weight
 from pyengine.database import Database, DatabaseError, Music
 
 if TYPE_CHECKING:
@@ -58,8 +58,8 @@ DEFAULT_MEASURE_THRESHOLD = "10%"
 """Measure-synchronous graphs: the 10th percentile of the boundary-pair distances (fewer,
 better-matched pairs, since boundaries are chosen by the music, not by the motion)."""
 
-STAGES = ("distances", "transitions", "annotations")
-"""The stages a build reports to its progress callback, in order."""
+STAGES: tuple[str, ...] = tuple(BUILD_STAGES)
+"""The stages a build reports to its progress callback, in order (named by the core)."""
 
 
 class FrameDistance(NamedTuple):
@@ -72,7 +72,7 @@ class FrameDistance(NamedTuple):
     z0: float
 
 
-def window_frames(frame_time: float, seconds: float = DEFAULT_WINDOW_SECONDS) -> int:
+def frames_in_window(frame_time: float, seconds: float = DEFAULT_WINDOW_SECONDS) -> int:
     """The window length in frames for ``seconds`` at ``frame_time`` (at least 2)."""
     if not (math.isfinite(seconds) and seconds > 0):
         raise ValueError(f"the window must be a positive number of seconds, got {seconds}")
@@ -109,16 +109,16 @@ def frame_distance(
     i: int,
     b: Motion,
     j: int,
-    window: int | None = None,
+    window_frames: int | None = None,
     weights: Mapping[str, float] | None = None,
 ) -> FrameDistance:
-    """``D(a_i, b_j)``: the ``window`` frames starting at frame ``i`` of ``a`` against the
-    ``window`` frames ending at frame ``j`` of ``b``, with the aligning ``(theta, x0, z0)``.
+    """``D(a_i, b_j)``: the ``window_frames`` frames starting at frame ``i`` of ``a`` against
+    the ``window_frames`` frames ending at frame ``j`` of ``b``, with the aligning
+    ``(theta, x0, z0)``.
 
-    ``window`` is in frames (default: a third of a second at ``a``'s rate). Units are the
-    motions' own.
+    The window defaults to a third of a second at ``a``'s rate. Units are the motions' own.
     """
-    k = window if window is not None else window_frames(a.frame_time)
+    k = window_frames if window_frames is not None else frames_in_window(a.frame_time)
     w = joint_weights(a.joint_names, weights)
     return FrameDistance(*_core.frame_distance(a, i, b, j, k, w))
 
@@ -129,7 +129,7 @@ _MATRIX_LIMIT = 1 << 27
 def distance_matrix(
     a: Motion,
     b: Motion | None = None,
-    window: int | None = None,
+    window_frames: int | None = None,
     weights: Mapping[str, float] | None = None,
 ) -> npt.NDArray[np.float64]:
     """The full distance matrix of ``a`` against ``b`` (default: ``a`` itself).
@@ -139,7 +139,7 @@ def distance_matrix(
     inputs small enough to hold it (at most 2**27 elements); `build_graph` streams instead.
     """
     other = a if b is None else b
-    k = window if window is not None else window_frames(a.frame_time)
+    k = window_frames if window_frames is not None else frames_in_window(a.frame_time)
     cells = max(0, a.num_frames - k + 1) * max(0, other.num_frames - k + 1)
     if cells > _MATRIX_LIMIT:
         raise ValueError(
@@ -171,7 +171,7 @@ def _threshold_rule(threshold: float | str) -> tuple[str, float]:
 
 def _measure_spec(
     database: Database, measure: bool | int | Music | None
-) -> tuple[int, list[int]] | None:
+) -> tuple[int, int | None, list[int]] | None:
     if measure is None or measure is False:
         return None
     ft = database.frame_time
@@ -189,17 +189,23 @@ def _measure_spec(
     else:
         if measure < 2:
             raise ValueError(f"a measure must be at least 2 frames, got {measure}")
-        return (int(measure), [0] * len(database))
+        return (int(measure), None, [0] * len(database))
     sizes = [m.frames_per_measure(ft) for m in musics]
     frames = round(sizes[0])
-    for clip, size in zip(database, sizes, strict=True):
+    beats = musics[0].beats_per_measure
+    for clip, size, music in zip(database, sizes, musics, strict=True):
         if round(size) != frames:
             raise DatabaseError(
                 f"clip {clip.name!r} has {size:.2f} frames per measure, the first clip "
                 f"{sizes[0]:.2f}; a measure-synchronous graph needs one measure length"
             )
+        if music.beats_per_measure != beats:
+            raise DatabaseError(
+                f"clip {clip.name!r} has {music.beats_per_measure} beats per measure, the "
+                f"first clip {beats}; a measure-synchronous graph needs one meter"
+            )
     downbeats = [round(m.first_downbeat / ft) for m in musics]
-    return (frames, downbeats)
+    return (frames, beats, downbeats)
 
 
 class _Bar:
@@ -216,15 +222,14 @@ class _Bar:
             console=Console(file=sys.stderr),
         )
         self.task: TaskID | None = None
-        self.stage = -1
+        self.stage = ""
 
-    def __call__(self, done: int, total: int, stage: int) -> None:
+    def __call__(self, done: int, total: int, stage: str) -> None:
         if self.task is None:
             self.progress.start()
         if stage != self.stage:
             self._finish_task()
-            name = STAGES[min(stage, len(STAGES) - 1)]
-            self.task = self.progress.add_task(name, total=max(total, 1))
+            self.task = self.progress.add_task(stage, total=max(total, 1))
             self.stage = stage
         if self.task is not None:
             self.progress.update(self.task, completed=done, total=max(total, 1))
@@ -266,7 +271,7 @@ def build_graph(
     if len(database) == 0:
         raise DatabaseError("the database is empty: add clips before building a graph")
     ft = database.frame_time
-    k = window_frames(ft, window)
+    k = frames_in_window(ft, window)
     spec = _measure_spec(database, measure)
     rule = _threshold_rule(
         threshold
@@ -277,15 +282,12 @@ def build_graph(
     w = joint_weights(database.joint_names, weights)
     clips = [(c.name, c.motion) for c in database]
     bar: _Bar | None = None
-    callback: Callable[[int, int, int], None] | None = None
+    callback: Callable[[int, int, str], None] | None = None
     if progress is True:
         bar = _Bar()
         callback = bar
     elif callable(progress):
-        user = progress
-
-        def callback(done: int, total: int, stage: int) -> None:
-            user(done, total, STAGES[min(stage, len(STAGES) - 1)])
+        callback = progress
 
     ok = False
     try:
@@ -302,16 +304,27 @@ def load_graph(path: str | Path) -> MotionGraph:
     return _core.load_graph(Path(path))
 
 
+def _ordinal(x: float) -> str:
+    """``1st``, ``2nd``, ``0.5th``, ``12th``: English ordinals of a percentile."""
+    text = f"{x:g}"
+    if x != int(x):
+        return text + "th"
+    n = int(x)
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return text + suffix
+
+
 def graph_report(graph: MotionGraph) -> list[str]:
     """Human-readable lines: size, threshold (also as an RMS distance), pruning."""
-    k = graph.window
+    k = graph.window_frames
     rms = math.sqrt(graph.threshold / (k * sum(graph.weights))) if graph.threshold > 0 else 0.0
     rule, value = graph.threshold_rule
-    how = f"{value * 100:g}th percentile" if rule == "quantile" else "absolute"
+    how = f"{_ordinal(value * 100)} percentile" if rule == "quantile" else "absolute"
     pruned = graph.pruned
     frames = graph.database_frames
+    meter = f", {graph.measure_beats} beats" if graph.measure_beats else ""
     kind = (
-        f"measure-synchronous, {graph.measure_frames} frames per measure"
+        f"measure-synchronous, {graph.measure_frames} frames per measure{meter}"
         if graph.measure_frames
         else "free"
     )
@@ -341,8 +354,8 @@ __all__ = [
     "build_graph",
     "distance_matrix",
     "frame_distance",
+    "frames_in_window",
     "graph_report",
     "joint_weights",
     "load_graph",
-    "window_frames",
 ]

@@ -41,7 +41,8 @@ def test_build_then_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert main(["build", "-q", "-o", str(out), "--threshold", "1%"]) == 0
     built = capsys.readouterr().out
     assert f"wrote {out}" in built
-    assert "1th percentile" in built
+    assert "threshold D <= " in built
+    assert "(1st percentile;" in built
     assert main(["info", str(out)]) == 0
     info = capsys.readouterr().out
     # The same statistics, read back from the file.

@@ -7,7 +7,6 @@ import math
 import random
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -255,10 +254,19 @@ def test_mode_errors(graph: pyengine.MotionGraph) -> None:
     e = Engine(graph)
     with pytest.raises(ValueError, match="unknown mode 'nope'"):
         e.set_mode("nope")
-    with pytest.raises(ValueError, match="no parameter radius"):
+    with pytest.raises(ValueError, match="no parameter 'radius'; it takes min_distance"):
         e.set_mode("avoid", radius=2)
     with pytest.raises(ValueError, match="min_distance"):
         e.set_mode("avoid", min_distance=-1)
+    # Every range is bounded (a horizon of 1e300 would make one decision last forever) and a
+    # refused change leaves the mode as it was.
+    e.set_mode("seek", radius=0.3)
+    for bad in ({"horizon": 1e300}, {"lookahead": float("inf")}, {"max_expansions": 2.5}):
+        with pytest.raises(ValueError, match=f"{next(iter(bad))} = "):
+            e.set_mode("seek", **bad)
+        assert (e.mode, e.mode_params["radius"]) == ("seek", 0.3)
+    with pytest.raises(ValueError, match="is not a number"):
+        e.set_mode("avoid", min_distance="far")
     with pytest.raises(ValueError, match="built in"):
         register_mode("seek")(object)
 
@@ -282,15 +290,22 @@ def test_snapshots_are_immutable_copies(graph: pyengine.MotionGraph) -> None:
 
 def test_a_raising_subscriber_is_dropped(graph: pyengine.MotionGraph) -> None:
     e = Engine(graph, seed=1)
+    calls: list[int] = []
+    good: list[int] = []
 
     def bad(s: TickSnapshot) -> None:
+        calls.append(s.tick)
         raise RuntimeError("frontend crashed")
 
     e.subscribe(bad)
-    with warnings.catch_warnings(record=True):
-        warnings.simplefilter("always")
+    e.subscribe(lambda s: good.append(s.tick))
+    with pytest.warns(RuntimeWarning, match="frontend crashed"):
         s = e.step(5)
     assert s.tick == 5
+    assert calls == [1]  # called once, then unsubscribed
+    assert good == [1, 2, 3, 4, 5]  # the others go on receiving every tick
+    assert s.note is not None
+    assert "unsubscribed" in s.note
 
 
 def test_root_velocity_matches_positions(graph: pyengine.MotionGraph) -> None:
@@ -304,16 +319,65 @@ def test_root_velocity_matches_positions(graph: pyengine.MotionGraph) -> None:
     assert c.velocity == pytest.approx(want)
 
 
-def test_run_paces_real_time(graph: pyengine.MotionGraph) -> None:
+class FakeClock:
+    """A wall clock that advances by jittered steps each time it is read, and records sleeps
+    (the engine's loop reads ``time.perf_counter_ns`` and sleeps with ``time.sleep``)."""
+
+    def __init__(self, seed: int, mean_ns: int) -> None:
+        self.rng = random.Random(seed)
+        self.now = 0
+        self.mean = mean_ns
+        self.slept = 0.0
+
+    def perf_counter_ns(self) -> int:
+        # Irregular wake-ups, with the odd long stall (a loaded machine).
+        step = self.rng.randint(0, 2 * self.mean)
+        if self.rng.random() < 0.01:
+            step += 30 * self.mean
+        self.now += step
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.slept += seconds
+        self.now += round(seconds * 1e9)
+
+
+def test_run_paces_real_time(graph: pyengine.MotionGraph, monkeypatch: pytest.MonkeyPatch) -> None:
+    """On a clock with jittered steps and stalls, ``run`` keeps real time (the clock's
+    elapsed time matches the ticks, less the debt dropped after stalls), sleeps when ahead,
+    and produces exactly the ticks of as many ``step`` calls."""
+    from pyengine import engine as engine_module
+
+    clock = FakeClock(seed=3, mean_ns=4_000_000)
+    monkeypatch.setattr(engine_module.time, "perf_counter_ns", clock.perf_counter_ns)
+    monkeypatch.setattr(engine_module.time, "sleep", clock.sleep)
     e = Engine(graph, seed=1)
-    s = e.run(seconds=0.3, realtime=True)
-    assert s.tick == round(0.3 / graph.frame_time)
+    e.set_mode("avoid")
+    e.set_performer((1.0, 0.5))
+    ticks: list[TickSnapshot] = []
+    with e.subscribe(ticks.append):
+        s = e.run(seconds=5.0, realtime=True, max_catch_up=5)
+    n = round(5.0 / graph.frame_time)
+    assert s.tick == n == len(ticks)
     assert 0.0 <= e.alpha < 1.0
+    assert clock.slept > 0.5  # it waited for the clock, it did not spin ahead
+    # Real time: no faster than the clock, and behind it only by the stalls' dropped debt.
+    elapsed = clock.now / 1e9
+    assert elapsed >= 5.0 - graph.frame_time
+    twin = Engine(graph, seed=1)
+    twin.set_mode("avoid")
+    twin.set_performer((1.0, 0.5))
+    same = [twin.step(1) for _ in range(n)]
+    for a, b in zip(ticks, same, strict=True):
+        assert (a.tick, a.edge, a.frame, a.root) == (b.tick, b.edge, b.frame, b.root)
+    # Without real time it runs as fast as it can: the clock hardly moves.
+    before = clock.now
     fast = Engine(graph, seed=1).run(seconds=20.0, realtime=False)
     assert fast.time == pytest.approx(20.0)
+    assert clock.now - before < 1e9
 
 
-def test_measure_graph_beat_phase() -> None:
+def test_measure_graph_meter() -> None:
     g = pyengine.build_graph(pyengine.load_default_database(), measure=True, progress=False)
     e = Engine(g, seed=2)
     ticks = record(e, 450)
@@ -323,7 +387,11 @@ def test_measure_graph_beat_phase() -> None:
     changes = [t.tick for i, t in enumerate(ticks[1:], 1) if t.edge != ticks[i - 1].edge]
     assert changes == [200, 400]
     assert ticks[198].tick == 199
-    assert ticks[198].beat_phase == pytest.approx(199 / 200)
+    assert ticks[198].measure_phase == pytest.approx(199 / 200)
+    # 4/4 at 120 BPM and 100 fps: a beat every 50 frames, numbered from the downbeat.
+    assert [t.beat for t in ticks[:200:50]] == [0, 1, 2, 3]
+    assert (ticks[48].tick, ticks[48].beat) == (49, 0)
+    assert (ticks[49].tick, ticks[49].beat) == (50, 1)
 
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -30,7 +30,7 @@ from pyengine import (
     load_graph,
     loads_bvh,
 )
-from pyengine.graph import window_frames
+from pyengine.graph import frames_in_window
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -130,7 +130,7 @@ def test_frame_distance_matches_brute_force(takes: tuple[pyengine.Motion, ...]) 
     k = 9
     pa, pb, w = a.global_positions(), b.global_positions(), weights_of(a)
     for i, j in [(0, 8), (30, 70), (100, 139), (141, 20)]:
-        got = frame_distance(a, i, b, j, window=k)
+        got = frame_distance(a, i, b, j, window_frames=k)
         want = brute_force(pa[i : i + k], pb[j - k + 1 : j + 1], w)
         assert got.distance == pytest.approx(want[0], rel=1e-4)
         assert math.remainder(got.theta - want[1], 2 * math.pi) == pytest.approx(0, abs=1e-3)
@@ -140,7 +140,7 @@ def test_frame_distance_matches_brute_force(takes: tuple[pyengine.Motion, ...]) 
 def test_distance_matrix_matches_brute_force_and_pairs(takes: tuple[pyengine.Motion, ...]) -> None:
     a, b = takes
     k = 7
-    m = distance_matrix(a, b, window=k)
+    m = distance_matrix(a, b, window_frames=k)
     assert m.shape == (a.num_frames - k + 1, b.num_frames - k + 1)
     pa, pb, w = a.global_positions(), b.global_positions(), weights_of(a)
     rng = random.Random(3)
@@ -149,7 +149,7 @@ def test_distance_matrix_matches_brute_force_and_pairs(takes: tuple[pyengine.Mot
         want = brute_force(pa[i : i + k], pb[c : c + k], w)[0]
         assert m[i, c] == pytest.approx(want, rel=1e-4)
         assert m[i, c] == pytest.approx(
-            frame_distance(a, i, b, c + k - 1, window=k).distance, rel=1e-5
+            frame_distance(a, i, b, c + k - 1, window_frames=k).distance, rel=1e-5
         )
 
 
@@ -160,11 +160,11 @@ def test_distance_is_invariant_to_floor_moves_and_recovers_them() -> None:
     b = loads_bvh(to_bvh(moved(values, theta, x0, z0)), "b")
     k = 10
     # b is a moved copy of a: the same windows match exactly, with the move recovered.
-    same = frame_distance(a, 40, b, 49, window=k)
+    same = frame_distance(a, 40, b, 49, window_frames=k)
     assert same.distance < 1e-6
     assert (same.theta, same.x0, same.z0) == pytest.approx((theta, x0, z0), abs=1e-4)
     # Any pair: moving one clip changes nothing.
-    ma, mb = distance_matrix(a, window=k), distance_matrix(a, b, window=k)
+    ma, mb = distance_matrix(a, window_frames=k), distance_matrix(a, b, window_frames=k)
     # f32 products leave an absolute noise of about 1e-6 of the typical distance.
     np.testing.assert_allclose(mb, ma, rtol=1e-4, atol=1e-5 * ma.mean())
 
@@ -182,10 +182,10 @@ def test_weights_by_name_and_their_errors() -> None:
 def test_window_errors(takes: tuple[pyengine.Motion, ...]) -> None:
     a, b = takes
     with pytest.raises(ValueError, match="do not fit"):
-        frame_distance(a, 145, b, 20, window=9)
+        frame_distance(a, 145, b, 20, window_frames=9)
     with pytest.raises(ValueError, match="outside"):
-        frame_distance(a, 0, b, 999, window=9)
-    assert window_frames(0.01) == 33
+        frame_distance(a, 0, b, 999, window_frames=9)
+    assert frames_in_window(0.01) == 33
 
 
 # -- graphs ---------------------------------------------------------------------------------
@@ -260,7 +260,9 @@ def test_transition_alignment_matches_frame_distance(free_graph: pyengine.Motion
     g = free_graph
     for t in range(0, g.num_transitions, max(1, g.num_transitions // 7)):
         ca, i, cb, j, d, th, x0, z0 = g.transition(t)
-        want = frame_distance(g.clip_motion(ca), i, g.clip_motion(cb), j, window=g.window)
+        want = frame_distance(
+            g.clip_motion(ca), i, g.clip_motion(cb), j, window_frames=g.window_frames
+        )
         assert d == pytest.approx(want.distance, rel=1e-6, abs=1e-9)
         assert (th, x0, z0) == pytest.approx(want[1:], abs=1e-6)
 

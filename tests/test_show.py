@@ -20,11 +20,12 @@ from rich.console import Console
 
 import pyengine
 from frontends import monitor
-from pyengine.config import Config, ConfigError
 from pyengine.engine import Engine
-from pyengine.remote import EngineUnreachable, RemoteEngine
-from pyengine.show import Show
-from pyengine.wire import Telemetry, decode, encode
+from pyengine.records import Telemetry
+from pyengine.show.config import Config, ConfigError
+from pyengine.show.remote import EngineUnreachable, RemoteEngine
+from pyengine.show.server import Show
+from pyengine.show.wire import decode, encode
 from tests.ports import free_tcp_pair
 
 if TYPE_CHECKING:
@@ -41,6 +42,8 @@ def telemetry(**kw: object) -> Telemetry:
         "target_rate": 100.0,
         "actual_rate": 99.0,
         "paused": False,
+        "stage": (8.0, 6.0),
+        "beats_per_measure": None,
         "parents": (-1, 0),
         "performer_parents": None,
         "natnet": None,
@@ -154,12 +157,12 @@ def test_the_control_channel_steers_the_dancer(graph: pyengine.MotionGraph) -> N
         stuck.connect(f"tcp://127.0.0.1:{port}")
         worker = show_thread(show, 40.0, realtime=False)
         with RemoteEngine(f"127.0.0.1:{port}", timeout=5.0) as remote:
-            assert remote.status()["paused"] is True
+            assert remote.status().paused is True
             remote.set_mode("seek")
             remote.set_target(target)
             with pytest.raises(ValueError, match="unknown mode"):
                 remote.set_mode("nope")
-            assert remote.resume()["paused"] is False
+            assert remote.resume().paused is False
             worker.join(timeout=60)
             assert not worker.is_alive()
             latest = remote.latest(wait=2.0)

@@ -13,7 +13,8 @@ import pytest
 import pyengine
 from frontends import stage, view3d
 from pyengine.engine import Engine, TickSnapshot
-from pyengine.wire import Telemetry
+from pyengine.records import Telemetry
+from pyengine.show.control import Pause, Request, SetMode, SetTarget
 from tests.ports import free_tcp_pair
 
 if TYPE_CHECKING:
@@ -37,7 +38,7 @@ def scene() -> tuple[TickSnapshot, Telemetry]:
         e.set_performer(pose=pose)
         e.step(1)
     parents = tuple(int(p) for p in motion.parents)
-    tel = Telemetry(100.0, 100.0, False, parents, parents, None, "test")
+    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), None, parents, parents, None, "test")
     return e.snapshot, tel
 
 
@@ -61,7 +62,7 @@ def test_the_stage_view_draws_both_dancers_where_they_are(
 ) -> None:
     snap, _ = scene
     out = tmp_path / "stage.png"
-    view = stage.screenshot(lambda: scene, str(out), size=(960, 720), stage=(8.0, 6.0))
+    view = stage.screenshot(lambda: scene, str(out), size=(960, 720))
     img = load(out)
     assert img.shape == (720, 960, 3)
     # The bounds are where the stage's corners map to (the transform the test then trusts).
@@ -146,7 +147,7 @@ def test_the_stage_view_turns_clicks_and_keys_into_requests(
     """The window's event loop, on SDL's dummy driver: a click sets the target where the
     view's transform says, keys switch modes and pause, and the view draws at its pace."""
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
-    sent: list[dict[str, object]] = []
+    sent: list[Request] = []
     size = (800, 600)
     probe = stage.StageView(size, (8.0, 6.0))
     click = probe.to_screen(1.25, -0.75)
@@ -165,13 +166,13 @@ def test_the_stage_view_turns_clicks_and_keys_into_requests(
                 pygame.event.post(ev)
         return scene
 
-    frames = stage.run(source, lambda **r: sent.append(r), size=size, seconds=0.6)
+    frames = stage.run(source, sent.append, size=size, seconds=0.6)
     assert frames >= 10
-    target = next(r for r in sent if r["cmd"] == "target" and r["target"] is not None)
-    assert target["target"] == pytest.approx([1.25, -0.75], abs=8.0 / 800)
-    assert {"cmd": "mode", "name": "seek", "params": {}} in sent
-    assert {"cmd": "pause"} in sent
-    assert {"cmd": "target", "target": None} in sent
+    target = next(r for r in sent if isinstance(r, SetTarget) and r.target is not None)
+    assert target.target == pytest.approx((1.25, -0.75), abs=8.0 / 800)
+    assert SetMode("seek") in sent
+    assert Pause() in sent
+    assert SetTarget(None) in sent
 
 
 @pytest.mark.parametrize("kind", ["stage", "view3d"])

@@ -10,7 +10,6 @@
 
 from pyengine.natnet.client import (
     NatNetClient,
-    NatNetStats,
     NatNetTimeout,
     Subscription,
     follow,
@@ -24,6 +23,7 @@ from pyengine.natnet.protocol import (
 )
 from pyengine.natnet.server import ReplayServer
 from pyengine.natnet.skeleton import PerformerPose, PerformerSkeleton
+from pyengine.records import NatNetStats
 
 __all__ = [
     "DecodeError",

@@ -19,7 +19,6 @@ import threading
 import time
 import warnings
 from concurrent.futures import Future
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from pyengine.natnet.protocol import (
@@ -49,6 +48,7 @@ from pyengine.natnet.skeleton import (
     VelocityEstimator,
     make_pose,
 )
+from pyengine.records import NatNetStats
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -63,38 +63,6 @@ RESTART_GAP = 1000
 
 class NatNetTimeout(TimeoutError):
     """No NatNet server answered (or no frame came) in time."""
-
-
-@dataclass(frozen=True)
-class NatNetStats:
-    """The client's counters at one moment."""
-
-    connected: bool
-    """A packet came from the server within the silence timeout."""
-    server: str
-    natnet_version: str
-    multicast: bool
-    frames: int
-    """Frames decoded and accepted."""
-    fps: float
-    """Frames accepted over the last second."""
-    drops: int
-    """Frames missing from gaps in the frame numbers."""
-    out_of_order: int
-    duplicates: int
-    decode_errors: int
-    unknown_messages: int
-    restarts: int
-    """The server restarted, looped or seeked (frame numbers jumped), or came back after
-    going silent."""
-    model_requests: int
-    latency_ms: float | None
-    """Mean over the last second, from camera exposure to arrival here when the clocks are
-    synchronised by echo (else the server's own system latency)."""
-    latency_max_ms: float | None
-    age: float | None
-    """Seconds since the last frame."""
-    last_error: str | None
 
 
 class Subscription:

@@ -25,9 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pyengine._core import Motion, load_bvh
-from pyengine.database import UNIT_TO_METERS
-from pyengine.database import unit_name as canonical_unit
+from pyengine._core import Motion, load_bvh, unit_to_meters
 from pyengine.natnet.protocol import (
     DEFAULT_COMMAND_PORT,
     DEFAULT_DATA_PORT,
@@ -96,8 +94,7 @@ class ReplayServer:
             name = Path(source).stem or "take"
         if motion.num_frames == 0:
             raise ValueError(f"{motion.source}: the take has no frames to stream")
-        unit_name = canonical_unit(unit or motion.detect_units() or "m")
-        factor = UNIT_TO_METERS[unit_name]
+        unit_name, factor = unit_to_meters(unit or motion.detect_units() or "m")
         if factor != 1.0:
             motion = motion.scaled(factor)
         if rate is not None:
@@ -211,7 +208,7 @@ class ReplayServer:
         return time.perf_counter_ns() - self._started
 
     def server_info(self, version: Version | None = None) -> ServerInfo:
-        from pyengine import __version__
+        from pyengine._core import __version__
 
         parts = [int(p) for p in __version__.split(".")[:4] if p.isdigit()]
         app = Version(*([*parts, 0, 0, 0, 0])[:4])

@@ -34,6 +34,7 @@ fn main() {
         threshold: Threshold::Quantile(0.02),
         band: k,
         measure: measure.map(|n| MeasureSpec {
+            beats: None,
             frames: n,
             first_downbeat: vec![0; args.len()],
         }),

@@ -47,16 +47,9 @@ pub fn default_joint_weight(name: &str, is_root: bool) -> f64 {
     if is_root {
         return 2.0;
     }
-    let n = name.to_ascii_lowercase();
-    let any = |keys: &[&str]| keys.iter().any(|k| n.contains(k));
-    if any(&[
-        "thumb", "index", "mid", "ring", "pinky", "finger", "eye", "jaw", "toe",
-    ]) {
+    if crate::joints::is_fine(name) {
         0.1
-    } else if any(&[
-        "hip", "pelvis", "buttock", "upleg", "thigh", "leg", "shin", "knee", "calf", "foot",
-        "ankle",
-    ]) {
+    } else if crate::joints::is_leg(name) {
         1.5
     } else {
         1.0

@@ -98,6 +98,8 @@ impl Stage {
     pub const TRANSITIONS: u8 = 1;
     /// Annotating the edges.
     pub const ANNOTATIONS: u8 = 2;
+    /// Their names, indexed by stage (what progress bars show).
+    pub const NAMES: [&'static str; 3] = ["distances", "transitions", "annotations"];
 }
 
 /// How the distance threshold for transitions is chosen.
@@ -116,6 +118,8 @@ pub enum Threshold {
 pub struct MeasureSpec {
     /// Frames per measure (the same for every clip).
     pub frames: usize,
+    /// Beats per measure, when the measure comes from music (the meter's numerator).
+    pub beats: Option<u32>,
     /// Per clip, the frame of the first downbeat.
     pub first_downbeat: Vec<usize>,
 }
@@ -274,6 +278,8 @@ pub struct BuildInfo {
     pub threshold: f64,
     /// Frames per measure, in measure-synchronous graphs.
     pub measure_frames: Option<usize>,
+    /// Beats per measure, in measure-synchronous graphs built from music.
+    pub measure_beats: Option<u32>,
     /// Valid frame pairs compared.
     pub pairs: u64,
     /// Candidate transitions (local minima, or boundary pairs in measure mode).
@@ -337,35 +343,20 @@ pub fn blend_weight(p: usize, k: usize) -> f64 {
 }
 
 fn head_and_effectors(sk: &Skeleton) -> (usize, Vec<usize>) {
-    let lower: Vec<String> = sk
-        .joints
-        .iter()
-        .map(|j| j.name.to_ascii_lowercase())
-        .collect();
-    let finger = |n: &str| {
-        [
-            "thumb", "index", "mid", "ring", "pinky", "finger", "toe", "end",
-        ]
-        .iter()
-        .any(|k| n.contains(k))
-    };
-    let head = lower
-        .iter()
-        .position(|n| n.contains("head") && !finger(n))
-        .unwrap_or_else(|| {
-            // No joint named head: the highest joint of the rest pose.
-            let (rest, _) = crate::fk::rest_positions(sk);
-            rest.iter()
-                .enumerate()
-                .max_by(|a, b| a.1.y.total_cmp(&b.1.y))
-                .map_or(0, |(i, _)| i)
-        });
-    let mut eff: Vec<usize> = lower
+    use crate::joints::{is_effector, is_head};
+    let names: Vec<&str> = sk.joints.iter().map(|j| j.name.as_str()).collect();
+    let head = names.iter().position(|n| is_head(n)).unwrap_or_else(|| {
+        // No joint named head: the highest joint of the rest pose.
+        let (rest, _) = crate::fk::rest_positions(sk);
+        rest.iter()
+            .enumerate()
+            .max_by(|a, b| a.1.y.total_cmp(&b.1.y))
+            .map_or(0, |(i, _)| i)
+    });
+    let mut eff: Vec<usize> = names
         .iter()
         .enumerate()
-        .filter(|(_, n)| {
-            (n.contains("hand") || n.contains("foot") || n.contains("head")) && !finger(n)
-        })
+        .filter(|(_, n)| is_effector(n))
         .map(|(i, _)| i)
         .collect();
     if eff.is_empty() {
@@ -777,6 +768,11 @@ fn measure_transitions(
             "a measure of {n} frames is shorter than the {k}-frame blend window"
         )));
     }
+    if m.beats == Some(0) {
+        return Err(CoreError::InvalidArgument(
+            "a measure needs at least one beat".into(),
+        ));
+    }
     // Every (clip, boundary) a transition may leave (its window fits) or enter (a whole
     // measure fits after the boundary).
     let mut leave = Vec::new();
@@ -1017,6 +1013,7 @@ fn assemble(
         threshold_rule: params.threshold,
         threshold: found.threshold,
         measure_frames: measure.map(|m| m.frames),
+        measure_beats: measure.and_then(|m| m.beats),
         pairs: found.pairs,
         candidates: found.candidates,
         transitions_before: found.transitions.len(),

@@ -21,8 +21,11 @@ use crate::motion::Motion;
 
 /// The file's magic bytes.
 pub const MAGIC: &[u8; 8] = b"DUETGRPH";
-/// The format version this build writes and reads.
-pub const VERSION: u32 = 1;
+/// The format version this build writes. Version 2 appends [`ExtrasV2`] to the version 1
+/// payload; version 1 files still load (with no meter).
+pub const VERSION: u32 = 2;
+/// The oldest format version this build reads.
+pub const OLDEST_VERSION: u32 = 1;
 const HEADER: usize = 8 + 4 + 4 + 8 + 4;
 
 #[derive(Serialize, Deserialize)]
@@ -34,6 +37,12 @@ struct FileV1 {
     edges: Vec<EdgeV1>,
     transitions: Vec<TransitionV1>,
     info: InfoV1,
+}
+
+/// What version 2 added, after the version 1 payload.
+#[derive(Serialize, Deserialize)]
+struct ExtrasV2 {
+    measure_beats: Option<u32>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -186,7 +195,11 @@ pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
             }
         },
     };
-    let payload = postcard::to_allocvec(&file).unwrap_or_default();
+    let mut payload = postcard::to_allocvec(&file).unwrap_or_default();
+    let extras = ExtrasV2 {
+        measure_beats: g.info.measure_beats,
+    };
+    payload.extend(postcard::to_allocvec(&extras).unwrap_or_default());
     let mut out = Vec::with_capacity(HEADER + payload.len());
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&VERSION.to_le_bytes());
@@ -240,10 +253,10 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
     let word =
         |at: usize| u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]);
     let version = word(8);
-    if version != VERSION {
+    if !(OLDEST_VERSION..=VERSION).contains(&version) {
         return Err(bad(format!(
-            "written in graph format version {version}; this Duet reads version {VERSION} \
-             (rebuild the graph with `duet build`)"
+            "written in graph format version {version}; this Duet reads versions \
+             {OLDEST_VERSION} to {VERSION} (rebuild the graph with `duet build`)"
         )));
     }
     let mut len8 = [0u8; 8];
@@ -267,13 +280,29 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
             "corrupt: the checksum does not match the contents".into()
         ));
     }
-    let file: FileV1 =
-        postcard::from_bytes(payload).map_err(|e| bad(format!("corrupt contents: {e}")))?;
-    build(file).map_err(bad)
+    let corrupt = |e: postcard::Error| bad(format!("corrupt contents: {e}"));
+    let (file, rest): (FileV1, &[u8]) = postcard::take_from_bytes(payload).map_err(corrupt)?;
+    let (extras, rest) = if version >= 2 {
+        postcard::take_from_bytes::<ExtrasV2>(rest).map_err(corrupt)?
+    } else {
+        (
+            ExtrasV2 {
+                measure_beats: None,
+            },
+            rest,
+        )
+    };
+    if !rest.is_empty() {
+        return Err(bad(format!(
+            "corrupt contents: {} bytes left after the graph",
+            rest.len()
+        )));
+    }
+    build(file, &extras).map_err(bad)
 }
 
 #[allow(clippy::cast_possible_truncation, clippy::too_many_lines)]
-fn build(f: FileV1) -> Result<MotionGraph, String> {
+fn build(f: FileV1, extras: &ExtrasV2) -> Result<MotionGraph, String> {
     let skeleton_motion = crate::bvh::parse(f.skeleton_bvh.as_bytes(), "skeleton")
         .map_err(|e| format!("bad skeleton: {e}"))?;
     let skeleton = skeleton_motion.skeleton;
@@ -382,6 +411,9 @@ fn build(f: FileV1) -> Result<MotionGraph, String> {
         });
     }
     let i = f.info;
+    if extras.measure_beats == Some(0) {
+        return Err("a measure of zero beats".into());
+    }
     if i.weights.len() != skeleton.num_joints() {
         return Err("the weights do not match the skeleton".into());
     }
@@ -396,6 +428,7 @@ fn build(f: FileV1) -> Result<MotionGraph, String> {
         },
         threshold: i.threshold,
         measure_frames: i.measure_frames.map(|m| m as usize),
+        measure_beats: extras.measure_beats.filter(|_| i.measure_frames.is_some()),
         pairs: i.pairs,
         candidates: i.candidates as usize,
         transitions_before: i.transitions_before as usize,

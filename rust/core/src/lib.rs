@@ -25,14 +25,15 @@
 
 pub mod bvh;
 pub mod distance;
-pub mod engine;
 pub mod error;
 pub mod fk;
 mod gemm;
 pub mod graph;
 pub mod graph_file;
+pub mod joints;
 pub mod motion;
 pub mod rotation;
+pub mod sim;
 pub mod skeleton;
 pub mod units;
 

@@ -17,6 +17,14 @@ pub enum Unit {
 }
 
 impl Unit {
+    /// Every unit, in the order error messages list them.
+    pub const ALL: [Unit; 4] = [
+        Unit::Meters,
+        Unit::Centimeters,
+        Unit::Millimeters,
+        Unit::Inches,
+    ];
+
     /// Multiply by this to get meters.
     #[must_use]
     pub fn to_meters(self) -> f64 {
@@ -39,7 +47,7 @@ impl Unit {
         }
     }
 
-    /// Parse `m`, `cm`, `in`, `mm` (or their long names).
+    /// Parse `m`, `cm`, `in`, `mm` (or their long names, either spelling, any case).
     #[must_use]
     pub fn from_name(name: &str) -> Option<Unit> {
         match name.trim().to_ascii_lowercase().as_str() {

@@ -36,6 +36,7 @@ fn params(clips: &[GraphClip], measure: Option<usize>) -> GraphParams {
         band: 33,
         measure: measure.map(|frames| MeasureSpec {
             frames,
+            beats: Some(4),
             first_downbeat: vec![0; clips.len()],
         }),
     }
@@ -239,13 +240,13 @@ fn cancelling_stops_a_build() {
 
 #[test]
 fn simulation_is_deterministic_and_external_choices_are_checked() {
-    use duet_core::engine::{Mode, Sim, Stage, StepResult};
+    use duet_core::sim::{Mode, Sim, Stage, StepResult};
     use std::sync::Arc;
     let g = Arc::new(build(None));
     let run = |seed: u64| {
         let mut sim = Sim::new(g.clone(), seed, Stage::default(), [1.0, 0.5, 0.3]).unwrap();
-        sim.set_mode(Mode::Avoid(duet_core::engine::AvoidParams::default()));
-        sim.set_performer(Some(duet_core::engine::Performer {
+        sim.set_mode(Mode::Avoid(duet_core::sim::AvoidParams::default()));
+        sim.set_performer(Some(duet_core::sim::Performer {
             position: [0.0, 0.0],
             velocity: [0.1, 0.0],
             time: 0.0,

@@ -1,5 +1,6 @@
-//! Real recordings (CMU salsa, meters): skipped when `../shared/data/bvh/cmu-salsa` is absent.
-#![allow(missing_docs, clippy::print_stdout)]
+//! Real recordings (CMU salsa, meters): reported as ignored when
+//! `../shared/data/bvh/cmu-salsa` is absent (the build script sets `cfg(salsa_data)`).
+#![allow(missing_docs)]
 
 use std::path::PathBuf;
 
@@ -7,17 +8,14 @@ use duet_core::bvh::{parse_with, read_file, write};
 use duet_core::fk::forward_kinematics;
 use duet_core::units::{Unit, detect_units};
 
-fn salsa_dir() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/bvh/cmu-salsa");
-    dir.is_dir().then_some(dir)
+fn salsa_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/bvh/cmu-salsa")
 }
 
 #[test]
+#[cfg_attr(not(salsa_data), ignore = "needs ../shared/data/bvh/cmu-salsa")]
 fn salsa_files_parse_with_their_documented_layout() {
-    let Some(dir) = salsa_dir() else {
-        println!("skipped: no CMU salsa data");
-        return;
-    };
+    let dir = salsa_dir();
     let mut files: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())

@@ -188,7 +188,7 @@ impl PyMotionGraph {
 
     /// Window and blend length, frames.
     #[getter]
-    fn window(&self) -> usize {
+    fn window_frames(&self) -> usize {
         self.inner.info.window
     }
 
@@ -217,6 +217,12 @@ impl PyMotionGraph {
     #[getter]
     fn measure_frames(&self) -> Option<usize> {
         self.inner.info.measure_frames
+    }
+
+    /// Beats per measure in a measure-synchronous graph built from music, else None.
+    #[getter]
+    fn measure_beats(&self) -> Option<u32> {
+        self.inner.info.measure_beats
     }
 
     /// Valid frame pairs compared.
@@ -447,7 +453,7 @@ pub fn graph_from_bytes(py: Python<'_>, data: &[u8], name: &str) -> PyResult<PyM
 
 /// Build a graph. `clips` are `(name, Motion)` on one skeleton and frame rate, in meters.
 /// `threshold` is `("absolute", D)` or `("quantile", q)`; `measure` is
-/// `(frames per measure, first downbeat frame of each clip)`. `progress(done, total, stage)`
+/// `(frames per measure, beats per measure or None, first downbeat frame of each clip)`. `progress(done, total, stage name)`
 /// is called about ten times a second from the calling thread; Ctrl-C stops the build.
 #[pyfunction]
 #[pyo3(signature = (clips, window, weights, threshold, band, measure = None, progress = None))]
@@ -459,7 +465,7 @@ pub fn build_graph(
     weights: Vec<f64>,
     threshold: (String, f64),
     band: usize,
-    measure: Option<(usize, Vec<usize>)>,
+    measure: Option<(usize, Option<u32>, Vec<usize>)>,
     progress: Option<Bound<'_, PyAny>>,
 ) -> PyResult<PyMotionGraph> {
     let rule = match threshold.0.as_str() {
@@ -476,8 +482,9 @@ pub fn build_graph(
         weights,
         threshold: rule,
         band,
-        measure: measure.map(|(frames, first_downbeat)| MeasureSpec {
+        measure: measure.map(|(frames, beats, first_downbeat)| MeasureSpec {
             frames,
+            beats,
             first_downbeat,
         }),
     };
@@ -505,7 +512,11 @@ pub fn build_graph(
                 let done = state.done.load(Ordering::Relaxed);
                 let total = state.total.load(Ordering::Relaxed);
                 let stage = state.stage.load(Ordering::Relaxed);
-                cb.call1((done, total, stage)).map_err(stop)?;
+                let name = duet_core::graph::Stage::NAMES
+                    .get(usize::from(stage))
+                    .copied()
+                    .unwrap_or("building");
+                cb.call1((done, total, name)).map_err(stop)?;
             }
         }
         worker

@@ -5,11 +5,11 @@
 //! and file units. Heavy calls release the GIL through [`gil::EnterCore`]; core errors become
 //! Python exceptions in one place, [`error::to_py`].
 
-mod engine;
 mod error;
 mod gil;
 mod graph;
 mod motion;
+mod sim;
 
 use pyo3::prelude::*;
 
@@ -22,7 +22,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("GraphFileError", py.get_type::<error::GraphFileError>())?;
     m.add_class::<motion::PyMotion>()?;
     m.add_class::<graph::PyMotionGraph>()?;
-    m.add_class::<engine::PySim>()?;
+    m.add_class::<sim::PySim>()?;
+    m.add_function(wrap_pyfunction!(sim::builtin_modes, m)?)?;
+    m.add("DEFAULT_STAGE", sim::default_stage())?;
+    m.add("BUILD_STAGES", duet_core::graph::Stage::NAMES.to_vec())?;
+    m.add_function(wrap_pyfunction!(motion::unit_to_meters, m)?)?;
     m.add_function(wrap_pyfunction!(graph::frame_distance, m)?)?;
     m.add_function(wrap_pyfunction!(graph::distance_matrix, m)?)?;
     m.add_function(wrap_pyfunction!(graph::default_joint_weight, m)?)?;

@@ -304,6 +304,21 @@ impl PyMotion {
 }
 
 /// Read a BVH file.
+/// A length unit by name (`m`, `cm`, `mm`, `in` or a long name such as `centimetres`):
+/// `(canonical name, meters per unit)`.
+#[pyfunction]
+pub fn unit_to_meters(name: &str) -> PyResult<(&'static str, f64)> {
+    use duet_core::units::Unit;
+    let u = Unit::from_name(name).ok_or_else(|| {
+        let known: Vec<&str> = Unit::ALL.iter().map(|u| u.name()).collect();
+        PyValueError::new_err(format!(
+            "unknown unit '{name}': expected one of {} (or a long name such as centimeters)",
+            known.join(", ")
+        ))
+    })?;
+    Ok((u.name(), u.to_meters()))
+}
+
 #[pyfunction]
 pub fn load_bvh(py: Python<'_>, path: PathBuf) -> PyResult<PyMotion> {
     let source = path.display().to_string();

@@ -1,4 +1,5 @@
-"""A show: the engine with its performer source, publishing, control channel and recording.
+"""A show (the engine side): the engine with its performer source, publishing, control
+channel and recording.
 
 `Show.run` is the real-time loop of `duet run` and `duet demo`. On every tick the snapshot
 goes to in-process frontends (`latest`) and, when publishing, out on a ZeroMQ PUB socket that
@@ -13,37 +14,36 @@ import collections
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-import msgpack
 import numpy as np
 import zmq
 
 from pyengine.natnet.record import BvhRecorder
 from pyengine.natnet.skeleton import PerformerSkeleton, local_rotations
-from pyengine.wire import Telemetry, encode
+from pyengine.records import Telemetry
+from pyengine.show.addresses import control_address
+from pyengine.show.control import (
+    ControlError,
+    Pause,
+    Reply,
+    Request,
+    Resume,
+    SetMode,
+    SetTarget,
+    Status,
+    decode_request,
+    encode_reply,
+)
+from pyengine.show.wire import encode
 
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from pyengine.engine import Engine, TickSnapshot
+    from pyengine.engine import Engine
     from pyengine.natnet.client import NatNetClient
     from pyengine.natnet.server import ReplayServer
-
-DEFAULT_PUBLISH = "tcp://127.0.0.1:5570"
-
-
-def control_address(publish: str) -> str:
-    """The control channel next to a publishing address: the port after it."""
-    head, _, port = publish.rpartition(":")
-    if not port.isdigit():
-        raise ValueError(f"publishing address {publish!r} needs a port (tcp://HOST:PORT)")
-    return f"{head}:{int(port) + 1}"
-
-
-def tcp_address(text: str) -> str:
-    """``HOST:PORT`` or a ZeroMQ address, as a ZeroMQ address."""
-    return text if "://" in text else f"tcp://{text}"
+    from pyengine.records import TickSnapshot
 
 
 @dataclass
@@ -107,7 +107,7 @@ class Show:
         self._lock = threading.Lock()
         self._latest: tuple[TickSnapshot, Telemetry] | None = None
         self._stop = threading.Event()
-        self._requests: collections.deque[dict[str, Any]] = collections.deque()
+        self._requests: collections.deque[Request] = collections.deque()
         self._last_paused_send = 0.0
         self.published = 0
         self.dropped = 0
@@ -135,6 +135,8 @@ class Show:
             target_rate=1.0 / self.engine.graph.frame_time,
             actual_rate=self._rate.value(time.monotonic()),
             paused=self.engine.paused,
+            stage=self.engine.stage,
+            beats_per_measure=self.engine.graph.measure_beats,
             parents=self.parents,
             performer_parents=perf_parents,
             natnet=None if self.client is None else self.client.stats(),
@@ -161,7 +163,7 @@ class Show:
         except zmq.Again:
             self.dropped += 1  # a subscriber fell behind: it loses this one, we go on
 
-    def submit(self, **request: Any) -> None:
+    def submit(self, request: Request) -> None:
         """Queue a control request from another thread (an in-process frontend); the engine's
         loop applies it between ticks, exactly as one from the network."""
         self._requests.append(request)
@@ -169,22 +171,24 @@ class Show:
     def _poll(self) -> bool:
         """Between ticks: answer control requests; True to stop."""
         while self._requests:
-            req = self._requests.popleft()
-            try:
-                self.handle(req)
-            except Exception as e:
-                self.engine._note = f"control request {req!r} failed: {e}"
+            reply = self.handle(self._requests.popleft())
+            if not reply.ok:
+                self.engine.warn(f"control request failed: {reply.error}")
         rep = self._rep
         while rep is not None:
             try:
-                raw = rep.recv(zmq.NOBLOCK)
+                frames = rep.recv_multipart(zmq.NOBLOCK)
             except zmq.Again:
                 break
-            try:
-                reply = self.handle(msgpack.unpackb(raw, raw=False))
-            except Exception as e:
-                reply = {"ok": False, "error": f"{type(e).__name__}: {e}"}
-            rep.send(msgpack.packb(reply, use_bin_type=True))
+            # Any framing gets an answer: a REP socket must reply before it reads again.
+            if len(frames) != 1:
+                reply = Reply(ok=False, error=f"a request is one frame, got {len(frames)}")
+            else:
+                try:
+                    reply = self.handle(decode_request(frames[0]))
+                except ControlError as e:
+                    reply = Reply(ok=False, error=str(e))
+            rep.send(encode_reply(reply))
         if self.engine.paused:
             latest = self.latest()
             if latest is not None:
@@ -196,33 +200,30 @@ class Show:
                     self._send(snap, self.telemetry())
         return self._stop.is_set()
 
-    def handle(self, request: Any) -> dict[str, Any]:
-        """Apply one control request (a dict with ``cmd``); returns the reply."""
-        if not isinstance(request, dict) or "cmd" not in request:
-            return {"ok": False, "error": "a request is a map with a 'cmd'"}
-        cmd = request["cmd"]
+    def handle(self, request: Request) -> Reply:
+        """Apply one control request; the reply says the engine's state, or what failed."""
         e = self.engine
-        if cmd == "mode":
-            params = request.get("params") or {}
-            if not isinstance(params, dict):
-                return {"ok": False, "error": "mode params must be a map"}
-            e.set_mode(str(request["name"]), **params)
-        elif cmd == "target":
-            t = request.get("target")
-            e.set_target(None if t is None else (float(t[0]), float(t[1])))
-        elif cmd == "pause":
-            e.paused = True
-        elif cmd == "resume":
-            e.paused = False
-        elif cmd != "status":
-            return {"ok": False, "error": f"unknown command {cmd!r}"}
-        return {
-            "ok": True,
-            "tick": e.tick,
-            "mode": e.mode,
-            "paused": e.paused,
-            "target": None if e.target is None else list(e.target),
-        }
+        try:
+            match request:
+                case SetMode(name, params):
+                    e.set_mode(name, **params)
+                case SetTarget(target):
+                    e.set_target(target)
+                case Pause():
+                    e.paused = True
+                case Resume():
+                    e.paused = False
+                case Status():
+                    pass
+        except (ValueError, TypeError) as err:
+            return Reply(ok=False, error=f"{type(err).__name__}: {err}")
+        return Reply(
+            ok=True,
+            tick=e.tick,
+            mode=e.mode,
+            paused=e.paused,
+            target=e.target,
+        )
 
     # -- running ----------------------------------------------------------------------------
 

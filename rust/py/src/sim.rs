@@ -1,6 +1,10 @@
-//! The simulation of one virtual dancer (`duet_core::engine::Sim`).
+//! The simulation of one virtual dancer (`duet_core::sim::Sim`) and the facts it owns: the
+//! built-in modes with their parameters, the default stage.
+//!
+//! Records go to Python as dicts keyed by the core's field names, and the Python records are
+//! built with `Record(**dict)`: a field added on one side and not the other fails at once.
 
-use duet_core::engine::{AvoidParams, Mode, Performer, SeekParams, Sim, Stage, StepResult};
+use duet_core::sim::{MODES, Mode, Sim, Stage, StepResult};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
@@ -19,23 +23,41 @@ fn to_array2(rows: usize, cols: usize, flat: Vec<f32>) -> PyResult<Array2<f32>> 
     Array2::from_shape_vec((rows, cols), flat).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
-fn avoid_params(min_distance: f64, horizon: f64, stale_after: f64) -> PyResult<AvoidParams> {
-    for (name, v) in [
-        ("min_distance", min_distance),
-        ("horizon", horizon),
-        ("stale_after", stale_after),
-    ] {
-        if !(v.is_finite() && v >= 0.0) {
-            return Err(PyValueError::new_err(format!(
-                "{name} must be a finite number >= 0, got {v}"
-            )));
-        }
-    }
-    Ok(AvoidParams {
-        min_distance,
-        horizon,
-        stale_after,
-    })
+/// The built-in modes: `[{name, doc, params: [{name, unit, default, min, max, integer,
+/// doc}]}]`, the core's table.
+#[pyfunction]
+pub fn builtin_modes(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
+    MODES
+        .iter()
+        .map(|m| {
+            let params = m
+                .params
+                .iter()
+                .map(|p| {
+                    let d = PyDict::new(py);
+                    d.set_item("name", p.name)?;
+                    d.set_item("unit", p.unit)?;
+                    d.set_item("default", p.default)?;
+                    d.set_item("min", p.min)?;
+                    d.set_item("max", p.max)?;
+                    d.set_item("integer", p.integer)?;
+                    d.set_item("doc", p.doc)?;
+                    Ok(d)
+                })
+                .collect::<PyResult<Vec<_>>>()?;
+            let d = PyDict::new(py);
+            d.set_item("name", m.name)?;
+            d.set_item("doc", m.doc)?;
+            d.set_item("params", params)?;
+            Ok(d)
+        })
+        .collect()
+}
+
+/// The stage a simulation gets when none is given, `(width, depth)` meters.
+pub fn default_stage() -> (f64, f64) {
+    let s = Stage::default();
+    (s.width, s.depth)
 }
 
 #[pymethods]
@@ -61,69 +83,60 @@ impl PySim {
         Ok(PySim { inner })
     }
 
-    /// Random walk.
-    fn set_mode_random(&mut self) {
-        self.inner.set_mode(Mode::Random);
-    }
-
-    /// Avoid the performer.
-    fn set_mode_avoid(
-        &mut self,
-        min_distance: f64,
-        horizon: f64,
-        stale_after: f64,
-    ) -> PyResult<()> {
-        let p = avoid_params(min_distance, horizon, stale_after)?;
-        self.inner.set_mode(Mode::Avoid(p));
+    /// Switch to the built-in mode `name` with `params` (the rest at their defaults, each
+    /// checked against its range), or to `external` (decisions come from `choose`).
+    #[pyo3(signature = (name, params = None))]
+    #[allow(clippy::needless_pass_by_value)]
+    fn set_mode(&mut self, name: &str, params: Option<Vec<(String, f64)>>) -> PyResult<()> {
+        let params = params.unwrap_or_default();
+        let mode = if name == "external" {
+            if let Some((k, _)) = params.first() {
+                return Err(PyValueError::new_err(format!(
+                    "the external mode takes no native parameters, got '{k}'"
+                )));
+            }
+            Mode::External
+        } else {
+            let given: Vec<(&str, f64)> = params.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+            Mode::from_params(name, &given).map_err(crate::error::to_py)?
+        };
+        self.inner.set_mode(mode);
         Ok(())
     }
 
-    /// Seek the target with branch and bound, keeping clear of the performer.
-    #[allow(clippy::too_many_arguments)]
-    fn set_mode_seek(
-        &mut self,
-        radius: f64,
-        lookahead: f64,
-        max_expansions: usize,
-        min_distance: f64,
-        horizon: f64,
-        stale_after: f64,
-    ) -> PyResult<()> {
-        if !(radius.is_finite() && radius > 0.0 && lookahead.is_finite() && lookahead >= 0.0) {
-            return Err(PyValueError::new_err(format!(
-                "seek needs radius > 0 and lookahead >= 0, got {radius} and {lookahead}"
-            )));
-        }
-        self.inner.set_mode(Mode::Seek(SeekParams {
-            radius,
-            lookahead,
-            max_expansions,
-            avoid: avoid_params(min_distance, horizon, stale_after)?,
-        }));
-        Ok(())
+    /// The active native mode's parameters with their values, in the table's order.
+    fn mode_params(&self) -> Vec<(&'static str, f64)> {
+        self.inner.mode().params()
     }
 
-    /// Decisions come from the caller (`choose`).
-    fn set_mode_external(&mut self) {
-        self.inner.set_mode(Mode::External);
-    }
-
-    /// The performer's floor position and velocity measured at simulation time `time`.
-    fn set_performer(&mut self, x: f64, z: f64, vx: f64, vz: f64, time: f64) -> PyResult<()> {
-        if ![x, z, vx, vz, time].iter().all(|v| v.is_finite()) {
-            return Err(PyValueError::new_err("performer values must be finite"));
-        }
-        self.inner.set_performer(Some(Performer {
-            position: [x, z],
-            velocity: [vx, vz],
-            time,
-        }));
-        Ok(())
+    /// The performer measured now at `(x, z)`, with its velocity (estimated when None).
+    #[pyo3(signature = (x, z, velocity = None))]
+    fn observe_performer(&mut self, x: f64, z: f64, velocity: Option<(f64, f64)>) -> PyResult<()> {
+        self.inner
+            .observe_performer([x, z], velocity.map(|(vx, vz)| [vx, vz]))
+            .map_err(crate::error::to_py)
     }
 
     /// Forget the performer.
     fn clear_performer(&mut self) {
         self.inner.set_performer(None);
+    }
+
+    /// The performer as the simulation knows it: `{position, velocity, age, stale}`, or None.
+    fn performer<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let (Some(p), Some(age), Some(stale)) = (
+            self.inner.performer(),
+            self.inner.performer_age(),
+            self.inner.performer_stale(),
+        ) else {
+            return Ok(None);
+        };
+        let d = PyDict::new(py);
+        d.set_item("position", (p.position[0], p.position[1]))?;
+        d.set_item("velocity", (p.velocity[0], p.velocity[1]))?;
+        d.set_item("age", age)?;
+        d.set_item("stale", stale)?;
+        Ok(Some(d))
     }
 
     /// Set or clear the target.
@@ -233,19 +246,33 @@ impl PySim {
         self.inner.arrived()
     }
 
-    /// Seconds since the performer was measured (None if unknown).
-    #[getter]
-    fn performer_age(&self) -> Option<f64> {
-        self.inner.performer_age()
-    }
-
     /// The active native mode's name (`external` for Python modes).
     #[getter]
     fn mode(&self) -> &'static str {
         self.inner.mode().name()
     }
 
-    /// The last decision as a dict, or None.
+    /// The stage, `(width, depth)` meters.
+    #[getter]
+    fn stage(&self) -> (f64, f64) {
+        (self.inner.stage.width, self.inner.stage.depth)
+    }
+
+    /// Where the dancer is in the music: `{measure, phase, beats, beat}`, or None in a free
+    /// graph.
+    fn meter<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(m) = self.inner.meter() else {
+            return Ok(None);
+        };
+        let d = PyDict::new(py);
+        d.set_item("measure", m.measure)?;
+        d.set_item("phase", m.phase)?;
+        d.set_item("beats", m.beats)?;
+        d.set_item("beat", m.beat)?;
+        Ok(Some(d))
+    }
+
+    /// The last decision as a dict of the core's `Decision` fields, or None.
     fn last_decision<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         let Some(d) = self.inner.last_decision() else {
             return Ok(None);

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pyengine._core import BvhError, GraphFileError
+from pyengine._core import DEFAULT_STAGE, BvhError, GraphFileError
 from pyengine.data import default_data_dir
 from pyengine.database import Database, DatabaseError
 from pyengine.graph import build_graph, graph_report, load_graph
@@ -20,10 +20,10 @@ from pyengine.graph import build_graph, graph_report, load_graph
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
-    from pyengine.engine import TickSnapshot
-    from pyengine.remote import RemoteEngine
-    from pyengine.show import Show
-    from pyengine.wire import Telemetry
+    from pyengine.records import Telemetry, TickSnapshot
+    from pyengine.show.control import Request
+    from pyengine.show.remote import RemoteEngine
+    from pyengine.show.server import Show
 
 
 def _cmd_database(args: argparse.Namespace) -> int:
@@ -196,11 +196,12 @@ def _pair(text: str) -> tuple[float, float]:
 
 def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | None]:
     """The show `duet run` (or `duet demo`) asks for: the config file first, options over it."""
-    from pyengine.config import Config
     from pyengine.data import default_graph
     from pyengine.engine import Engine
     from pyengine.natnet import NatNetClient, ReplayServer
-    from pyengine.show import DEFAULT_PUBLISH, Show, tcp_address
+    from pyengine.show.addresses import DEFAULT_PUBLISH, tcp_address
+    from pyengine.show.config import Config
+    from pyengine.show.server import Show
 
     cfg = Config.load(args.config) if getattr(args, "config", None) else Config()
     graph_path = getattr(args, "graph", None)
@@ -209,9 +210,11 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
         assert cfg.source is not None
         graph_path = cfg.source.parent / str(cfg.engine["graph"])
     graph = load_graph(graph_path) if graph_path else default_graph(progress=not args.quiet)
+    # The core owns the default stage; the file may set either side.
+    width, depth = DEFAULT_STAGE
     stage = args.stage or (
-        float(cfg.stage.get("width", 8.0)),
-        float(cfg.stage.get("depth", 6.0)),
+        float(cfg.stage.get("width", width)),
+        float(cfg.stage.get("depth", depth)),
     )
     # The demo's dancer starts clear of the replayed performer.
     sx, sz, sh = cfg.engine.get("start", (2.0, 1.0, 0.0) if demo else (0.0, 0.0, 0.0))
@@ -309,7 +312,6 @@ def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
         if args.frontend == "monitor":
             monitor.run(
                 show.latest,
-                stage=show.engine.stage,
                 connection=connection,
                 should_stop=lambda: not worker.is_alive(),
             )
@@ -318,7 +320,6 @@ def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
                 args.frontend,
                 show.latest,
                 show.submit,
-                show.engine.stage,
                 args,
                 should_stop=lambda: not worker.is_alive(),
             )
@@ -354,8 +355,7 @@ def _size(text: str) -> tuple[int, int]:
 def _graphical(
     kind: str,
     source: Callable[[], tuple[TickSnapshot, Telemetry] | None],
-    control: Callable[..., object],
-    stage: tuple[float, float],
+    control: Callable[[Request], object],
     args: argparse.Namespace,
     should_stop: Callable[[], bool] | None = None,
 ) -> None:
@@ -366,18 +366,16 @@ def _graphical(
         from frontends import stage as flat
 
         if shot is not None:
-            flat.screenshot(source, str(shot), size=size or (960, 720), stage=stage, settle=1.0)
+            flat.screenshot(source, str(shot), size=size or (960, 720), settle=1.0)
         else:
-            flat.run(
-                source, control, size=size or (1280, 860), stage=stage, should_stop=should_stop
-            )
+            flat.run(source, control, size=size or (1280, 860), should_stop=should_stop)
     else:
         from frontends import view3d
 
         if shot is not None:
-            view3d.screenshot(source, str(shot), size=size or (960, 720), stage=stage, settle=1.0)
+            view3d.screenshot(source, str(shot), size=size or (960, 720), settle=1.0)
         else:
-            view3d.run(source, size=size or (1280, 860), stage=stage, should_stop=should_stop)
+            view3d.run(source, size=size or (1280, 860), should_stop=should_stop)
     if shot is not None:
         print(f"wrote {shot}", file=sys.stderr)
 
@@ -387,10 +385,9 @@ def _cmd_view(args: argparse.Namespace) -> int:
         from frontends.stage import check_display
 
         check_display()
-    with _attach(args) as remote:
-        stage = args.stage or (8.0, 6.0)
-        with contextlib.suppress(KeyboardInterrupt):
-            _graphical(args.command, lambda: remote.latest(wait=0.0), remote.request, stage, args)
+    with _attach(args) as remote, contextlib.suppress(KeyboardInterrupt):
+        # The stage comes with every snapshot: the view draws the engine's own.
+        _graphical(args.command, lambda: remote.latest(wait=0.0), remote.request, args)
     return 0
 
 
@@ -418,7 +415,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _attach(args: argparse.Namespace) -> RemoteEngine:
     """The engine at ``--connect``, once its first snapshot has come (else a clear error)."""
-    from pyengine.remote import RemoteEngine
+    from pyengine.show.remote import RemoteEngine
 
     remote = RemoteEngine(args.connect)
     if remote.latest(wait=args.timeout) is None:
@@ -464,7 +461,12 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         help="a mode parameter (repeatable), e.g. min_distance=1.2",
     )
     p.add_argument("--target", type=_pair, metavar="X,Z", help="the choreographer's target")
-    p.add_argument("--stage", type=_pair, metavar="W,D", help="stage width and depth, meters")
+    p.add_argument(
+        "--stage",
+        type=_pair,
+        metavar="W,D",
+        help=f"stage width and depth, meters (default {DEFAULT_STAGE[0]:g},{DEFAULT_STAGE[1]:g})",
+    )
     p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")
@@ -647,7 +649,6 @@ def build_parser() -> argparse.ArgumentParser:
         )
         v.add_argument("--screenshot", type=Path, help="render one frame offscreen to this PNG")
         v.add_argument("--size", type=_size, help="window or picture size, e.g. 1280x860")
-        v.add_argument("--stage", type=_pair, metavar="W,D", help="stage size (default 8,6)")
         v.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the engine")
         v.set_defaults(func=_cmd_view)
     return p

@@ -8,17 +8,21 @@ A plugin is a small class with a ``choose(candidates, context)`` method; registe
 from __future__ import annotations
 
 import math
+import random
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
-if TYPE_CHECKING:
-    import random
-    from collections.abc import Callable, Mapping, Sequence
+import numpy as np
+import numpy.typing as npt
 
-    import numpy as np
-    import numpy.typing as npt
+from pyengine import _core
+from pyengine.records import ModeSpec, ParamSpec
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Sequence
 
 ENTRY_POINT_GROUP = "pyengine.modes"
 
@@ -33,7 +37,8 @@ class Candidate:
     path: npt.NDArray[np.float64]
     """Predicted root ``(x, z, heading)`` on the stage at every frame of the edge and at its end."""
     annotations: Mapping[str, Any]
-    """The edge's annotations (see `MotionGraph.edge`): duration, displacement, speeds, energy."""
+    """The edge's annotations (see `MotionGraph.edge`): duration, displacement, speeds, energy
+    (read from the graph when first used)."""
 
     @property
     def end(self) -> tuple[float, float]:
@@ -77,35 +82,11 @@ class Mode(Protocol):
     ) -> int | tuple[int, Sequence[float]]: ...
 
 
-@dataclass(frozen=True)
-class NativeMode:
-    """A built-in mode, run in Rust; `params` are its defaults."""
-
-    name: str
-    params: Mapping[str, float]
-    doc: str
-
-
-BUILTIN: dict[str, NativeMode] = {
-    "random": NativeMode("random", {}, "a seeded random walk that stays on stage when it can"),
-    "avoid": NativeMode(
-        "avoid",
-        {"min_distance": 1.0, "horizon": 2.0, "stale_after": 1.0},
-        "random among the candidates that keep min_distance from the performer",
-    ),
-    "seek": NativeMode(
-        "seek",
-        {
-            "radius": 0.5,
-            "lookahead": 4.0,
-            "max_expansions": 50,
-            "min_distance": 1.0,
-            "horizon": 2.0,
-            "stale_after": 1.0,
-        },
-        "reach the target (branch and bound lookahead), keeping clear of the performer",
-    ),
+BUILTIN: dict[str, ModeSpec] = {
+    m["name"]: ModeSpec(m["name"], m["doc"], tuple(ParamSpec(**p) for p in m["params"]))
+    for m in _core.builtin_modes()
 }
+"""The built-in (native) modes with their parameters, read from the core's table."""
 
 _PLUGINS: dict[str, Callable[..., Mode]] = {}
 _loaded_entry_points = False

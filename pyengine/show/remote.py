@@ -12,14 +12,25 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING, Any
 
-import msgpack
 import zmq
 
-from pyengine.show import control_address, tcp_address
-from pyengine.wire import Telemetry, WireError, decode
+from pyengine.show.addresses import control_address, tcp_address
+from pyengine.show.control import (
+    ControlError,
+    Pause,
+    Reply,
+    Request,
+    Resume,
+    SetMode,
+    SetTarget,
+    Status,
+    decode_reply,
+    encode_request,
+)
+from pyengine.show.wire import WireError, decode
 
 if TYPE_CHECKING:
-    from pyengine.engine import TickSnapshot
+    from pyengine.records import Telemetry, TickSnapshot
 
 
 class EngineUnreachable(OSError):
@@ -59,40 +70,42 @@ class RemoteEngine:
                 self.errors += 1
         return self._last
 
-    def request(self, **request: Any) -> dict[str, Any]:
-        """Send one control request; raises `EngineUnreachable` after ``timeout``."""
+    def request(self, request: Request) -> Reply:
+        """Send one control request; raises `EngineUnreachable` after ``timeout`` and
+        ValueError with the engine's message when it refuses."""
         if self._req is None:
             self._req = self._ctx.socket(zmq.REQ)
             self._req.setsockopt(zmq.LINGER, 0)
             self._req.connect(self.control)
-        self._req.send(msgpack.packb(request, use_bin_type=True))
+        self._req.send(encode_request(request))
         if not self._req.poll(int(self.timeout * 1000)):
             self._req.close(0)
             self._req = None
             raise EngineUnreachable(
                 f"no engine answered on {self.control} within {self.timeout:g} s"
             )
-        reply = msgpack.unpackb(self._req.recv(), raw=False)
-        if not isinstance(reply, dict):
-            raise EngineUnreachable(f"{self.control} answered something that is not a reply")
-        if not reply.get("ok", False):
-            raise ValueError(str(reply.get("error", "the engine refused the request")))
+        try:
+            reply = decode_reply(self._req.recv())
+        except ControlError as e:
+            raise EngineUnreachable(f"{self.control} answered {e}") from None
+        if not reply.ok:
+            raise ValueError(reply.error or "the engine refused the request")
         return reply
 
-    def set_mode(self, name: str, **params: Any) -> dict[str, Any]:
-        return self.request(cmd="mode", name=name, params=params)
+    def set_mode(self, name: str, **params: Any) -> Reply:
+        return self.request(SetMode(name, params))
 
-    def set_target(self, target: tuple[float, float] | None) -> dict[str, Any]:
-        return self.request(cmd="target", target=None if target is None else list(target))
+    def set_target(self, target: tuple[float, float] | None) -> Reply:
+        return self.request(SetTarget(None if target is None else (target[0], target[1])))
 
-    def pause(self) -> dict[str, Any]:
-        return self.request(cmd="pause")
+    def pause(self) -> Reply:
+        return self.request(Pause())
 
-    def resume(self) -> dict[str, Any]:
-        return self.request(cmd="resume")
+    def resume(self) -> Reply:
+        return self.request(Resume())
 
-    def status(self) -> dict[str, Any]:
-        return self.request(cmd="status")
+    def status(self) -> Reply:
+        return self.request(Status())
 
     def close(self) -> None:
         self._sub.close(0)

@@ -1,0 +1,177 @@
+"""The msgpack form of records, derived from their dataclass definitions.
+
+`encode` and `decode` walk a record's fields and type hints: numbers, strings and booleans as
+themselves, tuples as arrays, mappings as maps, ``X | None`` as nil or ``X``, numpy arrays as
+``[shape, little-endian bytes]`` with the dtype the hint names, nested records as maps of
+their fields. Nothing is spelled out per record, so a field added to a record is on the wire
+at once; decoding checks every value against its hint and names the field that is wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import types
+import typing
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+import msgpack
+import numpy as np
+
+T = TypeVar("T")
+
+
+class CodecError(ValueError):
+    """Bytes that are not the record asked for; the message names the field."""
+
+
+@functools.cache
+def _hints(cls: type) -> tuple[tuple[str, Any], ...]:
+    hints = typing.get_type_hints(cls)
+    return tuple((f.name, hints[f.name]) for f in dataclasses.fields(cls))
+
+
+def _array_dtype(hint: Any) -> np.dtype[Any]:
+    # npt.NDArray[np.float32] is ndarray[tuple[int, ...] | Any, dtype[float32]].
+    args = typing.get_args(hint)
+    dtype_args = typing.get_args(args[1]) if len(args) == 2 else ()
+    return np.dtype(dtype_args[0] if dtype_args else np.float64)
+
+
+def to_plain(value: Any, hint: Any = Any) -> Any:
+    """``value`` as msgpack-ready data, following ``hint``."""
+    if value is None:
+        return None
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {name: to_plain(getattr(value, name), h) for name, h in _hints(type(value))}
+    origin = typing.get_origin(hint)
+    if origin is typing.Union or origin is types.UnionType:
+        arms = [a for a in typing.get_args(hint) if a is not type(None)]
+        return to_plain(value, arms[0] if len(arms) == 1 else Any)
+    if hint is np.ndarray or origin is np.ndarray or isinstance(value, np.ndarray):
+        dtype = _array_dtype(hint) if origin is np.ndarray else np.asarray(value).dtype
+        a = np.ascontiguousarray(value, dtype=dtype.newbyteorder("<"))
+        return [list(a.shape), a.tobytes()]
+    if isinstance(value, Mapping):
+        args = typing.get_args(hint)
+        vh = args[1] if len(args) == 2 else Any
+        return {str(k): to_plain(v, vh) for k, v in value.items()}
+    if isinstance(value, (tuple, list)):
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return [to_plain(v, args[0]) for v in value]
+        if args and len(args) == len(value):
+            return [to_plain(v, h) for v, h in zip(value, args, strict=True)]
+        return [to_plain(v) for v in value]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    return value
+
+
+def _fail(path: str, want: str, got: Any) -> CodecError:
+    return CodecError(f"{path}: expected {want}, got {type(got).__name__} {got!r:.60}")
+
+
+def from_plain(data: Any, hint: Any, path: str = "value") -> Any:
+    """Data decoded by msgpack back to the type ``hint`` names, checked on the way."""
+    origin = typing.get_origin(hint)
+    if origin is typing.Union or origin is types.UnionType:
+        args = typing.get_args(hint)
+        if data is None:
+            if type(None) in args:
+                return None
+            raise _fail(path, "a value", data)
+        arms = [a for a in args if a is not type(None)]
+        if len(arms) == 1:
+            return from_plain(data, arms[0], path)
+        return _any(data)
+    if hint is Any:
+        return _any(data)
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        if not isinstance(data, dict):
+            raise _fail(path, f"a {hint.__name__} map", data)
+        fields = {}
+        for name, h in _hints(hint):
+            if name not in data:
+                raise CodecError(f"{path}.{name}: missing")
+            fields[name] = from_plain(data[name], h, f"{path}.{name}")
+        return hint(**fields)
+    if hint is np.ndarray or origin is np.ndarray:
+        if not (isinstance(data, list) and len(data) == 2 and isinstance(data[1], bytes)):
+            raise _fail(path, "[shape, bytes]", data)
+        dtype = _array_dtype(hint).newbyteorder("<")
+        try:
+            a = np.frombuffer(data[1], dtype=dtype).reshape([int(n) for n in data[0]])
+        except (ValueError, TypeError) as e:
+            raise CodecError(f"{path}: bad array: {e}") from None
+        out = a.astype(dtype.newbyteorder("="))
+        out.flags.writeable = False
+        return out
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(data, list):
+            raise _fail(path, "an array", data)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(from_plain(v, args[0], f"{path}[{i}]") for i, v in enumerate(data))
+        if len(args) != len(data):
+            raise _fail(path, f"{len(args)} items", data)
+        return tuple(
+            from_plain(v, h, f"{path}[{i}]")
+            for i, (v, h) in enumerate(zip(data, args, strict=True))
+        )
+    if origin in (Mapping, dict) or hint in (Mapping, dict):
+        args = typing.get_args(hint)
+        vh = args[1] if len(args) == 2 else Any
+        if not isinstance(data, dict):
+            raise _fail(path, "a map", data)
+        return types.MappingProxyType(
+            {str(k): from_plain(v, vh, f"{path}[{k!r}]") for k, v in data.items()}
+        )
+    if hint is bool:
+        if not isinstance(data, bool):
+            raise _fail(path, "a boolean", data)
+        return data
+    if hint is int:
+        if isinstance(data, bool) or not isinstance(data, int):
+            raise _fail(path, "an integer", data)
+        return data
+    if hint is float:
+        if isinstance(data, bool) or not isinstance(data, (int, float)):
+            raise _fail(path, "a number", data)
+        return float(data)
+    if hint is str:
+        if not isinstance(data, str):
+            raise _fail(path, "a string", data)
+        return data
+    raise CodecError(f"{path}: no codec for {hint!r}")
+
+
+def _any(data: Any) -> Any:
+    # Free-form values (mode parameters): lists come back as tuples, maps read-only.
+    if isinstance(data, list):
+        return tuple(_any(v) for v in data)
+    if isinstance(data, dict):
+        return types.MappingProxyType({str(k): _any(v) for k, v in data.items()})
+    return data
+
+
+def encode(record: Any) -> bytes:
+    """A record (any dataclass of this package) as msgpack bytes."""
+    out = msgpack.packb(to_plain(record), use_bin_type=True)
+    assert isinstance(out, bytes)
+    return out
+
+
+def unpack(data: bytes) -> Any:
+    """msgpack bytes as plain data, or CodecError."""
+    try:
+        return msgpack.unpackb(data, raw=False)
+    except (msgpack.UnpackException, ValueError, TypeError) as e:
+        raise CodecError(f"not msgpack: {e}") from None
+
+
+def decode(cls: type[T], data: bytes) -> T:
+    """msgpack bytes as a ``cls`` record, or CodecError naming the wrong field."""
+    out: T = from_plain(unpack(data), cls, cls.__name__)
+    return out

@@ -1,0 +1,180 @@
+"""The records that cross a boundary, each defined once: what the engine hands its
+subscribers (`TickSnapshot` with its `Decision` and `PerformerState`), what a show adds for
+frontends (`Telemetry`, with the NatNet client's `NatNetStats`), and what the native module
+describes (`ParamSpec`, `ModeSpec`).
+
+The native module returns records as dicts keyed by the core's field names and they are
+built here with ``Record(**fields)``, so a field added on one side only fails at once; the
+msgpack form of every record is derived from these definitions by `pyengine.codec`. This
+module imports nothing but numpy: a frontend on another machine needs only it and the codec.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A mode's choice at a decision point."""
+
+    tick: int
+    mode: str
+    candidates: tuple[int, ...]
+    """Candidate edges."""
+    scores: tuple[float, ...]
+    """One per candidate, higher is better (the meaning is the mode's)."""
+    chosen: int
+    """Index into ``candidates``."""
+    reason: str
+
+    def __post_init__(self) -> None:
+        # The binding hands lists; records hold tuples so they compare and hash by value.
+        object.__setattr__(self, "candidates", tuple(int(c) for c in self.candidates))
+        object.__setattr__(self, "scores", tuple(float(s) for s in self.scores))
+
+    @property
+    def edge(self) -> int:
+        """The edge chosen."""
+        return self.candidates[self.chosen]
+
+
+@dataclass(frozen=True)
+class PerformerState:
+    """The performer as the engine knows it."""
+
+    position: tuple[float, float]
+    """Floor ``(x, z)``, meters."""
+    velocity: tuple[float, float]
+    """Floor velocity, m/s (given, or estimated by the core from the last two updates)."""
+    age: float
+    """Seconds since the last update."""
+    stale: bool
+    """No update for longer than the active mode's ``stale_after`` (decided by the core)."""
+    pose: npt.NDArray[np.float32] | None
+    """Global joint positions (J, 3) if a whole pose was given."""
+
+
+@dataclass(frozen=True)
+class TickSnapshot:
+    """Everything about one tick, as copies: a subscriber may keep or mutate nothing shared."""
+
+    tick: int
+    time: float
+    """Simulation seconds."""
+    positions: npt.NDArray[np.float32]
+    """Dancer's global joint positions (J, 3), meters, on the stage (read-only)."""
+    rotations: npt.NDArray[np.float32]
+    """Global joint rotations (J, 4) xyzw (read-only)."""
+    root: tuple[float, float, float]
+    """Root position, meters."""
+    heading: float
+    """Yaw of the root's +Z axis, radians."""
+    velocity: tuple[float, float, float]
+    """Root velocity, m/s."""
+    performer: PerformerState | None
+    target: tuple[float, float] | None
+    """The choreographer's point ``(x, z)``, meters."""
+    arrived: bool
+    mode: str
+    mode_params: Mapping[str, Any]
+    """Every parameter of the active mode (built-in ones with their defaults filled in)."""
+    decision: Decision | None
+    edge: int
+    frame: int
+    clip: str
+    measure: int | None
+    """Measures completed since the start, in a measure-synchronous graph."""
+    beat: int | None
+    """The beat within the measure, 0 for the downbeat, when the graph knows its meter."""
+    measure_phase: float | None
+    """Position within the current measure, 0..1, in a measure-synchronous graph."""
+    note: str | None
+    """A warning for the operator (a plugin failed, the performer is stale), else None."""
+
+
+@dataclass(frozen=True)
+class NatNetStats:
+    """A NatNet client's counters at one moment."""
+
+    connected: bool
+    """A packet came from the server within the silence timeout."""
+    server: str
+    natnet_version: str
+    multicast: bool
+    frames: int
+    """Frames decoded and accepted."""
+    fps: float
+    """Frames accepted over the last second."""
+    drops: int
+    """Frames missing from gaps in the frame numbers."""
+    out_of_order: int
+    duplicates: int
+    decode_errors: int
+    unknown_messages: int
+    restarts: int
+    """The server restarted, looped or seeked (frame numbers jumped), or came back after
+    going silent."""
+    model_requests: int
+    latency_ms: float | None
+    """Mean over the last second, from camera exposure to arrival here when the clocks are
+    synchronised by echo (else the server's own system latency)."""
+    latency_max_ms: float | None
+    age: float | None
+    """Seconds since the last frame."""
+    last_error: str | None
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """What a frontend shows besides the snapshot: facts about the show, not the tick."""
+
+    target_rate: float
+    """Ticks per second the engine keeps (the graph's frame rate)."""
+    actual_rate: float
+    """Ticks per second over the last second."""
+    paused: bool
+    stage: tuple[float, float]
+    """The engine's stage ``(width, depth)``, meters, centred at the origin."""
+    beats_per_measure: int | None
+    """The graph's meter, in a measure-synchronous graph built from music."""
+    parents: tuple[int, ...]
+    """The dancer's skeleton: parent index per joint (-1 for the root)."""
+    performer_parents: tuple[int, ...] | None
+    """The performer's skeleton, when a whole pose is known."""
+    natnet: NatNetStats | None
+    source: str
+    """Where the performer comes from: "none", "natnet HOST:PORT", "replay TAKE"."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter of a built-in mode, as the core's table defines it."""
+
+    name: str
+    unit: str
+    """``m``, ``s`` or ``count``."""
+    default: float
+    min: float
+    max: float
+    integer: bool
+    doc: str
+
+
+@dataclass(frozen=True)
+class ModeSpec:
+    """A built-in mode: its name, what it does and its parameters (the core's table)."""
+
+    name: str
+    doc: str
+    params: tuple[ParamSpec, ...]
+
+    @property
+    def defaults(self) -> dict[str, float | int]:
+        """Every parameter at its default."""
+        return {p.name: int(p.default) if p.integer else p.default for p in self.params}

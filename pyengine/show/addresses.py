@@ -1,0 +1,19 @@
+"""Where a show publishes and listens: the endpoints both sides agree on."""
+
+from __future__ import annotations
+
+DEFAULT_PUBLISH = "tcp://127.0.0.1:5570"
+"""Snapshots are published here unless told otherwise; control is on the next port."""
+
+
+def control_address(publish: str) -> str:
+    """The control channel next to a publishing address: the port after it."""
+    head, _, port = publish.rpartition(":")
+    if not port.isdigit():
+        raise ValueError(f"publishing address {publish!r} needs a port (tcp://HOST:PORT)")
+    return f"{head}:{int(port) + 1}"
+
+
+def tcp_address(text: str) -> str:
+    """``HOST:PORT`` or a ZeroMQ address, as a ZeroMQ address."""
+    return text if "://" in text else f"tcp://{text}"

@@ -1,0 +1,124 @@
+"""The control channel's requests and replies, each defined once.
+
+A request is a record; on the wire it is the map of its fields plus ``"cmd"``, the name in
+`COMMANDS`. The show answers every request with a `Reply`, an error one for anything it
+cannot parse or apply. Both sides encode and decode through here, with `pyengine.codec`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+
+from pyengine.codec import CodecError, from_plain, to_plain, unpack
+
+
+@dataclass(frozen=True)
+class SetMode:
+    """Switch modes: ``name`` with ``params`` (the rest at their defaults)."""
+
+    name: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SetTarget:
+    """Set the choreographer's point ``(x, z)`` meters, or clear it with None."""
+
+    target: tuple[float, float] | None
+
+
+@dataclass(frozen=True)
+class Pause:
+    """Stop the engine's clock."""
+
+
+@dataclass(frozen=True)
+class Resume:
+    """Start the engine's clock again."""
+
+
+@dataclass(frozen=True)
+class Status:
+    """Ask for the engine's state; changes nothing."""
+
+
+Request = SetMode | SetTarget | Pause | Resume | Status
+
+COMMANDS: dict[str, type[Request]] = {
+    "mode": SetMode,
+    "target": SetTarget,
+    "pause": Pause,
+    "resume": Resume,
+    "status": Status,
+}
+_NAMES = {cls: name for name, cls in COMMANDS.items()}
+
+
+@dataclass(frozen=True)
+class Reply:
+    """The show's answer: the engine's state after the request, or what went wrong."""
+
+    ok: bool
+    error: str | None = None
+    tick: int | None = None
+    mode: str | None = None
+    paused: bool | None = None
+    target: tuple[float, float] | None = None
+
+
+class ControlError(ValueError):
+    """A request that cannot be read; the message says why."""
+
+
+def encode_request(request: Request) -> bytes:
+    out = msgpack.packb({"cmd": _NAMES[type(request)], **to_plain(request)}, use_bin_type=True)
+    assert isinstance(out, bytes)
+    return out
+
+
+def request_from_plain(data: Any) -> Request:
+    """A request from decoded data (a map with ``cmd``), or ControlError."""
+    if not isinstance(data, dict) or "cmd" not in data:
+        raise ControlError("a request is a map with a 'cmd'")
+    body = dict(data)
+    cmd = body.pop("cmd")
+    cls = COMMANDS.get(cmd) if isinstance(cmd, str) else None
+    if cls is None:
+        raise ControlError(f"unknown command {cmd!r}; commands: {', '.join(COMMANDS)}")
+    if cls is SetMode:
+        body.setdefault("params", {})
+    try:
+        req: Request = from_plain(body, cls, cmd)
+    except CodecError as e:
+        raise ControlError(str(e)) from None
+    extra = set(body) - set(cls.__dataclass_fields__)
+    if extra:
+        raise ControlError(f"{cmd}: unknown fields {', '.join(sorted(extra))}")
+    return req
+
+
+def decode_request(data: bytes) -> Request:
+    """A request from the wire, or ControlError."""
+    try:
+        return request_from_plain(unpack(data))
+    except CodecError as e:
+        raise ControlError(str(e)) from None
+
+
+def encode_reply(reply: Reply) -> bytes:
+    out = msgpack.packb(to_plain(reply), use_bin_type=True)
+    assert isinstance(out, bytes)
+    return out
+
+
+def decode_reply(data: bytes) -> Reply:
+    """A reply from the wire, or ControlError."""
+    try:
+        out: Reply = from_plain(unpack(data), Reply, "reply")
+    except CodecError as e:
+        raise ControlError(f"not a reply: {e}") from None
+    return out

@@ -1,0 +1,50 @@
+"""Snapshots on the network: one msgpack map per tick, ``{"v", "snapshot", "telemetry"}``,
+whose two records are encoded by `pyengine.codec` from their definitions in
+`pyengine.records`. Decoding rebuilds the same immutable types the engine hands to
+in-process subscribers, so a frontend does not care where it runs.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import msgpack
+
+from pyengine.codec import CodecError, from_plain, to_plain, unpack
+from pyengine.records import Telemetry, TickSnapshot
+
+WIRE_VERSION = 2
+"""Bumped whenever a record's fields change meaning (new fields need no bump)."""
+
+
+class WireError(ValueError):
+    """A message that is not a Duet snapshot (or one from another wire version)."""
+
+
+def encode(snapshot: TickSnapshot, telemetry: Telemetry) -> bytes:
+    """One tick as a message."""
+    msg: dict[str, Any] = {
+        "v": WIRE_VERSION,
+        "snapshot": to_plain(snapshot),
+        "telemetry": to_plain(telemetry),
+    }
+    out = msgpack.packb(msg, use_bin_type=True)
+    assert isinstance(out, bytes)
+    return out
+
+
+def decode(data: bytes) -> tuple[TickSnapshot, Telemetry]:
+    """A message as ``(snapshot, telemetry)``, or WireError saying what is wrong."""
+    try:
+        m = unpack(data)
+    except CodecError as e:
+        raise WireError(f"not a Duet snapshot message: {e}") from e
+    if not isinstance(m, dict) or m.get("v") != WIRE_VERSION:
+        got = m.get("v") if isinstance(m, dict) else type(m).__name__
+        raise WireError(f"snapshot wire version {got!r}, this frontend reads {WIRE_VERSION}")
+    try:
+        snap: TickSnapshot = from_plain(m.get("snapshot"), TickSnapshot, "snapshot")
+        tel: Telemetry = from_plain(m.get("telemetry"), Telemetry, "telemetry")
+    except (CodecError, TypeError) as e:
+        raise WireError(f"malformed snapshot message: {e}") from e
+    return snap, tel

@@ -1,0 +1,74 @@
+//! What a joint is, guessed from its name: the one set of keyword lists that the distance
+//! weights and the edge annotations share, so they never disagree about a skeleton.
+//!
+//! Names are matched case-insensitively by substring, which covers the common exports
+//! (CMU's `lThumb1`, Mixamo's `LeftHandIndex1`, Motive's `LFArm`).
+
+/// Small joints whose motion matters little to the eye: fingers, toes, eyes, jaw, end joints.
+pub const FINE: &[&str] = &[
+    "thumb", "index", "mid", "ring", "pinky", "finger", "toe", "eye", "jaw", "end",
+];
+/// Joints of the pelvis and the legs, which carry the balance of a pose.
+pub const LEG: &[&str] = &[
+    "hip", "pelvis", "buttock", "upleg", "thigh", "leg", "shin", "knee", "calf", "foot", "ankle",
+];
+/// The body's extremities: hands, feet and the head.
+pub const EFFECTOR: &[&str] = &["hand", "foot", "head"];
+
+fn has(name: &str, keys: &[&str]) -> bool {
+    let n = name.to_ascii_lowercase();
+    keys.iter().any(|k| n.contains(k))
+}
+
+/// A finger, toe, eye, jaw or end joint.
+#[must_use]
+pub fn is_fine(name: &str) -> bool {
+    has(name, FINE)
+}
+
+/// A pelvis or leg joint (and not a fine one).
+#[must_use]
+pub fn is_leg(name: &str) -> bool {
+    !is_fine(name) && has(name, LEG)
+}
+
+/// A hand, foot or head (and not a finger or toe of one).
+#[must_use]
+pub fn is_effector(name: &str) -> bool {
+    !is_fine(name) && has(name, EFFECTOR)
+}
+
+/// The head (and not an eye or the jaw on it).
+#[must_use]
+pub fn is_head(name: &str) -> bool {
+    !is_fine(name) && has(name, &["head"])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_classification_per_name() {
+        for (name, fine, leg, effector) in [
+            ("LeftHandIndex1", true, false, false),
+            ("lThumb2", true, false, false),
+            ("LeftToeBase", true, false, false),
+            ("leftEye", true, false, false),
+            ("HeadEnd", true, false, false),
+            ("LeftUpLeg", false, true, false),
+            ("rShin", false, true, false),
+            ("LeftFoot", false, true, true),
+            ("RightHand", false, false, true),
+            ("head", false, false, true),
+            ("Spine1", false, false, false),
+        ] {
+            assert_eq!(
+                (is_fine(name), is_leg(name), is_effector(name)),
+                (fine, leg, effector),
+                "{name}"
+            );
+        }
+        assert!(is_head("Head") && !is_head("HeadTop_End") && !is_head("LeftHand"));
+    }
+}

@@ -1,0 +1,229 @@
+//! `avoid`: keep clear of the performer. Each candidate is judged by the best clearance any
+//! continuation keeps over the horizon (best-first branch and bound on the max-min clearance).
+
+use super::modes::AvoidParams;
+use super::{
+    Candidate, Decision, Ordered, PENALTY, Performer, Sim, argmax, len2, place, samples_indexed,
+};
+
+/// Branching walks the avoid lookahead may expand per decision, shared by the candidates
+/// (each gets an equal part of what is left; one that finds a safe walk early leaves its part
+/// to the others). It bounds the cost of the worst decision, when nothing is safe.
+const AVOID_BUDGET: usize = 128;
+/// Fewest expansions a candidate gets, however many there are.
+const AVOID_MIN_SHARE: usize = 8;
+/// Fraction of the performer's extrapolated travel counted as uncertainty (a performer walking
+/// a 1.5 m circle leaves a 2 s straight-line prediction by about a quarter of the way).
+const SPREAD: f64 = 0.25;
+/// Clearance, in minimum distances, beyond which the avoid lookahead stops telling walks apart.
+const SAFE_MARGIN: f64 = 1.5;
+
+impl Sim {
+    /// Where the performer is predicted `t` seconds from now, as `[x, z, slack]`: the slack
+    /// grows with the distance extrapolated (`SPREAD` of it), since a performer who turns
+    /// leaves a straight-line prediction; clearances subtract it.
+    pub(super) fn performer_at(&self, p: &Performer, params: &AvoidParams, t: f64) -> [f64; 3] {
+        let age = (self.time() - p.time).max(0.0);
+        if age > params.stale_after {
+            return [p.position[0], p.position[1], 0.0];
+        }
+        let dt = (age + t).min(params.horizon);
+        let (dx, dz) = (p.velocity[0] * dt, p.velocity[1] * dt);
+        [
+            p.position[0] + dx,
+            p.position[1] + dz,
+            SPREAD * len2(dx, dz),
+        ]
+    }
+
+    /// Closest approach to the performer along a path (sampled) that starts `t0` seconds
+    /// from now, meters.
+    fn clearance(&self, p: &Performer, params: &AvoidParams, path: &[[f64; 3]], t0: f64) -> f64 {
+        let dt = self.graph.frame_time;
+        samples_indexed(path)
+            .map(|(f, q)| {
+                #[allow(clippy::cast_precision_loss)]
+                let w = self.performer_at(p, params, t0 + f as f64 * dt);
+                len2(q[0] - w[0], q[1] - w[1]) - w[2]
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Closest approach (sampled, stage excess counted against it) along edge `e` placed at
+    /// `at`, starting `t` seconds ahead; and the edge's end on the stage.
+    fn edge_clearance(
+        &self,
+        p: &Performer,
+        params: &AvoidParams,
+        e: u32,
+        at: [f64; 3],
+        t: f64,
+    ) -> (f64, [f64; 3]) {
+        let traj = &self.graph.edges[e as usize].annotations.trajectory;
+        let last = traj.len() - 1;
+        let dt = self.graph.frame_time;
+        let mut closest = f64::INFINITY;
+        let mut excess = 0.0_f64;
+        // Beyond the first edge about every 0.1 s: a centimetre of error at walking pace, and
+        // the lookahead's cost is in these samples.
+        let stride = self.lookahead_stride;
+        for f in (0..=last).filter(|f| f % stride == 0 || *f == last) {
+            let q = place(at, traj[f]);
+            #[allow(clippy::cast_precision_loss)]
+            let w = self.performer_at(p, params, t + f as f64 * dt);
+            closest = closest.min(len2(q[0] - w[0], q[1] - w[1]) - w[2]);
+            excess = excess.max(self.stage.excess(q[0], q[1]));
+        }
+        (closest - PENALTY * excess, place(at, traj[last]))
+    }
+
+    /// The largest closest approach to the performer that any walk from `node` (at `at`, `t`
+    /// seconds ahead, `so_far` the closest approach until then) keeps until the horizon:
+    /// best-first branch and bound. The closest approach so far bounds every continuation
+    /// from above, so the first walk taken from the queue that reaches the horizon is the
+    /// best. Values are capped at `SAFE_MARGIN` times the minimum distance: beyond it any
+    /// walk will do, and ties go to the walk that reaches farthest ahead, so a safe walk is
+    /// found by diving. Forced moves are followed at once; branching nodes spend `budget`,
+    /// and when it runs out the best walk in the queue is finished greedily. Returns the
+    /// clearance and the expansions used.
+    #[allow(clippy::too_many_arguments)]
+    fn best_clearance(
+        &self,
+        p: &Performer,
+        params: &AvoidParams,
+        node: u32,
+        at: [f64; 3],
+        t: f64,
+        so_far: f64,
+        budget: usize,
+    ) -> (f64, usize) {
+        use std::collections::BinaryHeap;
+        let cap = params.min_distance * SAFE_MARGIN;
+        let mut pool: Vec<(u32, [f64; 3])> = vec![(node, at)];
+        let mut heap = BinaryHeap::from([(Ordered(so_far.min(cap)), Ordered(t), 0_usize)]);
+        let mut used = 0;
+        while let Some((Ordered(v), Ordered(t), id)) = heap.pop() {
+            if t >= params.horizon {
+                return (v, used);
+            }
+            let (node, at) = pool[id];
+            if used == budget {
+                // Out of budget: the queue's best is only an upper bound, so finish it
+                // greedily (the clearest edge each time) to a walk that really exists.
+                return (self.dive(p, params, node, at, t, v).min(cap), used);
+            }
+            used += 1;
+            for e in self.graph.out_edges(node) {
+                let (v, t, node, at) = self.extend(p, params, e, at, t, v);
+                pool.push((node, at));
+                heap.push((Ordered(v.min(cap)), Ordered(t), pool.len() - 1));
+            }
+        }
+        (f64::NEG_INFINITY, used)
+    }
+
+    /// Walk edge `e` and the forced moves after it, until a branching node or the horizon:
+    /// `(closest approach, time, node, end)`.
+    fn extend(
+        &self,
+        p: &Performer,
+        params: &AvoidParams,
+        mut e: u32,
+        mut at: [f64; 3],
+        mut t: f64,
+        mut v: f64,
+    ) -> (f64, f64, u32, [f64; 3]) {
+        loop {
+            let (c, end) = self.edge_clearance(p, params, e, at, t);
+            let edge = &self.graph.edges[e as usize];
+            v = v.min(c);
+            #[allow(clippy::cast_precision_loss)]
+            let frames = (edge.annotations.trajectory.len() - 1) as f64;
+            t += frames * self.graph.frame_time;
+            at = end;
+            let mut next = self.graph.out_edges(edge.to);
+            if t >= params.horizon || next.len() != 1 {
+                return (v, t, edge.to, at);
+            }
+            e = next.next().unwrap_or(e);
+        }
+    }
+
+    /// The closest approach of the walk from `node` that takes the clearest next edge each
+    /// time, until the horizon.
+    fn dive(
+        &self,
+        p: &Performer,
+        params: &AvoidParams,
+        mut node: u32,
+        mut at: [f64; 3],
+        mut t: f64,
+        mut v: f64,
+    ) -> f64 {
+        while t < params.horizon {
+            let best = self
+                .graph
+                .out_edges(node)
+                .map(|e| self.extend(p, params, e, at, t, v))
+                .max_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+            let Some(step) = best else { break };
+            (v, t, node, at) = step;
+        }
+        v
+    }
+
+    pub(super) fn decide_avoid(&mut self, cands: &[Candidate], params: &AvoidParams) -> Decision {
+        let Some(perf) = self.performer else {
+            return self.decide_random(cands, "no performer: random walk");
+        };
+        let age = (self.time() - perf.time).max(0.0);
+        let stale = age > params.stale_after;
+        // A candidate is judged by the best clearance any continuation keeps over the next
+        // `horizon` seconds: one short edge alone says little about where it leads.
+        let mut left = AVOID_BUDGET;
+        let scores: Vec<f64> = cands
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let first = self.clearance(&perf, params, &c.path, 0.0)
+                    - PENALTY * self.stage_excess(&c.path);
+                let end = c.path[c.path.len() - 1];
+                #[allow(clippy::cast_precision_loss)]
+                let t = (c.path.len() - 1) as f64 * self.graph.frame_time;
+                let node = self.graph.edges[c.edge as usize].to;
+                let share = (left / (cands.len() - i)).max(AVOID_MIN_SHARE);
+                let (v, used) = self.best_clearance(&perf, params, node, end, t, first, share);
+                left = left.saturating_sub(used);
+                v
+            })
+            .collect();
+        let safe: Vec<usize> = (0..cands.len())
+            .filter(|&i| scores[i] >= params.min_distance)
+            .collect();
+        let lead = if stale {
+            format!("performer stale ({age:.1} s old): avoiding its last position; ")
+        } else {
+            String::new()
+        };
+        let (chosen, reason) = if safe.is_empty() {
+            (
+                argmax(&scores),
+                format!(
+                    "{lead}no candidate keeps {} m: farthest",
+                    params.min_distance
+                ),
+            )
+        } else {
+            (
+                self.pick(&safe),
+                format!(
+                    "{lead}{} of {} candidates keep {} m",
+                    safe.len(),
+                    cands.len(),
+                    params.min_distance
+                ),
+            )
+        };
+        self.decision(cands, scores, chosen, reason)
+    }
+}

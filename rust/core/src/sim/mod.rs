@@ -1,0 +1,600 @@
+//! The simulation: a deterministic, clock-free, fixed-timestep walk of a motion graph under
+//! the three influences of the seed report (the database, the performer, the choreographer).
+//!
+//! One [`Sim::step`] advances one frame of the graph (`frame_time` seconds). At the end of an
+//! edge (a decision point) the active mode chooses the next edge among the candidates; the
+//! stage transform is composed with the edge's alignment so the dancer moves on without a jump.
+//! Real time lives outside: callers run an accumulator and call `step` as often as needed.
+//!
+//! The same graph, seed and inputs (performer updates and mode changes at the same ticks) give
+//! bit-identical output: there is no clock, no hash-order iteration and one seeded generator.
+
+use std::sync::Arc;
+
+use glam::{DVec3, Quat, Vec3};
+use rand_core::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+
+use crate::error::CoreError;
+use crate::graph::{Floor, LocalPose, MotionGraph, wrap_angle};
+
+mod avoid;
+pub mod modes;
+mod random;
+mod seek;
+
+pub use modes::{AvoidParams, MODES, Mode, ModeSpec, ParamSpec, SeekParams};
+
+/// The stage: a rectangle of the floor centred at the origin, in meters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stage {
+    /// Extent along x.
+    pub width: f64,
+    /// Extent along z.
+    pub depth: f64,
+}
+
+impl Default for Stage {
+    fn default() -> Self {
+        Stage {
+            width: 8.0,
+            depth: 6.0,
+        }
+    }
+}
+
+impl Stage {
+    /// How far `(x, z)` is outside the stage, meters (0 inside).
+    #[must_use]
+    pub fn excess(&self, x: f64, z: f64) -> f64 {
+        let dx = (x.abs() - self.width / 2.0).max(0.0);
+        let dz = (z.abs() - self.depth / 2.0).max(0.0);
+        len2(dx, dz)
+    }
+}
+
+/// The performer as last measured: floor position and velocity at a simulation time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Performer {
+    /// Floor position `(x, z)`, meters.
+    pub position: [f64; 2],
+    /// Floor velocity `(vx, vz)`, m/s.
+    pub velocity: [f64; 2],
+    /// Simulation time of the measurement, seconds.
+    pub time: f64,
+}
+
+/// A candidate next edge with its predicted root path on the stage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    /// The edge.
+    pub edge: u32,
+    /// Stage `(x, z, heading)` at every frame of the edge and at its end.
+    pub path: Vec<[f64; 3]>,
+}
+
+/// What a decision chose and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    /// Tick at which it was taken.
+    pub tick: u64,
+    /// Mode that took it.
+    pub mode: String,
+    /// Candidate edges.
+    pub candidates: Vec<u32>,
+    /// One score per candidate (higher is better; its meaning depends on the mode).
+    pub scores: Vec<f64>,
+    /// Index into `candidates` of the choice.
+    pub chosen: usize,
+    /// A short human-readable reason.
+    pub reason: String,
+}
+
+/// What a step did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepResult {
+    /// One frame was advanced.
+    Advanced,
+    /// The current edge has ended and the mode is external: call [`Sim::choose`].
+    NeedsDecision,
+}
+
+/// The dancer's pose on the stage at the current tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StagePose {
+    /// Global joint positions, meters, stage coordinates.
+    pub positions: Vec<Vec3>,
+    /// Global joint rotations.
+    pub rotations: Vec<Quat>,
+    /// Root position.
+    pub root: DVec3,
+    /// Root heading (yaw of its +Z axis), radians.
+    pub heading: f64,
+}
+
+/// Root floor pose `(x, z, heading)` of a local pose after a stage transform.
+fn root_pose(pose: &LocalPose, stage: &Floor) -> [f64; 3] {
+    let t = stage.apply(pose.translations[0].as_dvec3());
+    let fwd = pose.rotations[0] * Vec3::Z;
+    let h = f64::from(fwd.x).atan2(f64::from(fwd.z));
+    [t.x, t.z, wrap_angle(h + stage.theta)]
+}
+
+/// `origin ∘ local`: a point of an edge's start frame placed on the stage.
+fn place(origin: [f64; 3], local: [f32; 3]) -> [f64; 3] {
+    let (s, c) = origin[2].sin_cos();
+    let (x, z) = (f64::from(local[0]), f64::from(local[1]));
+    [
+        origin[0] + x * c + z * s,
+        origin[1] - x * s + z * c,
+        wrap_angle(origin[2] + f64::from(local[2])),
+    ]
+}
+
+/// Every how many frames paths are sampled for distances (plus their last point).
+const SAMPLE: usize = 4;
+
+/// Where the dancer is within the music, in a measure-synchronous graph.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Meter {
+    /// Measures completed since the start.
+    pub measure: u64,
+    /// Position within the current measure, 0 (the downbeat) to 1.
+    pub phase: f64,
+    /// Beats per measure, when the graph was built from music.
+    pub beats: Option<u32>,
+    /// The current beat within the measure, 0 for the downbeat (with `beats`).
+    pub beat: Option<u32>,
+}
+
+/// The simulation of one virtual dancer.
+#[derive(Debug, Clone)]
+pub struct Sim {
+    graph: Arc<MotionGraph>,
+    /// The stage.
+    pub stage: Stage,
+    rng: Pcg64Mcg,
+    tick: u64,
+    edge: u32,
+    frame: u32,
+    transform: Floor,
+    performer: Option<Performer>,
+    /// The velocity last estimated from two measurements (kept for a repeat in one tick).
+    estimated_velocity: [f64; 2],
+    target: Option<[f64; 2]>,
+    mode: Mode,
+    last: Option<Decision>,
+    arrived: bool,
+    max_speed: f64,
+    /// Frames between samples of lookahead walks (about 0.1 s).
+    lookahead_stride: usize,
+}
+
+impl Sim {
+    /// A dancer on `graph`, starting on a random node (from `seed`) with its root at `start`
+    /// `(x, z, heading)` on the stage.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] for an empty graph or a stage that is not positive.
+    pub fn new(
+        graph: Arc<MotionGraph>,
+        seed: u64,
+        stage: Stage,
+        start: [f64; 3],
+    ) -> Result<Sim, CoreError> {
+        if graph.edges.is_empty() {
+            return Err(CoreError::InvalidArgument("the graph has no edges".into()));
+        }
+        if !(stage.width > 0.0 && stage.depth > 0.0) {
+            return Err(CoreError::InvalidArgument(format!(
+                "the stage must have a positive size, got {} x {} m",
+                stage.width, stage.depth
+            )));
+        }
+        let mut rng = Pcg64Mcg::seed_from_u64(seed);
+        #[allow(clippy::cast_possible_truncation)]
+        let edge = (rng.next_u64() % graph.edges.len() as u64) as u32;
+        // The fastest net floor progress of any edge: a walk cannot close distance faster.
+        let max_speed = graph
+            .edges
+            .iter()
+            .map(|e| {
+                let a = &e.annotations;
+                len2(a.displacement[0], a.displacement[1]) / a.duration.max(1e-9)
+            })
+            .fold(0.05, f64::max);
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let lookahead_stride = ((0.1 / graph.frame_time).round() as usize).max(1);
+        let mut sim = Sim {
+            graph,
+            stage,
+            rng,
+            tick: 0,
+            edge,
+            frame: 0,
+            transform: Floor::IDENTITY,
+            performer: None,
+            estimated_velocity: [0.0; 2],
+            target: None,
+            mode: Mode::Random,
+            last: None,
+            arrived: false,
+            max_speed,
+            lookahead_stride,
+        };
+        sim.place_at(start);
+        Ok(sim)
+    }
+
+    /// Move the dancer so that its root is at `(x, z, heading)` now.
+    pub fn place_at(&mut self, at: [f64; 3]) {
+        let here = root_pose(
+            &self
+                .graph
+                .edge_pose(self.edge as usize, self.frame as usize),
+            &Floor::IDENTITY,
+        );
+        let theta = wrap_angle(at[2] - here[2]);
+        let rot = Floor {
+            theta,
+            x0: 0.0,
+            z0: 0.0,
+        };
+        let p = rot.apply(DVec3::new(here[0], 0.0, here[1]));
+        self.transform = Floor {
+            theta,
+            x0: at[0] - p.x,
+            z0: at[1] - p.z,
+        };
+    }
+
+    /// The graph.
+    #[must_use]
+    pub fn graph(&self) -> &Arc<MotionGraph> {
+        &self.graph
+    }
+
+    /// Ticks done.
+    #[must_use]
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// Simulation time, seconds.
+    #[must_use]
+    #[allow(clippy::cast_precision_loss)]
+    pub fn time(&self) -> f64 {
+        self.tick as f64 * self.graph.frame_time
+    }
+
+    /// Current edge and frame within it.
+    #[must_use]
+    pub fn position(&self) -> (u32, u32) {
+        (self.edge, self.frame)
+    }
+
+    /// The stage transform of the current edge.
+    #[must_use]
+    pub fn transform(&self) -> Floor {
+        self.transform
+    }
+
+    /// The active mode.
+    #[must_use]
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Switch modes; the motion goes on with the current edge, the new mode decides next.
+    pub fn set_mode(&mut self, mode: Mode) {
+        self.mode = mode;
+        self.arrived = false;
+    }
+
+    /// The performer's latest measurement (`None` to forget it).
+    pub fn set_performer(&mut self, performer: Option<Performer>) {
+        self.performer = performer;
+    }
+
+    /// The performer measured now at floor position `(x, z)`. Without a `velocity` it is
+    /// estimated from the previous measurement (two in one tick keep the last estimate; the
+    /// first one is taken as standing still).
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] if a value is not finite (the last measurement stays).
+    pub fn observe_performer(
+        &mut self,
+        position: [f64; 2],
+        velocity: Option<[f64; 2]>,
+    ) -> Result<(), CoreError> {
+        if !position
+            .iter()
+            .chain(velocity.iter().flatten())
+            .all(|v| v.is_finite())
+        {
+            return Err(CoreError::InvalidArgument(format!(
+                "performer values must be finite, got position {position:?} velocity {velocity:?}"
+            )));
+        }
+        let now = self.time();
+        let velocity = velocity.unwrap_or_else(|| match self.performer {
+            Some(prev) if now > prev.time => {
+                let dt = now - prev.time;
+                [
+                    (position[0] - prev.position[0]) / dt,
+                    (position[1] - prev.position[1]) / dt,
+                ]
+            }
+            Some(_) => self.estimated_velocity,
+            None => [0.0; 2],
+        });
+        self.estimated_velocity = velocity;
+        self.performer = Some(Performer {
+            position,
+            velocity,
+            time: now,
+        });
+        Ok(())
+    }
+
+    /// Seconds after which a performer measurement is stale: the active mode's `stale_after`,
+    /// or the table's default for modes that do not keep clear of the performer.
+    #[must_use]
+    pub fn stale_after(&self) -> f64 {
+        self.mode
+            .avoid()
+            .map_or(AvoidParams::default().stale_after, |a| a.stale_after)
+    }
+
+    /// Whether the performer's last measurement is stale (`None` when there is none).
+    #[must_use]
+    pub fn performer_stale(&self) -> Option<bool> {
+        self.performer_age().map(|age| age > self.stale_after())
+    }
+
+    /// Where the dancer is in the music of a measure-synchronous graph (`None` in a free
+    /// graph): every edge of such a graph is one measure long, so the tick counts measures.
+    #[must_use]
+    #[allow(clippy::cast_precision_loss, clippy::cast_possible_truncation)]
+    pub fn meter(&self) -> Option<Meter> {
+        let frames = self.graph.info.measure_frames? as u64;
+        let within = self.tick % frames;
+        let phase = within as f64 / frames as f64;
+        let beats = self.graph.info.measure_beats;
+        Some(Meter {
+            measure: self.tick / frames,
+            phase,
+            beats,
+            beat: beats.map(|b| ((phase * f64::from(b)).floor() as u32).min(b - 1)),
+        })
+    }
+
+    /// The performer as last set.
+    #[must_use]
+    pub fn performer(&self) -> Option<Performer> {
+        self.performer
+    }
+
+    /// Seconds since the performer was measured, if known.
+    #[must_use]
+    pub fn performer_age(&self) -> Option<f64> {
+        self.performer.map(|p| (self.time() - p.time).max(0.0))
+    }
+
+    /// The choreographer's target on the stage (`None` to clear it).
+    pub fn set_target(&mut self, target: Option<[f64; 2]>) {
+        self.target = target;
+        self.arrived = false;
+    }
+
+    /// The target.
+    #[must_use]
+    pub fn target(&self) -> Option<[f64; 2]> {
+        self.target
+    }
+
+    /// Whether `seek` has brought the root within its radius of the target.
+    #[must_use]
+    pub fn arrived(&self) -> bool {
+        self.arrived
+    }
+
+    /// The last decision taken.
+    #[must_use]
+    pub fn last_decision(&self) -> Option<&Decision> {
+        self.last.as_ref()
+    }
+
+    /// The pose at the current tick, on the stage.
+    #[must_use]
+    pub fn pose(&self) -> StagePose {
+        let mut local = self
+            .graph
+            .edge_pose(self.edge as usize, self.frame as usize);
+        local.transform(&self.transform);
+        let (positions, rotations) = crate::fk::forward_kinematics_frame(
+            &self.graph.skeleton,
+            &local.rotations,
+            &local.translations,
+        );
+        let fwd = rotations[0] * Vec3::Z;
+        StagePose {
+            root: positions[0].as_dvec3(),
+            heading: f64::from(fwd.x).atan2(f64::from(fwd.z)),
+            positions,
+            rotations,
+        }
+    }
+
+    /// Advance one frame. At the end of an edge the mode chooses the next one (or, with
+    /// [`Mode::External`], the step stops there until [`Sim::choose`]).
+    pub fn step(&mut self) -> StepResult {
+        let len = self.graph.edges[self.edge as usize].frames;
+        if self.frame + 1 < len {
+            self.frame += 1;
+            self.tick += 1;
+            self.update_arrival();
+            return StepResult::Advanced;
+        }
+        if self.mode == Mode::External {
+            return StepResult::NeedsDecision;
+        }
+        let cands = self.candidates();
+        let decision = match self.mode {
+            Mode::Avoid(p) => self.decide_avoid(&cands, &p),
+            Mode::Seek(p) => self.decide_seek(&cands, &p),
+            Mode::Random | Mode::External => self.decide_random(&cands, "random walk"),
+        };
+        self.apply(&cands, decision);
+        StepResult::Advanced
+    }
+
+    /// Take the external mode's choice: `chosen` indexes [`Sim::candidates`].
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] if no decision is pending or `chosen` is out of range.
+    pub fn choose(
+        &mut self,
+        chosen: usize,
+        scores: Vec<f64>,
+        mode: &str,
+        reason: String,
+    ) -> Result<(), CoreError> {
+        let len = self.graph.edges[self.edge as usize].frames;
+        if self.frame + 1 < len {
+            return Err(CoreError::InvalidArgument(
+                "no decision is pending: the current edge has frames left".into(),
+            ));
+        }
+        let cands = self.candidates();
+        if chosen >= cands.len() {
+            return Err(CoreError::InvalidArgument(format!(
+                "choice {chosen} is not one of the {} candidates",
+                cands.len()
+            )));
+        }
+        let d = Decision {
+            tick: self.tick,
+            mode: mode.to_string(),
+            candidates: cands.iter().map(|c| c.edge).collect(),
+            scores,
+            chosen,
+            reason,
+        };
+        self.apply(&cands, d);
+        Ok(())
+    }
+
+    fn apply(&mut self, cands: &[Candidate], d: Decision) {
+        let edge = &self.graph.edges[self.edge as usize];
+        self.transform = self.transform.then_after(&edge.align);
+        self.edge = cands[d.chosen].edge;
+        self.frame = 0;
+        self.tick += 1;
+        self.last = Some(d);
+        self.update_arrival();
+    }
+
+    fn update_arrival(&mut self) {
+        if let (Mode::Seek(p), Some(t)) = (self.mode, self.target) {
+            let local = self
+                .graph
+                .edge_pose(self.edge as usize, self.frame as usize);
+            let r = root_pose(&local, &self.transform);
+            if len2(r[0] - t[0], r[1] - t[1]) <= p.radius {
+                self.arrived = true;
+            }
+        }
+    }
+
+    /// The candidates at the end of the current edge, with their predicted stage paths.
+    #[must_use]
+    pub fn candidates(&self) -> Vec<Candidate> {
+        let edge = &self.graph.edges[self.edge as usize];
+        let next = self.transform.then_after(&edge.align);
+        self.graph
+            .out_edges(edge.to)
+            .map(|c| {
+                let origin = root_pose(&self.graph.edge_pose(c as usize, 0), &next);
+                let path = self.graph.edges[c as usize]
+                    .annotations
+                    .trajectory
+                    .iter()
+                    .map(|&p| place(origin, p))
+                    .collect();
+                Candidate { edge: c, path }
+            })
+            .collect()
+    }
+
+    /// Largest excess over the stage along a path (sampled).
+    fn stage_excess(&self, path: &[[f64; 3]]) -> f64 {
+        samples(path)
+            .map(|p| self.stage.excess(p[0], p[1]))
+            .fold(0.0, f64::max)
+    }
+
+    fn decision(
+        &self,
+        cands: &[Candidate],
+        scores: Vec<f64>,
+        chosen: usize,
+        reason: String,
+    ) -> Decision {
+        Decision {
+            tick: self.tick,
+            mode: self.mode.name().to_string(),
+            candidates: cands.iter().map(|c| c.edge).collect(),
+            scores,
+            chosen,
+            reason,
+        }
+    }
+}
+
+/// Seconds of cost per meter off the stage or inside the performer's clearance.
+const PENALTY: f64 = 10.0;
+
+/// An `f64` ordered by `total_cmp`, for the search queue.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Ordered(f64);
+
+impl Eq for Ordered {}
+
+impl PartialOrd for Ordered {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Ordered {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&other.0)
+    }
+}
+
+/// Length of a floor vector. `sqrt` is correctly rounded on every platform (libm's `hypot` is
+/// not), so runs stay bit-identical across machines; stage distances never overflow.
+fn len2(x: f64, z: f64) -> f64 {
+    (x * x + z * z).sqrt()
+}
+
+fn argmax(v: &[f64]) -> usize {
+    v.iter()
+        .enumerate()
+        .fold((0, f64::NEG_INFINITY), |(bi, bv), (i, &x)| {
+            if x > bv { (i, x) } else { (bi, bv) }
+        })
+        .0
+}
+
+fn samples(path: &[[f64; 3]]) -> impl Iterator<Item = &[f64; 3]> {
+    samples_indexed(path).map(|(_, p)| p)
+}
+
+fn samples_indexed(path: &[[f64; 3]]) -> impl Iterator<Item = (usize, &[f64; 3])> {
+    let last = path.len().saturating_sub(1);
+    path.iter()
+        .enumerate()
+        .filter(move |(i, _)| i % SAMPLE == 0 || *i == last)
+}

@@ -1,0 +1,357 @@
+//! The built-in modes and their parameters: names, units, defaults, valid ranges, meaning.
+//!
+//! This table is the one owner of every built-in parameter: the simulation's defaults are
+//! read from it, [`Mode::from_params`] validates against it, and the binding hands it to
+//! Python (the registry, the command line and the docs list it, none repeats it). Every range
+//! is bounded so that a decision's cost is bounded whatever the parameters.
+
+use crate::error::CoreError;
+
+/// One parameter of a built-in mode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamSpec {
+    /// The name given to `set_mode`.
+    pub name: &'static str,
+    /// Its unit: `m`, `s` or `count`.
+    pub unit: &'static str,
+    /// The value used when it is not given.
+    pub default: f64,
+    /// Smallest valid value.
+    pub min: f64,
+    /// Largest valid value.
+    pub max: f64,
+    /// Whether only whole numbers are valid.
+    pub integer: bool,
+    /// What it does, in one line.
+    pub doc: &'static str,
+}
+
+/// A built-in mode: its name, what it does and its parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModeSpec {
+    /// The registry name.
+    pub name: &'static str,
+    /// What it does, in one line.
+    pub doc: &'static str,
+    /// Its parameters, in the order they are reported.
+    pub params: &'static [ParamSpec],
+}
+
+const MIN_DISTANCE: ParamSpec = ParamSpec {
+    name: "min_distance",
+    unit: "m",
+    default: 1.0,
+    min: 0.0,
+    max: 10.0,
+    integer: false,
+    doc: "closest the dancer may come to the performer",
+};
+const HORIZON: ParamSpec = ParamSpec {
+    name: "horizon",
+    unit: "s",
+    default: 2.0,
+    min: 0.0,
+    max: 10.0,
+    integer: false,
+    doc: "how far ahead the performer is extrapolated and walks are judged",
+};
+const STALE_AFTER: ParamSpec = ParamSpec {
+    name: "stale_after",
+    unit: "s",
+    default: 1.0,
+    min: 0.0,
+    max: 3600.0,
+    integer: false,
+    doc: "a performer measurement older than this is stale: avoid its last position",
+};
+const RADIUS: ParamSpec = ParamSpec {
+    name: "radius",
+    unit: "m",
+    default: 0.5,
+    min: 0.01,
+    max: 10.0,
+    integer: false,
+    doc: "distance from the target that counts as arrived",
+};
+const LOOKAHEAD: ParamSpec = ParamSpec {
+    name: "lookahead",
+    unit: "s",
+    default: 4.0,
+    min: 0.0,
+    max: 30.0,
+    integer: false,
+    doc: "seconds of motion the seek search looks ahead",
+};
+const MAX_EXPANSIONS: ParamSpec = ParamSpec {
+    name: "max_expansions",
+    unit: "count",
+    default: 50.0,
+    min: 1.0,
+    max: 10_000.0,
+    integer: true,
+    doc: "partial walks the seek search may expand per decision (bounds its cost)",
+};
+
+/// Every built-in mode, in the order the registry lists them.
+pub const MODES: &[ModeSpec] = &[
+    ModeSpec {
+        name: "random",
+        doc: "a seeded random walk that stays on stage when it can",
+        params: &[],
+    },
+    ModeSpec {
+        name: "avoid",
+        doc: "random among the candidates that keep min_distance from the performer",
+        params: &[MIN_DISTANCE, HORIZON, STALE_AFTER],
+    },
+    ModeSpec {
+        name: "seek",
+        doc: "reach the target (branch and bound lookahead), keeping clear of the performer",
+        params: &[
+            RADIUS,
+            LOOKAHEAD,
+            MAX_EXPANSIONS,
+            MIN_DISTANCE,
+            HORIZON,
+            STALE_AFTER,
+        ],
+    },
+];
+
+/// Parameters of the `avoid` rule, also used by `seek` to keep clear of the performer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AvoidParams {
+    /// Closest the dancer may come to the performer, meters.
+    pub min_distance: f64,
+    /// Seconds ahead the performer's position is extrapolated from its velocity, at most.
+    pub horizon: f64,
+    /// A measurement older than this (seconds) makes the performer stale: the dancer then
+    /// avoids the last known position, standing still, and says so in its decisions.
+    pub stale_after: f64,
+}
+
+impl Default for AvoidParams {
+    fn default() -> Self {
+        AvoidParams {
+            min_distance: MIN_DISTANCE.default,
+            horizon: HORIZON.default,
+            stale_after: STALE_AFTER.default,
+        }
+    }
+}
+
+/// Parameters of `seek`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeekParams {
+    /// Distance from the target that counts as arrived, meters.
+    pub radius: f64,
+    /// Seconds of motion the search looks ahead.
+    pub lookahead: f64,
+    /// Partial paths the branch and bound may expand per decision (bounds its cost).
+    pub max_expansions: usize,
+    /// Keeping clear of the performer while seeking.
+    pub avoid: AvoidParams,
+}
+
+impl Default for SeekParams {
+    fn default() -> Self {
+        SeekParams {
+            radius: RADIUS.default,
+            lookahead: LOOKAHEAD.default,
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            max_expansions: MAX_EXPANSIONS.default as usize,
+            avoid: AvoidParams::default(),
+        }
+    }
+}
+
+/// The active behaviour.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Mode {
+    /// A seeded random walk that stays on the stage when it can.
+    Random,
+    /// Random among the candidates that keep clear of the performer.
+    Avoid(AvoidParams),
+    /// Reach the target, looking ahead with branch and bound.
+    Seek(SeekParams),
+    /// The caller decides (a Python plugin): `step` stops at decision points.
+    External,
+}
+
+impl Mode {
+    /// The mode's name as the registry knows it.
+    #[must_use]
+    pub fn name(&self) -> &'static str {
+        match self {
+            Mode::Random => "random",
+            Mode::Avoid(_) => "avoid",
+            Mode::Seek(_) => "seek",
+            Mode::External => "external",
+        }
+    }
+
+    /// The built-in mode `name` with the parameters `given` (the rest at their defaults),
+    /// each checked against its [`ParamSpec`].
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] naming the mode and the parameter for an unknown mode,
+    /// an unknown parameter, or a value outside its range.
+    pub fn from_params(name: &str, given: &[(&str, f64)]) -> Result<Mode, CoreError> {
+        let spec = MODES.iter().find(|m| m.name == name).ok_or_else(|| {
+            let known: Vec<&str> = MODES.iter().map(|m| m.name).collect();
+            CoreError::InvalidArgument(format!(
+                "unknown built-in mode '{name}'; built in: {}",
+                known.join(", ")
+            ))
+        })?;
+        let mut values: Vec<f64> = spec.params.iter().map(|p| p.default).collect();
+        for &(key, value) in given {
+            let Some(i) = spec.params.iter().position(|p| p.name == key) else {
+                let known: Vec<&str> = spec.params.iter().map(|p| p.name).collect();
+                return Err(CoreError::InvalidArgument(format!(
+                    "mode '{name}' has no parameter '{key}'; it takes {}",
+                    if known.is_empty() {
+                        "none".to_string()
+                    } else {
+                        known.join(", ")
+                    }
+                )));
+            };
+            values[i] = check(spec.name, &spec.params[i], value)?;
+        }
+        let get = |key: &str| {
+            spec.params
+                .iter()
+                .position(|p| p.name == key)
+                .map_or(f64::NAN, |i| values[i])
+        };
+        let avoid = || AvoidParams {
+            min_distance: get("min_distance"),
+            horizon: get("horizon"),
+            stale_after: get("stale_after"),
+        };
+        Ok(match spec.name {
+            "avoid" => Mode::Avoid(avoid()),
+            "seek" => Mode::Seek(SeekParams {
+                radius: get("radius"),
+                lookahead: get("lookahead"),
+                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                max_expansions: get("max_expansions") as usize,
+                avoid: avoid(),
+            }),
+            _ => Mode::Random,
+        })
+    }
+
+    /// Every parameter of the mode with its value, in the table's order.
+    #[must_use]
+    #[allow(clippy::cast_precision_loss)]
+    pub fn params(&self) -> Vec<(&'static str, f64)> {
+        let avoid = |a: &AvoidParams| {
+            [
+                ("min_distance", a.min_distance),
+                ("horizon", a.horizon),
+                ("stale_after", a.stale_after),
+            ]
+        };
+        match self {
+            Mode::Random | Mode::External => Vec::new(),
+            Mode::Avoid(a) => avoid(a).to_vec(),
+            Mode::Seek(s) => {
+                let mut v = vec![
+                    ("radius", s.radius),
+                    ("lookahead", s.lookahead),
+                    ("max_expansions", s.max_expansions as f64),
+                ];
+                v.extend(avoid(&s.avoid));
+                v
+            }
+        }
+    }
+
+    /// The performer rule the mode keeps, if any.
+    #[must_use]
+    pub fn avoid(&self) -> Option<&AvoidParams> {
+        match self {
+            Mode::Avoid(a) => Some(a),
+            Mode::Seek(s) => Some(&s.avoid),
+            Mode::Random | Mode::External => None,
+        }
+    }
+}
+
+/// A number as a person writes it: `1e300`, not three hundred digits.
+fn shown(v: f64) -> String {
+    if v != 0.0 && !(1e-3..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+fn check(mode: &str, p: &ParamSpec, value: f64) -> Result<f64, CoreError> {
+    let unit = if p.unit == "count" {
+        String::new()
+    } else {
+        format!(" {}", p.unit)
+    };
+    if !value.is_finite() || value < p.min || value > p.max {
+        return Err(CoreError::InvalidArgument(format!(
+            "mode '{mode}': {} = {}{unit} is outside its range {} to {}{unit}",
+            p.name,
+            shown(value),
+            p.min,
+            p.max
+        )));
+    }
+    if p.integer && value.fract() != 0.0 {
+        return Err(CoreError::InvalidArgument(format!(
+            "mode '{mode}': {} = {value} must be a whole number",
+            p.name
+        )));
+    }
+    Ok(value)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_come_from_the_table() {
+        let a = AvoidParams::default();
+        assert_eq!(
+            Mode::from_params("avoid", &[]).unwrap(),
+            Mode::Avoid(a),
+            "an avoid built with no parameters is the default one"
+        );
+        assert_eq!(a.min_distance, 1.0);
+        assert_eq!(SeekParams::default().max_expansions, 50);
+        let s = Mode::from_params("seek", &[("radius", 0.25)]).unwrap();
+        let names: Vec<&str> = s.params().iter().map(|p| p.0).collect();
+        let table: Vec<&str> = MODES[2].params.iter().map(|p| p.name).collect();
+        assert_eq!(names, table);
+        assert_eq!(s.params()[0], ("radius", 0.25));
+    }
+
+    #[test]
+    fn out_of_range_and_unknown_values_are_refused() {
+        for (mode, key, v) in [
+            ("avoid", "horizon", 1e300),
+            ("avoid", "min_distance", -1.0),
+            ("seek", "max_expansions", 2.5),
+            ("seek", "lookahead", f64::NAN),
+            ("seek", "radius", 0.0),
+        ] {
+            let e = Mode::from_params(mode, &[(key, v)])
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key), "{e}");
+        }
+        let e = Mode::from_params("avoid", &[("radius", 1.0)])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("min_distance, horizon, stale_after"), "{e}");
+        assert!(Mode::from_params("dance", &[]).is_err());
+    }
+}
