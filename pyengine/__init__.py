@@ -1,9 +1,10 @@
 """Duet: a virtual dance partner driven by a motion graph of recorded dance.
 
-The public API. BVH in and out (`load_bvh`, `save_bvh`), forward kinematics on `Motion`, and
-the motion database (`Database`), and the motion graph built from it (`build_graph`,
-`MotionGraph`, `load_graph`) with Kovar's frame distance (`frame_distance`,
-`distance_matrix`).
+The public API. BVH in and out (`load_bvh`, `save_bvh`), forward kinematics on `Motion`, the
+motion database (`Database`), the motion graph built from it (`build_graph`, `MotionGraph`,
+`load_graph`) with Kovar's frame distance (`frame_distance`, `distance_matrix`), and the
+virtual dancer walking it (`Engine`, its `TickSnapshot` per tick with the `Decision` taken,
+and the mode plugin API: `register_mode`, `Candidate`, `Context`).
 
 Conventions: Y up, meters in the database, quaternions xyzw, rotations applied intrinsically
 in each joint's channel order (see ARCHITECTURE.md).
@@ -23,6 +24,7 @@ from pyengine._core import (
 from pyengine._core import __version__ as __version__
 from pyengine.data import default_data_dir, load_default_database
 from pyengine.database import Clip, Database, DatabaseError, Music
+from pyengine.engine import Engine
 from pyengine.graph import (
     FrameDistance,
     GraphFileError,
@@ -34,18 +36,28 @@ from pyengine.graph import (
     joint_weights,
     load_graph,
 )
+from pyengine.modes import Candidate, Context, available_modes, register_mode
+from pyengine.records import Decision, PerformerState, Telemetry, TickSnapshot
 
 __all__ = [
     "BvhError",
+    "Candidate",
     "Clip",
+    "Context",
     "Database",
     "DatabaseError",
+    "Decision",
+    "Engine",
     "FrameDistance",
     "GraphFileError",
     "Motion",
     "MotionGraph",
     "Music",
+    "PerformerState",
     "SkeletonError",
+    "Telemetry",
+    "TickSnapshot",
+    "available_modes",
     "build_graph",
     "default_data_dir",
     "distance_matrix",
@@ -59,5 +71,6 @@ __all__ = [
     "load_default_database",
     "load_graph",
     "loads_bvh",
+    "register_mode",
     "save_bvh",
 ]

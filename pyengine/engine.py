@@ -47,7 +47,7 @@ class Subscription:
 
     def unsubscribe(self) -> None:
         """Stop receiving ticks (idempotent)."""
-        self._engine._subscribers = [s for s in self._engine._subscribers if s is not self]
+        self._engine._drop(self)
 
     def __enter__(self) -> Subscription:
         return self
@@ -191,6 +191,9 @@ class Engine:
         sub = Subscription(self, callback)
         self._subscribers.append(sub)
         return sub
+
+    def _drop(self, sub: Subscription) -> None:
+        self._subscribers = [s for s in self._subscribers if s is not sub]
 
     @property
     def snapshot(self) -> TickSnapshot:

@@ -13,6 +13,7 @@ import threading
 import time
 from typing import TYPE_CHECKING
 
+import msgpack
 import numpy as np
 import pytest
 import zmq
@@ -327,3 +328,29 @@ def test_a_bad_graph_file_and_a_taken_port_are_one_line(tmp_path: Path) -> None:
     assert p.returncode == 1
     assert err.count("\n") == 1
     assert f"cannot publish on tcp://127.0.0.1:{port}" in err
+
+
+def test_any_framing_on_the_control_channel_gets_an_answer(graph: pyengine.MotionGraph) -> None:
+    """A multipart message (or garbage) is answered with an error and the show goes on."""
+    port = free_tcp_pair()
+    engine = Engine(graph, seed=1)
+    with Show(engine, publish=f"tcp://127.0.0.1:{port}") as show:
+        worker = show_thread(show, 3.0, realtime=True)
+        ctx = zmq.Context()
+        try:
+            for frames in ([b"\x81\xa3cmd\xa6status", b"more"], [b"\xc1 not msgpack"]):
+                req = ctx.socket(zmq.REQ)
+                req.setsockopt(zmq.LINGER, 0)
+                req.connect(f"tcp://127.0.0.1:{port + 1}")
+                req.send_multipart(frames)
+                assert req.poll(5000), "no answer"
+                reply = msgpack.unpackb(req.recv())
+                assert reply["ok"] is False
+                assert reply["error"]
+                req.close(0)
+            with RemoteEngine(f"127.0.0.1:{port}", timeout=5.0) as remote:
+                assert remote.status().ok
+        finally:
+            ctx.term()
+        worker.join(timeout=10)
+    assert engine.tick > 100
