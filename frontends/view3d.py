@@ -170,8 +170,6 @@ class Scene:
 
     def __init__(self, ctx: moderngl.Context) -> None:
         self.ctx = ctx
-        self.stage: tuple[float, float] = (1.0, 1.0)
-        """The stage drawn, the engine's from the telemetry of the last frame."""
         self.lines = ctx.program(vertex_shader=_LINES_VS, fragment_shader=_LINES_FS)
         self.spheres = ctx.program(vertex_shader=_SPHERE_VS, fragment_shader=_SPHERE_FS)
         sphere = _sphere()
@@ -180,8 +178,8 @@ class Scene:
         self.camera = OrbitCamera()
         self.last_mvp: npt.NDArray[np.float32] | None = None
 
-    def _floor(self) -> list[Segment]:
-        w, d = self.stage
+    def _floor(self, stage: tuple[float, float]) -> list[Segment]:
+        w, d = stage
         segs: list[Segment] = []
         for gx in range(-int(w // 2), int(w // 2) + 1):
             segs.append(((float(gx), 0.0, -d / 2), (float(gx), 0.0, d / 2), GRID))
@@ -195,13 +193,12 @@ class Scene:
 
     def draw(self, snap: TickSnapshot, tel: Telemetry, size: tuple[int, int]) -> None:
         ctx = self.ctx
-        self.stage = tel.stage
         ctx.viewport = (0, 0, size[0], size[1])
         ctx.clear(*BACKGROUND, 1.0, depth=1.0)
         ctx.enable(ctx.DEPTH_TEST)
         mvp = self.camera.matrix(size[0] / size[1])
         self.last_mvp = mvp
-        segs = self._floor()
+        segs = self._floor(tel.stage)  # the engine's stage, from its telemetry
         if snap.target is not None:
             tx, tz = snap.target
             segs.append(((tx, 0.0, tz), (tx, 2.0, tz), TARGET))

@@ -32,6 +32,17 @@ def _hints(cls: type) -> tuple[tuple[str, Any], ...]:
     return tuple((f.name, hints[f.name]) for f in dataclasses.fields(cls))
 
 
+@functools.cache
+def _optional(cls: type) -> frozenset[str]:
+    """Fields a message may leave out: those with a default in the record."""
+    missing = dataclasses.MISSING
+    return frozenset(
+        f.name
+        for f in dataclasses.fields(cls)
+        if f.default is not missing or f.default_factory is not missing
+    )
+
+
 def _array_dtype(hint: Any) -> np.dtype[Any]:
     # npt.NDArray[np.float32] is ndarray[tuple[int, ...] | Any, dtype[float32]].
     args = typing.get_args(hint)
@@ -93,9 +104,10 @@ def from_plain(data: Any, hint: Any, path: str = "value") -> Any:
             raise _fail(path, f"a {hint.__name__} map", data)
         fields = {}
         for name, h in _hints(hint):
-            if name not in data:
+            if name in data:
+                fields[name] = from_plain(data[name], h, f"{path}.{name}")
+            elif name not in _optional(hint):
                 raise CodecError(f"{path}.{name}: missing")
-            fields[name] = from_plain(data[name], h, f"{path}.{name}")
         return hint(**fields)
     if hint is np.ndarray or origin is np.ndarray:
         if not (isinstance(data, list) and len(data) == 2 and isinstance(data[1], bytes)):
@@ -156,11 +168,16 @@ def _any(data: Any) -> Any:
     return data
 
 
-def encode(record: Any) -> bytes:
-    """A record (any dataclass of this package) as msgpack bytes."""
-    out = msgpack.packb(to_plain(record), use_bin_type=True)
+def pack(plain: Any) -> bytes:
+    """Plain data (from `to_plain`) as msgpack bytes."""
+    out = msgpack.packb(plain, use_bin_type=True)
     assert isinstance(out, bytes)
     return out
+
+
+def encode(record: Any) -> bytes:
+    """A record (any dataclass of this package) as msgpack bytes."""
+    return pack(to_plain(record))
 
 
 def unpack(data: bytes) -> Any:

@@ -27,12 +27,6 @@ class DatabaseError(ValueError):
     """A clip cannot join the database; the message names the clip and the reason."""
 
 
-def unit_name(unit: str) -> str:
-    """The canonical name of a length unit (``m``, ``cm``, ``mm``, ``in``; long names such
-    as ``centimetres`` accepted), from the core's unit table; DatabaseError for any other."""
-    return parse_unit(unit)[0]
-
-
 def parse_unit(unit: str) -> tuple[str, float]:
     """``(canonical name, meters per unit)`` from the core's unit table, or DatabaseError."""
     try:
@@ -141,18 +135,16 @@ class Database:
         if any(c.name == clip_name for c in self._clips):
             raise DatabaseError(f"clip {clip_name!r}: a clip with this name is already loaded")
         notes: list[str] = []
+        was_detected = unit is None
         if unit is None:
-            detected = m.detect_units()
-            if detected is None:
+            unit = m.detect_units()
+            if unit is None:
                 raise DatabaseError(
                     f"clip {clip_name!r} ({m.source}): cannot tell its units from a rest-pose "
                     f"height of {m.rest_height():.4g}; give unit='m', 'cm', 'mm' or 'in'"
                 )
-            name, was_detected = detected, True
-            notes.append(f"units detected as {detected} (rest height {m.rest_height():.4g})")
-        else:
-            name, was_detected = unit_name(unit), False
-        factor = parse_unit(name)[1]
+            notes.append(f"units detected as {unit} (rest height {m.rest_height():.4g})")
+        name, factor = parse_unit(unit)
         converted = m.scaled(factor) if factor != 1.0 else m
         if self._reference is None:
             self._reference = converted

@@ -90,14 +90,16 @@ def test_no_import_cycles() -> None:
 
 def test_the_public_api_is_where_a_newcomer_looks() -> None:
     import pyengine
+    import pyengine.modes
     from pyengine import Candidate, Context, Engine, TickSnapshot, register_mode
 
     assert Engine.__module__ == "pyengine.engine"
     assert TickSnapshot.__module__ == "pyengine.records"
+    assert Candidate is pyengine.modes.Candidate
+    assert Context is pyengine.modes.Context
+    assert register_mode is pyengine.modes.register_mode
     for name in ("Candidate", "Context", "Engine", "TickSnapshot", "register_mode", "Decision"):
         assert name in pyengine.__all__
-    assert callable(register_mode)
-    assert {Candidate, Context}
 
 
 def test_no_module_writes_another_modules_private_state() -> None:

@@ -4,6 +4,7 @@ the field; the control channel's requests and replies round-trip the same way.""
 
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
 import random
 import types
@@ -53,7 +54,7 @@ def generate(hint: Any, rng: random.Random, none: bool) -> Any:
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(generate(args[0], rng, none) for _ in range(rng.randint(0, 6)))
         return tuple(generate(a, rng, none) for a in args)
-    if origin in (typing.Mapping, dict) or str(origin).endswith("Mapping'>"):
+    if origin is collections.abc.Mapping:
         return types.MappingProxyType({f"p{i}": rng.uniform(-5, 5) for i in range(3)})
     if hint is bool:
         return rng.random() < 0.5

@@ -1,8 +1,9 @@
 """The control channel's requests and replies, each defined once.
 
 A request is a record; on the wire it is the map of its fields plus ``"cmd"``, the name in
-`COMMANDS`. The show answers every request with a `Reply`, an error one for anything it
-cannot parse or apply. Both sides encode and decode through here, with `pyengine.codec`.
+`COMMANDS` (fields with a default may be left out). The show answers every request with a
+`Reply`, an error one for anything it cannot parse or apply. Both sides encode and decode
+through here, with `pyengine.codec`.
 """
 
 from __future__ import annotations
@@ -11,9 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import msgpack
-
-from pyengine.codec import CodecError, from_plain, to_plain, unpack
+from pyengine.codec import CodecError, encode, from_plain, pack, to_plain, unpack
 
 
 @dataclass(frozen=True)
@@ -75,9 +74,7 @@ class ControlError(ValueError):
 
 
 def encode_request(request: Request) -> bytes:
-    out = msgpack.packb({"cmd": _NAMES[type(request)], **to_plain(request)}, use_bin_type=True)
-    assert isinstance(out, bytes)
-    return out
+    return pack({"cmd": _NAMES[type(request)], **to_plain(request)})
 
 
 def request_from_plain(data: Any) -> Request:
@@ -89,8 +86,6 @@ def request_from_plain(data: Any) -> Request:
     cls = COMMANDS.get(cmd) if isinstance(cmd, str) else None
     if cls is None:
         raise ControlError(f"unknown command {cmd!r}; commands: {', '.join(COMMANDS)}")
-    if cls is SetMode:
-        body.setdefault("params", {})
     try:
         req: Request = from_plain(body, cls, cmd)
     except CodecError as e:
@@ -110,9 +105,7 @@ def decode_request(data: bytes) -> Request:
 
 
 def encode_reply(reply: Reply) -> bytes:
-    out = msgpack.packb(to_plain(reply), use_bin_type=True)
-    assert isinstance(out, bytes)
-    return out
+    return encode(reply)
 
 
 def decode_reply(data: bytes) -> Reply:

@@ -8,9 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-import msgpack
-
-from pyengine.codec import CodecError, from_plain, to_plain, unpack
+from pyengine.codec import CodecError, from_plain, pack, to_plain, unpack
 from pyengine.records import Telemetry, TickSnapshot
 
 WIRE_VERSION = 2
@@ -28,9 +26,7 @@ def encode(snapshot: TickSnapshot, telemetry: Telemetry) -> bytes:
         "snapshot": to_plain(snapshot),
         "telemetry": to_plain(telemetry),
     }
-    out = msgpack.packb(msg, use_bin_type=True)
-    assert isinstance(out, bytes)
-    return out
+    return pack(msg)
 
 
 def decode(data: bytes) -> tuple[TickSnapshot, Telemetry]:
