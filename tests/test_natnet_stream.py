@@ -527,3 +527,22 @@ def test_no_packet_escapes_the_receive_loop(take: pyengine.Motion) -> None:
     assert 0.9 * sent <= counted <= sent
     assert s.decode_errors > sent // 3
     assert s.frames > 0
+
+
+def test_a_pose_that_is_not_finite_never_reaches_the_take(
+    take: pyengine.Motion, tmp_path: Path
+) -> None:
+    sk = PerformerSkeleton.from_description(models_of(take).skeletons[0])
+    out = tmp_path / "clean.bvh"
+    rot, tr = take.local_rotations()[5], take.local_translations()[5]
+    with BvhRecorder(out, sk, 0.01) as rec:
+        rec.write_frame(1, rot, tr)
+        bad = np.array(tr, dtype=np.float64)
+        bad[0, 1] = np.nan
+        rec.write_frame(2, rot, bad)
+        rec.write_frame(3, rot, tr)
+    assert (rec.frames, rec.skipped) == (3, 1)  # frame 2 refused, then filled as lost
+    m = pyengine.load_bvh(out)
+    assert m.num_frames == 3
+    assert np.isfinite(m.channels).all()
+    np.testing.assert_allclose(m.global_positions()[2], take.global_positions()[5], atol=1e-5)

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import numpy.typing as npt
 
-from pyengine._core import forward_kinematics
+from pyengine._core import forward_kinematics, global_to_local
 from pyengine.natnet.protocol import RIGID_BODY
 
 if TYPE_CHECKING:
@@ -32,53 +32,6 @@ Solved = tuple[
 """Local rotations, local translations, global positions, the coordinates read, complete."""
 LOCAL_TOLERANCE = 0.05
 """Meters: a frame whose child bones all sit within this of their offsets is local."""
-
-
-def quat_mul(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Hamilton products of xyzw quaternions, row by row."""
-    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
-
-
-def _cross(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    # np.cross costs ~50 us in axis bookkeeping for a handful of rows.
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
-
-
-def quat_rotate(q: npt.NDArray[np.float64], v: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Rotate vectors ``v`` (..., 3) by unit xyzw quaternions ``q`` (..., 4)."""
-    u, w = q[..., :3], q[..., 3:4]
-    t = 2.0 * _cross(u, v)
-    out: npt.NDArray[np.float64] = v + w * t + _cross(u, t)
-    return out
-
-
-def conjugate(q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    out: npt.NDArray[np.float64] = q * np.array([-1.0, -1.0, -1.0, 1.0])
-    return out
-
-
-def local_rotations(
-    rotations: npt.NDArray[np.floating], parents: tuple[int, ...]
-) -> npt.NDArray[np.float64]:
-    """Local rotations (J, 4) xyzw from global ones: ``conj(R[parent]) R[j]``, the root's as
-    it is."""
-    g = np.asarray(rotations, np.float64)
-    par = np.array([max(p, 0) for p in parents])
-    child = np.array([p >= 0 for p in parents])[:, None]
-    out: npt.NDArray[np.float64] = np.where(child, quat_mul(conjugate(g[par]), g), g)
-    return out
 
 
 @dataclass(frozen=True)
@@ -177,7 +130,6 @@ class PoseSolver:
         self.coordinates = coordinates
         self._slots = skeleton.slots()
         self._parents = list(skeleton.parents)
-        self._par = np.array([max(p, 0) for p in skeleton.parents])
         self._child = np.array([p >= 0 for p in skeleton.parents])
         self._child_offsets = skeleton.offsets[self._child]
         # The usual frame lists every bone once, in id order of the description: then our
@@ -251,18 +203,9 @@ class PoseSolver:
         rot /= norms[:, None]
         mode = self._mode(pos)
         if mode == "global":
-            gpos, grot = pos, rot
-            prot = conjugate(grot[self._par])
-            child = self._child[:, None]
-            lrot = local_rotations(grot, self.skeleton.parents)
-            ltr = np.where(child, quat_rotate(prot, gpos - gpos[self._par]), gpos)
-            return (
-                lrot.astype(np.float32),
-                ltr.astype(np.float32),
-                gpos.astype(np.float32),
-                mode,
-                complete,
-            )
+            # World poses: the core's inverse FK gives the local ones.
+            lrot, ltr = global_to_local(self._parents, pos, rot)
+            return lrot, ltr, pos.astype(np.float32), mode, complete
         local_r, local_t = rot.astype(np.float32), pos.astype(np.float32)
         world, _ = forward_kinematics(self._parents, local_r[None], local_t[None])
         return local_r, local_t, world[0], mode, complete

@@ -19,8 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import zmq
 
-from pyengine.natnet.record import BvhRecorder
-from pyengine.natnet.skeleton import PerformerSkeleton, local_rotations
+from pyengine._core import BvhWriter, global_to_local
 from pyengine.records import Telemetry
 from pyengine.show.addresses import control_address
 from pyengine.show.control import (
@@ -111,17 +110,10 @@ class Show:
         self._last_paused_send = 0.0
         self.published = 0
         self.dropped = 0
-        self.recorder: BvhRecorder | None = None
+        self.recorder: BvhWriter | None = None
+        """The virtual dancer's take, on the database skeleton, one frame per tick."""
         if record is not None:
-            sk = PerformerSkeleton(
-                name="dancer",
-                id=0,
-                names=tuple(ref.joint_names),
-                bone_ids=tuple(range(1, ref.num_joints + 1)),
-                parents=self.parents,
-                offsets=np.asarray(ref.offsets, dtype=np.float64),
-            )
-            self.recorder = BvhRecorder(record, sk, graph.frame_time)
+            self.recorder = BvhWriter(record, ref, graph.frame_time)
         self._follow = follow(engine, client) if client is not None else None
         self._sub = engine.subscribe(self._on_tick)
 
@@ -149,9 +141,12 @@ class Show:
         with self._lock:
             self._latest = (snap, tel)
         if self.recorder is not None:
-            self.recorder.write_frame(
-                snap.tick, local_rotations(snap.rotations, self.parents), np.asarray(snap.root)
+            rot, trans = global_to_local(
+                self.parents,
+                snap.positions.astype(np.float64),
+                snap.rotations.astype(np.float64),
             )
+            self.recorder.append_local(rot.astype(np.float64), trans.astype(np.float64))
         self._send(snap, tel)
 
     def _send(self, snap: TickSnapshot, tel: Telemetry) -> None:

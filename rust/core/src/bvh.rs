@@ -567,11 +567,9 @@ pub fn read_file(path: &Path) -> Result<Motion, CoreError> {
     Ok(parse(&bytes, &path.display().to_string())?)
 }
 
-/// BVH text for `motion`, with each joint's channel layout kept. Values are written in the
-/// shortest form that reads back to the same `f64`, so a load-save-load is exact.
-#[must_use]
-pub fn write(motion: &Motion) -> String {
-    let sk = &motion.skeleton;
+/// The HIERARCHY section of `sk`, and the order in which frame values follow it (joints are
+/// written depth-first, which may differ from the skeleton's storage order).
+fn hierarchy(sk: &Skeleton) -> (String, Vec<usize>) {
     let mut children: Vec<Vec<usize>> = vec![Vec::new(); sk.num_joints()];
     let mut ends: Vec<Vec<usize>> = vec![Vec::new(); sk.num_joints()];
     for (i, j) in sk.joints.iter().enumerate() {
@@ -582,7 +580,7 @@ pub fn write(motion: &Motion) -> String {
     for (i, e) in sk.end_sites.iter().enumerate() {
         ends[e.parent].push(i);
     }
-    let mut s = String::with_capacity(64 * sk.num_joints() + motion.channels().len() * 12);
+    let mut s = String::with_capacity(64 * sk.num_joints());
     s.push_str("HIERARCHY\n");
     // Explicit stack of (joint, depth, opened): no recursion on deep skeletons.
     let mut stack: Vec<(usize, usize, bool)> = sk
@@ -628,15 +626,33 @@ pub fn write(motion: &Motion) -> String {
             stack.push((c, depth + 1, false));
         }
     }
-    // Values follow the order in which the joints were written (depth-first), which may differ
-    // from the skeleton's storage order.
-    let value_order: Vec<usize> = written
+    let value_order = written
         .iter()
         .flat_map(|&j| {
             let jt = &sk.joints[j];
             jt.first_channel..jt.first_channel + jt.channels.len()
         })
         .collect();
+    (s, value_order)
+}
+
+/// Append one frame's values (skeleton order) as a line in file order.
+fn push_frame(s: &mut String, frame: &[f64], value_order: &[usize]) {
+    for (k, &ci) in value_order.iter().enumerate() {
+        if k > 0 {
+            s.push(' ');
+        }
+        let _ = write!(s, "{}", frame[ci]);
+    }
+    s.push('\n');
+}
+
+/// BVH text for `motion`, with each joint's channel layout kept. Values are written in the
+/// shortest form that reads back to the same `f64`, so a load-save-load is exact.
+#[must_use]
+pub fn write(motion: &Motion) -> String {
+    let (mut s, value_order) = hierarchy(&motion.skeleton);
+    s.reserve(motion.channels().len() * 12);
     let _ = write!(
         s,
         "MOTION\nFrames: {}\nFrame Time: {}\n",
@@ -644,16 +660,225 @@ pub fn write(motion: &Motion) -> String {
         motion.frame_time
     );
     for f in 0..motion.num_frames() {
-        let fr = motion.frame(f);
-        for (k, &ci) in value_order.iter().enumerate() {
-            if k > 0 {
-                s.push(' ');
-            }
-            let _ = write!(s, "{}", fr[ci]);
-        }
-        s.push('\n');
+        push_frame(&mut s, motion.frame(f), &value_order);
     }
     s
+}
+
+/// Digits kept for the frame count of a streamed file, rewritten in place after every frame.
+const COUNT_WIDTH: usize = 10;
+
+/// A BVH file written as it is recorded: the header first, with the frame count in a
+/// fixed-width field; then each append is one write of its lines followed by rewriting the
+/// count in place, so the file on disk is a complete BVH after every frame and a crash keeps
+/// everything recorded so far. (A hard kill between the two writes leaves more lines than the
+/// count says: [`repair`] recounts them.)
+#[derive(Debug)]
+pub struct StreamWriter {
+    file: std::fs::File,
+    path: String,
+    skeleton: Skeleton,
+    layout: crate::motion::ChannelLayout,
+    value_order: Vec<usize>,
+    count_at: u64,
+    frames: usize,
+    last: Vec<f64>,
+    line: String,
+}
+
+impl StreamWriter {
+    /// Create (or truncate) `path` and write the header of `skeleton` at `frame_time`.
+    ///
+    /// # Errors
+    /// [`CoreError::Io`] if the file cannot be written, [`CoreError::InvalidArgument`] for a
+    /// frame time that is not positive.
+    pub fn create(path: &Path, skeleton: Skeleton, frame_time: f64) -> Result<Self, CoreError> {
+        use std::io::Write as _;
+        if !(frame_time.is_finite() && frame_time > 0.0) {
+            return Err(CoreError::InvalidArgument(format!(
+                "frame time must be positive seconds, got {frame_time}"
+            )));
+        }
+        let name = path.display().to_string();
+        let io = |e: std::io::Error| CoreError::Io {
+            path: name.clone(),
+            message: e.to_string(),
+        };
+        let (mut head, value_order) = hierarchy(&skeleton);
+        head.push_str("MOTION\nFrames: ");
+        let count_at = head.len() as u64;
+        let _ = write!(head, "{:<COUNT_WIDTH$}\nFrame Time: {frame_time}\n", 0);
+        let mut file = std::fs::File::create(path).map_err(io)?;
+        file.write_all(head.as_bytes()).map_err(io)?;
+        Ok(StreamWriter {
+            file,
+            path: name,
+            layout: crate::motion::ChannelLayout::new(&skeleton),
+            last: vec![0.0; skeleton.num_channels()],
+            skeleton,
+            value_order,
+            count_at,
+            frames: 0,
+            line: String::new(),
+        })
+    }
+
+    /// The skeleton being recorded.
+    #[must_use]
+    pub fn skeleton(&self) -> &Skeleton {
+        &self.skeleton
+    }
+
+    /// Frames in the file.
+    #[must_use]
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    /// Append whole frames of channel values (skeleton order, `n × channels`).
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] for a length that is not whole frames or a value that
+    /// is not finite (nothing is written: a take never holds NaN); [`CoreError::Io`].
+    pub fn append_channels(&mut self, values: &[f64]) -> Result<(), CoreError> {
+        let c = self.last.len();
+        if c == 0 || values.len() % c != 0 {
+            return Err(CoreError::InvalidArgument(format!(
+                "{} values are not whole frames of {c} channels",
+                values.len()
+            )));
+        }
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(CoreError::InvalidArgument(format!(
+                "value {} of frame {} is {}: recordings hold finite values only",
+                i % c,
+                self.frames + i / c,
+                values[i]
+            )));
+        }
+        self.line.clear();
+        for frame in values.chunks_exact(c) {
+            push_frame(&mut self.line, frame, &self.value_order);
+        }
+        self.last.copy_from_slice(&values[values.len() - c..]);
+        self.commit(values.len() / c)
+    }
+
+    /// Append one frame from local rotations and translations (one per joint; translations
+    /// fill the position channels), preceded by `repeat_last` copies of the previous frame
+    /// (frames the network lost), all in one write. Euler angles continue the previous
+    /// frame's, so curves stay continuous.
+    ///
+    /// # Errors
+    /// As [`StreamWriter::append_channels`], and for a joint count that is not the skeleton's.
+    pub fn append_local(
+        &mut self,
+        rotations: &[glam::DQuat],
+        translations: &[DVec3],
+        repeat_last: usize,
+    ) -> Result<(), CoreError> {
+        let jn = self.skeleton.num_joints();
+        if rotations.len() != jn || translations.len() != jn {
+            return Err(CoreError::InvalidArgument(format!(
+                "{} rotations and {} translations for a skeleton of {jn} joints",
+                rotations.len(),
+                translations.len()
+            )));
+        }
+        if !(rotations.iter().all(|q| q.is_finite()) && translations.iter().all(|t| t.is_finite()))
+        {
+            return Err(CoreError::InvalidArgument(format!(
+                "frame {} is not finite: recordings hold finite values only",
+                self.frames + repeat_last
+            )));
+        }
+        let mut frame = vec![0.0; self.last.len()];
+        self.layout
+            .frame(rotations, translations, &self.last, &mut frame);
+        self.line.clear();
+        if self.frames > 0 {
+            for _ in 0..repeat_last {
+                push_frame(&mut self.line, &self.last, &self.value_order);
+            }
+        }
+        let filled = if self.frames > 0 { repeat_last } else { 0 };
+        push_frame(&mut self.line, &frame, &self.value_order);
+        self.last = frame;
+        self.commit(filled + 1)
+    }
+
+    fn commit(&mut self, frames: usize) -> Result<(), CoreError> {
+        use std::io::{Seek, SeekFrom, Write as _};
+        let io = |e: std::io::Error| CoreError::Io {
+            path: self.path.clone(),
+            message: e.to_string(),
+        };
+        self.file.write_all(self.line.as_bytes()).map_err(io)?;
+        self.frames += frames;
+        let count = format!("{:<COUNT_WIDTH$}", self.frames);
+        self.file
+            .seek(SeekFrom::Start(self.count_at))
+            .and_then(|_| self.file.write_all(count.as_bytes()))
+            .and_then(|()| self.file.seek(SeekFrom::End(0)).map(|_| ()))
+            .map_err(io)
+    }
+
+    /// Flush everything to the disk; returns the frame count.
+    ///
+    /// # Errors
+    /// [`CoreError::Io`] if the data cannot be synced.
+    pub fn finish(&mut self) -> Result<usize, CoreError> {
+        self.file.sync_all().map_err(|e| CoreError::Io {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })?;
+        Ok(self.frames)
+    }
+}
+
+/// Make a streamed recording cut short by a hard kill load again: drop a partial last line
+/// and set the frame count to the complete lines. Returns the frame count.
+///
+/// # Errors
+/// [`CoreError::Io`] if the file cannot be read or written, [`CoreError::InvalidArgument`] if
+/// it has no `Frames:` field of the streamed width before `Frame Time:`.
+pub fn repair(path: &Path) -> Result<usize, CoreError> {
+    use std::io::{Seek, SeekFrom, Write as _};
+    let name = path.display().to_string();
+    let io = |e: std::io::Error| CoreError::Io {
+        path: name.clone(),
+        message: e.to_string(),
+    };
+    let raw = std::fs::read(path).map_err(io)?;
+    let find = |needle: &[u8]| raw.windows(needle.len()).position(|w| w == needle);
+    let (Some(at), Some(k)) = (find(b"Frames: "), find(b"Frame Time:")) else {
+        return Err(CoreError::InvalidArgument(format!(
+            "{name}: not a Duet recording (no 'Frames:' then 'Frame Time:' line)"
+        )));
+    };
+    let count_at = at + b"Frames: ".len();
+    if at > k || k < count_at + COUNT_WIDTH + 1 {
+        return Err(CoreError::InvalidArgument(format!(
+            "{name}: not a Duet recording (its frame count is not the streamed field)"
+        )));
+    }
+    let body_start = raw[k..]
+        .iter()
+        .position(|&b| b == b'\n')
+        .map_or(raw.len(), |p| k + p + 1);
+    let body = &raw[body_start..];
+    let end = body.iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1);
+    let frames = body[..end].iter().filter(|&&b| b == b'\n').count();
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(io)?;
+    f.set_len((body_start + end) as u64).map_err(io)?;
+    f.seek(SeekFrom::Start(count_at as u64)).map_err(io)?;
+    f.write_all(format!("{frames:<COUNT_WIDTH$}").as_bytes())
+        .map_err(io)?;
+    f.sync_all().map_err(io)?;
+    Ok(frames)
 }
 
 /// Write `motion` to `path` atomically (see [`crate::write_atomic`]).

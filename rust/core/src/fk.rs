@@ -222,6 +222,36 @@ pub fn forward_kinematics_frame(
     (pos, rot)
 }
 
+/// The inverse of FK for one frame: local rotations `conj(R_parent) R_j` and translations
+/// `conj(R_parent) (p_j - p_parent)` from global positions and rotations (a root keeps its
+/// global ones). `parents[j]` comes before `j`. Computed in f64, so a round trip through
+/// [`forward_kinematics_frame`] is exact to f32 rounding.
+#[must_use]
+pub fn global_to_local(
+    parents: &[Option<usize>],
+    positions: &[Vec3],
+    rotations: &[Quat],
+) -> (Vec<Quat>, Vec<Vec3>) {
+    let n = parents.len().min(positions.len()).min(rotations.len());
+    let mut rot = Vec::with_capacity(n);
+    let mut pos = Vec::with_capacity(n);
+    for j in 0..n {
+        let (r, p) = (rotations[j].as_dquat(), positions[j].as_dvec3());
+        match parents[j] {
+            Some(q) if q < j => {
+                let inv = rotations[q].as_dquat().conjugate();
+                rot.push((inv * r).as_quat());
+                pos.push((inv * (p - positions[q].as_dvec3())).as_vec3());
+            }
+            _ => {
+                rot.push(rotations[j]);
+                pos.push(positions[j]);
+            }
+        }
+    }
+    (rot, pos)
+}
+
 /// Rest pose: OFFSETs only, no channel applied. Joint positions then End Site positions.
 #[must_use]
 pub fn rest_positions(skeleton: &Skeleton) -> (Vec<glam::DVec3>, Vec<glam::DVec3>) {

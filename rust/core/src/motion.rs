@@ -17,6 +17,66 @@ use crate::skeleton::{Axis, Channel, Skeleton};
 /// A joint's rotation channels: axis and channel index, in channel order.
 type RotationChannels = Vec<(Axis, usize)>;
 
+/// Each joint's channels, hoisted out of frame loops: turns one frame of local rotations and
+/// translations into that skeleton's channel values (what `from_local` and the streaming BVH
+/// writer share).
+#[derive(Debug)]
+pub(crate) struct ChannelLayout {
+    joints: Vec<JointChannels>,
+}
+
+/// One joint's rotation channels, their axes, and its position channels.
+#[derive(Debug)]
+struct JointChannels {
+    rotation: RotationChannels,
+    axes: Vec<Axis>,
+    position: Vec<(Axis, usize)>,
+}
+
+impl ChannelLayout {
+    pub(crate) fn new(skeleton: &Skeleton) -> Self {
+        let joints = skeleton
+            .joints
+            .iter()
+            .map(|jt| {
+                let rotation: RotationChannels = jt.rotation_channels().collect();
+                JointChannels {
+                    axes: rotation.iter().map(|r| r.0).collect(),
+                    rotation,
+                    position: jt.position_channels().collect(),
+                }
+            })
+            .collect();
+        ChannelLayout { joints }
+    }
+
+    /// One frame: `out` receives the channel values; Euler angles are unwrapped against
+    /// `prev` (the previous frame's values) so curves stay continuous; translations fill the
+    /// position channels (other components keep OFFSET).
+    pub(crate) fn frame(
+        &self,
+        rotations: &[DQuat],
+        translations: &[DVec3],
+        prev: &[f64],
+        out: &mut [f64],
+    ) {
+        let (mut reference, mut ang) = ([0.0; 3], [0.0; 3]);
+        for (j, jc) in self.joints.iter().enumerate() {
+            let (rc, axes) = (&jc.rotation, &jc.axes);
+            for &(axis, ci) in &jc.position {
+                out[ci] = translations[j][axis.index()];
+            }
+            for (r, &(_, ci)) in reference.iter_mut().zip(rc) {
+                *r = prev[ci];
+            }
+            channels_from_dquat(axes, rotations[j], &reference[..rc.len()], &mut ang);
+            for (n, &(_, ci)) in rc.iter().enumerate() {
+                out[ci] = ang[n];
+            }
+        }
+    }
+}
+
 /// Frames per rayon task: big enough to amortise scheduling, small enough to balance 2+ cores.
 pub(crate) const FRAMES_PER_TASK: usize = 64;
 
@@ -259,32 +319,11 @@ impl Motion {
         let c = skeleton.num_channels();
         let mut channels = vec![0.0; frames * c];
         let mut prev = vec![0.0; c];
-        // Each joint's rotation channels, hoisted out of the frame loop.
-        let layout: Vec<(RotationChannels, Vec<Axis>)> = skeleton
-            .joints
-            .iter()
-            .map(|jt| {
-                let rc: Vec<_> = jt.rotation_channels().collect();
-                let axes = rc.iter().map(|r| r.0).collect();
-                (rc, axes)
-            })
-            .collect();
-        let (mut reference, mut ang) = ([0.0; 3], [0.0; 3]);
+        let layout = ChannelLayout::new(&skeleton);
         for f in 0..frames {
             let out = &mut channels[f * c..(f + 1) * c];
-            for (j, (jt, (rc, axes))) in skeleton.joints.iter().zip(&layout).enumerate() {
-                let k = f * jn + j;
-                for (axis, ci) in jt.position_channels() {
-                    out[ci] = translations[k][axis.index()];
-                }
-                for (r, &(_, ci)) in reference.iter_mut().zip(rc) {
-                    *r = prev[ci];
-                }
-                channels_from_dquat(axes, rotations[k], &reference[..rc.len()], &mut ang);
-                for (n, &(_, ci)) in rc.iter().enumerate() {
-                    out[ci] = ang[n];
-                }
-            }
+            let k = f * jn..(f + 1) * jn;
+            layout.frame(&rotations[k.clone()], &translations[k], &prev, out);
             prev.copy_from_slice(out);
         }
         Motion::new(skeleton, frame_time, channels)

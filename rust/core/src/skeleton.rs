@@ -134,6 +134,94 @@ pub struct Skeleton {
 }
 
 impl Skeleton {
+    /// A skeleton in the layout recorders write: the root with `Xposition Yposition
+    /// Zposition Zrotation Xrotation Yrotation`, every other joint `Zrotation Xrotation
+    /// Yrotation`. `parents[j]` comes before `j` (`None` for the one root, joint 0); `offsets`
+    /// are relative to the parent (the root's is written as zero: its position channels
+    /// replace it); names become single tokens (whitespace to `_`, empty to `bone`).
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] naming the joint for mismatched lengths, a second root,
+    /// a parent after its child, a non-finite offset, or an End Site on no joint.
+    pub fn from_bones(
+        names: &[String],
+        parents: &[Option<usize>],
+        offsets: &[DVec3],
+        end_sites: &[(usize, DVec3)],
+    ) -> Result<Skeleton, CoreError> {
+        use Axis::{X, Y, Z};
+        let bad = |m: String| Err(CoreError::InvalidArgument(m));
+        if names.len() != parents.len() || names.len() != offsets.len() || names.is_empty() {
+            return bad(format!(
+                "{} names, {} parents and {} offsets: one each per bone, at least one bone",
+                names.len(),
+                parents.len(),
+                offsets.len()
+            ));
+        }
+        let mut joints = Vec::with_capacity(names.len());
+        for (j, ((name, &parent), &offset)) in names.iter().zip(parents).zip(offsets).enumerate() {
+            match parent {
+                None if j != 0 => return bad(format!("bone {j} ({name:?}) is a second root")),
+                Some(_) if j == 0 => return bad(format!("bone 0 ({name:?}) must be the root")),
+                Some(p) if p >= j => {
+                    return bad(format!(
+                        "bone {j} ({name:?}) has parent {p}: parents must come first"
+                    ));
+                }
+                _ => {}
+            }
+            if !offset.is_finite() {
+                return bad(format!("bone {j} ({name:?}) has offset {offset}"));
+            }
+            let token = name.split_whitespace().collect::<Vec<_>>().join("_");
+            let channels = if parent.is_none() {
+                vec![
+                    Channel::Position(X),
+                    Channel::Position(Y),
+                    Channel::Position(Z),
+                    Channel::Rotation(Z),
+                    Channel::Rotation(X),
+                    Channel::Rotation(Y),
+                ]
+            } else {
+                vec![
+                    Channel::Rotation(Z),
+                    Channel::Rotation(X),
+                    Channel::Rotation(Y),
+                ]
+            };
+            joints.push(Joint {
+                name: if token.is_empty() {
+                    "bone".into()
+                } else {
+                    token
+                },
+                parent,
+                offset: if parent.is_none() {
+                    DVec3::ZERO
+                } else {
+                    offset
+                },
+                channels,
+                first_channel: 0,
+            });
+        }
+        let mut ends = Vec::with_capacity(end_sites.len());
+        for &(parent, offset) in end_sites {
+            if parent >= joints.len() || !offset.is_finite() {
+                return bad(format!("an End Site on bone {parent} at {offset}"));
+            }
+            ends.push(EndSite { parent, offset });
+        }
+        let mut sk = Skeleton {
+            joints,
+            end_sites: ends,
+        };
+        sk.renumber_channels();
+        Ok(sk)
+    }
+
     /// Number of joints (End Sites excluded).
     #[must_use]
     pub fn num_joints(&self) -> usize {

@@ -10,6 +10,7 @@ mod gil;
 mod graph;
 mod motion;
 mod sim;
+mod writer;
 
 use pyo3::prelude::*;
 
@@ -27,6 +28,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DEFAULT_STAGE", sim::default_stage())?;
     m.add("BUILD_STAGES", duet_core::graph::Stage::NAMES.to_vec())?;
     m.add_function(wrap_pyfunction!(motion::unit_to_meters, m)?)?;
+    m.add_class::<writer::PyBvhWriter>()?;
+    m.add_function(wrap_pyfunction!(writer::repair_bvh, m)?)?;
+    m.add_function(wrap_pyfunction!(writer::global_to_local, m)?)?;
     m.add_function(wrap_pyfunction!(graph::frame_distance, m)?)?;
     m.add_function(wrap_pyfunction!(graph::distance_matrix, m)?)?;
     m.add_function(wrap_pyfunction!(graph::default_joint_weight, m)?)?;

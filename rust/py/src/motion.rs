@@ -377,6 +377,21 @@ pub fn dumps_bvh(py: Python<'_>, motion: &PyMotion) -> PyResult<String> {
     py.enter(move || Ok(bvh::write(&m)))
 }
 
+/// Parents as indices before their child (-1 for a root), or ValueError naming the joint.
+pub fn parent_list(parents: &[i64]) -> PyResult<Vec<Option<usize>>> {
+    parents
+        .iter()
+        .enumerate()
+        .map(|(j, &p)| match usize::try_from(p) {
+            Err(_) if p < 0 => Ok(None),
+            Ok(p) if p < j => Ok(Some(p)),
+            _ => Err(PyValueError::new_err(format!(
+                "parents[{j}] = {p}: every parent must come before its child (or be -1)"
+            ))),
+        })
+        .collect()
+}
+
 /// FK from local rotations `(F, J, 4)` xyzw and translations `(F, J, 3)` float32, with
 /// `parents` (-1 for roots, each parent before its children). Returns world positions
 /// `(F, J, 3)` and rotations `(F, J, 4)`.
@@ -395,18 +410,7 @@ pub fn forward_kinematics<'py>(
             "expected rotations (F, {jn}, 4) and translations (F, {jn}, 3), got {rs:?} and {ts:?}"
         )));
     }
-    let mut par = Vec::with_capacity(jn);
-    for (j, &p) in parents.iter().enumerate() {
-        if p < 0 {
-            par.push(None);
-        } else if usize::try_from(p).is_ok_and(|p| p < j) {
-            par.push(usize::try_from(p).ok());
-        } else {
-            return Err(PyValueError::new_err(format!(
-                "parents[{j}] = {p}: every parent must come before its child (or be -1)"
-            )));
-        }
-    }
+    let par = parent_list(&parents)?;
     let frames = rs[0];
     let r: Vec<Quat> = rotations
         .as_array()
