@@ -1,10 +1,11 @@
 """Duet: a virtual dance partner driven by a motion graph of recorded dance.
 
-The public API. BVH in and out (`load_bvh`, `save_bvh`), forward kinematics on `Motion`, the
-motion database (`Database`), the motion graph built from it (`build_graph`, `MotionGraph`,
-`load_graph`) with Kovar's frame distance (`frame_distance`, `distance_matrix`), and the
-virtual dancer walking it (`Engine`, its `TickSnapshot` per tick with the `Decision` taken,
-and the mode plugin API: `register_mode`, `Candidate`, `Context`).
+The public API. BVH in and out (`load_bvh`, `save_bvh`, `loads_bvh`, `dumps_bvh`), forward
+kinematics on `Motion`, the motion database (`Database`), the motion graph built from it
+(`build_graph`, `MotionGraph` with its `Edge` and `Transition` records, `load_graph`,
+`save_graph`, `loads_graph`, `dumps_graph`) with Kovar's frame distance (`frame_distance`,
+`distance_matrix`), and the virtual dancer walking it (`Engine`, its `TickSnapshot` per tick
+with the `Decision` taken, and the mode plugin API: `register_mode`, `Candidate`, `Context`).
 
 Conventions: Y up, meters in the database, quaternions xyzw, rotations applied intrinsically
 in each joint's channel order (see ARCHITECTURE.md).
@@ -31,13 +32,24 @@ from pyengine.graph import (
     MotionGraph,
     build_graph,
     distance_matrix,
+    dumps_graph,
     frame_distance,
     graph_report,
     joint_weights,
     load_graph,
+    loads_graph,
+    save_graph,
 )
 from pyengine.modes import Candidate, Context, available_modes, register_mode
-from pyengine.records import Decision, PerformerState, Telemetry, TickSnapshot
+from pyengine.records import (
+    Decision,
+    Edge,
+    PerformerState,
+    Placement,
+    Telemetry,
+    TickSnapshot,
+    Transition,
+)
 
 __all__ = [
     "BvhError",
@@ -47,6 +59,7 @@ __all__ = [
     "Database",
     "DatabaseError",
     "Decision",
+    "Edge",
     "Engine",
     "FrameDistance",
     "GraphFileError",
@@ -54,14 +67,17 @@ __all__ = [
     "MotionGraph",
     "Music",
     "PerformerState",
+    "Placement",
     "SkeletonError",
     "Telemetry",
     "TickSnapshot",
+    "Transition",
     "available_modes",
     "build_graph",
     "default_data_dir",
     "distance_matrix",
     "dumps_bvh",
+    "dumps_graph",
     "forward_kinematics",
     "frame_distance",
     "graph_report",
@@ -71,6 +87,8 @@ __all__ = [
     "load_default_database",
     "load_graph",
     "loads_bvh",
+    "loads_graph",
     "register_mode",
     "save_bvh",
+    "save_graph",
 ]

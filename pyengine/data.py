@@ -44,7 +44,7 @@ def default_graph(progress: bool = False) -> MotionGraph:
     """The motion graph of the embedded data, built once and cached (``$XDG_CACHE_HOME/duet``,
     keyed by the data's bytes and Duet's version), so later starts load it in milliseconds."""
     from pyengine import __version__
-    from pyengine.graph import build_graph, load_graph
+    from pyengine.graph import build_graph, load_graph, save_graph
 
     folder = default_data_dir()
     digest = hashlib.sha256(__version__.encode())
@@ -61,7 +61,7 @@ def default_graph(progress: bool = False) -> MotionGraph:
     graph = build_graph(load_default_database(), progress=progress)
     try:
         cache.mkdir(parents=True, exist_ok=True)
-        graph.save(path)
+        save_graph(graph, path)
     except OSError:
         pass  # a read-only home: no cache, still a graph
     return graph

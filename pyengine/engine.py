@@ -9,6 +9,7 @@ and exposes the interpolation fraction between ticks (`Engine.alpha`) for render
 
 from __future__ import annotations
 
+import dataclasses
 import random
 import time
 import traceback
@@ -386,7 +387,8 @@ class _EdgeAnnotations(Mapping[str, Any]):
 
     def _load(self) -> dict[str, Any]:
         if self._data is None:
-            self._data = self._graph.edge(self._edge)
+            record = self._graph.edge(self._edge)
+            self._data = {f.name: getattr(record, f.name) for f in dataclasses.fields(record)}
         return self._data
 
     def __getitem__(self, key: str) -> Any:

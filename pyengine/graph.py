@@ -38,8 +38,18 @@ from rich.progress import (
 )
 
 from pyengine import _core
-from pyengine._core import BUILD_STAGES, GraphFileError, Motion, MotionGraph, default_joint_weight
+from pyengine._core import (
+    BUILD_STAGES,
+    GraphFileError,
+    Motion,
+    MotionGraph,
+    default_joint_weight,
+    dumps_graph,
+    loads_graph,
+    save_graph,
+)
 from pyengine.database import Database, DatabaseError, Music
+from pyengine.records import Placement
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping, Sequence
@@ -66,10 +76,8 @@ class FrameDistance(NamedTuple):
     """A windowed distance and the alignment of the B window that achieves it."""
 
     distance: float
-    theta: float
-    """Rotation about +Y, radians."""
-    x0: float
-    z0: float
+    align: Placement
+    """Turns and moves the B window onto the A window."""
 
 
 def frames_in_window(frame_time: float, seconds: float = DEFAULT_WINDOW_SECONDS) -> int:
@@ -120,7 +128,8 @@ def frame_distance(
     """
     k = window_frames if window_frames is not None else frames_in_window(a.frame_time)
     w = joint_weights(a.joint_names, weights)
-    return FrameDistance(*_core.frame_distance(a, i, b, j, k, w))
+    d, theta, x0, z0 = _core.frame_distance(a, i, b, j, k, w)
+    return FrameDistance(d, Placement(x0, z0, theta))
 
 
 _MATRIX_LIMIT = 1 << 27
@@ -300,7 +309,7 @@ def build_graph(
 
 
 def load_graph(path: str | Path) -> MotionGraph:
-    """Read a graph file written by `MotionGraph.save` (raises `GraphFileError` if bad)."""
+    """Read a graph file written by `save_graph` (raises `GraphFileError` if bad)."""
     return _core.load_graph(Path(path))
 
 
@@ -353,9 +362,12 @@ __all__ = [
     "MotionGraph",
     "build_graph",
     "distance_matrix",
+    "dumps_graph",
     "frame_distance",
     "frames_in_window",
     "graph_report",
     "joint_weights",
     "load_graph",
+    "loads_graph",
+    "save_graph",
 ]

@@ -13,10 +13,74 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+
+
+class Placement(NamedTuple):
+    """A floor placement, in the one order used everywhere: turn by ``heading`` (radians,
+    about +Y) and move to ``(x, z)`` meters. An edge's alignment, a walk's start and the
+    engine's start are all placements."""
+
+    x: float
+    z: float
+    heading: float
+
+
+@dataclass(frozen=True)
+class Edge:
+    """One edge of a motion graph with its annotations (`MotionGraph.edge`)."""
+
+    index: int
+    from_node: int
+    to_node: int
+    kind: str
+    """``"clip"`` (a piece of a clip) or ``"transition"`` (a blend into another clip)."""
+    transition: int | None
+    """The transition it plays (`MotionGraph.transition`), for a transition edge."""
+    clip: int
+    """The clip it ends in."""
+    tail: tuple[int, int]
+    """Frames ``[start, end)`` of that clip it plays after any blend."""
+    align: Placement
+    """Places the clip it ends in into the coordinates of the clip it starts in."""
+    frames: int
+    duration: float
+    """Seconds."""
+    displacement: tuple[float, float, float]
+    """Root travel ``(x, z, heading change)`` in the edge's start frame, meters and radians."""
+    speed_mean: float
+    speed_max: float
+    accel_mean: float
+    accel_max: float
+    head_end: tuple[float, ...]
+    """The head's orientation (xyzw) at the end, in the start frame."""
+    trajectory: npt.NDArray[np.float32]
+    """Root ``(x, z, heading)`` at every frame and the end (F + 1, 3), start frame (read-only)."""
+    energy: float
+    """Mean joint speed, m/s."""
+    extension: float
+    """Mean distance of hands, feet and head from the root, meters."""
+
+    def __post_init__(self) -> None:
+        self.trajectory.flags.writeable = False
+
+
+@dataclass(frozen=True)
+class Transition:
+    """A kept transition (`MotionGraph.transition`): from a frame of one clip into another."""
+
+    index: int
+    from_clip: int
+    from_frame: int
+    to_clip: int
+    to_frame: int
+    distance: float
+    """Kovar's windowed distance (weighted squared meters)."""
+    align: Placement
+    """Places the destination clip into the coordinates of the source."""
 
 
 @dataclass(frozen=True)

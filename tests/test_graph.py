@@ -9,6 +9,7 @@ edge table and the motions with numpy.
 from __future__ import annotations
 
 import _thread
+import dataclasses
 import math
 import random
 import threading
@@ -133,8 +134,10 @@ def test_frame_distance_matches_brute_force(takes: tuple[pyengine.Motion, ...]) 
         got = frame_distance(a, i, b, j, window_frames=k)
         want = brute_force(pa[i : i + k], pb[j - k + 1 : j + 1], w)
         assert got.distance == pytest.approx(want[0], rel=1e-4)
-        assert math.remainder(got.theta - want[1], 2 * math.pi) == pytest.approx(0, abs=1e-3)
-        assert (got.x0, got.z0) == pytest.approx(want[2:], abs=1e-3)
+        assert math.remainder(got.align.heading - want[1], 2 * math.pi) == pytest.approx(
+            0, abs=1e-3
+        )
+        assert (got.align.x, got.align.z) == pytest.approx(want[2:], abs=1e-3)
 
 
 def test_distance_matrix_matches_brute_force_and_pairs(takes: tuple[pyengine.Motion, ...]) -> None:
@@ -162,7 +165,7 @@ def test_distance_is_invariant_to_floor_moves_and_recovers_them() -> None:
     # b is a moved copy of a: the same windows match exactly, with the move recovered.
     same = frame_distance(a, 40, b, 49, window_frames=k)
     assert same.distance < 1e-6
-    assert (same.theta, same.x0, same.z0) == pytest.approx((theta, x0, z0), abs=1e-4)
+    assert same.align == pytest.approx((x0, z0, theta), abs=1e-4)
     # Any pair: moving one clip changes nothing.
     ma, mb = distance_matrix(a, window_frames=k), distance_matrix(a, b, window_frames=k)
     # f32 products leave an absolute noise of about 1e-6 of the typical distance.
@@ -235,7 +238,7 @@ def random_walk(g: pyengine.MotionGraph, edges: int, seed: int) -> list[int]:
     for _ in range(edges):
         e = rng.choice(g.out_edges(node))
         walk.append(e)
-        node = g.edge(e)["target"]
+        node = g.edge(e).to_node
     return walk
 
 
@@ -252,19 +255,24 @@ def test_default_graph_is_strongly_connected_and_reported(
     report = pyengine.graph_report(g)
     assert any("strongly connected" in line for line in report)
     # Every kept transition is under the threshold, and is a true local minimum's distance.
-    ds = [g.transition(t)[4] for t in range(g.num_transitions)]
+    ds = [g.transition(t).distance for t in range(g.num_transitions)]
     assert max(ds) <= g.threshold * (1 + 1e-3)
 
 
 def test_transition_alignment_matches_frame_distance(free_graph: pyengine.MotionGraph) -> None:
     g = free_graph
     for t in range(0, g.num_transitions, max(1, g.num_transitions // 7)):
-        ca, i, cb, j, d, th, x0, z0 = g.transition(t)
+        tr = g.transition(t)
+        assert tr.index == t
         want = frame_distance(
-            g.clip_motion(ca), i, g.clip_motion(cb), j, window_frames=g.window_frames
+            g.clip_motion(tr.from_clip),
+            tr.from_frame,
+            g.clip_motion(tr.to_clip),
+            tr.to_frame,
+            window_frames=g.window_frames,
         )
-        assert d == pytest.approx(want.distance, rel=1e-6, abs=1e-9)
-        assert (th, x0, z0) == pytest.approx(want[1:], abs=1e-6)
+        assert tr.distance == pytest.approx(want.distance, rel=1e-6, abs=1e-9)
+        assert tr.align == pytest.approx(want.align, abs=1e-6)
 
 
 def joint_speeds(m: pyengine.Motion) -> np.ndarray:
@@ -275,9 +283,9 @@ def joint_speeds(m: pyengine.Motion) -> np.ndarray:
 def check_smooth_walk(g: pyengine.MotionGraph, edges: int, seed: int) -> None:
     """No joint moves faster anywhere in a long walk than anywhere in the source clips."""
     walk = random_walk(g, edges, seed)
-    assert any(g.edge(e)["kind"] == "transition" for e in walk)
+    assert any(g.edge(e).kind == "transition" for e in walk)
     motion = g.synthesize(walk)
-    assert motion.num_frames == sum(g.edge(e)["frames"] for e in walk)
+    assert motion.num_frames == sum(g.edge(e).frames for e in walk)
     source_max = max(float(joint_speeds(g.clip_motion(c)).max()) for c in range(len(g.clip_names)))
     speeds = joint_speeds(motion)
     assert float(speeds.max()) <= source_max * 1.0001, (float(speeds.max()), source_max)
@@ -296,9 +304,9 @@ def test_measure_synchronous_walk_keeps_the_measure(measure_graph: pyengine.Moti
     # Every node sits on a measure boundary of its clip (first downbeat 0 in the manifest).
     assert np.all(nodes[:, 1] % 200 == 0)
     walk = random_walk(g, 400, seed=7)
-    frames = [g.edge(e)["frames"] for e in walk]
+    frames = [g.edge(e).frames for e in walk]
     assert set(frames) == {200}
-    assert any(g.edge(e)["kind"] == "transition" for e in walk)
+    assert any(g.edge(e).kind == "transition" for e in walk)
     boundaries = np.cumsum([0, *frames])
     assert np.all(boundaries % 200 == 0)
     check_smooth_walk(g, 150, seed=2)
@@ -323,8 +331,8 @@ def test_clip_edge_annotations_match_the_motion(free_graph: pyengine.MotionGraph
     nodes = g.nodes()
     for e in clip_edges[:5]:
         info = g.edge(e)
-        clip = g.clip_motion(info["clip"])
-        start, end = info["tail"]
+        clip = g.clip_motion(info.clip)
+        start, end = info.tail
         pos = clip.global_positions().astype(np.float64)
         rot = clip.global_rotations().astype(np.float64)
         # Heading: yaw of the root's +Z axis.
@@ -334,16 +342,17 @@ def test_clip_edge_annotations_match_the_motion(free_graph: pyengine.MotionGraph
         d = pos[end, 0] - pos[start, 0]
         c, s = math.cos(h0), math.sin(h0)
         local = (d[0] * c - d[2] * s, d[0] * s + d[2] * c)
-        assert info["displacement"][:2] == pytest.approx(local, abs=1e-4)
-        assert nodes[info["target"], 1] == end
+        assert info.displacement[:2] == pytest.approx(local, abs=1e-4)
+        assert nodes[info.to_node, 1] == end
+        assert nodes[info.from_node, 1] == start
         speeds = np.linalg.norm(np.diff(pos[start : end + 1, 0], axis=0), axis=1) / g.frame_time
-        assert info["speed_max"] == pytest.approx(speeds.max(), rel=1e-3)
-        assert info["speed_mean"] == pytest.approx(speeds.mean(), rel=1e-3)
+        assert info.speed_max == pytest.approx(speeds.max(), rel=1e-3)
+        assert info.speed_mean == pytest.approx(speeds.mean(), rel=1e-3)
         energy = joint_speeds(clip.slice(start, end + 1)).mean()
-        assert info["energy"] == pytest.approx(energy, rel=1e-3)
-        assert info["duration"] == pytest.approx((end - start) * g.frame_time)
-        assert info["trajectory"].shape == (end - start + 1, 3)
-        assert info["trajectory"][0] == pytest.approx([0, 0, 0], abs=1e-6)
+        assert info.energy == pytest.approx(energy, rel=1e-3)
+        assert info.duration == pytest.approx((end - start) * g.frame_time)
+        assert info.trajectory.shape == (end - start + 1, 3)
+        assert info.trajectory[0] == pytest.approx([0, 0, 0], abs=1e-6)
 
 
 def test_threshold_rules(default_db: Database) -> None:
@@ -366,7 +375,7 @@ def test_threshold_rules(default_db: Database) -> None:
 
 def test_save_load_round_trip(free_graph: pyengine.MotionGraph, tmp_path: Path) -> None:
     path = tmp_path / "g.duetgraph"
-    free_graph.save(path)
+    pyengine.save_graph(free_graph, path)
     assert [p.name for p in tmp_path.iterdir()] == ["g.duetgraph"]
     g = load_graph(path)
     assert (g.num_nodes, g.num_edges, g.num_transitions) == (
@@ -378,8 +387,8 @@ def test_save_load_round_trip(free_graph: pyengine.MotionGraph, tmp_path: Path) 
     np.testing.assert_array_equal(g.nodes(), free_graph.nodes())
     for e in (0, g.num_edges // 2, g.num_edges - 1):
         a, b = g.edge(e), free_graph.edge(e)
-        np.testing.assert_array_equal(a.pop("trajectory"), b.pop("trajectory"))
-        assert a == b
+        np.testing.assert_array_equal(a.trajectory, b.trajectory)
+        assert dataclasses.replace(a, trajectory=b.trajectory) == b
     assert g.pruned == free_graph.pruned
     assert g.threshold == free_graph.threshold
     assert g.clip_motion(2) == free_graph.clip_motion(2)
@@ -388,7 +397,7 @@ def test_save_load_round_trip(free_graph: pyengine.MotionGraph, tmp_path: Path) 
 
 
 def test_bad_graph_files_are_refused(free_graph: pyengine.MotionGraph, tmp_path: Path) -> None:
-    data = free_graph.to_bytes()
+    data = pyengine.dumps_graph(free_graph)
     cases = {
         "not a Duet graph file": b"HIERARCHY\n" + data[10:],
         "truncated": data[: len(data) // 2],
@@ -454,5 +463,18 @@ def test_salsa_graph(salsa_dir: Path, tmp_path: Path) -> None:
     assert g.pruned["frames"] < 0.2 * db.total_frames
     check_smooth_walk(g, 200, seed=11)
     path = tmp_path / "salsa.duetgraph"
-    g.save(path)
+    pyengine.save_graph(g, path)
     assert load_graph(path).num_edges == g.num_edges
+
+
+def test_a_walk_is_placed_by_x_z_heading(free_graph: pyengine.MotionGraph) -> None:
+    """``synthesize(walk, start)`` takes a placement in the one order, ``(x, z, heading)``:
+    turn about +Y by ``heading`` (+Z towards +X), then move to ``(x, z)``."""
+    walk = random_walk(free_graph, 12, seed=3)
+    plain = free_graph.synthesize(walk).global_positions().astype(np.float64)
+    x, z, h = 1.5, -2.0, math.pi / 3
+    placed = free_graph.synthesize(walk, start=pyengine.Placement(x, z, h))
+    c, s = math.cos(h), math.sin(h)
+    ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    want = plain @ ry.T + np.array([x, 0.0, z])
+    np.testing.assert_allclose(placed.global_positions(), want, atol=2e-4)

@@ -67,7 +67,7 @@ def test_a_three_four_graph_counts_three_beats(graph: pyengine.MotionGraph) -> N
         db.add(clip.motion, name=clip.name, unit="m", music=Music(bpm=120, beats_per_measure=3))
     g = pyengine.build_graph(db, measure=True, progress=False)
     assert (g.measure_frames, g.measure_beats) == (150, 3)
-    back = pyengine._core.graph_from_bytes(g.to_bytes())
+    back = pyengine.loads_graph(pyengine.dumps_graph(g))
     assert back.measure_beats == 3
     e = Engine(g, seed=1)
     port = free_tcp_pair()

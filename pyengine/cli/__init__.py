@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 from pyengine._core import DEFAULT_STAGE, BvhError, GraphFileError
 from pyengine.data import default_data_dir
 from pyengine.database import Database, DatabaseError
-from pyengine.graph import build_graph, graph_report, load_graph
+from pyengine.graph import build_graph, graph_report, load_graph, save_graph
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -73,7 +73,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
         measure=True if args.measure else None,
         progress=not args.quiet,
     )
-    graph.save(args.output)
+    save_graph(graph, args.output)
     print(f"wrote {args.output}")
     for line in graph_report(graph):
         print(f"  {line}")

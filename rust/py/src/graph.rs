@@ -336,8 +336,8 @@ impl PyMotionGraph {
         Ok(self.inner.out_edges(node as u32).collect())
     }
 
-    /// One edge and its annotations, as a dict (see the Python `Edge` type).
-    fn edge<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
+    /// One edge and its annotations, as a `pyengine.records.Edge`.
+    fn edge<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyAny>> {
         let e = self.inner.edges.get(index).ok_or_else(|| {
             PyValueError::new_err(format!(
                 "edge {index} does not exist; the graph has {} edges",
@@ -347,53 +347,58 @@ impl PyMotionGraph {
         let a = &e.annotations;
         let d = PyDict::new(py);
         d.set_item("index", index)?;
-        d.set_item("source", e.from)?;
-        d.set_item("target", e.to)?;
+        d.set_item("from_node", e.from)?;
+        d.set_item("to_node", e.to)?;
         d.set_item("kind", edge_kind(e))?;
         d.set_item("transition", e.transition)?;
         d.set_item("clip", e.clip)?;
         d.set_item("tail", (e.tail.start, e.tail.end))?;
-        d.set_item("align", (e.align.theta, e.align.x0, e.align.z0))?;
+        d.set_item("align", placement(py, e.align)?)?;
         d.set_item("frames", e.frames)?;
         d.set_item("duration", a.duration)?;
-        d.set_item("displacement", a.displacement.to_vec())?;
+        d.set_item(
+            "displacement",
+            (a.displacement[0], a.displacement[1], a.displacement[2]),
+        )?;
         d.set_item("speed_mean", a.speed_mean)?;
         d.set_item("speed_max", a.speed_max)?;
         d.set_item("accel_mean", a.accel_mean)?;
         d.set_item("accel_max", a.accel_max)?;
-        d.set_item("head_end", a.head_end.to_vec())?;
+        d.set_item(
+            "head_end",
+            a.head_end.iter().map(|&v| f64::from(v)).collect::<Vec<_>>(),
+        )?;
         let traj: Vec<f32> = a.trajectory.iter().flatten().copied().collect();
         let arr = Array2::from_shape_vec((a.trajectory.len(), 3), traj)
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
-        d.set_item("trajectory", arr.into_pyarray(py))?;
+            .map_err(|e| PyValueError::new_err(e.to_string()))?
+            .into_pyarray(py);
+        d.set_item("trajectory", arr)?;
         d.set_item("energy", a.energy)?;
         d.set_item("extension", a.extension)?;
-        Ok(d)
+        record(py, "Edge", &d)
     }
 
-    /// One transition: `(from_clip, from_frame, to_clip, to_frame, distance, theta, x0, z0)`.
-    #[allow(clippy::type_complexity)]
-    fn transition(&self, index: usize) -> PyResult<(u32, u32, u32, u32, f64, f64, f64, f64)> {
+    /// One transition, as a `pyengine.records.Transition`.
+    fn transition<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyAny>> {
         let t = self.inner.transitions.get(index).ok_or_else(|| {
             PyValueError::new_err(format!(
                 "transition {index} does not exist; the graph has {}",
                 self.inner.transitions.len()
             ))
         })?;
-        Ok((
-            t.from_clip,
-            t.from_frame,
-            t.to_clip,
-            t.to_frame,
-            t.distance,
-            t.align.theta,
-            t.align.x0,
-            t.align.z0,
-        ))
+        let d = PyDict::new(py);
+        d.set_item("index", index)?;
+        d.set_item("from_clip", t.from_clip)?;
+        d.set_item("from_frame", t.from_frame)?;
+        d.set_item("to_clip", t.to_clip)?;
+        d.set_item("to_frame", t.to_frame)?;
+        d.set_item("distance", t.distance)?;
+        d.set_item("align", placement(py, t.align)?)?;
+        record(py, "Transition", &d)
     }
 
     /// The motion of a walk: the edges played in order (each starting where the previous one
-    /// ends), placed on the stage by `start = (theta, x0, z0)` (default: as recorded).
+    /// ends), placed on the stage by `start = (x, z, heading)` (default: as recorded).
     #[pyo3(signature = (edges, start = None))]
     fn synthesize(
         &self,
@@ -401,28 +406,11 @@ impl PyMotionGraph {
         edges: Vec<u32>,
         start: Option<(f64, f64, f64)>,
     ) -> PyResult<PyMotion> {
-        let start = start.unwrap_or((0.0, 0.0, 0.0));
+        let (x0, z0, theta) = start.unwrap_or((0.0, 0.0, 0.0));
         let g = self.inner.clone();
-        let floor = Floor {
-            theta: start.0,
-            x0: start.1,
-            z0: start.2,
-        };
+        let floor = Floor { theta, x0, z0 };
         let m = py.enter(move || g.synthesize(&edges, floor))?;
         Ok(PyMotion::new(m, "<walk>".to_string()))
-    }
-
-    /// Write the graph file atomically (temporary file, then rename).
-    fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
-        let g = self.inner.clone();
-        py.enter(move || graph_file::save(&g, &path))
-    }
-
-    /// The graph file's bytes.
-    fn to_bytes<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
-        let g = self.inner.clone();
-        let bytes = py.detach(move || graph_file::to_bytes(&g));
-        PyBytes::new(py, &bytes)
     }
 
     fn __repr__(&self) -> String {
@@ -435,6 +423,42 @@ impl PyMotionGraph {
     }
 }
 
+/// A floor placement as `pyengine.records.Placement(x, z, heading)`: the one order.
+fn placement(py: Python<'_>, f: Floor) -> PyResult<Bound<'_, PyAny>> {
+    records(py)?
+        .getattr("Placement")?
+        .call1((f.x0, f.z0, f.theta))
+}
+
+fn records(py: Python<'_>) -> PyResult<Bound<'_, PyModule>> {
+    py.import("pyengine.records")
+}
+
+/// The Python record `name` of `pyengine.records`, built from the core's fields: a field on
+/// one side only fails here at once.
+fn record<'py>(
+    py: Python<'py>,
+    name: &str,
+    fields: &Bound<'py, PyDict>,
+) -> PyResult<Bound<'py, PyAny>> {
+    records(py)?.getattr(name)?.call((), Some(fields))
+}
+
+/// Write a graph file atomically (temporary file, then rename).
+#[pyfunction]
+pub fn save_graph(py: Python<'_>, graph: PyRef<'_, PyMotionGraph>, path: PathBuf) -> PyResult<()> {
+    let g = graph.inner.clone();
+    py.enter(move || graph_file::save(&g, &path))
+}
+
+/// A graph file's bytes.
+#[pyfunction]
+pub fn dumps_graph<'py>(py: Python<'py>, graph: PyRef<'_, PyMotionGraph>) -> Bound<'py, PyBytes> {
+    let g = graph.inner.clone();
+    let bytes = py.detach(move || graph_file::to_bytes(&g));
+    PyBytes::new(py, &bytes)
+}
+
 /// Read a graph file.
 #[pyfunction]
 pub fn load_graph(py: Python<'_>, path: PathBuf) -> PyResult<PyMotionGraph> {
@@ -445,7 +469,7 @@ pub fn load_graph(py: Python<'_>, path: PathBuf) -> PyResult<PyMotionGraph> {
 /// A graph from a graph file's bytes; `name` appears in error messages.
 #[pyfunction]
 #[pyo3(signature = (data, name = "<bytes>"))]
-pub fn graph_from_bytes(py: Python<'_>, data: &[u8], name: &str) -> PyResult<PyMotionGraph> {
+pub fn loads_graph(py: Python<'_>, data: &[u8], name: &str) -> PyResult<PyMotionGraph> {
     let (data, name) = (data.to_vec(), name.to_string());
     let g = py.enter(move || graph_file::from_bytes(&data, &name))?;
     Ok(PyMotionGraph { inner: Arc::new(g) })

@@ -37,7 +37,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(graph::transition_candidates, m)?)?;
     m.add_function(wrap_pyfunction!(graph::build_graph, m)?)?;
     m.add_function(wrap_pyfunction!(graph::load_graph, m)?)?;
-    m.add_function(wrap_pyfunction!(graph::graph_from_bytes, m)?)?;
+    m.add_function(wrap_pyfunction!(graph::loads_graph, m)?)?;
+    m.add_function(wrap_pyfunction!(graph::save_graph, m)?)?;
+    m.add_function(wrap_pyfunction!(graph::dumps_graph, m)?)?;
     m.add_function(wrap_pyfunction!(motion::load_bvh, m)?)?;
     m.add_function(wrap_pyfunction!(motion::load_bvh_many, m)?)?;
     m.add_function(wrap_pyfunction!(motion::loads_bvh, m)?)?;
