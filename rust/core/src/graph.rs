@@ -557,7 +557,7 @@ impl MotionGraph {
         (rots, trans)
     }
 
-    fn annotate(&mut self, progress: &Progress) -> Result<(), CoreError> {
+    pub(crate) fn annotate(&mut self, progress: &Progress) -> Result<(), CoreError> {
         let anns: Vec<Annotations> = (0..self.edges.len())
             .into_par_iter()
             .map(|e| {

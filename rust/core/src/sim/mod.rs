@@ -598,3 +598,6 @@ fn samples_indexed(path: &[[f64; 3]]) -> impl Iterator<Item = (usize, &[f64; 3])
         .enumerate()
         .filter(move |(i, _)| i % SAMPLE == 0 || *i == last)
 }
+
+#[cfg(test)]
+mod tests;

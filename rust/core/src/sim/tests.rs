@@ -1,0 +1,324 @@
+//! The simulation on a small hand-made graph whose answers are known: four clips (standing
+//! still, walking +Z, +X and -Z at 1 m/s), every clip's end joined to every clip's start by a
+//! two-frame blend, so each decision chooses a direction.
+
+use std::sync::Arc;
+
+use glam::DVec3;
+
+use super::*;
+use crate::distance::Progress;
+use crate::graph::{BuildInfo, Edge, GraphClip, Node, Pruned, Threshold, Transition};
+use crate::skeleton::Skeleton;
+
+const FRAMES: u32 = 101;
+const K: u32 = 2;
+/// Meters per frame of the walking clips.
+const STEP: f64 = 0.01;
+const STILL: u32 = 0;
+const FORWARD: u32 = 1;
+const SIDE: u32 = 2;
+const BACK: u32 = 3;
+const DIRECTIONS: [[f64; 2]; 4] = [[0.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, -1.0]];
+
+fn clip(c: usize) -> GraphClip {
+    let sk = Skeleton::from_bones(&["Hips".to_string()], &[None], &[DVec3::ZERO], &[]).unwrap();
+    let [dx, dz] = DIRECTIONS[c];
+    let channels: Vec<f64> = (0..FRAMES)
+        .flat_map(|f| {
+            let s = f64::from(f) * STEP;
+            [dx * s, 0.9, dz * s, 0.0, 0.0, 0.0]
+        })
+        .collect();
+    GraphClip::new(
+        format!("clip{c}"),
+        crate::Motion::new(sk, 0.01, channels).unwrap(),
+    )
+}
+
+/// Node `c` is frame 98 of clip `c`; edge `4a + b` blends the end of clip `a` into clip `b`
+/// and plays it to frame 98. Edges are in the start clip's coordinates, so the alignment
+/// places clip `b`'s start where clip `a` is at frame 98.
+fn graph(measure: Option<(usize, u32)>) -> Arc<MotionGraph> {
+    let clips: Vec<GraphClip> = (0..4).map(clip).collect();
+    let nodes: Vec<Node> = (0..4).map(|c| Node { clip: c, frame: 98 }).collect();
+    let mut transitions = Vec::new();
+    let mut edges = Vec::new();
+    for a in 0..4u32 {
+        for b in 0..4u32 {
+            let [dx, dz] = DIRECTIONS[a as usize];
+            let align = Floor {
+                theta: 0.0,
+                x0: dx * 98.0 * STEP,
+                z0: dz * 98.0 * STEP,
+            };
+            transitions.push(Transition {
+                from_clip: a,
+                from_frame: 98,
+                to_clip: b,
+                to_frame: K - 1,
+                distance: 0.0,
+                align,
+            });
+            edges.push(Edge {
+                from: a,
+                to: b,
+                transition: Some(a * 4 + b),
+                clip: b,
+                tail: K..98,
+                align,
+                frames: K + 98 - K,
+                annotations: crate::graph::Annotations::default(),
+            });
+        }
+    }
+    let info = BuildInfo {
+        window: K as usize,
+        band: 0,
+        weights: vec![1.0],
+        threshold_rule: Threshold::Absolute(0.0),
+        threshold: 0.0,
+        measure_frames: measure.map(|m| m.0),
+        measure_beats: measure.map(|m| m.1),
+        pairs: 0,
+        candidates: 0,
+        transitions_before: 16,
+        pruned: Pruned::default(),
+    };
+    let sk = clips[0].motion.skeleton.clone();
+    let mut g = MotionGraph::from_parts(sk, 0.01, clips, nodes, edges, transitions, info);
+    g.annotate(&Progress::default()).unwrap();
+    Arc::new(g)
+}
+
+/// The clip a candidate walks into.
+fn direction(sim: &Sim, edge: u32) -> u32 {
+    sim.graph().edges[edge as usize].clip
+}
+
+/// Run until the next decision point (external mode), returning the candidates.
+fn to_decision(sim: &mut Sim) -> Vec<Candidate> {
+    sim.set_mode(Mode::External);
+    while sim.step() == StepResult::Advanced {}
+    sim.candidates()
+}
+
+fn root(sim: &Sim) -> [f64; 2] {
+    let p = sim.pose().root;
+    [p.x, p.z]
+}
+
+#[test]
+fn edges_compose_on_the_stage_without_a_jump() {
+    // Start facing +X (heading pi/2): "forward" (+Z in the clip) walks along +X on stage.
+    let g = graph(None);
+    let mut sim = Sim::new(
+        g,
+        1,
+        Stage::default(),
+        [-3.0, 1.0, std::f64::consts::FRAC_PI_2],
+    )
+    .unwrap();
+    let start = root(&sim);
+    assert!((start[0] + 3.0).abs() < 1e-6 && (start[1] - 1.0).abs() < 1e-6);
+    let _ = to_decision(&mut sim);
+    let mut prev = root(&sim);
+    // Where the walk is once the first forward edge (blended out of whatever the random first
+    // edge was) has played, and the tick then.
+    let mut first = [0.0; 2];
+    let mut t0 = 0;
+    for n in 0..5 {
+        if n == 1 {
+            (first, t0) = (root(&sim), sim.tick());
+        }
+        let cands = to_decision(&mut sim);
+        let i = cands
+            .iter()
+            .position(|c| direction(&sim, c.edge) == FORWARD)
+            .unwrap();
+        sim.choose(i, vec![0.0; cands.len()], "test", String::new())
+            .unwrap();
+        loop {
+            let now = root(&sim);
+            let step = ((now[0] - prev[0]).powi(2) + (now[1] - prev[1]).powi(2)).sqrt();
+            assert!(
+                step < 1.5 * STEP,
+                "a jump of {step} m at tick {}",
+                sim.tick()
+            );
+            prev = now;
+            if sim.position().1 + 1 >= sim.graph().edges[sim.position().0 as usize].frames {
+                break;
+            }
+            sim.step();
+        }
+    }
+    // Every tick of the forward walk moves 1 cm along +X (the blends too); z stays.
+    let end = root(&sim);
+    #[allow(clippy::cast_precision_loss)]
+    let want = first[0] + (sim.tick() - t0) as f64 * STEP;
+    assert!((end[0] - want).abs() < 1e-4, "x {} want {want}", end[0]);
+    assert!(
+        (end[1] - first[1]).abs() < 1e-6,
+        "z {} want {}",
+        end[1],
+        first[1]
+    );
+}
+
+#[test]
+fn avoid_never_walks_into_the_performer() {
+    let g = graph(None);
+    for seed in 0..8 {
+        let mut sim = Sim::new(g.clone(), seed, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+        let _ = to_decision(&mut sim);
+        let here = root(&sim);
+        // Standing 1.6 m ahead: walking forward for 2 s would come within 0.6 m.
+        sim.observe_performer([here[0], here[1] + 1.6], Some([0.0, 0.0]))
+            .unwrap();
+        sim.set_mode(Mode::from_params("avoid", &[("min_distance", 1.0)]).unwrap());
+        sim.step();
+        let d = sim.last_decision().unwrap().clone();
+        let chosen = direction(&sim, d.candidates[d.chosen]);
+        assert_ne!(chosen, FORWARD, "seed {seed}: {}", d.reason);
+        for (c, s) in d.candidates.iter().zip(&d.scores) {
+            let safe = *s >= 1.0;
+            assert_eq!(
+                safe,
+                direction(&sim, *c) != FORWARD,
+                "seed {seed}: {:?}",
+                d.scores
+            );
+        }
+    }
+}
+
+#[test]
+fn seek_takes_the_edge_towards_the_target() {
+    let g = graph(None);
+    for (target, want) in [
+        ([3.0, 0.0], SIDE),
+        ([0.0, -3.0], BACK),
+        ([0.0, 3.0], FORWARD),
+    ] {
+        let mut sim = Sim::new(g.clone(), 5, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+        let _ = to_decision(&mut sim);
+        sim.set_target(Some(target));
+        sim.set_mode(Mode::Seek(SeekParams::default()));
+        sim.step();
+        let d = sim.last_decision().unwrap();
+        assert_eq!(
+            direction(&sim, d.candidates[d.chosen]),
+            want,
+            "{target:?}: {}",
+            d.reason
+        );
+        // Still the same way after it: it arrives within the radius.
+        for _ in 0..1000 {
+            sim.step();
+        }
+        assert!(sim.arrived(), "{target:?} not reached: {:?}", root(&sim));
+    }
+    let mut sim = Sim::new(g, 5, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+    let _ = to_decision(&mut sim);
+    sim.set_mode(Mode::Seek(SeekParams::default()));
+    sim.step();
+    assert!(sim.last_decision().unwrap().reason.starts_with("no target"));
+}
+
+#[test]
+fn random_stays_on_the_stage() {
+    let g = graph(None);
+    // 0.5 m from the +Z edge of a 4 x 4 stage, facing +Z: a meter forward would leave it.
+    let stage = Stage {
+        width: 4.0,
+        depth: 4.0,
+    };
+    for seed in 0..8 {
+        let mut sim = Sim::new(g.clone(), seed, stage, [0.0, 0.0, 0.0]).unwrap();
+        let _ = to_decision(&mut sim);
+        sim.place_at([0.0, 1.5, 0.0]);
+        sim.set_mode(Mode::Random);
+        sim.step();
+        let d = sim.last_decision().unwrap();
+        assert_ne!(
+            direction(&sim, d.candidates[d.chosen]),
+            FORWARD,
+            "{}",
+            d.reason
+        );
+        assert!(d.reason.contains("3 of 4 stay on stage"), "{}", d.reason);
+    }
+}
+
+#[test]
+fn the_same_seed_and_inputs_give_the_same_walk() {
+    let g = graph(None);
+    let run = |seed: u64| {
+        let mut sim = Sim::new(g.clone(), seed, Stage::default(), [0.5, -0.5, 1.0]).unwrap();
+        sim.set_mode(Mode::from_params("avoid", &[]).unwrap());
+        let mut out = Vec::new();
+        for t in 0..3000 {
+            if t % 7 == 0 {
+                #[allow(clippy::cast_precision_loss)]
+                let a = t as f64 * 0.001;
+                sim.observe_performer([a.cos(), a.sin()], None).unwrap();
+            }
+            sim.step();
+            out.push((sim.position(), sim.pose().root));
+        }
+        out
+    };
+    assert_eq!(run(3), run(3));
+    assert_ne!(run(3), run(4));
+}
+
+#[test]
+fn staleness_and_velocity_are_the_cores() {
+    let g = graph(None);
+    let mut sim = Sim::new(g, 1, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+    sim.set_mode(Mode::from_params("avoid", &[("stale_after", 0.5)]).unwrap());
+    assert_eq!(sim.performer_stale(), None);
+    sim.observe_performer([1.0, 1.0], None).unwrap();
+    for _ in 0..10 {
+        sim.step();
+    }
+    sim.observe_performer([1.2, 1.0], None).unwrap(); // 0.2 m in 0.1 s
+    let p = sim.performer().unwrap();
+    assert!((p.velocity[0] - 2.0).abs() < 1e-9 && p.velocity[1].abs() < 1e-12);
+    sim.observe_performer([1.3, 1.0], None).unwrap(); // same tick: keeps the estimate
+    assert!((sim.performer().unwrap().velocity[0] - 2.0).abs() < 1e-9);
+    assert!(sim.observe_performer([f64::NAN, 0.0], None).is_err());
+    assert_eq!(sim.performer().unwrap().position, [1.3, 1.0]);
+    for _ in 0..50 {
+        sim.step();
+    }
+    assert_eq!(sim.performer_stale(), Some(false));
+    sim.step();
+    assert_eq!(sim.performer_stale(), Some(true));
+    sim.set_mode(Mode::Random); // the table's default, 1 s
+    assert_eq!(sim.performer_stale(), Some(false));
+}
+
+#[test]
+fn the_meter_counts_measures_and_beats() {
+    let g = graph(Some((98, 2)));
+    let mut sim = Sim::new(g, 1, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+    let m = sim.meter().unwrap();
+    assert_eq!((m.measure, m.beat, m.beats), (0, Some(0), Some(2)));
+    for _ in 0..49 {
+        sim.step();
+    }
+    assert_eq!(sim.meter().unwrap().beat, Some(1));
+    for _ in 0..49 {
+        sim.step();
+    }
+    let m = sim.meter().unwrap();
+    assert_eq!((m.measure, m.beat, m.phase), (1, Some(0), 0.0));
+    assert!(
+        Sim::new(graph(None), 1, Stage::default(), [0.0; 3])
+            .unwrap()
+            .meter()
+            .is_none()
+    );
+}
