@@ -15,7 +15,7 @@ const FRAMES: u32 = 101;
 const K: u32 = 2;
 /// Meters per frame of the walking clips.
 const STEP: f64 = 0.01;
-const STILL: u32 = 0;
+/// Clip 0 stands still; the others walk.
 const FORWARD: u32 = 1;
 const SIDE: u32 = 2;
 const BACK: u32 = 3;
