@@ -15,11 +15,8 @@ import os
 import time
 from typing import TYPE_CHECKING, Any
 
-from frontends import is_quit, until, wait_first
+from frontends.window import NoDisplay, check_display, run_window, settled
 from pyengine.show.control import Pause, Resume, SetMode, SetTarget
-
-# pygame greets on import; a stage tool's output is for the operator.
-os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -50,21 +47,6 @@ KEYS = [
     ("h", "this help"),
     ("q, esc", "quit (the engine goes on)"),
 ]
-
-
-class NoDisplay(OSError):
-    """No display to open a window on."""
-
-
-def check_display() -> None:
-    """Raise `NoDisplay` when a window cannot open (and no SDL driver is forced)."""
-    if os.environ.get("SDL_VIDEODRIVER"):
-        return
-    if os.name == "posix" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise NoDisplay(
-            "no display for the stage view (DISPLAY is not set): run it where a screen is, "
-            "or make a picture with --screenshot FILE"
-        )
 
 
 class StageView:
@@ -221,14 +203,17 @@ def screenshot(
 
     pygame.display.init()
     try:
-        snap, tel = wait_first(source, timeout)
-        view = StageView(size, tel.stage)
-        end = time.monotonic() + settle
-        while time.monotonic() < end:  # let the trails fill in
-            snap, tel = wait_first(source, timeout)
-            surf = pygame.Surface(size)
-            view.draw(surf, snap, tel)
-            time.sleep(1 / 60)
+        view: StageView | None = None
+
+        def draw(snap: TickSnapshot, tel: Telemetry) -> None:
+            nonlocal view
+            if view is None:
+                view = StageView(size, tel.stage)
+            view.draw(pygame.Surface(size), snap, tel)
+
+        snap, tel = settled(source, timeout, settle, each=draw)
+        draw(snap, tel)
+        assert view is not None
         surf = pygame.Surface(size)
         view.draw(surf, snap, tel)
         pygame.image.save(surf, path)
@@ -246,64 +231,60 @@ def run(
     should_stop: Callable[[], bool] | None = None,
     title: str = "Duet: stage",
 ) -> int:
-    """The interactive window at 60 fps until closed; ``control(cmd=..., ...)`` sends the
+    """The interactive window at 60 fps until closed; ``control(request)`` sends the
     choreographer's requests. Returns the frames drawn."""
-    check_display()
     import pygame
 
-    pygame.display.init()
-    try:
-        screen = pygame.display.set_mode(size, pygame.RESIZABLE)
-        pygame.display.set_caption(title)
-        view: StageView | None = None
-        clock = pygame.time.Clock()
-        cur: tuple[TickSnapshot, Telemetry] | None = None
-        prev: TickSnapshot | None = None
-        arrived = time.monotonic()
-        frames = 0
-        going = until(seconds, should_stop)
-        paused = False
-        while going():
-            for ev in pygame.event.get():
-                if is_quit(ev):
-                    return frames
-                if ev.type == pygame.VIDEORESIZE:
-                    size = (ev.w, ev.h)
-                    screen = pygame.display.set_mode(size, pygame.RESIZABLE)
-                    view = None  # refitted to the new size at the next frame
-                elif ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1 and view is not None:
-                    _send(control, SetTarget(view.to_stage(*ev.pos)))
-                elif ev.type == pygame.KEYDOWN:
-                    key: Any = ev.key
-                    if key in (pygame.K_1, pygame.K_2, pygame.K_3):
-                        name = {pygame.K_1: "random", pygame.K_2: "avoid", pygame.K_3: "seek"}[key]
-                        _send(control, SetMode(name))
-                    elif key == pygame.K_SPACE:
-                        paused = cur[1].paused if cur is not None else paused
-                        _send(control, Resume() if paused else Pause())
-                    elif key == pygame.K_c:
-                        _send(control, SetTarget(None))
-                    elif key == pygame.K_h and view is not None:
-                        view.show_help = not view.show_help
-            got = source()
-            if got is not None and (cur is None or got[0].tick != cur[0].tick):
-                prev = None if cur is None else cur[0]
-                cur, arrived = got, time.monotonic()
-            if cur is not None:
-                snap, tel = cur
-                if view is None or view.stage != tel.stage:
-                    # The engine's stage, as its telemetry says (it may restart with another).
-                    help_on = view is not None and view.show_help
-                    view = StageView(size, tel.stage)
-                    view.show_help = help_on
-                alpha = min(1.0, (time.monotonic() - arrived) * tel.target_rate)
-                view.draw(screen, snap, tel, prev, alpha)
-            pygame.display.flip()
-            frames += 1
-            clock.tick(60)
-        return frames
-    finally:
-        pygame.display.quit()
+    view: StageView | None = None
+    cur: tuple[TickSnapshot, Telemetry] | None = None
+    prev: TickSnapshot | None = None
+    arrived = time.monotonic()
+    shown = size
+
+    def handle(ev: Any) -> None:
+        nonlocal shown, view
+        if ev.type == pygame.VIDEORESIZE:
+            shown, view = (ev.w, ev.h), None  # refitted to the new size at the next frame
+        elif ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1 and view is not None:
+            _send(control, SetTarget(view.to_stage(*ev.pos)))
+        elif ev.type == pygame.KEYDOWN:
+            modes = {pygame.K_1: "random", pygame.K_2: "avoid", pygame.K_3: "seek"}
+            if ev.key in modes:
+                _send(control, SetMode(modes[ev.key]))
+            elif ev.key == pygame.K_SPACE:
+                paused = cur is not None and cur[1].paused
+                _send(control, Resume() if paused else Pause())
+            elif ev.key == pygame.K_c:
+                _send(control, SetTarget(None))
+            elif ev.key == pygame.K_h and view is not None:
+                view.show_help = not view.show_help
+
+    def draw(screen: pygame.Surface) -> None:
+        nonlocal view, cur, prev, arrived
+        got = source()
+        if got is not None and (cur is None or got[0].tick != cur[0].tick):
+            prev = None if cur is None else cur[0]
+            cur, arrived = got, time.monotonic()
+        if cur is None:
+            return
+        snap, tel = cur
+        if view is None or view.stage != tel.stage:
+            # The engine's stage, as its telemetry says (it may restart with another).
+            help_on = view is not None and view.show_help
+            view = StageView(shown, tel.stage)
+            view.show_help = help_on
+        alpha = min(1.0, (time.monotonic() - arrived) * tel.target_rate)
+        view.draw(screen, snap, tel, prev, alpha)
+
+    return run_window(
+        size,
+        title,
+        draw,
+        handle=handle,
+        resizable=True,
+        seconds=seconds,
+        should_stop=should_stop,
+    )
 
 
 def _send(control: Control, request: Request) -> None:
@@ -311,3 +292,6 @@ def _send(control: Control, request: Request) -> None:
         control(request)
     except (OSError, ValueError) as e:
         print(f"duet stage: {e}")
+
+
+__all__ = ["NoDisplay", "StageView", "check_display", "run", "screenshot"]

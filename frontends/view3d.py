@@ -10,16 +10,11 @@ a standalone EGL context (Mesa's software renderer where there is no GPU).
 from __future__ import annotations
 
 import math
-import os
-import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from frontends import is_quit, until, wait_first
-
-# pygame greets on import; a stage tool's output is for the operator.
-os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+from frontends.window import run_window, save_png, settled
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -263,10 +258,7 @@ def screenshot(
     after the first snapshot; returns the camera's matrix and the snapshot drawn."""
     import moderngl
 
-    snap, tel = wait_first(source, timeout)
-    if settle > 0:
-        time.sleep(settle)
-        snap, tel = wait_first(source, timeout)
+    snap, tel = settled(source, timeout, settle)
     try:
         # The stubs type `backend` wrongly; it is the string naming the context provider.
         ctx = moderngl.create_standalone_context(backend="egl")  # type: ignore[arg-type]
@@ -284,19 +276,11 @@ def screenshot(
         fbo.use()
         scene.draw(snap, tel, size)
         pixels = np.frombuffer(fbo.read(components=3), np.uint8).reshape(size[1], size[0], 3)
-        _save_png(np.ascontiguousarray(pixels[::-1]), path)
+        save_png(np.ascontiguousarray(pixels[::-1]), path)
         assert scene.last_mvp is not None
         return scene.last_mvp, snap
     finally:
         ctx.release()
-
-
-def _save_png(rgb: npt.NDArray[np.uint8], path: str) -> None:
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    import pygame
-
-    h, w, _ = rgb.shape
-    pygame.image.save(pygame.image.frombuffer(rgb.tobytes(), (w, h), "RGB"), path)
 
 
 def run(
@@ -307,40 +291,31 @@ def run(
     should_stop: Callable[[], bool] | None = None,
 ) -> int:
     """The interactive window at 60 fps until closed. Returns the frames drawn."""
-    from frontends.stage import check_display
-
-    check_display()
     import moderngl
     import pygame
 
-    pygame.display.init()
-    try:
-        pygame.display.set_mode(size, pygame.OPENGL | pygame.DOUBLEBUF)
-        pygame.display.set_caption("Duet: 3D")
-        ctx = moderngl.create_context()
-        scene = Scene(ctx)
-        clock = pygame.time.Clock()
-        frames = 0
-        going = until(seconds, should_stop)
-        dragging = False
-        while going():
-            for ev in pygame.event.get():
-                if is_quit(ev):
-                    return frames
-                if ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1:
-                    dragging = True
-                elif ev.type == pygame.MOUSEBUTTONUP and ev.button == 1:
-                    dragging = False
-                elif ev.type == pygame.MOUSEMOTION and dragging:
-                    scene.camera.drag(*ev.rel)
-                elif ev.type == pygame.MOUSEWHEEL:
-                    scene.camera.zoom(ev.y)
-            got = source()
-            if got is not None:
-                scene.draw(*got, size)
-            pygame.display.flip()
-            frames += 1
-            clock.tick(60)
-        return frames
-    finally:
-        pygame.display.quit()
+    scene: Scene | None = None
+    dragging = False
+
+    def handle(ev: Any) -> None:
+        nonlocal dragging
+        if ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1:
+            dragging = True
+        elif ev.type == pygame.MOUSEBUTTONUP and ev.button == 1:
+            dragging = False
+        elif scene is not None and ev.type == pygame.MOUSEMOTION and dragging:
+            scene.camera.drag(*ev.rel)
+        elif scene is not None and ev.type == pygame.MOUSEWHEEL:
+            scene.camera.zoom(ev.y)
+
+    def draw(_: object) -> None:
+        nonlocal scene
+        if scene is None:  # the window's GL context exists from its first frame
+            scene = Scene(moderngl.create_context())
+        got = source()
+        if got is not None:
+            scene.draw(*got, size)
+
+    return run_window(
+        size, "Duet: 3D", draw, handle=handle, opengl=True, seconds=seconds, should_stop=should_stop
+    )

@@ -295,7 +295,7 @@ def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
     from frontends import monitor
 
     if args.frontend in ("stage", "view3d") and not getattr(args, "screenshot", None):
-        from frontends.stage import check_display
+        from frontends.window import check_display
 
         check_display()  # before the engine starts: no display is a clear error, not a hang
     failure: list[BaseException] = []
@@ -382,7 +382,7 @@ def _graphical(
 
 def _cmd_view(args: argparse.Namespace) -> int:
     if args.screenshot is None:
-        from frontends.stage import check_display
+        from frontends.window import check_display
 
         check_display()
     with _attach(args) as remote, contextlib.suppress(KeyboardInterrupt):
