@@ -8,35 +8,49 @@
 - `protocol`: the wire format, 3.0 to 4.2, both ways.
 """
 
-from pyengine.natnet.client import (
-    NatNetClient,
-    NatNetTimeout,
-    Subscription,
-    follow,
-)
-from pyengine.natnet.protocol import (
-    DecodeError,
-    FrameOfData,
-    ModelDefinitions,
-    ServerInfo,
-    Version,
-)
-from pyengine.natnet.server import ReplayServer
-from pyengine.natnet.skeleton import PerformerPose, PerformerSkeleton
-from pyengine.records import NatNetStats
+from __future__ import annotations
 
-__all__ = [
-    "DecodeError",
-    "FrameOfData",
-    "ModelDefinitions",
-    "NatNetClient",
-    "NatNetStats",
-    "NatNetTimeout",
-    "PerformerPose",
-    "PerformerSkeleton",
-    "ReplayServer",
-    "ServerInfo",
-    "Subscription",
-    "Version",
-    "follow",
-]
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from pyengine.natnet.client import NatNetClient as NatNetClient
+    from pyengine.natnet.client import NatNetTimeout as NatNetTimeout
+    from pyengine.natnet.client import Subscription as Subscription
+    from pyengine.natnet.client import follow as follow
+    from pyengine.natnet.protocol import DecodeError as DecodeError
+    from pyengine.natnet.protocol import FrameOfData as FrameOfData
+    from pyengine.natnet.protocol import ModelDefinitions as ModelDefinitions
+    from pyengine.natnet.protocol import ServerInfo as ServerInfo
+    from pyengine.natnet.protocol import Version as Version
+    from pyengine.natnet.server import ReplayServer as ReplayServer
+    from pyengine.natnet.skeleton import PerformerPose as PerformerPose
+    from pyengine.natnet.skeleton import PerformerSkeleton as PerformerSkeleton
+    from pyengine.records import NatNetStats as NatNetStats
+
+# Loaded on first use, so importing one part (the protocol's constants, say) loads only it.
+_EXPORTS = {
+    "DecodeError": "pyengine.natnet.protocol",
+    "FrameOfData": "pyengine.natnet.protocol",
+    "ModelDefinitions": "pyengine.natnet.protocol",
+    "NatNetClient": "pyengine.natnet.client",
+    "NatNetStats": "pyengine.records",
+    "NatNetTimeout": "pyengine.natnet.client",
+    "PerformerPose": "pyengine.natnet.skeleton",
+    "PerformerSkeleton": "pyengine.natnet.skeleton",
+    "ReplayServer": "pyengine.natnet.server",
+    "ServerInfo": "pyengine.natnet.protocol",
+    "Subscription": "pyengine.natnet.client",
+    "Version": "pyengine.natnet.protocol",
+    "follow": "pyengine.natnet.client",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'pyengine.natnet' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)
+
+
+__all__ = sorted(_EXPORTS)

@@ -140,6 +140,7 @@ class NatNetClient:
         self._silent = False
         self._want_models = True
         self._next_models = 0.0
+        self._first_models = threading.Event()
         self._offset: float | None = None
         self._echoes: collections.deque[tuple[float, float]] = collections.deque(maxlen=8)
 
@@ -192,6 +193,9 @@ class NatNetClient:
         if isinstance(rate, int):
             r = response_float(rate)
             self.frame_rate = r if math.isfinite(r) and r > 0 else None
+        # Frames are posed only once the skeleton is described: connected means ready for the
+        # first frame (a server that never answers is asked again in the background).
+        self._first_models.wait(self.timeout)
         return self
 
     def _handshake(self) -> ServerInfo:
@@ -462,6 +466,7 @@ class NatNetClient:
 
     def _on_models(self, defs: ModelDefinitions) -> None:
         self.models = defs
+        self._first_models.set()
         desc = defs.skeleton(self.skeleton_name)
         if desc is None:
             with self._lock:

@@ -1,0 +1,110 @@
+"""``duet database``, ``duet build``, ``duet info``: the motion library."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from pyengine.cli.args import add_sources, threshold, weight
+from pyengine.data import default_data_dir
+from pyengine.database import Database
+from pyengine.graph import (
+    DEFAULT_WINDOW_SECONDS,
+    build_graph,
+    graph_report,
+    load_graph,
+    save_graph,
+)
+
+if TYPE_CHECKING:
+    import argparse
+
+
+def _cmd_database(args: argparse.Namespace) -> int:
+    sources = args.sources or [default_data_dir() / "manifest.toml"]
+    db = Database.load(*sources, unit=args.unit)
+    where = ", ".join(str(s) for s in sources)
+    print(f"motion database from {where}")
+    print(
+        f"{len(db)} clips, {db.total_frames} frames ({db.total_frames * db.frame_time:.1f} s) "
+        f"at {db.frame_rate:.6g} fps, {len(db.joint_names)} joints, meters"
+    )
+    for line in db.report():
+        print(f"  {line}")
+    return 0
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    sources = args.sources or [default_data_dir() / "manifest.toml"]
+    db = Database.load(*sources, unit=args.unit)
+    graph = build_graph(
+        db,
+        window=args.window,
+        threshold=args.threshold,
+        weights=dict(args.weight) if args.weight else None,
+        measure=True if args.measure else None,
+        progress=not args.quiet,
+    )
+    save_graph(graph, args.output)
+    print(f"wrote {args.output}")
+    for line in graph_report(graph):
+        print(f"  {line}")
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    graph = load_graph(args.graph)
+    print(f"{args.graph}")
+    for line in graph_report(graph):
+        print(f"  {line}")
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register the library's commands."""
+    d = sub.add_parser(
+        "database",
+        help="load a motion database and report its clips",
+        description="Load BVH files, folders or a manifest.toml (default: the embedded data), "
+        "convert them to meters and one frame rate, and report every clip.",
+    )
+    add_sources(d)
+    d.set_defaults(func=_cmd_database)
+    b = sub.add_parser(
+        "build",
+        help="build a motion graph file from BVH files, folders or a manifest",
+        description="Build the motion graph of a database (default: the embedded data) and "
+        "save it. Shows a progress bar; Ctrl-C stops it and writes nothing.",
+    )
+    add_sources(b)
+    b.add_argument(
+        "-o", "--output", type=Path, default=Path("motion.duetgraph"), help="graph file to write"
+    )
+    b.add_argument(
+        "--window",
+        type=float,
+        default=DEFAULT_WINDOW_SECONDS,
+        help=f"window and blend length, seconds (default {DEFAULT_WINDOW_SECONDS:.3g})",
+    )
+    b.add_argument(
+        "--threshold",
+        type=threshold,
+        help="absolute distance (0.8) or percentile of all pair distances (0.5%%)",
+    )
+    b.add_argument(
+        "--weight",
+        type=weight,
+        action="append",
+        metavar="JOINT=W",
+        help="override one joint's distance weight (repeatable)",
+    )
+    b.add_argument(
+        "--measure",
+        action="store_true",
+        help="measure-synchronous graph from each clip's tempo (bpm in the manifest)",
+    )
+    b.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=_cmd_build)
+    i = sub.add_parser("info", help="report a graph file's statistics")
+    i.add_argument("graph", type=Path, help="a graph file written by duet build")
+    i.set_defaults(func=_cmd_info)

@@ -1,0 +1,360 @@
+"""``duet run``, ``duet demo``, ``duet monitor``, ``duet stage``, ``duet view3d``: the show and
+the frontends that watch it."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from pyengine._core import DEFAULT_STAGE
+from pyengine.cli.args import add_natnet_client, pair, param, size
+from pyengine.data import default_data_dir
+from pyengine.graph import load_graph
+from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT
+from pyengine.show.addresses import DEFAULT_PUBLISH
+
+if TYPE_CHECKING:
+    import argparse
+    from collections.abc import Callable
+
+    from pyengine.records import Telemetry, TickSnapshot
+    from pyengine.show.control import Request
+    from pyengine.show.remote import RemoteEngine
+    from pyengine.show.server import Show
+
+CONNECT = DEFAULT_PUBLISH.removeprefix("tcp://")
+"""Where frontends look for an engine unless told: where `duet run` publishes."""
+
+
+def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | None]:
+    """The show `duet run` (or `duet demo`) asks for: the config file first, options over it."""
+    from pyengine.data import default_graph
+    from pyengine.engine import Engine
+    from pyengine.natnet import NatNetClient, ReplayServer
+    from pyengine.show.addresses import DEFAULT_PUBLISH, tcp_address
+    from pyengine.show.config import Config
+    from pyengine.show.server import Show
+
+    cfg = Config.load(args.config) if getattr(args, "config", None) else Config()
+    graph_path = getattr(args, "graph", None)
+    if graph_path is None and cfg.engine.get("graph"):
+        # A path in the setup file is relative to the file, wherever duet runs from.
+        assert cfg.source is not None
+        graph_path = cfg.source.parent / str(cfg.engine["graph"])
+    graph = load_graph(graph_path) if graph_path else default_graph(progress=not args.quiet)
+    # The core owns the default stage; the file may set either side.
+    width, depth = DEFAULT_STAGE
+    stage = args.stage or (
+        float(cfg.stage.get("width", width)),
+        float(cfg.stage.get("depth", depth)),
+    )
+    # The demo's dancer starts clear of the replayed performer.
+    sx, sz, sh = cfg.engine.get("start", (2.0, 1.0, 0.0) if demo else (0.0, 0.0, 0.0))
+    engine = Engine(
+        graph,
+        seed=args.seed if args.seed is not None else int(cfg.engine.get("seed", 0)),
+        stage=stage,
+        start=(float(sx), float(sz), float(sh)),
+    )
+    mode = args.mode or cfg.engine.get("mode", "avoid" if demo else "random")
+    params = dict(cfg.modes.get(mode, {}))
+    params.update(dict(args.param or []))
+    engine.set_mode(mode, **params)
+    target = args.target or cfg.engine.get("target")
+    if target is not None:
+        engine.set_target((float(target[0]), float(target[1])))
+    server = client = None
+    source = "none"
+    replay = args.replay
+    if demo and replay is None:
+        replay = default_data_dir() / "wander.bvh"
+    try:
+        if replay is not None:
+            # A take replayed on loopback and ingested exactly like a Motive stream.
+            server = ReplayServer(replay, loop=True, multicast=False, command_port=0).start()
+            client = NatNetClient(command_port=server.command_port).connect()
+            client.wait_for_pose(5.0)  # the show starts with the performer known
+            v = server.version
+            source = f"replay {Path(replay).name}, NatNet {v.major}.{v.minor} on loopback"
+        elif args.natnet or cfg.natnet:
+            n = cfg.natnet
+            multicast = n.get("multicast")
+            if args.multicast is not None:
+                multicast = args.multicast == "multicast"
+            host = args.natnet or n.get("server", "127.0.0.1")
+            port = args.command_port or n.get("command_port", DEFAULT_COMMAND_PORT)
+            client = NatNetClient(
+                host,
+                command_port=port,
+                data_port=args.data_port or n.get("data_port"),
+                multicast=multicast,
+                interface=n.get("interface"),
+                skeleton=n.get("skeleton"),
+            ).connect()
+            source = f"natnet {host}:{port}"
+        publish = None
+        if not args.no_publish and (args.publish or not demo):
+            publish = tcp_address(args.publish or cfg.publish.get("address", DEFAULT_PUBLISH))
+        show = Show(
+            engine,
+            client=client,
+            server=server,
+            source=source,
+            publish=publish,
+            control=cfg.publish.get("control"),
+            record=args.record,
+        )
+    except BaseException:
+        if client is not None:
+            client.close()
+        if server is not None:
+            server.stop()
+        raise
+    return show, publish
+
+
+def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
+    """Run the show, with the monitor in this terminal unless ``--frontend none``."""
+    import threading
+
+    seconds = args.seconds
+    if args.frontend == "none":
+        try:
+            show.run(seconds)
+        except KeyboardInterrupt:
+            print("duet: stopped", file=sys.stderr)
+        return 0
+    from frontends import monitor
+
+    if args.frontend in ("stage", "view3d") and not getattr(args, "screenshot", None):
+        from frontends.window import check_display
+
+        check_display()  # before the engine starts: no display is a clear error, not a hang
+    failure: list[BaseException] = []
+
+    def engine() -> None:
+        try:
+            show.run(seconds)
+        except BaseException as e:
+            failure.append(e)
+
+    worker = threading.Thread(target=engine, name="duet-engine", daemon=True)
+    worker.start()
+    try:
+        if args.frontend == "monitor":
+            monitor.run(
+                show.latest,
+                connection=connection,
+                should_stop=lambda: not worker.is_alive(),
+            )
+        else:
+            _graphical(
+                args.frontend,
+                show.latest,
+                show.submit,
+                args,
+                should_stop=lambda: not worker.is_alive(),
+            )
+            if worker.is_alive() and not getattr(args, "screenshot", None):
+                # Closing a frontend never stops the show.
+                print(
+                    "duet: the window is closed; the engine goes on (Ctrl-C stops it)",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                while worker.is_alive():
+                    worker.join(timeout=0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        show.stop()
+        worker.join(timeout=5.0)
+    if failure:
+        raise failure[0]
+    return 0
+
+
+def _graphical(
+    kind: str,
+    source: Callable[[], tuple[TickSnapshot, Telemetry] | None],
+    control: Callable[[Request], object],
+    args: argparse.Namespace,
+    should_stop: Callable[[], bool] | None = None,
+) -> None:
+    """The stage view or the 3D view, in a window or (``--screenshot``) as one picture."""
+    shot = getattr(args, "screenshot", None)
+    size = getattr(args, "size", None)
+    if kind == "stage":
+        from frontends import stage as flat
+
+        if shot is not None:
+            flat.screenshot(source, str(shot), size=size or (960, 720), settle=1.0)
+        else:
+            flat.run(source, control, size=size or (1280, 860), should_stop=should_stop)
+    else:
+        from frontends import view3d
+
+        if shot is not None:
+            view3d.screenshot(source, str(shot), size=size or (960, 720), settle=1.0)
+        else:
+            view3d.run(source, size=size or (1280, 860), should_stop=should_stop)
+    if shot is not None:
+        print(f"wrote {shot}", file=sys.stderr)
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    if args.screenshot is None:
+        from frontends.window import check_display
+
+        check_display()
+    with _attach(args) as remote, contextlib.suppress(KeyboardInterrupt):
+        # The stage comes with every snapshot: the view draws the engine's own.
+        _graphical(args.command, lambda: remote.latest(wait=0.0), remote.request, args)
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace, demo: bool = False) -> int:
+    show, publish = _show(args, demo=demo)
+    with show:
+        if publish is not None:
+            print(
+                f"publishing on {publish}, control on {show.control_address}",
+                file=sys.stderr,
+                flush=True,
+            )
+        code = _serve(
+            show, args, None if publish is None else "-> " + publish.removeprefix("tcp://")
+        )
+        if show.recorder is not None:
+            rec = show.recorder
+            print(f"recorded {rec.frames} frames of the dancer to {rec.path}", file=sys.stderr)
+    return code
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    return _cmd_run(args, demo=True)
+
+
+def _attach(args: argparse.Namespace) -> RemoteEngine:
+    """The engine at ``--connect``, once its first snapshot has come (else a clear error)."""
+    from pyengine.show.remote import RemoteEngine
+
+    remote = RemoteEngine(args.connect)
+    if remote.latest(wait=args.timeout) is None:
+        remote.close()
+        raise OSError(
+            f"no engine is publishing on {remote.address} (waited {args.timeout:g} s): "
+            "start one with duet run"
+        )
+    return remote
+
+
+def _link(remote: RemoteEngine) -> str:
+    """Where the monitor is attached, and whether the engine still speaks."""
+    import time
+
+    label = "@ " + remote.address.removeprefix("tcp://")
+    if remote.last_received is not None and time.monotonic() - remote.last_received > 1.0:
+        label += f" (no data for {time.monotonic() - remote.last_received:.0f} s)"
+    return label
+
+
+def _cmd_monitor(args: argparse.Namespace) -> int:
+    from frontends import monitor
+
+    with _attach(args) as remote, contextlib.suppress(KeyboardInterrupt):
+        monitor.run(
+            lambda: remote.latest(wait=0.0),
+            seconds=args.seconds,
+            refresh=args.refresh,
+            connection=lambda: _link(remote),
+        )
+    return 0
+
+
+def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
+    p.add_argument("--config", type=Path, help="stage setup file (TOML); options override it")
+    p.add_argument("--mode", help="behaviour mode (random, avoid, seek or a plugin)")
+    p.add_argument(
+        "--param",
+        type=param,
+        action="append",
+        metavar="NAME=VALUE",
+        help="a mode parameter (repeatable), e.g. min_distance=1.2",
+    )
+    p.add_argument("--target", type=pair, metavar="X,Z", help="the choreographer's target")
+    p.add_argument(
+        "--stage",
+        type=pair,
+        metavar="W,D",
+        help=f"stage width and depth, meters (default {DEFAULT_STAGE[0]:g},{DEFAULT_STAGE[1]:g})",
+    )
+    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
+    p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")
+    p.add_argument(
+        "--frontend",
+        choices=["monitor", "stage", "view3d", "none"],
+        default="monitor" if demo else "none",
+        help="frontend in this process (default: %(default)s)",
+    )
+    p.add_argument(
+        "--screenshot", type=Path, help="with --frontend stage|view3d: one picture, then stop"
+    )
+    p.add_argument("--size", type=size, help="window or picture size, e.g. 1280x860")
+    p.add_argument("--publish", help="publish snapshots on this ZeroMQ address")
+    p.add_argument("--no-publish", action="store_true", help="do not publish")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+
+def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register the show's commands."""
+    run = sub.add_parser(
+        "run",
+        help="run the engine live: NatNet or a replayed take in, snapshots out",
+        description="Run the virtual dancer in real time on a graph (default: the embedded "
+        "data's), with the performer from Motive (--natnet HOST) or a replayed take "
+        "(--replay), publishing snapshots and taking control commands over ZeroMQ "
+        f"(default {DEFAULT_PUBLISH}, control on the next port).",
+    )
+    run.add_argument("graph", nargs="?", type=Path, help="graph file (default: embedded data)")
+    run.add_argument("--natnet", metavar="HOST", help="the Motive (NatNet) server")
+    # No defaults: a setup file's [natnet] may say, and the protocol's ports come last.
+    add_natnet_client(run, defaults=False)
+    run.add_argument("--replay", type=Path, help="a BVH take to replay as the performer")
+    _add_show_options(run, demo=False)
+    run.set_defaults(func=_cmd_run)
+    demo = sub.add_parser(
+        "demo",
+        help="the whole chain on the embedded data, with the terminal monitor",
+        description="Build (or load the cached) graph of the embedded data, replay a default "
+        "performer take as a NatNet server on loopback, ingest it like a Motive stream, run "
+        "the engine in avoid mode and show the monitor. --seconds N ends it.",
+    )
+    demo.add_argument("--replay", type=Path, help="performer take (default: embedded wander)")
+    _add_show_options(demo, demo=True)
+    demo.set_defaults(
+        func=_cmd_demo, natnet=None, command_port=None, data_port=None, multicast=None
+    )
+    mon = sub.add_parser(
+        "monitor",
+        help="the terminal dashboard of a running engine",
+        description="Attach to an engine published by duet run and show its walk live.",
+    )
+    mon.add_argument("--connect", default=CONNECT, metavar="HOST:PORT", help="engine to watch")
+    mon.add_argument("--seconds", type=float, help="stop after this long")
+    mon.add_argument("--refresh", type=float, default=8.0, help="refreshes per second")
+    mon.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the engine")
+    mon.set_defaults(func=_cmd_monitor)
+    for kind, what in (
+        ("stage", "the pygame top-down stage view: click to set the target, keys for modes"),
+        ("view3d", "the moderngl 3D view of both dancers: drag to orbit, wheel to zoom"),
+    ):
+        v = sub.add_parser(kind, help=what, description=f"Attach {what}.")
+        v.add_argument("--connect", default=CONNECT, metavar="HOST:PORT", help="engine to watch")
+        v.add_argument("--screenshot", type=Path, help="render one frame offscreen to this PNG")
+        v.add_argument("--size", type=size, help="window or picture size, e.g. 1280x860")
+        v.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the engine")
+        v.set_defaults(func=_cmd_view)
