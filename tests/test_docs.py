@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
+
+import pytest
 
 from pyengine.modes import unregister_mode
 
@@ -24,3 +27,44 @@ def test_the_writing_a_mode_guide_runs() -> None:
         assert engine.snapshot.decision.mode == "stay-left"  # type: ignore[attr-defined]
     finally:
         unregister_mode("stay-left")
+
+
+def _pictures() -> Any:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "make_pictures", ROOT / "docs" / "make_pictures.py"
+    )
+    assert spec is not None
+    assert spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _shows_what_its_caption_says(path: Path) -> None:
+    """Both dancers (the frontends' pink and blue) and the target (yellow) are in the picture."""
+    import numpy as np
+    import pygame
+
+    img = np.transpose(pygame.surfarray.array3d(pygame.image.load(str(path))), (1, 0, 2))
+    rgb = img.astype(int)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    dancer = (r > 180) & (g < 120) & (b > 100)
+    performer = (b > 180) & (r < 120) & (g > 140)
+    target = (r > 180) & (g > 150) & (b < 80)
+    for what, mask in (("dancer", dancer), ("performer", performer), ("target", target)):
+        assert int(mask.sum()) > 20, f"{path.name} shows no {what}"
+
+
+def test_the_readme_pictures_show_what_their_captions_say(tmp_path: Path) -> None:
+    pytest.importorskip("pygame")
+    pytest.importorskip("moderngl")
+    pictures = _pictures()
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    for name, caption in pictures.CAPTIONS.items():
+        assert f"![{caption}](docs/img/{name})" in readme, name
+        _shows_what_its_caption_says(ROOT / "docs" / "img" / name)
+    # The script draws them anew, and what it draws passes the same check.
+    for path in pictures.make(tmp_path):
+        _shows_what_its_caption_says(path)
