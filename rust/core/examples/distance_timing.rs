@@ -1,6 +1,10 @@
 //! Times the all-pairs distance pass over BVH files in meters:
 //! `cargo run --release --example distance_timing -- FILES...`.
-#![allow(missing_docs, clippy::print_stdout)]
+#![allow(
+    missing_docs,
+    clippy::print_stdout,
+    reason = "a timing example: it prints its figures"
+)]
 
 use std::time::Instant;
 
@@ -24,7 +28,6 @@ fn main() {
         .collect();
     let clips: Vec<&[glam::Vec3]> = poses.iter().map(Vec::as_slice).collect();
     let frames: usize = motions.iter().map(duet_core::Motion::num_frames).sum();
-    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     let k = (1.0 / (3.0 * motions[0].frame_time)).round() as usize;
     let t = Instant::now();
     let c = transition_candidates(

@@ -1,5 +1,9 @@
 //! Times parse and FK on one BVH file: `cargo run --release --example fk_timing -- FILE`.
-#![allow(missing_docs, clippy::print_stdout)]
+#![allow(
+    missing_docs,
+    clippy::print_stdout,
+    reason = "a timing example: it prints its figures"
+)]
 
 use std::time::Instant;
 
@@ -26,7 +30,6 @@ fn main() {
     let fk = best(&mut || {
         std::hint::black_box(duet_core::fk::forward_kinematics(&m, false));
     });
-    #[allow(clippy::cast_precision_loss)]
     let j = joints as f64;
     println!(
         "parse (1 thread) {:.2} ms = {:.0} MB/s; euler->quat {:.1} ns/joint; fk from channels {:.1} ns/joint ({:.1} M/s)",

@@ -1,6 +1,10 @@
 //! Builds a motion graph from BVH files in meters and prints its statistics:
 //! `cargo run --release --example graph_build -- [--measure N] FILES...`.
-#![allow(missing_docs, clippy::print_stdout)]
+#![allow(
+    missing_docs,
+    clippy::print_stdout,
+    reason = "a timing example: it prints its figures"
+)]
 
 use std::time::Instant;
 
@@ -22,7 +26,6 @@ fn main() {
         })
         .collect();
     let sk = &clips[0].motion.skeleton;
-    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     let k = (1.0 / (3.0 * clips[0].motion.frame_time)).round() as usize;
     let params = GraphParams {
         window: k,

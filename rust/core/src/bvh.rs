@@ -152,7 +152,7 @@ impl<'a> Parser<'a> {
     }
 
     /// The rest of the current line after a ROOT/JOINT keyword, trimmed; a trailing `{` token
-    /// on the same line is split off (`JOINT Spine {`). Returns (offset, name, had_brace).
+    /// on the same line is split off (`JOINT Spine {`). Returns `(offset, name, had_brace)`.
     fn joint_name(&mut self) -> (usize, String, bool) {
         let start = self.pos;
         while self.pos < self.src.len() && !matches!(self.src[self.pos], b'\n' | b'\r') {
@@ -186,6 +186,10 @@ struct Open {
     has_channels: bool,
 }
 
+#[allow(
+    clippy::too_many_lines,
+    reason = "one pass over the HIERARCHY grammar reads best as one function"
+)]
 fn parse_hierarchy(p: &mut Parser<'_>) -> Result<Skeleton, BvhError> {
     if p.src.starts_with(b"\xEF\xBB\xBF") {
         p.pos = 3;
@@ -501,56 +505,55 @@ pub fn parse_with(src: &[u8], source_name: &str, allow_parallel: bool) -> Result
         } else {
             None
         };
-    let values = match values {
-        Some(v) => v,
-        None => {
-            // Never trust `Frames:` for the allocation: a hostile header could ask for terabytes.
-            let mut v = Vec::with_capacity(total.min(data.len() / 2 + 1));
-            let base = p.pos;
-            match parse_values(data, &mut v, total) {
-                Ok(end) => {
-                    p.pos = base + end;
-                }
-                Err((start, end, kind)) => {
-                    let k = v.len();
-                    let (f, ch) = (k / c.max(1), k % c.max(1));
-                    let tok = &src[base + start..base + end];
-                    let what = match kind {
-                        ValueError::NotANumber => "expected a number",
-                        ValueError::NotFinite => "expected a finite number",
-                    };
-                    return Err(p.err(
-                        base + start,
-                        format!(
-                            "{what} for channel {} of frame {} (of {frames}), found {}",
-                            channel_label(&sk, ch),
-                            f + 1,
-                            show(tok)
-                        ),
-                    ));
-                }
+    let values = if let Some(v) = values {
+        v
+    } else {
+        // Never trust `Frames:` for the allocation: a hostile header could ask for terabytes.
+        let mut v = Vec::with_capacity(total.min(data.len() / 2 + 1));
+        let base = p.pos;
+        match parse_values(data, &mut v, total) {
+            Ok(end) => {
+                p.pos = base + end;
             }
-            if v.len() < total {
+            Err((start, end, kind)) => {
                 let k = v.len();
-                // Point at the last value read, not at the empty line after it.
-                let last = src.iter().rposition(|&b| !is_ws(b)).unwrap_or(0);
-                return Err(p.err(last, format!(
-                    "unexpected end of file: expected {total} values ({frames} frames x {c} channels), \
-                     found {k} (frame {} is incomplete or missing)",
-                    k / c.max(1) + 1
-                )));
-            }
-            if let Some((at, _)) = p.token() {
+                let (f, ch) = (k / c.max(1), k % c.max(1));
+                let tok = &src[base + start..base + end];
+                let what = match kind {
+                    ValueError::NotANumber => "expected a number",
+                    ValueError::NotFinite => "expected a finite number",
+                };
                 return Err(p.err(
-                    at,
+                    base + start,
                     format!(
-                        "unexpected data after the last frame: the file has more values than \
-                     {frames} frames x {c} channels"
+                        "{what} for channel {} of frame {} (of {frames}), found {}",
+                        channel_label(&sk, ch),
+                        f + 1,
+                        show(tok)
                     ),
                 ));
             }
-            v
         }
+        if v.len() < total {
+            let k = v.len();
+            // Point at the last value read, not at the empty line after it.
+            let last = src.iter().rposition(|&b| !is_ws(b)).unwrap_or(0);
+            return Err(p.err(last, format!(
+                "unexpected end of file: expected {total} values ({frames} frames x {c} channels), \
+                 found {k} (frame {} is incomplete or missing)",
+                k / c.max(1) + 1
+            )));
+        }
+        if let Some((at, _)) = p.token() {
+            return Err(p.err(
+                at,
+                format!(
+                    "unexpected data after the last frame: the file has more values than \
+                 {frames} frames x {c} channels"
+                ),
+            ));
+        }
+        v
     };
     Motion::new(sk, frame_time, values).map_err(|e| p.err(0, e.to_string()))
 }
@@ -868,6 +871,10 @@ pub fn repair(path: &Path) -> Result<usize, CoreError> {
         .map_or(raw.len(), |p| k + p + 1);
     let body = &raw[body_start..];
     let end = body.iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1);
+    #[allow(
+        clippy::naive_bytecount,
+        reason = "counted once per repair; not worth a crate"
+    )]
     let frames = body[..end].iter().filter(|&&b| b == b'\n').count();
     let mut f = std::fs::OpenOptions::new()
         .write(true)

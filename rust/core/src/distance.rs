@@ -240,7 +240,6 @@ struct Prepared {
 }
 
 impl Prepared {
-    #[allow(clippy::cast_precision_loss, clippy::cast_possible_truncation)]
     fn new(clips: &[&[Vec3]], points: usize, weights: &[f64], window: usize, y_shift: f64) -> Self {
         let frames: usize = clips.iter().map(|c| c.len() / points).sum();
         let p = points;
@@ -360,7 +359,6 @@ impl Element for f64 {
 impl Element for f32 {
     const INF: Self = f32::INFINITY;
     const EXACT: bool = false;
-    #[allow(clippy::cast_possible_truncation)]
     fn from_f64(v: f64) -> Self {
         v as f32
     }
@@ -405,9 +403,15 @@ struct ColTerms<'a> {
 }
 
 /// The closed form of the module docs, for one element.
+#[allow(
+    clippy::inline_always,
+    reason = "the innermost loop of the multiversioned pass: it must inline into each SIMD clone"
+)]
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-#[allow(clippy::cast_possible_truncation)]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the hot loops take their slices unbundled so each call inlines and vectorises"
+)]
 fn combine(
     exact: bool,
     r: &RowTerms,
@@ -437,7 +441,10 @@ fn combine(
 /// `H(i, c) = H(i-1, c-1) + G(i+k-1, c) - G(i-1, c-k)` (G's centroid part added in `f64`), then
 /// `D(i, c)`, for the strip's columns `h = 1 .. n`. SIMD-dispatched at run time.
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma", "aarch64+neon"))]
-#[allow(clippy::too_many_arguments)]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the hot loops take their slices unbundled so each call inlines and vectorises"
+)]
 fn row_kernel<T: Element>(
     k: usize,
     cg: usize,
@@ -487,7 +494,7 @@ fn row_kernel<T: Element>(
 
 /// One strip of columns `[j0, j1)` over every row: matrix products into a ring of G rows,
 /// running diagonal window sums, the combine, and the sink.
-#[allow(clippy::too_many_lines)]
+#[allow(clippy::too_many_lines, reason = "one pass that reads best whole")]
 fn strip<T: Element, S: RowSink<T>>(
     rows: &Prepared,
     cols: &Prepared,
@@ -531,7 +538,6 @@ fn strip<T: Element, S: RowSink<T>>(
     let mut hn = hp.clone();
     // Padded with +inf on both sides, for the sinks' 3 x 3 tests.
     let mut d = vec![T::INF; ch + 2];
-    #[allow(clippy::cast_precision_loss)]
     let inv_w = 1.0 / (wf * k as f64);
     let s = g_lo..g_lo + ch;
     let col_terms = ColTerms {
@@ -702,7 +708,6 @@ pub fn distance_matrix(
     Ok((nr, nc, out))
 }
 
-#[allow(clippy::cast_precision_loss)]
 fn mean_y(clips: &[&[Vec3]]) -> f64 {
     let n: usize = clips.iter().map(|c| c.len()).sum();
     if n == 0 {
@@ -725,7 +730,7 @@ impl RowSink<f64> for MatrixSink {
     fn row(&mut self, _i: usize, c_lo: usize, d: &mut Vec<f64>, _band: Range<usize>) {
         if !self.cols.is_empty() {
             self.data
-                .extend_from_slice(&d[self.cols.start - c_lo + 1..self.cols.end - c_lo + 1]);
+                .extend_from_slice(&d[self.cols.start - c_lo + 1..=self.cols.end - c_lo]);
         }
     }
     fn finish(&mut self, _c_lo: usize) {}
@@ -771,11 +776,6 @@ impl Histogram {
     /// The `q`-quantile (0..1) of the sampled distances, interpolated within its bin (bins
     /// are about 3% wide); `None` without samples.
     #[must_use]
-    #[allow(
-        clippy::cast_precision_loss,
-        clippy::cast_possible_truncation,
-        clippy::cast_sign_loss
-    )]
     pub fn quantile(&self, q: f64) -> Option<f64> {
         if self.samples == 0 {
             return None;
@@ -832,6 +832,10 @@ struct MinimaSink {
 /// by one column each side). Earlier neighbours in row-major order must be strictly larger,
 /// later ones larger or equal, so a plateau yields one minimum. Branch-free, so it vectorises.
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma", "aarch64+neon"))]
+#[allow(
+    clippy::needless_bitwise_bool,
+    reason = "branch-free on purpose: the comparisons vectorise, short-circuits would not"
+)]
 fn minima_mask(up: &[f32], mid: &[f32], down: &[f32], mask: &mut [u8]) -> (usize, u64) {
     let n = mask.len();
     let (up, mid, down) = (&up[..n + 2], &mid[..n + 2], &down[..n + 2]);
@@ -866,7 +870,6 @@ impl MinimaSink {
     }
 
     /// Test the middle row against its neighbours (`above`/`below` absent at the edges).
-    #[allow(clippy::cast_possible_truncation)]
     fn test(&mut self, c_lo: usize, above: Option<usize>, below: Option<usize>) {
         let (row, band) = (self.ring[1].0, self.ring[1].2.clone());
         let centre = &self.ring[1].1;
@@ -885,7 +888,7 @@ impl MinimaSink {
         let in_band = if band_h.is_empty() {
             0
         } else {
-            centre[band_h.start + 1..band_h.end + 1]
+            centre[band_h.start + 1..=band_h.end]
                 .iter()
                 .filter(|v| v.is_finite())
                 .count() as u64

@@ -64,7 +64,6 @@ fn plans(skeleton: &Skeleton) -> Vec<JointPlan> {
 ///
 /// Set `want_rotations` to also return world rotations (otherwise `rotations` is empty).
 #[must_use]
-#[allow(clippy::cast_possible_truncation)]
 pub fn forward_kinematics(motion: &Motion, want_rotations: bool) -> Pose {
     let sk = &motion.skeleton;
     let (jn, en, frames) = (sk.num_joints(), sk.end_sites.len(), motion.num_frames());

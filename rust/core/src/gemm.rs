@@ -1,14 +1,20 @@
 //! A safe, bounds-checked wrapper over `matrixmultiply`'s `sgemm` for the one layout the
 //! distance pass needs: `C = A * Bᵀ` with `A` and `B` row-major (rows are frames, columns are
 //! features), `C` row-major with a row stride.
-#![allow(unsafe_code)]
+#![allow(
+    unsafe_code,
+    reason = "the one unsafe call of the core, behind the checks below"
+)]
 
 /// `c[r * ldc + q] = Σ_t a[r * lda + t] * b[q * ldb + t]` for `r < m`, `q < n`, `t < k`.
 ///
 /// # Panics
 /// If a slice is too short for the extents it is given (a bug in the caller, checked here so
 /// that the unsafe call below can never read or write out of bounds).
-#[allow(clippy::too_many_arguments)]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "BLAS's sgemm signature: extents, then each matrix with its stride"
+)]
 pub(crate) fn gemm_abt(
     m: usize,
     n: usize,
@@ -75,7 +81,10 @@ mod tests {
                 assert!((c[r * ldc + q] - want).abs() < 1e-5, "({r}, {q})");
             }
             // Padding past n in each row is left alone.
-            assert_eq!(c[r * ldc + n], -1.0);
+            assert!(
+                c[r * ldc + n].to_bits() == (-1.0f32).to_bits(),
+                "padding touched"
+            );
         }
     }
 }

@@ -53,7 +53,6 @@ impl Floor {
 
     /// The rotation as a quaternion.
     #[must_use]
-    #[allow(clippy::cast_possible_truncation)]
     pub fn rotation(&self) -> Quat {
         Quat::from_rotation_y(self.theta as f32)
     }
@@ -153,13 +152,12 @@ pub struct GraphClip {
 impl GraphClip {
     /// A clip, with its local rotations and translations cached for playback.
     #[must_use]
-    #[allow(clippy::cast_possible_truncation)]
     pub fn new(name: String, motion: Motion) -> Self {
         let rotations = motion.local_rotations();
         let translations = motion
             .local_translations()
             .iter()
-            .map(|t| t.as_vec3())
+            .map(glam::DVec3::as_vec3)
             .collect();
         GraphClip {
             name,
@@ -324,7 +322,6 @@ pub struct LocalPose {
 
 impl LocalPose {
     /// Apply a floor motion to the root (joint 0).
-    #[allow(clippy::cast_possible_truncation)]
     pub fn transform(&mut self, f: &Floor) {
         if let (Some(q), Some(t)) = (self.rotations.first_mut(), self.translations.first_mut()) {
             *q = (f.rotation() * *q).normalize();
@@ -336,7 +333,6 @@ impl LocalPose {
 /// The ease-in/ease-out weight of the source clip at blend frame `p` of `k`:
 /// `α(p) = 2u³ − 3u² + 1`, `u = (p + 1)/k` (1 at the start, exactly 0 at `p = k − 1`).
 #[must_use]
-#[allow(clippy::cast_precision_loss)]
 pub fn blend_weight(p: usize, k: usize) -> f64 {
     let u = (p + 1) as f64 / k as f64;
     2.0 * u * u * u - 3.0 * u * u + 1.0
@@ -374,7 +370,6 @@ impl MotionGraph {
     /// # Errors
     /// [`CoreError::InvalidArgument`] on inconsistent clips or parameters,
     /// [`CoreError::Cancelled`] if `progress` is cancelled.
-    #[allow(clippy::cast_possible_truncation)]
     pub fn build(
         clips: Vec<GraphClip>,
         params: &GraphParams,
@@ -438,7 +433,7 @@ impl MotionGraph {
         };
         progress.check()?;
         progress.begin(Stage::TRANSITIONS, 1);
-        let mut graph = assemble(skeleton, frame_time, clips, params, found)?;
+        let mut graph = assemble(skeleton, frame_time, clips, params, &found)?;
         progress.begin(Stage::ANNOTATIONS, graph.edges.len() as u64);
         graph.annotate(progress)?;
         Ok(graph)
@@ -490,7 +485,6 @@ impl MotionGraph {
     /// # Panics
     /// If `e` or `p` is out of range.
     #[must_use]
-    #[allow(clippy::cast_possible_truncation)]
     pub fn edge_pose(&self, e: usize, p: usize) -> LocalPose {
         let edge = &self.edges[e];
         let k = self.info.window;
@@ -571,7 +565,6 @@ impl MotionGraph {
         Ok(())
     }
 
-    #[allow(clippy::cast_precision_loss, clippy::cast_possible_truncation)]
     fn annotations_of(&self, e: usize) -> Annotations {
         let jn = self.parents.len();
         let n = self.edges[e].frames as usize;
@@ -613,13 +606,13 @@ impl MotionGraph {
         let mut joint_speed = 0.0;
         for f in 0..n {
             for j in 0..jn {
-                joint_speed += (pos[(f + 1) * jn + j] - pos[f * jn + j]).length() as f64 / dt;
+                joint_speed += f64::from((pos[(f + 1) * jn + j] - pos[f * jn + j]).length()) / dt;
             }
         }
         let mut ext = 0.0;
         for f in 0..n {
             for &j in &self.effectors {
-                ext += (pos[f * jn + j] - pos[f * jn]).length() as f64;
+                ext += f64::from((pos[f * jn + j] - pos[f * jn]).length());
             }
         }
         let head = Quat::from_rotation_y(-h0 as f32) * grot[(n - 1) * jn + self.head];
@@ -662,8 +655,8 @@ impl MotionGraph {
             for p in 0..edge.frames as usize {
                 let mut pose = self.edge_pose(e as usize, p);
                 pose.transform(&stage);
-                rots.extend(pose.rotations.iter().map(|q| q.as_dquat()));
-                trans.extend(pose.translations.iter().map(|t| t.as_dvec3()));
+                rots.extend(pose.rotations.iter().copied().map(Quat::as_dquat));
+                trans.extend(pose.translations.iter().map(Vec3::as_dvec3));
             }
             stage = stage.then_after(&edge.align);
         }
@@ -693,7 +686,6 @@ fn clip_offsets(views: &[&[Vec3]], p: usize) -> Vec<usize> {
     off
 }
 
-#[allow(clippy::cast_possible_truncation)]
 fn free_transitions(
     clips: &[GraphClip],
     views: &[&[Vec3]],
@@ -743,11 +735,6 @@ fn free_transitions(
     })
 }
 
-#[allow(
-    clippy::cast_possible_truncation,
-    clippy::cast_precision_loss,
-    clippy::cast_sign_loss
-)]
 fn measure_transitions(
     clips: &[GraphClip],
     views: &[&[Vec3]],
@@ -833,13 +820,13 @@ fn measure_transitions(
 }
 
 /// Nodes, clip edges and transition edges, pruned to the largest strongly connected component.
-#[allow(clippy::too_many_lines, clippy::cast_possible_truncation)]
+#[allow(clippy::too_many_lines, reason = "one pass that reads best whole")]
 fn assemble(
     skeleton: Skeleton,
     frame_time: f64,
     clips: Vec<GraphClip>,
     params: &GraphParams,
-    found: Found,
+    found: &Found,
 ) -> Result<MotionGraph, CoreError> {
     let k = params.window as u32;
     let measure = params.measure.as_ref();

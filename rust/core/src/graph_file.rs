@@ -119,7 +119,6 @@ fn tuple_floor(t: (f64, f64, f64)) -> Floor {
 
 /// The graph as the bytes of a graph file.
 #[must_use]
-#[allow(clippy::cast_possible_truncation)]
 pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
     let skeleton = Motion::rest(g.skeleton.clone(), g.frame_time, 0);
     let file = FileV1 {
@@ -235,7 +234,6 @@ pub fn load(path: &Path) -> Result<MotionGraph, CoreError> {
 ///
 /// # Errors
 /// See [`load`].
-#[allow(clippy::cast_possible_truncation)]
 pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
     let bad = |message: String| CoreError::GraphFile {
         path: name.to_string(),
@@ -301,7 +299,7 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
     build(file, &extras).map_err(bad)
 }
 
-#[allow(clippy::cast_possible_truncation, clippy::too_many_lines)]
+#[allow(clippy::too_many_lines, reason = "one pass that reads best whole")]
 fn build(f: FileV1, extras: &ExtrasV2) -> Result<MotionGraph, String> {
     let skeleton_motion = crate::bvh::parse(f.skeleton_bvh.as_bytes(), "skeleton")
         .map_err(|e| format!("bad skeleton: {e}"))?;

@@ -167,7 +167,6 @@ impl Motion {
 
     /// Duration in seconds from the first to the last frame.
     #[must_use]
-    #[allow(clippy::cast_precision_loss)]
     pub fn duration(&self) -> f64 {
         self.num_frames().saturating_sub(1) as f64 * self.frame_time
     }
@@ -335,11 +334,6 @@ impl Motion {
     ///
     /// # Errors
     /// [`CoreError::InvalidArgument`] if `frame_time` is not positive and finite.
-    #[allow(
-        clippy::cast_possible_truncation,
-        clippy::cast_sign_loss,
-        clippy::cast_precision_loss
-    )]
     pub fn resampled(&self, frame_time: f64) -> Result<Motion, CoreError> {
         if !(frame_time.is_finite() && frame_time > 0.0) {
             return Err(CoreError::InvalidArgument(format!(

@@ -66,7 +66,6 @@ pub fn half_angle_sin_cos(degrees: &[f64], sin: &mut [f64], cos: &mut [f64]) {
 /// (`sin[idx[k]]`, `cos[idx[k]]` for axis `k`).
 #[inline]
 #[must_use]
-#[allow(clippy::cast_possible_truncation)]
 pub fn quat_from_half_sin_cos(axes: &[Axis], idx: &[usize], sin: &[f64], cos: &[f64]) -> Quat {
     let mut q = Quat::IDENTITY;
     for (&axis, &i) in axes.iter().zip(idx) {

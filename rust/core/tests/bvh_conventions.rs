@@ -1,5 +1,5 @@
 //! BVH conventions checked against hand-computed rotation matrices (independent of glam).
-#![allow(missing_docs)]
+#![allow(missing_docs, reason = "integration tests are not API")]
 
 mod common;
 
@@ -115,7 +115,7 @@ Frame Time: 0.0333333
         "foot tip frame 1",
     );
     assert!(
-        (m.frame_time - 0.0333333).abs() < 1e-15,
+        (m.frame_time - 0.033_333_3).abs() < 1e-15,
         "frame time kept as a float"
     );
 }
@@ -143,7 +143,7 @@ fn whitespace_names_numbers_and_partial_channels() {
     assert_eq!(m.skeleton.parents(), [-1, 0, 1]);
     assert_eq!(m.num_frames(), 2);
     assert_eq!(m.num_channels(), 5);
-    assert!((m.frame_time - 0.008333).abs() < 1e-15);
+    assert!((m.frame_time - 0.008_333).abs() < 1e-15);
     assert_eq!(m.frame(0), [0.0, 0.0, 0.0, -22.5, 90.0]);
     let pose = forward_kinematics(&m, false);
     // Frame 0: arm = Rx(-22.5) Rz(90) takes +X to +Y rotated about X by -22.5.

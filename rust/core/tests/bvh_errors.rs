@@ -1,5 +1,5 @@
 //! Malformed input: every case is an error naming the line and what was expected.
-#![allow(missing_docs)]
+#![allow(missing_docs, reason = "integration tests are not API")]
 
 use duet_core::bvh::parse;
 

@@ -1,6 +1,6 @@
 //! Property tests: the parser never panics on random or mutated input, keeps the corpus of past
 //! crashers as regressions, and write -> parse is exact for random skeletons and motions.
-#![allow(missing_docs)]
+#![allow(missing_docs, reason = "integration tests are not API")]
 
 use std::path::Path;
 
@@ -58,9 +58,7 @@ prop_compose! {
         let mut next = || {
             rng = rng.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
             // Values with awkward decimal expansions, signs and magnitudes.
-            #[allow(clippy::cast_precision_loss)]
-            let v = ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 10f64.powi(((rng >> 3) % 7) as i32 - 2);
-            v
+            ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 10f64.powi(((rng >> 3) % 7) as i32 - 2)
         };
         // Parents drawn from the ancestors of the previous joint keep file (depth-first) order.
         let mut path: Vec<usize> = Vec::new();

@@ -1,5 +1,5 @@
 //! The streaming BVH writer: a loadable file after every frame, exact values, no NaN, repair.
-#![allow(missing_docs)]
+#![allow(missing_docs, reason = "integration tests are not API")]
 
 use std::io::Write as _;
 
@@ -133,7 +133,7 @@ fn repair_recounts_a_file_cut_by_a_hard_kill() {
     assert_eq!(repair(&path).unwrap(), 5);
     let m = read_file(&path).unwrap();
     assert_eq!(m.num_frames(), 5);
-    assert_eq!(m.frame(4)[14], 15.0);
+    assert_eq!(m.frame(4)[14].to_bits(), 15.0f64.to_bits());
     assert!(repair(&tmp("none.bvh")).is_err());
 }
 

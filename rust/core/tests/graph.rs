@@ -1,6 +1,6 @@
 //! Motion graphs built from the embedded default takes: connectivity, measure synchrony,
 //! playback continuity and the graph file.
-#![allow(missing_docs)]
+#![allow(missing_docs, reason = "integration tests are not API")]
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -85,7 +85,6 @@ fn walk(g: &MotionGraph, steps: usize, mut seed: u64) -> Vec<u32> {
             .wrapping_add(1_442_695_040_888_963_407);
         let r = g.out_edges(node);
         let n = u64::from(r.end - r.start);
-        #[allow(clippy::cast_possible_truncation)]
         let e = r.start + ((seed >> 33) % n) as u32;
         out.push(e);
         node = g.edges[e as usize].to;
@@ -156,7 +155,7 @@ fn blends_start_at_the_source_and_end_exactly_at_the_destination() {
         translations: dest.motion.local_translations()
             [t.to_frame as usize * last.rotations.len()..][..last.rotations.len()]
             .iter()
-            .map(|v| v.as_vec3())
+            .map(glam::DVec3::as_vec3)
             .collect(),
     };
     want.transform(&t.align);

@@ -1,6 +1,6 @@
 //! Real recordings (CMU salsa, meters): reported as ignored when
 //! `../shared/data/bvh/cmu-salsa` is absent (the build script sets `cfg(salsa_data)`).
-#![allow(missing_docs)]
+#![allow(missing_docs, reason = "integration tests are not API")]
 
 use std::path::PathBuf;
 
@@ -30,7 +30,7 @@ fn salsa_files_parse_with_their_documented_layout() {
         assert_eq!(m.skeleton.num_joints(), 43, "{name}");
         assert_eq!(m.skeleton.end_sites.len(), 14, "{name}");
         assert_eq!(m.skeleton.joints[0].name, "hip");
-        assert!((m.frame_time - 0.008333).abs() < 1e-12);
+        assert!((m.frame_time - 0.008_333).abs() < 1e-12);
         assert_eq!(detect_units(&m.skeleton), Some(Unit::Meters), "{name}");
         // The parallel and single-thread paths agree exactly.
         let seq = parse_with(&bytes, &name, false).unwrap();

@@ -37,7 +37,6 @@ fn check_frame(what: &str, f: isize, frames: usize) -> PyResult<usize> {
 /// `(D, theta, x0, z0)` for the window starting at frame `i` of `a` and the window ending at
 /// frame `j` of `b`, `window` frames long, with one weight per joint.
 #[pyfunction]
-#[allow(clippy::needless_pass_by_value)]
 pub fn frame_distance(
     py: Python<'_>,
     a: PyRef<'_, PyMotion>,
@@ -76,7 +75,6 @@ pub fn frame_distance(
 
 /// The distance matrix of `a` against `b` (float64): element `(i, c)` is `D(a_i, b_{c+k-1})`.
 #[pyfunction]
-#[allow(clippy::needless_pass_by_value)]
 pub fn distance_matrix<'py>(
     py: Python<'py>,
     a: PyRef<'_, PyMotion>,
@@ -106,7 +104,6 @@ pub fn distance_matrix<'py>(
 /// the trivial band as `(M, 3)` float64 rows `(from frame, to frame, D)` (frames counted over
 /// the clips in order), and the number of valid pairs compared. For analysis and benchmarks.
 #[pyfunction]
-#[allow(clippy::needless_pass_by_value, clippy::cast_precision_loss)]
 pub fn transition_candidates<'py>(
     py: Python<'py>,
     motions: Vec<PyRef<'_, PyMotion>>,
@@ -332,7 +329,6 @@ impl PyMotionGraph {
                 self.inner.nodes.len()
             )));
         }
-        #[allow(clippy::cast_possible_truncation)]
         Ok(self.inner.out_edges(node as u32).collect())
     }
 
@@ -481,7 +477,10 @@ pub fn loads_graph(py: Python<'_>, data: &[u8], name: &str) -> PyResult<PyMotion
 /// is called about ten times a second from the calling thread; Ctrl-C stops the build.
 #[pyfunction]
 #[pyo3(signature = (clips, window, weights, threshold, band, measure = None, progress = None))]
-#[allow(clippy::needless_pass_by_value, clippy::too_many_arguments)]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "one argument per build parameter, as the Python wrapper passes them"
+)]
 pub fn build_graph(
     py: Python<'_>,
     clips: Vec<(String, PyRef<'_, PyMotion>)>,

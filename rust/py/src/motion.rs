@@ -160,7 +160,7 @@ impl PyMotion {
         // SAFETY: the array borrows the `Vec` inside `slf`'s `Arc<Motion>`, which is never
         // mutated (the class is frozen, the Motion immutable) and lives as long as `slf`,
         // which numpy keeps alive as the array's base object.
-        #[allow(unsafe_code)]
+        #[allow(unsafe_code, reason = "a zero-copy read-only view; see SAFETY")]
         let arr = unsafe { PyArray2::borrow_from_array(&view, slf.clone().into_any()) };
         arr.readwrite().make_nonwriteable();
         Ok(arr)
@@ -216,7 +216,7 @@ impl PyMotion {
     fn local_translations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<f64>>> {
         let m = Arc::clone(&self.inner);
         let t = py.enter(move || Ok(m.local_translations()))?;
-        let flat: Vec<f64> = t.iter().flat_map(|v| v.to_array()).collect();
+        let flat: Vec<f64> = t.iter().flat_map(glam::DVec3::to_array).collect();
         Ok(Array::from_shape_vec(
             (self.inner.num_frames(), self.inner.skeleton.num_joints(), 3),
             flat,
@@ -286,6 +286,7 @@ impl PyMotion {
             .is_ok_and(|o| *o.get().inner == *self.inner)
     }
 
+    #[allow(clippy::unused_self, reason = "Python's protocol: __hash__ takes self")]
     fn __hash__(&self) -> PyResult<isize> {
         Err(pyo3::exceptions::PyTypeError::new_err(
             "Motion is not hashable",
@@ -377,7 +378,7 @@ pub fn dumps_bvh(py: Python<'_>, motion: &PyMotion) -> PyResult<String> {
     py.enter(move || Ok(bvh::write(&m)))
 }
 
-/// Parents as indices before their child (-1 for a root), or ValueError naming the joint.
+/// Parents as indices before their child (-1 for a root), or `ValueError` naming the joint.
 pub fn parent_list(parents: &[i64]) -> PyResult<Vec<Option<usize>>> {
     parents
         .iter()
@@ -396,7 +397,10 @@ pub fn parent_list(parents: &[i64]) -> PyResult<Vec<Option<usize>>> {
 /// `parents` (-1 for roots, each parent before its children). Returns world positions
 /// `(F, J, 3)` and rotations `(F, J, 4)`.
 #[pyfunction]
-#[allow(clippy::type_complexity)]
+#[allow(
+    clippy::type_complexity,
+    reason = "the tuple is the Python return value, spelled where it is built"
+)]
 pub fn forward_kinematics<'py>(
     py: Python<'py>,
     parents: Vec<i64>,

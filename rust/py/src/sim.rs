@@ -86,7 +86,6 @@ impl PySim {
     /// Switch to the built-in mode `name` with `params` (the rest at their defaults, each
     /// checked against its range), or to `external` (decisions come from `choose`).
     #[pyo3(signature = (name, params = None))]
-    #[allow(clippy::needless_pass_by_value)]
     fn set_mode(&mut self, name: &str, params: Option<Vec<(String, f64)>>) -> PyResult<()> {
         let params = params.unwrap_or_default();
         let mode = if name == "external" {
@@ -200,7 +199,10 @@ impl PySim {
     }
 
     /// `(positions (J, 3) f32, rotations (J, 4) f32 xyzw, root (3,) f64, heading)` on stage.
-    #[allow(clippy::type_complexity)]
+    #[allow(
+        clippy::type_complexity,
+        reason = "the tuple is the Python return value, spelled where it is built"
+    )]
     fn pose<'py>(
         &self,
         py: Python<'py>,
@@ -212,8 +214,8 @@ impl PySim {
     )> {
         let p = self.inner.pose();
         let j = p.positions.len();
-        let pos: Vec<f32> = p.positions.iter().flat_map(|v| v.to_array()).collect();
-        let rot: Vec<f32> = p.rotations.iter().flat_map(|q| q.to_array()).collect();
+        let pos: Vec<f32> = p.positions.iter().flat_map(glam::Vec3::to_array).collect();
+        let rot: Vec<f32> = p.rotations.iter().flat_map(glam::Quat::to_array).collect();
         Ok((
             to_array2(j, 3, pos)?.into_pyarray(py),
             to_array2(j, 4, rot)?.into_pyarray(py),

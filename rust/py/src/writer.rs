@@ -37,7 +37,7 @@ fn rows<const N: usize>(
 type EndSiteArg = (usize, (f64, f64, f64));
 
 /// A BVH file written frame by frame: complete on disk after every frame, never holding a
-/// non-finite value (such a frame raises ValueError and nothing is written).
+/// non-finite value (such a frame raises `ValueError` and nothing is written).
 #[pyclass(name = "BvhWriter", module = "pyengine._core")]
 pub struct PyBvhWriter {
     inner: Option<StreamWriter>,
@@ -80,7 +80,6 @@ impl PyBvhWriter {
     /// (J, 3) from the parent, End Sites as `(bone, (x, y, z))`.
     #[staticmethod]
     #[pyo3(signature = (path, names, parents, offsets, frame_time, end_sites = None))]
-    #[allow(clippy::needless_pass_by_value)]
     fn from_bones(
         path: PathBuf,
         names: Vec<String>,
@@ -104,7 +103,6 @@ impl PyBvhWriter {
     }
 
     /// Append whole frames of channel values `(n, channels)` in the skeleton's order.
-    #[allow(clippy::needless_pass_by_value)]
     fn append_channels(
         &mut self,
         py: Python<'_>,
@@ -126,7 +124,6 @@ impl PyBvhWriter {
     /// Append one frame from local rotations (J, 4) xyzw and translations (J, 3) (they fill
     /// the position channels), after `repeat_last` copies of the previous frame (lost frames).
     #[pyo3(signature = (rotations, translations, repeat_last = 0))]
-    #[allow(clippy::needless_pass_by_value)]
     fn append_local(
         &mut self,
         rotations: PyReadonlyArray2<'_, f64>,
@@ -189,7 +186,10 @@ pub fn repair_bvh(py: Python<'_>, path: PathBuf) -> PyResult<usize> {
 /// Local rotations (J, 4) xyzw and translations (J, 3) of one frame from global positions
 /// and rotations: the inverse of `forward_kinematics`.
 #[pyfunction]
-#[allow(clippy::needless_pass_by_value, clippy::type_complexity)]
+#[allow(
+    clippy::type_complexity,
+    reason = "the tuple is the Python return value, spelled where it is built"
+)]
 pub fn global_to_local<'py>(
     py: Python<'py>,
     parents: Vec<i64>,
@@ -211,7 +211,7 @@ pub fn global_to_local<'py>(
         Array2::from_shape_vec((n, k), v).map_err(|e| PyValueError::new_err(e.to_string()))
     };
     Ok((
-        to(lr.iter().flat_map(|q| q.to_array()).collect(), 4)?.into_pyarray(py),
-        to(lt.iter().flat_map(|t| t.to_array()).collect(), 3)?.into_pyarray(py),
+        to(lr.iter().flat_map(Quat::to_array).collect(), 4)?.into_pyarray(py),
+        to(lt.iter().flat_map(Vec3::to_array).collect(), 3)?.into_pyarray(py),
     ))
 }

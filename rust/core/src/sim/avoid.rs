@@ -42,7 +42,6 @@ impl Sim {
         let dt = self.graph.frame_time;
         samples_indexed(path)
             .map(|(f, q)| {
-                #[allow(clippy::cast_precision_loss)]
                 let w = self.performer_at(p, params, t0 + f as f64 * dt);
                 len2(q[0] - w[0], q[1] - w[1]) - w[2]
             })
@@ -69,7 +68,6 @@ impl Sim {
         let stride = self.lookahead_stride;
         for f in (0..=last).filter(|f| f % stride == 0 || *f == last) {
             let q = place(at, traj[f]);
-            #[allow(clippy::cast_precision_loss)]
             let w = self.performer_at(p, params, t + f as f64 * dt);
             closest = closest.min(len2(q[0] - w[0], q[1] - w[1]) - w[2]);
             excess = excess.max(self.stage.excess(q[0], q[1]));
@@ -86,7 +84,10 @@ impl Sim {
     /// found by diving. Forced moves are followed at once; branching nodes spend `budget`,
     /// and when it runs out the best walk in the queue is finished greedily. Returns the
     /// clearance and the expansions used.
-    #[allow(clippy::too_many_arguments)]
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the search's starting state, passed as values so it allocates nothing else"
+    )]
     fn best_clearance(
         &self,
         p: &Performer,
@@ -137,7 +138,6 @@ impl Sim {
             let (c, end) = self.edge_clearance(p, params, e, at, t);
             let edge = &self.graph.edges[e as usize];
             v = v.min(c);
-            #[allow(clippy::cast_precision_loss)]
             let frames = (edge.annotations.trajectory.len() - 1) as f64;
             t += frames * self.graph.frame_time;
             at = end;
@@ -188,7 +188,6 @@ impl Sim {
                 let first = self.clearance(&perf, params, &c.path, 0.0)
                     - PENALTY * self.stage_excess(&c.path);
                 let end = c.path[c.path.len() - 1];
-                #[allow(clippy::cast_precision_loss)]
                 let t = (c.path.len() - 1) as f64 * self.graph.frame_time;
                 let node = self.graph.edges[c.edge as usize].to;
                 let share = (left / (cands.len() - i)).max(AVOID_MIN_SHARE);

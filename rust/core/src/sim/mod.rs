@@ -192,7 +192,6 @@ impl Sim {
             )));
         }
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
-        #[allow(clippy::cast_possible_truncation)]
         let edge = (rng.next_u64() % graph.edges.len() as u64) as u32;
         // The fastest net floor progress of any edge: a walk cannot close distance faster.
         let max_speed = graph
@@ -203,7 +202,6 @@ impl Sim {
                 len2(a.displacement[0], a.displacement[1]) / a.duration.max(1e-9)
             })
             .fold(0.05, f64::max);
-        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
         let lookahead_stride = ((0.1 / graph.frame_time).round() as usize).max(1);
         let mut sim = Sim {
             graph,
@@ -262,7 +260,6 @@ impl Sim {
 
     /// Simulation time, seconds.
     #[must_use]
-    #[allow(clippy::cast_precision_loss)]
     pub fn time(&self) -> f64 {
         self.tick as f64 * self.graph.frame_time
     }
@@ -355,7 +352,6 @@ impl Sim {
     /// Where the dancer is in the music of a measure-synchronous graph (`None` in a free
     /// graph): every edge of such a graph is one measure long, so the tick counts measures.
     #[must_use]
-    #[allow(clippy::cast_precision_loss, clippy::cast_possible_truncation)]
     pub fn meter(&self) -> Option<Meter> {
         let frames = self.graph.info.measure_frames? as u64;
         let within = self.tick % frames;

@@ -158,7 +158,6 @@ impl Default for SeekParams {
         SeekParams {
             radius: RADIUS.default,
             lookahead: LOOKAHEAD.default,
-            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
             max_expansions: MAX_EXPANSIONS.default as usize,
             avoid: AvoidParams::default(),
         }
@@ -235,7 +234,6 @@ impl Mode {
             "seek" => Mode::Seek(SeekParams {
                 radius: get("radius"),
                 lookahead: get("lookahead"),
-                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
                 max_expansions: get("max_expansions") as usize,
                 avoid: avoid(),
             }),
@@ -245,7 +243,6 @@ impl Mode {
 
     /// Every parameter of the mode with its value, in the table's order.
     #[must_use]
-    #[allow(clippy::cast_precision_loss)]
     pub fn params(&self) -> Vec<(&'static str, f64)> {
         let avoid = |a: &AvoidParams| {
             [
@@ -318,6 +315,7 @@ mod tests {
     use super::*;
 
     #[test]
+    #[allow(clippy::float_cmp, reason = "the table's defaults are exact literals")]
     fn defaults_come_from_the_table() {
         let a = AvoidParams::default();
         assert_eq!(

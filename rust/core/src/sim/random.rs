@@ -5,7 +5,6 @@ use rand_core::Rng;
 
 impl Sim {
     pub(super) fn pick(&mut self, among: &[usize]) -> usize {
-        #[allow(clippy::cast_possible_truncation)]
         among[(self.rng.next_u64() % among.len() as u64) as usize]
     }
 

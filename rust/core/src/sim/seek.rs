@@ -58,7 +58,6 @@ struct Search<'a> {
 
 impl<'a> Search<'a> {
     fn new(sim: &'a Sim, target: [f64; 2], params: &'a SeekParams) -> Self {
-        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
         let stride = ((0.2 / sim.graph.frame_time).round() as usize).max(1);
         Search {
             sim,
@@ -102,7 +101,6 @@ impl<'a> Search<'a> {
         let mut next = Partial {
             node,
             at,
-            #[allow(clippy::cast_precision_loss)]
             t: w.t + frames as f64 * dt,
             first,
             arrived: w.arrived,
@@ -111,7 +109,6 @@ impl<'a> Search<'a> {
         };
         let perf = self.sim.performer;
         for &(f, p) in samples {
-            #[allow(clippy::cast_precision_loss)]
             let t = w.t + f as f64 * dt;
             let d = self.dist(&p);
             next.closest = next.closest.min(d);

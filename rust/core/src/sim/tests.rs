@@ -155,7 +155,6 @@ fn edges_compose_on_the_stage_without_a_jump() {
     }
     // Every tick of the forward walk moves 1 cm along +X (the blends too); z stays.
     let end = root(&sim);
-    #[allow(clippy::cast_precision_loss)]
     let want = first[0] + (sim.tick() - t0) as f64 * STEP;
     assert!((end[0] - want).abs() < 1e-4, "x {} want {want}", end[0]);
     assert!(
@@ -252,6 +251,10 @@ fn random_stays_on_the_stage() {
 }
 
 #[test]
+#[allow(
+    clippy::float_cmp,
+    reason = "determinism means bit-identical positions"
+)]
 fn the_same_seed_and_inputs_give_the_same_walk() {
     let g = graph(None);
     let run = |seed: u64| {
@@ -260,8 +263,7 @@ fn the_same_seed_and_inputs_give_the_same_walk() {
         let mut out = Vec::new();
         for t in 0..3000 {
             if t % 7 == 0 {
-                #[allow(clippy::cast_precision_loss)]
-                let a = t as f64 * 0.001;
+                let a = f64::from(t) * 0.001;
                 sim.observe_performer([a.cos(), a.sin()], None).unwrap();
             }
             sim.step();
@@ -289,7 +291,11 @@ fn staleness_and_velocity_are_the_cores() {
     sim.observe_performer([1.3, 1.0], None).unwrap(); // same tick: keeps the estimate
     assert!((sim.performer().unwrap().velocity[0] - 2.0).abs() < 1e-9);
     assert!(sim.observe_performer([f64::NAN, 0.0], None).is_err());
-    assert_eq!(sim.performer().unwrap().position, [1.3, 1.0]);
+    // The refused measurement left the last one as it was, bit for bit.
+    assert_eq!(
+        sim.performer().unwrap().position.map(f64::to_bits),
+        [1.3f64, 1.0].map(f64::to_bits)
+    );
     for _ in 0..50 {
         sim.step();
     }

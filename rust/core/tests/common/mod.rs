@@ -1,5 +1,9 @@
 //! Shared helpers for the core's integration tests.
-#![allow(dead_code, missing_docs)]
+#![allow(
+    dead_code,
+    missing_docs,
+    reason = "helpers shared by several test binaries, each using some"
+)]
 
 /// Row-major 3x3 matrix.
 pub type M3 = [[f64; 3]; 3];
