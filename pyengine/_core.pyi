@@ -11,7 +11,7 @@ from typing import Any, final
 import numpy as np
 import numpy.typing as npt
 
-from pyengine.records import Edge, Transition
+from pyengine.records import Edge, Pruned, ThresholdRule, Transition
 
 __version__: str
 
@@ -100,7 +100,7 @@ class MotionGraph:
     @property
     def threshold(self) -> float: ...
     @property
-    def threshold_rule(self) -> tuple[str, float]: ...
+    def threshold_rule(self) -> ThresholdRule: ...
     @property
     def measure_frames(self) -> int | None: ...
     @property
@@ -112,7 +112,7 @@ class MotionGraph:
     @property
     def transitions_before_pruning(self) -> int: ...
     @property
-    def pruned(self) -> dict[str, int]: ...
+    def pruned(self) -> Pruned: ...
     @property
     def weights(self) -> list[float]: ...
     @property

@@ -346,9 +346,9 @@ def graph_report(graph: MotionGraph) -> list[str]:
         f"threshold D <= {graph.threshold:.6g} ({how}; RMS point distance {rms * 100:.2f} cm)",
         f"candidates {graph.candidates} from {graph.pairs} frame pairs, "
         f"{graph.transitions_before_pruning} under the threshold",
-        f"pruned to the largest strongly connected component: {pruned['nodes']} nodes, "
-        f"{pruned['edges']} edges, {pruned['transitions']} transitions, {pruned['frames']} "
-        f"of {frames} database frames ({100 * pruned['frames'] / max(frames, 1):.1f}%)",
+        f"pruned to the largest strongly connected component: {pruned.nodes} nodes, "
+        f"{pruned.edges} edges, {pruned.transitions} transitions, {pruned.frames} "
+        f"of {frames} database frames ({100 * pruned.frames / max(frames, 1):.1f}%)",
     ]
 
 

@@ -68,6 +68,26 @@ class Edge:
         self.trajectory.flags.writeable = False
 
 
+class ThresholdRule(NamedTuple):
+    """How a graph's distance threshold was chosen: ``("absolute", D)`` or
+    ``("quantile", fraction)`` of the distances of all valid frame pairs."""
+
+    kind: str
+    value: float
+
+
+@dataclass(frozen=True)
+class Pruned:
+    """What pruning a graph to its largest strongly connected component removed."""
+
+    nodes: int
+    edges: int
+    """Clip edges and transitions."""
+    transitions: int
+    frames: int
+    """Database frames no kept edge plays."""
+
+
 @dataclass(frozen=True)
 class Transition:
     """A kept transition (`MotionGraph.transition`): from a frame of one clip into another."""

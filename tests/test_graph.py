@@ -460,7 +460,7 @@ def test_salsa_graph(salsa_dir: Path, tmp_path: Path) -> None:
     g = build_graph(db, progress=False)
     assert g.num_transitions > 100
     assert strongly_connected(g)
-    assert g.pruned["frames"] < 0.2 * db.total_frames
+    assert g.pruned.frames < 0.2 * db.total_frames
     check_smooth_walk(g, 200, seed=11)
     path = tmp_path / "salsa.duetgraph"
     pyengine.save_graph(g, path)

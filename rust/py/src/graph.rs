@@ -201,13 +201,15 @@ impl PyMotionGraph {
         self.inner.info.threshold
     }
 
-    /// The threshold rule asked for: `("absolute", value)` or `("quantile", fraction)`.
+    /// The threshold rule asked for, a `pyengine.records.ThresholdRule`:
+    /// `("absolute", value)` or `("quantile", fraction)`.
     #[getter]
-    fn threshold_rule(&self) -> (&'static str, f64) {
-        match self.inner.info.threshold_rule {
+    fn threshold_rule<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let (kind, value) = match self.inner.info.threshold_rule {
             Threshold::Absolute(v) => ("absolute", v),
             Threshold::Quantile(q) => ("quantile", q),
-        }
+        };
+        records(py)?.getattr("ThresholdRule")?.call1((kind, value))
     }
 
     /// Frames per measure in a measure-synchronous graph, else None.
@@ -243,14 +245,14 @@ impl PyMotionGraph {
     /// What pruning to the largest strongly connected component removed:
     /// nodes, edges, transitions and database frames no kept edge plays.
     #[getter]
-    fn pruned<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    fn pruned<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let p = self.inner.info.pruned;
         let d = PyDict::new(py);
         d.set_item("nodes", p.nodes)?;
         d.set_item("edges", p.edges)?;
         d.set_item("transitions", p.transitions)?;
         d.set_item("frames", p.frames)?;
-        Ok(d)
+        record(py, "Pruned", &d)
     }
 
     /// Per-joint weights of the distance.
