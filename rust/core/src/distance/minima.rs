@@ -1,0 +1,277 @@
+//! The streaming minimum search over the all-pairs pass: local minima of every strip, the
+//! sampled distance histogram for relative thresholds, and the candidates they make.
+
+use std::ops::Range;
+
+use glam::Vec3;
+use multiversion::multiversion;
+use rayon::prelude::*;
+
+use crate::error::CoreError;
+
+use super::pass::{Prepared, RowSink, mean_y, strip, strips};
+use super::{Progress, check_inputs};
+
+/// Every how many rows the distance histogram samples (cheap, and plenty for a quantile).
+const SAMPLE_ROWS: usize = 8;
+/// Histogram bins: the top bits of the `f32` value (sign, exponent and 5 mantissa bits).
+const HIST_SHIFT: u32 = 18;
+const HIST_BINS: usize = 1 << (31 - HIST_SHIFT);
+
+/// A log-spaced histogram of distances, for relative thresholds.
+#[derive(Debug, Clone)]
+pub struct Histogram {
+    counts: Vec<u64>,
+    /// Samples counted.
+    pub samples: u64,
+}
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Histogram {
+            counts: vec![0; HIST_BINS],
+            samples: 0,
+        }
+    }
+}
+
+impl Histogram {
+    pub(super) fn add(&mut self, v: f32) {
+        let bin = (v.to_bits() >> HIST_SHIFT) as usize;
+        self.counts[bin.min(HIST_BINS - 1)] += 1;
+        self.samples += 1;
+    }
+
+    pub(super) fn merge(&mut self, other: &Histogram) {
+        for (a, b) in self.counts.iter_mut().zip(&other.counts) {
+            *a += b;
+        }
+        self.samples += other.samples;
+    }
+
+    /// The `q`-quantile (0..1) of the sampled distances, interpolated within its bin (bins
+    /// are about 3% wide); `None` without samples.
+    #[must_use]
+    pub fn quantile(&self, q: f64) -> Option<f64> {
+        if self.samples == 0 {
+            return None;
+        }
+        let target = (q.clamp(0.0, 1.0) * self.samples as f64).max(0.0);
+        let mut seen = 0u64;
+        for (bin, &c) in self.counts.iter().enumerate() {
+            if c > 0 && (seen + c) as f64 >= target {
+                let lo = f64::from(f32::from_bits((bin as u32) << HIST_SHIFT));
+                let hi = f64::from(f32::from_bits(((bin as u32) + 1) << HIST_SHIFT));
+                let frac = ((target - seen as f64) / c as f64).clamp(0.0, 1.0);
+                return Some(lo + (hi - lo) * frac);
+            }
+            seen += c;
+        }
+        None
+    }
+}
+
+/// A local minimum of the distance matrix: the A window starting at frame `from`, the B window
+/// ending at frame `to` (indices into the clips laid end to end), and `D` (`f32`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Minimum {
+    /// First frame of the A window.
+    pub from: u32,
+    /// Last frame of the B window.
+    pub to: u32,
+    /// The distance there.
+    pub distance: f32,
+}
+
+/// What the all-pairs pass found.
+#[derive(Debug, Clone, Default)]
+pub struct Candidates {
+    /// Local minima outside the trivial band, sorted by `(from, to)`.
+    pub minima: Vec<Minimum>,
+    /// Sampled distribution of all valid distances (outside the trivial band).
+    pub histogram: Histogram,
+    /// Frame pairs evaluated with both windows inside a clip.
+    pub pairs: u64,
+}
+
+struct MinimaSink {
+    own: Range<usize>,
+    /// The last three rows: (row index, distances padded with `+inf` on both sides, band).
+    ring: [(usize, Vec<f32>, Range<usize>); 3],
+    filled: usize,
+    mask: Vec<u8>,
+    inf_row: Vec<f32>,
+    out: Candidates,
+}
+
+/// `mask[h] = 1` where `mid[h + 1]` is a local minimum of its 3 x 3 neighbourhood (rows padded
+/// by one column each side). Earlier neighbours in row-major order must be strictly larger,
+/// later ones larger or equal, so a plateau yields one minimum. Branch-free, so it vectorises.
+#[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma", "aarch64+neon"))]
+#[allow(
+    clippy::needless_bitwise_bool,
+    reason = "branch-free on purpose: the comparisons vectorise, short-circuits would not"
+)]
+fn minima_mask(up: &[f32], mid: &[f32], down: &[f32], mask: &mut [u8]) -> (usize, u64) {
+    let n = mask.len();
+    let (up, mid, down) = (&up[..n + 2], &mid[..n + 2], &down[..n + 2]);
+    let (mut minima, mut finite) = (0usize, 0u64);
+    for h in 0..n {
+        let v = mid[h + 1];
+        let m = (v < mid[h])
+            & (v <= mid[h + 2])
+            & (v < up[h])
+            & (v < up[h + 1])
+            & (v < up[h + 2])
+            & (v <= down[h])
+            & (v <= down[h + 1])
+            & (v <= down[h + 2]);
+        mask[h] = u8::from(m);
+        minima += usize::from(m);
+        finite += u64::from(v.is_finite());
+    }
+    (minima, finite)
+}
+
+impl MinimaSink {
+    fn new(own: Range<usize>) -> Self {
+        MinimaSink {
+            own,
+            ring: Default::default(),
+            filled: 0,
+            mask: Vec::new(),
+            inf_row: Vec::new(),
+            out: Candidates::default(),
+        }
+    }
+
+    /// Test the middle row against its neighbours (`above`/`below` absent at the edges).
+    fn test(&mut self, c_lo: usize, above: Option<usize>, below: Option<usize>) {
+        let (row, band) = (self.ring[1].0, self.ring[1].2.clone());
+        let centre = &self.ring[1].1;
+        if self.inf_row.len() != centre.len() {
+            self.inf_row = vec![f32::INFINITY; centre.len()];
+        }
+        let up = above.map_or(&self.inf_row[..], |s| &self.ring[s].1[..]);
+        let down = below.map_or(&self.inf_row[..], |s| &self.ring[s].1[..]);
+        let own = self.own.start - c_lo..self.own.end - c_lo;
+        if own.is_empty() {
+            return;
+        }
+        // Padded: column h of the strip is at index h + 1.
+        let band_h = band.start.max(self.own.start).saturating_sub(c_lo)
+            ..band.end.min(self.own.end).saturating_sub(c_lo);
+        let in_band = if band_h.is_empty() {
+            0
+        } else {
+            centre[band_h.start + 1..=band_h.end]
+                .iter()
+                .filter(|v| v.is_finite())
+                .count() as u64
+        };
+        self.mask.resize(own.len(), 0);
+        let (minima, finite) = minima_mask(
+            &up[own.start..own.end + 2],
+            &centre[own.start..own.end + 2],
+            &down[own.start..own.end + 2],
+            &mut self.mask,
+        );
+        self.out.pairs += finite - in_band;
+        if row % SAMPLE_ROWS == 0 {
+            for h in own.clone() {
+                let v = centre[h + 1];
+                if v.is_finite() && !band_h.contains(&h) {
+                    self.out.histogram.add(v);
+                }
+            }
+        }
+        if minima == 0 {
+            return;
+        }
+        for (b, _) in self.mask.iter().enumerate().filter(|(_, m)| **m != 0) {
+            let h = own.start + b;
+            if !band_h.contains(&h) {
+                self.out.minima.push(Minimum {
+                    from: row as u32,
+                    to: (c_lo + h) as u32,
+                    distance: centre[h + 1],
+                });
+            }
+        }
+    }
+}
+
+impl RowSink<f32> for MinimaSink {
+    fn row(&mut self, i: usize, c_lo: usize, d: &mut Vec<f32>, band: Range<usize>) {
+        // Rotate: slot 2 is the newest row; the oldest buffer goes back to the strip.
+        self.ring.rotate_left(1);
+        let slot = &mut self.ring[2];
+        if slot.1.len() != d.len() {
+            slot.1 = vec![f32::INFINITY; d.len()];
+        }
+        std::mem::swap(&mut slot.1, d);
+        slot.0 = i;
+        slot.2 = band;
+        self.filled += 1;
+        if self.filled >= 2 {
+            let above = (self.filled >= 3).then_some(0);
+            self.test(c_lo, above, Some(2));
+        }
+    }
+
+    fn finish(&mut self, c_lo: usize) {
+        if self.filled >= 1 {
+            self.ring.rotate_left(1);
+            let above = (self.filled >= 2).then_some(0);
+            self.test(c_lo, above, None);
+        }
+    }
+}
+
+/// Local minima of `D` over every pair of frames of every pair of clips (a clip with itself
+/// included), streaming: the pass never holds more than a ring of rows per strip.
+///
+/// `clips` are frame-major `(frames, points)` positions in meters. Pairs of the same clip
+/// with `|to − (from + window − 1)| < band` form the trivial band (there `D` is near 0 because
+/// the windows overlap); they are neither candidates nor sampled.
+///
+/// # Errors
+/// [`CoreError::InvalidArgument`] on bad weights or window; [`CoreError::Cancelled`] if
+/// `progress` is cancelled.
+pub fn transition_candidates(
+    clips: &[&[Vec3]],
+    points: usize,
+    weights: &[f64],
+    window: usize,
+    band: usize,
+    progress: &Progress,
+) -> Result<Candidates, CoreError> {
+    for c in clips {
+        check_inputs(c, points, weights)?;
+    }
+    if window == 0 {
+        return Err(CoreError::InvalidArgument(
+            "window must be at least 1 frame".into(),
+        ));
+    }
+    let prep = Prepared::new(clips, points, weights, window, mean_y(clips));
+    let n = prep.frames;
+    let parts = strips(n);
+    let rows = (n + 1).saturating_sub(window);
+    progress.start((parts.len() * rows) as u64);
+    let found: Vec<Candidates> = parts
+        .into_par_iter()
+        .map(|cols| {
+            let mut sink = MinimaSink::new(cols.start.max(window.saturating_sub(1))..cols.end);
+            strip::<f32, _>(&prep, &prep, band, true, cols, &mut sink, progress).map(|()| sink.out)
+        })
+        .collect::<Result<_, _>>()?;
+    let mut all = Candidates::default();
+    for f in &found {
+        all.minima.extend_from_slice(&f.minima);
+        all.histogram.merge(&f.histogram);
+        all.pairs += f.pairs;
+    }
+    all.minima.sort_by_key(|m| (m.from, m.to));
+    Ok(all)
+}

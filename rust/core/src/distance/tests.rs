@@ -1,0 +1,127 @@
+//! The distance against its definition and the all-pairs pass against the direct one.
+
+use super::*;
+
+fn wave(frames: usize, points: usize, phase: f32, shift: Vec3, yaw: f32) -> Vec<Vec3> {
+    let rot = glam::Quat::from_rotation_y(yaw);
+    (0..frames)
+        .flat_map(|f| {
+            (0..points).map(move |m| {
+                let t = f as f32 * 0.05 + phase;
+                let p = Vec3::new(
+                    (t + m as f32).sin() * 0.3 + t * 0.2,
+                    1.0 + (t * 1.3 + m as f32 * 0.7).cos() * 0.4,
+                    (t * 0.7 - m as f32).cos() * 0.3,
+                );
+                rot * p + shift
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn matrix_matches_direct_evaluation() {
+    let p = 5;
+    let w: Vec<f64> = (0..p).map(|m| 0.5 + m as f64 * 0.3).collect();
+    let a = wave(70, p, 0.0, Vec3::new(3.0, 0.0, -2.0), 0.4);
+    let b = wave(90, p, 1.0, Vec3::new(-1.0, 0.0, 4.0), -1.1);
+    let k = 7;
+    let (nr, nc, m) = distance_matrix(&a, &b, p, &w, k, &Progress::default()).unwrap();
+    assert_eq!((nr, nc), (64, 84));
+    // B is A rotated, moved and delayed by 20 frames, so D vanishes on one diagonal: the
+    // absolute part of the tolerance is relative to the matrix's typical value.
+    let scale = m.iter().sum::<f64>() / m.len() as f64;
+    let mut zeros = 0;
+    for i in 0..nr {
+        for c in 0..nc {
+            let want = frame_distance(&a, i, &b, c + k - 1, p, &w, k)
+                .unwrap()
+                .distance;
+            let got = m[i * nc + c];
+            zeros += usize::from(want < 1e-9 * scale);
+            assert!(
+                (got - want).abs() <= 1e-4 * want + 1e-7 * scale,
+                "({i}, {c}): {got} vs {want}"
+            );
+        }
+    }
+    assert!(
+        zeros > 20,
+        "the delayed copy should match on a diagonal ({zeros})"
+    );
+}
+
+#[test]
+fn minima_are_local_minima_of_the_matrix() {
+    let p = 4;
+    let w = vec![1.0; p];
+    let a = wave(150, p, 0.0, Vec3::ZERO, 0.0);
+    let k = 5;
+    let band = 6;
+    let found = transition_candidates(&[&a], p, &w, k, band, &Progress::default()).unwrap();
+    let (nr, nc, m) = distance_matrix(&a, &a, p, &w, k, &Progress::default()).unwrap();
+    let at = |i: isize, c: isize| -> f64 {
+        if i < 0 || c < 0 || i >= nr as isize || c >= nc as isize {
+            f64::INFINITY
+        } else {
+            m[i as usize * nc + c as usize]
+        }
+    };
+    let mut want = Vec::new();
+    for i in 0..nr as isize {
+        for c in 0..nc as isize {
+            let j = c + k as isize - 1;
+            if (j - (i + k as isize - 1)).abs() < band as isize {
+                continue;
+            }
+            let v = at(i, c);
+            let ok = [(-1, -1), (-1, 0), (-1, 1), (0, -1)]
+                .iter()
+                .all(|(di, dc)| v < at(i + di, c + dc))
+                && [(0, 1), (1, -1), (1, 0), (1, 1)]
+                    .iter()
+                    .all(|(di, dc)| v <= at(i + di, c + dc));
+            if ok {
+                want.push((i as u32, j as u32));
+            }
+        }
+    }
+    let got: Vec<_> = found.minima.iter().map(|m| (m.from, m.to)).collect();
+    assert!(!want.is_empty());
+    assert_eq!(got, want);
+}
+
+#[test]
+fn recovers_a_known_alignment() {
+    let p = 6;
+    let w = vec![1.0; p];
+    let a = wave(40, p, 0.3, Vec3::ZERO, 0.0);
+    let (theta, x0, z0) = (0.9f64, 1.5f64, -0.7f64);
+    // b = T^-1(a): then T(b) = a exactly, D = 0.
+    let b: Vec<Vec3> = a
+        .iter()
+        .map(|q| {
+            let (x, z) = (f64::from(q.x) - x0, f64::from(q.z) - z0);
+            let (s, c) = theta.sin_cos();
+            Vec3::new((x * c - z * s) as f32, q.y, (x * s + z * c) as f32)
+        })
+        .collect();
+    let al = frame_distance(&a, 10, &b, 19, p, &w, 10).unwrap();
+    assert!(al.distance < 1e-8, "{al:?}");
+    assert!((al.theta - theta).abs() < 1e-5, "{al:?}");
+    assert!(
+        (al.x0 - x0).abs() < 1e-5 && (al.z0 - z0).abs() < 1e-5,
+        "{al:?}"
+    );
+}
+
+#[test]
+fn histogram_quantiles() {
+    let mut h = Histogram::default();
+    for v in 1..=1000u16 {
+        h.add(f32::from(v));
+    }
+    let q = h.quantile(0.5).unwrap();
+    assert!((q - 500.0).abs() < 20.0, "{q}");
+    assert!(h.quantile(0.0).unwrap() <= 1.1);
+}

@@ -1,0 +1,118 @@
+//! Edge annotations: what the modes read of every edge (displacement, speeds, trajectory,
+//! energy, extension), computed once at build time.
+
+use glam::{DVec3, Quat, Vec3};
+use rayon::prelude::*;
+
+use super::{Annotations, MotionGraph, wrap_angle};
+use crate::distance::Progress;
+use crate::error::CoreError;
+use crate::fk::forward_kinematics_local;
+use crate::skeleton::Skeleton;
+
+pub(super) fn head_and_effectors(sk: &Skeleton) -> (usize, Vec<usize>) {
+    use crate::joints::{is_effector, is_head};
+    let names: Vec<&str> = sk.joints.iter().map(|j| j.name.as_str()).collect();
+    let head = names.iter().position(|n| is_head(n)).unwrap_or_else(|| {
+        // No joint named head: the highest joint of the rest pose.
+        let (rest, _) = crate::fk::rest_positions(sk);
+        rest.iter()
+            .enumerate()
+            .max_by(|a, b| a.1.y.total_cmp(&b.1.y))
+            .map_or(0, |(i, _)| i)
+    });
+    let mut eff: Vec<usize> = names
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| is_effector(n))
+        .map(|(i, _)| i)
+        .collect();
+    if eff.is_empty() {
+        // Fall back to the leaves of the hierarchy.
+        eff = (0..sk.num_joints())
+            .filter(|&j| !sk.joints.iter().any(|c| c.parent == Some(j)))
+            .collect();
+    }
+    (head, eff)
+}
+
+impl MotionGraph {
+    pub(crate) fn annotate(&mut self, progress: &Progress) -> Result<(), CoreError> {
+        let anns: Vec<Annotations> = (0..self.edges.len())
+            .into_par_iter()
+            .map(|e| {
+                let a = self.annotations_of(e);
+                progress.advance(1).map(|()| a)
+            })
+            .collect::<Result<_, _>>()?;
+        for (e, a) in self.edges.iter_mut().zip(anns) {
+            e.annotations = a;
+        }
+        Ok(())
+    }
+
+    fn annotations_of(&self, e: usize) -> Annotations {
+        let jn = self.parents.len();
+        let n = self.edges[e].frames as usize;
+        let (rots, trans) = self.edge_frames_with_end(e);
+        let (pos, grot) = forward_kinematics_local(&self.parents, &rots, &trans);
+        let dt = self.frame_time;
+        let root = |f: usize| pos[f * jn].as_dvec3();
+        let heading = |f: usize| {
+            let fwd = grot[f * jn] * Vec3::Z;
+            f64::from(fwd.x).atan2(f64::from(fwd.z))
+        };
+        let (o, h0) = (root(0), heading(0));
+        let (s, c) = (-h0).sin_cos();
+        let local = |p: DVec3| {
+            let d = p - o;
+            (d.x * c + d.z * s, -d.x * s + d.z * c)
+        };
+        let trajectory: Vec<[f32; 3]> = (0..=n)
+            .map(|f| {
+                let (x, z) = local(root(f));
+                [x as f32, z as f32, wrap_angle(heading(f) - h0) as f32]
+            })
+            .collect();
+        let end = trajectory[n];
+        let speeds: Vec<f64> = (0..n)
+            .map(|f| (root(f + 1) - root(f)).length() / dt)
+            .collect();
+        let accels: Vec<f64> = (1..n)
+            .map(|f| (root(f + 1) - 2.0 * root(f) + root(f - 1)).length() / (dt * dt))
+            .collect();
+        let mean = |v: &[f64]| {
+            if v.is_empty() {
+                0.0
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+        let mut joint_speed = 0.0;
+        for f in 0..n {
+            for j in 0..jn {
+                joint_speed += f64::from((pos[(f + 1) * jn + j] - pos[f * jn + j]).length()) / dt;
+            }
+        }
+        let mut ext = 0.0;
+        for f in 0..n {
+            for &j in &self.effectors {
+                ext += f64::from((pos[f * jn + j] - pos[f * jn]).length());
+            }
+        }
+        let head = Quat::from_rotation_y(-h0 as f32) * grot[(n - 1) * jn + self.head];
+        Annotations {
+            duration: n as f64 * dt,
+            displacement: [f64::from(end[0]), f64::from(end[1]), f64::from(end[2])],
+            speed_mean: mean(&speeds),
+            speed_max: max(&speeds),
+            accel_mean: mean(&accels),
+            accel_max: max(&accels),
+            head_end: head.normalize().to_array(),
+            trajectory,
+            energy: joint_speed / (n * jn) as f64,
+            extension: ext / (n * self.effectors.len().max(1)) as f64,
+        }
+    }
+}

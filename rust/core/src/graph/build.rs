@@ -1,0 +1,439 @@
+//! Building a graph: transitions of free and measure-synchronous databases, splitting clips
+//! into edges, blending, pruning to the largest strongly connected component.
+
+use std::collections::BTreeSet;
+
+use glam::Vec3;
+use petgraph::graph::{DiGraph, NodeIndex};
+use rayon::prelude::*;
+
+use super::{
+    Annotations, BuildInfo, Edge, Floor, GraphClip, GraphParams, MeasureSpec, MotionGraph, Node,
+    Pruned, Stage, Threshold, Transition,
+};
+use crate::distance::{Progress, frame_distance, transition_candidates};
+use crate::error::CoreError;
+use crate::fk::forward_kinematics;
+use crate::skeleton::Skeleton;
+
+impl MotionGraph {
+    /// Build a graph from clips that share one skeleton and frame time (meters).
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] on inconsistent clips or parameters,
+    /// [`CoreError::Cancelled`] if `progress` is cancelled.
+    pub fn build(
+        clips: Vec<GraphClip>,
+        params: &GraphParams,
+        progress: &Progress,
+    ) -> Result<MotionGraph, CoreError> {
+        let first = clips
+            .first()
+            .ok_or_else(|| CoreError::InvalidArgument("no clips to build a graph from".into()))?;
+        let skeleton = first.motion.skeleton.clone();
+        let frame_time = first.motion.frame_time;
+        for c in &clips {
+            if c.motion.skeleton != skeleton {
+                return Err(CoreError::InvalidArgument(format!(
+                    "clip {:?} does not have the first clip's skeleton",
+                    c.name
+                )));
+            }
+            if (c.motion.frame_time - frame_time).abs() > 1e-9 * frame_time {
+                return Err(CoreError::InvalidArgument(format!(
+                    "clip {:?} has frame time {} s, the first clip {} s",
+                    c.name, c.motion.frame_time, frame_time
+                )));
+            }
+        }
+        let k = params.window;
+        if k < 2 {
+            return Err(CoreError::InvalidArgument(format!(
+                "the window must be at least 2 frames, got {k}"
+            )));
+        }
+        if params.weights.len() != skeleton.num_joints() {
+            return Err(CoreError::InvalidArgument(format!(
+                "{} weights for {} joints",
+                params.weights.len(),
+                skeleton.num_joints()
+            )));
+        }
+        match params.threshold {
+            Threshold::Absolute(v) if !(v.is_finite() && v >= 0.0) => {
+                return Err(CoreError::InvalidArgument(format!(
+                    "an absolute threshold must be a finite distance >= 0, got {v}"
+                )));
+            }
+            Threshold::Quantile(q) if !(q > 0.0 && q <= 1.0) => {
+                return Err(CoreError::InvalidArgument(format!(
+                    "a relative threshold must be a fraction in (0, 1], got {q}"
+                )));
+            }
+            _ => {}
+        }
+        let poses: Vec<Vec<Vec3>> = clips
+            .iter()
+            .map(|c| forward_kinematics(&c.motion, false).positions)
+            .collect();
+        let views: Vec<&[Vec3]> = poses.iter().map(Vec::as_slice).collect();
+        let p = skeleton.num_joints();
+        progress.begin(Stage::DISTANCES, 0);
+        let found = match &params.measure {
+            None => free_transitions(&clips, &views, p, params, progress)?,
+            Some(m) => measure_transitions(&clips, &views, p, params, m)?,
+        };
+        progress.check()?;
+        progress.begin(Stage::TRANSITIONS, 1);
+        let mut graph = assemble(skeleton, frame_time, clips, params, &found)?;
+        progress.begin(Stage::ANNOTATIONS, graph.edges.len() as u64);
+        graph.annotate(progress)?;
+        Ok(graph)
+    }
+}
+
+/// Transitions found, before the graph is assembled.
+struct Found {
+    transitions: Vec<Transition>,
+    threshold: f64,
+    pairs: u64,
+    candidates: usize,
+}
+
+fn clip_offsets(views: &[&[Vec3]], p: usize) -> Vec<usize> {
+    let mut off = vec![0];
+    for v in views {
+        off.push(off.last().copied().unwrap_or(0) + v.len() / p);
+    }
+    off
+}
+
+fn free_transitions(
+    clips: &[GraphClip],
+    views: &[&[Vec3]],
+    p: usize,
+    params: &GraphParams,
+    progress: &Progress,
+) -> Result<Found, CoreError> {
+    let k = params.window;
+    let cand = transition_candidates(views, p, &params.weights, k, params.band, progress)?;
+    let threshold = match params.threshold {
+        Threshold::Absolute(v) => v,
+        Threshold::Quantile(q) => cand.histogram.quantile(q).unwrap_or(0.0),
+    };
+    let off = clip_offsets(views, p);
+    let locate = |g: u32| {
+        let g = g as usize;
+        let c = off.partition_point(|&o| o <= g) - 1;
+        (c, g - off[c])
+    };
+    let kept: Vec<_> = cand
+        .minima
+        .iter()
+        .filter(|m| f64::from(m.distance) <= threshold)
+        .map(|m| (locate(m.from), locate(m.to)))
+        // Land on a frame that exists: the destination clip must go on after the window.
+        .filter(|&(_, (cb, j))| j + 1 < clips[cb].num_frames())
+        .collect();
+    let transitions = kept
+        .par_iter()
+        .map(|&((ca, i), (cb, j))| {
+            let al = frame_distance(views[ca], i, views[cb], j, p, &params.weights, k)?;
+            Ok(Transition {
+                from_clip: ca as u32,
+                from_frame: i as u32,
+                to_clip: cb as u32,
+                to_frame: j as u32,
+                distance: al.distance,
+                align: al.into(),
+            })
+        })
+        .collect::<Result<Vec<_>, CoreError>>()?;
+    Ok(Found {
+        transitions,
+        threshold,
+        pairs: cand.pairs,
+        candidates: cand.minima.len(),
+    })
+}
+
+fn measure_transitions(
+    clips: &[GraphClip],
+    views: &[&[Vec3]],
+    p: usize,
+    params: &GraphParams,
+    m: &MeasureSpec,
+) -> Result<Found, CoreError> {
+    let (k, n) = (params.window, m.frames);
+    if m.first_downbeat.len() != clips.len() {
+        return Err(CoreError::InvalidArgument(format!(
+            "{} first downbeats for {} clips",
+            m.first_downbeat.len(),
+            clips.len()
+        )));
+    }
+    if n < k {
+        return Err(CoreError::InvalidArgument(format!(
+            "a measure of {n} frames is shorter than the {k}-frame blend window"
+        )));
+    }
+    if m.beats == Some(0) {
+        return Err(CoreError::InvalidArgument(
+            "a measure needs at least one beat".into(),
+        ));
+    }
+    // Every (clip, boundary) a transition may leave (its window fits) or enter (a whole
+    // measure fits after the boundary).
+    let mut leave = Vec::new();
+    let mut enter = Vec::new();
+    for (c, clip) in clips.iter().enumerate() {
+        let f = clip.num_frames();
+        let mut b = m.first_downbeat[c];
+        while b + k <= f {
+            leave.push((c, b));
+            if b + n <= f {
+                enter.push((c, b));
+            }
+            b += n;
+        }
+    }
+    let pairs: Vec<((usize, usize), (usize, usize))> = leave
+        .iter()
+        .flat_map(|&a| enter.iter().map(move |&b| (a, b)))
+        .filter(|&(a, b)| a != b)
+        .collect();
+    let scored = pairs
+        .par_iter()
+        .map(|&((ca, ba), (cb, bb))| {
+            frame_distance(views[ca], ba, views[cb], bb + k - 1, p, &params.weights, k)
+                .map(|al| (ca, ba, cb, bb, al))
+        })
+        .collect::<Result<Vec<_>, CoreError>>()?;
+    let threshold = match params.threshold {
+        Threshold::Absolute(v) => v,
+        Threshold::Quantile(q) => {
+            let mut d: Vec<f64> = scored.iter().map(|s| s.4.distance).collect();
+            d.sort_by(f64::total_cmp);
+            if d.is_empty() {
+                0.0
+            } else {
+                d[((q * d.len() as f64).ceil() as usize).clamp(1, d.len()) - 1]
+            }
+        }
+    };
+    let transitions = scored
+        .iter()
+        .filter(|s| s.4.distance <= threshold)
+        .map(|&(ca, ba, cb, bb, al)| Transition {
+            from_clip: ca as u32,
+            from_frame: ba as u32,
+            to_clip: cb as u32,
+            to_frame: (bb + k - 1) as u32,
+            distance: al.distance,
+            align: al.into(),
+        })
+        .collect();
+    Ok(Found {
+        transitions,
+        threshold,
+        pairs: scored.len() as u64,
+        candidates: scored.len(),
+    })
+}
+
+/// Nodes, clip edges and transition edges, pruned to the largest strongly connected component.
+#[allow(clippy::too_many_lines, reason = "one pass that reads best whole")]
+fn assemble(
+    skeleton: Skeleton,
+    frame_time: f64,
+    clips: Vec<GraphClip>,
+    params: &GraphParams,
+    found: &Found,
+) -> Result<MotionGraph, CoreError> {
+    let k = params.window as u32;
+    let measure = params.measure.as_ref();
+    // Split points of every clip.
+    let mut points: Vec<BTreeSet<u32>> = vec![BTreeSet::new(); clips.len()];
+    match measure {
+        Some(m) => {
+            for (c, clip) in clips.iter().enumerate() {
+                let mut b = m.first_downbeat[c];
+                while b <= clip.num_frames() {
+                    points[c].insert(b as u32);
+                    b += m.frames;
+                }
+            }
+        }
+        None => {
+            for t in &found.transitions {
+                points[t.from_clip as usize].insert(t.from_frame);
+                points[t.to_clip as usize].insert(t.to_frame + 1);
+            }
+        }
+    }
+    let nodes: Vec<Node> = points
+        .iter()
+        .enumerate()
+        .flat_map(|(c, s)| {
+            s.iter().map(move |&f| Node {
+                clip: c as u32,
+                frame: f,
+            })
+        })
+        .collect();
+    let node_of = |clip: u32, frame: u32| {
+        nodes
+            .binary_search(&Node { clip, frame })
+            .map(|i| i as u32)
+            .ok()
+    };
+    let mut edges = Vec::new();
+    // Clip edges between consecutive split points (in measure mode, exactly one measure).
+    for (c, s) in points.iter().enumerate() {
+        let v: Vec<u32> = s.iter().copied().collect();
+        for w in v.windows(2) {
+            if let Some(m) = measure {
+                if (w[1] - w[0]) as usize != m.frames {
+                    continue;
+                }
+            }
+            edges.push(Edge {
+                from: node_of(c as u32, w[0]).unwrap_or(0),
+                to: node_of(c as u32, w[1]).unwrap_or(0),
+                transition: None,
+                clip: c as u32,
+                tail: w[0]..w[1],
+                align: Floor::IDENTITY,
+                frames: w[1] - w[0],
+                annotations: Annotations::default(),
+            });
+        }
+    }
+    for (ti, t) in found.transitions.iter().enumerate() {
+        let (from, to, tail) = match measure {
+            // Blend, then the rest of the destination's measure: the edge is one measure long.
+            Some(m) => {
+                let b = t.to_frame + 1 - k;
+                (
+                    t.from_frame,
+                    b + m.frames as u32,
+                    t.to_frame + 1..b + m.frames as u32,
+                )
+            }
+            None => (t.from_frame, t.to_frame + 1, t.to_frame + 1..t.to_frame + 1),
+        };
+        let (Some(from), Some(to)) = (node_of(t.from_clip, from), node_of(t.to_clip, to)) else {
+            return Err(CoreError::InvalidArgument(format!(
+                "internal: transition {ti} does not join two split points"
+            )));
+        };
+        edges.push(Edge {
+            from,
+            to,
+            transition: Some(ti as u32),
+            clip: t.to_clip,
+            frames: k + (tail.end - tail.start),
+            tail,
+            align: t.align,
+            annotations: Annotations::default(),
+        });
+    }
+    // Largest strongly connected component, by the frames its edges play.
+    let mut g: DiGraph<(), u32> = DiGraph::with_capacity(nodes.len(), edges.len());
+    for _ in &nodes {
+        g.add_node(());
+    }
+    for e in &edges {
+        g.add_edge(
+            NodeIndex::new(e.from as usize),
+            NodeIndex::new(e.to as usize),
+            e.frames,
+        );
+    }
+    let sccs = petgraph::algo::tarjan_scc(&g);
+    let mut comp = vec![usize::MAX; nodes.len()];
+    for (ci, scc) in sccs.iter().enumerate() {
+        for n in scc {
+            comp[n.index()] = ci;
+        }
+    }
+    let mut weight = vec![0u64; sccs.len()];
+    for e in &edges {
+        let (a, b) = (comp[e.from as usize], comp[e.to as usize]);
+        if a == b {
+            weight[a] += u64::from(e.frames);
+        }
+    }
+    let best = (0..sccs.len()).max_by_key(|&c| (weight[c], std::cmp::Reverse(c)));
+    let keep_node: Vec<bool> = match best {
+        Some(b) if weight[b] > 0 => comp.iter().map(|&c| c == b).collect(),
+        _ => vec![false; nodes.len()],
+    };
+    let mut renumber = vec![u32::MAX; nodes.len()];
+    let mut kept_nodes = Vec::new();
+    for (i, n) in nodes.iter().enumerate() {
+        if keep_node[i] {
+            renumber[i] = kept_nodes.len() as u32;
+            kept_nodes.push(*n);
+        }
+    }
+    let mut kept_trans = Vec::new();
+    let mut trans_renumber = vec![u32::MAX; found.transitions.len()];
+    let mut kept_edges: Vec<Edge> = Vec::new();
+    for e in &edges {
+        if keep_node[e.from as usize] && keep_node[e.to as usize] {
+            let mut e = e.clone();
+            e.from = renumber[e.from as usize];
+            e.to = renumber[e.to as usize];
+            if let Some(t) = e.transition {
+                trans_renumber[t as usize] = kept_trans.len() as u32;
+                kept_trans.push(found.transitions[t as usize]);
+                e.transition = Some(trans_renumber[t as usize]);
+            }
+            kept_edges.push(e);
+        }
+    }
+    kept_edges.sort_by_key(|e| (e.from, e.transition.is_some(), e.to, e.transition));
+    if kept_edges.is_empty() {
+        return Err(CoreError::InvalidArgument(format!(
+            "no cycle survives: {} transitions under the threshold {:.6} leave no strongly \
+             connected part; raise the threshold or add clips",
+            found.transitions.len(),
+            found.threshold
+        )));
+    }
+    // A database frame is played if a kept edge plays it: in a clip piece, a transition's
+    // tail, or either side of a blend.
+    let mut played: Vec<Vec<bool>> = clips.iter().map(|c| vec![false; c.num_frames()]).collect();
+    for e in &kept_edges {
+        played[e.clip as usize][e.tail.start as usize..e.tail.end as usize].fill(true);
+        if let Some(t) = e.transition {
+            let t = &kept_trans[t as usize];
+            let (a, b) = (t.from_frame as usize, (t.to_frame + 1 - k) as usize);
+            played[t.from_clip as usize][a..a + k as usize].fill(true);
+            played[t.to_clip as usize][b..b + k as usize].fill(true);
+        }
+    }
+    let unplayed: usize = played.iter().flatten().filter(|p| !**p).count();
+    let info = BuildInfo {
+        window: params.window,
+        band: params.band,
+        weights: params.weights.clone(),
+        threshold_rule: params.threshold,
+        threshold: found.threshold,
+        measure_frames: measure.map(|m| m.frames),
+        measure_beats: measure.and_then(|m| m.beats),
+        pairs: found.pairs,
+        candidates: found.candidates,
+        transitions_before: found.transitions.len(),
+        pruned: Pruned {
+            nodes: nodes.len() - kept_nodes.len(),
+            edges: edges.len() - kept_edges.len(),
+            transitions: found.transitions.len() - kept_trans.len(),
+            frames: unplayed,
+        },
+    };
+    Ok(MotionGraph::from_parts(
+        skeleton, frame_time, clips, kept_nodes, kept_edges, kept_trans, info,
+    ))
+}

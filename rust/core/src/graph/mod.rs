@@ -1,0 +1,389 @@
+//! The motion graph (Kovar, Gleicher and Pighin 2002): clips split at transition points into
+//! edges, blended transition edges between them, pruned to the largest strongly connected
+//! component so that every walk can go on forever.
+//!
+//! Coordinates: every edge plays in its **own coordinates**, those of the clip it starts in.
+//! `Edge::align` maps the coordinates of the clip it ends in into them, so a walker that
+//! holds the stage transform `S` of the current edge moves to `S ∘ align` at its end.
+//! Headings are yaws of the root's local +Z axis, `atan2(f.x, f.z)`.
+
+use std::ops::Range;
+
+use glam::{DVec3, Quat, Vec3};
+
+use crate::distance::Alignment;
+use crate::motion::Motion;
+use crate::skeleton::Skeleton;
+
+mod annotate;
+mod build;
+mod play;
+
+use annotate::head_and_effectors;
+
+/// A rigid motion of the floor: rotation `theta` about +Y, then translation `(x0, z0)`;
+/// `T(x, y, z) = (x cosθ + z sinθ + x0, y, −x sinθ + z cosθ + z0)`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Floor {
+    /// Rotation about +Y, radians.
+    pub theta: f64,
+    /// Translation along x.
+    pub x0: f64,
+    /// Translation along z.
+    pub z0: f64,
+}
+
+impl Floor {
+    /// The identity.
+    pub const IDENTITY: Floor = Floor {
+        theta: 0.0,
+        x0: 0.0,
+        z0: 0.0,
+    };
+
+    /// Apply to a point.
+    #[must_use]
+    pub fn apply(&self, p: DVec3) -> DVec3 {
+        let (s, c) = self.theta.sin_cos();
+        DVec3::new(
+            p.x * c + p.z * s + self.x0,
+            p.y,
+            -p.x * s + p.z * c + self.z0,
+        )
+    }
+
+    /// The rotation as a quaternion.
+    #[must_use]
+    pub fn rotation(&self) -> Quat {
+        Quat::from_rotation_y(self.theta as f32)
+    }
+
+    /// `self ∘ other`: apply `other` first.
+    #[must_use]
+    pub fn then_after(&self, other: &Floor) -> Floor {
+        let t = self.apply(DVec3::new(other.x0, 0.0, other.z0));
+        Floor {
+            theta: wrap_angle(self.theta + other.theta),
+            x0: t.x,
+            z0: t.z,
+        }
+    }
+}
+
+impl From<Alignment> for Floor {
+    fn from(a: Alignment) -> Self {
+        Floor {
+            theta: a.theta,
+            x0: a.x0,
+            z0: a.z0,
+        }
+    }
+}
+
+/// An angle wrapped to `(-π, π]`.
+#[must_use]
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let r = a.rem_euclid(TAU);
+    if r > PI { r - TAU } else { r }
+}
+
+/// Stages of a build, as reported through [`Progress::stage`].
+pub struct Stage;
+
+impl Stage {
+    /// Frame distances over all pairs (the long one).
+    pub const DISTANCES: u8 = 0;
+    /// Aligning the transitions kept and assembling the graph.
+    pub const TRANSITIONS: u8 = 1;
+    /// Annotating the edges.
+    pub const ANNOTATIONS: u8 = 2;
+    /// Their names, indexed by stage (what progress bars show).
+    pub const NAMES: [&'static str; 3] = ["distances", "transitions", "annotations"];
+}
+
+/// How the distance threshold for transitions is chosen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Threshold {
+    /// Keep candidates with `D <= value` (units², the definition's weighted sum).
+    Absolute(f64),
+    /// Keep candidates below this quantile (0..1) of the distances of all valid frame pairs
+    /// (free graphs: every pair outside the trivial band; measure graphs: every pair of
+    /// measure boundaries).
+    Quantile(f64),
+}
+
+/// Measure-synchronous construction: nodes only at measure boundaries.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeasureSpec {
+    /// Frames per measure (the same for every clip).
+    pub frames: usize,
+    /// Beats per measure, when the measure comes from music (the meter's numerator).
+    pub beats: Option<u32>,
+    /// Per clip, the frame of the first downbeat.
+    pub first_downbeat: Vec<usize>,
+}
+
+/// How to build a graph.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraphParams {
+    /// Window length in frames (Kovar's `k`); also the length of a blend.
+    pub window: usize,
+    /// Per-joint weights of the distance.
+    pub weights: Vec<f64>,
+    /// Which candidates become transitions.
+    pub threshold: Threshold,
+    /// Trivial band: pairs of one clip with `|j − (i + k − 1)| < band` are not candidates.
+    pub band: usize,
+    /// Measure-synchronous mode.
+    pub measure: Option<MeasureSpec>,
+}
+
+/// A clip of the graph's database.
+#[derive(Debug, Clone)]
+pub struct GraphClip {
+    /// Its name in the database.
+    pub name: String,
+    /// Its motion (meters, the graph's frame time and skeleton).
+    pub motion: Motion,
+    rotations: Vec<Quat>,
+    translations: Vec<Vec3>,
+}
+
+impl GraphClip {
+    /// A clip, with its local rotations and translations cached for playback.
+    #[must_use]
+    pub fn new(name: String, motion: Motion) -> Self {
+        let rotations = motion.local_rotations();
+        let translations = motion
+            .local_translations()
+            .iter()
+            .map(glam::DVec3::as_vec3)
+            .collect();
+        GraphClip {
+            name,
+            motion,
+            rotations,
+            translations,
+        }
+    }
+
+    /// Frames of the clip.
+    #[must_use]
+    pub fn num_frames(&self) -> usize {
+        self.motion.num_frames()
+    }
+}
+
+/// A node: the instant before `frame` of `clip` plays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Node {
+    /// Clip index.
+    pub clip: u32,
+    /// Frame index in that clip.
+    pub frame: u32,
+}
+
+/// A transition: the window starting at `from_frame` of `from_clip` blended into the window
+/// ending at `to_frame` of `to_clip`, aligned by `align`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transition {
+    /// Source clip.
+    pub from_clip: u32,
+    /// First frame of the source window.
+    pub from_frame: u32,
+    /// Destination clip.
+    pub to_clip: u32,
+    /// Last frame of the destination window.
+    pub to_frame: u32,
+    /// `D` at this pair.
+    pub distance: f64,
+    /// Maps the destination clip's coordinates into the source clip's.
+    pub align: Floor,
+}
+
+/// What the behaviour modes need to know about an edge, in the edge's start frame (origin at
+/// the root's floor position when the edge starts, +Z its heading).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Annotations {
+    /// Seconds from the edge's start to the next edge's start.
+    pub duration: f64,
+    /// Root floor displacement `(dx, dz)` and heading change over the edge.
+    pub displacement: [f64; 3],
+    /// Root speed (3D), mean and max, m/s.
+    pub speed_mean: f64,
+    /// See `speed_mean`.
+    pub speed_max: f64,
+    /// Root acceleration magnitude, mean and max, m/s².
+    pub accel_mean: f64,
+    /// See `accel_mean`.
+    pub accel_max: f64,
+    /// World rotation of the head at the edge's last frame (xyzw), in the start frame.
+    pub head_end: [f32; 4],
+    /// Root `(x, z, heading)` at each frame and at the end (`frames + 1` entries).
+    pub trajectory: Vec<[f32; 3]>,
+    /// Mean joint speed, m/s (how energetic the move is).
+    pub energy: f64,
+    /// Mean distance of hands, feet and head from the root, m (how extended the body is).
+    pub extension: f64,
+}
+
+/// An edge: `frames` frames of motion from one node to the next.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Edge {
+    /// Start node.
+    pub from: u32,
+    /// End node.
+    pub to: u32,
+    /// The transition whose blend opens the edge, if any.
+    pub transition: Option<u32>,
+    /// The clip the edge ends in, and the frames of it played after the blend.
+    pub clip: u32,
+    /// See `clip`.
+    pub tail: Range<u32>,
+    /// Maps `clip`'s coordinates into the edge's own.
+    pub align: Floor,
+    /// Frames played.
+    pub frames: u32,
+    /// What the modes need.
+    pub annotations: Annotations,
+}
+
+/// What was removed by pruning to the largest strongly connected component.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Pruned {
+    /// Nodes removed.
+    pub nodes: usize,
+    /// Edges removed (clip edges and transitions).
+    pub edges: usize,
+    /// Transitions removed.
+    pub transitions: usize,
+    /// Database frames no kept edge plays (as clip frames, tails or blend sources).
+    pub frames: usize,
+}
+
+/// How the graph was built and what came out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BuildInfo {
+    /// Window (and blend) length, frames.
+    pub window: usize,
+    /// Trivial band, frames.
+    pub band: usize,
+    /// Per-joint weights used.
+    pub weights: Vec<f64>,
+    /// The rule asked for.
+    pub threshold_rule: Threshold,
+    /// The distance threshold it resolved to.
+    pub threshold: f64,
+    /// Frames per measure, in measure-synchronous graphs.
+    pub measure_frames: Option<usize>,
+    /// Beats per measure, in measure-synchronous graphs built from music.
+    pub measure_beats: Option<u32>,
+    /// Valid frame pairs compared.
+    pub pairs: u64,
+    /// Candidate transitions (local minima, or boundary pairs in measure mode).
+    pub candidates: usize,
+    /// Transitions under the threshold, before pruning.
+    pub transitions_before: usize,
+    /// What pruning removed.
+    pub pruned: Pruned,
+}
+
+/// A motion graph, ready to walk.
+#[derive(Debug, Clone)]
+pub struct MotionGraph {
+    /// The database skeleton.
+    pub skeleton: Skeleton,
+    /// Seconds per frame.
+    pub frame_time: f64,
+    /// The database.
+    pub clips: Vec<GraphClip>,
+    /// Nodes, sorted by `(clip, frame)`.
+    pub nodes: Vec<Node>,
+    /// Edges, sorted by start node.
+    pub edges: Vec<Edge>,
+    /// Transitions kept (referenced by edges).
+    pub transitions: Vec<Transition>,
+    /// How it was built.
+    pub info: BuildInfo,
+    out_start: Vec<u32>,
+    parents: Vec<Option<usize>>,
+    head: usize,
+    effectors: Vec<usize>,
+}
+
+/// A local pose: per joint rotation and translation.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LocalPose {
+    /// Local rotations.
+    pub rotations: Vec<Quat>,
+    /// Local translations (OFFSET or position channels).
+    pub translations: Vec<Vec3>,
+}
+
+impl LocalPose {
+    /// Apply a floor motion to the root (joint 0).
+    pub fn transform(&mut self, f: &Floor) {
+        if let (Some(q), Some(t)) = (self.rotations.first_mut(), self.translations.first_mut()) {
+            *q = (f.rotation() * *q).normalize();
+            *t = f.apply(t.as_dvec3()).as_vec3();
+        }
+    }
+}
+
+/// The ease-in/ease-out weight of the source clip at blend frame `p` of `k`:
+/// `α(p) = 2u³ − 3u² + 1`, `u = (p + 1)/k` (1 at the start, exactly 0 at `p = k − 1`).
+#[must_use]
+pub fn blend_weight(p: usize, k: usize) -> f64 {
+    let u = (p + 1) as f64 / k as f64;
+    2.0 * u * u * u - 3.0 * u * u + 1.0
+}
+
+impl MotionGraph {
+    /// Rebuild the derived indexes after the fields were set (used by the file loader).
+    pub(crate) fn from_parts(
+        skeleton: Skeleton,
+        frame_time: f64,
+        clips: Vec<GraphClip>,
+        nodes: Vec<Node>,
+        edges: Vec<Edge>,
+        transitions: Vec<Transition>,
+        info: BuildInfo,
+    ) -> MotionGraph {
+        let (head, effectors) = head_and_effectors(&skeleton);
+        let parents = skeleton.joints.iter().map(|j| j.parent).collect();
+        let mut out_start = vec![0u32; nodes.len() + 1];
+        for e in &edges {
+            out_start[e.from as usize + 1] += 1;
+        }
+        for n in 0..nodes.len() {
+            out_start[n + 1] += out_start[n];
+        }
+        MotionGraph {
+            skeleton,
+            frame_time,
+            clips,
+            nodes,
+            edges,
+            transitions,
+            info,
+            out_start,
+            parents,
+            head,
+            effectors,
+        }
+    }
+
+    /// Indices of the edges leaving `node` (edges are sorted by start node).
+    #[must_use]
+    pub fn out_edges(&self, node: u32) -> Range<u32> {
+        let n = node as usize;
+        self.out_start[n]..self.out_start[n + 1]
+    }
+
+    /// Total frames of the database.
+    #[must_use]
+    pub fn database_frames(&self) -> usize {
+        self.clips.iter().map(GraphClip::num_frames).sum()
+    }
+}

@@ -1,0 +1,113 @@
+//! Playing a graph: the pose of any frame of an edge, and the motion of a walk.
+
+use glam::{Quat, Vec3};
+
+use super::{Floor, LocalPose, MotionGraph, blend_weight};
+use crate::error::CoreError;
+use crate::motion::Motion;
+
+impl MotionGraph {
+    /// The local pose of frame `p` of edge `e`, in the edge's coordinates.
+    ///
+    /// # Panics
+    /// If `e` or `p` is out of range.
+    #[must_use]
+    pub fn edge_pose(&self, e: usize, p: usize) -> LocalPose {
+        let edge = &self.edges[e];
+        let k = self.info.window;
+        let jn = self.skeleton.num_joints();
+        let clip_frame = |clip: u32, f: usize| {
+            let c = &self.clips[clip as usize];
+            LocalPose {
+                rotations: c.rotations[f * jn..(f + 1) * jn].to_vec(),
+                translations: c.translations[f * jn..(f + 1) * jn].to_vec(),
+            }
+        };
+        let blend_len = if edge.transition.is_some() { k } else { 0 };
+        if p < blend_len {
+            let t = &self.transitions[edge.transition.unwrap_or(0) as usize];
+            let a = clip_frame(t.from_clip, t.from_frame as usize + p);
+            let mut b = clip_frame(t.to_clip, t.to_frame as usize + 1 - k + p);
+            b.transform(&t.align);
+            let w = (1.0 - blend_weight(p, k)) as f32;
+            LocalPose {
+                rotations: a
+                    .rotations
+                    .iter()
+                    .zip(&b.rotations)
+                    .map(|(qa, qb)| qa.slerp(*qb, w).normalize())
+                    .collect(),
+                translations: a
+                    .translations
+                    .iter()
+                    .zip(&b.translations)
+                    .map(|(ta, tb)| ta.lerp(*tb, w))
+                    .collect(),
+            }
+        } else {
+            let f = edge.tail.start as usize + (p - blend_len);
+            let mut pose = clip_frame(edge.clip, f);
+            pose.transform(&edge.align);
+            pose
+        }
+    }
+
+    /// Every frame of edge `e` and then the first frame of what follows it (the end node's
+    /// frame), as `(frames + 1) * joints` local rotations and translations.
+    pub(super) fn edge_frames_with_end(&self, e: usize) -> (Vec<Quat>, Vec<Vec3>) {
+        let edge = &self.edges[e];
+        let n = edge.frames as usize;
+        let mut rots = Vec::with_capacity((n + 1) * self.parents.len());
+        let mut trans = Vec::with_capacity((n + 1) * self.parents.len());
+        for p in 0..n {
+            let pose = self.edge_pose(e, p);
+            rots.extend_from_slice(&pose.rotations);
+            trans.extend_from_slice(&pose.translations);
+        }
+        let node = self.nodes[edge.to as usize];
+        let c = &self.clips[node.clip as usize];
+        let jn = self.parents.len();
+        let f = (node.frame as usize).min(c.num_frames().saturating_sub(1));
+        let mut end = LocalPose {
+            rotations: c.rotations[f * jn..(f + 1) * jn].to_vec(),
+            translations: c.translations[f * jn..(f + 1) * jn].to_vec(),
+        };
+        end.transform(&edge.align);
+        rots.extend_from_slice(&end.rotations);
+        trans.extend_from_slice(&end.translations);
+        (rots, trans)
+    }
+
+    /// The motion of a walk: `edges` played one after the other (each must start where the
+    /// previous ends), with the first edge's coordinates placed on the stage by `start`.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] on an unknown edge or a walk that is not connected.
+    pub fn synthesize(&self, edges: &[u32], start: Floor) -> Result<Motion, CoreError> {
+        let mut stage = start;
+        let mut rots = Vec::new();
+        let mut trans = Vec::new();
+        for (n, &e) in edges.iter().enumerate() {
+            let edge = self.edges.get(e as usize).ok_or_else(|| {
+                CoreError::InvalidArgument(format!(
+                    "edge {e} (step {n} of the walk) does not exist; the graph has {} edges",
+                    self.edges.len()
+                ))
+            })?;
+            if n > 0 && self.edges[edges[n - 1] as usize].to != edge.from {
+                return Err(CoreError::InvalidArgument(format!(
+                    "step {n} of the walk: edge {e} does not start where edge {} ends",
+                    edges[n - 1]
+                )));
+            }
+            for p in 0..edge.frames as usize {
+                let mut pose = self.edge_pose(e as usize, p);
+                pose.transform(&stage);
+                rots.extend(pose.rotations.iter().copied().map(Quat::as_dquat));
+                trans.extend(pose.translations.iter().map(Vec3::as_dvec3));
+            }
+            stage = stage.then_after(&edge.align);
+        }
+        Motion::from_local(self.skeleton.clone(), self.frame_time, &rots, &trans)
+    }
+}
