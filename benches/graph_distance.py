@@ -32,7 +32,7 @@ import numpy as np
 
 import pyengine
 from pyengine import _core
-from pyengine.graph import joint_weights, window_frames
+from pyengine.graph import frames_in_window, joint_weights
 
 SALSA = Path(__file__).resolve().parents[2] / "shared" / "data" / "bvh" / "cmu-salsa"
 TILE = 2048
@@ -107,7 +107,7 @@ def main() -> None:
     motions = [c.motion for c in db]
     n = db.total_frames
     joints = len(db.joint_names)
-    k = window_frames(db.frame_time)
+    k = frames_in_window(db.frame_time)
     w = joint_weights(db.joint_names)
     print(f"CMU salsa: {len(motions)} clips, {n} frames, {joints} joints, window {k} frames")
 

@@ -420,9 +420,12 @@ def test_bad_graph_files_are_refused(free_graph: pyengine.MotionGraph, tmp_path:
 
 def test_progress_reports_stages(default_db: Database) -> None:
     seen: list[tuple[int, int, str]] = []
-    build_graph(default_db, progress=lambda d, t, s: seen.append((d, t, s)))
-    stages = [s for _, _, s in seen]
-    assert set(stages) <= {"distances", "transitions", "annotations"}
+    g = build_graph(default_db, progress=lambda d, t, s: seen.append((d, t, s)))
+    assert seen, "no progress was reported"
+    assert all(s in ("distances", "transitions", "annotations") for _, _, s in seen)
+    assert all(0 <= d <= t for d, t, _ in seen if t > 0)
+    # However short the build, the last report is the finished one: every edge annotated.
+    assert seen[-1] == (g.num_edges, g.num_edges, "annotations")
 
 
 def test_a_raising_progress_callback_stops_the_build(default_db: Database) -> None:

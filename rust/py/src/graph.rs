@@ -530,24 +530,32 @@ pub fn build_graph(
             state.cancel.store(true, Ordering::Relaxed);
             e
         };
+        let report = |cb: &Bound<'_, PyAny>| -> PyResult<()> {
+            let done = state.done.load(Ordering::Relaxed);
+            let total = state.total.load(Ordering::Relaxed);
+            let stage = state.stage.load(Ordering::Relaxed);
+            let name = duet_core::graph::Stage::NAMES
+                .get(usize::from(stage))
+                .copied()
+                .unwrap_or("building");
+            cb.call1((done, total, name)).map(|_| ())
+        };
         while !worker.is_finished() {
             py.detach(|| std::thread::sleep(Duration::from_millis(100)));
             py.check_signals().map_err(stop)?;
             if let Some(cb) = &progress {
-                let done = state.done.load(Ordering::Relaxed);
-                let total = state.total.load(Ordering::Relaxed);
-                let stage = state.stage.load(Ordering::Relaxed);
-                let name = duet_core::graph::Stage::NAMES
-                    .get(usize::from(stage))
-                    .copied()
-                    .unwrap_or("building");
-                cb.call1((done, total, name)).map_err(stop)?;
+                report(cb).map_err(stop)?;
             }
         }
-        worker
+        let graph = worker
             .join()
             .map_err(|_| PyValueError::new_err("internal error: the graph build panicked"))?
-            .map_err(crate::error::to_py)
+            .map_err(crate::error::to_py)?;
+        // The last word is the finished state, however short the build (a bar ends at 100%).
+        if let Some(cb) = &progress {
+            report(cb)?;
+        }
+        Ok(graph)
     })?;
     Ok(PyMotionGraph {
         inner: Arc::new(result),
