@@ -203,21 +203,17 @@ def screenshot(
 
     pygame.display.init()
     try:
-        view: StageView | None = None
+        views: list[StageView] = []
 
-        def draw(snap: TickSnapshot, tel: Telemetry) -> None:
-            nonlocal view
-            if view is None:
-                view = StageView(size, tel.stage)
-            view.draw(pygame.Surface(size), snap, tel)
+        def draw(snap: TickSnapshot, tel: Telemetry) -> pygame.Surface:
+            if not views:
+                views.append(StageView(size, tel.stage))  # the engine's stage
+            surf = pygame.Surface(size)
+            views[0].draw(surf, snap, tel)
+            return surf
 
-        snap, tel = settled(source, timeout, settle, each=draw)
-        draw(snap, tel)
-        assert view is not None
-        surf = pygame.Surface(size)
-        view.draw(surf, snap, tel)
-        pygame.image.save(surf, path)
-        return view
+        pygame.image.save(draw(*settled(source, timeout, settle, each=draw)), path)
+        return views[0]
     finally:
         pygame.display.quit()
 

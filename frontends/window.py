@@ -90,7 +90,7 @@ def settled(
     source: Source,
     timeout: float,
     settle: float,
-    each: Callable[[TickSnapshot, Telemetry], None] | None = None,
+    each: Callable[[TickSnapshot, Telemetry], object] | None = None,
 ) -> tuple[TickSnapshot, Telemetry]:
     """The snapshot to picture: the newest after ``settle`` seconds from the first (calling
     ``each`` on the way at `FPS`, so trails and interpolation fill in)."""
