@@ -148,7 +148,7 @@ def render(
             "       ",
             link,
             f"  {n.fps:.0f} fps  drops {n.drops}  errors {n.decode_errors}  "
-            f"latency {lat}  last frame {age}",
+            f"rejected {n.rejected}  NaN {n.non_finite}  latency {lat}  last frame {age}",
         )
         net_stats.truncate(width, overflow="ellipsis")
     left: list[RenderableType] = [walk, *decision]

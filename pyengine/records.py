@@ -202,8 +202,8 @@ class NatNetStats:
     decode_errors: int
     unknown_messages: int
     restarts: int
-    """The server restarted, looped or seeked (frame numbers jumped), or came back after
-    going silent."""
+    """The server restarted, looped or seeked (frame numbers jumped), or answered a new hello
+    after a quiet spell; each time the frame sequence and the skeleton are taken afresh."""
     model_requests: int
     latency_ms: float | None
     """Mean over the last second, from camera exposure to arrival here when the clocks are
@@ -212,6 +212,10 @@ class NatNetStats:
     age: float | None
     """Seconds since the last frame."""
     last_error: str | None
+    rejected: int = 0
+    """Packets refused for coming from another address than the server's (forged or stray)."""
+    non_finite: int = 0
+    """Frames skipped for a NaN or infinite value in the performer's bones."""
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from pyengine.natnet import (
     Version,
 )
 from pyengine.natnet.protocol import (
+    DEFAULT_COMMAND_PORT,
     SUPPORTED_VERSIONS,
     FrameOfData,
     Message,
@@ -47,6 +48,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
 GROUP = "239.255.42.100"  # not Motive's default group: never meet a real one
+SERVER = ("127.0.0.1", DEFAULT_COMMAND_PORT)
 
 
 @pytest.fixture(scope="module")
@@ -506,6 +508,7 @@ def test_no_packet_escapes_the_receive_loop(take: pyengine.Motion) -> None:
     v = Version(4, 2)
     client = NatNetClient()
     client.version = v
+    client._server_ip = SERVER[0]
     client._on_models(models_of(take))
     good = [frame(take, n, v) for n in range(1, 40)]
     sent = 3000
@@ -519,7 +522,7 @@ def test_no_packet_escapes_the_receive_loop(take: pyengine.Motion) -> None:
             base = base[: int(rng.integers(0, len(base)))]
         else:
             base = bytearray(rng.integers(0, 256, rng.integers(0, 600), dtype=np.uint8).tobytes())
-        client._handle(memoryview(bytes(base)), time.monotonic())
+        client._handle(memoryview(bytes(base)), time.monotonic(), SERVER)
     s = client.stats()
     counted = s.frames + s.decode_errors + s.unknown_messages + s.duplicates + s.out_of_order
     # A mutated id can turn a packet into another message the client takes quietly (an echo,

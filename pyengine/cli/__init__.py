@@ -2,14 +2,17 @@
 record) and `show` (run, demo, monitor, stage, view3d) each register their commands; value
 parsers and shared options are in `args`.
 
-Errors are one line on stderr and a non-zero exit code: 1 for a runtime failure, 2 for usage
-(argparse), 130 for Ctrl-C.
+Errors are one line on stderr and a non-zero exit code: 1 for a runtime failure (whatever
+raised it, a panic in the core included), 2 for usage (argparse), 130 for Ctrl-C. Set
+``DUET_TRACEBACK=1`` to see the traceback of an unexpected one.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import traceback
 from typing import TYPE_CHECKING
 
 from pyengine._core import BvhError, GraphFileError
@@ -42,6 +45,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("duet: interrupted", file=sys.stderr)
         return 130
+    except SystemExit:
+        raise  # argparse's usage errors, and an explicit exit
+    except BaseException as e:
+        if os.environ.get("DUET_TRACEBACK"):
+            traceback.print_exc()
+        what = type(e).__name__
+        print(
+            f"duet: error: {what}: {e} (an internal error; DUET_TRACEBACK=1 shows where)",
+            file=sys.stderr,
+        )
+        return 1
     return code
 
 

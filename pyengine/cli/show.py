@@ -224,12 +224,16 @@ def _cmd_run(args: argparse.Namespace, demo: bool = False) -> int:
                 file=sys.stderr,
                 flush=True,
             )
+        rec = show.recorder
         code = _serve(
             show, args, None if publish is None else "-> " + publish.removeprefix("tcp://")
         )
-        if show.recorder is not None:
-            rec = show.recorder
+        if rec is not None:
             print(f"recorded {rec.frames} frames of the dancer to {rec.path}", file=sys.stderr)
+        if show.record_error is not None:
+            # The show went on; the exit code still says the recording is short.
+            print(f"duet: error: {show.record_error}", file=sys.stderr)
+            code = code or 1
     return code
 
 

@@ -28,6 +28,7 @@ from pyengine.natnet.protocol import (
     Message,
     ModelDefinitions,
     ServerInfo,
+    SkeletonData,
     Version,
     check_version,
     decode_frame,
@@ -58,7 +59,20 @@ if TYPE_CHECKING:
 
 RECV_BUFFER = 1 << 16
 RESTART_GAP = 1000
-"""A frame number this far from the last one is a restart or a seek, not a loss."""
+"""A frame number this far ahead of the last one is a restart or a seek, not a loss."""
+REORDER_WINDOW = 64
+"""A frame number at most this far behind the last one is a late packet (dropped); further
+behind, the server's count started again (a restart or a loop) and the frame is followed."""
+HOLD_LIMIT = 1.0
+"""Seconds frames wait for the model definitions after a restart, then go on with the
+skeleton known (or are dropped if none is)."""
+HELD_FRAMES = 4096
+"""Frames kept while waiting for definitions (over 10 s at 360 Hz): none lost to a restart."""
+RECONNECT_AFTER = 0.25
+"""Seconds without a packet after which the client says hello again: a restarted unicast
+server streams to it again at once, well within the silence timeout."""
+SUPPORTED = (Version(3, 0), Version(4, 2))
+"""NatNet versions this client reads, inclusive."""
 
 
 class NatNetTimeout(TimeoutError):
@@ -132,6 +146,16 @@ class NatNetClient:
         # Counters (the receive thread writes, `stats` reads a consistent copy under the lock).
         self._frames = self._drops = self._ooo = self._dups = 0
         self._errors = self._unknown = self._restarts = self._model_requests = 0
+        self._rejected = self._non_finite = 0
+        self._server_ip: str | None = None
+        # Frames that came while the skeleton may be out of date (after a restart, before the
+        # first definitions): posed once the definitions arrive, so none is lost or misread.
+        self._held: collections.deque[tuple[FrameOfData, float]] = collections.deque(
+            maxlen=HELD_FRAMES
+        )
+        self._hold_until: float | None = None
+        self._reconnecting = False
+        self._behind: list[tuple[FrameOfData, float]] = []
         self._last_error: str | None = None
         self._last_frame: int | None = None
         self._arrivals: collections.deque[tuple[float, float | None]] = collections.deque()
@@ -152,6 +176,8 @@ class NatNetClient:
         if self._thread is not None:
             return self
         try:
+            # Replies and frames are accepted from this address only (see `_accepted`).
+            self._server_ip = socket.gethostbyname(self.server)
             self._cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             # Unicast frames arrive here: room for a second of them if the thread is starved.
             self._cmd.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -184,6 +210,7 @@ class NatNetClient:
                     f"port {self._want_data_port or info.data_port} on {self.interface}: {e}"
                 ) from e
         self._last_packet = time.monotonic()
+        self._hold_until = self._last_packet + self.timeout
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="natnet-client", daemon=True)
         self._thread.start()
@@ -226,17 +253,21 @@ class NatNetClient:
             if not ready:
                 continue
             try:
-                n = self._cmd.recv_into(buf)
+                n, addr = self._cmd.recvfrom_into(buf)
             except (BlockingIOError, ConnectionRefusedError):
+                continue
+            if addr != (self._server_ip, self.command_port):
+                self._rejected += 1
                 continue
             try:
                 msg, payload = split_header(memoryview(buf)[:n])
                 if msg == Message.SERVERINFO:
                     info = decode_server_info(payload)
-                    if info.natnet_version >= Version(4, 3) or info.natnet_version < Version(3, 0):
+                    if not SUPPORTED[0] <= info.natnet_version <= SUPPORTED[1]:
                         raise OSError(
                             f"server {info.application} {info.version} streams NatNet "
-                            f"{info.natnet_version}; this client reads 3.0 to 4.2"
+                            f"{info.natnet_version}; this client reads "
+                            f"{SUPPORTED[0]} to {SUPPORTED[1]}"
                         )
                     return info
             except DecodeError:
@@ -368,6 +399,8 @@ class NatNetClient:
                 unknown_messages=self._unknown,
                 restarts=self._restarts,
                 model_requests=self._model_requests,
+                rejected=self._rejected,
+                non_finite=self._non_finite,
                 latency_ms=1000.0 * sum(lat) / len(lat) if lat else None,
                 latency_max_ms=1000.0 * max(lat) if lat else None,
                 age=None if self._last_frame_time is None else now - self._last_frame_time,
@@ -391,44 +424,77 @@ class NatNetClient:
             for s in ready:
                 while True:
                     try:
-                        n = s.recv_into(buf)
+                        n, addr = s.recvfrom_into(buf)
                     except (BlockingIOError, InterruptedError):
                         break
                     except OSError:
                         break  # e.g. ECONNREFUSED after a send to a server that went away
-                    self._handle(view[:n], time.monotonic())
+                    self._handle(view[:n], time.monotonic(), addr)
             now = time.monotonic()
+            if self._hold_until is not None and now >= self._hold_until:
+                self._release()
             if not self.multicast and now >= next_keepalive:
                 self._send(packet(Message.KEEPALIVE))
                 next_keepalive = now + self.keepalive
             if now >= next_echo:
                 self._send(packet(Message.ECHOREQUEST, struct.pack("<Q", time.monotonic_ns())))
                 next_echo = now + 1.0
-            if now - self._last_packet > self.silence:
-                if not self._silent:
-                    with self._lock:
-                        self._silent = True
-                if now >= next_connect:
-                    # The server may have restarted and forgotten us: say hello again.
-                    self._send(encode_connect(self.name, requested=self._want_version))
-                    next_connect = now + 0.5
+            quiet = now - self._last_packet
+            if quiet > self.silence and not self._silent:
+                with self._lock:
+                    self._silent = True
+            if quiet > min(self.silence, RECONNECT_AFTER) and now >= next_connect:
+                # The server may have restarted and forgotten us: say hello again.
+                self._send(encode_connect(self.name, requested=self._want_version))
+                self._reconnecting = True
+                next_connect = now + 0.25
             if self._want_models and now >= self._next_models:
                 self._send(packet(Message.REQUEST_MODELDEF))
                 with self._lock:
                     self._model_requests += 1
                 self._next_models = now + 0.5
 
-    def _handle(self, pkt: memoryview, now: float) -> None:
-        self._last_packet = now
-        if self._silent:
-            with self._lock:
-                self._silent = False
-                self._restarts += 1
-            self._want_models = True
+    def _accepted(self, msg: int, addr: tuple[str, int]) -> bool:
+        # Anyone on the network can send UDP here: only the server we connected to may
+        # answer (from its command port) or stream (from any port of its address: Motive's
+        # data socket, whose port a restart changes). NatNet has no authentication, and a
+        # sender on the mocap network can forge its source address: this keeps out strays
+        # and other hosts, not a determined attacker (see the README's security section).
+        if addr[0] != self._server_ip:
+            return False
+        return msg == Message.FRAMEOFDATA or addr[1] == self.command_port
+
+    def _restarted(self, now: float) -> None:
+        """The server came back or counts frames from the start again: follow it afresh."""
+        with self._lock:
+            self._restarts += 1
+            self._last_frame = None
+        self._velocity.reset()
+        self._refresh(now)
+
+    def _refresh(self, now: float) -> None:
+        """Ask for the model definitions and hold frames until they come (the skeleton may
+        have changed: a frame posed on the old one would be misread)."""
+        self._want_models = True
+        self._next_models = 0.0
+        if self._hold_until is None:
+            self._hold_until = now + HOLD_LIMIT
+
+    def _handle(self, pkt: memoryview, now: float, addr: tuple[str, int]) -> None:
         try:
             if len(pkt) > RECV_BUFFER:
                 raise DecodeError(f"oversized packet of {len(pkt)}+ bytes")
             msg, payload = split_header(pkt)
+            if not self._accepted(msg, addr):
+                with self._lock:
+                    self._rejected += 1
+                    self._last_error = f"rejected a packet from {addr[0]}:{addr[1]}"
+                return
+            self._last_packet = now
+            if self._silent:
+                with self._lock:
+                    self._silent = False
+                self._restarted(now)
             if msg == Message.FRAMEOFDATA:
                 assert self.version is not None
                 self._on_frame(decode_frame(payload, self.version), now)
@@ -445,11 +511,22 @@ class NatNetClient:
                 self._on_echo(payload, now)
             elif msg == Message.SERVERINFO:
                 info = decode_server_info(payload)
+                if not SUPPORTED[0] <= info.natnet_version <= SUPPORTED[1]:
+                    raise DecodeError(
+                        f"server info announces NatNet {info.natnet_version}; this client "
+                        f"reads {SUPPORTED[0]} to {SUPPORTED[1]}"
+                    )
                 if self.info is not None and info.natnet_version != self.info.natnet_version:
                     self.version = info.natnet_version
                 self.info = info
+                if self._reconnecting:
+                    # The answer to a hello after a quiet spell: the server may have restarted
+                    # (its frame count too, and its skeleton).
+                    self._reconnecting = False
+                    self._restarted(now)
             elif msg == Message.DISCONNECTBYTIMEOUT:
                 self._send(encode_connect(self.name, requested=self._want_version))
+                self._reconnecting = True
             elif msg == Message.MESSAGESTRING:
                 pass
             else:
@@ -465,10 +542,13 @@ class NatNetClient:
                 self._last_error = f"{type(e).__name__}: {e}"
 
     def _on_models(self, defs: ModelDefinitions) -> None:
+        desc = defs.skeleton(self.skeleton_name)
+        # Checked before anything is installed: a bad description changes nothing.
+        sk = None if desc is None else PerformerSkeleton.from_description(desc)
         self.models = defs
         self._first_models.set()
-        desc = defs.skeleton(self.skeleton_name)
-        if desc is None:
+        self._want_models = False
+        if sk is None:
             with self._lock:
                 names = ", ".join(s.name for s in defs.skeletons) or "none"
                 self._last_error = (
@@ -476,13 +556,17 @@ class NatNetClient:
                     if self.skeleton_name
                     else "the model definitions have no skeleton"
                 )
-            self._want_models = False
-            return
-        sk = PerformerSkeleton.from_description(desc)
-        if sk != self.skeleton:
+        elif sk != self.skeleton:
             self.skeleton, self._solver = sk, PoseSolver(sk, self.coordinates)
             self._velocity.reset()
-        self._want_models = False
+        self._release()
+
+    def _release(self) -> None:
+        """Pose the frames held while the skeleton was being described, oldest first."""
+        self._hold_until = None
+        while self._held:
+            f, received = self._held.popleft()
+            self._pose_frame(f, received, None)
 
     def _on_echo(self, payload: memoryview, now: float) -> None:
         if len(payload) < 16 or self.info is None or not self.info.clock_frequency:
@@ -499,19 +583,33 @@ class NatNetClient:
 
     def _on_frame(self, f: FrameOfData, now: float) -> None:
         n = f.frame_number
+        last = self._last_frame
+        if last is not None and (n - last > RESTART_GAP or last - n > REORDER_WINDOW):
+            self._restarted(now)
+            last = None
+        if last is not None and n < last:
+            behind = self._behind
+            if behind and n == behind[-1][0].frame_number + 1:
+                # Two frames in a row behind the count: not a late packet, a server counting
+                # from the start again (after a short run). Follow it from its first frame.
+                self._behind = []
+                with self._lock:
+                    self._ooo -= len(behind)
+                self._restarted(now)
+                for late, at in [*behind, (f, now)]:
+                    self._on_frame(late, at)
+                return
+            self._behind = [(_kept(f), now)]
+            with self._lock:
+                self._ooo += 1
+            return
+        self._behind = []
         with self._lock:
-            last = self._last_frame
             if last is not None:
                 if n == last:
                     self._dups += 1
                     return
-                if abs(n - last) > RESTART_GAP:
-                    self._restarts += 1
-                    self._velocity.reset()
-                elif n < last:
-                    self._ooo += 1
-                    return
-                elif n > last + 1:
+                if n > last + 1:
                     self._drops += n - last - 1
             self._last_frame = n
             self._frames += 1
@@ -529,6 +627,12 @@ class NatNetClient:
             self._last_frame_time = now
         if f.models_changed:
             self._want_models = True
+        if self._hold_until is not None:
+            self._held.append((_kept(f), now))
+            return
+        self._pose_frame(f, now, transit)
+
+    def _pose_frame(self, f: FrameOfData, now: float, transit: float | None) -> None:
         solver = self._solver
         if solver is None:
             if f.skeletons:
@@ -539,7 +643,12 @@ class NatNetClient:
             if f.skeletons:
                 self._want_models = True  # a skeleton we have no description for
             return
-        pose = make_pose(solver, bones, n, f.timestamp, now, self._velocity, transit)
+        pose = make_pose(solver, bones, f.frame_number, f.timestamp, now, self._velocity, transit)
+        if pose is None:
+            with self._lock:
+                self._non_finite += 1
+                self._last_error = f"frame {f.frame_number}: non-finite bone data, skipped"
+            return
         with self._new_pose:
             self._pose = pose
             self._new_pose.notify_all()
@@ -557,11 +666,18 @@ class NatNetClient:
                 )
 
 
+def _kept(f: FrameOfData) -> FrameOfData:
+    """``f`` with its own copy of the skeleton bones (decoded frames view the receive
+    buffer, which the next packet overwrites)."""
+    return f._replace(skeletons=tuple(SkeletonData(s.id, s.bones.copy()) for s in f.skeletons))
+
+
 def follow(engine: Engine, client: NatNetClient) -> EngineSubscription:
     """Make ``client``'s performer the ``engine``'s: after each engine tick a newer pose, if
     one came, becomes the performer (position, velocity from the stream's timestamps, whole
     pose). No new frame means no update, so the engine's stale-performer rule sees a stream
-    that stopped. Returns the engine subscription (unsubscribe to stop following)."""
+    that stopped. A frame the engine refuses is skipped with a note, never unsubscribing.
+    Returns the engine subscription (unsubscribe to stop following)."""
     last: list[int | None] = [None]
 
     def feed(_: object) -> None:
@@ -569,8 +685,13 @@ def follow(engine: Engine, client: NatNetClient) -> EngineSubscription:
         if pose is None or pose.frame_number == last[0]:
             return
         last[0] = pose.frame_number
-        engine.set_performer(
-            position=(pose.root[0], pose.root[2]), velocity=pose.velocity, pose=pose.positions
-        )
+        try:
+            engine.set_performer(
+                position=(pose.root[0], pose.root[2]), velocity=pose.velocity, pose=pose.positions
+            )
+        except ValueError as e:
+            # The client refuses non-finite frames; whatever else the engine refuses skips
+            # this frame only: following must outlive any one frame.
+            engine.warn(f"performer frame {pose.frame_number} skipped: {e}")
 
     return engine.subscribe(feed)

@@ -4,8 +4,10 @@ The core's streaming writer (`pyengine._core.BvhWriter`) writes the header first
 pose as one write of its line followed by the frame count in place, so the file on disk is a
 complete BVH after every frame: Ctrl-C or a crash keeps everything recorded so far (a hard
 kill between the two writes is mended by `repair_recording`). Frames the network lost are
-filled with the previous pose, so the take keeps real time; a pose that is not finite is
-counted and skipped, so a take never holds NaN.
+filled with the previous pose, so the take keeps real time; a pose that is not finite, or of
+another skeleton (a restarted server's), is counted and skipped, so a take never holds NaN.
+A write that fails (a full disk) stops the recorder only: the file keeps its whole frames,
+`error` says why, and `record` raises it once the stream is left.
 """
 
 from __future__ import annotations
@@ -54,6 +56,10 @@ class BvhRecorder:
         self.filled = 0
         self.skipped = 0
         """Poses refused for values that are not finite."""
+        self.foreign = 0
+        """Poses of another skeleton (a server restarted with a new one), not recorded."""
+        self.error: str | None = None
+        """Why recording stopped early (a write failed), or None."""
         self.interrupted = False
         self._last_frame: int | None = None
         self._lock = threading.Lock()
@@ -66,11 +72,12 @@ class BvhRecorder:
         return self._writer.frames
 
     def write(self, pose: PerformerPose) -> None:
-        """Append ``pose`` (filling frames lost since the last one) and update the count."""
+        """Append ``pose`` (filling frames lost since the last one) and update the count.
+        Never raises: it runs on the network thread, and one pose must not end a take."""
         if pose.names != self.skeleton.names:
-            raise ValueError(
-                f"pose of skeleton {pose.skeleton!r} does not match the recording's bones"
-            )
+            with self._lock:
+                self.foreign += 1
+            return
         self.write_frame(pose.frame_number, pose.local_rotations, pose.local_translations)
 
     def write_frame(
@@ -90,10 +97,15 @@ class BvhRecorder:
             last = self._last_frame
             gap = 0 if last is None else frame_number - last - 1
             fill = gap if 0 < gap <= self._max_fill else 0
+            if self.error is not None:
+                return
             try:
                 self._writer.append_local(rot, tr, fill)
             except ValueError:
                 self.skipped += 1  # not finite: the take stays loadable and clean
+                return
+            except OSError as e:
+                self.error = str(e)  # the writer kept the whole frames; nothing more is written
                 return
             self.filled += fill
             self._last_frame = frame_number
@@ -101,7 +113,11 @@ class BvhRecorder:
     def close(self) -> None:
         with self._lock:
             self._closed = True
-            self._writer.close()
+            try:
+                self._writer.close()
+            except OSError as e:
+                if self.error is None:
+                    self.error = str(e)
 
     def __enter__(self) -> BvhRecorder:
         return self
@@ -126,7 +142,8 @@ def record(
 ) -> BvhRecorder:
     """Record ``client``'s performer to ``path`` for ``seconds`` (until Ctrl-C when None).
     The file is complete at every moment; the finished recorder is returned (``interrupted``
-    when Ctrl-C ended it)."""
+    when Ctrl-C ended it). A failed write ends the recording with `OSError` naming the file
+    and the frames it keeps."""
     first = client.wait_for_pose(timeout)
     skeleton = client.skeleton
     assert skeleton is not None
@@ -143,11 +160,13 @@ def record(
     sub = client.subscribe(rec.write)
     end = None if seconds is None else time.monotonic() + seconds
     try:
-        while end is None or time.monotonic() < end:
+        while (end is None or time.monotonic() < end) and rec.error is None:
             time.sleep(0.05 if end is None else max(0.0, min(0.05, end - time.monotonic())))
     except KeyboardInterrupt:
         rec.interrupted = True
     finally:
         sub.unsubscribe()
         rec.close()
+    if rec.error is not None:
+        raise OSError(f"recording to {rec.path} stopped after {rec.frames} frames: {rec.error}")
     return rec

@@ -34,10 +34,15 @@ LOCAL_TOLERANCE = 0.05
 """Meters: a frame whose child bones all sit within this of their offsets is local."""
 
 
-@dataclass(frozen=True)
+MAX_BONE_ID = 0xFFFF
+"""Frames carry a bone's id in the low 16 bits of its record id: a larger one cannot be real."""
+
+
+@dataclass(frozen=True, eq=False)
 class PerformerSkeleton:
     """Bones parents-first: ``names``, ``parents`` (index, -1 for the root), rest ``offsets``
-    (J, 3) meters relative to the parent, and the NatNet bone ids."""
+    (J, 3) meters relative to the parent, and the NatNet bone ids. Two are equal when every
+    field is (offsets element by element)."""
 
     name: str
     id: int
@@ -50,6 +55,14 @@ class PerformerSkeleton:
     def from_description(cls, desc: SkeletonDescription) -> PerformerSkeleton:
         if not desc.bones:
             raise ValueError(f"skeleton {desc.name!r} has no bones")
+        for b in desc.bones:
+            if not 0 <= b.id <= MAX_BONE_ID:
+                raise ValueError(
+                    f"skeleton {desc.name!r}: bone {b.name!r} has id {b.id}, "
+                    f"outside 0 to {MAX_BONE_ID}"
+                )
+            if not all(math.isfinite(c) for c in b.offset):
+                raise ValueError(f"skeleton {desc.name!r}: bone {b.name!r} has offset {b.offset}")
         by_id = {b.id: b for b in desc.bones}
         if len(by_id) != len(desc.bones):
             raise ValueError(f"skeleton {desc.name!r}: two bones share an id")
@@ -77,6 +90,17 @@ class PerformerSkeleton:
         parents = tuple(index.get(by_id[i].parent_id, -1) for i in order)
         offsets = np.array([by_id[i].offset for i in order], dtype=np.float64)
         return cls(desc.name, desc.id, names, tuple(order), parents, offsets)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, PerformerSkeleton):
+            return NotImplemented
+        return (
+            (self.name, self.id, self.names, self.bone_ids, self.parents)
+            == (other.name, other.id, other.names, other.bone_ids, other.parents)
+        ) and bool(np.array_equal(self.offsets, other.offsets))
+
+    def __hash__(self) -> int:
+        return hash((self.name, self.id, self.names, self.bone_ids, self.parents))
 
     @property
     def num_bones(self) -> int:
@@ -248,8 +272,12 @@ def make_pose(
     received: float,
     velocity: VelocityEstimator,
     transit: float | None = None,
-) -> PerformerPose:
+) -> PerformerPose | None:
+    """The pose of one frame's bones, or None when any value in it is not finite (a NaN
+    from a tracking glitch must reach neither the engine nor a recording)."""
     local_r, local_t, world, mode, complete = solver.solve(bones)
+    if not (np.isfinite(local_r).all() and np.isfinite(world).all() and math.isfinite(timestamp)):
+        return None
     root = world[0]
     vel = velocity.update(timestamp, float(root[0]), float(root[2]))
     return PerformerPose(

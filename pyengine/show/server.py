@@ -11,8 +11,10 @@ the engine's own loop, so they apply between ticks without locks.
 from __future__ import annotations
 
 import collections
+import contextlib
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -112,6 +114,8 @@ class Show:
         self.dropped = 0
         self.recorder: BvhWriter | None = None
         """The virtual dancer's take, on the database skeleton, one frame per tick."""
+        self.record_error: str | None = None
+        """Why the recording stopped early (a failed write), or None."""
         if record is not None:
             self.recorder = BvhWriter(record, ref, graph.frame_time)
         self._follow = follow(engine, client) if client is not None else None
@@ -141,13 +145,26 @@ class Show:
         with self._lock:
             self._latest = (snap, tel)
         if self.recorder is not None:
-            rot, trans = global_to_local(
-                self.parents,
-                snap.positions.astype(np.float64),
-                snap.rotations.astype(np.float64),
-            )
-            self.recorder.append_local(rot.astype(np.float64), trans.astype(np.float64))
+            self._record(snap)
         self._send(snap, tel)
+
+    def _record(self, snap: TickSnapshot) -> None:
+        assert self.recorder is not None
+        rot, trans = global_to_local(
+            self.parents,
+            snap.positions.astype(np.float64),
+            snap.rotations.astype(np.float64),
+        )
+        try:
+            self.recorder.append_local(rot.astype(np.float64), trans.astype(np.float64))
+        except (OSError, ValueError) as e:
+            # The recorder stops, loudly; the show (ticks, publishing, control) goes on.
+            self.record_error = f"recording {self.recorder.path} stopped: {e}"
+            self.engine.warn(self.record_error)
+            warnings.warn(self.record_error, RuntimeWarning, stacklevel=2)
+            with contextlib.suppress(OSError):
+                self.recorder.close()
+            self.recorder = None
 
     def _send(self, snap: TickSnapshot, tel: Telemetry) -> None:
         if self._pub is None:

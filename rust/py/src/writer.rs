@@ -152,6 +152,14 @@ impl PyBvhWriter {
             .map_or(self.closed_frames, StreamWriter::frames)
     }
 
+    /// Why appending stopped (a write failed: the file keeps its whole frames), or None.
+    #[getter]
+    fn failed(&self) -> Option<String> {
+        self.inner
+            .as_ref()
+            .and_then(|w| w.failed().map(str::to_owned))
+    }
+
     /// The file.
     #[getter]
     fn path(&self) -> PathBuf {

@@ -675,7 +675,9 @@ const COUNT_WIDTH: usize = 10;
 /// fixed-width field; then each append is one write of its lines followed by rewriting the
 /// count in place, so the file on disk is a complete BVH after every frame and a crash keeps
 /// everything recorded so far. (A hard kill between the two writes leaves more lines than the
-/// count says: [`repair`] recounts them.)
+/// count says: [`repair`] recounts them.) A write that fails (a full disk) is undone, the
+/// file cut back to its last whole frame, and the writer refuses every later append: what was
+/// recorded stays loadable and nothing after a gap is appended.
 #[derive(Debug)]
 pub struct StreamWriter {
     file: std::fs::File,
@@ -685,6 +687,10 @@ pub struct StreamWriter {
     value_order: Vec<usize>,
     count_at: u64,
     frames: usize,
+    /// File length after the last whole frame.
+    end: u64,
+    /// Why appending stopped, once a write failed.
+    failed: Option<String>,
     last: Vec<f64>,
     line: String,
 }
@@ -722,6 +728,8 @@ impl StreamWriter {
             value_order,
             count_at,
             frames: 0,
+            end: head.len() as u64,
+            failed: None,
             line: String::new(),
         })
     }
@@ -738,12 +746,19 @@ impl StreamWriter {
         self.frames
     }
 
+    /// Why the recording stopped, if a write failed.
+    #[must_use]
+    pub fn failed(&self) -> Option<&str> {
+        self.failed.as_deref()
+    }
+
     /// Append whole frames of channel values (skeleton order, `n × channels`).
     ///
     /// # Errors
     /// [`CoreError::InvalidArgument`] for a length that is not whole frames or a value that
     /// is not finite (nothing is written: a take never holds NaN); [`CoreError::Io`].
     pub fn append_channels(&mut self, values: &[f64]) -> Result<(), CoreError> {
+        self.check_open()?;
         let c = self.last.len();
         if c == 0 || values.len() % c != 0 {
             return Err(CoreError::InvalidArgument(format!(
@@ -780,6 +795,7 @@ impl StreamWriter {
         translations: &[DVec3],
         repeat_last: usize,
     ) -> Result<(), CoreError> {
+        self.check_open()?;
         let jn = self.skeleton.num_joints();
         if rotations.len() != jn || translations.len() != jn {
             return Err(CoreError::InvalidArgument(format!(
@@ -810,20 +826,53 @@ impl StreamWriter {
         self.commit(filled + 1)
     }
 
+    fn check_open(&self) -> Result<(), CoreError> {
+        match &self.failed {
+            None => Ok(()),
+            Some(why) => Err(CoreError::Io {
+                path: self.path.clone(),
+                message: format!("the recording stopped after {} frames: {why}", self.frames),
+            }),
+        }
+    }
+
+    fn write_count(&mut self, frames: usize) -> std::io::Result<()> {
+        use std::io::{Seek, SeekFrom, Write as _};
+        let count = format!("{frames:<COUNT_WIDTH$}");
+        self.file.seek(SeekFrom::Start(self.count_at))?;
+        self.file.write_all(count.as_bytes())?;
+        self.file.seek(SeekFrom::End(0)).map(|_| ())
+    }
+
     fn commit(&mut self, frames: usize) -> Result<(), CoreError> {
         use std::io::{Seek, SeekFrom, Write as _};
-        let io = |e: std::io::Error| CoreError::Io {
-            path: self.path.clone(),
-            message: e.to_string(),
-        };
-        self.file.write_all(self.line.as_bytes()).map_err(io)?;
-        self.frames += frames;
-        let count = format!("{:<COUNT_WIDTH$}", self.frames);
-        self.file
-            .seek(SeekFrom::Start(self.count_at))
-            .and_then(|_| self.file.write_all(count.as_bytes()))
-            .and_then(|()| self.file.seek(SeekFrom::End(0)).map(|_| ()))
-            .map_err(io)
+        let written = self
+            .file
+            .write_all(self.line.as_bytes())
+            .and_then(|()| self.write_count(self.frames + frames));
+        match written {
+            Ok(()) => {
+                self.frames += frames;
+                self.end += self.line.len() as u64;
+                Ok(())
+            }
+            Err(e) => {
+                // Cut back to the last whole frame (shrinking needs no space, so it works on
+                // a full disk) and keep its count: the file loads with what it had.
+                let _ = self.file.set_len(self.end);
+                let _ = self.write_count(self.frames);
+                let _ = self.file.seek(SeekFrom::Start(self.end));
+                let message = e.to_string();
+                self.failed = Some(message.clone());
+                Err(CoreError::Io {
+                    path: self.path.clone(),
+                    message: format!(
+                        "{message}; the recording stopped, keeping its {} frames",
+                        self.frames
+                    ),
+                })
+            }
+        }
     }
 
     /// Flush everything to the disk; returns the frame count.
@@ -842,33 +891,54 @@ impl StreamWriter {
 /// Make a streamed recording cut short by a hard kill load again: drop a partial last line
 /// and set the frame count to the complete lines. Returns the frame count.
 ///
+/// Only a Duet recording is touched: its header must hold the streamed count field (digits
+/// padded to the fixed width, then `Frame Time:` on the next line) and parse as a hierarchy.
+/// The repaired text goes to a temporary file renamed over the original, so a failure leaves
+/// the original as it was.
+///
 /// # Errors
 /// [`CoreError::Io`] if the file cannot be read or written, [`CoreError::InvalidArgument`] if
-/// it has no `Frames:` field of the streamed width before `Frame Time:`.
+/// it is not a Duet recording.
 pub fn repair(path: &Path) -> Result<usize, CoreError> {
-    use std::io::{Seek, SeekFrom, Write as _};
     let name = path.display().to_string();
     let io = |e: std::io::Error| CoreError::Io {
         path: name.clone(),
         message: e.to_string(),
     };
+    let not_ours = |why: &str| {
+        CoreError::InvalidArgument(format!(
+            "{name}: not a Duet recording ({why}); only recordings Duet wrote are repaired"
+        ))
+    };
     let raw = std::fs::read(path).map_err(io)?;
     let find = |needle: &[u8]| raw.windows(needle.len()).position(|w| w == needle);
-    let (Some(at), Some(k)) = (find(b"Frames: "), find(b"Frame Time:")) else {
-        return Err(CoreError::InvalidArgument(format!(
-            "{name}: not a Duet recording (no 'Frames:' then 'Frame Time:' line)"
-        )));
+    let Some(motion) = find(b"\nMOTION\nFrames: ") else {
+        return Err(not_ours("no 'MOTION' then 'Frames: ' line"));
     };
-    let count_at = at + b"Frames: ".len();
-    if at > k || k < count_at + COUNT_WIDTH + 1 {
-        return Err(CoreError::InvalidArgument(format!(
-            "{name}: not a Duet recording (its frame count is not the streamed field)"
-        )));
+    let count_at = motion + b"\nMOTION\nFrames: ".len();
+    let field = raw.get(count_at..count_at + COUNT_WIDTH);
+    let streamed = field.is_some_and(|f| {
+        let digits = f.iter().take_while(|b| b.is_ascii_digit()).count();
+        digits > 0 && f[digits..].iter().all(|&b| b == b' ')
+    });
+    let k = count_at + COUNT_WIDTH + 1;
+    if !streamed
+        || raw.get(count_at + COUNT_WIDTH) != Some(&b'\n')
+        || !raw[k.min(raw.len())..].starts_with(b"Frame Time:")
+    {
+        return Err(not_ours(
+            "its frame count is not the fixed-width field Duet streams",
+        ));
     }
     let body_start = raw[k..]
         .iter()
         .position(|&b| b == b'\n')
         .map_or(raw.len(), |p| k + p + 1);
+    // The header must be one this parser reads: a stray file with the right words is refused.
+    let mut head = raw[..count_at].to_vec();
+    head.push(b'0');
+    head.extend_from_slice(&raw[count_at + COUNT_WIDTH..body_start]);
+    parse(&head, &name).map_err(|e| not_ours(&format!("its header does not parse: {e}")))?;
     let body = &raw[body_start..];
     let end = body.iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1);
     #[allow(
@@ -876,15 +946,15 @@ pub fn repair(path: &Path) -> Result<usize, CoreError> {
         reason = "counted once per repair; not worth a crate"
     )]
     let frames = body[..end].iter().filter(|&&b| b == b'\n').count();
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .open(path)
-        .map_err(io)?;
-    f.set_len((body_start + end) as u64).map_err(io)?;
-    f.seek(SeekFrom::Start(count_at as u64)).map_err(io)?;
-    f.write_all(format!("{frames:<COUNT_WIDTH$}").as_bytes())
-        .map_err(io)?;
-    f.sync_all().map_err(io)?;
+    let count = format!("{frames:<COUNT_WIDTH$}");
+    if count.len() != COUNT_WIDTH {
+        return Err(not_ours("more frames than its count field holds"));
+    }
+    let mut fixed = Vec::with_capacity(body_start + end);
+    fixed.extend_from_slice(&raw[..count_at]);
+    fixed.extend_from_slice(count.as_bytes());
+    fixed.extend_from_slice(&raw[count_at + COUNT_WIDTH..body_start + end]);
+    crate::write_atomic(path, &fixed)?;
     Ok(frames)
 }
 
