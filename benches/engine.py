@@ -16,12 +16,13 @@ import math
 import statistics
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pyengine
-from pyengine._core import DEFAULT_STAGE, Sim
-from pyengine.engine import Engine
+from pyengine._core import DEFAULT_STAGE, WORK_BUDGET, Sim
+from pyengine.engine import DEFAULT_PLUGIN_BUDGET, Engine
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -44,8 +45,10 @@ def timed_decisions(
     graph: pyengine.MotionGraph,
     count: int,
     before: Callable[[int], None] | None = None,
+    after: Callable[[], None] | None = None,
 ) -> list[float]:
-    """Seconds of each step that ends an edge (and so runs the mode's decision)."""
+    """Seconds of each step that ends an edge (and so runs the mode's decision); ``after``
+    runs after each such step."""
     table = graph.edge_table()
     out: list[float] = []
     i = 0
@@ -57,18 +60,27 @@ def timed_decisions(
         step()
         if frame + 1 >= table[edge, 2]:
             out.append(time.perf_counter() - t0)
+            if after is not None:
+                after()
         i += 1
     return out
 
 
-def decisions(sim: Sim, graph: pyengine.MotionGraph, count: int) -> list[float]:
-    """Native decisions, with a performer walking a circle."""
+def decisions(
+    sim: Sim, graph: pyengine.MotionGraph, count: int, work: list[int] | None = None
+) -> list[float]:
+    """Native decisions, with a performer walking a circle; each one's search work (path
+    samples) is appended to ``work``."""
 
     def walk(i: int) -> None:
         t = i * graph.frame_time
         sim.observe_performer(1.5 * math.cos(0.3 * t), 1.5 * math.sin(0.3 * t), (0.0, 0.0))
 
-    return timed_decisions(lambda: sim.position, lambda: sim.step(1), graph, count, walk)
+    def note() -> None:
+        if work is not None:
+            work.append(sim.last_work())
+
+    return timed_decisions(lambda: sim.position, lambda: sim.step(1), graph, count, walk, note)
 
 
 def main() -> None:
@@ -89,24 +101,28 @@ def main() -> None:
     snap = per_call(lambda: eng.step(1), 5000)
     print(f"Engine.step(1) with snapshot  {snap * 1e6:8.2f} us")
 
-    for mode in ("random", "avoid", "seek"):
+    hostile = [("lookahead", 30.0), ("max_expansions", 10000.0), ("horizon", 10.0)]
+    for mode, params in (
+        ("random", []),
+        ("avoid", []),
+        ("seek", []),
+        ("seek", hostile),  # every range at its limit: the work budget bounds it
+    ):
         s = Sim(graph, 2, DEFAULT_STAGE, (0.0, 0.0, 0.0))
-        if mode == "random":
-            s.set_mode("random")
-        elif mode == "avoid":
-            s.set_mode("avoid")
-        else:
-            s.set_mode("seek")
+        s.set_mode(mode, params)
         targets = [(3.0, 2.0), (-3.0, -2.0), (2.5, -1.5), (-2.0, 1.5)]
-        times = []
+        times: list[float] = []
+        work: list[int] = []
         for k in range(4):
             s.set_target(targets[k])
-            times += decisions(s, graph, 150)
+            times += decisions(s, graph, 150, work)
         times = [max(0.0, x - tick) for x in times]
         med = statistics.median(times) * 1e6
         p99 = sorted(times)[int(0.99 * len(times))] * 1e6
+        label = mode + (" (limits)" if params else "")
         print(
-            f"decision {mode:<8}             {med:8.1f} us median, {p99:8.1f} us p99 (target < 200)"
+            f"decision {label:<16}     {med:8.1f} us median, {p99:8.1f} us p99 (target < 200); "
+            f"work max {max(work) / WORK_BUDGET:.1%} of the budget"
         )
 
     from duet_mode_orbit import Orbit
@@ -116,6 +132,33 @@ def main() -> None:
     eng.set_mode("orbit")
     plugin = timed_decisions(lambda: eng._sim.position, lambda: eng.step(1), graph, 300)
     print(f"decision via Python plugin    {statistics.median(plugin) * 1e6:8.1f} us median")
+    inline = Engine(graph, seed=3, plugin_budget=None)
+    inline.set_mode("orbit")
+    plugin = timed_decisions(lambda: inline._sim.position, lambda: inline.step(1), graph, 300)
+    print(f"  ... called inline (no budget) {statistics.median(plugin) * 1e6:6.1f} us median")
+
+    @pyengine.modes.register_mode("sleepy")
+    class Sleepy:
+        """50 ms per decision: far over any budget."""
+
+        def choose(self, candidates: object, context: object) -> int:
+            time.sleep(0.05)
+            return 0
+
+    for budget in (DEFAULT_PLUGIN_BUDGET, None):
+        eng = Engine(graph, seed=3, plugin_budget=budget)
+        eng.set_mode("sleepy")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            t = time.perf_counter()
+            snap = eng.run(seconds=3.0)
+            wall = time.perf_counter() - t
+        rate = snap.tick / wall
+        what = "budget" if budget else "no budget"
+        print(
+            f"sleeping plugin, {what:<9}     {rate:8.1f} ticks/s of {1 / graph.frame_time:.0f} "
+            f"({eng.plugin_late} late decisions)"
+        )
 
     eng = Engine(graph, seed=4)
     eng.set_mode("avoid")

@@ -17,7 +17,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pyengine._core import Motion, SkeletonError, load_bvh, load_bvh_many, unit_to_meters
+from pyengine._core import (
+    FRAME_TIME_RANGE,
+    Motion,
+    SkeletonError,
+    load_bvh,
+    load_bvh_many,
+    unit_to_meters,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator, Mapping
@@ -112,8 +119,12 @@ class Database:
         reference: Motion | None = None,
         rename: Mapping[str, str] | None = None,
     ) -> None:
-        if frame_time is not None and not (math.isfinite(frame_time) and frame_time > 0):
-            raise DatabaseError(f"frame time must be positive seconds, got {frame_time}")
+        lo, hi = FRAME_TIME_RANGE
+        if frame_time is not None and not (math.isfinite(frame_time) and lo <= frame_time <= hi):
+            raise DatabaseError(
+                f"a frame time of {frame_time} s is outside {lo} to {hi} s "
+                f"({1 / hi:g} to {1 / lo:g} fps)"
+            )
         self._frame_time = frame_time
         self._reference = reference
         self._rename = dict(rename or {})
@@ -201,6 +212,18 @@ class Database:
             raise DatabaseError(f"{p}: not a valid TOML manifest: {e}") from e
         head = doc.get("database", {})
         rate = head.get("frame_rate")
+        lo, hi = FRAME_TIME_RANGE
+        if rate is not None and not (
+            isinstance(rate, (int, float))
+            and not isinstance(rate, bool)
+            and math.isfinite(rate)
+            and 1 / hi <= rate <= 1 / lo
+        ):
+            # Checked before any clip is resampled: 1e9 fps would allocate terabytes.
+            raise DatabaseError(
+                f"{p}: [database] frame_rate = {rate!r} is not a rate from "
+                f"{1 / hi:g} to {1 / lo:g} fps"
+            )
         db = cls(1.0 / float(rate) if rate else None, rename=head.get("rename"))
         clips = doc.get("clip", [])
         if not clips:

@@ -5,12 +5,22 @@ of the graph), sets the mode, the performer and the target, and publishes an imm
 `TickSnapshot` per tick to its subscribers. Real time is kept here, outside the simulation:
 `Engine.run` paces ticks with an integer-nanosecond accumulator, caps catch-up after a stall,
 and exposes the interpolation fraction between ticks (`Engine.alpha`) for renderers.
+
+A plugin mode's ``choose`` runs on a worker thread under a time budget (`plugin_budget`): a
+call that is late, raises (anything, `SystemExit` included) or returns something that is not
+a candidate index with finite scores never stalls or ends the show. A late call is answered
+by the built-in random walk for that decision; a failing plugin is replaced by it.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
+import math
+import numbers
+import queue
 import random
+import threading
 import time
 import traceback
 import warnings
@@ -31,6 +41,63 @@ if TYPE_CHECKING:
     import numpy.typing as npt
 
 __all__ = ["Decision", "Engine", "PerformerState", "Subscription", "TickSnapshot"]
+
+DEFAULT_PLUGIN_BUDGET = 0.005
+"""Seconds a plugin's ``choose`` may take for one decision (a tick is ~8 to 33 ms): beyond it
+the engine decides without the plugin, so the show keeps real time."""
+
+
+class _Late(Exception):
+    """A plugin's decision that did not come within its budget."""
+
+
+class _Worker:
+    """One daemon thread that runs plugin calls: a call that never returns cannot keep the
+    process from exiting (a `ThreadPoolExecutor` joins its threads at exit)."""
+
+    def __init__(self) -> None:
+        self._jobs: queue.SimpleQueue[
+            tuple[concurrent.futures.Future[object], Callable[[], object]]
+        ] = queue.SimpleQueue()
+        threading.Thread(target=self._run, name="duet-plugin", daemon=True).start()
+
+    def submit(self, job: Callable[[], object]) -> concurrent.futures.Future[object]:
+        fut: concurrent.futures.Future[object] = concurrent.futures.Future()
+        self._jobs.put((fut, job))
+        return fut
+
+    def _run(self) -> None:
+        while True:
+            fut, job = self._jobs.get()
+            try:
+                fut.set_result(job())
+            except BaseException as e:  # handed to the engine thread, which decides
+                fut.set_exception(e)
+
+
+def _checked_choice(out: object, n: int) -> tuple[int, list[float]]:
+    """A plugin's answer as ``(index, scores)``, or ValueError saying what is wrong with it:
+    nothing is coerced (``"0"``, ``0.9``, ``True`` and NaN are errors, not choices)."""
+    raw: object = None
+    idx = out
+    if isinstance(out, tuple) and len(out) == 2:
+        idx, raw = out
+    if isinstance(idx, bool) or not isinstance(idx, numbers.Integral):
+        raise ValueError(f"returned {idx!r} as its choice; a candidate index (int) is needed")
+    if not 0 <= int(idx) < n:
+        raise ValueError(f"returned candidate {idx} of {n}")
+    if raw is None:
+        return int(idx), [0.0] * n
+    if isinstance(raw, (str, bytes)) or not hasattr(raw, "__iter__"):
+        raise ValueError(f"returned {raw!r} as its scores; one number per candidate is needed")
+    scores = []
+    for k, v in enumerate(raw):
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+            raise ValueError(f"score {k} is {v!r}; scores are finite numbers")
+        scores.append(float(v))
+    if len(scores) != n:
+        raise ValueError(f"returned {len(scores)} scores for {n} candidates")
+    return int(idx), scores
 
 
 def _frozen(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
@@ -62,7 +129,8 @@ class Engine:
 
     ``stage`` is ``(width, depth)`` in meters centred at the origin (default: the core's,
     `pyengine._core.DEFAULT_STAGE`); ``start`` places the root at ``(x, z, heading)``. The same
-    graph, seed and inputs give bit-identical ticks.
+    graph, seed and inputs give bit-identical ticks (with plugins too, while they answer within
+    ``plugin_budget`` seconds; None gives them all the time they take).
     """
 
     def __init__(
@@ -71,7 +139,19 @@ class Engine:
         seed: int = 0,
         stage: tuple[float, float] | None = None,
         start: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        plugin_budget: float | None = DEFAULT_PLUGIN_BUDGET,
     ) -> None:
+        if plugin_budget is not None and not (
+            math.isfinite(plugin_budget) and 0 < plugin_budget <= 1.0
+        ):
+            raise ValueError(f"plugin_budget = {plugin_budget} s is outside 0 to 1 s")
+        self.plugin_budget = plugin_budget
+        """Seconds a plugin may take per decision; None calls it inline with no limit (an
+        offline run that must be reproducible whatever the machine's load)."""
+        self.plugin_late = 0
+        """Decisions a plugin did not make in time (the random walk made them)."""
+        self._worker: _Worker | None = None
+        self._late_call: concurrent.futures.Future[object] | None = None
         self.graph = graph
         self.seed = seed
         self.paused = False
@@ -143,7 +223,11 @@ class Engine:
             if cls is None:
                 known = ", ".join(_modes.available_modes())
                 raise ValueError(f"unknown mode {name!r}; available: {known}")
-            self._plugin = cls(**params)
+            try:
+                self._plugin = cls(**params)
+            except (Exception, SystemExit) as e:  # a plugin may fail in any way
+                detail = "".join(traceback.format_exception_only(type(e), e)).strip()
+                raise ValueError(f"mode {name!r} could not start: {detail}") from e
             self._sim.set_mode("external")
             full = dict(params)
         self._mode, self._params, self._note = name, full, None
@@ -288,27 +372,40 @@ class Engine:
             rng=self._rng,
         )
 
+    def _call_plugin(self, cands: list[_modes.Candidate], ctx: _modes.Context) -> object:
+        plugin = self._plugin
+        assert plugin is not None
+        budget = self.plugin_budget
+        if budget is None:
+            return plugin.choose(cands, ctx)
+        if self._late_call is not None and not self._late_call.done():
+            raise _Late("is still busy with a late decision")
+        if self._worker is None:
+            self._worker = _Worker()
+        call = self._worker.submit(lambda: plugin.choose(cands, ctx))
+        try:
+            return call.result(timeout=budget)
+        except concurrent.futures.TimeoutError:
+            self._late_call = call  # its answer, when it comes, is dropped
+            raise _Late(f"took over its budget of {budget * 1000:g} ms") from None
+
     def _decide_in_python(self) -> None:
         raw = self._sim.candidates()
         cands = [
             _modes.Candidate(i, int(e), _frozen(path), _EdgeAnnotations(self.graph, int(e)))
             for i, (e, path) in enumerate(raw)
         ]
-        assert self._plugin is not None
+        self._last = self._snapshot()
         try:
-            self._last = self._snapshot()
-            out = self._plugin.choose(cands, self._context())
-            if isinstance(out, tuple):
-                idx, scores = int(out[0]), [float(s) for s in out[1]]
-            else:
-                idx, scores = int(out), [0.0] * len(cands)
-            if not 0 <= idx < len(cands) or len(scores) != len(cands):
-                raise ValueError(
-                    f"returned candidate {idx} with {len(scores)} scores "
-                    f"for {len(cands)} candidates"
-                )
+            idx, scores = _checked_choice(self._call_plugin(cands, self._context()), len(cands))
             self._sim.choose(idx, scores, self._mode, "plugin")
-        except Exception as e:  # a plugin may fail in any way: keep dancing
+        except _Late as e:
+            # This decision only: the plugin stays, the dancer does not wait for it.
+            self.plugin_late += 1
+            self._note = f"mode {self._mode!r} {e}; the random walk decided"
+            warnings.warn(self._note, RuntimeWarning, stacklevel=3)
+            self._sim.choose_fallback(self._mode, f"{self._mode} late")
+        except (Exception, SystemExit) as e:  # a plugin may fail in any way: keep dancing
             failed = self._mode
             detail = "".join(traceback.format_exception_only(type(e), e)).strip()
             self._note = f"mode {failed!r} failed ({detail}); fell back to random"

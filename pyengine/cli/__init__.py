@@ -34,6 +34,36 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+FRONTEND_EXTRAS = ("monitor", "stage", "view3d")
+"""The optional installs a missing module may come from (pyproject.toml lists what each
+holds; the installed metadata is read, so the two cannot disagree)."""
+
+
+def missing_module_hint(module: str, wanted: str | None = None) -> str:
+    """What to install for ``module``: the extra of this package that requires it (``wanted``
+    first, e.g. the frontend asked for), else the module itself."""
+    import importlib.metadata
+    import re
+
+    top = module.split(".")[0].lower()
+    extras = []
+    try:
+        requires = importlib.metadata.requires("duet") or []
+    except importlib.metadata.PackageNotFoundError:
+        requires = []
+    for req in requires:
+        m = re.match(r"\s*([A-Za-z0-9_.-]+).*extra\s*==\s*['\"]([^'\"]+)['\"]", req)
+        if m is None or m.group(2) not in FRONTEND_EXTRAS:
+            continue
+        dist = m.group(1).lower().replace("_", "-")
+        if dist == top or dist.startswith(top + "-"):
+            extras.append(m.group(2))
+    if not extras:
+        return f"pip install {top}"
+    extra = wanted if wanted in extras else extras[0]
+    return f"pip install 'duet[{extra}]'"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``duet``."""
     args = build_parser().parse_args(argv)
@@ -47,6 +77,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except SystemExit:
         raise  # argparse's usage errors, and an explicit exit
+    except ModuleNotFoundError as e:
+        # An optional part that is not installed (a frontend's pygame or moderngl).
+        name = e.name or str(e)
+        wanted = getattr(args, "frontend", None) or args.command
+        hint = missing_module_hint(name, wanted)
+        print(
+            f"duet: error: {args.command} needs {name}, which is not installed: {hint}",
+            file=sys.stderr,
+        )
+        return 1
     except BaseException as e:
         if os.environ.get("DUET_TRACEBACK"):
             traceback.print_exc()

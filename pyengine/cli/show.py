@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 from pyengine._core import DEFAULT_STAGE
 from pyengine.cli.args import add_natnet_client, pair, param, size
 from pyengine.data import default_data_dir
+from pyengine.engine import DEFAULT_PLUGIN_BUDGET
 from pyengine.graph import load_graph
 from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT
 from pyengine.show.addresses import DEFAULT_PUBLISH
@@ -52,11 +53,13 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
     )
     # The demo's dancer starts clear of the replayed performer.
     sx, sz, sh = cfg.engine.get("start", (2.0, 1.0, 0.0) if demo else (0.0, 0.0, 0.0))
+    budget_ms = args.plugin_budget or cfg.engine.get("plugin_budget_ms")
     engine = Engine(
         graph,
         seed=args.seed if args.seed is not None else int(cfg.engine.get("seed", 0)),
         stage=stage,
         start=(float(sx), float(sz), float(sh)),
+        plugin_budget=DEFAULT_PLUGIN_BUDGET if budget_ms is None else float(budget_ms) / 1000,
     )
     mode = args.mode or cfg.engine.get("mode", "avoid" if demo else "random")
     params = dict(cfg.modes.get(mode, {}))
@@ -296,6 +299,13 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         help=f"stage width and depth, meters (default {DEFAULT_STAGE[0]:g},{DEFAULT_STAGE[1]:g})",
     )
     p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument(
+        "--plugin-budget",
+        type=float,
+        metavar="MS",
+        help="milliseconds a plugin mode may take per decision before the random walk "
+        f"decides instead (default {DEFAULT_PLUGIN_BUDGET * 1000:g})",
+    )
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")
     p.add_argument(

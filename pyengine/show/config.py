@@ -20,6 +20,7 @@ mode = "avoid"
 seed = 0
 start = [2.0, 0.0, 0.0]      # x, z, heading
 target = [1.0, -1.5]
+plugin_budget_ms = 5          # a plugin mode's time per decision
 
 [modes.avoid]
 min_distance = 1.2
@@ -53,6 +54,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
         "seed": int,
         "start": list,
         "target": list,
+        "plugin_budget_ms": (int, float),
     },
     "publish": {"address": str, "control": str},
 }

@@ -80,6 +80,27 @@ impl ChannelLayout {
 /// Frames per rayon task: big enough to amortise scheduling, small enough to balance 2+ cores.
 pub(crate) const FRAMES_PER_TASK: usize = 64;
 
+/// Seconds per frame a motion may have, inclusive: 2000 fps (beyond any capture system) to
+/// 1 fps. Checked before anything is allocated from a frame time (parsing, resampling, a
+/// graph file, a recorder), so a hostile `Frame Time: 1e-9` is an error, not terabytes.
+pub const FRAME_TIME_RANGE: (f64, f64) = (1.0 / 2000.0, 1.0);
+
+/// `Ok` for a frame time inside [`FRAME_TIME_RANGE`], else what is wrong with it.
+///
+/// # Errors
+/// A message naming the value and the range.
+pub fn check_frame_time(frame_time: f64) -> Result<(), String> {
+    let (lo, hi) = FRAME_TIME_RANGE;
+    if frame_time.is_finite() && (lo..=hi).contains(&frame_time) {
+        Ok(())
+    } else {
+        Err(format!(
+            "a frame time of {frame_time} s ({} fps) is outside {lo} to {hi} s (2000 to 1 fps)",
+            1.0 / frame_time
+        ))
+    }
+}
+
 /// A clip of motion-capture data.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Motion {
@@ -95,14 +116,10 @@ impl Motion {
     ///
     /// # Errors
     /// [`CoreError::InvalidArgument`] if the value count is not a multiple of the channel
-    /// count, a value is not finite, or `frame_time` is not positive and finite.
+    /// count, a value is not finite, or `frame_time` is outside [`FRAME_TIME_RANGE`].
     pub fn new(skeleton: Skeleton, frame_time: f64, channels: Vec<f64>) -> Result<Self, CoreError> {
         let c = skeleton.num_channels();
-        if !(frame_time.is_finite() && frame_time > 0.0) {
-            return Err(CoreError::InvalidArgument(format!(
-                "frame time must be positive and finite, got {frame_time}"
-            )));
-        }
+        check_frame_time(frame_time).map_err(CoreError::InvalidArgument)?;
         if (c == 0 && !channels.is_empty()) || (c > 0 && channels.len() % c != 0) {
             return Err(CoreError::InvalidArgument(format!(
                 "{} channel values is not a whole number of frames of {c} channels",
@@ -333,13 +350,9 @@ impl Motion {
     /// interpolated linearly. The duration is kept up to one new frame.
     ///
     /// # Errors
-    /// [`CoreError::InvalidArgument`] if `frame_time` is not positive and finite.
+    /// [`CoreError::InvalidArgument`] if `frame_time` is outside [`FRAME_TIME_RANGE`].
     pub fn resampled(&self, frame_time: f64) -> Result<Motion, CoreError> {
-        if !(frame_time.is_finite() && frame_time > 0.0) {
-            return Err(CoreError::InvalidArgument(format!(
-                "frame time must be positive and finite, got {frame_time}"
-            )));
-        }
+        check_frame_time(frame_time).map_err(CoreError::InvalidArgument)?;
         let n = self.num_frames();
         if n <= 1 || (frame_time - self.frame_time).abs() <= 1e-12 * self.frame_time {
             let mut m = self.clone();

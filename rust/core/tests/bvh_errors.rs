@@ -1,6 +1,8 @@
 //! Malformed input: every case is an error naming the line and what was expected.
 #![allow(missing_docs, reason = "integration tests are not API")]
 
+use std::fmt::Write as _;
+
 use duet_core::bvh::parse;
 
 const GOOD: &str = "HIERARCHY
@@ -139,7 +141,7 @@ fn nan_and_infinity() {
     check(
         &GOOD.replace("Frame Time: 0.01", "Frame Time: 0"),
         18,
-        "Frame Time must be positive",
+        "is outside 0.0005 to 1 s",
     );
 }
 
@@ -255,8 +257,8 @@ fn empty_and_binary() {
 #[test]
 fn deep_nesting_does_not_overflow_the_stack() {
     let mut s = String::from("HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\n");
-    for _ in 0..200_000 {
-        s.push_str("JOINT j\n{\nOFFSET 0 1 0\n");
+    for j in 0..200_000 {
+        let _ = write!(s, "JOINT j{j}\n{{\nOFFSET 0 1 0\n");
     }
     let e = parse(s.as_bytes(), "deep").unwrap_err();
     assert!(e.message.contains("unexpected end of file"), "{e}");
@@ -270,4 +272,44 @@ fn hostile_frame_count_does_not_allocate_it() {
         e.message.contains("unexpected end of file") || e.message.contains("too many"),
         "{e}"
     );
+}
+
+#[test]
+fn joint_names_must_be_unique_printable_text() {
+    check(
+        &GOOD.replace("JOINT Spine", "JOINT Hips"),
+        6,
+        "a second joint named 'Hips'",
+    );
+    check(
+        &GOOD.replace("JOINT Spine", "JOINT Spi\0ne"),
+        6,
+        "holds a control character",
+    );
+    let mut bytes = GOOD.replace("JOINT Spine", "JOINT Spi@ne").into_bytes();
+    let at = bytes.iter().position(|&b| b == b'@').unwrap();
+    bytes[at] = 0xFF;
+    let e = parse(&bytes, "bad.bvh").expect_err("invalid UTF-8 must fail");
+    assert_eq!(e.line, 6, "{e}");
+    assert!(e.message.contains("is not UTF-8 text"), "{e}");
+    // A space inside a name is text some exporters write: it stays.
+    let spaced = GOOD.replace("JOINT Spine", "JOINT Lower Spine");
+    let m = parse(spaced.as_bytes(), "ok").unwrap();
+    assert_eq!(m.skeleton.joints[1].name, "Lower Spine");
+}
+
+#[test]
+fn frame_times_outside_the_range_are_refused_before_allocating() {
+    for (ft, needle) in [
+        ("1e-9", "is outside"),
+        ("1e300", "is outside"),
+        ("0", "is outside"),
+        ("-0.01", "is outside"),
+    ] {
+        check(
+            &GOOD.replace("Frame Time: 0.01", &format!("Frame Time: {ft}")),
+            18,
+            needle,
+        );
+    }
 }

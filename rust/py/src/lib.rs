@@ -30,6 +30,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sim::PySim>()?;
     m.add_function(wrap_pyfunction!(sim::builtin_modes, m)?)?;
     m.add("DEFAULT_STAGE", sim::default_stage())?;
+    m.add("FRAME_TIME_RANGE", duet_core::motion::FRAME_TIME_RANGE)?;
+    m.add("WORK_BUDGET", duet_core::sim::WORK_BUDGET)?;
     m.add("BUILD_STAGES", duet_core::graph::Stage::NAMES.to_vec())?;
     m.add_function(wrap_pyfunction!(motion::unit_to_meters, m)?)?;
     m.add_class::<writer::PyBvhWriter>()?;

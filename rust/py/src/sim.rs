@@ -198,6 +198,18 @@ impl PySim {
             .map_err(crate::error::to_py)
     }
 
+    /// Path samples the last decision's lookahead evaluated (of `WORK_BUDGET`).
+    fn last_work(&self) -> usize {
+        self.inner.last_work()
+    }
+
+    /// Decide the pending decision with the built-in random walk, under `mode`, saying `why`.
+    fn choose_fallback(&mut self, mode: &str, why: &str) -> PyResult<()> {
+        self.inner
+            .choose_fallback(mode, why)
+            .map_err(crate::error::to_py)
+    }
+
     /// `(positions (J, 3) f32, rotations (J, 4) f32 xyzw, root (3,) f64, heading)` on stage.
     #[allow(
         clippy::type_complexity,

@@ -54,6 +54,8 @@ struct Parser<'a> {
     src: &'a [u8],
     pos: usize,
     name: &'a str,
+    /// Joint names so far, to refuse a second of one in constant time.
+    joint_names: std::collections::HashSet<&'a str>,
 }
 
 impl<'a> Parser<'a> {
@@ -153,7 +155,7 @@ impl<'a> Parser<'a> {
 
     /// The rest of the current line after a ROOT/JOINT keyword, trimmed; a trailing `{` token
     /// on the same line is split off (`JOINT Spine {`). Returns `(offset, name, had_brace)`.
-    fn joint_name(&mut self) -> (usize, String, bool) {
+    fn joint_name(&mut self) -> (usize, &'a [u8], bool) {
         let start = self.pos;
         while self.pos < self.src.len() && !matches!(self.src[self.pos], b'\n' | b'\r') {
             self.pos += 1;
@@ -176,7 +178,7 @@ impl<'a> Parser<'a> {
             }
             brace = true;
         }
-        (start, String::from_utf8_lossy(line).into_owned(), brace)
+        (start, line, brace)
     }
 }
 
@@ -339,10 +341,31 @@ fn open_joint(
     at: usize,
     keyword: &str,
 ) -> Result<(), BvhError> {
-    let (_, name, brace) = p.joint_name();
-    if name.is_empty() {
+    let (name_at, raw, brace) = p.joint_name();
+    if raw.is_empty() {
         return Err(p.err(at, format!("expected a joint name after '{keyword}'")));
     }
+    // Streaming clients, exporters and the channel map key on names: each must be text,
+    // printable and unique.
+    let Ok(name) = std::str::from_utf8(raw) else {
+        return Err(p.err(
+            name_at,
+            format!("the joint name {} is not UTF-8 text", show(raw)),
+        ));
+    };
+    if name.chars().any(char::is_control) {
+        return Err(p.err(
+            name_at,
+            format!("the joint name {name:?} holds a control character (NUL, tab...)"),
+        ));
+    }
+    if !p.joint_names.insert(name) {
+        return Err(p.err(
+            name_at,
+            format!("a second joint named '{name}': joint names must be unique"),
+        ));
+    }
+    let name = name.to_string();
     if !brace {
         let (bat, btok) = p.expect_token(&format!("'{{' to open joint '{name}'"))?;
         if btok != b"{" {
@@ -476,6 +499,7 @@ pub fn parse_with(src: &[u8], source_name: &str, allow_parallel: bool) -> Result
         src,
         pos: 0,
         name: source_name,
+        joint_names: std::collections::HashSet::new(),
     };
     let mut sk = parse_hierarchy(&mut p)?;
     sk.renumber_channels();
@@ -485,12 +509,8 @@ pub fn parse_with(src: &[u8], source_name: &str, allow_parallel: bool) -> Result
     p.expect_label("Time", "after 'Frame'")?;
     let ft_at = p.pos;
     let frame_time = p.number("'Frame Time:'")?;
-    if frame_time <= 0.0 {
-        return Err(p.err(
-            ft_at,
-            format!("Frame Time must be positive, found {frame_time}"),
-        ));
-    }
+    crate::motion::check_frame_time(frame_time)
+        .map_err(|e| p.err(ft_at, format!("Frame Time: {e}")))?;
     let c = sk.num_channels();
     let total = frames.checked_mul(c).ok_or_else(|| {
         p.err(
@@ -703,11 +723,7 @@ impl StreamWriter {
     /// frame time that is not positive.
     pub fn create(path: &Path, skeleton: Skeleton, frame_time: f64) -> Result<Self, CoreError> {
         use std::io::Write as _;
-        if !(frame_time.is_finite() && frame_time > 0.0) {
-            return Err(CoreError::InvalidArgument(format!(
-                "frame time must be positive seconds, got {frame_time}"
-            )));
-        }
+        crate::motion::check_frame_time(frame_time).map_err(CoreError::InvalidArgument)?;
         let name = path.display().to_string();
         let io = |e: std::io::Error| CoreError::Io {
             path: name.clone(),

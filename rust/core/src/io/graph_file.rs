@@ -6,7 +6,10 @@
 //! annotations, transitions and build information, so a graph plays without its database.
 //!
 //! Loading checks everything before building anything: a truncated, corrupt or foreign file,
-//! or one from another format version, is an error and never a half-loaded graph.
+//! or one from another format version, is an error and never a half-loaded graph. A file that
+//! passes the checksum is still checked for sense (every node has an exit, every index and
+//! size in range without truncation, every value finite, a frame time in
+//! [`crate::motion::FRAME_TIME_RANGE`]), since a graph that plays must never panic the engine.
 
 use std::path::Path;
 
@@ -299,21 +302,46 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
     build(file, &extras).map_err(bad)
 }
 
+/// `Err` naming the first value of `values` that is not finite.
+fn finite(what: &str, values: &[f64]) -> Result<(), String> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(k) => Err(format!(
+            "{what} holds {} (value {k}), not a finite number",
+            values[k]
+        )),
+    }
+}
+
+fn finite_floor(what: &str, f: (f64, f64, f64)) -> Result<(), String> {
+    finite(what, &[f.0, f.1, f.2])
+}
+
 #[allow(clippy::too_many_lines, reason = "one pass that reads best whole")]
 fn build(f: FileV1, extras: &ExtrasV2) -> Result<MotionGraph, String> {
+    crate::motion::check_frame_time(f.frame_time)?;
     let skeleton_motion = crate::bvh::parse(f.skeleton_bvh.as_bytes(), "skeleton")
         .map_err(|e| format!("bad skeleton: {e}"))?;
     let skeleton = skeleton_motion.skeleton;
     let nc = skeleton.num_channels();
+    if f.clips.len() > u32::MAX as usize || f.nodes.len() > u32::MAX as usize {
+        return Err("more clips or nodes than a graph can index".into());
+    }
     let mut names = Vec::with_capacity(f.clips.len());
     let mut motions = Vec::with_capacity(f.clips.len());
     for (ci, c) in f.clips.into_iter().enumerate() {
-        let want = c.frames as usize * nc * 8;
-        if c.channels.len() != want {
+        // Sizes in u64 and checked: a huge frame count must not wrap into a plausible one.
+        let want = c
+            .frames
+            .checked_mul(nc as u64)
+            .and_then(|v| v.checked_mul(8))
+            .filter(|&v| v <= u64::from(u32::MAX) * 8);
+        if want != Some(c.channels.len() as u64) {
             return Err(format!(
-                "clip {ci} ({}) holds {} bytes of channels, expected {want}",
+                "clip {ci} ({}) holds {} bytes of channels for {} frames of {nc} channels",
                 c.name,
-                c.channels.len()
+                c.channels.len(),
+                c.frames
             ));
         }
         let values: Vec<f64> = c
@@ -337,7 +365,21 @@ fn build(f: FileV1, extras: &ExtrasV2) -> Result<MotionGraph, String> {
             return Err(format!("node {i} points outside the clips"));
         }
     }
-    let k = f.info.window as u32;
+    let k = u32::try_from(f.info.window)
+        .ok()
+        .filter(|&k| k >= 1 && frames.iter().any(|&n| k <= n))
+        .ok_or_else(|| {
+            format!(
+                "a blend window of {} frames does not fit the clips",
+                f.info.window
+            )
+        })?;
+    if f.info.band > f.info.window {
+        return Err(format!(
+            "a band of {} frames is wider than the window of {k}",
+            f.info.band
+        ));
+    }
     let transitions: Vec<Transition> = f
         .transitions
         .iter()
@@ -353,16 +395,24 @@ fn build(f: FileV1, extras: &ExtrasV2) -> Result<MotionGraph, String> {
     for (i, t) in transitions.iter().enumerate() {
         let ok = (t.from_clip as usize) < frames.len()
             && (t.to_clip as usize) < frames.len()
-            && t.from_frame + k <= frames[t.from_clip as usize]
+            && u64::from(t.from_frame) + u64::from(k) <= u64::from(frames[t.from_clip as usize])
             && t.to_frame < frames[t.to_clip as usize]
-            && t.to_frame + 1 >= k;
+            && u64::from(t.to_frame) + 1 >= u64::from(k);
         if !ok {
             return Err(format!("transition {i} points outside the clips"));
         }
+        finite(&format!("transition {i}'s distance"), &[t.distance])?;
+        finite_floor(&format!("transition {i}'s alignment"), floor_tuple(t.align))?;
     }
     let mut edges = Vec::with_capacity(f.edges.len());
     let mut prev_from = 0;
+    let mut exits = vec![false; nodes.len()];
     for (i, e) in f.edges.into_iter().enumerate() {
+        let blend = if e.transition.is_some() {
+            u64::from(k)
+        } else {
+            0
+        };
         let ok = (e.from as usize) < nodes.len()
             && (e.to as usize) < nodes.len()
             && e.from >= prev_from
@@ -371,12 +421,24 @@ fn build(f: FileV1, extras: &ExtrasV2) -> Result<MotionGraph, String> {
             && e.tail.1 <= frames[e.clip as usize]
             && e.transition
                 .is_none_or(|t| (t as usize) < transitions.len())
-            && e.frames == e.tail.1 - e.tail.0 + if e.transition.is_some() { k } else { 0 }
+            && u64::from(e.frames) == u64::from(e.tail.1 - e.tail.0) + blend
             && e.frames > 0
-            && e.trajectory.len() == (e.frames as usize + 1) * 12;
+            && e.trajectory.len() as u64 == (u64::from(e.frames) + 1) * 12;
         if !ok {
             return Err(format!("edge {i} is inconsistent with the nodes and clips"));
         }
+        finite_floor(&format!("edge {i}'s alignment"), e.align)?;
+        let mut values = vec![e.duration, e.speed.0, e.speed.1, e.accel.0, e.accel.1];
+        values.extend(e.displacement);
+        values.extend([e.energy, e.extension]);
+        values.extend(e.head_end.iter().map(|&v| f64::from(v)));
+        values.extend(
+            e.trajectory
+                .chunks_exact(4)
+                .map(|b| f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))),
+        );
+        finite(&format!("edge {i}'s annotations"), &values)?;
+        exits[e.from as usize] = true;
         prev_from = e.from;
         let trajectory = e
             .trajectory
@@ -408,7 +470,19 @@ fn build(f: FileV1, extras: &ExtrasV2) -> Result<MotionGraph, String> {
             },
         });
     }
+    if let Some(n) = exits.iter().position(|&x| !x) {
+        // A walk that reaches it could not go on: the engine must never meet one.
+        return Err(format!("node {n} has no outgoing edge"));
+    }
+    if edges.is_empty() {
+        return Err("the graph has no edges".into());
+    }
     let i = f.info;
+    finite("the joint weights", &i.weights)?;
+    finite("the threshold", &[i.threshold, i.rule_value])?;
+    if i.measure_frames == Some(0) || i.measure_frames.is_some_and(|m| m > u64::from(u32::MAX)) {
+        return Err(format!("a measure of {:?} frames", i.measure_frames));
+    }
     if extras.measure_beats == Some(0) {
         return Err("a measure of zero beats".into());
     }
@@ -451,4 +525,128 @@ fn build(f: FileV1, extras: &ExtrasV2) -> Result<MotionGraph, String> {
         transitions,
         info,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    //! Files that pass the checksum but not sense, each made by editing a real graph's
+    //! decoded payload and sealing it again with a fresh checksum.
+    use super::*;
+
+    /// The hand-made graph's file with `edit` applied to its payload, resealed.
+    fn tampered(edit: impl FnOnce(&mut FileV1, &mut ExtrasV2)) -> Vec<u8> {
+        let g = crate::sim::tests::graph(Some((50, 4)));
+        let bytes = to_bytes(&g);
+        let (mut file, rest): (FileV1, &[u8]) =
+            postcard::take_from_bytes(&bytes[HEADER..]).unwrap();
+        let mut extras: ExtrasV2 = postcard::from_bytes(rest).unwrap();
+        edit(&mut file, &mut extras);
+        let mut payload = postcard::to_allocvec(&file).unwrap();
+        payload.extend(postcard::to_allocvec(&extras).unwrap());
+        let mut out = bytes[..16].to_vec();
+        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+        out.extend_from_slice(&payload);
+        out
+    }
+
+    fn refused(bytes: &[u8]) -> String {
+        match from_bytes(bytes, "hostile.duetgraph") {
+            Err(CoreError::GraphFile { path, message }) => {
+                assert_eq!(path, "hostile.duetgraph");
+                message
+            }
+            Err(e) => panic!("another error: {e}"),
+            Ok(_) => panic!("a graph that makes no sense loaded"),
+        }
+    }
+
+    #[test]
+    fn the_untouched_file_loads() {
+        let g = from_bytes(&tampered(|_, _| {}), "ok").unwrap();
+        assert_eq!(g.edges.len(), 16);
+        assert_eq!(g.info.measure_beats, Some(4));
+    }
+
+    #[test]
+    fn a_node_without_an_exit_is_refused() {
+        let msg = refused(&tampered(|f, _| f.edges.retain(|e| e.from != 2)));
+        assert_eq!(msg, "node 2 has no outgoing edge");
+    }
+
+    #[test]
+    fn a_window_beyond_u32_is_refused_not_truncated() {
+        // 2^32 + 2 truncates to 2, the real window: the old check passed it.
+        let msg = refused(&tampered(|f, _| f.info.window = (1 << 32) + 2));
+        assert!(msg.contains("blend window of 4294967298 frames"), "{msg}");
+        let msg = refused(&tampered(|f, _| f.info.window = 0));
+        assert!(msg.contains("blend window of 0 frames"), "{msg}");
+    }
+
+    #[test]
+    fn frame_times_outside_the_range_are_refused() {
+        for ft in [1e-10, 1e300, 0.0, -0.01, f64::NAN, f64::INFINITY] {
+            let msg = refused(&tampered(|f, _| f.frame_time = ft));
+            assert!(msg.contains("is outside"), "{ft}: {msg}");
+        }
+    }
+
+    #[test]
+    fn non_finite_values_are_refused_wherever_they_are() {
+        type Edit = Box<dyn Fn(&mut FileV1)>;
+        let nan = f64::NAN;
+        let cases: Vec<(&str, Edit)> = vec![
+            (
+                "edge 3's alignment",
+                Box::new(move |f| f.edges[3].align.1 = nan),
+            ),
+            (
+                "transition 5's alignment",
+                Box::new(move |f| f.transitions[5].align.0 = f64::INFINITY),
+            ),
+            (
+                "transition 1's distance",
+                Box::new(move |f| f.transitions[1].distance = nan),
+            ),
+            (
+                "edge 0's annotations",
+                Box::new(move |f| f.edges[0].energy = nan),
+            ),
+            (
+                "edge 7's annotations",
+                Box::new(|f| f.edges[7].trajectory[0..4].copy_from_slice(&f32::NAN.to_le_bytes())),
+            ),
+            (
+                "the joint weights",
+                Box::new(move |f| f.info.weights[0] = nan),
+            ),
+            (
+                "channel value",
+                Box::new(move |f| f.clips[1].channels[8..16].copy_from_slice(&nan.to_le_bytes())),
+            ),
+            (
+                "bad skeleton",
+                Box::new(|f| {
+                    f.skeleton_bvh = f.skeleton_bvh.replacen("OFFSET 0 0 0", "OFFSET nan 0 0", 1);
+                }),
+            ),
+        ];
+        for (what, edit) in cases {
+            let msg = refused(&tampered(|f, _| edit(f)));
+            assert!(msg.contains(what), "{what}: {msg}");
+        }
+    }
+
+    #[test]
+    fn sizes_that_overflow_are_refused() {
+        // A frame count whose byte size wraps a usize multiplication to the real one.
+        let msg = refused(&tampered(|f, _| f.clips[0].frames = (1 << 61) + 101));
+        assert!(msg.contains("bytes of channels"), "{msg}");
+        let msg = refused(&tampered(|f, _| f.edges[2].frames = u32::MAX));
+        assert!(msg.contains("edge 2 is inconsistent"), "{msg}");
+        let msg = refused(&tampered(|f, _| f.transitions[0].from.1 = u32::MAX - 1));
+        assert!(msg.contains("transition 0 points outside"), "{msg}");
+        let msg = refused(&tampered(|f, _| f.info.measure_frames = Some(0)));
+        assert!(msg.contains("a measure of"), "{msg}");
+    }
 }

@@ -66,6 +66,7 @@ impl Sim {
         // Beyond the first edge about every 0.1 s: a centimetre of error at walking pace, and
         // the lookahead's cost is in these samples.
         let stride = self.lookahead_stride;
+        self.spend(last / stride + 1);
         for f in (0..=last).filter(|f| f % stride == 0 || *f == last) {
             let q = place(at, traj[f]);
             let w = self.performer_at(p, params, t + f as f64 * dt);
@@ -142,6 +143,10 @@ impl Sim {
             t += frames * self.graph.frame_time;
             at = end;
             let mut next = self.graph.out_edges(edge.to);
+            if !self.spend(0) {
+                // The decision's work is spent: this walk ends here, as if at the horizon.
+                return (v, t.max(params.horizon), edge.to, at);
+            }
             if t >= params.horizon || next.len() != 1 {
                 return (v, t, edge.to, at);
             }

@@ -10,6 +10,7 @@
 //! bit-identical output: there is no clock, no hash-order iteration and one seeded generator.
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 
 use glam::{DVec3, Quat, Vec3};
 use rand_core::{Rng, SeedableRng};
@@ -168,7 +169,28 @@ pub struct Sim {
     max_speed: f64,
     /// Frames between samples of lookahead walks (about 0.1 s).
     lookahead_stride: usize,
+    /// Path samples the current decision's search has evaluated (see [`WORK_BUDGET`]).
+    work: Work,
+    work_budget: usize,
 }
+
+/// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
+/// `Sync`: one thread decides at a time, so relaxed ordering is enough).
+#[derive(Debug, Default)]
+struct Work(AtomicUsize);
+
+impl Clone for Work {
+    fn clone(&self) -> Self {
+        Work(AtomicUsize::new(self.0.load(Relaxed)))
+    }
+}
+
+/// Path samples one decision's lookahead may evaluate, whatever the parameters and the graph
+/// (short edges, long horizons, many choices): the hard bound on a decision's time, about
+/// 5 ms on one core at ~100 ns a sample with its search. Ordinary decisions on the salsa
+/// graph use about 2% of it (`benches/engine.py` prints it); a search that runs out answers
+/// with the best walk it has.
+pub const WORK_BUDGET: usize = 50_000;
 
 impl Sim {
     /// A dancer on `graph`, starting on a random node (from `seed`) with its root at `start`
@@ -219,6 +241,8 @@ impl Sim {
             arrived: false,
             max_speed,
             lookahead_stride,
+            work: Work::default(),
+            work_budget: WORK_BUDGET,
         };
         sim.place_at(start);
         Ok(sim)
@@ -436,6 +460,7 @@ impl Sim {
             return StepResult::NeedsDecision;
         }
         let cands = self.candidates();
+        self.work.0.store(0, Relaxed);
         let decision = match self.mode {
             Mode::Avoid(p) => self.decide_avoid(&cands, &p),
             Mode::Seek(p) => self.decide_seek(&cands, &p),
@@ -445,10 +470,22 @@ impl Sim {
         StepResult::Advanced
     }
 
-    /// Take the external mode's choice: `chosen` indexes [`Sim::candidates`].
+    fn check_pending(&self) -> Result<(), CoreError> {
+        let len = self.graph.edges[self.edge as usize].frames;
+        if self.frame + 1 < len {
+            return Err(CoreError::InvalidArgument(
+                "no decision is pending: the current edge has frames left".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Take the external mode's choice: `chosen` indexes [`Sim::candidates`], `scores` has
+    /// one finite score per candidate.
     ///
     /// # Errors
-    /// [`CoreError::InvalidArgument`] if no decision is pending or `chosen` is out of range.
+    /// [`CoreError::InvalidArgument`] if no decision is pending, `chosen` is out of range or
+    /// the scores are not one finite number per candidate (nothing changes).
     pub fn choose(
         &mut self,
         chosen: usize,
@@ -456,17 +493,25 @@ impl Sim {
         mode: &str,
         reason: String,
     ) -> Result<(), CoreError> {
-        let len = self.graph.edges[self.edge as usize].frames;
-        if self.frame + 1 < len {
-            return Err(CoreError::InvalidArgument(
-                "no decision is pending: the current edge has frames left".into(),
-            ));
-        }
+        self.check_pending()?;
         let cands = self.candidates();
         if chosen >= cands.len() {
             return Err(CoreError::InvalidArgument(format!(
                 "choice {chosen} is not one of the {} candidates",
                 cands.len()
+            )));
+        }
+        if scores.len() != cands.len() {
+            return Err(CoreError::InvalidArgument(format!(
+                "{} scores for {} candidates",
+                scores.len(),
+                cands.len()
+            )));
+        }
+        if let Some(k) = scores.iter().position(|s| !s.is_finite()) {
+            return Err(CoreError::InvalidArgument(format!(
+                "score {k} is {}, not a finite number",
+                scores[k]
             )));
         }
         let d = Decision {
@@ -479,6 +524,34 @@ impl Sim {
         };
         self.apply(&cands, d);
         Ok(())
+    }
+
+    /// Decide the pending external decision with the built-in random walk, recorded under
+    /// `mode` with `why` first in its reason: the stand-in for a plugin that failed or ran
+    /// over its time budget, so the dancer never waits.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] if no decision is pending.
+    pub fn choose_fallback(&mut self, mode: &str, why: &str) -> Result<(), CoreError> {
+        self.check_pending()?;
+        let cands = self.candidates();
+        let mut d = self.decide_random(&cands, why);
+        d.mode = mode.to_string();
+        self.apply(&cands, d);
+        Ok(())
+    }
+
+    /// Count `samples` more against the decision's [`WORK_BUDGET`]; false once it is spent.
+    pub(super) fn spend(&self, samples: usize) -> bool {
+        let w = self.work.0.load(Relaxed).saturating_add(samples);
+        self.work.0.store(w, Relaxed);
+        w <= self.work_budget
+    }
+
+    /// Path samples the last decision's search evaluated.
+    #[must_use]
+    pub fn last_work(&self) -> usize {
+        self.work.0.load(Relaxed)
     }
 
     fn apply(&mut self, cands: &[Candidate], d: Decision) {
@@ -596,4 +669,4 @@ fn samples_indexed(path: &[[f64; 3]]) -> impl Iterator<Item = (usize, &[f64; 3])
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

@@ -44,8 +44,9 @@ struct Partial {
 /// time at which it comes within `radius` of the target; penalties add seconds. A partial
 /// walk is ranked by its time so far plus the remaining distance at the fastest net rate any
 /// edge moves (weighted by `GREED`), and the first complete walk (arrived, or at the end of
-/// the lookahead) taken from the queue wins; the expansion cap bounds the work, and when it
-/// runs out the walk that came closest leads.
+/// the lookahead) taken from the queue wins; the expansion cap and the decision's
+/// [`super::WORK_BUDGET`] bound the work, and when either runs out the walk that came closest
+/// leads.
 struct Search<'a> {
     sim: &'a Sim,
     target: [f64; 2],
@@ -137,6 +138,7 @@ impl<'a> Search<'a> {
             .filter(|i| i % stride == 0 || *i == last)
             .map(|i| (i, place(at, traj[i])))
             .collect();
+        self.sim.spend(samples.len());
         self.follow(w, edge.to, &samples, first)
     }
 
@@ -178,7 +180,7 @@ impl<'a> Search<'a> {
                 arrives = pool[id].arrived.is_some();
                 break;
             }
-            if expansions >= self.params.max_expansions {
+            if expansions >= self.params.max_expansions || !self.sim.spend(0) {
                 // Out of budget: lead with the walk that came closest (penalties counted).
                 let key = |w: &Partial| (w.closest + PENALTY * w.penalty, w.t);
                 winner = pool
@@ -197,7 +199,7 @@ impl<'a> Search<'a> {
                 let mut w = self.walk(&pool[id], e, at, first);
                 // Forced moves (nodes with one way out) are followed at once: only real
                 // choices count against the budget.
-                while !self.complete(&w) && g.out_edges(w.node).len() == 1 {
+                while !self.complete(&w) && g.out_edges(w.node).len() == 1 && self.sim.spend(0) {
                     let next = g.out_edges(w.node).start;
                     w = self.walk(&w, next, w.at, first);
                 }

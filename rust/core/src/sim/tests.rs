@@ -39,7 +39,7 @@ fn clip(c: usize) -> GraphClip {
 /// Node `c` is frame 98 of clip `c`; edge `4a + b` blends the end of clip `a` into clip `b`
 /// and plays it to frame 98. Edges are in the start clip's coordinates, so the alignment
 /// places clip `b`'s start where clip `a` is at frame 98.
-fn graph(measure: Option<(usize, u32)>) -> Arc<MotionGraph> {
+pub(crate) fn graph(measure: Option<(usize, u32)>) -> Arc<MotionGraph> {
     let clips: Vec<GraphClip> = (0..4).map(clip).collect();
     let nodes: Vec<Node> = (0..4).map(|c| Node { clip: c, frame: 98 }).collect();
     let mut transitions = Vec::new();
@@ -327,4 +327,55 @@ fn the_meter_counts_measures_and_beats() {
             .meter()
             .is_none()
     );
+}
+
+/// Samples one edge of the test graph costs a search, at most (with the coarsest stride 1).
+const EDGE_SAMPLES: usize = FRAMES as usize + 1;
+
+#[test]
+fn every_search_stays_within_its_work_budget_whatever_the_parameters() {
+    let g = graph(None);
+    let hostile = [
+        (
+            "seek",
+            vec![
+                ("lookahead", 30.0),
+                ("max_expansions", 10_000.0),
+                ("horizon", 10.0),
+            ],
+        ),
+        ("avoid", vec![("horizon", 10.0), ("min_distance", 5.0)]),
+    ];
+    for budget in [WORK_BUDGET, 200] {
+        for (mode, params) in &hostile {
+            let mut sim = Sim::new(g.clone(), 1, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+            sim.work_budget = budget;
+            let _ = to_decision(&mut sim);
+            let here = root(&sim);
+            // A performer in the way and a target no walk reaches in time: nothing ends the
+            // searches early but their budgets.
+            sim.observe_performer([here[0] + 0.5, here[1] + 0.5], Some([0.3, 0.0]))
+                .unwrap();
+            sim.set_target(Some([49.0, 49.0]));
+            sim.stage = Stage {
+                width: 100.0,
+                depth: 100.0,
+            };
+            sim.set_mode(Mode::from_params(mode, params).unwrap());
+            sim.step();
+            let used = sim.last_work();
+            let d = sim.last_decision().unwrap();
+            // Past the budget a search only finishes the edges it has started: at most one
+            // per branch of the queue's last expansion.
+            assert!(
+                used <= budget + 4 * 4 * EDGE_SAMPLES,
+                "{mode} used {used} samples of {budget}: {}",
+                d.reason
+            );
+            assert!(d.chosen < d.candidates.len());
+            if budget < WORK_BUDGET {
+                assert!(used >= budget, "{mode}: {used} of {budget}: {}", d.reason);
+            }
+        }
+    }
 }
