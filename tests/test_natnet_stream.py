@@ -142,33 +142,47 @@ def test_the_independent_client_reads_our_stream(take: pyengine.Motion, multicas
         assert [b.rot for b in skel.rigid_bodies] == [tuple(q) for q in row["rot"].tolist()]
 
 
-def ask(port: int, data: bytes, expect: int) -> memoryview:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.settimeout(2.0)
-        s.sendto(data, ("127.0.0.1", port))
-        while True:
-            msg, payload = split_header(s.recv(1 << 16))
-            if msg == expect:
-                return payload
+def ask(s: socket.socket, port: int, data: bytes, expect: int) -> memoryview:
+    s.settimeout(2.0)
+    s.sendto(data, ("127.0.0.1", port))
+    while True:
+        msg, payload = split_header(s.recv(1 << 16))
+        if msg == expect:
+            return payload
 
 
 def test_the_server_answers_what_clients_ask(take: pyengine.Motion) -> None:
-    with serve(take, multicast=False, version=Version(4, 2)) as s:
-        p = s.command_port
-        info = decode_server_info(ask(p, packet(Message.CONNECT, b"Ping\0"), Message.SERVERINFO))
+    with (
+        serve(take, multicast=False, version=Version(4, 2)) as srv,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as c,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger,
+    ):
+        p = srv.command_port
+        c.bind(("127.0.0.1", 0))
+        stranger.bind(("127.0.0.1", 0))
+        # Before its handshake a client is neither answered nor streamed to.
+        stranger.sendto(packet(Message.REQUEST_MODELDEF), ("127.0.0.1", p))
+        stranger.sendto(packet(Message.KEEPALIVE), ("127.0.0.1", p))
+        stranger.settimeout(0.3)
+        with pytest.raises(TimeoutError):
+            stranger.recv(1 << 16)
+        info = decode_server_info(ask(c, p, packet(Message.CONNECT, b"Ping\0"), Message.SERVERINFO))
         assert info.natnet_version == Version(4, 2)
         assert info.clock_frequency == 10**9
         assert not info.multicast
-        ask(p, packet(Message.DISCOVERY, bytes(264)), Message.SERVERINFO)
-        rate = ask(p, packet(Message.REQUEST, b"FrameRate\0"), Message.RESPONSE)
+        assert c.getsockname() in srv.clients
+        assert stranger.getsockname() not in srv.clients
+        assert srv.refused == 2
+        ask(c, p, packet(Message.DISCOVERY, bytes(264)), Message.SERVERINFO)
+        rate = ask(c, p, packet(Message.REQUEST, b"FrameRate\0"), Message.RESPONSE)
         assert response_float(int.from_bytes(rate, "little", signed=True)) == take.fps
-        ask(p, packet(Message.REQUEST, b"TestRequest\0"), Message.UNRECOGNIZED_REQUEST)
-        ask(p, packet(77), Message.UNRECOGNIZED_REQUEST)
-        echo = ask(p, packet(Message.ECHOREQUEST, b"12345678"), Message.ECHORESPONSE)
+        ask(c, p, packet(Message.REQUEST, b"TestRequest\0"), Message.UNRECOGNIZED_REQUEST)
+        ask(c, p, packet(77), Message.UNRECOGNIZED_REQUEST)
+        echo = ask(c, p, packet(Message.ECHOREQUEST, b"12345678"), Message.ECHORESPONSE)
         assert bytes(echo[:8]) == b"12345678"
         assert len(echo) == 16
         defs = decode_model_definitions(
-            ask(p, packet(Message.REQUEST_MODELDEF), Message.MODELDEF), Version(4, 2)
+            ask(c, p, packet(Message.REQUEST_MODELDEF), Message.MODELDEF), Version(4, 2)
         )
         (sk,) = defs.skeletons
         assert [b.id for b in sk.bones] == list(range(1, take.num_joints + 1))
@@ -180,11 +194,11 @@ def test_the_server_answers_what_clients_ask(take: pyengine.Motion) -> None:
         ):
             assert (a.version, b.version) == (Version(4, 2), Version(3, 0))
             pa, pb = a.wait_for_pose(), b.wait_for_pose()
-            for c, q in ((a, pa), (b, pb)):
-                c.wait_for_pose(after=q.frame_number)
-            for c in (a, b):
-                assert c._cmd is not None
-                assert c._cmd.getsockname() in s.clients
+            for cl, q in ((a, pa), (b, pb)):
+                cl.wait_for_pose(after=q.frame_number)
+            for cl in (a, b):
+                assert cl._cmd is not None
+                assert cl._cmd.getsockname() in srv.clients
 
 
 def models_of(take: pyengine.Motion) -> ModelDefinitions:

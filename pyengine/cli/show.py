@@ -27,6 +27,24 @@ if TYPE_CHECKING:
 
 CONNECT = DEFAULT_PUBLISH.removeprefix("tcp://")
 """Where frontends look for an engine unless told: where `duet run` publishes."""
+KEYS_HELP = (
+    "CURVE keys from `duet keys`: the folder holding client.key_secret and server.key, or a "
+    "NAME.key_secret file with server.key beside it"
+)
+
+
+def _cmd_keys(args: argparse.Namespace) -> int:
+    from pyengine.show.keys import make_keys
+
+    clients = tuple(args.client or ["client"])
+    for path in make_keys(args.folder, clients):
+        print(path)
+    print(
+        f"give {args.folder / 'server.key'} and a NAME.key_secret to each frontend machine; "
+        f"start the engine with --keys {args.folder}",
+        file=sys.stderr,
+    )
+    return 0
 
 
 def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | None]:
@@ -100,6 +118,10 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
         publish = None
         if not args.no_publish and (args.publish or not demo):
             publish = tcp_address(args.publish or cfg.publish.get("address", DEFAULT_PUBLISH))
+        keys = args.keys
+        if keys is None and cfg.publish.get("keys"):
+            assert cfg.source is not None
+            keys = cfg.source.parent / str(cfg.publish["keys"])  # relative to the file
         show = Show(
             engine,
             client=client,
@@ -108,6 +130,8 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
             publish=publish,
             control=cfg.publish.get("control"),
             record=args.record,
+            keys=keys,
+            insecure=args.insecure,
         )
     except BaseException:
         if client is not None:
@@ -248,7 +272,7 @@ def _attach(args: argparse.Namespace) -> RemoteEngine:
     """The engine at ``--connect``, once its first snapshot has come (else a clear error)."""
     from pyengine.show.remote import RemoteEngine
 
-    remote = RemoteEngine(args.connect)
+    remote = RemoteEngine(args.connect, keys=args.keys)
     if remote.latest(wait=args.timeout) is None:
         remote.close()
         raise OSError(
@@ -320,6 +344,19 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
     p.add_argument("--size", type=size, help="window or picture size, e.g. 1280x860")
     p.add_argument("--publish", help="publish snapshots on this ZeroMQ address")
     p.add_argument("--no-publish", action="store_true", help="do not publish")
+    p.add_argument(
+        "--keys",
+        type=Path,
+        metavar="DIR",
+        help="CURVE keys from `duet keys DIR`: encrypt publishing and control, admit only "
+        "authorized frontends (required to listen beyond loopback)",
+    )
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="listen beyond loopback without keys (a closed network only: anyone on it "
+        "could watch and steer the show)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
@@ -361,6 +398,7 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     mon.add_argument("--seconds", type=float, help="stop after this long")
     mon.add_argument("--refresh", type=float, default=8.0, help="refreshes per second")
     mon.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the engine")
+    mon.add_argument("--keys", type=Path, metavar="DIR", help=KEYS_HELP)
     mon.set_defaults(func=_cmd_monitor)
     for kind, what in (
         ("stage", "the pygame top-down stage view: click to set the target, keys for modes"),
@@ -371,4 +409,21 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         v.add_argument("--screenshot", type=Path, help="render one frame offscreen to this PNG")
         v.add_argument("--size", type=size, help="window or picture size, e.g. 1280x860")
         v.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the engine")
+        v.add_argument("--keys", type=Path, metavar="DIR", help=KEYS_HELP)
         v.set_defaults(func=_cmd_view)
+    keys = sub.add_parser(
+        "keys",
+        help="make CURVE keys for an engine reachable beyond loopback",
+        description="Write a key pair for the engine (server.key_secret, stays on the stage "
+        "machine) and one per frontend (client.key_secret; copy it with server.key to the "
+        "frontend's machine), authorizing each frontend (authorized/NAME.key). Existing keys "
+        "are never overwritten.",
+    )
+    keys.add_argument("folder", type=Path, help="where to write the keys")
+    keys.add_argument(
+        "--client",
+        action="append",
+        metavar="NAME",
+        help="a frontend's name (repeatable; default: one named client)",
+    )
+    keys.set_defaults(func=_cmd_keys)

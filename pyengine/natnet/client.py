@@ -470,6 +470,9 @@ class NatNetClient:
             self._restarts += 1
             self._last_frame = None
         self._velocity.reset()
+        # A restarted server has forgotten us: say hello before asking for its definitions
+        # (it answers only clients that connected). Its answer is not another restart.
+        self._send(encode_connect(self.name, requested=self._want_version))
         self._refresh(now)
 
     def _refresh(self, now: float) -> None:

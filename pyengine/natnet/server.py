@@ -9,6 +9,11 @@ One thread serves both the command port (CONNECT, model definitions, echo, keep-
 common NAT_REQUEST commands) and the stream, paced by an absolute clock (frame n leaves at
 ``t0 + n / rate``) so it does not drift. Multicast sends each frame once to the group;
 unicast sends it to every client at the address its CONNECT came from.
+
+Like Motive, the protocol has no authentication, so the server binds loopback by default.
+Only a client that completed the handshake (CONNECT) is streamed to or answered (a forged
+source address gets the small server info at most), at most `MAX_CLIENTS` at once, and a
+client silent for ``client_timeout`` seconds is dropped.
 """
 
 from __future__ import annotations
@@ -55,6 +60,9 @@ CLOCK_FREQUENCY = 1_000_000_000
 """Server ticks per second: nanoseconds since the server started."""
 MAX_LATE = 0.25
 """Seconds behind schedule after which the clock restarts instead of bursting to catch up."""
+MAX_CLIENTS = 32
+"""Unicast clients streamed to at once: a flood of forged CONNECTs cannot multiply the
+stream beyond it."""
 
 
 @dataclass
@@ -138,6 +146,8 @@ class ReplayServer:
         self._lock = threading.Lock()
         self.frames_sent = 0
         self.clock_restarts = 0
+        self.refused = 0
+        """Commands ignored: from an address that never connected, or over `MAX_CLIENTS`."""
         self.send_errors = 0
         self._playing = True
         self._cursor = 0
@@ -275,11 +285,17 @@ class ReplayServer:
         except OSError:
             self.send_errors += 1
 
-    def _touch(self, addr: tuple[str, int], version: Version | None = None) -> _Client:
+    def _touch(
+        self, addr: tuple[str, int], version: Version | None = None, connect: bool = False
+    ) -> _Client | None:
+        """The client at ``addr``, seen now; a CONNECT makes one (None: not connected)."""
         now = time.monotonic()
         with self._lock:
             c = self._clients.get(addr)
             if c is None:
+                if not connect or len(self._clients) >= MAX_CLIENTS:
+                    self.refused += 1
+                    return None
                 c = self._clients[addr] = _Client(version or self.version, now)
             c.last_seen = now
             if version is not None:
@@ -296,28 +312,30 @@ class ReplayServer:
                     v = check_version(want)
                 except ValueError:
                     v = None
-            c = self._touch(addr, v)
+            c = self._touch(addr, v, connect=True)
             # The info's NatNet version is the bitstream this client will get.
-            self._reply(encode_server_info(self.server_info(c.version)), addr)
-        elif msg == Message.DISCOVERY:
+            self._reply(encode_server_info(self.server_info(c.version if c else None)), addr)
+            return
+        if msg == Message.DISCOVERY:
             self._reply(encode_server_info(self.server_info()), addr)
-        elif msg == Message.KEEPALIVE:
-            self._touch(addr)
+            return
+        if msg == Message.DISCONNECT:
+            with self._lock:
+                self._clients.pop(addr, None)
+            return
+        c = self._touch(addr)
+        if c is None:
+            return  # not connected: no stream, no answers
+        if msg == Message.KEEPALIVE:
+            pass
         elif msg == Message.REQUEST_MODELDEF:
-            c = self._touch(addr)
             self._reply(encode_model_definitions(self.models, c.version), addr)
         elif msg == Message.ECHOREQUEST:
-            self._touch(addr)
             stamp = bytes(payload[:8]).ljust(8, b"\0")
             self._reply(packet(Message.ECHORESPONSE, stamp + struct.pack("<Q", self.ticks())), addr)
         elif msg == Message.REQUEST_FRAMEOFDATA:
-            c = self._touch(addr)
             self._reply(self._frame_packet(self._cursor, self.ticks(), c.version), addr)
-        elif msg == Message.DISCONNECT:
-            with self._lock:
-                self._clients.pop(addr, None)
         elif msg == Message.REQUEST:
-            c = self._touch(addr)
             text = bytes(payload).split(b"\0", 1)[0].decode("utf-8", errors="replace").strip()
             self._reply(self._answer(text, c), addr)
         else:

@@ -28,6 +28,7 @@ min_distance = 1.2
 [publish]
 address = "tcp://127.0.0.1:5570"
 control = "tcp://127.0.0.1:5571"   # default: the next port
+keys = "keys"                      # from `duet keys keys`: required beyond loopback
 ```
 """
 
@@ -56,7 +57,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
         "target": list,
         "plugin_budget_ms": (int, float),
     },
-    "publish": {"address": str, "control": str},
+    "publish": {"address": str, "control": str, "keys": str},
 }
 
 

@@ -4,7 +4,8 @@ Snapshots come on a ZeroMQ SUB socket that keeps only the newest message (``CONF
 frontend that falls behind skips to the present, and one that reconnects picks up where the
 engine is. Control requests go on a REQ socket with a timeout; a request that times out drops
 the socket and opens a fresh one (ZeroMQ's "lazy pirate"), so a lost engine never wedges the
-frontend.
+frontend. ``keys`` (a folder from ``duet keys`` holding ``client.key_secret`` and
+``server.key``) speaks CURVE to an engine that was given keys.
 """
 
 from __future__ import annotations
@@ -27,9 +28,12 @@ from pyengine.show.control import (
     decode_reply,
     encode_request,
 )
+from pyengine.show.keys import CLIENT, load_client_keys, secure_client
 from pyengine.show.wire import WireError, decode
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from pyengine.records import Telemetry, TickSnapshot
 
 
@@ -40,12 +44,22 @@ class EngineUnreachable(OSError):
 class RemoteEngine:
     """Snapshots from, and control of, the engine publishing at ``address``."""
 
-    def __init__(self, address: str, control: str | None = None, timeout: float = 1.0) -> None:
+    def __init__(
+        self,
+        address: str,
+        control: str | None = None,
+        timeout: float = 1.0,
+        keys: str | Path | None = None,
+        name: str = CLIENT,
+    ) -> None:
         self.address = tcp_address(address)
         self.control = tcp_address(control) if control else control_address(self.address)
         self.timeout = timeout
+        self._keys = None if keys is None else load_client_keys(keys, name)
         self._ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
         self._sub = self._ctx.socket(zmq.SUB)
+        if self._keys is not None:
+            secure_client(self._sub, self._keys)
         self._sub.setsockopt(zmq.CONFLATE, 1)
         self._sub.setsockopt(zmq.LINGER, 0)
         self._sub.setsockopt(zmq.SUBSCRIBE, b"")
@@ -76,6 +90,8 @@ class RemoteEngine:
         if self._req is None:
             self._req = self._ctx.socket(zmq.REQ)
             self._req.setsockopt(zmq.LINGER, 0)
+            if self._keys is not None:
+                secure_client(self._req, self._keys)
             self._req.connect(self.control)
         self._req.send(encode_request(request))
         if not self._req.poll(int(self.timeout * 1000)):

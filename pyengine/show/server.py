@@ -36,10 +36,13 @@ from pyengine.show.control import (
     decode_request,
     encode_reply,
 )
+from pyengine.show.keys import authenticator, is_loopback, load_server_keys, secure_server
 from pyengine.show.wire import encode
 
 if TYPE_CHECKING:
     from pathlib import Path
+
+    from zmq.auth.thread import ThreadAuthenticator
 
     from pyengine.engine import Engine
     from pyengine.natnet.client import NatNetClient
@@ -65,7 +68,11 @@ class _Rate:
 class Show:
     """Run ``engine`` live: performer from ``client``, snapshots published on ``publish``
     (None: not at all), control on ``control`` (default: the port after ``publish``), the
-    virtual dancer recorded to ``record``."""
+    virtual dancer recorded to ``record``.
+
+    ``keys`` (a folder made by ``duet keys``) encrypts both channels with CURVE and admits only
+    the authorized frontends. Binding either beyond loopback without keys is refused unless
+    ``insecure`` says the operator means it (anyone on the network could steer the show)."""
 
     def __init__(
         self,
@@ -77,6 +84,8 @@ class Show:
         publish: str | None = None,
         control: str | None = None,
         record: str | Path | None = None,
+        keys: str | Path | None = None,
+        insecure: bool = False,
     ) -> None:
         from pyengine.natnet.client import follow
 
@@ -84,18 +93,36 @@ class Show:
         self._ctx: zmq.Context[zmq.Socket[bytes]] | None = None
         self._pub: zmq.Socket[bytes] | None = None
         self._rep: zmq.Socket[bytes] | None = None
+        self._auth: ThreadAuthenticator | None = None
         self.publish_address = publish
         self.control_address = None
+        self.secure = False
+        """Both channels are encrypted and only authorized frontends get in."""
         if publish is not None:
+            control = control or control_address(publish)
+            server_keys = None if keys is None else load_server_keys(keys)
+            exposed = [a for a in (publish, control) if not is_loopback(a)]
+            if exposed and server_keys is None and not insecure:
+                raise OSError(
+                    f"refusing to listen on {exposed[0]} without keys: anyone on that network "
+                    "could watch and steer the show. Make keys with `duet keys DIR` and pass "
+                    "--keys DIR (or [publish] keys), or pass --insecure on a closed network"
+                )
             self._ctx = zmq.Context()
             try:
+                if server_keys is not None:
+                    self._auth = authenticator(self._ctx, server_keys)
+                    self.secure = True
                 self._pub = self._ctx.socket(zmq.PUB)
                 self._pub.setsockopt(zmq.SNDHWM, 4)
                 self._pub.setsockopt(zmq.LINGER, 0)
-                self._pub.bind(publish)
-                self.control_address = control or control_address(publish)
                 self._rep = self._ctx.socket(zmq.REP)
                 self._rep.setsockopt(zmq.LINGER, 0)
+                if server_keys is not None:
+                    secure_server(self._pub, server_keys)
+                    secure_server(self._rep, server_keys)
+                self._pub.bind(publish)
+                self.control_address = control
                 self._rep.bind(self.control_address)
             except zmq.ZMQError as e:
                 self.close()
@@ -265,6 +292,10 @@ class Show:
             if s is not None:
                 s.close(0)
         self._pub = self._rep = None
+        if getattr(self, "_auth", None) is not None:
+            assert self._auth is not None
+            self._auth.stop()
+            self._auth = None
         if self._ctx is not None:
             self._ctx.term()
             self._ctx = None
