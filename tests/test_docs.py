@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,12 @@ def test_the_writing_a_mode_guide_runs() -> None:
     assert blocks
     try:
         scope: dict[str, object] = {}
-        exec(compile(blocks[0], "writing-a-mode.md", "exec"), scope)
+        with warnings.catch_warnings():
+            # A decision late on a loaded machine warns (and the random walk makes it); the
+            # plugin still decides the rest, as the last decision's mode shows.
+            warnings.filterwarnings("ignore", "mode 'stay-left' took over", RuntimeWarning)
+            warnings.filterwarnings("ignore", "mode 'stay-left' is still busy", RuntimeWarning)
+            exec(compile(blocks[0], "writing-a-mode.md", "exec"), scope)
         engine = scope["engine"]
         assert engine.snapshot.decision.mode == "stay-left"  # type: ignore[attr-defined]
     finally:

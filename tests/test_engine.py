@@ -216,7 +216,9 @@ def test_a_plugin_mode_decides(graph: pyengine.MotionGraph) -> None:
             return nearest(candidates, *goal), scores
 
     try:
-        e = Engine(graph, seed=4)
+        # Inline, without a time budget: on a loaded machine a late call would be decided by
+        # the random walk (tested in test_plugin_hardening), and this checks the plugin's own.
+        e = Engine(graph, seed=4, plugin_budget=None)
         e.set_mode("towards-corner", margin=1.0)
         s = e.step(600)
         assert seen
@@ -421,7 +423,7 @@ def test_the_example_plugin_installs_and_runs_through_its_entry_point(
     try:
         load_entry_points(force=True)
         assert "orbit" in pyengine.modes.available_modes()
-        e = Engine(graph, seed=6, start=(2.0, 0.0, 0.0))
+        e = Engine(graph, seed=6, start=(2.0, 0.0, 0.0), plugin_budget=None)
         e.set_mode("orbit", radius=2.0)
         s = e.step(1500)
         assert s.mode == "orbit"

@@ -55,7 +55,8 @@ def blocked() -> Iterator[Gate]:
 def test_a_plugin_that_never_answers_cannot_stop_the_dancer(
     graph: pyengine.MotionGraph, blocked: Gate
 ) -> None:
-    e = Engine(graph, seed=3)
+    # A budget well above any scheduling hiccup: only the blocked calls are late.
+    e = Engine(graph, seed=3, plugin_budget=0.05)
     e.set_mode("blocking")
     # Without a budget this step would wait for the plugin for 30 s at the first decision.
     with pytest.warns(RuntimeWarning, match="blocking"):
@@ -131,7 +132,7 @@ def test_a_wrong_answer_is_an_error_not_a_coerced_choice(
             return answer
 
     try:
-        e = Engine(graph, seed=2)
+        e = Engine(graph, seed=2, plugin_budget=0.5)  # on the worker thread, never late
         e.set_mode("wrong")
         with pytest.warns(RuntimeWarning, match="fell back to random"):
             s = e.step(400)
@@ -154,7 +155,7 @@ def test_system_exit_from_a_plugin_never_ends_the_show(graph: pyengine.MotionGra
             sys.exit("bye")
 
     try:
-        e = Engine(graph, seed=2)
+        e = Engine(graph, seed=2, plugin_budget=0.5)
         with pytest.raises(ValueError, match="mode 'exits' could not start: SystemExit: 3"):
             e.set_mode("exits", at_start=1.0)
         assert e.mode == "random"

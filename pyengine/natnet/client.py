@@ -483,15 +483,21 @@ class NatNetClient:
         if self._hold_until is None:
             self._hold_until = now + HOLD_LIMIT
 
+    def _reject(self, addr: tuple[str, int]) -> None:
+        with self._lock:
+            self._rejected += 1
+            self._last_error = f"rejected a packet from {addr[0]}:{addr[1]}"
+
     def _handle(self, pkt: memoryview, now: float, addr: tuple[str, int]) -> None:
+        if addr[0] != self._server_ip:
+            self._reject(addr)  # before parsing: another host's bytes are not looked at
+            return
         try:
             if len(pkt) > RECV_BUFFER:
                 raise DecodeError(f"oversized packet of {len(pkt)}+ bytes")
             msg, payload = split_header(pkt)
             if not self._accepted(msg, addr):
-                with self._lock:
-                    self._rejected += 1
-                    self._last_error = f"rejected a packet from {addr[0]}:{addr[1]}"
+                self._reject(addr)
                 return
             self._last_packet = now
             if self._silent:
