@@ -276,7 +276,9 @@ def make_pose(
     """The pose of one frame's bones, or None when any value in it is not finite (a NaN
     from a tracking glitch must reach neither the engine nor a recording)."""
     local_r, local_t, world, mode, complete = solver.solve(bones)
-    if not (np.isfinite(local_r).all() and np.isfinite(world).all() and math.isfinite(timestamp)):
+    # One sum per array: a NaN or infinity anywhere makes it non-finite (so do values so
+    # large they overflow, which no skeleton has), at a fraction of an elementwise test's cost.
+    if not math.isfinite(float(local_r.sum()) + float(world.sum()) + timestamp):
         return None
     root = world[0]
     vel = velocity.update(timestamp, float(root[0]), float(root[2]))

@@ -277,3 +277,80 @@ fn simulation_is_deterministic_and_external_choices_are_checked() {
     assert_eq!(sim.tick(), tick + 1);
     assert_eq!(sim.last_decision().unwrap().reason, "test");
 }
+
+/// Angle between two rotations, degrees (atan2 of the relative rotation: well conditioned
+/// near zero, where acos of a dot product is not in f32).
+fn degrees_between(a: glam::Quat, b: glam::Quat) -> f32 {
+    let r = a.conjugate() * b;
+    2.0 * glam::Vec3::new(r.x, r.y, r.z)
+        .length()
+        .atan2(r.w.abs())
+        .to_degrees()
+}
+
+#[test]
+fn a_blend_through_half_a_turn_never_flips_a_joint() {
+    use duet_core::graph::{blend_hemispheres, blend_rotation, blend_weight};
+    use glam::Quat;
+    // A wrist held still in the source, twisting from 170 to 190 degrees in the destination:
+    // the two poses pass half a turn apart mid-blend, where per-frame shortest arcs flip side.
+    let k = 20;
+    let a = |_: usize| Quat::IDENTITY;
+    let b =
+        |p: usize| Quat::from_rotation_y((170.0 + 20.0 * p as f32 / (k - 1) as f32).to_radians());
+    let w = |p: usize| (1.0 - blend_weight(p, k)) as f32;
+    let ours: Vec<Quat> = (0..k)
+        .map(|p| blend_rotation(a(p), b(p), blend_hemispheres(p, k, |i| (a(i), b(i))), w(p)))
+        .collect();
+    let shortest: Vec<Quat> = (0..k).map(|p| a(p).slerp(b(p), w(p))).collect();
+    let step = |q: &[Quat]| {
+        q.windows(2)
+            .map(|s| degrees_between(s[0], s[1]))
+            .fold(0.0_f32, f32::max)
+    };
+    // Each frame turns by the weight's change times half a turn, and b's own degree: no more.
+    let source = (0..k - 1)
+        .map(|p| degrees_between(b(p), b(p + 1)))
+        .fold(0.0_f32, f32::max);
+    assert!(
+        step(&ours) < source + 30.0,
+        "ours turns {} deg in a frame",
+        step(&ours)
+    );
+    assert!(
+        step(&shortest) > 150.0,
+        "the per-frame shortest arc flips: {}",
+        step(&shortest)
+    );
+    // It starts at the source and ends exactly at the destination.
+    assert!(degrees_between(ours[0], a(0)) < 3.0); // the first frame's weight is not quite 0
+    assert!(degrees_between(ours[k - 1], b(k - 1)) < 1e-2);
+}
+
+#[test]
+fn under_half_a_turn_the_blend_is_the_shortest_arc() {
+    use duet_core::graph::{blend_hemispheres, blend_rotation};
+    use glam::{Quat, Vec3};
+    let mut seed = 7_u64;
+    let mut next = || {
+        seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+        ((seed >> 33) as f32 / (1u64 << 31) as f32) * 2.0 - 1.0
+    };
+    for _ in 0..500 {
+        let axis = Vec3::new(next(), next(), next()).normalize_or(Vec3::Y);
+        let a = Quat::from_axis_angle(
+            Vec3::new(next(), next(), next()).normalize_or(Vec3::X),
+            3.0 * next(),
+        );
+        // Up to 170 degrees apart, and with either sign of the quaternion.
+        let mut b = a * Quat::from_axis_angle(axis, 170_f32.to_radians() * next());
+        if next() < 0.0 {
+            b = -b;
+        }
+        let w = 0.5 * (next() + 1.0);
+        let ours = blend_rotation(a, b, blend_hemispheres(0, 1, |_| (a, b)), w);
+        let theirs = a.slerp(b, w).normalize();
+        let d = degrees_between(ours, theirs);
+        assert!(d < 0.05, "{d} deg apart: {ours} {theirs} (w {w})");
+    }
+}

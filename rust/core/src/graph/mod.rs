@@ -339,6 +339,56 @@ pub fn blend_weight(p: usize, k: usize) -> f64 {
     2.0 * u * u * u - 3.0 * u * u + 1.0
 }
 
+/// Blend rotation `a` towards `b` by `w` (0 gives `a`, 1 gives `b`), turning by the relative
+/// rotation `a⁻¹b` taken in the hemisphere of `reference`: the relative rotation of the
+/// neighbouring blend frame (see [`blend_hemispheres`]). Per-frame shortest arcs flip side
+/// when the two poses pass half a turn apart during a blend (a wrist's twist, which joint
+/// positions barely show), throwing the joint round in one frame; following the relative
+/// rotation from frame to frame keeps the turn continuous, and equals the shortest arc
+/// whenever the two poses stay under half a turn apart.
+#[must_use]
+pub fn blend_rotation(a: Quat, b: Quat, reference: Quat, w: f32) -> Quat {
+    let mut r = a.conjugate() * b;
+    if r.dot(reference) < 0.0 {
+        r = -r;
+    }
+    // The turn of r (up to a whole turn: never shortened again), a fraction w of it.
+    let v = glam::Vec3::new(r.x, r.y, r.z);
+    let s = v.length();
+    if s < 1e-9 {
+        return a;
+    }
+    let angle = 2.0 * s.atan2(r.w);
+    (a * Quat::from_axis_angle(v / s, angle * w)).normalize()
+}
+
+/// The relative rotation `a⁻¹b` of blend frame `p` of `k`, in the hemisphere reached by
+/// following it frame by frame from the blend's middle frame (taken shortest there), so every
+/// frame of a blend turns each joint the same way round. `pair(i)` gives frame `i`'s two
+/// rotations.
+#[must_use]
+pub fn blend_hemispheres(p: usize, k: usize, pair: impl Fn(usize) -> (Quat, Quat)) -> Quat {
+    let relative = |i: usize| {
+        let (a, b) = pair(i);
+        a.conjugate() * b
+    };
+    let mid = k / 2;
+    let mut r = relative(mid);
+    if r.w < 0.0 {
+        r = -r;
+    }
+    let mut follow = |i: usize| {
+        let next = relative(i);
+        r = if next.dot(r) < 0.0 { -next } else { next };
+    };
+    if p >= mid {
+        (mid + 1..=p).for_each(&mut follow);
+    } else {
+        (p..mid).rev().for_each(&mut follow);
+    }
+    r
+}
+
 impl MotionGraph {
     /// Rebuild the derived indexes after the fields were set (used by the file loader).
     pub(crate) fn from_parts(

@@ -2,7 +2,7 @@
 
 use glam::{Quat, Vec3};
 
-use super::{Floor, LocalPose, MotionGraph, blend_weight};
+use super::{Floor, LocalPose, MotionGraph, blend_hemispheres, blend_rotation, blend_weight};
 use crate::error::CoreError;
 use crate::motion::Motion;
 
@@ -29,13 +29,28 @@ impl MotionGraph {
             let a = clip_frame(t.from_clip, t.from_frame as usize + p);
             let mut b = clip_frame(t.to_clip, t.to_frame as usize + 1 - k + p);
             b.transform(&t.align);
+            // Every joint turns the same way round for the whole blend (see blend_rotation).
+            let (ca, cb) = (
+                &self.clips[t.from_clip as usize],
+                &self.clips[t.to_clip as usize],
+            );
+            let (fa, fb) = (t.from_frame as usize, t.to_frame as usize + 1 - k);
+            let turn = t.align.rotation();
             let w = (1.0 - blend_weight(p, k)) as f32;
             LocalPose {
                 rotations: a
                     .rotations
                     .iter()
                     .zip(&b.rotations)
-                    .map(|(qa, qb)| qa.slerp(*qb, w).normalize())
+                    .enumerate()
+                    .map(|(j, (qa, qb))| {
+                        let reference = blend_hemispheres(p, k, |i| {
+                            let qb = cb.rotations[(fb + i) * jn + j];
+                            let qb = if j == 0 { turn * qb } else { qb };
+                            (ca.rotations[(fa + i) * jn + j], qb)
+                        });
+                        blend_rotation(*qa, *qb, reference, w)
+                    })
                     .collect(),
                 translations: a
                     .translations

@@ -172,6 +172,8 @@ pub struct Sim {
     /// Path samples the current decision's search has evaluated (see [`WORK_BUDGET`]).
     work: Work,
     work_budget: usize,
+    /// Edges started in the last `random::RECENT` seconds, with their start times.
+    recent: std::collections::VecDeque<(u32, f64)>,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -243,6 +245,7 @@ impl Sim {
             lookahead_stride,
             work: Work::default(),
             work_budget: WORK_BUDGET,
+            recent: std::collections::VecDeque::new(),
         };
         sim.place_at(start);
         Ok(sim)
@@ -560,6 +563,15 @@ impl Sim {
         self.edge = cands[d.chosen].edge;
         self.frame = 0;
         self.tick += 1;
+        let now = self.time();
+        self.recent.push_back((self.edge, now));
+        while self
+            .recent
+            .front()
+            .is_some_and(|&(_, t)| now - t > random::RECENT)
+        {
+            self.recent.pop_front();
+        }
         self.last = Some(d);
         self.update_arrival();
     }

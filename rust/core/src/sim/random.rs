@@ -1,25 +1,216 @@
-//! `random`: a seeded random walk that stays on the stage when it can.
+//! `random`: a seeded random walk that stays on the stage, looking ahead, and varies.
+//!
+//! Each candidate is judged by the least time off the stage that any walk starting with it
+//! spends over the next [`STAGE_HORIZON`] seconds (best-first branch and bound on the time
+//! integral of the stage excess, meter-seconds). One short edge alone says little: a walk
+//! that stays on now may be heading for the edge of the stage, and a dancer who has left it
+//! needs the walk that comes back soonest, not the edge whose end is a millimetre closer.
+//! Among the candidates that keep on the stage, one not played in the last [`RECENT`] seconds
+//! is picked at random, so the walk does not fall into repeating one short cycle.
 
-use super::{Candidate, Decision, Sim, argmax};
+use std::collections::BinaryHeap;
+
+use super::{Candidate, Decision, Ordered, Sim, samples_indexed};
 use rand_core::Rng;
 
+/// Seconds a random walk looks ahead for the stage.
+const STAGE_HORIZON: f64 = 6.0;
+/// Branching walks the stage lookahead may expand per decision, shared by the candidates.
+const STAGE_BUDGET: usize = 192;
+/// Fewest expansions a candidate gets.
+const STAGE_MIN_SHARE: usize = 6;
+/// Meter-seconds off the stage below which a walk counts as staying on it (numerical slack).
+const ON_STAGE: f64 = 1e-6;
+/// Seconds the stage excess where a walk ends counts for, added to its time off the stage: of
+/// two walks off it as long, the one that ends nearer comes back first.
+const TERMINAL: f64 = 2.0;
+/// Seconds of walk within which playing an edge again counts as a repeat.
+pub(super) const RECENT: f64 = 8.0;
+
+/// Meters inside the stage's edge a walk is asked to keep: a dancer with room to turn is never
+/// trapped against the edge by a long move that only leads out.
+const MARGIN: f64 = 0.5;
+/// How much more a meter past the edge costs than a meter inside the margin.
+const OUTSIDE: f64 = 10.0;
+
 impl Sim {
+    /// What being at `(x, z)` costs per second: meters into the margin, and far more per meter
+    /// off the stage.
+    fn stage_cost(&self, x: f64, z: f64) -> f64 {
+        let inner = super::Stage {
+            width: (self.stage.width - 2.0 * MARGIN).max(0.0),
+            depth: (self.stage.depth - 2.0 * MARGIN).max(0.0),
+        };
+        inner.excess(x, z) + OUTSIDE * self.stage.excess(x, z)
+    }
+
     pub(super) fn pick(&mut self, among: &[usize]) -> usize {
         among[(self.rng.next_u64() % among.len() as u64) as usize]
     }
 
+    /// Meter-seconds off the stage along a placed path, sampled every `SAMPLE` frames (its
+    /// first point is where the previous piece ended, counted there).
+    fn time_off_stage(&self, path: &[[f64; 3]]) -> f64 {
+        let dt = self.graph.frame_time;
+        let mut last = 0;
+        let mut sum = 0.0;
+        for (f, p) in samples_indexed(path).skip(1) {
+            sum += self.stage_cost(p[0], p[1]) * (f - last) as f64 * dt;
+            last = f;
+        }
+        sum
+    }
+
+    /// Meter-seconds off the stage along edge `e` placed at `at` (samples at the lookahead's
+    /// stride), and the edge's end on the stage and its duration.
+    fn edge_off_stage(&self, e: u32, at: [f64; 3]) -> (f64, [f64; 3], f64) {
+        let traj = &self.graph.edges[e as usize].annotations.trajectory;
+        let last = traj.len() - 1;
+        let stride = self.lookahead_stride;
+        let dt = self.graph.frame_time;
+        self.spend(last / stride + 1);
+        let mut sum = 0.0;
+        let mut prev = 0;
+        for f in (stride..=last).filter(|f| f % stride == 0 || *f == last) {
+            let q = super::place(at, traj[f]);
+            sum += self.stage_cost(q[0], q[1]) * (f - prev) as f64 * dt;
+            prev = f;
+        }
+        (sum, super::place(at, traj[last]), last as f64 * dt)
+    }
+
+    /// The least meter-seconds off the stage of any walk from `node` (at `at`, `t` seconds
+    /// ahead, `so_far` already spent off it) until the horizon: best-first on the integral,
+    /// which only grows along a walk, so the first walk taken from the queue that reaches the
+    /// horizon is the best (ties go to the walk that reaches farthest, so a walk that stays
+    /// on is found by diving). A walk that reaches the horizon also pays for where it ends
+    /// ([`TERMINAL`]). Out of budget, the queue's best walk is finished greedily. Returns the
+    /// value and the expansions used.
+    fn least_off_stage(
+        &self,
+        node: u32,
+        at: [f64; 3],
+        t: f64,
+        so_far: f64,
+        budget: usize,
+    ) -> (f64, usize) {
+        let mut pool: Vec<(u32, [f64; 3])> = vec![(node, at)];
+        let mut heap = BinaryHeap::from([(
+            std::cmp::Reverse(Ordered(so_far)),
+            Ordered(t),
+            std::cmp::Reverse(0_usize),
+        )]);
+        let mut used = 0;
+        while let Some((std::cmp::Reverse(Ordered(v)), Ordered(t), std::cmp::Reverse(id))) =
+            heap.pop()
+        {
+            if t >= STAGE_HORIZON {
+                return (v, used);
+            }
+            let (node, at) = pool[id];
+            if used == budget || !self.spend(0) {
+                return (self.finish_greedily(node, at, t, v), used);
+            }
+            used += 1;
+            for e in self.graph.out_edges(node) {
+                let (v, t, end) = self.step_off_stage(e, at, t, v);
+                pool.push((self.graph.edges[e as usize].to, end));
+                heap.push((
+                    std::cmp::Reverse(Ordered(v)),
+                    Ordered(t),
+                    std::cmp::Reverse(pool.len() - 1),
+                ));
+            }
+        }
+        (f64::INFINITY, used)
+    }
+
+    /// A walk at `at`, `t` seconds ahead with `v` meter-seconds off so far, extended by edge
+    /// `e`: its new value (with the terminal cost once it reaches the horizon), time and end.
+    fn step_off_stage(&self, e: u32, at: [f64; 3], t: f64, v: f64) -> (f64, f64, [f64; 3]) {
+        let (off, end, dur) = self.edge_off_stage(e, at);
+        let t = t + dur;
+        let mut v = v + off;
+        if t >= STAGE_HORIZON {
+            v += TERMINAL * self.stage_cost(end[0], end[1]);
+        }
+        (v, t, end)
+    }
+
+    /// The value of the walk from `node` that takes the edge costing least each time, until
+    /// the horizon (or the decision's work runs out).
+    fn finish_greedily(&self, mut node: u32, mut at: [f64; 3], mut t: f64, mut v: f64) -> f64 {
+        while t < STAGE_HORIZON && self.spend(0) {
+            let best = self
+                .graph
+                .out_edges(node)
+                .map(|e| (self.step_off_stage(e, at, t, v), e))
+                .min_by(|a, b| a.0.0.total_cmp(&b.0.0));
+            let Some(((nv, nt, end), e)) = best else {
+                break;
+            };
+            (v, t, at, node) = (nv, nt, end, self.graph.edges[e as usize].to);
+        }
+        v
+    }
+
+    /// Whether `edge` was played within the last [`RECENT`] seconds.
+    fn played_recently(&self, edge: u32) -> bool {
+        self.recent.iter().any(|&(e, _)| e == edge)
+    }
+
     pub(super) fn decide_random(&mut self, cands: &[Candidate], why: &str) -> Decision {
-        let scores: Vec<f64> = cands.iter().map(|c| -self.stage_excess(&c.path)).collect();
-        let on_stage: Vec<usize> = (0..cands.len()).filter(|&i| scores[i] >= 0.0).collect();
-        let (chosen, reason) = if on_stage.is_empty() {
+        let dt = self.graph.frame_time;
+        let mut left = STAGE_BUDGET;
+        let off: Vec<f64> = cands
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let first = self.time_off_stage(&c.path);
+                let end = c.path[c.path.len() - 1];
+                let t = (c.path.len() - 1) as f64 * dt;
+                let node = self.graph.edges[c.edge as usize].to;
+                let share = (left / (cands.len() - i)).max(STAGE_MIN_SHARE);
+                let (v, used) = self.least_off_stage(node, end, t, first, share);
+                left = left.saturating_sub(used);
+                v
+            })
+            .collect();
+        let scores: Vec<f64> = off.iter().map(|v| -v).collect();
+        let on_stage: Vec<usize> = (0..cands.len()).filter(|&i| off[i] <= ON_STAGE).collect();
+        let fresh: Vec<usize> = on_stage
+            .iter()
+            .copied()
+            .filter(|&i| !self.played_recently(cands[i].edge))
+            .collect();
+        let n = cands.len();
+        let (chosen, reason) = if !fresh.is_empty() {
+            let k = on_stage.len();
+            let repeats = if fresh.len() < k {
+                format!(", {} played in the last {RECENT:.0} s", k - fresh.len())
+            } else {
+                String::new()
+            };
             (
-                argmax(&scores),
-                format!("{why}; every candidate leaves the stage, least excess"),
+                self.pick(&fresh),
+                format!("{why}; {k} of {n} stay on stage for {STAGE_HORIZON:.0} s{repeats}"),
             )
-        } else {
+        } else if !on_stage.is_empty() {
             (
                 self.pick(&on_stage),
-                format!("{why}; {} of {} stay on stage", on_stage.len(), cands.len()),
+                format!(
+                    "{why}; {} of {n} stay on stage, all played in the last {RECENT:.0} s",
+                    on_stage.len()
+                ),
+            )
+        } else {
+            let best = super::argmax(&scores);
+            (
+                best,
+                format!(
+                    "{why}; every walk leaves the stage, the one back soonest ({:.2} m s off)",
+                    off[best]
+                ),
             )
         };
         self.decision(cands, scores, chosen, reason)

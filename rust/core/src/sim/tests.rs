@@ -228,7 +228,9 @@ fn seek_takes_the_edge_towards_the_target() {
 #[test]
 fn random_stays_on_the_stage() {
     let g = graph(None);
-    // 0.5 m from the +Z edge of a 4 x 4 stage, facing +Z: a meter forward would leave it.
+    // 1 m from the +Z edge of a 4 x 4 stage, facing +Z: a meter forward reaches the edge (and
+    // the half-meter margin the walk keeps long before); a meter aside or back, then standing,
+    // stays clear of it, and so does standing now.
     let stage = Stage {
         width: 4.0,
         depth: 4.0,
@@ -236,7 +238,7 @@ fn random_stays_on_the_stage() {
     for seed in 0..8 {
         let mut sim = Sim::new(g.clone(), seed, stage, [0.0, 0.0, 0.0]).unwrap();
         let _ = to_decision(&mut sim);
-        sim.place_at([0.0, 1.5, 0.0]);
+        sim.place_at([0.0, 1.0, 0.0]);
         sim.set_mode(Mode::Random);
         sim.step();
         let d = sim.last_decision().unwrap();

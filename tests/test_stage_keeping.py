@@ -1,0 +1,68 @@
+"""The random walk keeps to the stage and does not loop (issue 13): ten-minute seeded runs on
+the default 8 x 6 stage, measured from the dancer's root on stage, not from the mode's own
+scores."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pyengine
+from pyengine._core import DEFAULT_STAGE, Sim
+
+MINUTES = 10
+
+
+@pytest.fixture(scope="module")
+def graph() -> pyengine.MotionGraph:
+    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
+
+
+def walk(graph: pyengine.MotionGraph, seed: int) -> tuple[np.ndarray, list[int]]:
+    """Each tick's distance past the stage's edge (meters, 0 on it) and the edges started."""
+    sim = Sim(graph, seed, DEFAULT_STAGE, (0.0, 0.0, 0.0))
+    sim.set_mode("random", [])
+    half_w, half_d = DEFAULT_STAGE[0] / 2, DEFAULT_STAGE[1] / 2
+    n = round(MINUTES * 60 / graph.frame_time)
+    past = np.empty(n)
+    started = []
+    for i in range(n):
+        sim.step(1)
+        _, _, root, _ = sim.pose()
+        dx, dz = max(abs(root[0]) - half_w, 0.0), max(abs(root[2]) - half_d, 0.0)
+        past[i] = float(np.hypot(dx, dz))
+        edge, frame = sim.position
+        if frame == 0:
+            started.append(int(edge))
+    return past, started
+
+
+def repeated_share(started: list[int], seconds: np.ndarray, longest: int = 12) -> float:
+    """Share of the walk's time spent playing a cycle of up to ``longest`` edges again right
+    after playing it (the second and later turns of a back-to-back loop)."""
+    again = np.zeros(len(started), dtype=bool)
+    for length in range(1, longest + 1):
+        for i in range(len(started) - 2 * length + 1):
+            if started[i : i + length] == started[i + length : i + 2 * length]:
+                again[i + length : i + 2 * length] = True
+    t = seconds[started]
+    return float(t[again].sum() / t.sum())
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_random_walks_stay_on_the_stage_and_do_not_loop(
+    graph: pyengine.MotionGraph, seed: int
+) -> None:
+    past, started = walk(graph, seed)
+    seconds = graph.edge_table()[:, 2] * graph.frame_time
+    # Before: 84-99% of the time off the stage, up to 46 m away.
+    assert past.max() <= 0.3, f"{past.max():.2f} m past the edge"
+    assert np.mean(past > 0) < 0.02
+    assert repeated_share(started, seconds) < 0.10
+
+
+def test_the_repeat_measure_sees_a_loop() -> None:
+    # The measure itself: a walk that plays (3, 4) five times spends 4 of its turns repeating.
+    seconds = np.ones(10)
+    assert repeated_share([1, 2, 3, 4, 3, 4, 3, 4, 3, 4, 3, 4, 5], seconds) == pytest.approx(8 / 13)
+    assert repeated_share([1, 2, 3, 4, 5, 6], seconds) == 0.0
