@@ -148,13 +148,14 @@ class Database:
         notes: list[str] = []
         was_detected = unit is None
         if unit is None:
-            unit = m.detect_units()
+            guess = m.unit_guess()  # the core decides, from the whole take
+            unit = guess["unit"]
             if unit is None:
                 raise DatabaseError(
-                    f"clip {clip_name!r} ({m.source}): cannot tell its units from a rest-pose "
-                    f"height of {m.rest_height():.4g}; give unit='m', 'cm', 'mm' or 'in'"
+                    f"clip {clip_name!r} ({m.source}): cannot tell its units: "
+                    f"{guess['reasoning']}; give unit='m', 'cm', 'mm' or 'in'"
                 )
-            notes.append(f"units detected as {unit} (rest height {m.rest_height():.4g})")
+            notes.append(f"units detected as {unit}: {guess['reasoning']}")
         name, factor = parse_unit(unit)
         converted = m.scaled(factor) if factor != 1.0 else m
         if self._reference is None:

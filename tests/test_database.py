@@ -144,7 +144,8 @@ def test_skeleton_mismatch_is_a_clear_error() -> None:
     with pytest.raises(
         DatabaseError, match=r"joint 'Foot' has parent 'Head' but the reference skeleton has 'Hips'"
     ):
-        db.add(loads_bvh(reparented, "reparented.bvh"))
+        # (A foot on the head is no human figure: the unit is given, the skeleton is tested.)
+        db.add(loads_bvh(reparented, "reparented.bvh"), unit="m")
     with pytest.raises(DatabaseError, match="already loaded"):
         db.add(loads_bvh(chain(), "ref.bvh"))
     assert len(db) == 1

@@ -5,7 +5,7 @@
 //!
 //! - **Axes**: right-handed, **Y up**, as in BVH files. The stage floor is the XZ plane.
 //! - **Units**: a [`Motion`] keeps the units of its file (meters, centimeters, inches);
-//!   [`units::detect_units`] guesses them from the rest-pose height and
+//!   [`units::guess_units`] decides them from the figure's standing height over the take and
 //!   [`Motion::scaled`] converts. The database works in meters.
 //! - **Angles**: BVH channels are degrees, kept as `f64` from the parser. Everything computed
 //!   from them uses radians.

@@ -6,7 +6,7 @@ mod common;
 use common::{add, apply, assert_close, mul, rot};
 use duet_core::bvh::parse;
 use duet_core::fk::forward_kinematics;
-use duet_core::units::{Unit, detect_units};
+use duet_core::units::{Unit, guess_units};
 
 const ORDERS: [&str; 6] = ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"];
 
@@ -175,16 +175,26 @@ fn root_without_position_channels_stays_at_its_offset() {
 }
 
 #[test]
-fn units_detection_on_rest_height() {
+fn units_from_the_rest_height_of_a_take_without_frames() {
     let make = |h: f64| {
         format!(
             "HIERARCHY\nROOT r\n{{\nOFFSET 0 0 0\nCHANNELS 0\nEnd Site\n{{\nOFFSET 0 {h} 0\n}}\n}}\nMOTION\nFrames: 0\nFrame Time: 0.01\n"
         )
     };
-    let unit = |h: f64| detect_units(&parse(make(h).as_bytes(), "u").unwrap().skeleton);
+    let guess = |h: f64| guess_units(&parse(make(h).as_bytes(), "u").unwrap());
+    let unit = |h: f64| guess(h).unit;
     assert_eq!(unit(1.7), Some(Unit::Meters));
     assert_eq!(unit(170.0), Some(Unit::Centimeters));
     assert_eq!(unit(67.0), Some(Unit::Inches));
     assert_eq!(unit(10.0), None);
     assert_eq!(unit(1700.0), None);
+    // 90 is a child in centimeters or a tall adult in inches: no guess, and it says why.
+    let g = guess(90.0);
+    assert_eq!(g.unit, None);
+    assert_eq!(g.plausible, vec![Unit::Centimeters, Unit::Inches]);
+    assert!(
+        g.reasoning.contains("cm and in all give a human size"),
+        "{}",
+        g.reasoning
+    );
 }

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use duet_core::bvh::{parse_with, read_file, write};
 use duet_core::fk::forward_kinematics;
-use duet_core::units::{Unit, detect_units};
+use duet_core::units::{Unit, guess_units};
 
 fn salsa_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/bvh/cmu-salsa")
@@ -31,7 +31,7 @@ fn salsa_files_parse_with_their_documented_layout() {
         assert_eq!(m.skeleton.end_sites.len(), 14, "{name}");
         assert_eq!(m.skeleton.joints[0].name, "hip");
         assert!((m.frame_time - 0.008_333).abs() < 1e-12);
-        assert_eq!(detect_units(&m.skeleton), Some(Unit::Meters), "{name}");
+        assert_eq!(guess_units(&m).unit, Some(Unit::Meters), "{name}");
         // The parallel and single-thread paths agree exactly.
         let seq = parse_with(&bytes, &name, false).unwrap();
         assert_eq!(seq, m, "{name}");

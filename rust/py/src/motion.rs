@@ -4,7 +4,7 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use duet_core::units::{detect_units, rest_height};
+use duet_core::units::{guess_units, rest_height};
 use duet_core::{CoreError, Motion, bvh, fk};
 use glam::{Quat, Vec3};
 use numpy::ndarray::{Array, Array2, Array3, ArrayView2};
@@ -271,9 +271,25 @@ impl PyMotion {
         rest_height(&self.inner.skeleton)
     }
 
-    /// The unit guessed from the rest-pose height: `"m"`, `"cm"`, `"in"`, or `None`.
+    /// The unit decided from the figure's standing height over the take: `"m"`, `"cm"`,
+    /// `"in"`, or `None` when no unit, or more than one, gives a human size (see
+    /// `unit_guess` for the reasoning).
     fn detect_units(&self) -> Option<&'static str> {
-        detect_units(&self.inner.skeleton).map(duet_core::units::Unit::name)
+        guess_units(&self.inner)
+            .unit
+            .map(duet_core::units::Unit::name)
+    }
+
+    /// The unit decision in full: `{"unit", "height", "plausible", "reasoning"}`.
+    fn unit_guess<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let g = py.detach(|| guess_units(&self.inner));
+        let d = pyo3::types::PyDict::new(py);
+        d.set_item("unit", g.unit.map(duet_core::units::Unit::name))?;
+        d.set_item("height", g.height)?;
+        let names: Vec<&str> = g.plausible.iter().map(|u| u.name()).collect();
+        d.set_item("plausible", names)?;
+        d.set_item("reasoning", g.reasoning)?;
+        Ok(d)
     }
 
     fn __len__(&self) -> usize {

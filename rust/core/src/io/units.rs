@@ -1,4 +1,5 @@
-//! Length units of a BVH file, guessed from the height of the rest pose.
+//! Length units of a BVH file, guessed from the figure's standing height over the whole take
+//! (or, for a file with no frames, from its rest pose) against plausible human sizes.
 
 use crate::fk::rest_positions;
 use crate::skeleton::Skeleton;
@@ -86,18 +87,169 @@ pub fn rest_height(skeleton: &Skeleton) -> f64 {
     }
 }
 
-/// Guess the unit from the rest-pose height `h`: 0.5-2.5 meters, 40-100 inches,
-/// 100-250 centimeters; `None` outside those ranges.
+/// Standing heights, meters, a human figure may plausibly have (a child to a tall adult
+/// reaching up): a unit is plausible when it puts the take's height in this range.
+pub const PLAUSIBLE_HEIGHT: (f64, f64) = (0.8, 2.5);
+/// Frames sampled for the height (evenly over the take).
+const HEIGHT_SAMPLES: usize = 240;
+
+/// What [`guess_units`] concluded, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnitGuess {
+    /// The one plausible unit, or None (no unit, or more than one, is plausible).
+    pub unit: Option<Unit>,
+    /// The figure's standing height in the file's units.
+    pub height: f64,
+    /// Every unit that makes that height a plausible human one.
+    pub plausible: Vec<Unit>,
+    /// One sentence: the height, how it was measured, and what each unit would make of it.
+    pub reasoning: String,
+}
+
+/// The figure's standing heights in `motion`'s own units, each with how it was measured: over
+/// frames sampled evenly through the take, the median of the vertical distance from the top of
+/// the head (the head joint's End Site, else the joint) down to the lowest point of the feet,
+/// when the skeleton names a head and feet; then the median of the whole figure's vertical
+/// extent. The median over the take is what a crouched, scaled or lying rest pose, a jump or
+/// a bow cannot move. With no frames, the rest pose's height.
 #[must_use]
-pub fn detect_units(skeleton: &Skeleton) -> Option<Unit> {
-    let h = rest_height(skeleton);
-    if (0.5..=2.5).contains(&h) {
-        Some(Unit::Meters)
-    } else if (40.0..100.0).contains(&h) {
-        Some(Unit::Inches)
-    } else if (100.0..=250.0).contains(&h) {
-        Some(Unit::Centimeters)
-    } else {
-        None
+pub fn standing_heights(motion: &crate::Motion) -> Vec<(f64, String)> {
+    let sk = &motion.skeleton;
+    let n = motion.num_frames();
+    let rest = || vec![(rest_height(sk), "the rest pose".to_string())];
+    if n == 0 {
+        return rest();
     }
+    let step = n.div_ceil(HEIGHT_SAMPLES);
+    let picked: Vec<usize> = (0..n).step_by(step.max(1)).collect();
+    let channels: Vec<f64> = picked
+        .iter()
+        .flat_map(|&f| motion.frame(f).iter().copied())
+        .collect();
+    let Ok(sample) = crate::Motion::new(sk.clone(), motion.frame_time, channels) else {
+        return rest();
+    };
+    let pose = crate::fk::forward_kinematics(&sample, false);
+    let (jn, en) = (sk.num_joints(), sk.end_sites.len());
+    let head = sk
+        .joints
+        .iter()
+        .position(|j| crate::joints::is_head(&j.name));
+    let head_end = head.and_then(|h| sk.end_sites.iter().position(|e| e.parent == h));
+    let is_foot = |j: usize| {
+        let n = sk.joints[j].name.to_ascii_lowercase();
+        n.contains("foot") || n.contains("toe") || n.contains("ankle")
+    };
+    let feet: Vec<usize> = (0..jn).filter(|&j| is_foot(j)).collect();
+    let median = |mut v: Vec<f64>| {
+        v.retain(|h| h.is_finite());
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied()
+    };
+    let frames = 0..picked.len();
+    let mut out = Vec::new();
+    if let (Some(h), false) = (head, feet.is_empty()) {
+        let heights = frames
+            .clone()
+            .map(|f| {
+                let joints = &pose.positions[f * jn..(f + 1) * jn];
+                let ends = &pose.end_sites[f * en..(f + 1) * en];
+                let top = head_end.map_or(joints[h].y, |e| ends[e].y);
+                let foot_ends = sk
+                    .end_sites
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, e)| is_foot(e.parent))
+                    .map(|(k, _)| ends[k].y);
+                let bottom = feet
+                    .iter()
+                    .map(|&j| joints[j].y)
+                    .chain(foot_ends)
+                    .fold(f32::INFINITY, f32::min);
+                f64::from(top - bottom)
+            })
+            .collect();
+        if let Some(m) = median(heights) {
+            let how = format!(
+                "the median head to lowest foot over {} frames",
+                picked.len()
+            );
+            out.push((m, how));
+        }
+    }
+    let extents = frames
+        .map(|f| {
+            let joints = &pose.positions[f * jn..(f + 1) * jn];
+            let ends = &pose.end_sites[f * en..(f + 1) * en];
+            let ys = || joints.iter().chain(ends).map(|p| p.y);
+            f64::from(ys().fold(f32::NEG_INFINITY, f32::max) - ys().fold(f32::INFINITY, f32::min))
+        })
+        .collect();
+    if let Some(m) = median(extents) {
+        out.push((
+            m,
+            format!("the median vertical extent over {} frames", picked.len()),
+        ));
+    }
+    if out.is_empty() { rest() } else { out }
+}
+
+/// The unit of `motion`, decided from its standing height ([`standing_height`]): the units
+/// that make it a plausible human height ([`PLAUSIBLE_HEIGHT`]; millimeters are never guessed);
+/// exactly one is the answer, none or two is no answer (the reasoning says which).
+#[must_use]
+pub fn guess_units(motion: &crate::Motion) -> UnitGuess {
+    let (lo, hi) = PLAUSIBLE_HEIGHT;
+    let guessable = [Unit::Meters, Unit::Centimeters, Unit::Inches];
+    let mut reasons = Vec::new();
+    let mut answer: Option<UnitGuess> = None;
+    for (height, how) in standing_heights(motion) {
+        let plausible: Vec<Unit> = guessable
+            .into_iter()
+            .filter(|u| (lo..=hi).contains(&(height * u.to_meters())))
+            .collect();
+        let readings = guessable
+            .iter()
+            .map(|u| format!("as {} {:.2} m", u.name(), height * u.to_meters()))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let verdict = match plausible.as_slice() {
+            [u] => format!("only {} is a human size", u.name()),
+            [] => format!("no unit gives a human size ({lo} to {hi} m)"),
+            several => format!(
+                "{} all give a human size: the unit must be given",
+                several
+                    .iter()
+                    .map(|u| u.name())
+                    .collect::<Vec<_>>()
+                    .join(" and ")
+            ),
+        };
+        reasons.push(format!(
+            "standing height {height:.4} ({how}): {readings}; {verdict}"
+        ));
+        let found = !plausible.is_empty();
+        answer = Some(UnitGuess {
+            unit: match plausible.as_slice() {
+                [u] => Some(*u),
+                _ => None,
+            },
+            height,
+            plausible,
+            reasoning: String::new(),
+        });
+        // The first measure any unit explains decides (the head-to-foot one when there is
+        // one); a skeleton whose names mislead it falls back on the whole figure's extent.
+        if found {
+            break;
+        }
+    }
+    let mut g = answer.unwrap_or(UnitGuess {
+        unit: None,
+        height: 0.0,
+        plausible: Vec::new(),
+        reasoning: String::new(),
+    });
+    g.reasoning = reasons.join("; then ");
+    g
 }
