@@ -91,7 +91,10 @@ class Clip:
     """True if the unit was guessed from the rest-pose height rather than given."""
     music: Music | None = None
     notes: tuple[str, ...] = field(default=())
-    """Human-readable notes on conversions (units, resampling, skeleton mapping)."""
+    """Human-readable notes on conversions (units, resampling, skeleton mapping, glitches)."""
+    glitches: tuple[tuple[int, int, str, float], ...] = ()
+    """Frames of capture glitches: ``(start, end, joint, speed m/s)``, frames ``start..end``
+    where ``joint`` moved faster than a body can (found, not yet cut out of the graph)."""
 
     @property
     def num_frames(self) -> int:
@@ -140,7 +143,9 @@ class Database:
         unit: str | None = None,
         music: Music | None = None,
     ) -> Clip:
-        """Add one clip (a `Motion` or a BVH path), converting it; returns the stored clip."""
+        """Add one clip (a `Motion` or a BVH path), converting it; returns the stored clip.
+        Frames of capture glitches (a joint faster than a body moves, the core's rule) are
+        found and reported in `Clip.glitches` and the notes."""
         m = motion if isinstance(motion, Motion) else load_bvh(motion)
         clip_name = name or Path(m.source).stem or f"clip{len(self._clips)}"
         if any(c.name == clip_name for c in self._clips):
@@ -173,6 +178,10 @@ class Database:
                 f"resampled from {1 / converted.frame_time:.6g} to {1 / self._frame_time:.6g} fps"
             )
             converted = converted.resampled(self._frame_time)
+        limit, glitches = converted.glitches()  # the core's rule, on the take in meters
+        if glitches:
+            where = ", ".join(f"{a}-{b - 1} ({j} {v:.0f} m/s)" for a, b, j, v in glitches)
+            notes.append(f"capture glitches over {limit:.1f} m/s at frames {where}")
         clip = Clip(
             name=clip_name,
             motion=converted,
@@ -182,6 +191,7 @@ class Database:
             unit_detected=was_detected,
             music=music,
             notes=tuple(notes),
+            glitches=tuple(glitches),
         )
         self._clips.append(clip)
         return clip

@@ -27,6 +27,7 @@ pub mod distance;
 pub mod error;
 pub mod fk;
 mod gemm;
+pub mod glitch;
 pub mod graph;
 pub mod io;
 pub mod joints;

@@ -266,6 +266,29 @@ impl PyMotion {
                 .all(|(x, y)| x.name == y.name && x.parent == y.parent && x.channels == y.channels)
     }
 
+    /// Capture glitches of this motion (in meters): `(speed limit m/s, [(start, end, joint,
+    /// speed)])`, each the frames `start..end` to leave out because `joint` moved at `speed`.
+    #[allow(
+        clippy::type_complexity,
+        reason = "the tuple is the Python return value"
+    )]
+    fn glitches(&self, py: Python<'_>) -> (f64, Vec<(usize, usize, String, f64)>) {
+        let (limit, found) = py.detach(|| duet_core::glitch::find_glitches(&self.inner));
+        let names = &self.inner.skeleton.joints;
+        let list = found
+            .into_iter()
+            .map(|g| {
+                (
+                    g.frames.start,
+                    g.frames.end,
+                    names[g.joint].name.clone(),
+                    g.speed,
+                )
+            })
+            .collect();
+        (limit, list)
+    }
+
     /// Height of the rest pose (OFFSETs only), in the motion's units.
     fn rest_height(&self) -> f64 {
         rest_height(&self.inner.skeleton)

@@ -1,0 +1,95 @@
+//! Capture glitches: frames where a joint moves faster than a body can.
+//!
+//! A joint's speed between two frames is compared with a limit that is the smaller of an
+//! absolute human bound ([`SPEED_LIMIT`]) and a multiple of the clip's own fast motion
+//! ([`RELATIVE`] times the 99th percentile of every joint's speed, never below
+//! [`SPEED_FLOOR`]): a marker swap that throws a hand across the room at 50 m/s is caught in
+//! any clip, and so is a 7 m/s jump in a slow one. Fast steps close together (within
+//! [`BURST_GAP`]) are one glitch: the joint jumps away and back, and the frames in between
+//! are displaced too, so the whole burst is excluded.
+
+use std::ops::Range;
+
+use crate::motion::Motion;
+
+/// Meters per second no joint of a dancer reaches (a boxer's fist peaks near 10 m/s).
+pub const SPEED_LIMIT: f64 = 15.0;
+/// How many times the clip's 99th-percentile joint speed a step may reach.
+pub const RELATIVE: f64 = 3.0;
+/// Meters per second below which no speed is a glitch, however slow the clip.
+pub const SPEED_FLOOR: f64 = 6.0;
+/// Seconds: glitch steps closer than this belong to one burst.
+pub const BURST_GAP: f64 = 0.25;
+
+/// Frames of a clip to leave out: `frames` (a range of frame indices), because `joint` moved
+/// at `speed` m/s in them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Glitch {
+    /// The frames left out.
+    pub frames: Range<usize>,
+    /// The joint that moved fastest in them.
+    pub joint: usize,
+    /// Its speed, meters per second.
+    pub speed: f64,
+}
+
+/// The speed limit of `motion` (in meters) and its glitches, in frame order.
+#[must_use]
+pub fn find_glitches(motion: &Motion) -> (f64, Vec<Glitch>) {
+    let n = motion.num_frames();
+    let jn = motion.skeleton.num_joints();
+    if n < 2 || jn == 0 {
+        return (SPEED_LIMIT, Vec::new());
+    }
+    let pos = crate::fk::forward_kinematics(motion, false).positions;
+    let dt = motion.frame_time;
+    // Step i goes from frame i to frame i + 1: its fastest joint and speed.
+    let steps: Vec<(usize, f64)> = (0..n - 1)
+        .map(|i| {
+            (0..jn)
+                .map(|j| {
+                    let d = pos[(i + 1) * jn + j] - pos[i * jn + j];
+                    (j, f64::from(d.length()) / dt)
+                })
+                .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a })
+        })
+        .collect();
+    let mut speeds: Vec<f64> = (0..n - 1)
+        .flat_map(|i| {
+            let pos = &pos;
+            (0..jn).map(move |j| f64::from((pos[(i + 1) * jn + j] - pos[i * jn + j]).length()) / dt)
+        })
+        .collect();
+    speeds.sort_by(f64::total_cmp);
+    let p99 = speeds[(speeds.len() - 1) * 99 / 100];
+    let limit = SPEED_LIMIT.min((RELATIVE * p99).max(SPEED_FLOOR));
+    let gap = ((BURST_GAP / dt).round() as usize).max(1);
+    let mut out: Vec<Glitch> = Vec::new();
+    for (i, &(joint, speed)) in steps.iter().enumerate() {
+        if speed <= limit {
+            continue;
+        }
+        // Frames i and i + 1 are on either side of the jump; a burst spans its steps.
+        match out.last_mut() {
+            Some(g) if i <= g.frames.end + gap => {
+                g.frames.end = i + 2;
+                if speed > g.speed {
+                    (g.joint, g.speed) = (joint, speed);
+                }
+            }
+            _ => out.push(Glitch {
+                frames: i..i + 2,
+                joint,
+                speed,
+            }),
+        }
+    }
+    // A glitch at the very start leaves out the frames before it too: the take's first
+    // frames are where captures settle.
+    if let Some(g) = out.first_mut() {
+        if g.frames.start <= gap {
+            g.frames.start = 0;
+        }
+    }
+    (limit, out)
+}
