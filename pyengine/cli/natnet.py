@@ -90,9 +90,19 @@ def _cmd_record(args: argparse.Namespace) -> int:
         rec = record(client, args.output, seconds=args.seconds, timeout=args.timeout)
         stats = client.stats()
     why = "stopped by Ctrl-C: " if rec.interrupted else ""
+    refused = [
+        f"{n} {what}"
+        for n, what in (
+            (rec.skipped + stats.non_finite, "with NaN skipped"),
+            (rec.foreign, "of another skeleton skipped"),
+            (stats.rejected, "packets from other senders refused"),
+        )
+        if n
+    ]
     print(
         f"{why}{rec.frames} frames ({rec.frames * rec.frame_time:.2f} s, {rec.filled} filled "
         f"from {stats.drops} dropped) of skeleton {rec.skeleton.name} in {args.output}"
+        + (f"; {', '.join(refused)}" if refused else "")
     )
     return 0
 
