@@ -457,11 +457,10 @@ class NatNetClient:
     def _accepted(self, msg: int, addr: tuple[str, int]) -> bool:
         # Anyone on the network can send UDP here: only the server we connected to may
         # answer (from its command port) or stream (from any port of its address: Motive's
-        # data socket, whose port a restart changes). NatNet has no authentication, and a
-        # sender on the mocap network can forge its source address: this keeps out strays
-        # and other hosts, not a determined attacker (see the README's security section).
-        if addr[0] != self._server_ip:
-            return False
+        # data socket, whose port a restart changes); `_handle` has checked the address.
+        # NatNet has no authentication, and a sender on the mocap network can forge its
+        # source address: this keeps out strays and other hosts, not a determined attacker
+        # (see the README's security section).
         return msg == Message.FRAMEOFDATA or addr[1] == self.command_port
 
     def _restarted(self, now: float) -> None:

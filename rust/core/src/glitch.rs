@@ -6,7 +6,7 @@
 //! [`SPEED_FLOOR`]): a marker swap that throws a hand across the room at 50 m/s is caught in
 //! any clip, and so is a 7 m/s jump in a slow one. Fast steps close together (within
 //! [`BURST_GAP`]) are one glitch: the joint jumps away and back, and the frames in between
-//! are displaced too, so the whole burst is excluded.
+//! are displaced too, so one glitch spans the whole burst.
 
 use std::ops::Range;
 
@@ -21,11 +21,11 @@ pub const SPEED_FLOOR: f64 = 6.0;
 /// Seconds: glitch steps closer than this belong to one burst.
 pub const BURST_GAP: f64 = 0.25;
 
-/// Frames of a clip to leave out: `frames` (a range of frame indices), because `joint` moved
-/// at `speed` m/s in them.
+/// Frames of a clip that are a capture glitch: `frames` (a range of frame indices), in which
+/// `joint` moved at `speed` m/s.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Glitch {
-    /// The frames left out.
+    /// The frames of the glitch.
     pub frames: Range<usize>,
     /// The joint that moved fastest in them.
     pub joint: usize,
@@ -43,25 +43,23 @@ pub fn find_glitches(motion: &Motion) -> (f64, Vec<Glitch>) {
     }
     let pos = crate::fk::forward_kinematics(motion, false).positions;
     let dt = motion.frame_time;
-    // Step i goes from frame i to frame i + 1: its fastest joint and speed.
-    let steps: Vec<(usize, f64)> = (0..n - 1)
-        .map(|i| {
-            (0..jn)
-                .map(|j| {
-                    let d = pos[(i + 1) * jn + j] - pos[i * jn + j];
-                    (j, f64::from(d.length()) / dt)
-                })
+    // Every joint's speed over step i (frame i to i + 1), step-major, computed once.
+    let speeds: Vec<f64> = (0..(n - 1) * jn)
+        .map(|k| f64::from((pos[k + jn] - pos[k]).length()) / dt)
+        .collect();
+    // Each step's fastest joint and its speed.
+    let steps: Vec<(usize, f64)> = speeds
+        .chunks_exact(jn)
+        .map(|step| {
+            step.iter()
+                .copied()
+                .enumerate()
                 .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a })
         })
         .collect();
-    let mut speeds: Vec<f64> = (0..n - 1)
-        .flat_map(|i| {
-            let pos = &pos;
-            (0..jn).map(move |j| f64::from((pos[(i + 1) * jn + j] - pos[i * jn + j]).length()) / dt)
-        })
-        .collect();
-    speeds.sort_by(f64::total_cmp);
-    let p99 = speeds[(speeds.len() - 1) * 99 / 100];
+    let mut sorted = speeds;
+    sorted.sort_by(f64::total_cmp);
+    let p99 = sorted[(sorted.len() - 1) * 99 / 100];
     let limit = SPEED_LIMIT.min((RELATIVE * p99).max(SPEED_FLOOR));
     let gap = ((BURST_GAP / dt).round() as usize).max(1);
     let mut out: Vec<Glitch> = Vec::new();

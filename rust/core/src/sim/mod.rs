@@ -463,7 +463,7 @@ impl Sim {
             return StepResult::NeedsDecision;
         }
         let cands = self.candidates();
-        self.work.0.store(0, Relaxed);
+        self.begin_decision();
         let decision = match self.mode {
             Mode::Avoid(p) => self.decide_avoid(&cands, &p),
             Mode::Seek(p) => self.decide_seek(&cands, &p),
@@ -538,10 +538,16 @@ impl Sim {
     pub fn choose_fallback(&mut self, mode: &str, why: &str) -> Result<(), CoreError> {
         self.check_pending()?;
         let cands = self.candidates();
+        self.begin_decision();
         let mut d = self.decide_random(&cands, why);
         d.mode = mode.to_string();
         self.apply(&cands, d);
         Ok(())
+    }
+
+    /// A new decision's search starts with all of its [`WORK_BUDGET`].
+    fn begin_decision(&self) {
+        self.work.0.store(0, Relaxed);
     }
 
     /// Count `samples` more against the decision's [`WORK_BUDGET`]; false once it is spent.

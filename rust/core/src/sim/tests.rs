@@ -381,3 +381,23 @@ fn every_search_stays_within_its_work_budget_whatever_the_parameters() {
         }
     }
 }
+
+#[test]
+fn a_fallback_decision_starts_with_the_whole_work_budget() {
+    let g = graph(None);
+    let mut sim = Sim::new(g, 1, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+    sim.set_mode(Mode::External);
+    let _ = to_decision(&mut sim);
+    // The budget spent by whatever searched last must not starve the stand-in's lookahead.
+    let _ = sim.spend(WORK_BUDGET + 1);
+    assert!(!sim.spend(0));
+    sim.choose_fallback("plugin", "plugin late").unwrap();
+    let used = sim.last_work();
+    assert!(used > 0 && used < WORK_BUDGET, "{used}");
+    assert!(
+        sim.last_decision()
+            .unwrap()
+            .reason
+            .starts_with("plugin late")
+    );
+}
