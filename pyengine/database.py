@@ -21,6 +21,7 @@ from pyengine._core import (
     FRAME_TIME_RANGE,
     Motion,
     SkeletonError,
+    carrier_joint,
     load_bvh,
     load_bvh_many,
     unit_to_meters,
@@ -318,9 +319,23 @@ class Database:
                 return c
         raise KeyError(f"no clip named {key!r}; clips are {[c.name for c in self._clips]}")
 
+    @property
+    def carrier(self) -> str:
+        """The joint read as the dancer's root: the root, or the joint carrying the
+        translation and facing below a dummy root that never moves."""
+        if not self._clips:
+            return ""
+        return self.joint_names[carrier_joint([c.motion for c in self._clips])]
+
     def report(self) -> list[str]:
-        """One line per clip: frames, duration, source rate and unit, music, conversions."""
+        """One line per clip: frames, duration, source rate and unit, music, conversions;
+        first, the dancer's root when it is not the skeleton's."""
         lines = []
+        if self._clips and self.carrier != self.joint_names[0]:
+            lines.append(
+                f"the dancer's root is {self.carrier!r}: {self.joint_names[0]!r} above it "
+                "never moves"
+            )
         for c in self._clips:
             music = (
                 f", {c.music.bpm:g} BPM {c.music.beats_per_measure}/4"

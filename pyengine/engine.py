@@ -130,7 +130,9 @@ class Engine:
     ``stage`` is ``(width, depth)`` in meters centred at the origin (default: the core's,
     `pyengine._core.DEFAULT_STAGE`); ``start`` places the root at ``(x, z, heading)``. The same
     graph, seed and inputs give bit-identical ticks (with plugins too, while they answer within
-    ``plugin_budget`` seconds; None gives them all the time they take).
+    ``plugin_budget`` seconds; None gives them all the time they take). ``foot_lock`` says
+    where planted feet are held (one of `pyengine._core.FOOT_LOCK_MODES`, the first the
+    default: in blends).
     """
 
     def __init__(
@@ -140,6 +142,7 @@ class Engine:
         stage: tuple[float, float] | None = None,
         start: tuple[float, float, float] = (0.0, 0.0, 0.0),
         plugin_budget: float | None = DEFAULT_PLUGIN_BUDGET,
+        foot_lock: str = _core.FOOT_LOCK_MODES[0],
     ) -> None:
         if plugin_budget is not None and not (
             math.isfinite(plugin_budget) and 0 < plugin_budget <= 1.0
@@ -158,6 +161,7 @@ class Engine:
         """While True, `run` does not advance (and no debt builds up); `step` still does."""
         size = _core.DEFAULT_STAGE if stage is None else stage
         self._sim = Sim(graph, seed, (float(size[0]), float(size[1])), start)
+        self._sim.foot_lock = foot_lock
         self.stage: tuple[float, float] = self._sim.stage
         """The stage ``(width, depth)``, meters."""
         self._rng = random.Random(seed)

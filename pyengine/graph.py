@@ -13,7 +13,11 @@ Thresholds (`build_graph`):
 - a number is **absolute**: keep candidates with ``D <= threshold``;
 - a string ``"N%"`` is **relative**: keep candidates below the N-th percentile of the
   distances of all valid frame pairs (free graphs: every pair outside the trivial band;
-  measure-synchronous graphs: every pair of measure boundaries).
+  measure-synchronous graphs: every pair of measure boundaries);
+- ``"coverage"`` (or ``"coverage:85%"``) picks the **lowest threshold whose graph plays** that
+  share of the database's frames (default `pyengine._core.DEFAULT_COVERAGE`, 90%) in its
+  largest strongly connected component: what a single long clip needs, where a percentile
+  keeps only the transitions of its most self-similar stretch.
 
 `MotionGraph.threshold` reports the value used either way, and `MotionGraph.report` also
 gives it as an RMS point distance in meters, ``sqrt(D / (k * sum of weights))``.
@@ -26,6 +30,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
+import numpy as np
 from rich.console import Console
 from rich.progress import (
     BarColumn,
@@ -40,6 +45,7 @@ from rich.progress import (
 from pyengine import _core
 from pyengine._core import (
     BUILD_STAGES,
+    DEFAULT_COVERAGE,
     GraphFileError,
     Motion,
     MotionGraph,
@@ -54,7 +60,6 @@ from pyengine.records import Placement
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping, Sequence
 
-    import numpy as np
     import numpy.typing as npt
 
 DEFAULT_WINDOW_SECONDS = 1.0 / 3.0
@@ -88,14 +93,25 @@ def frames_in_window(frame_time: float, seconds: float = DEFAULT_WINDOW_SECONDS)
 
 
 def joint_weights(
-    joint_names: Sequence[str], weights: Mapping[str, float] | None = None
+    joint_names: Sequence[str],
+    weights: Mapping[str, float] | None = None,
+    carrier: int = 0,
+    parents: Sequence[int] | None = None,
 ) -> list[float]:
     """Per-joint distance weights: name-based defaults, overridden by ``weights``.
 
     Defaults: the root 2, hips and legs 1.5, fingers, toes and eyes 0.1, everything else 1.
+    With a ``carrier`` below a dummy root (`pyengine._core.carrier_joint`), the carrier
+    weighs as the root and the joints above it (``parents`` gives them) weigh 0: a point that
+    never moves would only penalise the alignment's floor shift.
     A name in ``weights`` that is not a joint is an error (a typo would silently do nothing).
     """
-    out = [default_joint_weight(n, i == 0) for i, n in enumerate(joint_names)]
+    out = [default_joint_weight(n, i == carrier) for i, n in enumerate(joint_names)]
+    if carrier and parents is not None:
+        j = int(parents[carrier])
+        while j >= 0:
+            out[j] = 0.0
+            j = int(parents[j])
     if weights:
         index = {n: i for i, n in enumerate(joint_names)}
         unknown = [n for n in weights if n not in index]
@@ -161,9 +177,24 @@ def distance_matrix(
 def _threshold_rule(threshold: float | str) -> tuple[str, float]:
     if isinstance(threshold, str):
         text = threshold.strip()
+        if text.lower().startswith("coverage"):
+            share = text[len("coverage") :].strip().lstrip(":").strip()
+            if not share:
+                return ("coverage", DEFAULT_COVERAGE)
+            try:
+                c = float(share[:-1]) / 100.0 if share.endswith("%") else float(share)
+            except ValueError:
+                c = math.nan
+            if not 0 < c <= 1:
+                raise ValueError(
+                    f"threshold {threshold!r}: the coverage must be a share of the frames in "
+                    "(0, 100%], like 'coverage:90%'"
+                )
+            return ("coverage", c)
         if not text.endswith("%"):
             raise ValueError(
-                f"threshold {threshold!r}: give a number (absolute) or a percentile like '1%'"
+                f"threshold {threshold!r}: give a number (absolute), a percentile like '1%' "
+                "or a coverage like 'coverage:90%'"
             )
         try:
             q = float(text[:-1]) / 100.0
@@ -288,7 +319,9 @@ def build_graph(
         else (DEFAULT_MEASURE_THRESHOLD if spec else DEFAULT_THRESHOLD)
     )
     band_frames = k if band is None else max(0, round(band / ft))
-    w = joint_weights(database.joint_names, weights)
+    names = database.joint_names
+    carrier = names.index(database.carrier)
+    w = joint_weights(names, weights, carrier, database.reference.parents.tolist())
     clips = [(c.name, c.motion) for c in database]
     bar: _Bar | None = None
     callback: Callable[[int, int, str], None] | None = None
@@ -328,7 +361,10 @@ def graph_report(graph: MotionGraph) -> list[str]:
     k = graph.window_frames
     rms = math.sqrt(graph.threshold / (k * sum(graph.weights))) if graph.threshold > 0 else 0.0
     rule, value = graph.threshold_rule
-    how = f"{_ordinal(value * 100)} percentile" if rule == "quantile" else "absolute"
+    how = {
+        "quantile": f"{_ordinal(value * 100)} percentile",
+        "coverage": f"the lowest playing {value:.0%} of the frames",
+    }.get(rule, "absolute")
     pruned = graph.pruned
     frames = graph.database_frames
     meter = f", {graph.measure_beats} beats" if graph.measure_beats else ""
@@ -349,7 +385,40 @@ def graph_report(graph: MotionGraph) -> list[str]:
         f"pruned to the largest strongly connected component: {pruned.nodes} nodes, "
         f"{pruned.edges} edges, {pruned.transitions} transitions, {pruned.frames} "
         f"of {frames} database frames ({100 * pruned.frames / max(frames, 1):.1f}%)",
+        f"frames playable {playable_share(graph):.1%}; longest stretch without a choice "
+        f"{longest_without_choice(graph):.2f} s",
+        *(
+            [
+                f"fewer than {DEFAULT_COVERAGE:.0%} of the frames are playable: "
+                "try --threshold coverage"
+            ]
+            if playable_share(graph) < DEFAULT_COVERAGE
+            else []
+        ),
     ]
+
+
+def playable_share(graph: MotionGraph) -> float:
+    """The share of the database's frames that some edge of the graph plays."""
+    return 1.0 - graph.pruned.frames / max(graph.database_frames, 1)
+
+
+def longest_without_choice(graph: MotionGraph) -> float:
+    """Seconds of the longest run of edges a walk must play without a choice (each starting
+    at a node with one way on)."""
+    table = graph.edge_table()
+    out_degree = np.bincount(table[:, 0], minlength=graph.num_nodes)
+    only = {int(n): e for e, n in enumerate(table[:, 0]) if out_degree[n] == 1}
+    best = 0
+    for start in range(graph.num_edges):
+        frames, node, seen = int(table[start, 2]), int(table[start, 1]), {start}
+        while node in only and only[node] not in seen:
+            e = only[node]
+            seen.add(e)
+            frames += int(table[e, 2])
+            node = int(table[e, 1])
+        best = max(best, frames)
+    return best * graph.frame_time
 
 
 __all__ = [
@@ -369,5 +438,7 @@ __all__ = [
     "joint_weights",
     "load_graph",
     "loads_graph",
+    "longest_without_choice",
+    "playable_share",
     "save_graph",
 ]

@@ -69,8 +69,9 @@ class Edge:
 
 
 class ThresholdRule(NamedTuple):
-    """How a graph's distance threshold was chosen: ``("absolute", D)`` or
-    ``("quantile", fraction)`` of the distances of all valid frame pairs."""
+    """How a graph's distance threshold was chosen: ``("absolute", D)``,
+    ``("quantile", fraction)`` of the distances of all valid frame pairs, or
+    ``("coverage", share)``: the lowest whose graph plays that share of the frames."""
 
     kind: str
     value: float

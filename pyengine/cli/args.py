@@ -3,21 +3,35 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT
 
 
 def threshold(text: str) -> float | str:
-    """A threshold on the command line: ``0.8`` (absolute) or ``0.5%`` (percentile)."""
-    if text.strip().endswith("%"):
+    """A threshold on the command line: ``0.8`` (absolute), ``0.5%`` (percentile) or
+    ``coverage[:90%]`` (the lowest playing that share of the frames)."""
+    if text.strip().endswith("%") or text.strip().lower().startswith("coverage"):
         return text.strip()
     try:
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"{text!r} is neither a distance nor a percentile like 0.5%"
+            f"{text!r} is neither a distance, a percentile like 0.5% nor a coverage like "
+            "coverage:90%"
         ) from None
+
+
+def positive(text: str) -> float:
+    """A finite number above zero."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
 
 
 def weight(text: str) -> tuple[str, float]:

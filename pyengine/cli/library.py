@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pyengine.cli.args import add_sources, threshold, weight
+from pyengine._core import FOOT_LOCK_MODES
+from pyengine.cli.args import add_sources, positive, threshold, weight
 from pyengine.data import default_data_dir
 from pyengine.database import Database
 from pyengine.graph import (
@@ -57,7 +58,20 @@ def _cmd_info(args: argparse.Namespace) -> int:
     print(f"{args.graph}")
     for line in graph_report(graph):
         print(f"  {line}")
-    return 0
+    if not args.quality:
+        return 0
+    from pyengine.quality import quality_report
+
+    report = quality_report(
+        graph, seconds=args.minutes * 60, seed=args.seed, foot_lock=args.foot_lock
+    )
+    print("quality")
+    for line in report.lines():
+        print(f"  {line}")
+    missed = report.failures()
+    for line in missed:
+        print(f"  missed: {line}")
+    return 1 if missed and args.strict else 0
 
 
 def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -89,7 +103,8 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     b.add_argument(
         "--threshold",
         type=threshold,
-        help="absolute distance (0.8) or percentile of all pair distances (0.5%%)",
+        help="absolute distance (0.8), percentile of all pair distances (0.5%%), or "
+        "coverage[:90%%]: the lowest threshold whose graph plays that share of the frames",
     )
     b.add_argument(
         "--weight",
@@ -107,4 +122,19 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     b.set_defaults(func=_cmd_build)
     i = sub.add_parser("info", help="report a graph file's statistics")
     i.add_argument("graph", type=Path, help="a graph file written by duet build")
+    i.add_argument(
+        "--quality",
+        action="store_true",
+        help="walk the graph and measure foot sliding, rotation jumps, speeds, coverage, "
+        "stage keeping and repeats against the source",
+    )
+    i.add_argument("--minutes", type=positive, default=10.0, help="length of the walk (default 10)")
+    i.add_argument("--seed", type=int, default=0, help="the walk's seed (default 0)")
+    i.add_argument(
+        "--foot-lock",
+        choices=FOOT_LOCK_MODES,
+        default=FOOT_LOCK_MODES[0],
+        help="where the walk holds planted feet (default %(default)s)",
+    )
+    i.add_argument("--strict", action="store_true", help="exit 1 when a quality target is missed")
     i.set_defaults(func=_cmd_info)

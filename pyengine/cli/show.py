@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pyengine._core import DEFAULT_STAGE
+from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES
 from pyengine.cli.args import add_natnet_client, pair, param, size
 from pyengine.data import default_data_dir
 from pyengine.engine import DEFAULT_PLUGIN_BUDGET
@@ -78,6 +78,7 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
         stage=stage,
         start=(float(sx), float(sz), float(sh)),
         plugin_budget=DEFAULT_PLUGIN_BUDGET if budget_ms is None else float(budget_ms) / 1000,
+        foot_lock=args.foot_lock or cfg.engine.get("foot_lock", FOOT_LOCK_MODES[0]),
     )
     mode = args.mode or cfg.engine.get("mode", "avoid" if demo else "random")
     params = dict(cfg.modes.get(mode, {}))
@@ -329,6 +330,12 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         metavar="MS",
         help="milliseconds a plugin mode may take per decision before the random walk "
         f"decides instead (default {DEFAULT_PLUGIN_BUDGET * 1000:g})",
+    )
+    p.add_argument(
+        "--foot-lock",
+        choices=FOOT_LOCK_MODES,
+        help="where planted feet are held: in blends, everywhere, or off "
+        f"(default {FOOT_LOCK_MODES[0]})",
     )
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")

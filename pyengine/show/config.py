@@ -21,6 +21,7 @@ seed = 0
 start = [2.0, 0.0, 0.0]      # x, z, heading
 target = [1.0, -1.5]
 plugin_budget_ms = 5          # a plugin mode's time per decision
+foot_lock = "blends"          # where planted feet are held: blends, everywhere, off
 
 [modes.avoid]
 min_distance = 1.2
@@ -56,6 +57,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
         "start": list,
         "target": list,
         "plugin_budget_ms": (int, float),
+        "foot_lock": str,
     },
     "publish": {"address": str, "control": str, "keys": str},
 }

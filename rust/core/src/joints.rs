@@ -12,6 +12,8 @@ pub const FINE: &[&str] = &[
 pub const LEG: &[&str] = &[
     "hip", "pelvis", "buttock", "upleg", "thigh", "leg", "shin", "knee", "calf", "foot", "ankle",
 ];
+/// Feet and ankles: the joints foot locking holds (toes are fine joints).
+pub const FOOT: &[&str] = &["foot", "ankle"];
 /// The body's extremities: hands, feet and the head.
 pub const EFFECTOR: &[&str] = &["hand", "foot", "head"];
 
@@ -36,6 +38,12 @@ pub fn is_leg(name: &str) -> bool {
 #[must_use]
 pub fn is_effector(name: &str) -> bool {
     !is_fine(name) && has(name, EFFECTOR)
+}
+
+/// A foot or ankle (and not a toe of one).
+#[must_use]
+pub fn is_foot(name: &str) -> bool {
+    !is_fine(name) && has(name, FOOT)
 }
 
 /// The head (and not an eye or the jaw on it).
@@ -70,5 +78,7 @@ mod tests {
             );
         }
         assert!(is_head("Head") && !is_head("HeadTop_End") && !is_head("LeftHand"));
+        assert!(is_foot("rFoot") && is_foot("LeftAnkle") && !is_foot("LeftToeBase"));
+        assert!(!is_foot("LeftFootIndex1") && !is_foot("LeftLeg"));
     }
 }

@@ -25,6 +25,7 @@
 
 pub mod distance;
 pub mod error;
+pub mod feet;
 pub mod fk;
 mod gemm;
 pub mod glitch;

@@ -85,6 +85,47 @@ pub(crate) const FRAMES_PER_TASK: usize = 64;
 /// graph file, a recorder), so a hostile `Frame Time: 1e-9` is an error, not terabytes.
 pub const FRAME_TIME_RANGE: (f64, f64) = (1.0 / 2000.0, 1.0);
 
+/// Channel values that vary less than this (degrees or file units) over every take are
+/// constant: a dummy joint exported with all-zero or fixed channels.
+pub const STATIC_CHANNEL: f64 = 1e-6;
+
+/// The joint that carries the body's translation and facing in `motions` (one skeleton):
+/// the root, unless it never moves (no channels, or every channel constant over every take)
+/// and has one child joint with position channels; then that child, and so on down. Studio
+/// exports often put such a dummy joint at the origin above the hips.
+#[must_use]
+pub fn carrier_joint(motions: &[&Motion]) -> usize {
+    let Some(first) = motions.first() else {
+        return 0;
+    };
+    let joints = &first.skeleton.joints;
+    let still = |j: usize| {
+        joints[j].channels.is_empty()
+            || (0..joints[j].channels.len()).all(|k| {
+                let ch = joints[j].first_channel + k;
+                let mut range = (f64::INFINITY, f64::NEG_INFINITY);
+                for m in motions {
+                    let c = m.num_channels();
+                    for v in m.channels.iter().skip(ch).step_by(c.max(1)) {
+                        range = (range.0.min(*v), range.1.max(*v));
+                    }
+                }
+                range.1 - range.0 <= STATIC_CHANNEL
+            })
+    };
+    let mut j = 0;
+    loop {
+        let mut children = (0..joints.len()).filter(|&c| joints[c].parent == Some(j));
+        let (Some(child), None) = (children.next(), children.next()) else {
+            return j;
+        };
+        if joints[child].position_channels().next().is_none() || !still(j) {
+            return j;
+        }
+        j = child;
+    }
+}
+
 /// `Ok` for a frame time inside [`FRAME_TIME_RANGE`], else what is wrong with it.
 ///
 /// # Errors

@@ -158,7 +158,7 @@ fn blends_start_at_the_source_and_end_exactly_at_the_destination() {
             .map(glam::DVec3::as_vec3)
             .collect(),
     };
-    want.transform(&t.align);
+    g.carrier().transform(&mut want, &t.align);
     for (a, b) in last.rotations.iter().zip(&want.rotations) {
         assert!(a.dot(*b).abs() > 1.0 - 1e-5, "{a} vs {b}");
     }
@@ -253,7 +253,7 @@ fn simulation_is_deterministic_and_external_choices_are_checked() {
         (0..600)
             .map(|_| {
                 sim.step();
-                sim.pose().positions
+                sim.pose().positions.clone()
             })
             .collect::<Vec<_>>()
     };

@@ -9,8 +9,8 @@ use duet_core::distance::{self, Progress};
 use duet_core::graph::{Edge, Floor, GraphClip, GraphParams, MeasureSpec, MotionGraph, Threshold};
 use duet_core::{CoreError, Motion, fk, graph_file};
 use glam::Vec3;
-use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray2};
+use numpy::ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
@@ -21,6 +21,17 @@ use crate::motion::PyMotion;
 /// Global joint positions of frames `range` of a motion, frame-major.
 fn positions(m: &Motion, start: usize, end: usize) -> Result<Vec<Vec3>, CoreError> {
     Ok(fk::forward_kinematics(&m.slice(start, end)?, false).positions)
+}
+
+/// Per-frame bit masks as a `(frames, legs)` bool array.
+pub(crate) fn masks<'py>(py: Python<'py>, mask: &[u8], legs: usize) -> PyResult<Bound<'py, PyArray2<bool>>> {
+    let flat: Vec<bool> = mask
+        .iter()
+        .flat_map(|m| (0..legs).map(move |i| m & (1 << i) != 0))
+        .collect();
+    let arr = Array2::from_shape_vec((mask.len(), legs), flat)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(arr.into_pyarray(py))
 }
 
 fn check_frame(what: &str, f: isize, frames: usize) -> PyResult<usize> {
@@ -208,6 +219,7 @@ impl PyMotionGraph {
         let (kind, value) = match self.inner.info.threshold_rule {
             Threshold::Absolute(v) => ("absolute", v),
             Threshold::Quantile(q) => ("quantile", q),
+            Threshold::Coverage(c) => ("coverage", c),
         };
         records(py)?.getattr("ThresholdRule")?.call1((kind, value))
     }
@@ -288,6 +300,64 @@ impl PyMotionGraph {
             ))
         })?;
         Ok(PyMotion::new(c.motion.clone(), c.name.clone()))
+    }
+
+    /// The legs foot locking holds, as `(hip, knee, ankle)` joint names (column `i` of every
+    /// contact array is leg `i`).
+    #[getter]
+    fn legs(&self) -> Vec<(String, String, String)> {
+        let name = |j: usize| self.inner.skeleton.joints[j].name.clone();
+        self.inner
+            .legs()
+            .iter()
+            .map(|l| (name(l.hip), name(l.knee), name(l.ankle)))
+            .collect()
+    }
+
+    /// The joint placed on the stage and read as the dancer's root: the root, or the joint
+    /// carrying the translation and facing below a dummy root that never moves.
+    #[getter]
+    fn carrier(&self) -> String {
+        self.inner.skeleton.joints[self.inner.carrier().joint]
+            .name
+            .clone()
+    }
+
+    /// Clip `index`'s foot contacts, `(frames, legs)` bool.
+    fn contacts<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray2<bool>>> {
+        let c = self.inner.clips.get(index).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "clip {index} does not exist; the graph has {} clips",
+                self.inner.clips.len()
+            ))
+        })?;
+        masks(py, c.contacts(), self.inner.legs().len())
+    }
+
+    /// Edge `index`'s frames: `(blend (frames,) bool, contacts (frames, legs) bool)`, a blend
+    /// frame's contacts being the feet planted in both of its source frames.
+    #[allow(
+        clippy::type_complexity,
+        reason = "the tuple is the Python return value, spelled where it is built"
+    )]
+    fn edge_contacts<'py>(
+        &self,
+        py: Python<'py>,
+        index: usize,
+    ) -> PyResult<(Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<bool>>)> {
+        let edge = self.inner.edges.get(index).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "edge {index} does not exist; the graph has {}",
+                self.inner.edges.len()
+            ))
+        })?;
+        let (blend, mask): (Vec<bool>, Vec<u8>) = (0..edge.frames as usize)
+            .map(|p| self.inner.frame_contacts(index, p))
+            .unzip();
+        Ok((
+            Array1::from_vec(blend).into_pyarray(py),
+            masks(py, &mask, self.inner.legs().len())?,
+        ))
     }
 
     /// Nodes as `(N, 2)` int64: clip index and frame.
@@ -396,18 +466,21 @@ impl PyMotionGraph {
     }
 
     /// The motion of a walk: the edges played in order (each starting where the previous one
-    /// ends), placed on the stage by `start = (x, z, heading)` (default: as recorded).
-    #[pyo3(signature = (edges, start = None))]
+    /// ends), placed on the stage by the floor transform `start = (x0, z0, theta)` (default:
+    /// as recorded), feet held as `foot_lock` says (as the engine plays it).
+    #[pyo3(signature = (edges, start = None, foot_lock = "blends"))]
     fn synthesize(
         &self,
         py: Python<'_>,
         edges: Vec<u32>,
         start: Option<(f64, f64, f64)>,
+        foot_lock: &str,
     ) -> PyResult<PyMotion> {
         let (x0, z0, theta) = start.unwrap_or((0.0, 0.0, 0.0));
         let g = self.inner.clone();
         let floor = Floor { theta, x0, z0 };
-        let m = py.enter(move || g.synthesize(&edges, floor))?;
+        let feet = crate::sim::foot_lock(foot_lock)?;
+        let m = py.enter(move || g.synthesize(&edges, floor, feet))?;
         Ok(PyMotion::new(m, "<walk>".to_string()))
     }
 
@@ -496,9 +569,10 @@ pub fn build_graph(
     let rule = match threshold.0.as_str() {
         "absolute" => Threshold::Absolute(threshold.1),
         "quantile" => Threshold::Quantile(threshold.1),
+        "coverage" => Threshold::Coverage(threshold.1),
         other => {
             return Err(PyValueError::new_err(format!(
-                "threshold rule {other:?}: expected 'absolute' or 'quantile'"
+                "threshold rule {other:?}: expected 'absolute', 'quantile' or 'coverage'"
             )));
         }
     };

@@ -32,8 +32,12 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DEFAULT_STAGE", sim::default_stage())?;
     m.add("FRAME_TIME_RANGE", duet_core::motion::FRAME_TIME_RANGE)?;
     m.add("WORK_BUDGET", duet_core::sim::WORK_BUDGET)?;
+    m.add("DEFAULT_COVERAGE", duet_core::graph::DEFAULT_COVERAGE)?;
+    m.add("FOOT_LOCK_MODES", duet_core::feet::FootLock::NAMES.to_vec())?;
+    m.add("FOOT_RULE", sim::foot_rule(py)?)?;
     m.add("BUILD_STAGES", duet_core::graph::Stage::NAMES.to_vec())?;
     m.add_function(wrap_pyfunction!(motion::unit_to_meters, m)?)?;
+    m.add_function(wrap_pyfunction!(motion::carrier_joint, m)?)?;
     m.add_class::<writer::PyBvhWriter>()?;
     m.add_function(wrap_pyfunction!(writer::repair_bvh, m)?)?;
     m.add_function(wrap_pyfunction!(writer::global_to_local, m)?)?;

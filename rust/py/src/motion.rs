@@ -289,6 +289,30 @@ impl PyMotion {
         (limit, list)
     }
 
+    /// Foot contacts by the core's rule (`FOOT_RULE`, in meters: a database clip):
+    /// `(legs as (hip, knee, ankle) names, (frames, legs) bool)`.
+    #[allow(
+        clippy::type_complexity,
+        reason = "the tuple is the Python return value"
+    )]
+    fn foot_contacts<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(
+        Vec<(String, String, String)>,
+        Bound<'py, numpy::PyArray2<bool>>,
+    )> {
+        let (legs, mask) = py.detach(|| duet_core::feet::motion_contacts(&self.inner));
+        let names = &self.inner.skeleton.joints;
+        let name = |j: usize| names[j].name.clone();
+        Ok((
+            legs.iter()
+                .map(|l| (name(l.hip), name(l.knee), name(l.ankle)))
+                .collect(),
+            crate::graph::masks(py, &mask, legs.len())?,
+        ))
+    }
+
     /// Height of the rest pose (OFFSETs only), in the motion's units.
     fn rest_height(&self) -> f64 {
         rest_height(&self.inner.skeleton)
@@ -344,6 +368,23 @@ impl PyMotion {
 }
 
 /// Read a BVH file.
+/// The joint that carries the body's translation and facing in `motions` (one skeleton):
+/// the root, or below a dummy root that never moves (see the core's `carrier_joint`).
+#[pyfunction]
+pub fn carrier_joint(motions: Vec<PyRef<'_, PyMotion>>) -> PyResult<usize> {
+    if let Some((i, _)) = motions
+        .iter()
+        .enumerate()
+        .find(|(_, m)| !m.same_skeleton_layout(&motions[0]))
+    {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "motion {i} has another skeleton than motion 0"
+        )));
+    }
+    let refs: Vec<&duet_core::Motion> = motions.iter().map(|m| &*m.inner).collect();
+    Ok(duet_core::motion::carrier_joint(&refs))
+}
+
 /// A length unit by name (`m`, `cm`, `mm`, `in` or a long name such as `centimetres`):
 /// `(canonical name, meters per unit)`.
 #[pyfunction]

@@ -4,6 +4,7 @@
 //! Records go to Python as dicts keyed by the core's field names, and the Python records are
 //! built with `Record(**dict)`: a field added on one side and not the other fails at once.
 
+use duet_core::feet::FootLock;
 use duet_core::sim::{MODES, Mode, Sim, Stage, StepResult};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
@@ -52,6 +53,38 @@ pub fn builtin_modes(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
             Ok(d)
         })
         .collect()
+}
+
+/// The foot-lock mode named `name`, or an error listing the names.
+pub fn foot_lock(name: &str) -> PyResult<FootLock> {
+    FootLock::from_name(name).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "unknown foot lock '{name}'; choose one of {}",
+            FootLock::NAMES.join(", ")
+        ))
+    })
+}
+
+/// The foot contact rule and the foot lock's constants, by name (the docs and the quality
+/// report read them here).
+pub fn foot_rule(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    use duet_core::feet as f;
+    let d = PyDict::new(py);
+    for (k, v) in [
+        ("height_on", f64::from(f::HEIGHT_ON)),
+        ("height_off", f64::from(f::HEIGHT_OFF)),
+        ("speed_on", f64::from(f::SPEED_ON)),
+        ("speed_off", f64::from(f::SPEED_OFF)),
+        ("floor_quantile", f::FLOOR_QUANTILE),
+        ("min_gap", f::MIN_GAP),
+        ("min_contact", f::MIN_CONTACT),
+        ("release", f::RELEASE),
+        ("soft", f64::from(f::SOFT)),
+        ("max_drift", f64::from(f::MAX_DRIFT)),
+    ] {
+        d.set_item(k, v)?;
+    }
+    Ok(d)
 }
 
 /// The stage a simulation gets when none is given, `(width, depth)` meters.
@@ -234,6 +267,35 @@ impl PySim {
             Array1::from_vec(p.root.to_array().to_vec()).into_pyarray(py),
             p.heading,
         ))
+    }
+
+    /// Where feet are held: `blends`, `everywhere` or `off`; setting it lets go of every lock.
+    #[getter]
+    fn get_foot_lock(&self) -> &'static str {
+        self.inner.foot_lock().name()
+    }
+
+    #[setter]
+    fn set_foot_lock(&mut self, name: &str) -> PyResult<()> {
+        self.inner.set_foot_lock(foot_lock(name)?);
+        Ok(())
+    }
+
+    /// Per leg of the graph, whether its foot is held now.
+    #[getter]
+    fn feet_locked(&self) -> Vec<bool> {
+        let m = self.inner.feet_locked();
+        (0..self.inner.graph().legs().len())
+            .map(|i| m & (1 << i) != 0)
+            .collect()
+    }
+
+    /// The current edge's floor transform onto the stage, `(x0, z0, theta)` (the `start` of
+    /// `MotionGraph.synthesize` for a walk from here).
+    #[getter]
+    fn transform(&self) -> (f64, f64, f64) {
+        let f = self.inner.transform();
+        (f.x0, f.z0, f.theta)
     }
 
     /// Ticks done.

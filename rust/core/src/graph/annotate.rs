@@ -57,9 +57,11 @@ impl MotionGraph {
         let (rots, trans) = self.edge_frames_with_end(e);
         let (pos, grot) = forward_kinematics_local(&self.parents, &rots, &trans);
         let dt = self.frame_time;
-        let root = |f: usize| pos[f * jn].as_dvec3();
+        // The dancer's root is the joint that carries the translation and facing.
+        let carrier = self.carrier().joint;
+        let root = |f: usize| pos[f * jn + carrier].as_dvec3();
         let heading = |f: usize| {
-            let fwd = grot[f * jn] * Vec3::Z;
+            let fwd = grot[f * jn + carrier] * Vec3::Z;
             f64::from(fwd.x).atan2(f64::from(fwd.z))
         };
         let (o, h0) = (root(0), heading(0));
@@ -98,7 +100,7 @@ impl MotionGraph {
         let mut ext = 0.0;
         for f in 0..n {
             for &j in &self.effectors {
-                ext += f64::from((pos[f * jn + j] - pos[f * jn]).length());
+                ext += f64::from((pos[f * jn + j] - pos[f * jn + carrier]).length());
             }
         }
         let head = Quat::from_rotation_y(-h0 as f32) * grot[(n - 1) * jn + self.head];

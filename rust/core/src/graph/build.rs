@@ -70,6 +70,11 @@ impl MotionGraph {
                     "a relative threshold must be a fraction in (0, 1], got {q}"
                 )));
             }
+            Threshold::Coverage(c) if !(c > 0.0 && c <= 1.0) => {
+                return Err(CoreError::InvalidArgument(format!(
+                    "a coverage threshold must be a share of the frames in (0, 1], got {c}"
+                )));
+            }
             _ => {}
         }
         let poses: Vec<Vec<Vec3>> = clips
@@ -117,23 +122,34 @@ fn free_transitions(
 ) -> Result<Found, CoreError> {
     let k = params.window;
     let cand = transition_candidates(views, p, &params.weights, k, params.band, progress)?;
-    let threshold = match params.threshold {
-        Threshold::Absolute(v) => v,
-        Threshold::Quantile(q) => cand.histogram.quantile(q).unwrap_or(0.0),
-    };
     let off = clip_offsets(views, p);
     let locate = |g: u32| {
         let g = g as usize;
         let c = off.partition_point(|&o| o <= g) - 1;
         (c, g - off[c])
     };
-    let kept: Vec<_> = cand
+    let usable: Vec<_> = cand
         .minima
         .iter()
-        .filter(|m| f64::from(m.distance) <= threshold)
-        .map(|m| (locate(m.from), locate(m.to)))
+        .map(|m| (locate(m.from), locate(m.to), f64::from(m.distance)))
         // Land on a frame that exists: the destination clip must go on after the window.
-        .filter(|&(_, (cb, j))| j + 1 < clips[cb].num_frames())
+        .filter(|&(_, (cb, j), _)| j + 1 < clips[cb].num_frames())
+        .collect();
+    let threshold = match params.threshold {
+        Threshold::Absolute(v) => v,
+        Threshold::Quantile(q) => cand.histogram.quantile(q).unwrap_or(0.0),
+        Threshold::Coverage(share) => {
+            let as_transitions: Vec<Transition> = usable
+                .iter()
+                .map(|&((ca, i), (cb, j), d)| sketch(ca, i, cb, j, d))
+                .collect();
+            coverage_threshold(clips, params, as_transitions, share)
+        }
+    };
+    let kept: Vec<_> = usable
+        .iter()
+        .filter(|u| u.2 <= threshold)
+        .map(|&(a, b, _)| (a, b))
         .collect();
     let transitions = kept
         .par_iter()
@@ -220,6 +236,13 @@ fn measure_transitions(
                 d[((q * d.len() as f64).ceil() as usize).clamp(1, d.len()) - 1]
             }
         }
+        Threshold::Coverage(share) => {
+            let as_transitions: Vec<Transition> = scored
+                .iter()
+                .map(|&(ca, ba, cb, bb, al)| sketch(ca, ba, cb, bb + k - 1, al.distance))
+                .collect();
+            coverage_threshold(clips, params, as_transitions, share)
+        }
     };
     let transitions = scored
         .iter()
@@ -241,8 +264,69 @@ fn measure_transitions(
     })
 }
 
+/// A transition with only what the graph's shape needs (no alignment yet).
+fn sketch(ca: usize, i: usize, cb: usize, j: usize, distance: f64) -> Transition {
+    Transition {
+        from_clip: ca as u32,
+        from_frame: i as u32,
+        to_clip: cb as u32,
+        to_frame: j as u32,
+        distance,
+        align: Floor::IDENTITY,
+    }
+}
+
+/// The lowest candidate distance whose transitions (all candidates at or under it) give a
+/// largest strongly connected component that plays at least `share` of the database's
+/// frames; when no threshold reaches it, the lowest that plays the most. Adding transitions
+/// only merges components, so the share played grows with the threshold: a binary search.
+fn coverage_threshold(
+    clips: &[GraphClip],
+    params: &GraphParams,
+    mut candidates: Vec<Transition>,
+    share: f64,
+) -> f64 {
+    candidates.sort_by(|a, b| a.distance.total_cmp(&b.distance));
+    let frames: Vec<usize> = clips.iter().map(GraphClip::num_frames).collect();
+    let total = frames.iter().sum::<usize>().max(1) as f64;
+    let played = |n: usize| {
+        let p = prune(&frames, params, &candidates[..n]);
+        if p.edges.is_empty() { 0 } else { p.played }
+    };
+    if candidates.is_empty() {
+        return 0.0;
+    }
+    let all = played(candidates.len());
+    let goal = ((share * total).ceil() as usize).min(all);
+    // The fewest candidates (in distance order) that play `goal` frames.
+    let (mut lo, mut hi) = (1, candidates.len());
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if played(mid) >= goal {
+            hi = mid;
+        } else {
+            lo = mid + 1;
+        }
+    }
+    candidates[lo - 1].distance
+}
+
+/// The shape of a graph: nodes at split points, clip edges and transition edges, pruned to the
+/// largest strongly connected component (by the frames its edges play).
+struct Pruning {
+    /// Nodes and edges before pruning.
+    nodes_before: usize,
+    edges_before: usize,
+    nodes: Vec<Node>,
+    /// Sorted by start node; transition indices into `transitions`.
+    edges: Vec<Edge>,
+    /// The transitions kept, in the order the edges reference them.
+    transitions: Vec<Transition>,
+    /// Database frames some kept edge plays.
+    played: usize,
+}
+
 /// Nodes, clip edges and transition edges, pruned to the largest strongly connected component.
-#[allow(clippy::too_many_lines, reason = "one pass that reads best whole")]
 fn assemble(
     skeleton: Skeleton,
     frame_time: f64,
@@ -250,22 +334,66 @@ fn assemble(
     params: &GraphParams,
     found: &Found,
 ) -> Result<MotionGraph, CoreError> {
+    let frames: Vec<usize> = clips.iter().map(GraphClip::num_frames).collect();
+    let shape = prune(&frames, params, &found.transitions);
+    if shape.edges.is_empty() {
+        return Err(CoreError::InvalidArgument(format!(
+            "no cycle survives: {} transitions under the threshold {:.6} leave no strongly \
+             connected part; raise the threshold or add clips",
+            found.transitions.len(),
+            found.threshold
+        )));
+    }
+    let measure = params.measure.as_ref();
+    let info = BuildInfo {
+        window: params.window,
+        band: params.band,
+        weights: params.weights.clone(),
+        threshold_rule: params.threshold,
+        threshold: found.threshold,
+        measure_frames: measure.map(|m| m.frames),
+        measure_beats: measure.and_then(|m| m.beats),
+        pairs: found.pairs,
+        candidates: found.candidates,
+        transitions_before: found.transitions.len(),
+        pruned: Pruned {
+            nodes: shape.nodes_before - shape.nodes.len(),
+            edges: shape.edges_before - shape.edges.len(),
+            transitions: found.transitions.len() - shape.transitions.len(),
+            frames: frames.iter().sum::<usize>() - shape.played,
+        },
+    };
+    Ok(MotionGraph::from_parts(
+        skeleton,
+        frame_time,
+        clips,
+        shape.nodes,
+        shape.edges,
+        shape.transitions,
+        info,
+    ))
+}
+
+/// Split clips of `frames` frames at the transitions' ends and prune (see [`Pruning`]).
+/// Every transition must join two frames of its clips (the callers filter them).
+#[allow(clippy::too_many_lines, reason = "one pass that reads best whole")]
+fn prune(frames: &[usize], params: &GraphParams, transitions: &[Transition]) -> Pruning {
     let k = params.window as u32;
     let measure = params.measure.as_ref();
     // Split points of every clip.
-    let mut points: Vec<BTreeSet<u32>> = vec![BTreeSet::new(); clips.len()];
+    let mut points: Vec<BTreeSet<u32>> = vec![BTreeSet::new(); frames.len()];
     match measure {
         Some(m) => {
-            for (c, clip) in clips.iter().enumerate() {
+            for (c, &n) in frames.iter().enumerate() {
                 let mut b = m.first_downbeat[c];
-                while b <= clip.num_frames() {
+                while b <= n {
                     points[c].insert(b as u32);
                     b += m.frames;
                 }
             }
         }
         None => {
-            for t in &found.transitions {
+            for t in transitions {
                 points[t.from_clip as usize].insert(t.from_frame);
                 points[t.to_clip as usize].insert(t.to_frame + 1);
             }
@@ -309,7 +437,7 @@ fn assemble(
             });
         }
     }
-    for (ti, t) in found.transitions.iter().enumerate() {
+    for (ti, t) in transitions.iter().enumerate() {
         let (from, to, tail) = match measure {
             // Blend, then the rest of the destination's measure: the edge is one measure long.
             Some(m) => {
@@ -322,10 +450,10 @@ fn assemble(
             }
             None => (t.from_frame, t.to_frame + 1, t.to_frame + 1..t.to_frame + 1),
         };
+        // Both ends are split points by construction (free: inserted above; measure: the
+        // boundaries a transition may leave or enter).
         let (Some(from), Some(to)) = (node_of(t.from_clip, from), node_of(t.to_clip, to)) else {
-            return Err(CoreError::InvalidArgument(format!(
-                "internal: transition {ti} does not join two split points"
-            )));
+            continue;
         };
         edges.push(Edge {
             from,
@@ -378,7 +506,7 @@ fn assemble(
         }
     }
     let mut kept_trans = Vec::new();
-    let mut trans_renumber = vec![u32::MAX; found.transitions.len()];
+    let mut trans_renumber = vec![u32::MAX; transitions.len()];
     let mut kept_edges: Vec<Edge> = Vec::new();
     for e in &edges {
         if keep_node[e.from as usize] && keep_node[e.to as usize] {
@@ -387,24 +515,16 @@ fn assemble(
             e.to = renumber[e.to as usize];
             if let Some(t) = e.transition {
                 trans_renumber[t as usize] = kept_trans.len() as u32;
-                kept_trans.push(found.transitions[t as usize]);
+                kept_trans.push(transitions[t as usize]);
                 e.transition = Some(trans_renumber[t as usize]);
             }
             kept_edges.push(e);
         }
     }
     kept_edges.sort_by_key(|e| (e.from, e.transition.is_some(), e.to, e.transition));
-    if kept_edges.is_empty() {
-        return Err(CoreError::InvalidArgument(format!(
-            "no cycle survives: {} transitions under the threshold {:.6} leave no strongly \
-             connected part; raise the threshold or add clips",
-            found.transitions.len(),
-            found.threshold
-        )));
-    }
     // A database frame is played if a kept edge plays it: in a clip piece, a transition's
     // tail, or either side of a blend.
-    let mut played: Vec<Vec<bool>> = clips.iter().map(|c| vec![false; c.num_frames()]).collect();
+    let mut played: Vec<Vec<bool>> = frames.iter().map(|&n| vec![false; n]).collect();
     for e in &kept_edges {
         played[e.clip as usize][e.tail.start as usize..e.tail.end as usize].fill(true);
         if let Some(t) = e.transition {
@@ -414,26 +534,12 @@ fn assemble(
             played[t.to_clip as usize][b..b + k as usize].fill(true);
         }
     }
-    let unplayed: usize = played.iter().flatten().filter(|p| !**p).count();
-    let info = BuildInfo {
-        window: params.window,
-        band: params.band,
-        weights: params.weights.clone(),
-        threshold_rule: params.threshold,
-        threshold: found.threshold,
-        measure_frames: measure.map(|m| m.frames),
-        measure_beats: measure.and_then(|m| m.beats),
-        pairs: found.pairs,
-        candidates: found.candidates,
-        transitions_before: found.transitions.len(),
-        pruned: Pruned {
-            nodes: nodes.len() - kept_nodes.len(),
-            edges: edges.len() - kept_edges.len(),
-            transitions: found.transitions.len() - kept_trans.len(),
-            frames: unplayed,
-        },
-    };
-    Ok(MotionGraph::from_parts(
-        skeleton, frame_time, clips, kept_nodes, kept_edges, kept_trans, info,
-    ))
+    Pruning {
+        nodes_before: nodes.len(),
+        edges_before: edges.len(),
+        nodes: kept_nodes,
+        edges: kept_edges,
+        transitions: kept_trans,
+        played: played.iter().flatten().filter(|p| **p).count(),
+    }
 }

@@ -111,7 +111,14 @@ pub enum Threshold {
     /// (free graphs: every pair outside the trivial band; measure graphs: every pair of
     /// measure boundaries).
     Quantile(f64),
+    /// The lowest threshold whose largest strongly connected component plays at least this
+    /// share (0..1) of the database's frames (a single long clip otherwise keeps only the
+    /// few transitions of its most similar stretch).
+    Coverage(f64),
 }
+
+/// The coverage rule's default share of the database's frames.
+pub const DEFAULT_COVERAGE: f64 = 0.9;
 
 /// Measure-synchronous construction: nodes only at measure boundaries.
 #[derive(Debug, Clone, PartialEq)]
@@ -148,12 +155,16 @@ pub struct GraphClip {
     pub motion: Motion,
     rotations: Vec<Quat>,
     translations: Vec<Vec3>,
+    contacts: Vec<u8>,
 }
 
 impl GraphClip {
-    /// A clip, with its local rotations and translations cached for playback.
+    /// A clip, with its local rotations and translations cached for playback and its foot
+    /// contacts detected (see [`crate::feet`]; derived from the motion, so a graph file
+    /// needs no field for them and an older file gets them too).
     #[must_use]
     pub fn new(name: String, motion: Motion) -> Self {
+        let (_, contacts) = crate::feet::motion_contacts(&motion);
         let rotations = motion.local_rotations();
         let translations = motion
             .local_translations()
@@ -165,7 +176,14 @@ impl GraphClip {
             motion,
             rotations,
             translations,
+            contacts,
         }
+    }
+
+    /// Per frame, bit `i` set when leg `i` of [`MotionGraph::legs`] is planted.
+    #[must_use]
+    pub fn contacts(&self) -> &[u8] {
+        &self.contacts
     }
 
     /// Frames of the clip.
@@ -310,6 +328,8 @@ pub struct MotionGraph {
     parents: Vec<Option<usize>>,
     head: usize,
     effectors: Vec<usize>,
+    legs: Vec<crate::feet::Leg>,
+    carrier: Carrier,
 }
 
 /// A local pose: per joint rotation and translation.
@@ -321,13 +341,64 @@ pub struct LocalPose {
     pub translations: Vec<Vec3>,
 }
 
-impl LocalPose {
-    /// Apply a floor motion to the root (joint 0).
-    pub fn transform(&mut self, f: &Floor) {
-        if let (Some(q), Some(t)) = (self.rotations.first_mut(), self.translations.first_mut()) {
-            *q = (f.rotation() * *q).normalize();
-            *t = f.apply(t.as_dvec3()).as_vec3();
+/// The joint a walk places on the stage, blends with the alignment's turn and reads the
+/// dancer's position and heading from: the one that carries the body's translation and
+/// facing ([`crate::motion::carrier_joint`]), usually the root. Above it sits a chain of
+/// joints that never move, so its parent's world transform is one constant: a floor motion
+/// in the world is the same motion conjugated into the carrier's parent frame, and blending
+/// its local transform is blending its world transform.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Carrier {
+    /// The joint.
+    pub joint: usize,
+    /// Its parent's world rotation (identity for the root).
+    pub parent_rotation: Quat,
+    /// Its parent's world position (zero for the root).
+    pub parent_translation: Vec3,
+}
+
+impl Carrier {
+    /// The root itself.
+    pub const ROOT: Carrier = Carrier {
+        joint: 0,
+        parent_rotation: Quat::IDENTITY,
+        parent_translation: Vec3::ZERO,
+    };
+
+    /// The floor rotation of `f` as a rotation of the carrier's local frame.
+    #[must_use]
+    pub fn turn(&self, f: &Floor) -> Quat {
+        let p = self.parent_rotation;
+        (p.conjugate() * f.rotation() * p).normalize()
+    }
+
+    /// Apply a floor motion to `pose` (moving the carrier, and with it the body).
+    pub fn transform(&self, pose: &mut LocalPose, f: &Floor) {
+        let j = self.joint;
+        if j >= pose.rotations.len().min(pose.translations.len()) {
+            return;
         }
+        let p = self.parent_rotation;
+        pose.rotations[j] = (self.turn(f) * pose.rotations[j]).normalize();
+        let world = self.parent_translation + p * pose.translations[j];
+        let moved = f.apply(world.as_dvec3()).as_vec3();
+        pose.translations[j] = p.conjugate() * (moved - self.parent_translation);
+    }
+
+    /// The carrier's world position and rotation in `pose`.
+    #[must_use]
+    pub fn world(&self, pose: &LocalPose) -> (Vec3, Quat) {
+        let j = self.joint;
+        (
+            self.parent_translation + self.parent_rotation * pose.translations[j],
+            self.parent_rotation * pose.rotations[j],
+        )
+    }
+
+    /// The change of the carrier's local translation that moves it by `d` in the world.
+    #[must_use]
+    pub fn local_shift(&self, d: Vec3) -> Vec3 {
+        self.parent_rotation.conjugate() * d
     }
 }
 
@@ -389,6 +460,32 @@ pub fn blend_hemispheres(p: usize, k: usize, pair: impl Fn(usize) -> (Quat, Quat
     r
 }
 
+/// The carrier of `clips` and its static parent's world transform (from the first frame).
+fn find_carrier(skeleton: &Skeleton, clips: &[GraphClip]) -> Carrier {
+    let motions: Vec<&Motion> = clips.iter().map(|c| &c.motion).collect();
+    let joint = crate::motion::carrier_joint(&motions);
+    let (Some(parent), Some(first)) = (
+        skeleton.joints.get(joint).and_then(|j| j.parent),
+        clips.first(),
+    ) else {
+        return Carrier::ROOT;
+    };
+    let jn = skeleton.num_joints();
+    if first.num_frames() == 0 {
+        return Carrier::ROOT;
+    }
+    let (pos, rot) = crate::fk::forward_kinematics_frame(
+        skeleton,
+        &first.rotations[..jn],
+        &first.translations[..jn],
+    );
+    Carrier {
+        joint,
+        parent_rotation: rot[parent],
+        parent_translation: pos[parent],
+    }
+}
+
 impl MotionGraph {
     /// Rebuild the derived indexes after the fields were set (used by the file loader).
     pub(crate) fn from_parts(
@@ -401,6 +498,8 @@ impl MotionGraph {
         info: BuildInfo,
     ) -> MotionGraph {
         let (head, effectors) = head_and_effectors(&skeleton);
+        let legs = crate::feet::legs(&skeleton);
+        let carrier = find_carrier(&skeleton, &clips);
         let parents = skeleton.joints.iter().map(|j| j.parent).collect();
         let mut out_start = vec![0u32; nodes.len() + 1];
         for e in &edges {
@@ -421,6 +520,44 @@ impl MotionGraph {
             parents,
             head,
             effectors,
+            legs,
+            carrier,
+        }
+    }
+
+    /// The joint placed on the stage (see [`Carrier`]).
+    #[must_use]
+    pub fn carrier(&self) -> &Carrier {
+        &self.carrier
+    }
+
+    /// The legs foot locking holds (bit `i` of every contact mask is leg `i`).
+    #[must_use]
+    pub fn legs(&self) -> &[crate::feet::Leg] {
+        &self.legs
+    }
+
+    /// Whether frame `p` of edge `e` is a blend frame, and which feet are planted in it: in a
+    /// blend, those planted in both source frames; elsewhere, those planted in the clip.
+    ///
+    /// # Panics
+    /// If `e` or `p` is out of range.
+    #[must_use]
+    pub fn frame_contacts(&self, e: usize, p: usize) -> (bool, u8) {
+        let edge = &self.edges[e];
+        let k = self.info.window;
+        match edge.transition {
+            Some(t) if p < k => {
+                let t = &self.transitions[t as usize];
+                let a = self.clips[t.from_clip as usize].contacts[t.from_frame as usize + p];
+                let b = self.clips[t.to_clip as usize].contacts[t.to_frame as usize + 1 - k + p];
+                (true, a & b)
+            }
+            _ => {
+                let blend = if edge.transition.is_some() { k } else { 0 };
+                let f = edge.tail.start as usize + (p - blend);
+                (false, self.clips[edge.clip as usize].contacts[f])
+            }
         }
     }
 

@@ -4,6 +4,7 @@ use glam::{Quat, Vec3};
 
 use super::{Floor, LocalPose, MotionGraph, blend_hemispheres, blend_rotation, blend_weight};
 use crate::error::CoreError;
+use crate::feet::{FootLock, FootLocker};
 use crate::motion::Motion;
 
 impl MotionGraph {
@@ -28,14 +29,15 @@ impl MotionGraph {
             let t = &self.transitions[edge.transition.unwrap_or(0) as usize];
             let a = clip_frame(t.from_clip, t.from_frame as usize + p);
             let mut b = clip_frame(t.to_clip, t.to_frame as usize + 1 - k + p);
-            b.transform(&t.align);
+            let carrier = self.carrier();
+            carrier.transform(&mut b, &t.align);
             // Every joint turns the same way round for the whole blend (see blend_rotation).
             let (ca, cb) = (
                 &self.clips[t.from_clip as usize],
                 &self.clips[t.to_clip as usize],
             );
             let (fa, fb) = (t.from_frame as usize, t.to_frame as usize + 1 - k);
-            let turn = t.align.rotation();
+            let turn = carrier.turn(&t.align);
             let w = (1.0 - blend_weight(p, k)) as f32;
             LocalPose {
                 rotations: a
@@ -46,7 +48,7 @@ impl MotionGraph {
                     .map(|(j, (qa, qb))| {
                         let reference = blend_hemispheres(p, k, |i| {
                             let qb = cb.rotations[(fb + i) * jn + j];
-                            let qb = if j == 0 { turn * qb } else { qb };
+                            let qb = if j == carrier.joint { turn * qb } else { qb };
                             (ca.rotations[(fa + i) * jn + j], qb)
                         });
                         blend_rotation(*qa, *qb, reference, w)
@@ -62,7 +64,7 @@ impl MotionGraph {
         } else {
             let f = edge.tail.start as usize + (p - blend_len);
             let mut pose = clip_frame(edge.clip, f);
-            pose.transform(&edge.align);
+            self.carrier().transform(&mut pose, &edge.align);
             pose
         }
     }
@@ -87,18 +89,25 @@ impl MotionGraph {
             rotations: c.rotations[f * jn..(f + 1) * jn].to_vec(),
             translations: c.translations[f * jn..(f + 1) * jn].to_vec(),
         };
-        end.transform(&edge.align);
+        self.carrier().transform(&mut end, &edge.align);
         rots.extend_from_slice(&end.rotations);
         trans.extend_from_slice(&end.translations);
         (rots, trans)
     }
 
     /// The motion of a walk: `edges` played one after the other (each must start where the
-    /// previous ends), with the first edge's coordinates placed on the stage by `start`.
+    /// previous ends), with the first edge's coordinates placed on the stage by `start`, and
+    /// feet held by a [`FootLocker`] in mode `feet` (as the engine plays it).
     ///
     /// # Errors
     /// [`CoreError::InvalidArgument`] on an unknown edge or a walk that is not connected.
-    pub fn synthesize(&self, edges: &[u32], start: Floor) -> Result<Motion, CoreError> {
+    pub fn synthesize(
+        &self,
+        edges: &[u32],
+        start: Floor,
+        feet: FootLock,
+    ) -> Result<Motion, CoreError> {
+        let mut locker = FootLocker::new(feet, self);
         let mut stage = start;
         let mut rots = Vec::new();
         let mut trans = Vec::new();
@@ -117,7 +126,10 @@ impl MotionGraph {
             }
             for p in 0..edge.frames as usize {
                 let mut pose = self.edge_pose(e as usize, p);
-                pose.transform(&stage);
+                self.carrier().transform(&mut pose, &stage);
+                if feet != FootLock::Off {
+                    let _ = locker.apply(self, e as usize, p, &mut pose);
+                }
                 rots.extend(pose.rotations.iter().copied().map(Quat::as_dquat));
                 trans.extend(pose.translations.iter().map(Vec3::as_dvec3));
             }

@@ -176,6 +176,7 @@ pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
             let (rule_kind, rule_value) = match i.threshold_rule {
                 Threshold::Absolute(v) => (0, v),
                 Threshold::Quantile(q) => (1, q),
+                Threshold::Coverage(c) => (2, c),
             };
             InfoV1 {
                 window: i.window as u64,
@@ -493,10 +494,11 @@ fn build(f: FileV1, extras: &ExtrasV2) -> Result<MotionGraph, String> {
         window: i.window as usize,
         band: i.band as usize,
         weights: i.weights,
-        threshold_rule: if i.rule_kind == 0 {
-            Threshold::Absolute(i.rule_value)
-        } else {
-            Threshold::Quantile(i.rule_value)
+        threshold_rule: match i.rule_kind {
+            0 => Threshold::Absolute(i.rule_value),
+            1 => Threshold::Quantile(i.rule_value),
+            2 => Threshold::Coverage(i.rule_value),
+            other => return Err(format!("unknown threshold rule {other}")),
         },
         threshold: i.threshold,
         measure_frames: i.measure_frames.map(|m| m as usize),

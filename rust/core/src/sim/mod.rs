@@ -17,7 +17,8 @@ use rand_core::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
 use crate::error::CoreError;
-use crate::graph::{Floor, LocalPose, MotionGraph, wrap_angle};
+use crate::feet::{FootLock, FootLocker};
+use crate::graph::{Carrier, Floor, LocalPose, MotionGraph, wrap_angle};
 
 mod avoid;
 pub mod modes;
@@ -101,7 +102,7 @@ pub enum StepResult {
 }
 
 /// The dancer's pose on the stage at the current tick.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct StagePose {
     /// Global joint positions, meters, stage coordinates.
     pub positions: Vec<Vec3>,
@@ -113,10 +114,11 @@ pub struct StagePose {
     pub heading: f64,
 }
 
-/// Root floor pose `(x, z, heading)` of a local pose after a stage transform.
-fn root_pose(pose: &LocalPose, stage: &Floor) -> [f64; 3] {
-    let t = stage.apply(pose.translations[0].as_dvec3());
-    let fwd = pose.rotations[0] * Vec3::Z;
+/// Root (the carrier's) floor pose `(x, z, heading)` of a local pose after a stage transform.
+fn root_pose(pose: &LocalPose, carrier: &Carrier, stage: &Floor) -> [f64; 3] {
+    let (t, q) = carrier.world(pose);
+    let t = stage.apply(t.as_dvec3());
+    let fwd = q * Vec3::Z;
     let h = f64::from(fwd.x).atan2(f64::from(fwd.z));
     [t.x, t.z, wrap_angle(h + stage.theta)]
 }
@@ -174,6 +176,10 @@ pub struct Sim {
     work_budget: usize,
     /// Edges started in the last `random::RECENT` seconds, with their start times.
     recent: std::collections::VecDeque<(u32, f64)>,
+    /// Foot locking along the walk, advanced once per frame played.
+    feet: FootLocker,
+    /// The pose of the current frame, feet held (what [`Sim::pose`] shows).
+    shown: StagePose,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -227,6 +233,7 @@ impl Sim {
             })
             .fold(0.05, f64::max);
         let lookahead_stride = ((0.1 / graph.frame_time).round() as usize).max(1);
+        let feet = FootLocker::new(FootLock::default(), &graph);
         let mut sim = Sim {
             graph,
             stage,
@@ -246,6 +253,8 @@ impl Sim {
             work: Work::default(),
             work_budget: WORK_BUDGET,
             recent: std::collections::VecDeque::new(),
+            feet,
+            shown: StagePose::default(),
         };
         sim.place_at(start);
         Ok(sim)
@@ -257,6 +266,7 @@ impl Sim {
             &self
                 .graph
                 .edge_pose(self.edge as usize, self.frame as usize),
+            self.graph.carrier(),
             &Floor::IDENTITY,
         );
         let theta = wrap_angle(at[2] - here[2]);
@@ -270,6 +280,43 @@ impl Sim {
             theta,
             x0: at[0] - p.x,
             z0: at[1] - p.z,
+        };
+        // A jump: no foot stays where it was.
+        self.feet.reset();
+        self.play_frame();
+    }
+
+    /// Where feet are held (see [`crate::feet`]); changing it lets go of every lock.
+    pub fn set_foot_lock(&mut self, mode: FootLock) {
+        self.feet = FootLocker::new(mode, &self.graph);
+        self.play_frame();
+    }
+
+    /// Where feet are held.
+    #[must_use]
+    pub fn foot_lock(&self) -> FootLock {
+        self.feet.mode()
+    }
+
+    /// The feet held now (bit `i` for leg `i` of the graph's legs).
+    #[must_use]
+    pub fn feet_locked(&self) -> u8 {
+        self.feet.locked()
+    }
+
+    /// Play the current frame: advance foot locking by it and keep its pose for [`Sim::pose`].
+    fn play_frame(&mut self) {
+        let (e, f) = (self.edge as usize, self.frame as usize);
+        let mut local = self.graph.edge_pose(e, f);
+        self.graph.carrier().transform(&mut local, &self.transform);
+        let (positions, rotations) = self.feet.apply(&self.graph, e, f, &mut local);
+        let c = self.graph.carrier().joint;
+        let fwd = rotations[c] * Vec3::Z;
+        self.shown = StagePose {
+            root: positions[c].as_dvec3(),
+            heading: f64::from(fwd.x).atan2(f64::from(fwd.z)),
+            positions,
+            rotations,
         };
     }
 
@@ -428,25 +475,10 @@ impl Sim {
         self.last.as_ref()
     }
 
-    /// The pose at the current tick, on the stage.
+    /// The pose at the current tick, on the stage, feet held as the foot lock says.
     #[must_use]
-    pub fn pose(&self) -> StagePose {
-        let mut local = self
-            .graph
-            .edge_pose(self.edge as usize, self.frame as usize);
-        local.transform(&self.transform);
-        let (positions, rotations) = crate::fk::forward_kinematics_frame(
-            &self.graph.skeleton,
-            &local.rotations,
-            &local.translations,
-        );
-        let fwd = rotations[0] * Vec3::Z;
-        StagePose {
-            root: positions[0].as_dvec3(),
-            heading: f64::from(fwd.x).atan2(f64::from(fwd.z)),
-            positions,
-            rotations,
-        }
+    pub fn pose(&self) -> &StagePose {
+        &self.shown
     }
 
     /// Advance one frame. At the end of an edge the mode chooses the next one (or, with
@@ -457,6 +489,7 @@ impl Sim {
             self.frame += 1;
             self.tick += 1;
             self.update_arrival();
+            self.play_frame();
             return StepResult::Advanced;
         }
         if self.mode == Mode::External {
@@ -580,6 +613,7 @@ impl Sim {
         }
         self.last = Some(d);
         self.update_arrival();
+        self.play_frame();
     }
 
     fn update_arrival(&mut self) {
@@ -587,7 +621,7 @@ impl Sim {
             let local = self
                 .graph
                 .edge_pose(self.edge as usize, self.frame as usize);
-            let r = root_pose(&local, &self.transform);
+            let r = root_pose(&local, self.graph.carrier(), &self.transform);
             if len2(r[0] - t[0], r[1] - t[1]) <= p.radius {
                 self.arrived = true;
             }
@@ -602,7 +636,11 @@ impl Sim {
         self.graph
             .out_edges(edge.to)
             .map(|c| {
-                let origin = root_pose(&self.graph.edge_pose(c as usize, 0), &next);
+                let origin = root_pose(
+                    &self.graph.edge_pose(c as usize, 0),
+                    self.graph.carrier(),
+                    &next,
+                );
                 let path = self.graph.edges[c as usize]
                     .annotations
                     .trajectory
