@@ -18,6 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # Runnable from a checkout without installing the frontends package.
 sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
+
 import pyengine  # noqa: E402
 from frontends import stage, view3d  # noqa: E402
 from pyengine.data import default_graph  # noqa: E402
@@ -31,6 +33,14 @@ CAPTIONS = {
     "view3d.png": "The 3D view of both dancers and the target",
 }
 """The README's caption of each picture (tests check the README uses these)."""
+FOOT_LOCK_PICTURE = "footlock.png"
+FOOT_LOCK_CAPTION = (
+    "One transition of the embedded graph, its legs every third frame seen from the side: "
+    "without foot locking the planted ankle slides (red trail), with it the ankle stays put "
+    "(green)"
+)
+"""The caption of the foot-locking picture in docs/motion-quality.md."""
+OFF_COLOUR, ON_COLOUR = (230, 60, 60), (60, 200, 90)
 
 
 class Scene:
@@ -66,12 +76,94 @@ class Scene:
         return self.engine.step(1), self.telemetry
 
 
+def longest_run(on: np.ndarray) -> np.ndarray:
+    """The longest run of True in ``on``, as a mask."""
+    best, start, out = 0, None, np.zeros_like(on)
+    for i, v in enumerate([*on.tolist(), False]):
+        if v and start is None:
+            start = i
+        elif not v and start is not None:
+            if i - start > best:
+                best, out = i - start, np.zeros_like(on)
+                out[start:i] = True
+            start = None
+    return out
+
+
+def sliding_transition(graph: pyengine.MotionGraph) -> tuple[int, int]:
+    """The transition edge and leg whose planted ankle slides furthest in its blend."""
+    best = (0.0, 0, 0)
+    names = graph.joint_names
+    for e in np.flatnonzero(graph.edge_table()[:, 3] >= 0):
+        blend, planted = graph.edge_contacts(int(e))
+        pos = graph.synthesize([int(e)], foot_lock="off").global_positions()
+        for leg, (_, _, ankle) in enumerate(graph.legs):
+            on = longest_run(blend & planted[:, leg])
+            if on.sum() < 10:
+                continue
+            xz = pos[on, names.index(ankle)][:, [0, 2]]
+            travel = float(np.linalg.norm(xz[-1] - xz[0]))
+            best = max(best, (travel, int(e), leg))
+    return best[1], best[2]
+
+
+def foot_lock_picture(path: Path, size: tuple[int, int] = (960, 480)) -> dict[str, float]:
+    """Draw the sliding transition without and with foot locking, side by side; returns the
+    planted ankle's travel over the blend in each, meters."""
+    import pygame
+
+    graph = default_graph()
+    edge, leg = sliding_transition(graph)
+    names = graph.joint_names
+    chain = [names.index(j) for j in graph.legs[leg]]
+    other = [names.index(j) for j in graph.legs[1 - leg]] if len(graph.legs) > 1 else []
+    blend, planted = graph.edge_contacts(edge)
+    on = longest_run(blend & planted[:, leg])
+    pygame.font.init()
+    surface = pygame.Surface(size)
+    surface.fill((24, 24, 30))
+    font = pygame.font.Font(None, 26)
+    w, h = size[0] // 2, size[1]
+    travel = {}
+    # Both panels seen from the side of the unlocked slide: its direction across, height up.
+    loose = graph.synthesize([edge], foot_lock="off").global_positions()[:, chain[2]]
+    d = (loose[on][-1] - loose[on][0])[[0, 2]].astype(float)
+    axis = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-6 else np.array([1.0, 0.0])
+    centre = loose[on][0, [0, 2]].astype(float)
+    for panel, (lock, colour) in enumerate((("off", OFF_COLOUR), ("blends", ON_COLOUR))):
+        pos = graph.synthesize([edge], foot_lock=lock).global_positions().astype(float)
+        ankle = pos[:, chain[2]]
+        travel[lock] = float(np.linalg.norm(ankle[on][-1, [0, 2]] - ankle[on][0, [0, 2]]))
+        scale = 0.8 * h / max(float(pos[:, chain[0], 1].max()), 0.5)
+
+        def screen(p: np.ndarray, panel: int = panel, scale: float = scale) -> tuple[int, int]:
+            u = float(np.dot(p[[0, 2]] - centre, axis))
+            return (panel * w + w // 2 + round(u * scale), h - 40 - round(p[1] * scale))
+
+        pygame.draw.line(surface, (90, 90, 100), (panel * w + 20, h - 40), (panel * w + w - 20, h - 40))
+        for f in range(0, len(pos), 3):
+            shade = (110, 110, 130) if not on[f] else (170, 170, 190)
+            for joints in (other, chain):
+                pts = [screen(pos[f, j]) for j in joints]
+                if len(pts) > 1:
+                    pygame.draw.lines(surface, shade, False, pts, 1)
+        trail = [screen(p) for p in ankle[on]]
+        pygame.draw.lines(surface, colour, False, trail, 5)
+        for p in trail[:: max(1, len(trail) // 8)]:
+            pygame.draw.circle(surface, colour, p, 5)
+        label = f"foot lock {lock}: the planted ankle travels {travel[lock] * 100:.1f} cm"
+        surface.blit(font.render(label, True, (230, 230, 230)), (panel * w + 20, 16))
+    pygame.image.save(surface, str(path))
+    return travel
+
+
 def make(out: Path) -> list[Path]:
     """Write every picture into ``out``; returns their paths."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     out.mkdir(parents=True, exist_ok=True)
     stage.screenshot(Scene(), str(out / "stage.png"), size=(960, 720), settle=1.0)
     view3d.screenshot(Scene(), str(out / "view3d.png"), size=(960, 640))
+    foot_lock_picture(out / FOOT_LOCK_PICTURE)
     return [out / name for name in CAPTIONS]
 
 

@@ -200,8 +200,9 @@ class Engine:
 
     @property
     def tick(self) -> int:
-        """Ticks simulated so far."""
-        return int(self._sim.tick)
+        """Ticks simulated so far (as of the latest snapshot: safe to read from another thread
+        while the engine steps, when the native simulation is busy without the GIL)."""
+        return self._last.tick
 
     def set_mode(self, name: str, **params: Any) -> None:
         """Switch to mode ``name`` (built in or plugin) with ``params``; the current move

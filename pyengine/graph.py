@@ -46,6 +46,7 @@ from pyengine import _core
 from pyengine._core import (
     BUILD_STAGES,
     DEFAULT_COVERAGE,
+    TRANSITION_METHODS,
     GraphFileError,
     Motion,
     MotionGraph,
@@ -294,6 +295,7 @@ def build_graph(
     measure: bool | int | Music | None = None,
     band: float | None = None,
     progress: bool | Callable[[int, int, str], None] = True,
+    transition: str = TRANSITION_METHODS[0],
 ) -> MotionGraph:
     """Build the motion graph of a database.
 
@@ -305,6 +307,9 @@ def build_graph(
       `Music` for all clips, or a number of frames per measure (downbeat at frame 0).
     - ``band``: seconds around the trivial diagonal of a clip with itself that are not
       candidates (default: the window).
+    - ``transition``: how transitions play, one of `pyengine._core.TRANSITION_METHODS`:
+      ``"blend"`` (Kovar's ease-in/out blend, the default) or ``"inertialize"`` (Holden's:
+      the destination at once, the difference decaying over the window).
     - ``progress``: ``True`` for a progress bar on stderr, ``False`` for none, or a callable
       ``(done, total, stage)``. Ctrl-C stops the build with `KeyboardInterrupt`.
     """
@@ -333,7 +338,7 @@ def build_graph(
 
     ok = False
     try:
-        graph = _core.build_graph(clips, k, w, rule, band_frames, spec, callback)
+        graph = _core.build_graph(clips, k, w, rule, band_frames, spec, callback, transition)
         ok = True
         return graph
     finally:
@@ -378,7 +383,8 @@ def graph_report(graph: MotionGraph) -> list[str]:
         f"transitions ({kind})",
         f"database: {len(graph.clip_names)} clips, {frames} frames at "
         f"{1 / graph.frame_time:.6g} fps",
-        f"window {k} frames ({k * graph.frame_time:.3f} s), trivial band {graph.band} frames",
+        f"window {k} frames ({k * graph.frame_time:.3f} s), trivial band {graph.band} frames, "
+        f"transitions {graph.transition_method}",
         f"threshold D <= {graph.threshold:.6g} ({how}; RMS point distance {rms * 100:.2f} cm)",
         f"candidates {graph.candidates} from {graph.pairs} frame pairs, "
         f"{graph.transitions_before_pruning} under the threshold",

@@ -71,6 +71,10 @@ class QualityReport:
     rotation_jumps: int
     """Joint steps inside blends turning more than `JUMP_DEGREES` beyond both sources."""
     blend_steps: int
+    source_accel: float
+    """95th percentile over source frames of the mean joint acceleration, m/s²."""
+    blend_accel: float
+    """The same over the walk's blend frames (how abruptly transitions move the body)."""
     source_peak_speed: float
     """The fastest joint step of the source clips outside their glitches, m/s."""
     blend_peak_speed: float
@@ -142,6 +146,8 @@ class QualityReport:
             f"(target <= {FAST_SHARE_TARGET:.0%})",
             f"rotation jumps inside blends (> {JUMP_DEGREES:g} deg beyond both sources): "
             f"{self.rotation_jumps} in {self.blend_steps} blend steps (target 0)",
+            f"mean joint acceleration p95, m/s^2: source {self.source_accel:.2f}, blends "
+            f"{self.blend_accel:.2f}",
             f"peak joint speed, m/s: source {self.source_peak_speed:.2f} (outside glitches); "
             f"blends {self.blend_peak_speed:.2f}, boundaries {self.boundary_peak_speed:.2f}, "
             f"walk {self.walk_peak_speed:.2f}; {self.walk_fast_steps} walk steps above the "
@@ -205,6 +211,14 @@ def _turn(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> npt.NDArray
     return out
 
 
+def _mean_accel(pos: npt.NDArray[np.float32], dt: float) -> npt.NDArray[np.float64]:
+    """Per interior frame, the mean over joints of the acceleration magnitude, m/s²."""
+    p = pos.astype(np.float64)
+    a = (p[2:] - 2 * p[1:-1] + p[:-2]) / (dt * dt)
+    out: npt.NDArray[np.float64] = np.linalg.norm(a, axis=2).mean(axis=1)
+    return out
+
+
 def _repeat_share(started: list[int], seconds: npt.NDArray[np.float64]) -> float:
     again = np.zeros(len(started), dtype=bool)
     for length in range(1, LONGEST_CYCLE + 1):
@@ -233,6 +247,7 @@ def quality_report(
 
     # The source: contact sliding, rotation steps and joint speeds outside glitches.
     src_slide, src_peak, glitches, glitch_frames = [], 0.0, 0, 0
+    src_accel = []
     src_rot = []
     for i, m in enumerate(clips):
         pos = m.global_positions()
@@ -250,6 +265,11 @@ def quality_report(
         if clean.any():
             src_peak = max(src_peak, float(speed[clean].max()))
         src_rot.append(m.local_rotations().astype(np.float64))
+        acc = _mean_accel(pos, dt)
+        keep = np.ones(len(acc), dtype=bool)
+        for start, stop, _, _ in m.glitches()[1]:
+            keep[max(start - 2, 0) : stop] = False
+        src_accel.append(acc[keep])
     source_steps = np.concatenate(src_slide) if src_slide else np.zeros(0)
 
     # The walk, tick by tick as the engine shows it.
@@ -293,6 +313,10 @@ def quality_report(
     fast = int(np.sum(blend_steps_all / dt > speed_on))
 
     joint_speed = np.linalg.norm(np.diff(pos, axis=0), axis=2).max(axis=1) / dt
+    walk_accel = _mean_accel(pos, dt)
+    # Acceleration at frame t + 1 uses frames t..t + 2: count it where the middle is a blend.
+    accel_in_blend = walk_accel[blend[1:-1]]
+    source_accel = np.concatenate(src_accel) if src_accel else np.zeros(0)
 
     # Rotation jumps: blend step p -> p + 1 of one edge against both source steps.
     local = _local_rotations(parents, rot)
@@ -325,6 +349,8 @@ def quality_report(
         blend_contact_steps=int(blend_steps_all.size),
         rotation_jumps=jumps,
         blend_steps=blend_steps,
+        source_accel=float(np.percentile(source_accel, 95)) if source_accel.size else 0.0,
+        blend_accel=float(np.percentile(accel_in_blend, 95)) if accel_in_blend.size else 0.0,
         source_peak_speed=src_peak,
         blend_peak_speed=float(joint_speed[in_blend].max()) if in_blend.any() else 0.0,
         boundary_peak_speed=float(joint_speed[boundary].max()) if boundary.any() else 0.0,

@@ -115,7 +115,9 @@ def min_distance_to_performer(graph: pyengine.MotionGraph, mode: str, seed: int)
         p = (1.5 * math.cos(0.3 * t), 1.5 * math.sin(0.3 * t))
         e.set_performer(p)
         s = e.step(1)
-        closest = min(closest, math.dist((s.root[0], s.root[2]), p))
+        # The first edge is the seed's, not a decision, and starts 1 m from the performer.
+        if t >= 1.0:
+            closest = min(closest, math.dist((s.root[0], s.root[2]), p))
     return closest
 
 

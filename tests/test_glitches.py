@@ -1,5 +1,6 @@
 """Capture glitches (issue 13): frames where a joint moves faster than a body can are found
-by the core's rule and reported per clip (cutting them out of the graph is still to come)."""
+by the core's rule, reported per clip, and cut out of the graph: no edge plays a glitch frame,
+so no walk moves a joint faster than the clean source does."""
 
 from __future__ import annotations
 
@@ -84,3 +85,49 @@ def test_duet_database_lists_the_glitches(
     out = capsys.readouterr().out
     assert "capture glitches over" in out
     assert "at frames 0-2 (Left" in out
+
+
+def test_the_graph_cuts_glitches_out(tmp_path: Path) -> None:
+    path, bad = glitchy_take(tmp_path)
+    db = pyengine.Database()
+    for clip in pyengine.load_default_database():
+        if clip.name != "salsa":
+            db.add(clip.motion, name=clip.name, unit="m")
+    db.add(path, name="glitchy", unit="cm")
+    graph = pyengine.build_graph(db, progress=False)
+    glitchy = graph.clip_names.index("glitchy")
+    k = graph.window_frames
+    # No edge plays a glitch frame, as a clip piece, a tail or either side of a blend.
+    for e in range(graph.num_edges):
+        edge = graph.edge(e)
+        played = set(range(*edge.tail)) if edge.clip == glitchy else set()
+        if edge.transition is not None:
+            t = graph.transition(edge.transition)
+            if t.from_clip == glitchy:
+                played |= set(range(t.from_frame, t.from_frame + k))
+            if t.to_clip == glitchy:
+                played |= set(range(t.to_frame + 1 - k, t.to_frame + 1))
+        assert not played & set(bad), (e, sorted(played & set(bad)))
+    # The take still plays, cut around its glitches.
+    assert any(graph.edge(e).clip == glitchy for e in range(graph.num_edges))
+    # A long walk never moves a joint faster than the clean source.
+    clean = max(
+        float(
+            np.delete(
+                speeds(graph.clip_motion(i)), [0, 1, 2, 298, 299, 300, 301, 302], axis=0
+            ).max()
+        )
+        if i == glitchy
+        else float(speeds(graph.clip_motion(i)).max())
+        for i in range(len(graph.clip_names))
+    )
+    sim = pyengine._core.Sim(graph, 1, pyengine._core.DEFAULT_STAGE, (0.0, 0.0, 0.0))
+    sim.set_mode("random", [])
+    prev = sim.pose()[0].copy()
+    fastest = 0.0
+    for _ in range(round(120 / graph.frame_time)):
+        sim.step(1)
+        now = sim.pose()[0].copy()
+        fastest = max(fastest, float(np.linalg.norm(now - prev, axis=1).max()) / graph.frame_time)
+        prev = now
+    assert fastest <= clean * 1.001

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pyengine._core import FOOT_LOCK_MODES
+from pyengine._core import FOOT_LOCK_MODES, TRANSITION_METHODS
 from pyengine.cli.args import add_sources, positive, threshold, weight
 from pyengine.data import default_data_dir
 from pyengine.database import Database
@@ -45,6 +45,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
         weights=dict(args.weight) if args.weight else None,
         measure=True if args.measure else None,
         progress=not args.quiet,
+        transition=args.transition,
     )
     save_graph(graph, args.output)
     print(f"wrote {args.output}")
@@ -117,6 +118,13 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         "--measure",
         action="store_true",
         help="measure-synchronous graph from each clip's tempo (bpm in the manifest)",
+    )
+    b.add_argument(
+        "--transition",
+        choices=TRANSITION_METHODS,
+        default=TRANSITION_METHODS[0],
+        help="how transitions play: an ease-in/out blend of the two windows, or Holden's "
+        "inertialization (default %(default)s)",
     )
     b.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=_cmd_build)

@@ -41,6 +41,7 @@ fn main() {
             frames: n,
             first_downbeat: vec![0; args.len()],
         }),
+        transition: duet_core::graph::TransitionMethod::Blend,
     };
     let t = Instant::now();
     let g = MotionGraph::build(clips, &params, &Progress::default()).expect("graph");

@@ -42,6 +42,8 @@ pub const MIN_CONTACT: f64 = 0.1;
 pub const RELEASE: f64 = 0.2;
 /// The share of a leg's length past which its extension is softened.
 pub const SOFT: f32 = 0.97;
+/// The share of a leg's length no IK target goes past (the knee stays a few degrees bent).
+pub const MAX_REACH: f32 = 0.999;
 /// Meters: a lock further than this from the played foot (horizontally) lets go, since the
 /// played motion has really left (a slide in the source, a blend to another place).
 pub const MAX_DRIFT: f32 = 0.3;
@@ -132,18 +134,6 @@ pub fn detect_contacts(
         }
     }
     mask
-}
-
-/// The legs of `motion` (in meters) and its contacts, per frame (see [`detect_contacts`]).
-#[must_use]
-pub fn motion_contacts(motion: &crate::Motion) -> (Vec<Leg>, Vec<u8>) {
-    let legs = legs(&motion.skeleton);
-    if legs.is_empty() {
-        return (legs, vec![0; motion.num_frames()]);
-    }
-    let pos = crate::fk::forward_kinematics(motion, false).positions;
-    let mask = detect_contacts(&pos, motion.skeleton.num_joints(), motion.frame_time, &legs);
-    (legs, mask)
 }
 
 /// Set every run of `value` shorter than `shorter_than` to `!value`; with `inner_only`, runs
@@ -278,6 +268,8 @@ struct FootState {
     offset: Vec3,
     /// Frames of the release still to play.
     release_left: usize,
+    /// Let go for drifting: no new lock until this contact ends.
+    wait: bool,
 }
 
 /// The running state of foot locking along a walk: the same in the engine (one frame per
@@ -338,16 +330,22 @@ impl FootLocker {
         }
         let (blend, contacts) = graph.frame_contacts(e, p);
         let legs = graph.legs();
+        let played: Vec<Vec3> = legs.iter().map(|l| pos[l.ankle]).collect();
         let mut targets = [None; MAX_LEGS];
         let release = self.release_frames;
-        for (i, (leg, foot)) in legs.iter().zip(&mut self.feet).enumerate() {
-            let played = pos[leg.ankle];
+        for (i, foot) in self.feet.iter_mut().enumerate() {
+            let played = played[i];
             let planted = contacts & (1 << i) != 0;
+            if !planted {
+                foot.wait = false;
+            }
             let fading = |f: &FootState| {
                 let w = f.release_left as f32 / release as f32;
                 played + f.offset * (w * w * (3.0 - 2.0 * w))
             };
-            if planted && foot.lock.is_none() && (blend || self.mode == FootLock::Everywhere) {
+            let may_lock = blend || self.mode == FootLock::Everywhere;
+            if planted && foot.lock.is_none() && !foot.wait && may_lock {
+                // Held where it is shown now: a fading foot where its release has got to.
                 foot.lock = Some(fading(foot));
                 foot.release_left = 0;
             }
@@ -357,6 +355,8 @@ impl FootLocker {
                     foot.lock = None;
                     foot.offset = drift;
                     foot.release_left = release;
+                    // A lock the motion has left is not taken again within the same contact.
+                    foot.wait = planted;
                 }
             }
             targets[i] = match foot.lock {
@@ -372,7 +372,7 @@ impl FootLocker {
         if targets.iter().all(Option::is_none) {
             return (pos, rot);
         }
-        // What the legs cannot reach moves the root (every joint with it).
+        // What the held legs cannot reach moves the root (every joint with it).
         let mut shift = Vec3::ZERO;
         for (leg, t) in legs.iter().zip(&targets) {
             let Some(t) = *t else { continue };
@@ -392,9 +392,22 @@ impl FootLocker {
             }
         }
         let side = rot[graph.carrier().joint] * Vec3::X;
-        for (leg, t) in legs.iter().zip(&targets) {
-            let Some(t) = *t else { continue };
-            let (hip, knee) = two_bone_ik(pos[leg.hip], pos[leg.knee], pos[leg.ankle], t, side);
+        for (i, leg) in legs.iter().enumerate() {
+            // A free foot stays where the motion puts it when the root moves.
+            let Some(t) = targets[i].or((shift != Vec3::ZERO).then_some(played[i])) else {
+                continue;
+            };
+            // Never straight: two held feet can pull the root apart further than the shift
+            // (which gives each alone its soft reach) makes up for.
+            let (h, k, a) = (pos[leg.hip], pos[leg.knee], pos[leg.ankle]);
+            let reach = MAX_REACH * (h.distance(k) + k.distance(a));
+            let d = h.distance(t);
+            let t = if d > reach {
+                h + (t - h) / d * reach
+            } else {
+                t
+            };
+            let (hip, knee) = two_bone_ik(h, k, a, t, side);
             let above = sk.joints[leg.hip].parent.map_or(Quat::IDENTITY, |q| rot[q]);
             let hip_world = hip * rot[leg.hip];
             let knee_world = hip * knee * rot[leg.knee];

@@ -36,13 +36,18 @@ pub struct Glitch {
 /// The speed limit of `motion` (in meters) and its glitches, in frame order.
 #[must_use]
 pub fn find_glitches(motion: &Motion) -> (f64, Vec<Glitch>) {
-    let n = motion.num_frames();
-    let jn = motion.skeleton.num_joints();
-    if n < 2 || jn == 0 {
+    let pos = crate::fk::forward_kinematics(motion, false).positions;
+    glitches_in(&pos, motion.skeleton.num_joints(), motion.frame_time)
+}
+
+/// [`find_glitches`] from the global joint positions (`frames × joints`, meters) at
+/// `dt` seconds per frame.
+#[must_use]
+pub fn glitches_in(pos: &[glam::Vec3], jn: usize, dt: f64) -> (f64, Vec<Glitch>) {
+    let n = pos.len().checked_div(jn).unwrap_or(0);
+    if n < 2 {
         return (SPEED_LIMIT, Vec::new());
     }
-    let pos = crate::fk::forward_kinematics(motion, false).positions;
-    let dt = motion.frame_time;
     // Every joint's speed over step i (frame i to i + 1), step-major, computed once.
     let speeds: Vec<f64> = (0..(n - 1) * jn)
         .map(|k| f64::from((pos[k + jn] - pos[k]).length()) / dt)

@@ -39,6 +39,7 @@ fn params(clips: &[GraphClip], measure: Option<usize>) -> GraphParams {
             beats: Some(4),
             first_downbeat: vec![0; clips.len()],
         }),
+        transition: duet_core::graph::TransitionMethod::Blend,
     }
 }
 
@@ -352,5 +353,24 @@ fn under_half_a_turn_the_blend_is_the_shortest_arc() {
         let theirs = a.slerp(b, w).normalize();
         let d = degrees_between(ours, theirs);
         assert!(d < 0.05, "{d} deg apart: {ours} {theirs} (w {w})");
+    }
+}
+
+#[test]
+fn the_inertial_offset_starts_at_the_difference_and_ends_at_zero() {
+    use duet_core::graph::inertial_offset;
+    let (x0, v0) = (
+        glam::Vec3::new(0.3, -0.1, 0.2),
+        glam::Vec3::new(0.01, 0.02, -0.03),
+    );
+    let k = 40;
+    assert!((inertial_offset(x0, v0, 0, k) - x0).length() < 1e-6);
+    assert!(inertial_offset(x0, v0, k - 1, k).length() < 1e-6);
+    // A critically damped spring never overshoots from rest: the offset only shrinks.
+    let mut last = f32::INFINITY;
+    for p in 0..k {
+        let now = inertial_offset(x0, glam::Vec3::ZERO, p, k).length();
+        assert!(now <= last + 1e-7, "frame {p}: {now} after {last}");
+        last = now;
     }
 }

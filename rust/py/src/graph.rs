@@ -6,7 +6,9 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use duet_core::distance::{self, Progress};
-use duet_core::graph::{Edge, Floor, GraphClip, GraphParams, MeasureSpec, MotionGraph, Threshold};
+use duet_core::graph::{
+    Edge, Floor, GraphClip, GraphParams, MeasureSpec, MotionGraph, Threshold, TransitionMethod,
+};
 use duet_core::{CoreError, Motion, fk, graph_file};
 use glam::Vec3;
 use numpy::ndarray::{Array1, Array2};
@@ -24,7 +26,11 @@ fn positions(m: &Motion, start: usize, end: usize) -> Result<Vec<Vec3>, CoreErro
 }
 
 /// Per-frame bit masks as a `(frames, legs)` bool array.
-pub(crate) fn masks<'py>(py: Python<'py>, mask: &[u8], legs: usize) -> PyResult<Bound<'py, PyArray2<bool>>> {
+pub(crate) fn masks<'py>(
+    py: Python<'py>,
+    mask: &[u8],
+    legs: usize,
+) -> PyResult<Bound<'py, PyArray2<bool>>> {
     let flat: Vec<bool> = mask
         .iter()
         .flat_map(|m| (0..legs).map(move |i| m & (1 << i) != 0))
@@ -314,6 +320,12 @@ impl PyMotionGraph {
             .collect()
     }
 
+    /// How transitions play: `"blend"` or `"inertialize"` (`TRANSITION_METHODS`).
+    #[getter]
+    fn transition_method(&self) -> &'static str {
+        self.inner.info.transition.name()
+    }
+
     /// The joint placed on the stage and read as the dancer's root: the root, or the joint
     /// carrying the translation and facing below a dummy root that never moves.
     #[getter]
@@ -547,11 +559,15 @@ pub fn loads_graph(py: Python<'_>, data: &[u8], name: &str) -> PyResult<PyMotion
 }
 
 /// Build a graph. `clips` are `(name, Motion)` on one skeleton and frame rate, in meters.
-/// `threshold` is `("absolute", D)` or `("quantile", q)`; `measure` is
-/// `(frames per measure, beats per measure or None, first downbeat frame of each clip)`. `progress(done, total, stage name)`
-/// is called about ten times a second from the calling thread; Ctrl-C stops the build.
+/// `threshold` is `("absolute", D)`, `("quantile", q)` or `("coverage", share)`; `measure` is
+/// `(frames per measure, beats per measure or None, first downbeat frame of each clip)`;
+/// `transition` one of `TRANSITION_METHODS`. `progress(done, total, stage name)` is called
+/// about ten times a second from the calling thread; Ctrl-C stops the build.
 #[pyfunction]
-#[pyo3(signature = (clips, window, weights, threshold, band, measure = None, progress = None))]
+#[pyo3(signature = (
+    clips, window, weights, threshold, band, measure = None, progress = None,
+    transition = "blend"
+))]
 #[allow(
     clippy::too_many_arguments,
     reason = "one argument per build parameter, as the Python wrapper passes them"
@@ -565,7 +581,14 @@ pub fn build_graph(
     band: usize,
     measure: Option<(usize, Option<u32>, Vec<usize>)>,
     progress: Option<Bound<'_, PyAny>>,
+    transition: &str,
 ) -> PyResult<PyMotionGraph> {
+    let transition = TransitionMethod::from_name(transition).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "unknown transition method '{transition}'; choose one of {}",
+            TransitionMethod::NAMES.join(", ")
+        ))
+    })?;
     let rule = match threshold.0.as_str() {
         "absolute" => Threshold::Absolute(threshold.1),
         "quantile" => Threshold::Quantile(threshold.1),
@@ -586,6 +609,7 @@ pub fn build_graph(
             beats,
             first_downbeat,
         }),
+        transition,
     };
     let motions: Vec<(String, Arc<Motion>)> = clips
         .iter()

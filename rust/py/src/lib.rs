@@ -32,6 +32,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DEFAULT_STAGE", sim::default_stage())?;
     m.add("FRAME_TIME_RANGE", duet_core::motion::FRAME_TIME_RANGE)?;
     m.add("WORK_BUDGET", duet_core::sim::WORK_BUDGET)?;
+    m.add(
+        "TRANSITION_METHODS",
+        duet_core::graph::TransitionMethod::NAMES.to_vec(),
+    )?;
     m.add("DEFAULT_COVERAGE", duet_core::graph::DEFAULT_COVERAGE)?;
     m.add("FOOT_LOCK_MODES", duet_core::feet::FootLock::NAMES.to_vec())?;
     m.add("FOOT_RULE", sim::foot_rule(py)?)?;

@@ -302,7 +302,13 @@ impl PyMotion {
         Vec<(String, String, String)>,
         Bound<'py, numpy::PyArray2<bool>>,
     )> {
-        let (legs, mask) = py.detach(|| duet_core::feet::motion_contacts(&self.inner));
+        let (legs, mask) = py.detach(|| {
+            let legs = duet_core::feet::legs(&self.inner.skeleton);
+            let pos = duet_core::fk::forward_kinematics(&self.inner, false).positions;
+            let jn = self.inner.skeleton.num_joints();
+            let mask = duet_core::feet::detect_contacts(&pos, jn, self.inner.frame_time, &legs);
+            (legs, mask)
+        });
         let names = &self.inner.skeleton.joints;
         let name = |j: usize| names[j].name.clone();
         Ok((

@@ -81,6 +81,7 @@ pub fn foot_rule(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
         ("release", f::RELEASE),
         ("soft", f64::from(f::SOFT)),
         ("max_drift", f64::from(f::MAX_DRIFT)),
+        ("max_reach", f64::from(f::MAX_REACH)),
     ] {
         d.set_item(k, v)?;
     }

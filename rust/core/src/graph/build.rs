@@ -287,10 +287,10 @@ fn coverage_threshold(
     share: f64,
 ) -> f64 {
     candidates.sort_by(|a, b| a.distance.total_cmp(&b.distance));
-    let frames: Vec<usize> = clips.iter().map(GraphClip::num_frames).collect();
-    let total = frames.iter().sum::<usize>().max(1) as f64;
+    let shapes = shapes(clips);
+    let total = shapes.iter().map(|c| c.frames).sum::<usize>().max(1) as f64;
     let played = |n: usize| {
-        let p = prune(&frames, params, &candidates[..n]);
+        let p = prune(&shapes, params, &candidates[..n]);
         if p.edges.is_empty() { 0 } else { p.played }
     };
     if candidates.is_empty() {
@@ -334,8 +334,8 @@ fn assemble(
     params: &GraphParams,
     found: &Found,
 ) -> Result<MotionGraph, CoreError> {
-    let frames: Vec<usize> = clips.iter().map(GraphClip::num_frames).collect();
-    let shape = prune(&frames, params, &found.transitions);
+    let shapes = shapes(&clips);
+    let shape = prune(&shapes, params, &found.transitions);
     if shape.edges.is_empty() {
         return Err(CoreError::InvalidArgument(format!(
             "no cycle survives: {} transitions under the threshold {:.6} leave no strongly \
@@ -351,6 +351,7 @@ fn assemble(
         weights: params.weights.clone(),
         threshold_rule: params.threshold,
         threshold: found.threshold,
+        transition: params.transition,
         measure_frames: measure.map(|m| m.frames),
         measure_beats: measure.and_then(|m| m.beats),
         pairs: found.pairs,
@@ -360,7 +361,7 @@ fn assemble(
             nodes: shape.nodes_before - shape.nodes.len(),
             edges: shape.edges_before - shape.edges.len(),
             transitions: found.transitions.len() - shape.transitions.len(),
-            frames: frames.iter().sum::<usize>() - shape.played,
+            frames: shapes.iter().map(|c| c.frames).sum::<usize>() - shape.played,
         },
     };
     Ok(MotionGraph::from_parts(
@@ -374,28 +375,58 @@ fn assemble(
     ))
 }
 
-/// Split clips of `frames` frames at the transitions' ends and prune (see [`Pruning`]).
-/// Every transition must join two frames of its clips (the callers filter them).
+/// What the shape of a graph needs of a clip: its length and its glitch frames.
+struct ClipShape<'a> {
+    frames: usize,
+    glitches: &'a [std::ops::Range<usize>],
+}
+
+impl ClipShape<'_> {
+    /// Whether frames `a..b` include a glitch frame.
+    fn glitched(&self, a: u32, b: u32) -> bool {
+        self.glitches
+            .iter()
+            .any(|g| (g.start as u32) < b && a < g.end as u32)
+    }
+}
+
+fn shapes(clips: &[GraphClip]) -> Vec<ClipShape<'_>> {
+    clips
+        .iter()
+        .map(|c| ClipShape {
+            frames: c.num_frames(),
+            glitches: c.glitches(),
+        })
+        .collect()
+}
+
+/// Split clips at the transitions' ends and around their glitches, leave out every edge that
+/// would play a glitch frame (the clip is cut there), and prune (see [`Pruning`]). Every
+/// transition must join two frames of its clips (the callers filter them).
 #[allow(clippy::too_many_lines, reason = "one pass that reads best whole")]
-fn prune(frames: &[usize], params: &GraphParams, transitions: &[Transition]) -> Pruning {
+fn prune(clips: &[ClipShape<'_>], params: &GraphParams, transitions: &[Transition]) -> Pruning {
     let k = params.window as u32;
     let measure = params.measure.as_ref();
     // Split points of every clip.
-    let mut points: Vec<BTreeSet<u32>> = vec![BTreeSet::new(); frames.len()];
-    match measure {
-        Some(m) => {
-            for (c, &n) in frames.iter().enumerate() {
-                let mut b = m.first_downbeat[c];
-                while b <= n {
-                    points[c].insert(b as u32);
-                    b += m.frames;
-                }
+    let mut points: Vec<BTreeSet<u32>> = vec![BTreeSet::new(); clips.len()];
+    if let Some(m) = measure {
+        for (c, clip) in clips.iter().enumerate() {
+            let mut b = m.first_downbeat[c];
+            while b <= clip.frames {
+                points[c].insert(b as u32);
+                b += m.frames;
             }
         }
-        None => {
-            for t in transitions {
-                points[t.from_clip as usize].insert(t.from_frame);
-                points[t.to_clip as usize].insert(t.to_frame + 1);
+    } else {
+        for t in transitions {
+            points[t.from_clip as usize].insert(t.from_frame);
+            points[t.to_clip as usize].insert(t.to_frame + 1);
+        }
+        // A glitch becomes edges of its own, left out below.
+        for (c, clip) in clips.iter().enumerate() {
+            for g in clip.glitches {
+                points[c].insert(g.start as u32);
+                points[c].insert(g.end.min(clip.frames) as u32);
             }
         }
     }
@@ -424,6 +455,9 @@ fn prune(frames: &[usize], params: &GraphParams, transitions: &[Transition]) -> 
                 if (w[1] - w[0]) as usize != m.frames {
                     continue;
                 }
+            }
+            if clips[c].glitched(w[0], w[1]) {
+                continue;
             }
             edges.push(Edge {
                 from: node_of(c as u32, w[0]).unwrap_or(0),
@@ -455,6 +489,13 @@ fn prune(frames: &[usize], params: &GraphParams, transitions: &[Transition]) -> 
         let (Some(from), Some(to)) = (node_of(t.from_clip, from), node_of(t.to_clip, to)) else {
             continue;
         };
+        // No blend or tail may play a glitch frame.
+        let b = t.to_frame + 1 - k;
+        if clips[t.from_clip as usize].glitched(t.from_frame, t.from_frame + k)
+            || clips[t.to_clip as usize].glitched(b, tail.end.max(t.to_frame + 1))
+        {
+            continue;
+        }
         edges.push(Edge {
             from,
             to,
@@ -524,7 +565,7 @@ fn prune(frames: &[usize], params: &GraphParams, transitions: &[Transition]) -> 
     kept_edges.sort_by_key(|e| (e.from, e.transition.is_some(), e.to, e.transition));
     // A database frame is played if a kept edge plays it: in a clip piece, a transition's
     // tail, or either side of a blend.
-    let mut played: Vec<Vec<bool>> = frames.iter().map(|&n| vec![false; n]).collect();
+    let mut played: Vec<Vec<bool>> = clips.iter().map(|c| vec![false; c.frames]).collect();
     for e in &kept_edges {
         played[e.clip as usize][e.tail.start as usize..e.tail.end as usize].fill(true);
         if let Some(t) = e.transition {

@@ -117,6 +117,57 @@ pub enum Threshold {
     Coverage(f64),
 }
 
+/// How a transition edge moves from its source clip into its destination, chosen per build.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TransitionMethod {
+    /// Kovar's ease-in/ease-out blend of the two windows.
+    #[default]
+    Blend,
+    /// Holden's inertialization: the destination plays at once, with the difference from the
+    /// source (pose and velocity) added on and decaying to nothing over the window, a
+    /// critically damped spring with half-life [`INERTIAL_HALF_LIFE`] of the window.
+    Inertialize,
+}
+
+impl TransitionMethod {
+    /// Every method's name, the default first.
+    pub const NAMES: [&'static str; 2] = ["blend", "inertialize"];
+
+    /// Its name.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            TransitionMethod::Blend => "blend",
+            TransitionMethod::Inertialize => "inertialize",
+        }
+    }
+
+    /// The method named `name`, if any.
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<TransitionMethod> {
+        [TransitionMethod::Blend, TransitionMethod::Inertialize]
+            .into_iter()
+            .find(|m| m.name() == name)
+    }
+}
+
+/// The inertializing spring's half-life as a share of the window: the offset is down to 2%
+/// by the window's end (the rest is tapered off linearly, so the edge ends exactly on its
+/// destination clip).
+pub const INERTIAL_HALF_LIFE: f64 = 0.25;
+
+/// The offset of an inertialized transition `p` frames in (of `k`): a critically damped
+/// spring from offset `x0` and velocity `v0` (per frame), `(x0 + (v0 + y·x0)·p)·e^(−y·p)`
+/// with `y = 2 ln 2 / half-life`, minus its value at `k − 1` scaled by `p / (k − 1)`.
+#[must_use]
+pub fn inertial_offset(x0: Vec3, v0: Vec3, p: usize, k: usize) -> Vec3 {
+    let half_life = (INERTIAL_HALF_LIFE * k as f64).max(0.5);
+    let y = (2.0 * std::f64::consts::LN_2 / half_life) as f32;
+    let at = |p: f32| (x0 + (v0 + x0 * y) * p) * (-y * p).exp();
+    let last = (k.max(2) - 1) as f32;
+    at(p as f32) - at(last) * (p as f32 / last)
+}
+
 /// The coverage rule's default share of the database's frames.
 pub const DEFAULT_COVERAGE: f64 = 0.9;
 
@@ -144,6 +195,8 @@ pub struct GraphParams {
     pub band: usize,
     /// Measure-synchronous mode.
     pub measure: Option<MeasureSpec>,
+    /// How transitions play.
+    pub transition: TransitionMethod,
 }
 
 /// A clip of the graph's database.
@@ -156,15 +209,26 @@ pub struct GraphClip {
     rotations: Vec<Quat>,
     translations: Vec<Vec3>,
     contacts: Vec<u8>,
+    glitches: Vec<Range<usize>>,
+}
+
+/// A clip's foot contacts and glitch frames, from one pass of FK (derived from the motion,
+/// so a graph file needs no field for them and an older file gets them too).
+fn clip_features(motion: &Motion) -> (Vec<u8>, Vec<Range<usize>>) {
+    let legs = crate::feet::legs(&motion.skeleton);
+    let jn = motion.skeleton.num_joints();
+    let pos = crate::fk::forward_kinematics(motion, false).positions;
+    let contacts = crate::feet::detect_contacts(&pos, jn, motion.frame_time, &legs);
+    let (_, glitches) = crate::glitch::glitches_in(&pos, jn, motion.frame_time);
+    (contacts, glitches.into_iter().map(|g| g.frames).collect())
 }
 
 impl GraphClip {
-    /// A clip, with its local rotations and translations cached for playback and its foot
-    /// contacts detected (see [`crate::feet`]; derived from the motion, so a graph file
-    /// needs no field for them and an older file gets them too).
+    /// A clip, with its local rotations and translations cached for playback, its foot
+    /// contacts ([`crate::feet`]) and its capture glitches ([`crate::glitch`]) found.
     #[must_use]
     pub fn new(name: String, motion: Motion) -> Self {
-        let (_, contacts) = crate::feet::motion_contacts(&motion);
+        let (contacts, glitches) = clip_features(&motion);
         let rotations = motion.local_rotations();
         let translations = motion
             .local_translations()
@@ -177,7 +241,14 @@ impl GraphClip {
             rotations,
             translations,
             contacts,
+            glitches,
         }
+    }
+
+    /// Frames of capture glitches ([`crate::glitch`]), which no edge plays.
+    #[must_use]
+    pub fn glitches(&self) -> &[Range<usize>] {
+        &self.glitches
     }
 
     /// Per frame, bit `i` set when leg `i` of [`MotionGraph::legs`] is planted.
@@ -293,6 +364,8 @@ pub struct BuildInfo {
     pub threshold_rule: Threshold,
     /// The distance threshold it resolved to.
     pub threshold: f64,
+    /// How transitions play.
+    pub transition: TransitionMethod,
     /// Frames per measure, in measure-synchronous graphs.
     pub measure_frames: Option<usize>,
     /// Beats per measure, in measure-synchronous graphs built from music.

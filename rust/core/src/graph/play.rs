@@ -2,7 +2,10 @@
 
 use glam::{Quat, Vec3};
 
-use super::{Floor, LocalPose, MotionGraph, blend_hemispheres, blend_rotation, blend_weight};
+use super::{
+    Floor, LocalPose, MotionGraph, TransitionMethod, blend_hemispheres, blend_rotation,
+    blend_weight, inertial_offset,
+};
 use crate::error::CoreError;
 use crate::feet::{FootLock, FootLocker};
 use crate::motion::Motion;
@@ -25,7 +28,9 @@ impl MotionGraph {
             }
         };
         let blend_len = if edge.transition.is_some() { k } else { 0 };
-        if p < blend_len {
+        if p < blend_len && self.info.transition == TransitionMethod::Inertialize {
+            self.inertialized(edge.transition.unwrap_or(0) as usize, p)
+        } else if p < blend_len {
             let t = &self.transitions[edge.transition.unwrap_or(0) as usize];
             let a = clip_frame(t.from_clip, t.from_frame as usize + p);
             let mut b = clip_frame(t.to_clip, t.to_frame as usize + 1 - k + p);
@@ -67,6 +72,49 @@ impl MotionGraph {
             self.carrier().transform(&mut pose, &edge.align);
             pose
         }
+    }
+
+    /// Frame `p` of transition `t` inertialized: the destination's frame plus the offset from
+    /// the source at the transition (its first two frames give pose and velocity), decaying.
+    fn inertialized(&self, t: usize, p: usize) -> LocalPose {
+        let t = &self.transitions[t];
+        let k = self.info.window;
+        let jn = self.skeleton.num_joints();
+        let carrier = self.carrier();
+        let frame = |clip: u32, f: usize, align: bool| {
+            let c = &self.clips[clip as usize];
+            let mut pose = LocalPose {
+                rotations: c.rotations[f * jn..(f + 1) * jn].to_vec(),
+                translations: c.translations[f * jn..(f + 1) * jn].to_vec(),
+            };
+            if align {
+                carrier.transform(&mut pose, &t.align);
+            }
+            pose
+        };
+        let (fa, fb) = (t.from_frame as usize, t.to_frame as usize + 1 - k);
+        let (a0, a1) = (
+            frame(t.from_clip, fa, false),
+            frame(t.from_clip, fa + 1, false),
+        );
+        let (b0, b1) = (frame(t.to_clip, fb, true), frame(t.to_clip, fb + 1, true));
+        let mut out = frame(t.to_clip, fb + p, true);
+        let log = |q: Quat| {
+            let q = if q.w < 0.0 { -q } else { q };
+            q.normalize().to_scaled_axis()
+        };
+        for j in 0..jn {
+            let r0 = log(a0.rotations[j] * b0.rotations[j].conjugate());
+            let va = log(a1.rotations[j] * a0.rotations[j].conjugate());
+            let vb = log(b1.rotations[j] * b0.rotations[j].conjugate());
+            let r = inertial_offset(r0, va - vb, p, k);
+            out.rotations[j] = (Quat::from_scaled_axis(r) * out.rotations[j]).normalize();
+            let x0 = a0.translations[j] - b0.translations[j];
+            let v0 = (a1.translations[j] - a0.translations[j])
+                - (b1.translations[j] - b0.translations[j]);
+            out.translations[j] += inertial_offset(x0, v0, p, k);
+        }
+        out
     }
 
     /// Every frame of edge `e` and then the first frame of what follows it (the end node's

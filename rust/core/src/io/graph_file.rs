@@ -18,15 +18,16 @@ use serde::{Deserialize, Serialize};
 use crate::error::CoreError;
 use crate::graph::{
     Annotations, BuildInfo, Edge, Floor, GraphClip, MotionGraph, Node, Pruned, Threshold,
-    Transition,
+    Transition, TransitionMethod,
 };
 use crate::motion::Motion;
 
 /// The file's magic bytes.
 pub const MAGIC: &[u8; 8] = b"DUETGRPH";
 /// The format version this build writes. Version 2 appends [`ExtrasV2`] to the version 1
-/// payload; version 1 files still load (with no meter).
-pub const VERSION: u32 = 2;
+/// payload, version 3 [`ExtrasV3`] after it; older files still load (with no meter, with
+/// blended transitions).
+pub const VERSION: u32 = 3;
 /// The oldest format version this build reads.
 pub const OLDEST_VERSION: u32 = 1;
 const HEADER: usize = 8 + 4 + 4 + 8 + 4;
@@ -46,6 +47,13 @@ struct FileV1 {
 #[derive(Serialize, Deserialize)]
 struct ExtrasV2 {
     measure_beats: Option<u32>,
+}
+
+/// What version 3 added, after [`ExtrasV2`].
+#[derive(Serialize, Deserialize)]
+struct ExtrasV3 {
+    /// `TransitionMethod::NAMES` index.
+    transition: u8,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -203,6 +211,10 @@ pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
         measure_beats: g.info.measure_beats,
     };
     payload.extend(postcard::to_allocvec(&extras).unwrap_or_default());
+    let v3 = ExtrasV3 {
+        transition: u8::from(g.info.transition == TransitionMethod::Inertialize),
+    };
+    payload.extend(postcard::to_allocvec(&v3).unwrap_or_default());
     let mut out = Vec::with_capacity(HEADER + payload.len());
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&VERSION.to_le_bytes());
@@ -294,13 +306,18 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
             rest,
         )
     };
+    let (v3, rest) = if version >= 3 {
+        postcard::take_from_bytes::<ExtrasV3>(rest).map_err(corrupt)?
+    } else {
+        (ExtrasV3 { transition: 0 }, rest)
+    };
     if !rest.is_empty() {
         return Err(bad(format!(
             "corrupt contents: {} bytes left after the graph",
             rest.len()
         )));
     }
-    build(file, &extras).map_err(bad)
+    build(file, &extras, &v3).map_err(bad)
 }
 
 /// `Err` naming the first value of `values` that is not finite.
@@ -319,7 +336,12 @@ fn finite_floor(what: &str, f: (f64, f64, f64)) -> Result<(), String> {
 }
 
 #[allow(clippy::too_many_lines, reason = "one pass that reads best whole")]
-fn build(f: FileV1, extras: &ExtrasV2) -> Result<MotionGraph, String> {
+fn build(f: FileV1, extras: &ExtrasV2, v3: &ExtrasV3) -> Result<MotionGraph, String> {
+    let transition = match v3.transition {
+        0 => TransitionMethod::Blend,
+        1 => TransitionMethod::Inertialize,
+        other => return Err(format!("unknown transition method {other}")),
+    };
     crate::motion::check_frame_time(f.frame_time)?;
     let skeleton_motion = crate::bvh::parse(f.skeleton_bvh.as_bytes(), "skeleton")
         .map_err(|e| format!("bad skeleton: {e}"))?;
@@ -501,6 +523,7 @@ fn build(f: FileV1, extras: &ExtrasV2) -> Result<MotionGraph, String> {
             other => return Err(format!("unknown threshold rule {other}")),
         },
         threshold: i.threshold,
+        transition,
         measure_frames: i.measure_frames.map(|m| m as usize),
         measure_beats: extras.measure_beats.filter(|_| i.measure_frames.is_some()),
         pairs: i.pairs,
@@ -541,10 +564,11 @@ mod tests {
         let bytes = to_bytes(&g);
         let (mut file, rest): (FileV1, &[u8]) =
             postcard::take_from_bytes(&bytes[HEADER..]).unwrap();
-        let mut extras: ExtrasV2 = postcard::from_bytes(rest).unwrap();
+        let (mut extras, rest): (ExtrasV2, &[u8]) = postcard::take_from_bytes(rest).unwrap();
         edit(&mut file, &mut extras);
         let mut payload = postcard::to_allocvec(&file).unwrap();
         payload.extend(postcard::to_allocvec(&extras).unwrap());
+        payload.extend_from_slice(rest);
         let mut out = bytes[..16].to_vec();
         out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
         out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());

@@ -9,7 +9,7 @@ use super::{
 /// Branching walks the avoid lookahead may expand per decision, shared by the candidates
 /// (each gets an equal part of what is left; one that finds a safe walk early leaves its part
 /// to the others). It bounds the cost of the worst decision, when nothing is safe.
-const AVOID_BUDGET: usize = 128;
+const AVOID_BUDGET: usize = 512;
 /// Fewest expansions a candidate gets, however many there are.
 const AVOID_MIN_SHARE: usize = 8;
 /// Fraction of the performer's extrapolated travel counted as uncertainty (a performer walking
@@ -204,6 +204,13 @@ impl Sim {
         let safe: Vec<usize> = (0..cands.len())
             .filter(|&i| scores[i] >= params.min_distance)
             .collect();
+        // Variety only among walks with the whole margin: a walk that keeps the distance by
+        // centimetres leads into a corner the next performer step closes.
+        let ample: Vec<usize> = safe
+            .iter()
+            .copied()
+            .filter(|&i| scores[i] >= params.min_distance * SAFE_MARGIN - 1e-9)
+            .collect();
         let lead = if stale {
             format!("performer stale ({age:.1} s old): avoiding its last position; ")
         } else {
@@ -219,7 +226,11 @@ impl Sim {
             )
         } else {
             (
-                self.pick(&safe),
+                if ample.is_empty() {
+                    argmax(&scores)
+                } else {
+                    self.pick(&ample)
+                },
                 format!(
                     "{lead}{} of {} candidates keep {} m",
                     safe.len(),
