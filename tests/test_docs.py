@@ -74,3 +74,31 @@ def test_the_readme_pictures_show_what_their_captions_say(tmp_path: Path) -> Non
     # The script draws them anew, and what it draws passes the same check.
     for path in pictures.make(tmp_path):
         _shows_what_its_caption_says(path)
+
+
+def test_the_foot_lock_picture_shows_the_slide_and_the_lock(tmp_path: Path) -> None:
+    pytest.importorskip("pygame")
+    import numpy as np
+    import pygame
+
+    pictures = _pictures()
+    doc = (ROOT / "docs" / "motion-quality.md").read_text(encoding="utf-8")
+    assert f"![{pictures.FOOT_LOCK_CAPTION}](img/{pictures.FOOT_LOCK_PICTURE})" in doc
+    travel = pictures.foot_lock_picture(tmp_path / "footlock.png")
+    # Unlocked, the planted ankle slides centimetres in the blend; locked, not at all.
+    assert travel["off"] > 0.03
+    assert travel["blends"] < 1e-3
+    for path in (tmp_path / "footlock.png", ROOT / "docs" / "img" / pictures.FOOT_LOCK_PICTURE):
+        img = np.transpose(pygame.surfarray.array3d(pygame.image.load(str(path))), (1, 0, 2))
+        rgb = img.astype(int)
+        half = rgb.shape[1] // 2
+
+        def columns(colour: tuple[int, int, int], part: np.ndarray) -> int:
+            mask = np.all(np.abs(part - np.array(colour)) < 30, axis=2)
+            return int(mask.any(axis=0).sum())
+
+        red = columns(pictures.OFF_COLOUR, rgb[:, :half])
+        green = columns(pictures.ON_COLOUR, rgb[:, half:])
+        # The red trail is wider than the green dot: the slide shows.
+        assert red > green + 10, (red, green)
+        assert green > 0
