@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pyengine
-from pyengine._core import DEFAULT_STAGE, WORK_BUDGET, Sim
+from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES, WORK_BUDGET, Sim
 from pyengine.engine import DEFAULT_PLUGIN_BUDGET, Engine
 
 if TYPE_CHECKING:
@@ -92,6 +92,11 @@ def main() -> None:
     graph = pyengine.build_graph(db, progress=False)
     print(f"{name}: graph of {graph.num_edges} edges built in {time.perf_counter() - t:.1f} s")
 
+    for lock in FOOT_LOCK_MODES:
+        s = Sim(graph, 1, DEFAULT_STAGE, (0.0, 0.0, 0.0))
+        s.foot_lock = lock
+        t_lock = per_call(lambda s=s: s.step(1), 20000)
+        print(f"tick, foot lock {lock:<11}   {t_lock * 1e6:8.2f} us")
     sim = Sim(graph, 1, DEFAULT_STAGE, (0.0, 0.0, 0.0))
     tick = per_call(lambda: sim.step(1), 20000)
     pose = per_call(lambda: (sim.step(1), sim.pose()), 20000)

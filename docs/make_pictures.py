@@ -140,7 +140,9 @@ def foot_lock_picture(path: Path, size: tuple[int, int] = (960, 480)) -> dict[st
             u = float(np.dot(p[[0, 2]] - centre, axis))
             return (panel * w + w // 2 + round(u * scale), h - 40 - round(p[1] * scale))
 
-        pygame.draw.line(surface, (90, 90, 100), (panel * w + 20, h - 40), (panel * w + w - 20, h - 40))
+        pygame.draw.line(
+            surface, (90, 90, 100), (panel * w + 20, h - 40), (panel * w + w - 20, h - 40)
+        )
         for f in range(0, len(pos), 3):
             shade = (110, 110, 130) if not on[f] else (170, 170, 190)
             for joints in (other, chain):

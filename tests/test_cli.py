@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING
 
 import pytest
 
+import pyengine
 from pyengine.cli import main
 
 if TYPE_CHECKING:
@@ -47,6 +48,38 @@ def test_build_then_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     info = capsys.readouterr().out
     # The same statistics, read back from the file.
     assert built.splitlines()[1:] == info.splitlines()[1:]
+
+
+def test_quality_report_and_new_build_options(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "q.duetgraph"
+    args = ["build", "-q", "-o", str(out), "--threshold", "coverage", "--transition", "inertialize"]
+    assert main([*args, str(pyengine.default_data_dir() / "waves.bvh")]) == 0
+    built = capsys.readouterr().out
+    assert "the lowest playing 90% of the frames" in built
+    assert "transitions inertialize" in built
+    assert "frames playable 100.0%" in built
+    assert main(["info", str(out), "--quality", "--minutes", "0.5", "--seed", "2"]) == 0
+    report = capsys.readouterr().out
+    for figure in (
+        "foot sliding, cm per contact frame",
+        "contact steps above 0.3 m/s",
+        "rotation jumps inside blends",
+        "peak joint speed",
+        "glitches:",
+        "frames playable",
+        "off stage:",
+        "back-to-back repeats",
+    ):
+        assert figure in report, figure
+    assert "seed 2" in report
+    with pytest.raises(SystemExit):
+        main(["info", str(out), "--quality", "--minutes", "-1"])
+    with pytest.raises(SystemExit):
+        main(["build", "--transition", "crossfade"])
+    assert main(["build", "-q", "-o", str(out), "--threshold", "coverage:150%"]) == 1
+    assert "coverage must be a share" in capsys.readouterr().err
 
 
 def test_measure_build_and_bad_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

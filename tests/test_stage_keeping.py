@@ -18,6 +18,15 @@ def graph() -> pyengine.MotionGraph:
     return pyengine.build_graph(pyengine.load_default_database(), progress=False)
 
 
+@pytest.fixture(scope="module")
+def salsa_graph() -> pyengine.MotionGraph:
+    from tests.conftest import SALSA
+
+    if not SALSA.is_dir() or not any(SALSA.glob("*.bvh")):
+        pytest.skip("CMU salsa data not present at ../shared/data/bvh/cmu-salsa")
+    return pyengine.build_graph(pyengine.Database.load(SALSA), progress=False)
+
+
 def walk(graph: pyengine.MotionGraph, seed: int) -> tuple[np.ndarray, list[int]]:
     """Each tick's distance past the stage's edge (meters, 0 on it) and the edges started."""
     sim = Sim(graph, seed, DEFAULT_STAGE, (0.0, 0.0, 0.0))
@@ -58,6 +67,15 @@ def test_random_walks_stay_on_the_stage_and_do_not_loop(
     # Before: 84-99% of the time off the stage, up to 46 m away.
     assert past.max() <= 0.3, f"{past.max():.2f} m past the edge"
     assert np.mean(past > 0) < 0.02
+    assert repeated_share(started, seconds) < 0.10
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_salsa_walks_stay_on_the_stage(salsa_graph: pyengine.MotionGraph, seed: int) -> None:
+    past, started = walk(salsa_graph, seed)
+    seconds = salsa_graph.edge_table()[:, 2] * salsa_graph.frame_time
+    # Before: 18-60% of the time off the stage, up to 3.6 m away.
+    assert past.max() <= 0.3, f"{past.max():.2f} m past the edge"
     assert repeated_share(started, seconds) < 0.10
 
 

@@ -29,7 +29,7 @@ pub(super) const RECENT: f64 = 8.0;
 
 /// Meters inside the stage's edge a walk is asked to keep: a dancer with room to turn is never
 /// trapped against the edge by a long move that only leads out.
-const MARGIN: f64 = 0.5;
+const MARGIN: f64 = 0.75;
 /// How much more a meter past the edge costs than a meter inside the margin.
 const OUTSIDE: f64 = 10.0;
 
