@@ -122,6 +122,7 @@ class Database:
         *,
         reference: Motion | None = None,
         rename: Mapping[str, str] | None = None,
+        root: str | None = None,
     ) -> None:
         lo, hi = FRAME_TIME_RANGE
         if frame_time is not None and not (math.isfinite(frame_time) and lo <= frame_time <= hi):
@@ -132,6 +133,9 @@ class Database:
         self._frame_time = frame_time
         self._reference = reference
         self._rename = dict(rename or {})
+        self.root = root
+        """The joint named as carrying the body's translation and facing (the joints above it
+        must never move), or None to detect it (`carrier`)."""
         self._clips: list[Clip] = []
 
     # -- building -------------------------------------------------------------------------
@@ -213,7 +217,9 @@ class Database:
     def from_manifest(cls, path: str | Path) -> Database:
         """A database described by a TOML manifest.
 
-        ``[database]`` may set ``frame_rate`` (fps) and ``rename`` (a table); each ``[[clip]]``
+        ``[database]`` may set ``frame_rate`` (fps), ``rename`` (a table) and ``root`` (the
+        joint carrying the translation and facing, when a dummy joint above it is not quite
+        still; detected otherwise); each ``[[clip]]``
         has ``file`` (relative to the manifest) and optionally ``name``, ``unit``, ``bpm``,
         ``beats_per_measure`` and ``first_downbeat`` (seconds).
         """
@@ -236,7 +242,10 @@ class Database:
                 f"{p}: [database] frame_rate = {rate!r} is not a rate from "
                 f"{1 / hi:g} to {1 / lo:g} fps"
             )
-        db = cls(1.0 / float(rate) if rate else None, rename=head.get("rename"))
+        root = head.get("root")
+        if root is not None and not isinstance(root, str):
+            raise DatabaseError(f"{p}: [database] root = {root!r} is not a joint name")
+        db = cls(1.0 / float(rate) if rate else None, rename=head.get("rename"), root=root)
         clips = doc.get("clip", [])
         if not clips:
             raise DatabaseError(f"{p}: the manifest lists no [[clip]] entries")
@@ -324,7 +333,14 @@ class Database:
         """The joint read as the dancer's root: the root, or the joint carrying the
         translation and facing below a dummy root that never moves."""
         if not self._clips:
-            return ""
+            return self.root or ""
+        if self.root is not None:
+            if self.root not in self.joint_names:
+                raise DatabaseError(
+                    f"the database names {self.root!r} as its root, a joint the skeleton "
+                    "does not have"
+                )
+            return self.root
         return self.joint_names[carrier_joint([c.motion for c in self._clips])]
 
     def report(self) -> list[str]:

@@ -338,7 +338,8 @@ def build_graph(
 
     ok = False
     try:
-        graph = _core.build_graph(clips, k, w, rule, band_frames, spec, callback, transition)
+        named = carrier if database.root is not None else None
+        graph = _core.build_graph(clips, k, w, rule, band_frames, spec, callback, transition, named)
         ok = True
         return graph
     finally:

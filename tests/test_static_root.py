@@ -19,13 +19,17 @@ if TYPE_CHECKING:
     from pathlib import Path
 
 
-def wrapped(text: str, turn: float) -> str:
+def wrapped(text: str, turn: float, jitter: float = 0.0) -> str:
     """A BVH take with a static root above its old one (all its channels fixed)."""
     head, motion = text.split("MOTION\n", 1)
     body = head.split("HIERARCHY\n", 1)[1].replace("ROOT ", "JOINT ", 1)
     body = "\n".join("\t" + line if line else line for line in body.split("\n"))
     lines = motion.split("\n")
-    frames = [f"0 0 0 0 0 {turn:g} {line}" for line in lines[2:] if line.strip()]
+    frames = [
+        f"0 0 0 0 0 {turn + jitter * (-1) ** i:g} {line}"
+        for i, line in enumerate(lines[2:])
+        if line.strip()
+    ]
     return (
         "HIERARCHY\nROOT Root\n{\n\tOFFSET 0 0 0\n"
         "\tCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
@@ -154,3 +158,43 @@ def test_the_quality_report_sees_no_jumps(turned: pyengine.MotionGraph) -> None:
     report = quality_report(turned, seconds=60.0)
     assert report.rotation_jumps == 0
     assert report.off_stage_max <= 0.3
+
+
+def test_a_dummy_root_that_jitters_can_be_named(tmp_path: Path) -> None:
+    # An exporter's dummy that is not quite still (a hundredth of a degree) is not detected;
+    # the database names the hips instead, and the graph places them.
+    for clip in pyengine.load_default_database():
+        text = wrapped(pyengine.dumps_bvh(clip.motion), 0.0, jitter=0.01)
+        (tmp_path / f"{clip.name}.bvh").write_text(text)
+    (tmp_path / "manifest.toml").write_text(
+        '[database]\nroot = "Hips"\n'
+        + "".join(
+            f'[[clip]]\nfile = "{c.name}.bvh"\nunit = "m"\n'
+            for c in pyengine.load_default_database()
+        )
+    )
+    loose = pyengine.Database.load(*sorted(tmp_path.glob("*.bvh")), unit="m")
+    assert loose.carrier == "Root"
+    named = pyengine.Database.from_manifest(tmp_path / "manifest.toml")
+    assert named.carrier == "Hips"
+    graph = pyengine.build_graph(named, progress=False)
+    assert graph.carrier == "Hips"
+    moved = sum(
+        abs(graph.edge(e).displacement[0]) + abs(graph.edge(e).displacement[1]) > 0.05
+        for e in range(graph.num_edges)
+    )
+    assert moved > graph.num_edges / 4
+    with_file = tmp_path / "g.duetgraph"
+    pyengine.save_graph(graph, with_file)
+    assert pyengine.load_graph(with_file).carrier == "Hips"
+
+
+def test_a_named_root_must_have_still_joints_above(tmp_path: Path) -> None:
+    db = pyengine.Database(root="Spine1")
+    for clip in pyengine.load_default_database():
+        db.add(clip.motion, name=clip.name, unit="m")
+    with pytest.raises(ValueError, match="'Spine1' cannot carry the body: 'Hips' above it moves"):
+        pyengine.build_graph(db, progress=False)
+    db.root = "Nose"
+    with pytest.raises(pyengine.DatabaseError, match="'Nose' as its root"):
+        pyengine.build_graph(db, progress=False)

@@ -42,6 +42,7 @@ fn main() {
             first_downbeat: vec![0; args.len()],
         }),
         transition: duet_core::graph::TransitionMethod::Blend,
+        carrier: None,
     };
     let t = Instant::now();
     let g = MotionGraph::build(clips, &params, &Progress::default()).expect("graph");

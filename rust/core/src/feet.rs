@@ -13,9 +13,12 @@
 //! contact began (in stage coordinates, so a lock survives edge ends), solved with an
 //! analytic two-bone IK of hip, knee and ankle that keeps the foot's world orientation.
 //! When the contact ends, the offset between the held and the played position decays to
-//! zero over [`RELEASE`] seconds (smoothstep), so the foot lifts off without a jump. A leg
+//! zero over [`RELEASE`] seconds (smoothstep), so the foot lifts off without a jump; a lock
+//! the played motion has left by [`MAX_DRIFT`] lets go and waits for the next contact. A leg
 //! is never stretched past a soft limit ([`SOFT`] of its length, approached exponentially,
-//! so the knee never snaps straight); what the leg cannot reach moves the root instead.
+//! so the knee never snaps straight); what the held legs cannot reach moves the root, a free
+//! foot stays where the motion puts it when the root moves, and no target goes past
+//! [`MAX_REACH`] of the leg (two held feet can pull the root apart).
 
 use glam::{DQuat, DVec3, Quat, Vec3};
 

@@ -99,20 +99,7 @@ pub fn carrier_joint(motions: &[&Motion]) -> usize {
         return 0;
     };
     let joints = &first.skeleton.joints;
-    let still = |j: usize| {
-        joints[j].channels.is_empty()
-            || (0..joints[j].channels.len()).all(|k| {
-                let ch = joints[j].first_channel + k;
-                let mut range = (f64::INFINITY, f64::NEG_INFINITY);
-                for m in motions {
-                    let c = m.num_channels();
-                    for v in m.channels.iter().skip(ch).step_by(c.max(1)) {
-                        range = (range.0.min(*v), range.1.max(*v));
-                    }
-                }
-                range.1 - range.0 <= STATIC_CHANNEL
-            })
-    };
+    let still = |j: usize| joint_is_still(motions, j);
     let mut j = 0;
     loop {
         let mut children = (0..joints.len()).filter(|&c| joints[c].parent == Some(j));
@@ -124,6 +111,72 @@ pub fn carrier_joint(motions: &[&Motion]) -> usize {
         }
         j = child;
     }
+}
+
+/// Whether joint `j` never moves in `motions`: no channels, or each constant over every take.
+fn joint_is_still(motions: &[&Motion], j: usize) -> bool {
+    joint_moves_less(motions, j, STATIC_CHANNEL, STATIC_CHANNEL)
+}
+
+/// How far a joint above a named carrier may move (a dummy root that is not quite still): its
+/// rotation channels, degrees.
+pub const NAMED_STILL_DEGREES: f64 = 0.5;
+/// ... and its position channels, meters (graph clips are in meters).
+pub const NAMED_STILL_METERS: f64 = 0.005;
+
+/// Whether every channel of joint `j` varies less than `degrees` (rotations) or `units`
+/// (positions) over every take.
+fn joint_moves_less(motions: &[&Motion], j: usize, degrees: f64, units: f64) -> bool {
+    let Some(first) = motions.first() else {
+        return true;
+    };
+    let joint = &first.skeleton.joints[j];
+    joint.channels.is_empty()
+        || joint.channels.iter().enumerate().all(|(k, kind)| {
+            let limit = match kind {
+                crate::skeleton::Channel::Rotation(_) => degrees,
+                crate::skeleton::Channel::Position(_) => units,
+            };
+            let ch = joint.first_channel + k;
+            let mut range = (f64::INFINITY, f64::NEG_INFINITY);
+            for m in motions {
+                let c = m.num_channels();
+                for v in m.channels.iter().skip(ch).step_by(c.max(1)) {
+                    range = (range.0.min(*v), range.1.max(*v));
+                }
+            }
+            range.1 - range.0 <= limit
+        })
+}
+
+/// `Ok` when joint `j` of `motions` (meters) can carry the body: it exists and every joint
+/// above it stays within [`NAMED_STILL_DEGREES`] and [`NAMED_STILL_METERS`]; else what is
+/// wrong.
+///
+/// # Errors
+/// A message naming the joint, or the moving joint above it.
+pub fn check_carrier(motions: &[&Motion], j: usize) -> Result<(), String> {
+    let Some(first) = motions.first() else {
+        return Ok(());
+    };
+    let joints = &first.skeleton.joints;
+    if j >= joints.len() {
+        return Err(format!(
+            "joint {j} cannot carry the body: the skeleton has {} joints",
+            joints.len()
+        ));
+    }
+    let mut up = joints[j].parent;
+    while let Some(p) = up {
+        if !joint_moves_less(motions, p, NAMED_STILL_DEGREES, NAMED_STILL_METERS) {
+            return Err(format!(
+                "'{}' cannot carry the body: '{}' above it moves",
+                joints[j].name, joints[p].name
+            ));
+        }
+        up = joints[p].parent;
+    }
+    Ok(())
 }
 
 /// `Ok` for a frame time inside [`FRAME_TIME_RANGE`], else what is wrong with it.

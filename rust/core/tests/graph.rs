@@ -40,6 +40,7 @@ fn params(clips: &[GraphClip], measure: Option<usize>) -> GraphParams {
             first_downbeat: vec![0; clips.len()],
         }),
         transition: duet_core::graph::TransitionMethod::Blend,
+        carrier: None,
     }
 }
 

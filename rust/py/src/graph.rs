@@ -561,12 +561,13 @@ pub fn loads_graph(py: Python<'_>, data: &[u8], name: &str) -> PyResult<PyMotion
 /// Build a graph. `clips` are `(name, Motion)` on one skeleton and frame rate, in meters.
 /// `threshold` is `("absolute", D)`, `("quantile", q)` or `("coverage", share)`; `measure` is
 /// `(frames per measure, beats per measure or None, first downbeat frame of each clip)`;
-/// `transition` one of `TRANSITION_METHODS`. `progress(done, total, stage name)` is called
+/// `transition` one of `TRANSITION_METHODS`; `carrier` the joint index the database names as
+/// carrying the body (None: detected). `progress(done, total, stage name)` is called
 /// about ten times a second from the calling thread; Ctrl-C stops the build.
 #[pyfunction]
 #[pyo3(signature = (
     clips, window, weights, threshold, band, measure = None, progress = None,
-    transition = "blend"
+    transition = "blend", carrier = None
 ))]
 #[allow(
     clippy::too_many_arguments,
@@ -582,6 +583,7 @@ pub fn build_graph(
     measure: Option<(usize, Option<u32>, Vec<usize>)>,
     progress: Option<Bound<'_, PyAny>>,
     transition: &str,
+    carrier: Option<usize>,
 ) -> PyResult<PyMotionGraph> {
     let transition = TransitionMethod::from_name(transition).ok_or_else(|| {
         PyValueError::new_err(format!(
@@ -610,6 +612,7 @@ pub fn build_graph(
             first_downbeat,
         }),
         transition,
+        carrier,
     };
     let motions: Vec<(String, Arc<Motion>)> = clips
         .iter()

@@ -59,6 +59,10 @@ impl MotionGraph {
                 skeleton.num_joints()
             )));
         }
+        if let Some(j) = params.carrier {
+            crate::motion::check_carrier(&clips.iter().map(|c| &c.motion).collect::<Vec<_>>(), j)
+                .map_err(CoreError::InvalidArgument)?;
+        }
         match params.threshold {
             Threshold::Absolute(v) if !(v.is_finite() && v >= 0.0) => {
                 return Err(CoreError::InvalidArgument(format!(
@@ -352,6 +356,7 @@ fn assemble(
         threshold_rule: params.threshold,
         threshold: found.threshold,
         transition: params.transition,
+        carrier: params.carrier,
         measure_frames: measure.map(|m| m.frames),
         measure_beats: measure.and_then(|m| m.beats),
         pairs: found.pairs,

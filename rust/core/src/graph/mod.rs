@@ -197,6 +197,9 @@ pub struct GraphParams {
     pub measure: Option<MeasureSpec>,
     /// How transitions play.
     pub transition: TransitionMethod,
+    /// The joint that carries the translation and facing, when the database names it (the
+    /// joints above it must never move); `None` detects it ([`crate::motion::carrier_joint`]).
+    pub carrier: Option<usize>,
 }
 
 /// A clip of the graph's database.
@@ -366,6 +369,8 @@ pub struct BuildInfo {
     pub threshold: f64,
     /// How transitions play.
     pub transition: TransitionMethod,
+    /// The carrier joint the database named, if it named one.
+    pub carrier: Option<usize>,
     /// Frames per measure, in measure-synchronous graphs.
     pub measure_frames: Option<usize>,
     /// Beats per measure, in measure-synchronous graphs built from music.
@@ -533,10 +538,13 @@ pub fn blend_hemispheres(p: usize, k: usize, pair: impl Fn(usize) -> (Quat, Quat
     r
 }
 
-/// The carrier of `clips` and its static parent's world transform (from the first frame).
-fn find_carrier(skeleton: &Skeleton, clips: &[GraphClip]) -> Carrier {
+/// The carrier of `clips` (`named`, or detected) and its static parent's world transform
+/// (from the first frame).
+fn find_carrier(skeleton: &Skeleton, clips: &[GraphClip], named: Option<usize>) -> Carrier {
     let motions: Vec<&Motion> = clips.iter().map(|c| &c.motion).collect();
-    let joint = crate::motion::carrier_joint(&motions);
+    let joint = named
+        .filter(|&j| j < skeleton.num_joints())
+        .unwrap_or_else(|| crate::motion::carrier_joint(&motions));
     let (Some(parent), Some(first)) = (
         skeleton.joints.get(joint).and_then(|j| j.parent),
         clips.first(),
@@ -572,7 +580,7 @@ impl MotionGraph {
     ) -> MotionGraph {
         let (head, effectors) = head_and_effectors(&skeleton);
         let legs = crate::feet::legs(&skeleton);
-        let carrier = find_carrier(&skeleton, &clips);
+        let carrier = find_carrier(&skeleton, &clips, info.carrier);
         let parents = skeleton.joints.iter().map(|j| j.parent).collect();
         let mut out_start = vec![0u32; nodes.len() + 1];
         for e in &edges {

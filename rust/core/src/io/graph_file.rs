@@ -54,6 +54,8 @@ struct ExtrasV2 {
 struct ExtrasV3 {
     /// `TransitionMethod::NAMES` index.
     transition: u8,
+    /// The carrier joint the database named.
+    carrier: Option<u32>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -213,6 +215,7 @@ pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
     payload.extend(postcard::to_allocvec(&extras).unwrap_or_default());
     let v3 = ExtrasV3 {
         transition: u8::from(g.info.transition == TransitionMethod::Inertialize),
+        carrier: g.info.carrier.map(|j| j as u32),
     };
     payload.extend(postcard::to_allocvec(&v3).unwrap_or_default());
     let mut out = Vec::with_capacity(HEADER + payload.len());
@@ -309,7 +312,13 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
     let (v3, rest) = if version >= 3 {
         postcard::take_from_bytes::<ExtrasV3>(rest).map_err(corrupt)?
     } else {
-        (ExtrasV3 { transition: 0 }, rest)
+        (
+            ExtrasV3 {
+                transition: 0,
+                carrier: None,
+            },
+            rest,
+        )
     };
     if !rest.is_empty() {
         return Err(bad(format!(
@@ -509,6 +518,12 @@ fn build(f: FileV1, extras: &ExtrasV2, v3: &ExtrasV3) -> Result<MotionGraph, Str
     if extras.measure_beats == Some(0) {
         return Err("a measure of zero beats".into());
     }
+    if v3
+        .carrier
+        .is_some_and(|j| j as usize >= skeleton.num_joints())
+    {
+        return Err("the named carrier joint is not in the skeleton".into());
+    }
     if i.weights.len() != skeleton.num_joints() {
         return Err("the weights do not match the skeleton".into());
     }
@@ -524,6 +539,7 @@ fn build(f: FileV1, extras: &ExtrasV2, v3: &ExtrasV3) -> Result<MotionGraph, Str
         },
         threshold: i.threshold,
         transition,
+        carrier: v3.carrier.map(|j| j as usize),
         measure_frames: i.measure_frames.map(|m| m as usize),
         measure_beats: extras.measure_beats.filter(|_| i.measure_frames.is_some()),
         pairs: i.pairs,

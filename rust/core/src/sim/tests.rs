@@ -79,6 +79,7 @@ pub(crate) fn graph(measure: Option<(usize, u32)>) -> Arc<MotionGraph> {
         threshold_rule: Threshold::Absolute(0.0),
         threshold: 0.0,
         transition: crate::graph::TransitionMethod::Blend,
+        carrier: None,
         measure_frames: measure.map(|m| m.0),
         measure_beats: measure.map(|m| m.1),
         pairs: 0,
