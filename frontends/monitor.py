@@ -103,6 +103,13 @@ def render(
         else:
             beat = f"{100 * (snap.measure_phase or 0.0):.0f}% through"
         walk.add_row("measure", f"{snap.measure + 1}  {beat}")
+    if snap.clock is not None:
+        c = snap.clock
+        walk.add_row(
+            "clock",
+            f"{c.source} {c.bpm:.1f} BPM {c.beats_per_measure}/4  beat "
+            f"{int(c.beat) + 1}  confidence {c.confidence:.2f}",
+        )
     walk.add_row("dancer", f"{_xz(snap.root)}  heading {math.degrees(snap.heading):+5.0f}°")
     if snap.performer is not None:
         p = snap.performer

@@ -78,6 +78,27 @@ class Music:
 
 
 @dataclass(frozen=True, slots=True)
+class ClapBeats:
+    """What a clip's claps say of its music (`Database.detect_beats`, the core's rule)."""
+
+    clip: str
+    claps: tuple[float, ...]
+    """Every clap found, seconds from the clip's first frame."""
+    count_in: int
+    """Claps in the steady run taken as the count-in (0 if none)."""
+    bpm: float | None
+    """Tempo of the count-in, one clap per beat."""
+    first_downbeat: float | None
+    """Seconds: the count-in's first clap."""
+
+    def music(self, beats_per_measure: int = 4) -> Music | None:
+        """The clip's `Music` from its claps, or None without a count-in."""
+        if self.bpm is None or self.first_downbeat is None:
+            return None
+        return Music(self.bpm, beats_per_measure, self.first_downbeat)
+
+
+@dataclass(frozen=True, slots=True)
 class Clip:
     """One clip of the database, converted, with what was decided about it."""
 
@@ -95,7 +116,7 @@ class Clip:
     """Human-readable notes on conversions (units, resampling, skeleton mapping, glitches)."""
     glitches: tuple[tuple[int, int, str, float], ...] = ()
     """Frames of capture glitches: ``(start, end, joint, speed m/s)``, frames ``start..end``
-    where ``joint`` moved faster than a body can (found, not yet cut out of the graph)."""
+    where ``joint`` moved faster than a body can (no edge of a graph plays them)."""
 
     @property
     def num_frames(self) -> int:
@@ -342,6 +363,24 @@ class Database:
                 )
             return self.root
         return self.joint_names[carrier_joint([c.motion for c in self._clips])]
+
+    def detect_beats(self) -> list[ClapBeats]:
+        """Per clip, the tempo and first downbeat its claps give (hands meeting at speed at a
+        steady interval; see the core's `claps` rule)."""
+        out = []
+        for c in self._clips:
+            found = c.motion.claps()
+            run = found["count_in"]
+            out.append(
+                ClapBeats(
+                    clip=c.name,
+                    claps=tuple(found["times"]),
+                    count_in=0 if run is None else run[1] - run[0],
+                    bpm=found["bpm"],
+                    first_downbeat=found["first_downbeat"],
+                )
+            )
+        return out
 
     def report(self) -> list[str]:
         """One line per clip: frames, duration, source rate and unit, music, conversions;

@@ -33,6 +33,7 @@ import numpy as np
 from pyengine import _core
 from pyengine import modes as _modes
 from pyengine._core import MotionGraph, Sim
+from pyengine.clock import BeatClock, ClockError
 from pyengine.records import Decision, PerformerState, TickSnapshot
 
 if TYPE_CHECKING:
@@ -143,6 +144,7 @@ class Engine:
         start: tuple[float, float, float] = (0.0, 0.0, 0.0),
         plugin_budget: float | None = DEFAULT_PLUGIN_BUDGET,
         foot_lock: str = _core.FOOT_LOCK_MODES[0],
+        clock: BeatClock | None = None,
     ) -> None:
         if plugin_budget is not None and not (
             math.isfinite(plugin_budget) and 0 < plugin_budget <= 1.0
@@ -162,6 +164,7 @@ class Engine:
         size = _core.DEFAULT_STAGE if stage is None else stage
         self._sim = Sim(graph, seed, (float(size[0]), float(size[1])), start)
         self._sim.foot_lock = foot_lock
+        self._clock = clock
         self.stage: tuple[float, float] = self._sim.stage
         """The stage ``(width, depth)``, meters."""
         self._rng = random.Random(seed)
@@ -197,6 +200,28 @@ class Engine:
     def target(self) -> tuple[float, float] | None:
         """The choreographer's target, if one is set."""
         return self._target
+
+    @property
+    def clock(self) -> BeatClock | None:
+        """The beat clock read at every tick (`pyengine.clock`), or None."""
+        return self._clock
+
+    @clock.setter
+    def clock(self, clock: BeatClock | None) -> None:
+        self._clock = clock
+
+    def tap(self) -> None:
+        """The operator tapped a downbeat now (the clock must take taps)."""
+        self._require_clock().tap(self._sim.time)
+
+    def cue(self) -> None:
+        """Put the clock's downbeat on now."""
+        self._require_clock().cue(self._sim.time)
+
+    def _require_clock(self) -> BeatClock:
+        if self._clock is None:
+            raise ClockError("the show has no beat clock (start it with --clock)")
+        return self._clock
 
     @property
     def tick(self) -> int:
@@ -375,6 +400,7 @@ class Engine:
             beat=snap.measure_phase,
             params=MappingProxyType(dict(self._params)),
             rng=self._rng,
+            clock=snap.clock,
         )
 
     def _call_plugin(self, cands: list[_modes.Candidate], ctx: _modes.Context) -> object:
@@ -477,6 +503,7 @@ class Engine:
             beat=None if meter is None else meter["beat"],
             measure_phase=None if meter is None else meter["phase"],
             note=note,
+            clock=None if self._clock is None else self._clock.read(t),
         )
 
 

@@ -146,6 +146,30 @@ class PerformerState:
 
 
 @dataclass(frozen=True)
+class ClockState:
+    """The beat clock at one tick (`pyengine.clock`): the live music's tempo, meter and phase,
+    with times on the engine's clock."""
+
+    source: str
+    """Which clock: ``fixed``, ``tap``."""
+    bpm: float
+    beats_per_measure: int
+    phase: float
+    """Position within the current measure, 0..1, at ``time``."""
+    downbeat: float
+    """Engine seconds of the latest downbeat at or before ``time``."""
+    confidence: float
+    """0..1: how sure the clock is (0 until it has a tempo at all)."""
+    time: float
+    """Engine seconds of this reading."""
+
+    @property
+    def beat(self) -> float:
+        """Beats since the downbeat (0 on it, fractional)."""
+        return self.phase * self.beats_per_measure
+
+
+@dataclass(frozen=True)
 class TickSnapshot:
     """Everything about one tick, as copies: a subscriber may keep or mutate nothing shared."""
 
@@ -181,6 +205,8 @@ class TickSnapshot:
     """Position within the current measure, 0..1, in a measure-synchronous graph."""
     note: str | None
     """A warning for the operator (a plugin failed, the performer is stale), else None."""
+    clock: ClockState | None = None
+    """The beat clock's reading at this tick, when the show has one."""
 
 
 @dataclass(frozen=True)

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from pyengine._core import FOOT_LOCK_MODES, TRANSITION_METHODS
 from pyengine.cli.args import add_sources, positive, threshold, weight
 from pyengine.data import default_data_dir
-from pyengine.database import Database
+from pyengine.database import ClapBeats, Database
 from pyengine.graph import (
     DEFAULT_WINDOW_SECONDS,
     build_graph,
@@ -32,7 +33,63 @@ def _cmd_database(args: argparse.Namespace) -> int:
     )
     for line in db.report():
         print(f"  {line}")
+    if args.detect_beats or args.write_manifest:
+        found = db.detect_beats()
+        print("beats from claps:")
+        for b in found:
+            if b.bpm is None or b.first_downbeat is None:
+                print(f"  {b.clip}: no steady claps ({len(b.claps)} claps)")
+            else:
+                print(
+                    f"  {b.clip}: {b.count_in} claps at {b.bpm:.2f} BPM, first downbeat "
+                    f"{b.first_downbeat:.3f} s"
+                )
+        if args.write_manifest:
+            _write_manifest(db, found, args.write_manifest, args.beats_per_measure)
+            print(f"wrote {args.write_manifest}")
     return 0
+
+
+def _write_manifest(db: Database, found: list[ClapBeats], out: Path, beats: int) -> None:
+    """A manifest of the database's clips with the music their claps give (a clip without a
+    count-in keeps the music it had)."""
+    import os
+    import tempfile
+
+    lines = [
+        "# Written by duet database --write-manifest: tempo and first downbeat from claps.",
+        "[database]",
+        f"frame_rate = {db.frame_rate:.9g}",
+    ]
+    if db.root is not None:
+        lines.append(f"root = {_toml(db.root)}")
+    for clip, beat in zip(db, found, strict=True):
+        music = beat.music(beats) or clip.music
+        rel = os.path.relpath(clip.source, out.resolve().parent)
+        lines += ["", "[[clip]]", f"file = {_toml(rel)}", f"name = {_toml(clip.name)}"]
+        lines.append(f"unit = {_toml(clip.unit)}")
+        if music is not None:
+            lines += [
+                f"bpm = {music.bpm:.6g}",
+                f"beats_per_measure = {music.beats_per_measure}",
+                f"first_downbeat = {music.first_downbeat:.6g}",
+            ]
+    # Atomic: a temporary file beside it, then a rename.
+    fd, tmp = tempfile.mkstemp(dir=out.resolve().parent, prefix=f".{out.name}.")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write("\n".join(lines) + "\n")
+        Path(tmp).replace(out)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            Path(tmp).unlink()
+        raise
+
+
+def _toml(text: str) -> str:
+    """A TOML basic string."""
+    escaped = text.replace("\\", "\\\\").replace('"', '\\"')
+    return f'"{escaped}"'
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
@@ -84,6 +141,23 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         "convert them to meters and one frame rate, and report every clip.",
     )
     add_sources(d)
+    d.add_argument(
+        "--detect-beats",
+        action="store_true",
+        help="find each clip's count-in claps and report the tempo and first downbeat",
+    )
+    d.add_argument(
+        "--write-manifest",
+        type=Path,
+        metavar="OUT.toml",
+        help="write a manifest of these clips with the music their claps give",
+    )
+    d.add_argument(
+        "--beats-per-measure",
+        type=int,
+        default=4,
+        help="the meter written with detected tempos (default 4)",
+    )
     d.set_defaults(func=_cmd_database)
     b = sub.add_parser(
         "build",

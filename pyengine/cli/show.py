@@ -80,6 +80,11 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
         plugin_budget=DEFAULT_PLUGIN_BUDGET if budget_ms is None else float(budget_ms) / 1000,
         foot_lock=args.foot_lock or cfg.engine.get("foot_lock", FOOT_LOCK_MODES[0]),
     )
+    clock_spec = args.clock or cfg.engine.get("clock")
+    if clock_spec:
+        from pyengine.clock import parse_clock
+
+        engine.clock = parse_clock(str(clock_spec))
     mode = args.mode or cfg.engine.get("mode", "avoid" if demo else "random")
     params = dict(cfg.modes.get(mode, {}))
     params.update(dict(args.param or []))
@@ -336,6 +341,12 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         choices=FOOT_LOCK_MODES,
         help="where planted feet are held: in blends, everywhere, or off "
         f"(default {FOOT_LOCK_MODES[0]})",
+    )
+    p.add_argument(
+        "--clock",
+        metavar="SPEC",
+        help="the beat clock: fixed:BPM[/BEATS] (downbeat at the start, or a cue) or "
+        "tap[:BEATS] (the operator taps downbeats on the control channel)",
     )
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")

@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pyengine import _core
-from pyengine.records import ModeSpec, ParamSpec
+from pyengine.records import ClockState, ModeSpec, ParamSpec
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -66,6 +66,9 @@ class Context:
     """The mode's parameters, as given to `Engine.set_mode`."""
     rng: random.Random = field(repr=False)
     """A generator seeded from the engine's seed: use it, so runs stay reproducible."""
+    clock: ClockState | None = None
+    """The beat clock's reading now (tempo, meter, phase of the live music), if the show
+    has a clock."""
 
     def on_stage(self, x: float, z: float) -> bool:
         """Whether ``(x, z)`` is inside the stage."""

@@ -22,6 +22,7 @@ start = [2.0, 0.0, 0.0]      # x, z, heading
 target = [1.0, -1.5]
 plugin_budget_ms = 5          # a plugin mode's time per decision
 foot_lock = "blends"          # where planted feet are held: blends, everywhere, off
+clock = "fixed:126/4"         # the beat clock: fixed:BPM[/BEATS] or tap[:BEATS]
 
 [modes.avoid]
 min_distance = 1.2
@@ -58,6 +59,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
         "target": list,
         "plugin_budget_ms": (int, float),
         "foot_lock": str,
+        "clock": str,
     },
     "publish": {"address": str, "control": str, "keys": str},
 }

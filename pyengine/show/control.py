@@ -41,17 +41,29 @@ class Resume:
 
 
 @dataclass(frozen=True)
+class Tap:
+    """The operator tapped a downbeat (a ``tap`` clock sets its tempo from the taps)."""
+
+
+@dataclass(frozen=True)
+class Cue:
+    """Put the beat clock's downbeat on now."""
+
+
+@dataclass(frozen=True)
 class Status:
     """Ask for the engine's state; changes nothing."""
 
 
-Request = SetMode | SetTarget | Pause | Resume | Status
+Request = SetMode | SetTarget | Pause | Resume | Tap | Cue | Status
 
 COMMANDS: dict[str, type[Request]] = {
     "mode": SetMode,
     "target": SetTarget,
     "pause": Pause,
     "resume": Resume,
+    "tap": Tap,
+    "cue": Cue,
     "status": Status,
 }
 _NAMES = {cls: name for name, cls in COMMANDS.items()}

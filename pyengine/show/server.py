@@ -26,6 +26,7 @@ from pyengine.records import Telemetry
 from pyengine.show.addresses import control_address
 from pyengine.show.control import (
     ControlError,
+    Cue,
     Pause,
     Reply,
     Request,
@@ -33,6 +34,7 @@ from pyengine.show.control import (
     SetMode,
     SetTarget,
     Status,
+    Tap,
     decode_request,
     encode_reply,
 )
@@ -252,6 +254,10 @@ class Show:
                     e.paused = True
                 case Resume():
                     e.paused = False
+                case Tap():
+                    e.tap()
+                case Cue():
+                    e.cue()
                 case Status():
                     pass
         except (ValueError, TypeError) as err:

@@ -23,6 +23,7 @@
 //! - **Arrays**: frame-major. Positions are `(frames, joints, 3)`, rotations
 //!   `(frames, joints, 4)`, channel values `(frames, channels)` in file order.
 
+pub mod claps;
 pub mod distance;
 pub mod error;
 pub mod feet;

@@ -319,6 +319,18 @@ impl PyMotion {
         ))
     }
 
+    /// Claps of this motion (in meters: a database clip), the core's rule: `{times (seconds),
+    /// count_in ((first, end) indices into times, or None), bpm, first_downbeat}`.
+    fn claps<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let c = py.detach(|| duet_core::claps::find_claps(&self.inner));
+        let d = pyo3::types::PyDict::new(py);
+        d.set_item("times", c.times)?;
+        d.set_item("count_in", c.count_in.map(|r| (r.start, r.end)))?;
+        d.set_item("bpm", c.bpm)?;
+        d.set_item("first_downbeat", c.first_downbeat)?;
+        Ok(d)
+    }
+
     /// Height of the rest pose (OFFSETs only), in the motion's units.
     fn rest_height(&self) -> f64 {
         rest_height(&self.inner.skeleton)
