@@ -8,6 +8,11 @@ Sources, chosen with ``--clock SPEC`` or ``[engine] clock = "SPEC"`` (`parse_clo
 - ``tap[:BEATS]``: the operator taps the downbeats (control ``tap``, `Engine.tap`); the tempo
   is the median of the last taps' intervals, the phase runs from the last tap, and the
   confidence says how steady the taps were.
+- ``performer[:BEATS]``: beats from the performer's live skeleton, so a dancer sets the tempo
+  by dancing or clapping: the summed joint speed over the last `MOTION_WINDOW` seconds, its
+  autocorrelation weighted towards 120 BPM (an octave's spread, so half and double tempos
+  lose), the peak refined between samples; beats fall on the envelope's minima (the moments
+  the body is stillest: a step landing, a bounce's low point, a clap).
 
 Every time is engine seconds (`Engine.time`), so a run is reproducible whatever the machine.
 """
@@ -17,10 +22,16 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections import deque
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from pyengine.records import ClockState
 
-CLOCK_SOURCES = ("fixed", "tap")
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+CLOCK_SOURCES = ("fixed", "tap", "performer")
 """The clock sources `parse_clock` knows."""
 TEMPO_RANGE = (20.0, 400.0)
 """Beats per minute a clock may have."""
@@ -28,6 +39,16 @@ TAP_WINDOW = 8
 """Taps the tap clock keeps (its tempo is the median of their intervals)."""
 TAP_GAP = (0.25, 12.0)
 """Seconds a measure between two taps may last; a tap after a longer silence starts afresh."""
+
+
+MOTION_WINDOW = 6.0
+"""Seconds of the performer's motion the performer clock looks at."""
+MOTION_TEMPI = (60.0, 180.0)
+"""Beats per minute the performer clock considers."""
+MOTION_PRIOR = (120.0, 1.0)
+"""The performer clock's tempo preference: the centre (BPM) and its spread (octaves)."""
+MOTION_EVERY = 0.25
+"""Seconds between the performer clock's estimates."""
 
 
 class ClockError(ValueError):
@@ -50,6 +71,9 @@ class BeatClock(ABC):
     def tap(self, t: float) -> None:
         """The operator tapped a downbeat at ``t``."""
         raise ClockError(f"the {self.name} clock takes no taps")
+
+    def observe(self, t: float, pose: npt.NDArray[np.float32]) -> None:  # noqa: B027
+        """The performer's pose ``(J, 3)`` at engine time ``t`` (ignored by most clocks)."""
 
 
 def _check_meter(beats: int) -> int:
@@ -128,8 +152,97 @@ class TapClock(BeatClock):
         return _state(self.name, bpm, self.beats_per_measure, self.taps[-1], t, conf)
 
 
+class PerformerClock(BeatClock):
+    """Beats from the performer's motion (see the module's docstring)."""
+
+    name = "performer"
+
+    def __init__(self, beats_per_measure: int = 4) -> None:
+        self.beats_per_measure = _check_meter(int(beats_per_measure))
+        self._samples: deque[tuple[float, float]] = deque()
+        self._last: tuple[float, npt.NDArray[np.float64]] | None = None
+        self._estimate: tuple[float, float, float] | None = None  # period, beat time, conf
+        self._estimated_at = -math.inf
+        self._anchor: float | None = None
+
+    def observe(self, t: float, pose: npt.NDArray[np.float32]) -> None:
+        p = np.asarray(pose, dtype=np.float64)
+        if self._last is not None and t > self._last[0] and p.shape == self._last[1].shape:
+            speed = float(np.linalg.norm(p - self._last[1], axis=1).sum()) / (t - self._last[0])
+            self._samples.append((t, speed))
+            while self._samples and self._samples[0][0] < t - MOTION_WINDOW:
+                self._samples.popleft()
+        self._last = (t, p)
+
+    def _estimate_now(self) -> tuple[float, float, float] | None:
+        if len(self._samples) < 16:
+            return None
+        times = np.array([s[0] for s in self._samples])
+        span = times[-1] - times[0]
+        if span < 0.5 * MOTION_WINDOW:
+            return None
+        # The envelope on a uniform grid at the samples' mean rate.
+        dt = span / (len(times) - 1)
+        grid = np.arange(times[0], times[-1], dt)
+        env = np.interp(grid, times, np.array([s[1] for s in self._samples]))
+        # A jump of the performer (a glitch, a restarted take) must not own the envelope.
+        env = np.minimum(env, 3.0 * float(np.median(env)) + 1e-9)
+        x = env - env.mean()
+        energy = float(np.dot(x, x))
+        if energy <= 1e-12:
+            return None
+        # Autocorrelation at every lag up to the window's half.
+        lags = np.arange(1, len(x) // 2)
+        if lags.size < 8:
+            return None
+        ac = np.array([np.dot(x[:-k], x[k:]) / (len(x) - k) for k in lags]) * len(x) / energy
+        # A period scores the autocorrelation at it and its multiples (so the estimate is as
+        # fine as the longest multiple's lag), weighted towards the prior tempo.
+        centre, octaves = MOTION_PRIOR
+        periods = np.linspace(60.0 / MOTION_TEMPI[1], 60.0 / MOTION_TEMPI[0], 1200)
+        multiples = [m for m in (1, 2, 3, 4) if m * periods[-1] / dt < lags[-1]] or [1]
+        score = sum(np.interp(m * periods / dt, lags, ac) for m in multiples) / len(multiples)
+        prior = np.exp(-0.5 * (np.log2(periods / (60.0 / centre)) / octaves) ** 2)
+        weighted = score * prior
+        i = int(np.argmax(weighted))
+        if self._estimate is not None:
+            # Tracking: stay with the tempo held so far while it scores nearly as well (a
+            # move with faster arms must not flip the clock to another tempo for a moment).
+            near = np.abs(periods / self._estimate[0] - 1.0) <= 0.04
+            j = int(np.argmax(np.where(near, weighted, -np.inf)))
+            if near.any() and weighted[j] >= 0.8 * weighted[i]:
+                i = j
+        period = float(periods[i])
+        strength = float(np.interp(period / dt, lags, ac))
+        # Beats on the envelope's minima: their mean phase on the beat grid.
+        minima = [j for j in range(1, len(env) - 1) if env[j] < env[j - 1] and env[j] <= env[j + 1]]
+        if not minima:
+            return None
+        at, depth = grid[minima], env.max() - env[minima]
+        phase = float(np.angle(np.sum(depth * np.exp(2j * np.pi * at / period))))
+        beat = (phase / (2 * np.pi)) * period  # a beat time, modulo the period
+        return period, beat, float(np.clip(strength, 0.0, 1.0))
+
+    def read(self, t: float) -> ClockState | None:
+        if t - self._estimated_at >= MOTION_EVERY:
+            self._estimated_at = t
+            self._estimate = self._estimate_now()
+        if self._estimate is None:
+            return None
+        period, beat, conf = self._estimate
+        # The latest beat at or before t; the measure counts from the first beat locked on.
+        last_beat = beat + math.floor((t - beat) / period) * period
+        if self._anchor is None:
+            self._anchor = last_beat
+        beats_since = round((last_beat - self._anchor) / period)
+        bpm = min(max(60.0 / period, TEMPO_RANGE[0]), TEMPO_RANGE[1])
+        downbeat = last_beat - (beats_since % self.beats_per_measure) * period
+        return _state(self.name, bpm, self.beats_per_measure, downbeat, t, conf)
+
+
 def parse_clock(spec: str) -> BeatClock:
-    """A clock from its command-line form: ``fixed:BPM[/BEATS]`` or ``tap[:BEATS]``."""
+    """A clock from its command-line form: ``fixed:BPM[/BEATS]``, ``tap[:BEATS]`` or
+    ``performer[:BEATS]``."""
     kind, _, rest = spec.strip().partition(":")
     try:
         if kind == "fixed":
@@ -139,6 +252,8 @@ def parse_clock(spec: str) -> BeatClock:
             return FixedClock(float(bpm), int(beats) if beats else 4)
         if kind == "tap":
             return TapClock(int(rest) if rest else 4)
+        if kind == "performer":
+            return PerformerClock(int(rest) if rest else 4)
     except ValueError as e:
         raise ClockError(f"clock {spec!r}: {e}") from None
     raise ClockError(f"clock {spec!r}: choose one of {', '.join(CLOCK_SOURCES)}")
@@ -150,6 +265,7 @@ __all__ = [
     "ClockError",
     "ClockState",
     "FixedClock",
+    "PerformerClock",
     "TapClock",
     "parse_clock",
 ]

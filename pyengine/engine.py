@@ -287,6 +287,9 @@ class Engine:
         v = None if velocity is None else (float(velocity[0]), float(velocity[1]))
         self._sim.observe_performer(float(position[0]), float(position[1]), v)
         self._performer_pose = frozen
+        if frozen is not None and self._clock is not None:
+            # A clock that reads the performer's motion (the others ignore it).
+            self._clock.observe(self._sim.time, frozen)
 
     def warn(self, note: str) -> None:
         """Show ``note`` to the operator in the next snapshots (a failed request, a plugin)."""

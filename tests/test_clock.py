@@ -132,3 +132,38 @@ def test_the_command_line_takes_a_clock(capsys: pytest.CaptureFixture[str]) -> N
     assert main([*args, "--clock", "fixed:126/3"]) == 0
     assert main([*args, "--clock", "link"]) == 1
     assert "clock 'link': choose one of fixed, tap" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "take", ["steps_and_turns", "travel", "salsa", "party", "wander", "promenade"]
+)
+def test_the_performer_clock_hears_the_dance(graph: pyengine.MotionGraph, take: str) -> None:
+    # The embedded takes are danced at 120 BPM; a performer replaying one sets the tempo.
+    from pyengine.clock import PerformerClock
+
+    e = pyengine.Engine(graph, seed=1, clock=parse_clock("performer"))
+    assert isinstance(e.clock, PerformerClock)
+    pos = pyengine.load_default_database()[take].motion.global_positions()
+    heard = []
+    for f in range(len(pos)):
+        e.set_performer(pose=pos[f])
+        snap = e.step(1)
+        if snap.time >= 7.0:
+            assert snap.clock is not None
+            heard.append(snap.clock.bpm)
+    assert heard
+    assert max(abs(b / 120.0 - 1.0) for b in heard) <= 0.02
+
+
+def test_the_performer_clock_hears_claps() -> None:
+    from pyengine.clock import PerformerClock
+    from tests.test_claps import clapping_take
+
+    take = pyengine.loads_bvh(clapping_take(104.0, 0.5, 40, 100.0, 12.0), "claps")
+    clock = PerformerClock(4)
+    pos = take.global_positions()
+    for f in range(len(pos)):
+        clock.observe(f / 100.0, pos[f])
+    state = clock.read(len(pos) / 100.0)
+    assert state is not None
+    assert state.bpm == pytest.approx(104.0, rel=0.02)

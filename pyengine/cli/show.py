@@ -345,8 +345,9 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
     p.add_argument(
         "--clock",
         metavar="SPEC",
-        help="the beat clock: fixed:BPM[/BEATS] (downbeat at the start, or a cue) or "
-        "tap[:BEATS] (the operator taps downbeats on the control channel)",
+        help="the beat clock: fixed:BPM[/BEATS] (downbeat at the start, or a cue), "
+        "tap[:BEATS] (the operator taps downbeats on the control channel) or "
+        "performer[:BEATS] (the tempo of the performer's motion)",
     )
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")

@@ -22,7 +22,7 @@ start = [2.0, 0.0, 0.0]      # x, z, heading
 target = [1.0, -1.5]
 plugin_budget_ms = 5          # a plugin mode's time per decision
 foot_lock = "blends"          # where planted feet are held: blends, everywhere, off
-clock = "fixed:126/4"         # the beat clock: fixed:BPM[/BEATS] or tap[:BEATS]
+clock = "fixed:126/4"         # the beat clock: fixed:BPM[/BEATS], tap[:BEATS], performer
 
 [modes.avoid]
 min_distance = 1.2
