@@ -191,11 +191,15 @@ class PerformerClock(BeatClock):
         energy = float(np.dot(x, x))
         if energy <= 1e-12:
             return None
-        # Autocorrelation at every lag up to the window's half.
+        # Autocorrelation at every lag up to the window's half (by FFT: it runs in the
+        # engine's thread, every MOTION_EVERY seconds).
         lags = np.arange(1, len(x) // 2)
         if lags.size < 8:
             return None
-        ac = np.array([np.dot(x[:-k], x[k:]) / (len(x) - k) for k in lags]) * len(x) / energy
+        nfft = 1 << (2 * len(x) - 1).bit_length()
+        spectrum = np.fft.rfft(x, nfft)
+        full = np.fft.irfft(spectrum * np.conj(spectrum), nfft)[: len(x) // 2]
+        ac = full[1:] / (len(x) - lags) * len(x) / energy
         # A period scores the autocorrelation at it and its multiples (so the estimate is as
         # fine as the longest multiple's lag), weighted towards the prior tempo.
         centre, octaves = MOTION_PRIOR
