@@ -39,6 +39,8 @@ DANCER = (236, 72, 153)
 PERFORMER = (56, 189, 248)
 TARGET = (250, 204, 21)
 TEXT = (230, 230, 235)
+PULSE = (167, 243, 208)
+"""The beat pulse around the dancer (brightest on the downbeat)."""
 KEYS = [
     ("click", "set the target"),
     ("1 / 2 / 3", "random / avoid / seek"),
@@ -167,6 +169,16 @@ class StageView:
                 self._heading(surf, px, pz, math.atan2(vx, vz), PERFORMER)
         self._skeleton(surf, pos, tel.parents, DANCER)
         self._heading(surf, root[0], root[1], snap.heading, DANCER)
+        clock = snap.clock
+        if clock is not None:
+            # A ring that flares on every beat of the live music and fades until the next.
+            fade = (1.0 - clock.beat % 1.0) ** 2
+            if fade > 0.05:
+                on_downbeat = int(clock.beat) == 0
+                shade = 1.0 if on_downbeat else 0.6
+                glow = tuple(round(c * (0.4 + 0.6 * fade) * shade) for c in PULSE)
+                radius = round(0.45 * self.scale * (1.0 + 0.6 * fade))
+                pygame.draw.circle(surf, glow, self.to_screen(*root), radius, 3)
 
         state = "PAUSED" if tel.paused else f"{tel.actual_rate:.0f}/{tel.target_rate:g} Hz"
         status = (
@@ -174,6 +186,10 @@ class StageView:
         )
         if perf is not None:
             status += f"  |  distance {math.dist(root, perf.position):.2f} m"
+        if clock is not None:
+            status += (
+                f"  |  {clock.bpm:.1f} BPM  beat {int(clock.beat) + 1}/{clock.beats_per_measure}"
+            )
         surf.blit(self.big.render(status, True, TEXT), (12, 10))
         hint = "H: keys" if not self.show_help else ""
         surf.blit(self.font.render(hint, True, GRID), (self.size[0] - 70, 12))

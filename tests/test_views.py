@@ -84,6 +84,35 @@ def test_the_stage_view_draws_both_dancers_where_they_are(
     assert near(stage.TARGET, img[ty - 3 : ty + 4, tx - 3 : tx + 4]).any()
 
 
+def test_the_stage_view_pulses_on_the_beat(scene: tuple[TickSnapshot, Telemetry]) -> None:
+    import dataclasses
+
+    from pyengine.records import ClockState
+
+    snap, tel = scene
+    view = stage.StageView((960, 720), tel.stage)
+    surf = pygame.Surface((960, 720))
+
+    def pulse(beat: float | None) -> int:
+        clock = None
+        if beat is not None:
+            clock = ClockState("fixed", 120.0, 4, beat / 4, 0.0, 1.0, snap.time)
+        view.draw(surf, dataclasses.replace(snap, clock=clock), tel)
+        img = np.transpose(pygame.surfarray.array3d(surf), (1, 0, 2)).astype(int)
+        # The ring in any of its shades: PULSE's hue, some brightness.
+        rgb = img.astype(float)
+        unit = np.array(stage.PULSE, float) / np.linalg.norm(stage.PULSE)
+        norm = np.linalg.norm(rgb, axis=2)
+        cos = (rgb @ unit) / np.maximum(norm, 1e-9)
+        return int(((cos > 0.995) & (norm > 60)).sum())
+
+    on_the_beat, later, none = pulse(0.0), pulse(0.9), pulse(None)
+    # On the beat the ring flares; late in the beat it has faded; without a clock, no ring.
+    assert on_the_beat > 200
+    assert later < on_the_beat / 4
+    assert none < 20
+
+
 def test_the_3d_view_draws_both_dancers_where_they_are(
     scene: tuple[TickSnapshot, Telemetry], tmp_path: Path
 ) -> None:
