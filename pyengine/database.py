@@ -386,10 +386,10 @@ class Database:
         """One line per clip: frames, duration, source rate and unit, music, conversions;
         first, the dancer's root when it is not the skeleton's."""
         lines = []
-        if self._clips and self.carrier != self.joint_names[0]:
+        carrier = self.carrier
+        if self._clips and carrier != self.joint_names[0]:
             lines.append(
-                f"the dancer's root is {self.carrier!r}: {self.joint_names[0]!r} above it "
-                "never moves"
+                f"the dancer's root is {carrier!r}: {self.joint_names[0]!r} above it never moves"
             )
         for c in self._clips:
             music = (

@@ -373,6 +373,7 @@ def graph_report(graph: MotionGraph) -> list[str]:
     }.get(rule, "absolute")
     pruned = graph.pruned
     frames = graph.database_frames
+    playable = playable_share(graph)
     meter = f", {graph.measure_beats} beats" if graph.measure_beats else ""
     kind = (
         f"measure-synchronous, {graph.measure_frames} frames per measure{meter}"
@@ -392,14 +393,14 @@ def graph_report(graph: MotionGraph) -> list[str]:
         f"pruned to the largest strongly connected component: {pruned.nodes} nodes, "
         f"{pruned.edges} edges, {pruned.transitions} transitions, {pruned.frames} "
         f"of {frames} database frames ({100 * pruned.frames / max(frames, 1):.1f}%)",
-        f"frames playable {playable_share(graph):.1%}; longest stretch without a choice "
+        f"frames playable {playable:.1%}; longest stretch without a choice "
         f"{longest_without_choice(graph):.2f} s",
         *(
             [
                 f"fewer than {DEFAULT_COVERAGE:.0%} of the frames are playable: "
                 "try --threshold coverage"
             ]
-            if playable_share(graph) < DEFAULT_COVERAGE
+            if playable < DEFAULT_COVERAGE
             else []
         ),
     ]

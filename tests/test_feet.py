@@ -24,15 +24,6 @@ def graph() -> pyengine.MotionGraph:
     return pyengine.build_graph(pyengine.load_default_database(), progress=False)
 
 
-@pytest.fixture(scope="module")
-def salsa_graph() -> pyengine.MotionGraph:
-    from tests.conftest import SALSA
-
-    if not SALSA.is_dir() or not any(SALSA.glob("*.bvh")):
-        pytest.skip("CMU salsa data not present at ../shared/data/bvh/cmu-salsa")
-    return pyengine.build_graph(pyengine.Database.load(SALSA), progress=False)
-
-
 def reference_contacts(pos: np.ndarray, ankles: list[int], dt: float) -> np.ndarray:
     """The rule as the docs state it, written again with numpy."""
     r = FOOT_RULE

@@ -18,15 +18,6 @@ def graph() -> pyengine.MotionGraph:
     return pyengine.build_graph(pyengine.load_default_database(), progress=False)
 
 
-@pytest.fixture(scope="module")
-def salsa_graph() -> pyengine.MotionGraph:
-    from tests.conftest import SALSA
-
-    if not SALSA.is_dir() or not any(SALSA.glob("*.bvh")):
-        pytest.skip("CMU salsa data not present at ../shared/data/bvh/cmu-salsa")
-    return pyengine.build_graph(pyengine.Database.load(SALSA), progress=False)
-
-
 def walk(graph: pyengine.MotionGraph, seed: int) -> tuple[np.ndarray, list[int]]:
     """Each tick's distance past the stage's edge (meters, 0 on it) and the edges started."""
     sim = Sim(graph, seed, DEFAULT_STAGE, (0.0, 0.0, 0.0))
