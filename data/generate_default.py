@@ -91,10 +91,10 @@ def bump(u: np.ndarray, a: float, b: float) -> np.ndarray:
 class Frame:
     """Offsets from the neutral stance for one measure."""
 
-    def __init__(self) -> None:
-        # MEASURE + 1 samples: the last one (u = 1) is the end state, the next measure's start.
-        n = MEASURE + 1
-        self.u = np.arange(n) / MEASURE
+    def __init__(self, frames: int = MEASURE) -> None:
+        # frames + 1 samples: the last one (u = 1) is the end state, the next measure's start.
+        n = frames + 1
+        self.u = np.arange(n) / frames
         self.angles = np.zeros((n, len(SKELETON), 3))
         self.move = np.zeros((n, 2))  # root travel (side x, forward z) in the move's frame, cm
         self.lift = np.zeros(n)  # root height change, cm
@@ -285,30 +285,79 @@ TAKES: dict[str, list[str]] = {
 }
 
 
-def render_take(moves: list[str], seed: int) -> np.ndarray:
-    """Channel values (frames, 63) for a take: ZXY angles, root position in cm on the floor."""
+# Takes in a second tempo (the music database, ``default_data/music``): a beat's lead-in, a
+# count-in of claps on all eight beats of two measures, then dance. 220 frames per measure.
+MUSIC_MEASURE = 220
+MUSIC_BPM = FPS * 60.0 * BEATS / MUSIC_MEASURE  # 109.09 BPM: a beat is 0.55 s
+MUSIC_TAKES: dict[str, list[str]] = {
+    "clap_and_walk": ["walk", "side", "turn_left", "walk", "basic"],
+    "clap_and_bounce": ["bounce", "wave", "bounce", "spin", "bounce"],
+}
+MUSIC_TRACK = "clap_and_walk"  # the take the generated drum track sits beside (same name)
+TRACK_RATE = 16000
+TRACK_MEASURES = 8
+
+
+def count_in(measure: int) -> Frame:
+    """A beat's lead-in (the arms rise forward), claps on the eight beats of two measures,
+    the arms back down in the last beat: hands strike together on every beat."""
+    beat = measure // BEATS
+    f = Frame(beat + 2 * measure)  # the dance goes on from the third downbeat
+    b = f.u * (len(f.u) - 1) / beat  # beats since the start
+    rise = smoothstep(np.clip(b / 0.7, 0.0, 1.0))
+    lower = 1.0 - smoothstep(np.clip((b - 8.3) / 0.7, 0.0, 1.0))
+    k = b - 1.0  # claps at k = 0 .. 7
+    near = np.abs(k - np.round(k))
+    apart = np.where((k > -0.5) & (k < 7.5), np.minimum(1.0, near / 0.3), 1.0)
+    # Arms level (shoulder Z) and swung forward (Y) from 70 degrees open to 98 (touching).
+    held = rise * lower
+    swing = -(98.0 - 28.0 * apart) * held
+    f.rot("LeftArm", "Z", 70.0 * held)
+    f.rot("RightArm", "Z", -70.0 * held)
+    f.rot("LeftArm", "Y", swing)
+    f.rot("RightArm", "Y", -swing)
+    # A little knee bounce on every beat.
+    bounce = held * np.sin(np.pi * b) ** 2
+    for leg in ("Left", "Right"):
+        f.rot(f"{leg}Leg", "X", 6.0 * bounce)
+        f.rot(f"{leg}UpLeg", "X", -3.0 * bounce)
+    f.lift += -1.0 * bounce
+    return f
+
+
+def render_take(
+    moves: list[str], seed: int, measure: int = MEASURE, clapped: bool = False
+) -> np.ndarray:
+    """Channel values (frames, 63) for a take: ZXY angles, root position in cm on the floor;
+    ``clapped`` takes start with a `count_in`."""
     rng = np.random.default_rng(seed)
-    frames = MEASURE * len(moves) + 1  # the final frame closes the last measure
+    parts: list[Frame] = [count_in(measure)] if clapped else []
+    pos = np.array([rng.uniform(-100, 100), rng.uniform(-100, 100)])
+    for name in moves:
+        f = Frame(measure)
+        MOVES[name](f, float(rng.uniform(0.85, 1.15)))
+        parts.append(f)
+    frames = sum(len(p.u) - 1 for p in parts) + 1  # the final frame closes the last part
     angles = np.zeros((frames, len(SKELETON), 3))
     root = np.zeros((frames, 3))
     yaw = np.zeros(frames)
     heading = 0.0
-    pos = np.array([rng.uniform(-100, 100), rng.uniform(-100, 100)])
-    for m, name in enumerate(moves):
-        f = Frame()
-        MOVES[name](f, float(rng.uniform(0.85, 1.15)))
-        sl = slice(m * MEASURE, (m + 1) * MEASURE)
+    at = 0
+    for f in parts:
+        n = len(f.u) - 1
+        sl = slice(at, at + n)
         # Travel is expressed in the move's starting heading (+Z forward, +X to the side).
         c0, s0 = math.cos(math.radians(heading)), math.sin(math.radians(heading))
         dx = c0 * f.move[:, 0] + s0 * f.move[:, 1]
         dz = -s0 * f.move[:, 0] + c0 * f.move[:, 1]
-        angles[sl] = f.angles[:MEASURE]
-        root[sl, 0] = pos[0] + dx[:MEASURE]
-        root[sl, 2] = pos[1] + dz[:MEASURE]
-        root[sl, 1] = f.lift[:MEASURE]
-        yaw[sl] = heading + f.turn[:MEASURE]
+        angles[sl] = f.angles[:n]
+        root[sl, 0] = pos[0] + dx[:n]
+        root[sl, 2] = pos[1] + dz[:n]
+        root[sl, 1] = f.lift[:n]
+        yaw[sl] = heading + f.turn[:n]
         pos = pos + np.array([dx[-1], dz[-1]])
         heading += float(f.turn[-1])
+        at += n
     # Closing frame: neutral stance at the final position and heading.
     root[-1] = (pos[0], 0.0, pos[1])
     yaw[-1] = heading
@@ -324,38 +373,75 @@ def render_take(moves: list[str], seed: int) -> np.ndarray:
     return np.round(out, 3) + 0.0  # + 0.0 turns -0.0 into 0.0
 
 
-def main() -> None:
+def write_takes(
+    out_dir: Path, takes: dict[str, list[str]], seed: int, measure: int, clapped: bool
+) -> list[str]:
+    """Write each take's BVH; returns its manifest entries."""
     # Written by the core's BVH writer, the one every recording goes through.
     from pyengine._core import BvhWriter
 
-    out_dir = Path(__file__).resolve().parent.parent / "pyengine" / "default_data"
-    out_dir.mkdir(parents=True, exist_ok=True)
     names = [name for name, _, _ in SKELETON]
     parents = [parent for _, parent, _ in SKELETON]
     offsets = np.array([off for _, _, off in SKELETON], dtype=np.float64)
     ends = list(END_SITES.items())
-    manifest = [
-        "# The embedded default motion database (generated by data/generate_default.py).",
-        "[database]",
-        f"frame_rate = {FPS}",
-        "",
-    ]
-    for k, (name, moves) in enumerate(TAKES.items()):
-        values = render_take(moves, seed=1000 + k)
+    bpm = FPS * 60.0 * BEATS / measure
+    lead = (measure // BEATS) / FPS if clapped else 0.0
+    entries = []
+    for k, (name, moves) in enumerate(takes.items()):
+        values = render_take(moves, seed + k, measure, clapped)
         path = out_dir / f"{name}.bvh"
         with BvhWriter.from_bones(path, names, parents, offsets, 1 / FPS, ends) as take:
             take.append_channels(values)
-        manifest += [
+        entries += [
             "[[clip]]",
             f'file = "{name}.bvh"',
             'unit = "cm"',
-            f"bpm = {BPM:g}",
+            f"bpm = {round(bpm, 6):g}" if bpm == round(bpm) else f"bpm = {bpm:.6f}",
             f"beats_per_measure = {BEATS}",
-            "first_downbeat = 0.0",
-            f"# moves: {', '.join(moves)}",
+            f"first_downbeat = {lead:g}" if lead else "first_downbeat = 0.0",
+            f"# moves: {', '.join((['count_in'] if clapped else []) + moves)}",
             "",
         ]
-    (out_dir / "manifest.toml").write_text("\n".join(manifest), encoding="ascii")
+    return entries
+
+
+def main() -> None:
+    out_dir = Path(__file__).resolve().parent.parent / "pyengine" / "default_data"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    header = ["[database]", f"frame_rate = {FPS}", ""]
+    entries = write_takes(out_dir, TAKES, 1000, MEASURE, clapped=False)
+    text = "# The embedded default motion database (generated by data/generate_default.py).\n"
+    (out_dir / "manifest.toml").write_text(text + "\n".join(header + entries), encoding="ascii")
+    # The music database: clapped takes at another tempo, and the drum track of one of them.
+    music_dir = out_dir / "music"
+    music_dir.mkdir(exist_ok=True)
+    entries = write_takes(music_dir, MUSIC_TAKES, 2000, MUSIC_MEASURE, clapped=True)
+    text = (
+        "# Takes that start with claps on the beat, at another tempo than the default data's,\n"
+        f"# and the drum track {MUSIC_TRACK}.wav beside one (data/generate_default.py).\n"
+    )
+    (music_dir / "manifest.toml").write_text(text + "\n".join(header + entries), encoding="ascii")
+    write_track(music_dir / f"{MUSIC_TRACK}.wav")
+
+
+def write_track(path: Path) -> None:
+    """The drum track of the music takes: their tempo, its first downbeat where their count-in
+    claps start (after a beat's pickup), a whole number of measures so that it loops."""
+    import sys
+    import wave
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from music import drum_track
+
+    beat = 60.0 / MUSIC_BPM
+    seconds = TRACK_MEASURES * BEATS * beat
+    samples, _, _ = drum_track(MUSIC_BPM, seconds, TRACK_RATE, BEATS, first_downbeat=beat, seed=7)
+    pcm = np.round(np.clip(samples, -1.0, 1.0) * 32767.0).astype("<i2")
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(TRACK_RATE)
+        w.writeframes(pcm.tobytes())
 
 
 if __name__ == "__main__":

@@ -21,6 +21,9 @@ from rich.text import Text
 
 from frontends import until
 
+LOCKED_WITHIN = 0.02
+"""Seconds of phase error within which the monitor calls the dancer locked to the music."""
+
 if TYPE_CHECKING:
     from collections.abc import Callable
 
@@ -110,6 +113,22 @@ def render(
             f"{c.source} {c.bpm:.1f} BPM {c.beats_per_measure}/4  beat "
             f"{int(c.beat) + 1}  confidence {c.confidence:.2f}",
         )
+        if snap.phase_error is not None:
+            if not snap.phase_locked:
+                state, style = "recorded tempo", "dim"
+            elif abs(snap.phase_error) <= LOCKED_WITHIN:
+                state, style = "locked", "green"
+            else:
+                state, style = "locking", "yellow"
+            walk.add_row(
+                "phase lock",
+                Text.assemble(
+                    (state, style),
+                    f"  rate {100 * snap.warp:.1f}%  dancer {1000 * snap.phase_error:+.0f} ms",
+                ),
+            )
+        if c.loudness is not None:
+            walk.add_row("music", f"{c.loudness:.0f} dBFS  {c.onset_rate or 0.0:.1f} onsets/s")
     walk.add_row("dancer", f"{_xz(snap.root)}  heading {math.degrees(snap.heading):+5.0f}°")
     if snap.performer is not None:
         p = snap.performer

@@ -8,6 +8,9 @@ Sources, chosen with ``--clock SPEC`` or ``[engine] clock = "SPEC"`` (`parse_clo
 - ``tap[:BEATS]``: the operator taps the downbeats (control ``tap``, `Engine.tap`); the tempo
   is the median of the last taps' intervals, the phase runs from the last tap, and the
   confidence says how steady the taps were.
+- ``audio[:FILE.wav]``, ``live[:DEVICE]``: the music heard, from a file or a sound card
+  (`pyengine.audio`).
+- ``link[:BEATS]``: an Ableton Link session's tempo and phase (`LinkClock`).
 - ``performer[:BEATS]``: beats from the performer's live skeleton, so a dancer sets the tempo
   by dancing or clapping: the summed joint speed over the last `MOTION_WINDOW` seconds, its
   autocorrelation weighted towards 120 BPM (an octave's spread, so half and double tempos
@@ -31,7 +34,7 @@ from pyengine.records import ClockState
 if TYPE_CHECKING:
     import numpy.typing as npt
 
-CLOCK_SOURCES = ("fixed", "tap", "performer")
+CLOCK_SOURCES = ("fixed", "tap", "performer", "audio", "live", "link")
 """The clock sources `parse_clock` knows."""
 TEMPO_RANGE = (20.0, 400.0)
 """Beats per minute a clock may have."""
@@ -75,8 +78,12 @@ class BeatClock(ABC):
     def observe(self, t: float, pose: npt.NDArray[np.float32]) -> None:  # noqa: B027
         """The performer's pose ``(J, 3)`` at engine time ``t`` (ignored by most clocks)."""
 
+    def close(self) -> None:  # noqa: B027
+        """Let go of what the clock holds (a sound card's stream, a network session)."""
 
-def _check_meter(beats: int) -> int:
+
+def check_meter(beats: int) -> int:
+    """``beats`` per measure, checked."""
     if not 1 <= beats <= 32:
         raise ClockError(f"a measure of {beats} beats: give 1 to 32")
     return beats
@@ -89,7 +96,10 @@ def _check_bpm(bpm: float) -> float:
     return bpm
 
 
-def _state(name: str, bpm: float, beats: int, downbeat: float, t: float, conf: float) -> ClockState:
+def clock_state(
+    name: str, bpm: float, beats: int, downbeat: float, t: float, conf: float
+) -> ClockState:
+    """The reading at ``t`` of a clock at ``bpm`` with a downbeat at ``downbeat``."""
     measure = beats * 60.0 / bpm
     since = (t - downbeat) % measure
     return ClockState(
@@ -110,11 +120,11 @@ class FixedClock(BeatClock):
 
     def __init__(self, bpm: float, beats_per_measure: int = 4, downbeat: float = 0.0) -> None:
         self.bpm = _check_bpm(float(bpm))
-        self.beats_per_measure = _check_meter(int(beats_per_measure))
+        self.beats_per_measure = check_meter(int(beats_per_measure))
         self.downbeat = float(downbeat)
 
     def read(self, t: float) -> ClockState:
-        return _state(self.name, self.bpm, self.beats_per_measure, self.downbeat, t, 1.0)
+        return clock_state(self.name, self.bpm, self.beats_per_measure, self.downbeat, t, 1.0)
 
     def cue(self, t: float) -> None:
         self.downbeat = float(t)
@@ -126,7 +136,7 @@ class TapClock(BeatClock):
     name = "tap"
 
     def __init__(self, beats_per_measure: int = 4) -> None:
-        self.beats_per_measure = _check_meter(int(beats_per_measure))
+        self.beats_per_measure = check_meter(int(beats_per_measure))
         self.taps: deque[float] = deque(maxlen=TAP_WINDOW)
 
     def tap(self, t: float) -> None:
@@ -149,7 +159,7 @@ class TapClock(BeatClock):
         # Two taps give a tempo but no check of it; each steady tap after adds confidence.
         conf = max(0.0, 1.0 - 5.0 * spread) * min(1.0, len(gaps) / 3)
         bpm = min(max(self.beats_per_measure * 60.0 / measure, TEMPO_RANGE[0]), TEMPO_RANGE[1])
-        return _state(self.name, bpm, self.beats_per_measure, self.taps[-1], t, conf)
+        return clock_state(self.name, bpm, self.beats_per_measure, self.taps[-1], t, conf)
 
 
 class PerformerClock(BeatClock):
@@ -158,7 +168,7 @@ class PerformerClock(BeatClock):
     name = "performer"
 
     def __init__(self, beats_per_measure: int = 4) -> None:
-        self.beats_per_measure = _check_meter(int(beats_per_measure))
+        self.beats_per_measure = check_meter(int(beats_per_measure))
         self._samples: deque[tuple[float, float]] = deque()
         self._last: tuple[float, npt.NDArray[np.float64]] | None = None
         self._estimate: tuple[float, float, float] | None = None  # period, beat time, conf
@@ -241,12 +251,70 @@ class PerformerClock(BeatClock):
         beats_since = round((last_beat - self._anchor) / period)
         bpm = min(max(60.0 / period, TEMPO_RANGE[0]), TEMPO_RANGE[1])
         downbeat = last_beat - (beats_since % self.beats_per_measure) * period
-        return _state(self.name, bpm, self.beats_per_measure, downbeat, t, conf)
+        return clock_state(self.name, bpm, self.beats_per_measure, downbeat, t, conf)
+
+
+class LinkClock(BeatClock):
+    """Ableton Link (the ``aalink`` package): the tempo and phase of a Link session on the
+    network (DJ software, a DAW), the measure as Link's quantum. Alone in its session the
+    clock is not confident (the dancer keeps the recorded tempo) until a peer joins."""
+
+    name = "link"
+
+    def __init__(self, beats_per_measure: int = 4, bpm: float = 120.0) -> None:
+        import asyncio
+        import warnings
+
+        try:
+            import aalink
+        except ImportError:
+            raise ClockError(
+                "the Link clock needs aalink: pip install aalink (or duet[link])"
+            ) from None
+        self.beats_per_measure = check_meter(int(beats_per_measure))
+        # aalink wants an event loop for its awaitables, which the clock never uses.
+        self._loop = asyncio.new_event_loop()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            self.link = aalink.Link(_check_bpm(float(bpm)), self._loop)
+        self.link.quantum = self.beats_per_measure
+        self.link.enabled = True
+
+    @property
+    def peers(self) -> int:
+        """Other Link peers in the session."""
+        return int(self.link.num_peers)
+
+    def read(self, t: float) -> ClockState:
+        bpm = min(max(float(self.link.tempo), TEMPO_RANGE[0]), TEMPO_RANGE[1])
+        phase = float(self.link.phase) / self.beats_per_measure
+        measure = self.beats_per_measure * 60.0 / bpm
+        conf = 1.0 if self.peers > 0 else 0.0
+        return clock_state(self.name, bpm, self.beats_per_measure, t - phase * measure, t, conf)
+
+    def cue(self, t: float) -> None:
+        """Put Link's downbeat on now (for every peer in the session)."""
+        self.link.force_beat(0.0)
+
+    def close(self) -> None:
+        """Leave the session."""
+        self.link.enabled = False
+        self._loop.close()
+
+
+def _meter_suffix(rest: str) -> tuple[str, int]:
+    """``WHAT[:BEATS]`` split into ``WHAT`` and the beats (4 when not given)."""
+    head, sep, tail = rest.rpartition(":")
+    if sep and tail.isdigit():
+        return head, int(tail)
+    return rest, 4
 
 
 def parse_clock(spec: str) -> BeatClock:
-    """A clock from its command-line form: ``fixed:BPM[/BEATS]``, ``tap[:BEATS]`` or
-    ``performer[:BEATS]``."""
+    """A clock from its command-line form: ``fixed:BPM[/BEATS]``, ``tap[:BEATS]``,
+    ``performer[:BEATS]``, ``audio[:FILE.wav][:BEATS]`` (the embedded track without a
+    file), ``live[:DEVICE][:BEATS]`` (a sound card's input, by name or number) or
+    ``link[:BEATS]``."""
     kind, _, rest = spec.strip().partition(":")
     try:
         if kind == "fixed":
@@ -258,6 +326,19 @@ def parse_clock(spec: str) -> BeatClock:
             return TapClock(int(rest) if rest else 4)
         if kind == "performer":
             return PerformerClock(int(rest) if rest else 4)
+        if kind == "link":
+            return LinkClock(int(rest) if rest else 4)
+        if kind == "audio":
+            from pyengine.audio import AudioFileClock, default_track
+
+            path, meter = _meter_suffix(rest) if rest else ("", 4)
+            return AudioFileClock(path or default_track(), meter)
+        if kind == "live":
+            from pyengine.audio import LiveAudioClock
+
+            device, meter = _meter_suffix(rest) if rest else ("", 4)
+            which: str | int | None = int(device) if device.isdigit() else (device or None)
+            return LiveAudioClock(which, meter)
     except ValueError as e:
         raise ClockError(f"clock {spec!r}: {e}") from None
     raise ClockError(f"clock {spec!r}: choose one of {', '.join(CLOCK_SOURCES)}")
@@ -269,6 +350,7 @@ __all__ = [
     "ClockError",
     "ClockState",
     "FixedClock",
+    "LinkClock",
     "PerformerClock",
     "TapClock",
     "parse_clock",

@@ -40,14 +40,15 @@ def load_default_database() -> Database:
     return Database.from_manifest(default_data_dir() / "manifest.toml")
 
 
-def default_graph(progress: bool = False) -> MotionGraph:
+def default_graph(progress: bool = False, measure: bool = False) -> MotionGraph:
     """The motion graph of the embedded data, built once and cached (``$XDG_CACHE_HOME/duet``,
-    keyed by the data's bytes and Duet's version), so later starts load it in milliseconds."""
+    keyed by the data's bytes and Duet's version), so later starts load it in milliseconds.
+    ``measure`` gives its measure-synchronous graph (the one a beat clock phase-locks)."""
     from pyengine import __version__
     from pyengine.graph import build_graph, load_graph, save_graph
 
     folder = default_data_dir()
-    digest = hashlib.sha256(__version__.encode())
+    digest = hashlib.sha256(__version__.encode() + (b"measure" if measure else b""))
     for f in sorted(folder.iterdir()):
         if f.is_file():
             digest.update(f.name.encode() + f.read_bytes())
@@ -58,7 +59,7 @@ def default_graph(progress: bool = False) -> MotionGraph:
             return load_graph(path)
         except (OSError, ValueError):
             pass  # a damaged cache is rebuilt
-    graph = build_graph(load_default_database(), progress=progress)
+    graph = build_graph(load_default_database(), measure=measure, progress=progress)
     try:
         cache.mkdir(parents=True, exist_ok=True)
         save_graph(graph, path)

@@ -26,6 +26,7 @@ from pyengine._core import (
     load_bvh_many,
     unit_to_meters,
 )
+from pyengine.audio import TrackedBeats, track_file
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator, Mapping
@@ -77,9 +78,17 @@ class Music:
         return self.measure_seconds / frame_time
 
 
+TEMPO_AGREEMENT = 0.01
+"""Claps and audio agree on a tempo within this fraction."""
+DOWNBEAT_AGREEMENT = 0.03
+"""Claps and audio agree on the first downbeat within this many seconds."""
+
+
 @dataclass(frozen=True, slots=True)
 class ClapBeats:
-    """What a clip's claps say of its music (`Database.detect_beats`, the core's rule)."""
+    """What a clip's claps say of its music (`Database.detect_beats`, the core's rule), and
+    what the audio file beside it says, if there is one.
+    """
 
     clip: str
     claps: tuple[float, ...]
@@ -90,12 +99,36 @@ class ClapBeats:
     """Tempo of the count-in, one clap per beat."""
     first_downbeat: float | None
     """Seconds: the count-in's first clap."""
+    audio: TrackedBeats | None = None
+    """The beat tracking of the take's WAV file (same name, ``.wav``), when there is one."""
+    audio_file: str | None = None
+    """That file."""
 
     def music(self, beats_per_measure: int = 4) -> Music | None:
-        """The clip's `Music` from its claps, or None without a count-in."""
-        if self.bpm is None or self.first_downbeat is None:
+        """The clip's `Music` from its claps, else from its audio, or None."""
+        if self.bpm is not None and self.first_downbeat is not None:
+            return Music(self.bpm, beats_per_measure, self.first_downbeat)
+        if self.audio is not None:
+            return Music(self.audio.bpm, beats_per_measure, self.audio.first_downbeat)
+        return None
+
+    def disagreement(self) -> str | None:
+        """How the claps and the audio disagree (tempo beyond `TEMPO_AGREEMENT`, downbeat
+        beyond `DOWNBEAT_AGREEMENT`), or None when they agree or only one is known."""
+        a = self.audio
+        if a is None or self.bpm is None or self.first_downbeat is None:
             return None
-        return Music(self.bpm, beats_per_measure, self.first_downbeat)
+        problems = []
+        ratio = a.bpm / self.bpm - 1.0
+        if abs(ratio) > TEMPO_AGREEMENT:
+            problems.append(f"the audio's tempo is {a.bpm:.2f} BPM ({100 * ratio:+.1f}%)")
+        # Compare the downbeats where they would be in the claps' first measure.
+        gap = a.first_downbeat - self.first_downbeat
+        if abs(gap) > DOWNBEAT_AGREEMENT:
+            problems.append(
+                f"the audio's first downbeat is {a.first_downbeat:.3f} s ({gap:+.3f} s)"
+            )
+        return "; ".join(problems) or None
 
 
 @dataclass(frozen=True, slots=True)
@@ -364,13 +397,16 @@ class Database:
             return self.root
         return self.joint_names[carrier_joint([c.motion for c in self._clips])]
 
-    def detect_beats(self) -> list[ClapBeats]:
+    def detect_beats(self, audio: bool = True) -> list[ClapBeats]:
         """Per clip, the tempo and first downbeat its claps give (hands meeting at speed at a
-        steady interval; see the core's `claps` rule)."""
+        steady interval; see the core's `claps` rule) and, with ``audio``, what beat tracking
+        the WAV file beside its take finds (`pyengine.audio.track_file`)."""
         out = []
         for c in self._clips:
             found = c.motion.claps()
             run = found["count_in"]
+            wav = _beside(Path(c.source), ".wav") if audio else None
+            beats = c.music.beats_per_measure if c.music is not None else 4
             out.append(
                 ClapBeats(
                     clip=c.name,
@@ -378,6 +414,8 @@ class Database:
                     count_in=0 if run is None else run[1] - run[0],
                     bpm=found["bpm"],
                     first_downbeat=found["first_downbeat"],
+                    audio=None if wav is None else track_file(wav, beats),
+                    audio_file=None if wav is None else str(wav),
                 )
             )
         return out
@@ -404,6 +442,15 @@ class Database:
                 f"{1 / c.source_frame_time:.6g} fps in {c.unit} ({how}){music}{notes}"
             )
         return lines
+
+
+def _beside(take: Path, suffix: str) -> Path | None:
+    """The file beside ``take`` with its name and ``suffix`` (any case), if there is one."""
+    for s in (suffix, suffix.upper()):
+        p = take.with_suffix(s)
+        if p.is_file():
+            return p
+    return None
 
 
 def _expand(paths: Iterable[str | Path]) -> list[Path]:

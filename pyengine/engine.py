@@ -46,6 +46,8 @@ __all__ = ["Decision", "Engine", "PerformerState", "Subscription", "TickSnapshot
 DEFAULT_PLUGIN_BUDGET = 0.005
 """Seconds a plugin's ``choose`` may take for one decision (a tick is ~8 to 33 ms): beyond it
 the engine decides without the plugin, so the show keeps real time."""
+_CLOCK_BATCH = 0.05
+"""Seconds of ticks the engine steps between two readings of its beat clock."""
 
 
 class _Late(Exception):
@@ -145,6 +147,7 @@ class Engine:
         plugin_budget: float | None = DEFAULT_PLUGIN_BUDGET,
         foot_lock: str = _core.FOOT_LOCK_MODES[0],
         clock: BeatClock | None = None,
+        warp_band: float = _core.PHASE_LOCK["band"],
     ) -> None:
         if plugin_budget is not None and not (
             math.isfinite(plugin_budget) and 0 < plugin_budget <= 1.0
@@ -164,7 +167,9 @@ class Engine:
         size = _core.DEFAULT_STAGE if stage is None else stage
         self._sim = Sim(graph, seed, (float(size[0]), float(size[1])), start)
         self._sim.foot_lock = foot_lock
+        self._sim.warp_band = warp_band
         self._clock = clock
+        self._clock_batch = max(1, round(_CLOCK_BATCH / graph.frame_time))
         self.stage: tuple[float, float] = self._sim.stage
         """The stage ``(width, depth)``, meters."""
         self._rng = random.Random(seed)
@@ -209,6 +214,16 @@ class Engine:
     @clock.setter
     def clock(self, clock: BeatClock | None) -> None:
         self._clock = clock
+
+    @property
+    def warp_band(self) -> float:
+        """The phase lock's band: in a measure-synchronous graph with a confident clock the
+        playback rate stays within ``1 ± warp_band`` (the core's default, ±12%)."""
+        return self._sim.warp_band
+
+    @warp_band.setter
+    def warp_band(self, band: float) -> None:
+        self._sim.warp_band = float(band)
 
     def tap(self) -> None:
         """The operator tapped a downbeat now (the clock must take taps)."""
@@ -324,8 +339,12 @@ class Engine:
             raise ValueError(f"cannot step a negative number of ticks ({n})")
         left = n
         while left > 0:
-            # Without subscribers native steps run in one batch; snapshots cost copies.
+            # Without subscribers native steps run in one batch; snapshots cost copies. The
+            # core runs the clock's reading forward at its tempo, a batch at most _CLOCK_BATCH.
             batch = left if not self._subscribers else 1
+            if self._clock is not None:
+                batch = min(batch, self._clock_batch)
+                self._feed_clock()
             done, pending = self._sim.step(batch)
             left -= done
             if pending:
@@ -448,6 +467,18 @@ class Engine:
             self._plugin, self._mode, self._params = None, "random", {}
             self._sim.step(1)
 
+    def _feed_clock(self) -> None:
+        """Hand the core the music the phase lock follows: the clock read now."""
+        assert self._clock is not None
+        c = self._clock.read(self._sim.time)
+        if c is None:
+            self._sim.set_music(None)
+            return
+        period = c.beats_per_measure * 60.0 / c.bpm
+        phase = min(max(c.phase, 0.0), 1.0)
+        conf = min(max(c.confidence, 0.0), 1.0)
+        self._sim.set_music((period, phase, c.time, conf))
+
     def _publish(self) -> None:
         snap = self._snapshot()
         self._last = snap
@@ -507,6 +538,9 @@ class Engine:
             measure_phase=None if meter is None else meter["phase"],
             note=note,
             clock=None if self._clock is None else self._clock.read(t),
+            warp=self._sim.warp,
+            phase_locked=self._sim.phase_locked,
+            phase_error=self._sim.phase_error,
         )
 
 

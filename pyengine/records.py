@@ -151,7 +151,8 @@ class ClockState:
     with times on the engine's clock."""
 
     source: str
-    """Which clock: ``fixed``, ``tap``."""
+    """Which clock: ``fixed``, ``tap``, ``performer``, ``audio`` (a file), ``live`` (a sound
+    card) or ``link`` (Ableton Link)."""
     bpm: float
     beats_per_measure: int
     phase: float
@@ -162,6 +163,10 @@ class ClockState:
     """0..1: how sure the clock is (0 until it has a tempo at all)."""
     time: float
     """Engine seconds of this reading."""
+    loudness: float | None = None
+    """The music's RMS level over the last half second, dBFS (an audio clock only)."""
+    onset_rate: float | None = None
+    """The music's onsets per second over the last two seconds (an audio clock only)."""
 
     @property
     def beat(self) -> float:
@@ -207,6 +212,13 @@ class TickSnapshot:
     """A warning for the operator (a plugin failed, the performer is stale), else None."""
     clock: ClockState | None = None
     """The beat clock's reading at this tick, when the show has one."""
+    warp: float = 1.0
+    """The playback rate: frames of the recording per tick (1 but under the phase lock)."""
+    phase_locked: bool = False
+    """The phase lock follows the music (a measure-synchronous graph, a confident clock)."""
+    phase_error: float | None = None
+    """Seconds the dancer's measure is ahead of the music's (negative: behind), in a
+    measure-synchronous graph with a clock."""
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,8 @@ def test_clock_specs_and_their_errors() -> None:
         ("fixed:fast", "could not convert"),
         ("fixed:1000", "outside 20 to 400"),
         ("fixed:120/0", "1 to 32"),
-        ("link", "choose one of fixed, tap"),
+        ("midi", "choose one of fixed, tap, performer, audio, live, link"),
+        ("audio:nowhere.wav", "nowhere.wav: no such file"),
     ):
         with pytest.raises(ClockError, match=why):
             parse_clock(bad)
@@ -130,8 +131,8 @@ def test_the_command_line_takes_a_clock(capsys: pytest.CaptureFixture[str]) -> N
 
     args = ["run", "--seconds", "0.3", "--no-publish", "--frontend", "none"]
     assert main([*args, "--clock", "fixed:126/3"]) == 0
-    assert main([*args, "--clock", "link"]) == 1
-    assert "clock 'link': choose one of fixed, tap" in capsys.readouterr().err
+    assert main([*args, "--clock", "midi"]) == 1
+    assert "clock 'midi': choose one of fixed, tap" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

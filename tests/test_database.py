@@ -213,14 +213,18 @@ def test_default_database_is_dance_like_and_loops() -> None:
 
 
 def test_default_data_is_reproducible(tmp_path: Path) -> None:
-    script = ROOT / "data" / "generate_default.py"
-    copy = tmp_path / "data" / "generate_default.py"
-    copy.parent.mkdir()
-    copy.write_text(script.read_text())
-    subprocess.run([sys.executable, str(copy)], check=True)
+    (tmp_path / "data").mkdir()
+    for name in ("generate_default.py", "music.py"):
+        (tmp_path / "data" / name).write_text((ROOT / "data" / name).read_text())
+    subprocess.run([sys.executable, str(tmp_path / "data" / "generate_default.py")], check=True)
     made = tmp_path / "pyengine" / "default_data"
-    for f in (ROOT / "data" / "default").iterdir():
-        assert (made / f.name).read_bytes() == f.read_bytes(), f.name
+    shipped = sorted(f for f in (ROOT / "data" / "default").rglob("*") if f.is_file())
+    assert {f.relative_to(made) for f in made.rglob("*") if f.is_file()} == {
+        f.relative_to(ROOT / "data" / "default") for f in shipped
+    }
+    for f in shipped:
+        rel = f.relative_to(ROOT / "data" / "default")
+        assert (made / rel).read_bytes() == f.read_bytes(), rel
 
 
 @pytest.mark.salsa

@@ -75,3 +75,28 @@ def test_the_repeat_measure_sees_a_loop() -> None:
     seconds = np.ones(10)
     assert repeated_share([1, 2, 3, 4, 3, 4, 3, 4, 3, 4, 3, 4, 5], seconds) == pytest.approx(8 / 13)
     assert repeated_share([1, 2, 3, 4, 5, 6], seconds) == 0.0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_avoid_keeps_the_stage_with_measure_long_edges(
+    measure_graph: pyengine.MotionGraph, seed: int
+) -> None:
+    # Two-second edges (one measure each) and a performer standing mid-stage: keeping clear
+    # alone walked the dancer off the stage (98% of the time off it, up to 2.9 m); counting
+    # the stage's edges as obstacles it then stood trapped beside the performer for minutes
+    # (the walk with the farthest closest approach stayed). Now it keeps to both.
+    eng = pyengine.Engine(measure_graph, seed=seed, start=(2.0, 1.0, 0.0))
+    eng.set_mode("avoid")
+    eng.set_performer((0.0, 0.0))
+    width, depth = eng.stage
+    roots = []
+    for _ in range(6000):  # 10 minutes, sampled every 0.1 s
+        snap = eng.step(10)
+        roots.append((snap.root[0], snap.root[2]))
+    r = np.array(roots)
+    excess = np.maximum(np.abs(r) - [width / 2, depth / 2], 0.0).max()
+    assert excess == 0.0
+    # ...and clear of the performer, its first concern, but for moments.
+    d = np.linalg.norm(r, axis=1)
+    assert (d < eng.mode_params["min_distance"]).mean() < 0.01
+    assert d.min() > 0.5

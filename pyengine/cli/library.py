@@ -35,7 +35,7 @@ def _cmd_database(args: argparse.Namespace) -> int:
         print(f"  {line}")
     if args.detect_beats or args.write_manifest:
         found = db.detect_beats()
-        print("beats from claps:")
+        print("beats from claps (and the audio beside a take):")
         for b in found:
             if b.bpm is None or b.first_downbeat is None:
                 print(f"  {b.clip}: no steady claps ({len(b.claps)} claps)")
@@ -44,6 +44,20 @@ def _cmd_database(args: argparse.Namespace) -> int:
                     f"  {b.clip}: {b.count_in} claps at {b.bpm:.2f} BPM, first downbeat "
                     f"{b.first_downbeat:.3f} s"
                 )
+            if b.audio_file is not None:
+                name = Path(b.audio_file).name
+                if b.audio is None:
+                    print(f"    {name}: too few beats to track")
+                else:
+                    print(
+                        f"    {name}: {b.audio.bpm:.2f} BPM, first downbeat "
+                        f"{b.audio.first_downbeat:.3f} s ({len(b.audio.beats)} beats)"
+                    )
+                why = b.disagreement()
+                if why is not None:
+                    print(f"    DISAGREE: {why}; the manifest takes the claps")
+                elif b.audio is not None and b.bpm is not None:
+                    print("    claps and audio agree")
         if args.write_manifest:
             _write_manifest(db, found, args.write_manifest, args.beats_per_measure)
             print(f"wrote {args.write_manifest}")
@@ -68,6 +82,9 @@ def _write_manifest(db: Database, found: list[ClapBeats], out: Path, beats: int)
         rel = os.path.relpath(clip.source, out.resolve().parent)
         lines += ["", "[[clip]]", f"file = {_toml(rel)}", f"name = {_toml(clip.name)}"]
         lines.append(f"unit = {_toml(clip.unit)}")
+        why = beat.disagreement()
+        if why is not None:
+            lines.append(f"# claps and audio disagree: {why}")
         if music is not None:
             lines += [
                 f"bpm = {music.bpm:.6g}",

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES
+from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES, PHASE_LOCK
 from pyengine.cli.args import add_natnet_client, pair, param, size
 from pyengine.data import default_data_dir
 from pyengine.engine import DEFAULT_PLUGIN_BUDGET
@@ -62,7 +62,13 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
         # A path in the setup file is relative to the file, wherever duet runs from.
         assert cfg.source is not None
         graph_path = cfg.source.parent / str(cfg.engine["graph"])
-    graph = load_graph(graph_path) if graph_path else default_graph(progress=not args.quiet)
+    clock_spec = args.clock or cfg.engine.get("clock")
+    # With a beat clock the embedded data plays measure-synchronously: phase-locked.
+    graph = (
+        load_graph(graph_path)
+        if graph_path
+        else default_graph(progress=not args.quiet, measure=bool(clock_spec))
+    )
     # The core owns the default stage; the file may set either side.
     width, depth = DEFAULT_STAGE
     stage = args.stage or (
@@ -79,8 +85,12 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
         start=(float(sx), float(sz), float(sh)),
         plugin_budget=DEFAULT_PLUGIN_BUDGET if budget_ms is None else float(budget_ms) / 1000,
         foot_lock=args.foot_lock or cfg.engine.get("foot_lock", FOOT_LOCK_MODES[0]),
+        warp_band=float(
+            args.warp_band
+            if args.warp_band is not None
+            else cfg.engine.get("warp_band", PHASE_LOCK["band"])
+        ),
     )
-    clock_spec = args.clock or cfg.engine.get("clock")
     if clock_spec:
         from pyengine.clock import parse_clock
 
@@ -346,8 +356,17 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         "--clock",
         metavar="SPEC",
         help="the beat clock: fixed:BPM[/BEATS] (downbeat at the start, or a cue), "
-        "tap[:BEATS] (the operator taps downbeats on the control channel) or "
-        "performer[:BEATS] (the tempo of the performer's motion)",
+        "tap[:BEATS] (the operator taps downbeats on the control channel), "
+        "performer[:BEATS] (the tempo of the performer's motion), audio[:FILE.wav][:BEATS] "
+        "(a WAV file heard from the start, looping; the embedded track without a file), "
+        "live[:DEVICE][:BEATS] (a sound card's input) or link[:BEATS] (Ableton Link)",
+    )
+    p.add_argument(
+        "--warp-band",
+        type=float,
+        metavar="FRACTION",
+        help="in a measure-synchronous graph with a confident clock, the playback rate stays "
+        f"within 1 +- this (default {PHASE_LOCK['band']:g}, at most {PHASE_LOCK['max_band']:g})",
     )
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")

@@ -22,7 +22,9 @@ start = [2.0, 0.0, 0.0]      # x, z, heading
 target = [1.0, -1.5]
 plugin_budget_ms = 5          # a plugin mode's time per decision
 foot_lock = "blends"          # where planted feet are held: blends, everywhere, off
-clock = "fixed:126/4"         # the beat clock: fixed:BPM[/BEATS], tap[:BEATS], performer
+clock = "fixed:126/4"         # the beat clock: fixed:BPM[/BEATS], tap[:BEATS], performer,
+                              # audio[:FILE.wav], live[:DEVICE], link[:BEATS]
+warp_band = 0.12              # the phase lock's playback-rate band (measure graphs)
 
 [modes.avoid]
 min_distance = 1.2
@@ -60,6 +62,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
         "plugin_budget_ms": (int, float),
         "foot_lock": str,
         "clock": str,
+        "warp_band": (int, float),
     },
     "publish": {"address": str, "control": str, "keys": str},
 }

@@ -309,6 +309,9 @@ class Show:
             self.client.close()
         if self.server is not None:
             self.server.stop()
+        clock = self.engine.clock
+        if clock is not None:
+            clock.close()  # a sound card's stream, a Link session
 
     def __enter__(self) -> Show:
         return self

@@ -39,6 +39,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DEFAULT_COVERAGE", duet_core::graph::DEFAULT_COVERAGE)?;
     m.add("FOOT_LOCK_MODES", duet_core::feet::FootLock::NAMES.to_vec())?;
     m.add("FOOT_RULE", sim::foot_rule(py)?)?;
+    m.add("PHASE_LOCK", sim::phase_lock(py)?)?;
     m.add("BUILD_STAGES", duet_core::graph::Stage::NAMES.to_vec())?;
     m.add_function(wrap_pyfunction!(motion::unit_to_meters, m)?)?;
     m.add_function(wrap_pyfunction!(motion::carrier_joint, m)?)?;

@@ -5,7 +5,7 @@
 //! built with `Record(**dict)`: a field added on one side and not the other fails at once.
 
 use duet_core::feet::FootLock;
-use duet_core::sim::{MODES, Mode, Sim, Stage, StepResult};
+use duet_core::sim::{MODES, Mode, Music, Sim, Stage, StepResult};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
@@ -82,6 +82,22 @@ pub fn foot_rule(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
         ("soft", f64::from(f::SOFT)),
         ("max_drift", f64::from(f::MAX_DRIFT)),
         ("max_reach", f64::from(f::MAX_REACH)),
+    ] {
+        d.set_item(k, v)?;
+    }
+    Ok(d)
+}
+
+/// The phase lock's constants, by name (the engine's defaults and the docs read them here).
+pub fn phase_lock(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    use duet_core::sim::warp as w;
+    let d = PyDict::new(py);
+    for (k, v) in [
+        ("band", w::WARP_BAND),
+        ("max_band", w::MAX_WARP_BAND),
+        ("confidence", w::LOCK_CONFIDENCE),
+        ("lock_time", w::LOCK_TIME),
+        ("smoothing", w::WARP_SMOOTHING),
     ] {
         d.set_item(k, v)?;
     }
@@ -280,6 +296,47 @@ impl PySim {
     fn set_foot_lock(&mut self, name: &str) -> PyResult<()> {
         self.inner.set_foot_lock(foot_lock(name)?);
         Ok(())
+    }
+
+    /// The music the phase lock follows: `(seconds per measure, phase 0..1, at time,
+    /// confidence 0..1)`, or None for the recorded tempo.
+    #[pyo3(signature = (music = None))]
+    fn set_music(&mut self, music: Option<(f64, f64, f64, f64)>) -> PyResult<()> {
+        let music = music
+            .map(|(period, phase, time, conf)| Music::new(period, phase, time, conf))
+            .transpose()
+            .map_err(crate::error::to_py)?;
+        self.inner.set_music(music);
+        Ok(())
+    }
+
+    /// The playback rate of the last tick (1: the recorded tempo).
+    #[getter]
+    fn warp(&self) -> f64 {
+        self.inner.warp()
+    }
+
+    /// The phase lock's band: the rate stays within `1 ± band`.
+    #[getter]
+    fn get_warp_band(&self) -> f64 {
+        self.inner.warp_band()
+    }
+
+    #[setter]
+    fn set_warp_band(&mut self, band: f64) -> PyResult<()> {
+        self.inner.set_warp_band(band).map_err(crate::error::to_py)
+    }
+
+    /// Whether the phase lock follows the music (a measure graph, a confident clock).
+    #[getter]
+    fn phase_locked(&self) -> bool {
+        self.inner.phase_locked()
+    }
+
+    /// Seconds the dancer's measure is ahead of the music's (negative: behind), or None.
+    #[getter]
+    fn phase_error(&self) -> Option<f64> {
+        self.inner.phase_error()
     }
 
     /// Per leg of the graph, whether its foot is held now.

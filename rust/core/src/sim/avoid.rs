@@ -1,10 +1,14 @@
 //! `avoid`: keep clear of the performer. Each candidate is judged by the best clearance any
 //! continuation keeps over the horizon (best-first branch and bound on the max-min clearance).
+//!
+//! The stage's edges count as obstacles too: at every sample the clearance is the lesser of
+//! the distance to the performer and `min_distance` plus the distance inside the stage, so a
+//! walk keeps clear only if it keeps both, and leaving the stage is as bad as coming close.
+//! (Penalising the stage apart let the dancer flee over the edge where long moves are few.)
 
 use super::modes::AvoidParams;
-use super::{
-    Candidate, Decision, Ordered, PENALTY, Performer, Sim, argmax, len2, place, samples_indexed,
-};
+use super::random::STAGE_HORIZON;
+use super::{Candidate, Decision, Ordered, Performer, Sim, argmax, len2, place, samples_indexed};
 
 /// Branching walks the avoid lookahead may expand per decision, shared by the candidates
 /// (each gets an equal part of what is left; one that finds a safe walk early leaves its part
@@ -17,6 +21,13 @@ const AVOID_MIN_SHARE: usize = 8;
 const SPREAD: f64 = 0.25;
 /// Clearance, in minimum distances, beyond which the avoid lookahead stops telling walks apart.
 const SAFE_MARGIN: f64 = 1.5;
+
+/// Seconds the avoid lookahead walks: the performer's horizon, or as far as the random walk
+/// looks for the stage if that is farther (the performer's prediction stops at its horizon;
+/// the stage's edges do not move).
+fn walk_horizon(params: &AvoidParams) -> f64 {
+    params.horizon.max(STAGE_HORIZON)
+}
 
 impl Sim {
     /// Where the performer is predicted `t` seconds from now, as `[x, z, slack]`: the slack
@@ -36,20 +47,24 @@ impl Sim {
         ]
     }
 
-    /// Closest approach to the performer along a path (sampled) that starts `t0` seconds
-    /// from now, meters.
+    /// The clearance at `q`, `t` seconds ahead: the distance to the performer (less its
+    /// slack) or `min_distance` plus the distance inside the stage, whichever is less.
+    fn clear_at(&self, p: &Performer, params: &AvoidParams, q: [f64; 3], t: f64) -> f64 {
+        let w = self.performer_at(p, params, t);
+        let performer = len2(q[0] - w[0], q[1] - w[1]) - w[2];
+        performer.min(params.min_distance + self.stage.inside(q[0], q[1]))
+    }
+
+    /// Least clearance along a path (sampled) that starts `t0` seconds from now, meters.
     fn clearance(&self, p: &Performer, params: &AvoidParams, path: &[[f64; 3]], t0: f64) -> f64 {
         let dt = self.graph.frame_time;
         samples_indexed(path)
-            .map(|(f, q)| {
-                let w = self.performer_at(p, params, t0 + f as f64 * dt);
-                len2(q[0] - w[0], q[1] - w[1]) - w[2]
-            })
+            .map(|(f, q)| self.clear_at(p, params, *q, t0 + f as f64 * dt))
             .fold(f64::INFINITY, f64::min)
     }
 
-    /// Closest approach (sampled, stage excess counted against it) along edge `e` placed at
-    /// `at`, starting `t` seconds ahead; and the edge's end on the stage.
+    /// Least clearance (sampled) along edge `e` placed at `at`, starting `t` seconds ahead;
+    /// and the edge's end on the stage.
     fn edge_clearance(
         &self,
         p: &Performer,
@@ -62,18 +77,15 @@ impl Sim {
         let last = traj.len() - 1;
         let dt = self.graph.frame_time;
         let mut closest = f64::INFINITY;
-        let mut excess = 0.0_f64;
         // Beyond the first edge about every 0.1 s: a centimetre of error at walking pace, and
         // the lookahead's cost is in these samples.
         let stride = self.lookahead_stride;
         self.spend(last / stride + 1);
         for f in (0..=last).filter(|f| f % stride == 0 || *f == last) {
             let q = place(at, traj[f]);
-            let w = self.performer_at(p, params, t + f as f64 * dt);
-            closest = closest.min(len2(q[0] - w[0], q[1] - w[1]) - w[2]);
-            excess = excess.max(self.stage.excess(q[0], q[1]));
+            closest = closest.min(self.clear_at(p, params, q, t + f as f64 * dt));
         }
-        (closest - PENALTY * excess, place(at, traj[last]))
+        (closest, place(at, traj[last]))
     }
 
     /// The largest closest approach to the performer that any walk from `node` (at `at`, `t`
@@ -105,7 +117,7 @@ impl Sim {
         let mut heap = BinaryHeap::from([(Ordered(so_far.min(cap)), Ordered(t), 0_usize)]);
         let mut used = 0;
         while let Some((Ordered(v), Ordered(t), id)) = heap.pop() {
-            if t >= params.horizon {
+            if t >= walk_horizon(params) {
                 return (v, used);
             }
             let (node, at) = pool[id];
@@ -145,9 +157,9 @@ impl Sim {
             let mut next = self.graph.out_edges(edge.to);
             if !self.spend(0) {
                 // The decision's work is spent: this walk ends here, as if at the horizon.
-                return (v, t.max(params.horizon), edge.to, at);
+                return (v, t.max(walk_horizon(params)), edge.to, at);
             }
-            if t >= params.horizon || next.len() != 1 {
+            if t >= walk_horizon(params) || next.len() != 1 {
                 return (v, t, edge.to, at);
             }
             e = next.next().unwrap_or(e);
@@ -165,7 +177,7 @@ impl Sim {
         mut t: f64,
         mut v: f64,
     ) -> f64 {
-        while t < params.horizon {
+        while t < walk_horizon(params) {
             let best = self
                 .graph
                 .out_edges(node)
@@ -190,8 +202,7 @@ impl Sim {
             .iter()
             .enumerate()
             .map(|(i, c)| {
-                let first = self.clearance(&perf, params, &c.path, 0.0)
-                    - PENALTY * self.stage_excess(&c.path);
+                let first = self.clearance(&perf, params, &c.path, 0.0);
                 let end = c.path[c.path.len() - 1];
                 let t = (c.path.len() - 1) as f64 * self.graph.frame_time;
                 let node = self.graph.edges[c.edge as usize].to;
@@ -217,11 +228,23 @@ impl Sim {
             String::new()
         };
         let (chosen, reason) = if safe.is_empty() {
+            // Nothing keeps clear: the walk that is back to clearance soonest, the shortfall
+            // integrated over the walk (the farthest closest approach can be a walk that
+            // stays near the performer for good, none of its moves leading away).
+            let md = params.min_distance;
+            let short = self.least_costs(cands, &|q, t| {
+                (md - self.clear_at(&perf, params, q, t)).max(0.0)
+            });
+            let best = short
+                .iter()
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(b.1))
+                .map_or(0, |(i, _)| i);
             (
-                argmax(&scores),
+                best,
                 format!(
-                    "{lead}no candidate keeps {} m: farthest",
-                    params.min_distance
+                    "{lead}no candidate keeps {md} m: clear soonest ({:.2} m s short)",
+                    short[best]
                 ),
             )
         } else {

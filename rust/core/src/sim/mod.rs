@@ -24,8 +24,11 @@ mod avoid;
 pub mod modes;
 mod random;
 mod seek;
+pub mod warp;
 
 pub use modes::{AvoidParams, MODES, Mode, ModeSpec, ParamSpec, SeekParams};
+pub use warp::Music;
+use warp::PhaseLock;
 
 /// The stage: a rectangle of the floor centred at the origin, in meters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,6 +49,18 @@ impl Default for Stage {
 }
 
 impl Stage {
+    /// How far `(x, z)` is inside the stage from its nearest edge, meters (negative
+    /// outside: minus the distance to the stage).
+    #[must_use]
+    pub fn inside(&self, x: f64, z: f64) -> f64 {
+        let excess = self.excess(x, z);
+        if excess > 0.0 {
+            -excess
+        } else {
+            (self.width / 2.0 - x.abs()).min(self.depth / 2.0 - z.abs())
+        }
+    }
+
     /// How far `(x, z)` is outside the stage, meters (0 inside).
     #[must_use]
     pub fn excess(&self, x: f64, z: f64) -> f64 {
@@ -178,8 +193,22 @@ pub struct Sim {
     recent: std::collections::VecDeque<(u32, f64)>,
     /// Foot locking along the walk, advanced once per frame played.
     feet: FootLocker,
-    /// The pose of the current frame, feet held (what [`Sim::pose`] shows).
-    shown: StagePose,
+    /// The pose of the current frame (the latest played), feet held.
+    head: StagePose,
+    /// The pose of the frame played before it.
+    prev: StagePose,
+    /// How far the pose shown lags behind `head`, in frames (0 to 1; 0 but under a warp).
+    lag: f64,
+    /// The pose `lag` frames before `head` (what [`Sim::pose`] shows when `lag` > 0).
+    between: Option<StagePose>,
+    /// The phase lock: the playback rate and the music it follows.
+    lock: PhaseLock,
+    /// A tick has begun (its rate applied) and waits for a decision to finish.
+    in_tick: bool,
+    /// Frames played by the tick in progress.
+    played_in_tick: u32,
+    /// Edges begun since the start (measures, in a measure-synchronous graph).
+    started: u64,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -254,7 +283,14 @@ impl Sim {
             work_budget: WORK_BUDGET,
             recent: std::collections::VecDeque::new(),
             feet,
-            shown: StagePose::default(),
+            head: StagePose::default(),
+            prev: StagePose::default(),
+            lag: 0.0,
+            between: None,
+            lock: PhaseLock::default(),
+            in_tick: false,
+            played_in_tick: 0,
+            started: 0,
         };
         sim.place_at(start);
         Ok(sim)
@@ -283,13 +319,21 @@ impl Sim {
         };
         // A jump: no foot stays where it was.
         self.feet.reset();
-        self.play_frame();
+        self.replay_frame();
     }
 
     /// Where feet are held (see [`crate::feet`]); changing it lets go of every lock.
     pub fn set_foot_lock(&mut self, mode: FootLock) {
         self.feet = FootLocker::new(mode, &self.graph);
-        self.play_frame();
+        self.replay_frame();
+    }
+
+    /// Show the current frame afresh after a jump: nothing to interpolate from (the frame
+    /// before it is taken as itself; the playback position stays).
+    fn replay_frame(&mut self) {
+        self.render_head();
+        self.prev.clone_from(&self.head);
+        self.between = None;
     }
 
     /// Where feet are held.
@@ -304,15 +348,20 @@ impl Sim {
         self.feet.locked()
     }
 
-    /// Play the current frame: advance foot locking by it and keep its pose for [`Sim::pose`].
+    /// Play the current frame: advance foot locking by it and keep its pose as the head.
     fn play_frame(&mut self) {
+        std::mem::swap(&mut self.prev, &mut self.head);
+        self.render_head();
+    }
+
+    fn render_head(&mut self) {
         let (e, f) = (self.edge as usize, self.frame as usize);
         let mut local = self.graph.edge_pose(e, f);
         self.graph.carrier().transform(&mut local, &self.transform);
         let (positions, rotations) = self.feet.apply(&self.graph, e, f, &mut local);
         let c = self.graph.carrier().joint;
         let fwd = rotations[c] * Vec3::Z;
-        self.shown = StagePose {
+        self.head = StagePose {
             root: positions[c].as_dvec3(),
             heading: f64::from(fwd.x).atan2(f64::from(fwd.z)),
             positions,
@@ -424,19 +473,84 @@ impl Sim {
     }
 
     /// Where the dancer is in the music of a measure-synchronous graph (`None` in a free
-    /// graph): every edge of such a graph is one measure long, so the tick counts measures.
+    /// graph): every edge of such a graph is one measure long, so edges count measures and
+    /// the frame shown within the edge is the phase.
     #[must_use]
     pub fn meter(&self) -> Option<Meter> {
-        let frames = self.graph.info.measure_frames? as u64;
-        let within = self.tick % frames;
-        let phase = within as f64 / frames as f64;
+        let frames = self.graph.info.measure_frames? as f64;
+        let shown = f64::from(self.frame) - self.lag;
+        // Shown a fraction before the edge's first frame: the end of the previous measure.
+        let (measure, phase) = if shown >= 0.0 {
+            (self.started, shown / frames)
+        } else {
+            (self.started.saturating_sub(1), (frames + shown) / frames)
+        };
+        let phase = phase.clamp(0.0, 1.0 - f64::EPSILON);
         let beats = self.graph.info.measure_beats;
         Some(Meter {
-            measure: self.tick / frames,
+            measure,
             phase,
             beats,
             beat: beats.map(|b| ((phase * f64::from(b)).floor() as u32).min(b - 1)),
         })
+    }
+
+    /// The music the phase lock follows (`None`: the recorded tempo). Only a
+    /// measure-synchronous graph is warped; in a free graph the music is only known.
+    pub fn set_music(&mut self, music: Option<Music>) {
+        self.lock.music = music;
+    }
+
+    /// The music as last set.
+    #[must_use]
+    pub fn music(&self) -> Option<Music> {
+        self.lock.music
+    }
+
+    /// The playback-rate band of the phase lock: the rate stays within `1 ± band`.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] for a band outside 0 to [`warp::MAX_WARP_BAND`].
+    pub fn set_warp_band(&mut self, band: f64) -> Result<(), CoreError> {
+        self.lock.band = PhaseLock::check_band(band)?;
+        Ok(())
+    }
+
+    /// The playback-rate band.
+    #[must_use]
+    pub fn warp_band(&self) -> f64 {
+        self.lock.band
+    }
+
+    /// The playback rate of the last tick: frames of the recording per tick (1 unwarped).
+    #[must_use]
+    pub fn warp(&self) -> f64 {
+        self.lock.rate
+    }
+
+    /// Whether the phase lock follows the music: a measure-synchronous graph and a clock
+    /// confident enough ([`warp::LOCK_CONFIDENCE`]).
+    #[must_use]
+    pub fn phase_locked(&self) -> bool {
+        self.graph.info.measure_frames.is_some()
+            && self
+                .lock
+                .music
+                .is_some_and(|m| m.confidence >= warp::LOCK_CONFIDENCE)
+    }
+
+    /// How far the dancer's measure is ahead of the music's now, in seconds of the music
+    /// (negative: behind), when a measure-synchronous graph has music to follow.
+    #[must_use]
+    pub fn phase_error(&self) -> Option<f64> {
+        let (m, meter) = (self.lock.music?, self.meter()?);
+        Some(warp::wrap_phase(meter.phase - m.phase_at(self.time())) * m.period)
+    }
+
+    /// The dancer's phase and the recorded measure's seconds, in a measure-synchronous graph.
+    fn dancer_phase(&self) -> Option<(f64, f64)> {
+        let frames = self.graph.info.measure_frames?;
+        Some((self.meter()?.phase, frames as f64 * self.graph.frame_time))
     }
 
     /// The performer as last set.
@@ -475,35 +589,80 @@ impl Sim {
         self.last.as_ref()
     }
 
-    /// The pose at the current tick, on the stage, feet held as the foot lock says.
+    /// The pose at the current tick, on the stage, feet held as the foot lock says (between
+    /// the two latest frames under a warp).
     #[must_use]
     pub fn pose(&self) -> &StagePose {
-        &self.shown
+        self.between.as_ref().unwrap_or(&self.head)
     }
 
-    /// Advance one frame. At the end of an edge the mode chooses the next one (or, with
-    /// [`Mode::External`], the step stops there until [`Sim::choose`]).
+    /// Advance one tick: one frame, or the warp's rate of frames under a phase lock. At the
+    /// end of an edge the mode chooses the next one (or, with [`Mode::External`], the step
+    /// stops there until [`Sim::choose`], which finishes the tick).
     pub fn step(&mut self) -> StepResult {
-        let len = self.graph.edges[self.edge as usize].frames;
-        if self.frame + 1 < len {
-            self.frame += 1;
-            self.tick += 1;
-            self.update_arrival();
-            self.play_frame();
-            return StepResult::Advanced;
+        self.begin_tick();
+        self.advance()
+    }
+
+    /// Start a tick (once, however many calls it takes to finish): set its rate.
+    fn begin_tick(&mut self) {
+        if self.in_tick {
+            return;
         }
-        if self.mode == Mode::External {
-            return StepResult::NeedsDecision;
+        let dancer = self.dancer_phase();
+        let rate = self.lock.update(self.time(), self.graph.frame_time, dancer);
+        self.lag -= rate;
+        self.in_tick = true;
+        self.played_in_tick = 0;
+    }
+
+    /// Play the frames the tick owes, deciding at edge ends, then finish it.
+    fn advance(&mut self) -> StepResult {
+        while self.lag < 0.0 {
+            let len = self.graph.edges[self.edge as usize].frames;
+            if self.frame + 1 < len {
+                self.frame += 1;
+                self.play_frame();
+            } else if self.mode == Mode::External {
+                if self.played_in_tick == 0 {
+                    return StepResult::NeedsDecision;
+                }
+                // A second decision in one tick (a fast warp at a one-frame edge): it waits
+                // for the next tick, and this one shows what it has played.
+                self.lag = 0.0;
+                break;
+            } else {
+                let cands = self.candidates();
+                self.begin_decision();
+                let decision = match self.mode {
+                    Mode::Avoid(p) => self.decide_avoid(&cands, &p),
+                    Mode::Seek(p) => self.decide_seek(&cands, &p),
+                    Mode::Random | Mode::External => self.decide_random(&cands, "random walk"),
+                };
+                self.apply(&cands, decision);
+            }
+            self.lag += 1.0;
+            self.played_in_tick += 1;
         }
-        let cands = self.candidates();
-        self.begin_decision();
-        let decision = match self.mode {
-            Mode::Avoid(p) => self.decide_avoid(&cands, &p),
-            Mode::Seek(p) => self.decide_seek(&cands, &p),
-            Mode::Random | Mode::External => self.decide_random(&cands, "random walk"),
-        };
-        self.apply(&cands, decision);
+        self.finish_tick();
         StepResult::Advanced
+    }
+
+    /// Count the first frame of an edge chosen from outside (`choose`) against the tick.
+    fn played_decided(&mut self) {
+        // A choice taken when the tick owed no frame still shows the new edge's first one.
+        self.lag = self.lag.min(0.0) + 1.0;
+        if self.lag >= 1.0 {
+            self.lag = 0.0;
+        }
+        self.played_in_tick += 1;
+    }
+
+    fn finish_tick(&mut self) {
+        self.tick += 1;
+        self.in_tick = false;
+        self.update_arrival();
+        self.between = (self.lag > 0.0).then(|| interpolate(&self.prev, &self.head, self.lag));
     }
 
     fn check_pending(&self) -> Result<(), CoreError> {
@@ -558,7 +717,10 @@ impl Sim {
             chosen,
             reason,
         };
+        self.begin_tick();
         self.apply(&cands, d);
+        self.played_decided();
+        self.advance();
         Ok(())
     }
 
@@ -574,7 +736,10 @@ impl Sim {
         self.begin_decision();
         let mut d = self.decide_random(&cands, why);
         d.mode = mode.to_string();
+        self.begin_tick();
         self.apply(&cands, d);
+        self.played_decided();
+        self.advance();
         Ok(())
     }
 
@@ -601,8 +766,9 @@ impl Sim {
         self.transform = self.transform.then_after(&edge.align);
         self.edge = cands[d.chosen].edge;
         self.frame = 0;
-        self.tick += 1;
-        let now = self.time();
+        self.started += 1;
+        // The time the new edge is first shown: the end of the tick in progress.
+        let now = (self.tick + 1) as f64 * self.graph.frame_time;
         self.recent.push_back((self.edge, now));
         while self
             .recent
@@ -612,7 +778,6 @@ impl Sim {
             self.recent.pop_front();
         }
         self.last = Some(d);
-        self.update_arrival();
         self.play_frame();
     }
 
@@ -652,13 +817,6 @@ impl Sim {
             .collect()
     }
 
-    /// Largest excess over the stage along a path (sampled).
-    fn stage_excess(&self, path: &[[f64; 3]]) -> f64 {
-        samples(path)
-            .map(|p| self.stage.excess(p[0], p[1]))
-            .fold(0.0, f64::max)
-    }
-
     fn decision(
         &self,
         cands: &[Candidate],
@@ -674,6 +832,33 @@ impl Sim {
             chosen,
             reason,
         }
+    }
+}
+
+/// The pose `lag` frames (0 to 1) before `head`, between it and `prev`: positions along the
+/// line, rotations along the shorter arc (normalised linear: a frame apart, as good as a
+/// slerp and cheaper).
+fn interpolate(prev: &StagePose, head: &StagePose, lag: f64) -> StagePose {
+    let w = (1.0 - lag) as f32;
+    let positions = prev
+        .positions
+        .iter()
+        .zip(&head.positions)
+        .map(|(a, b)| a.lerp(*b, w))
+        .collect();
+    let rotations: Vec<Quat> = prev
+        .rotations
+        .iter()
+        .zip(&head.rotations)
+        .map(|(a, b)| a.lerp(*b, w))
+        .collect();
+    let root = prev.root.lerp(head.root, 1.0 - lag);
+    let turn = wrap_angle(head.heading - prev.heading);
+    StagePose {
+        positions,
+        rotations,
+        root,
+        heading: wrap_angle(prev.heading + turn * (1.0 - lag)),
     }
 }
 
@@ -711,10 +896,6 @@ fn argmax(v: &[f64]) -> usize {
             if x > bv { (i, x) } else { (bi, bv) }
         })
         .0
-}
-
-fn samples(path: &[[f64; 3]]) -> impl Iterator<Item = &[f64; 3]> {
-    samples_indexed(path).map(|(_, p)| p)
 }
 
 fn samples_indexed(path: &[[f64; 3]]) -> impl Iterator<Item = (usize, &[f64; 3])> {

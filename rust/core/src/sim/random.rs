@@ -14,7 +14,7 @@ use super::{Candidate, Decision, Ordered, Sim, samples_indexed};
 use rand_core::Rng;
 
 /// Seconds a random walk looks ahead for the stage.
-const STAGE_HORIZON: f64 = 6.0;
+pub(super) const STAGE_HORIZON: f64 = 6.0;
 /// Branching walks the stage lookahead may expand per decision, shared by the candidates.
 const STAGE_BUDGET: usize = 192;
 /// Fewest expansions a candidate gets.
@@ -33,10 +33,13 @@ const MARGIN: f64 = 0.75;
 /// How much more a meter past the edge costs than a meter inside the margin.
 const OUTSIDE: f64 = 10.0;
 
+/// A cost per second of being at a stage point `(x, z, heading)` a time ahead.
+pub(super) type Cost<'a> = &'a dyn Fn([f64; 3], f64) -> f64;
+
 impl Sim {
     /// What being at `(x, z)` costs per second: meters into the margin, and far more per meter
     /// off the stage.
-    fn stage_cost(&self, x: f64, z: f64) -> f64 {
+    pub(super) fn stage_cost(&self, x: f64, z: f64) -> f64 {
         let inner = super::Stage {
             width: (self.stage.width - 2.0 * MARGIN).max(0.0),
             depth: (self.stage.depth - 2.0 * MARGIN).max(0.0),
@@ -48,22 +51,23 @@ impl Sim {
         among[(self.rng.next_u64() % among.len() as u64) as usize]
     }
 
-    /// Meter-seconds off the stage along a placed path, sampled every `SAMPLE` frames (its
-    /// first point is where the previous piece ended, counted there).
-    fn time_off_stage(&self, path: &[[f64; 3]]) -> f64 {
+    /// The integral of `cost` (per second, at a stage point and a time ahead) along a placed
+    /// path starting now, sampled every `SAMPLE` frames (its first point is where the
+    /// previous piece ended, counted there).
+    fn path_cost(&self, path: &[[f64; 3]], cost: Cost<'_>) -> f64 {
         let dt = self.graph.frame_time;
         let mut last = 0;
         let mut sum = 0.0;
         for (f, p) in samples_indexed(path).skip(1) {
-            sum += self.stage_cost(p[0], p[1]) * (f - last) as f64 * dt;
+            sum += cost(*p, f as f64 * dt) * (f - last) as f64 * dt;
             last = f;
         }
         sum
     }
 
-    /// Meter-seconds off the stage along edge `e` placed at `at` (samples at the lookahead's
-    /// stride), and the edge's end on the stage and its duration.
-    fn edge_off_stage(&self, e: u32, at: [f64; 3]) -> (f64, [f64; 3], f64) {
+    /// The integral of `cost` along edge `e` placed at `at`, `t` seconds ahead (samples at
+    /// the lookahead's stride), and the edge's end on the stage and its duration.
+    fn edge_cost(&self, e: u32, at: [f64; 3], t: f64, cost: Cost<'_>) -> (f64, [f64; 3], f64) {
         let traj = &self.graph.edges[e as usize].annotations.trajectory;
         let last = traj.len() - 1;
         let stride = self.lookahead_stride;
@@ -73,26 +77,27 @@ impl Sim {
         let mut prev = 0;
         for f in (stride..=last).filter(|f| f % stride == 0 || *f == last) {
             let q = super::place(at, traj[f]);
-            sum += self.stage_cost(q[0], q[1]) * (f - prev) as f64 * dt;
+            sum += cost(q, t + f as f64 * dt) * (f - prev) as f64 * dt;
             prev = f;
         }
         (sum, super::place(at, traj[last]), last as f64 * dt)
     }
 
-    /// The least meter-seconds off the stage of any walk from `node` (at `at`, `t` seconds
-    /// ahead, `so_far` already spent off it) until the horizon: best-first on the integral,
-    /// which only grows along a walk, so the first walk taken from the queue that reaches the
-    /// horizon is the best (ties go to the walk that reaches farthest, so a walk that stays
-    /// on is found by diving). A walk that reaches the horizon also pays for where it ends
+    /// The least integral of `cost` of any walk from `node` (at `at`, `t` seconds ahead,
+    /// `so_far` already spent) until the horizon: best-first on the integral, which only
+    /// grows along a walk, so the first walk taken from the queue that reaches the horizon is
+    /// the best (ties go to the walk that reaches farthest, so a walk that costs nothing is
+    /// found by diving). A walk that reaches the horizon also pays for where it ends
     /// ([`TERMINAL`]). Out of budget, the queue's best walk is finished greedily. Returns the
     /// value and the expansions used.
-    fn least_off_stage(
+    fn least_cost(
         &self,
         node: u32,
         at: [f64; 3],
         t: f64,
         so_far: f64,
         budget: usize,
+        cost: Cost<'_>,
     ) -> (f64, usize) {
         let mut pool: Vec<(u32, [f64; 3])> = vec![(node, at)];
         let mut heap = BinaryHeap::from([(
@@ -109,11 +114,11 @@ impl Sim {
             }
             let (node, at) = pool[id];
             if used == budget || !self.spend(0) {
-                return (self.finish_greedily(node, at, t, v), used);
+                return (self.finish_greedily(node, at, t, v, cost), used);
             }
             used += 1;
             for e in self.graph.out_edges(node) {
-                let (v, t, end) = self.step_off_stage(e, at, t, v);
+                let (v, t, end) = self.step_cost(e, at, t, v, cost);
                 pool.push((self.graph.edges[e as usize].to, end));
                 heap.push((
                     std::cmp::Reverse(Ordered(v)),
@@ -127,24 +132,38 @@ impl Sim {
 
     /// A walk at `at`, `t` seconds ahead with `v` meter-seconds off so far, extended by edge
     /// `e`: its new value (with the terminal cost once it reaches the horizon), time and end.
-    fn step_off_stage(&self, e: u32, at: [f64; 3], t: f64, v: f64) -> (f64, f64, [f64; 3]) {
-        let (off, end, dur) = self.edge_off_stage(e, at);
+    fn step_cost(
+        &self,
+        e: u32,
+        at: [f64; 3],
+        t: f64,
+        v: f64,
+        cost: Cost<'_>,
+    ) -> (f64, f64, [f64; 3]) {
+        let (off, end, dur) = self.edge_cost(e, at, t, cost);
         let t = t + dur;
         let mut v = v + off;
         if t >= STAGE_HORIZON {
-            v += TERMINAL * self.stage_cost(end[0], end[1]);
+            v += TERMINAL * cost(end, t);
         }
         (v, t, end)
     }
 
     /// The value of the walk from `node` that takes the edge costing least each time, until
     /// the horizon (or the decision's work runs out).
-    fn finish_greedily(&self, mut node: u32, mut at: [f64; 3], mut t: f64, mut v: f64) -> f64 {
+    fn finish_greedily(
+        &self,
+        mut node: u32,
+        mut at: [f64; 3],
+        mut t: f64,
+        mut v: f64,
+        cost: Cost<'_>,
+    ) -> f64 {
         while t < STAGE_HORIZON && self.spend(0) {
             let best = self
                 .graph
                 .out_edges(node)
-                .map(|e| (self.step_off_stage(e, at, t, v), e))
+                .map(|e| (self.step_cost(e, at, t, v, cost), e))
                 .min_by(|a, b| a.0.0.total_cmp(&b.0.0));
             let Some(((nv, nt, end), e)) = best else {
                 break;
@@ -159,23 +178,29 @@ impl Sim {
         self.recent.iter().any(|&(e, _)| e == edge)
     }
 
-    pub(super) fn decide_random(&mut self, cands: &[Candidate], why: &str) -> Decision {
+    /// Per candidate, the least integral of `cost` (per second, at a stage point and a time
+    /// ahead) of any walk starting with it over the next [`STAGE_HORIZON`] seconds.
+    pub(super) fn least_costs(&self, cands: &[Candidate], cost: Cost<'_>) -> Vec<f64> {
         let dt = self.graph.frame_time;
         let mut left = STAGE_BUDGET;
-        let off: Vec<f64> = cands
+        cands
             .iter()
             .enumerate()
             .map(|(i, c)| {
-                let first = self.time_off_stage(&c.path);
+                let first = self.path_cost(&c.path, cost);
                 let end = c.path[c.path.len() - 1];
                 let t = (c.path.len() - 1) as f64 * dt;
                 let node = self.graph.edges[c.edge as usize].to;
                 let share = (left / (cands.len() - i)).max(STAGE_MIN_SHARE);
-                let (v, used) = self.least_off_stage(node, end, t, first, share);
+                let (v, used) = self.least_cost(node, end, t, first, share, cost);
                 left = left.saturating_sub(used);
                 v
             })
-            .collect();
+            .collect()
+    }
+
+    pub(super) fn decide_random(&mut self, cands: &[Candidate], why: &str) -> Decision {
+        let off = self.least_costs(cands, &|q, _| self.stage_cost(q[0], q[1]));
         let scores: Vec<f64> = off.iter().map(|v| -v).collect();
         let on_stage: Vec<usize> = (0..cands.len()).filter(|&i| off[i] <= ON_STAGE).collect();
         let fresh: Vec<usize> = on_stage

@@ -333,6 +333,115 @@ fn the_meter_counts_measures_and_beats() {
     );
 }
 
+/// Seconds from each of the dancer's measure boundaries (interpolated between ticks) to the
+/// music's nearest downbeat, over `ticks` ticks; with the rates played.
+fn boundary_errors(sim: &mut Sim, music: Music, ticks: usize) -> (Vec<(f64, f64)>, Vec<f64>) {
+    let dt = sim.graph().frame_time;
+    let (mut errors, mut rates) = (Vec::new(), Vec::new());
+    let mut before = sim.meter().unwrap();
+    for _ in 0..ticks {
+        let t0 = sim.time();
+        sim.step();
+        rates.push(sim.warp());
+        let now = sim.meter().unwrap();
+        if now.measure > before.measure {
+            // The phase runs linearly within a tick: where it crossed 1.
+            let span = now.phase + 1.0 - before.phase;
+            let t = t0 + (1.0 - before.phase) / span * dt;
+            errors.push((t, warp::wrap_phase(music.phase_at(t)) * music.period));
+        }
+        before = now;
+    }
+    (errors, rates)
+}
+
+#[test]
+fn the_phase_lock_puts_measure_boundaries_on_the_downbeats() {
+    // Measures of 98 frames at 100 fps (0.98 s) against music 6% slower, its downbeat
+    // 0.3 measure away from the dancer's at the start.
+    let g = graph(Some((98, 2)));
+    let music = Music::new(0.98 * 1.06, 0.3, 0.0, 1.0).unwrap();
+    let mut sim = Sim::new(g, 3, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+    sim.set_music(Some(music));
+    let (errors, rates) = boundary_errors(&mut sim, music, 3000);
+    let late: Vec<f64> = errors
+        .iter()
+        .filter(|(t, _)| *t > 10.0)
+        .map(|e| e.1.abs())
+        .collect();
+    assert!(late.len() >= 15, "{} boundaries", late.len());
+    assert!(late.iter().all(|e| *e < 0.002), "{late:?}");
+    // Locked, the rate is the tempo ratio; it never left the band nor jumped.
+    let last = *rates.last().unwrap();
+    assert!((last - 1.0 / 1.06).abs() < 1e-3, "{last}");
+    assert!(rates.iter().all(|r| (0.88..=1.12).contains(r)));
+    let steps = rates
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max);
+    assert!(steps < 0.01, "rate step {steps}");
+    // The error it reports is the one measured.
+    let e = sim.phase_error().unwrap();
+    assert!(e.abs() < 0.002, "{e}");
+}
+
+#[test]
+fn a_warped_walk_moves_at_the_rate_and_shows_poses_between_frames() {
+    // The forward clip walks 1 cm per frame; under a rate r the root moves r cm per tick,
+    // between frames too (the pose shown lags the latest frame by a fraction).
+    let g = graph(Some((98, 2)));
+    let mut sim = Sim::new(g, 0, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+    // Music far faster than the band: the rate goes to its edge and stays there.
+    sim.set_warp_band(0.1).unwrap();
+    sim.set_music(Some(Music::new(0.25, 0.0, 0.0, 1.0).unwrap()));
+    for _ in 0..400 {
+        sim.step();
+    }
+    assert!((sim.warp() - 1.1).abs() < 1e-6, "{}", sim.warp());
+    let walking = |sim: &Sim| sim.graph().edges[sim.position().0 as usize].clip != 0;
+    let mut checked = 0;
+    for _ in 0..300 {
+        let (e, f) = sim.position();
+        let before = sim.pose().root;
+        sim.step();
+        // Within one edge, past its two-frame blend.
+        let same_edge = sim.position().0 == e && f > K + 1;
+        if same_edge && walking(&sim) {
+            let moved = (sim.pose().root - before).length();
+            assert!((moved - sim.warp() * STEP).abs() < 1e-6, "{moved}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 50, "{checked}");
+    assert!(sim.pose().positions.len() == 1);
+    assert!(sim.set_warp_band(0.6).is_err());
+    assert!((sim.warp_band() - 0.1).abs() < 1e-15);
+}
+
+#[test]
+#[allow(
+    clippy::float_cmp,
+    reason = "without a confident clock playback is bit-identical to no clock"
+)]
+fn without_a_confident_clock_or_in_a_free_graph_the_recorded_tempo_plays() {
+    for (measure, music) in [
+        (Some((98, 2)), Music::new(0.9, 0.4, 0.0, 0.3).unwrap()),
+        (None, Music::new(0.9, 0.4, 0.0, 1.0).unwrap()),
+    ] {
+        let g = graph(measure);
+        let mut plain = Sim::new(g.clone(), 5, Stage::default(), [0.0; 3]).unwrap();
+        let mut told = Sim::new(g, 5, Stage::default(), [0.0; 3]).unwrap();
+        told.set_music(Some(music));
+        for _ in 0..500 {
+            plain.step();
+            told.step();
+            assert_eq!(told.warp(), 1.0);
+            assert_eq!(plain.pose(), told.pose());
+        }
+        assert_eq!(told.phase_error().is_some(), measure.is_some());
+    }
+}
+
 /// Samples one edge of the test graph costs a search, at most (with the coarsest stride 1).
 const EDGE_SAMPLES: usize = FRAMES as usize + 1;
 

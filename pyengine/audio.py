@@ -1,0 +1,563 @@
+"""The music heard: beats, tempo, downbeats, loudness and onsets of audio, on the engine's
+clock. One tracker (`BeatTracker`) serves every use, so a rehearsal on a file behaves as the
+show on a sound card:
+
+- ``audio:FILE.wav`` (`AudioFileClock`): a WAV file heard as if it played from the show's
+  start (looping), read as far as the engine's time; ``audio`` alone plays the embedded
+  default track. Tests and rehearsals run without a device.
+- ``live[:DEVICE]`` (`LiveAudioClock`): a sound card's input through ``sounddevice``.
+- `track_file`: a whole file offline, for a take's tempo and downbeat (`Database`).
+
+Beats come from aubio's real-time tracker (the maintained ``aubio-ledfx`` build), which
+predicts each beat and reports it within a few milliseconds. The clock's tempo and phase
+are a least-squares line through the recent beats (the latest weigh most, so a drifting
+tempo is followed); the downbeat is the beat of the measure that is loudest on average (a
+band's accent on the one). Loudness and onset density describe the music's energy for
+modes (`ClockState.loudness`, `ClockState.onset_rate`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import wave
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from pyengine.clock import TEMPO_RANGE, BeatClock, ClockError, check_meter, clock_state
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+    from pyengine.records import ClockState
+
+HOP_SECONDS = 128 / 22050
+"""Seconds per tracker step (128 samples at 22.05 kHz, about 6 ms: the beat times' grain).
+The tracker's hop in samples follows the sample rate, so its tempo range (seconds) does not."""
+FIT_BEATS = 16
+"""Beats the tempo and phase are fitted to."""
+FIT_HALF_LIFE = 6.0
+"""Beats over which a beat's weight in the fit halves (the older, the less it counts)."""
+MIN_BEATS = 4
+"""Beats heard before the clock gives a tempo."""
+ACCENT_BEATS = 64
+"""Beats over which each beat of the measure's loudness is averaged to find the downbeat."""
+FOLD_ABOVE = 160.0
+"""Beats per minute above which the tracker is taken to follow eighth notes: the pulse is
+the louder half of its beats (a drummer's hi-hat doubles the tempo a tracker hears)."""
+ACCENT_SWITCH = 1.15
+"""How much louder another beat of the measure must be to become the downbeat."""
+LOUDNESS_WINDOW = 0.5
+"""Seconds the loudness (RMS, dBFS) is measured over."""
+ONSET_WINDOW = 2.0
+"""Seconds the onset density is counted over."""
+SILENCE_DB = -70.0
+"""The loudness of silence, dBFS (the floor of `ClockState.loudness`)."""
+QUIET_DB = -60.0
+"""Below this loudness the clock has no confidence; 10 dB above it, all it has."""
+
+
+def _aubio() -> Any:
+    try:
+        import aubio
+    except ImportError:
+        raise ClockError(
+            "the audio clock needs aubio: pip install aubio-ledfx (or duet[audio])"
+        ) from None
+    return aubio
+
+
+def read_wav(path: str | Path) -> tuple[npt.NDArray[np.float32], int]:
+    """The samples of a PCM WAV file, mixed to mono, as float32 in -1..1, and its rate."""
+    p = Path(path)
+    try:
+        with wave.open(str(p), "rb") as w:
+            channels, width, rate = w.getnchannels(), w.getsampwidth(), w.getframerate()
+            raw = w.readframes(w.getnframes())
+    except FileNotFoundError:
+        raise ClockError(f"{p}: no such file") from None
+    except (wave.Error, EOFError, OSError) as e:
+        raise ClockError(f"{p}: not a PCM WAV file ({e})") from None
+    if width == 1:
+        data = (np.frombuffer(raw, np.uint8).astype(np.float32) - 128.0) / 128.0
+    elif width == 2:
+        data = np.frombuffer(raw, "<i2").astype(np.float32) / 32768.0
+    elif width == 3:
+        b = np.frombuffer(raw, np.uint8).reshape(-1, 3).astype(np.int32)
+        v = b[:, 0] | (b[:, 1] << 8) | (b[:, 2] << 16)
+        data = (np.where(v >= 1 << 23, v - (1 << 24), v) / float(1 << 23)).astype(np.float32)
+    elif width == 4:
+        data = np.frombuffer(raw, "<i4").astype(np.float32) / float(1 << 31)
+    else:
+        raise ClockError(f"{p}: {8 * width}-bit samples are not supported")
+    frames = len(data) // channels
+    if frames == 0:
+        raise ClockError(f"{p}: the file holds no samples")
+    mono = data[: frames * channels].reshape(frames, channels).mean(axis=1)
+    return np.ascontiguousarray(mono, dtype=np.float32), rate
+
+
+def write_wav(path: str | Path, samples: npt.ArrayLike, rate: int) -> None:
+    """Write mono float samples (-1..1) as a 16-bit PCM WAV file."""
+    x = np.clip(np.asarray(samples, dtype=np.float64), -1.0, 1.0)
+    pcm = np.round(x * 32767.0).astype("<i2")
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(int(rate))
+        w.writeframes(pcm.tobytes())
+
+
+@dataclass(frozen=True)
+class BeatFit:
+    """Tempo and phase from the recent beats: beat ``k`` (counted since the tracker began)
+    falls at ``origin + k * period`` seconds of the tracker's time."""
+
+    period: float
+    origin: float
+    residual: float
+    """RMS of the beats' distance to the line, seconds."""
+    beats: int
+    """Beats the line was fitted to."""
+
+
+def fit_beats(indices: npt.ArrayLike, times: npt.ArrayLike) -> BeatFit:
+    """The weighted least-squares line through beats (index, time): the latest beat weighs
+    most, each `FIT_HALF_LIFE` beats back half as much."""
+    k = np.asarray(indices, dtype=np.float64)
+    t = np.asarray(times, dtype=np.float64)
+    w = 0.5 ** ((k[-1] - k) / FIT_HALF_LIFE)
+    # Centred on the latest beat, so the origin is where the line says that beat is.
+    x = k - k[-1]
+    sw, sx, st = w.sum(), (w * x).sum(), (w * t).sum()
+    sxx, sxt = (w * x * x).sum(), (w * x * t).sum()
+    det = sw * sxx - sx * sx
+    if det <= 1e-12:
+        raise ValueError("the beats fitted must span at least two indices")
+    period = (sw * sxt - sx * st) / det
+    at_last = (st - period * sx) / sw
+    resid = t - (at_last + period * x)
+    return BeatFit(
+        period=float(period),
+        origin=float(at_last - period * k[-1]),
+        residual=float(math.sqrt(float((w * resid * resid).sum() / sw))),
+        beats=len(k),
+    )
+
+
+class BeatTracker:
+    """Beats, tempo, downbeat, loudness and onsets of a stream of mono samples (see the
+    module's docstring). Times are the stream's own seconds: sample ``n`` is at
+    ``n / samplerate``."""
+
+    def __init__(
+        self, samplerate: int, beats_per_measure: int = 4, keep_beats: bool = False
+    ) -> None:
+        if not 4000 <= samplerate <= 384000:
+            raise ClockError(f"a sample rate of {samplerate} Hz is outside 4 to 384 kHz")
+        aubio = _aubio()
+        self.samplerate = int(samplerate)
+        self.beats_per_measure = check_meter(int(beats_per_measure))
+        self.hop = hop = max(16, round(HOP_SECONDS * self.samplerate))
+        # The analysis window: the power of two of about five and a half hops.
+        window = 1 << math.ceil(math.log2(5.5 * hop))
+        self._tempo = aubio.tempo("default", window, hop, self.samplerate)
+        self._onset = aubio.onset("default", window, hop, self.samplerate)
+        self._pending = np.zeros(0, dtype=np.float32)
+        self.samples = 0
+        """Samples consumed so far."""
+        # The tracker's beats (index, time, loudness once heard), and the pulse fitted.
+        self._raw: deque[list[float]] = deque(maxlen=2 * FIT_BEATS)
+        self._levels: deque[tuple[int, float]] = deque(maxlen=ACCENT_BEATS)
+        self._pulse: list[tuple[int, float]] = []
+        self._fit: BeatFit | None = None
+        self._folded = False
+        self._downbeat: int | None = None
+        # Energy per hop over the last second: (time of the hop's end, mean square).
+        self._energy: deque[tuple[float, float]] = deque()
+        self._onsets: deque[float] = deque()
+        self.beat_times: list[float] | None = [] if keep_beats else None
+        """With ``keep_beats``: every beat the tracker reported, in the stream's seconds."""
+
+    @property
+    def time(self) -> float:
+        """The stream's seconds consumed."""
+        return self.samples / self.samplerate
+
+    @property
+    def heard(self) -> int:
+        """Samples fed so far (the consumed ones and those waiting for a whole hop)."""
+        return self.samples + len(self._pending)
+
+    def feed(self, samples: npt.ArrayLike) -> None:
+        """Consume the next samples of the stream (any length)."""
+        x = np.asarray(samples, dtype=np.float32).reshape(-1)
+        if not np.isfinite(x).all():
+            x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
+        buf = np.concatenate([self._pending, x]) if len(self._pending) else x
+        hop = self.hop
+        n = len(buf) // hop * hop
+        for i in range(0, n, hop):
+            self._hop(np.ascontiguousarray(buf[i : i + hop]))
+        self._pending = buf[n:].copy()
+
+    def _hop(self, hop: npt.NDArray[np.float32]) -> None:
+        self.samples += len(hop)
+        now = self.time
+        self._energy.append((now, float(np.dot(hop, hop)) / len(hop)))
+        while self._energy and self._energy[0][0] < now - 1.0:
+            self._energy.popleft()
+        if self._onset(hop)[0]:
+            self._onsets.append(float(self._onset.get_last_s()))
+        while self._onsets and self._onsets[0] < now - ONSET_WINDOW:
+            self._onsets.popleft()
+        if self._tempo(hop)[0]:
+            self._beat(float(self._tempo.get_last_s()))
+        self._weigh_beats(now)
+
+    def _beat(self, t: float) -> None:
+        if self.beat_times is not None:
+            self.beat_times.append(t)
+        if self._raw:
+            k0, t0 = int(self._raw[-1][0]), self._raw[-1][1]
+            raw = self._raw_period()
+            period = raw if raw is not None else t - t0
+            if t - t0 < 0.5 * period:
+                return  # a second report of the same beat
+            # A beat the tracker missed still counts: the index follows the time.
+            k = k0 + max(1, round((t - t0) / period))
+            if k - k0 > 8:
+                # A long silence: the music may have started afresh.
+                self._raw.clear()
+                self._levels.clear()
+                k = k0 + 1
+        else:
+            k = 0
+        self._raw.append([k, t, math.nan])
+        self._refit()
+
+    def _raw_period(self) -> float | None:
+        """The tracker's own beat period: the median interval per index step."""
+        if len(self._raw) < 2:
+            return None
+        steps = [
+            (b[1] - a[1]) / (b[0] - a[0])
+            for a, b in zip(list(self._raw)[:-1], list(self._raw)[1:], strict=True)
+        ]
+        return float(np.median(steps))
+
+    def _refit(self) -> None:
+        """The pulse: the tracker's beats, or the louder half of them when it follows a
+        tempo above `FOLD_ABOVE` (its beats are then on every eighth note)."""
+        raw = self._raw_period()
+        beats = [(int(b[0]), b[1]) for b in self._raw]
+        self._folded = raw is not None and 60.0 / raw > FOLD_ABOVE
+        if self._folded:
+            loud = [0.0, 0.0]
+            count = [0, 0]
+            for k, level in self._levels:
+                loud[k % 2] += level
+                count[k % 2] += 1
+            parity = int(loud[1] * count[0] > loud[0] * count[1])
+            beats = [(k // 2, t) for k, t in beats if k % 2 == parity]
+        self._pulse = beats[-FIT_BEATS:]
+        if len({k for k, _ in self._pulse}) >= 3:
+            ks, ts = zip(*self._pulse, strict=True)
+            self._fit = fit_beats(ks, ts)
+        else:
+            self._fit = None
+
+    def _weigh_beats(self, now: float) -> None:
+        # A beat's loudness is the strongest hop from just before it to 50 ms after: wait
+        # until that much of the stream has been heard.
+        changed = False
+        for b in self._raw:
+            if math.isnan(b[2]) and b[1] + 0.05 <= now:
+                t = b[1]
+                b[2] = max((e for at, e in self._energy if t - 0.02 <= at <= t + 0.05), default=0.0)
+                self._levels.append((int(b[0]), b[2]))
+                changed = True
+        if not changed:
+            return
+        self._refit()
+        # The downbeat: the beat of the measure loudest on average over the last measures.
+        beats = self.beats_per_measure
+        pulse_level: dict[int, float] = {}
+        for k, level in self._levels:
+            if self._folded:
+                pulse_level[k // 2] = max(pulse_level.get(k // 2, 0.0), level)
+            else:
+                pulse_level[k] = level
+        sums, counts = np.zeros(beats), np.zeros(beats)
+        for k, level in pulse_level.items():
+            sums[k % beats] += level
+            counts[k % beats] += 1
+        if not counts.all():
+            return
+        accent = sums / counts
+        best = int(np.argmax(accent))
+        if self._downbeat is None or accent[best] > ACCENT_SWITCH * accent[self._downbeat]:
+            self._downbeat = best
+
+    @property
+    def fit(self) -> BeatFit | None:
+        """The current tempo line, once there are three beats."""
+        return self._fit
+
+    def loudness(self) -> float:
+        """RMS level over the last `LOUDNESS_WINDOW` seconds, dBFS (`SILENCE_DB` at least)."""
+        now = self.time
+        recent = [e for at, e in self._energy if at >= now - LOUDNESS_WINDOW]
+        if not recent:
+            return SILENCE_DB
+        ms = sum(recent) / len(recent)
+        return max(SILENCE_DB, 10.0 * math.log10(ms)) if ms > 0 else SILENCE_DB
+
+    def onset_rate(self) -> float:
+        """Onsets per second over the last `ONSET_WINDOW` seconds."""
+        return len(self._onsets) / ONSET_WINDOW
+
+    def state(self, name: str, t: float, offset: float) -> ClockState | None:
+        """The clock at engine time ``t``, where engine time = stream time + ``offset``."""
+        fit = self._fit
+        if fit is None or len(self._pulse) < MIN_BEATS:
+            return None
+        period = fit.period
+        bpm = 60.0 / period
+        down = self._downbeat or 0
+        # The line's downbeats: beat indices down, down + B, ...
+        first = fit.origin + down * period + offset
+        conf = min(1.0, len(self._pulse) / (2 * MIN_BEATS)) * max(
+            0.0, 1.0 - fit.residual / (0.04 * period)
+        )
+        # Silence: the music has stopped (a tracker misses beats in music, not all of them).
+        loud = self.loudness()
+        conf *= min(1.0, max(0.0, (loud - QUIET_DB) / 10.0))
+        lo, hi = TEMPO_RANGE
+        if not lo <= bpm <= hi:
+            return None  # a tempo outside the clock's range is no tempo
+        state = clock_state(name, bpm, self.beats_per_measure, first, t, conf)
+        return dataclasses.replace(state, loudness=loud, onset_rate=self.onset_rate())
+
+
+class AudioFileClock(BeatClock):
+    """A WAV file heard from the engine time of the first reading on, looping (see the
+    module's docstring)."""
+
+    name = "audio"
+
+    def __init__(self, path: str | Path, beats_per_measure: int = 4, loop: bool = True) -> None:
+        self.path = Path(path)
+        self.samples, self.samplerate = read_wav(self.path)
+        self.loop = loop
+        self.tracker = BeatTracker(self.samplerate, beats_per_measure)
+        self.start: float | None = None
+        """Engine seconds at which the file began playing."""
+
+    def cue(self, t: float) -> None:
+        """Start the file afresh at ``t``."""
+        self.tracker = BeatTracker(self.samplerate, self.tracker.beats_per_measure)
+        self.start = float(t)
+
+    def _catch_up(self, t: float) -> None:
+        if self.start is None:
+            self.start = float(t)
+        due = round((t - self.start) * self.samplerate) - self.tracker.heard
+        n = len(self.samples)
+        while due > 0:
+            at = self.tracker.heard
+            if not self.loop and at >= n:
+                self.tracker.feed(np.zeros(due, dtype=np.float32))
+                return
+            at %= n
+            chunk = self.samples[at : at + min(due, n - at)]
+            self.tracker.feed(chunk)
+            due -= len(chunk)
+
+    def read(self, t: float) -> ClockState | None:
+        self._catch_up(t)
+        assert self.start is not None
+        return self.tracker.state(self.name, t, self.start)
+
+
+class LiveAudioClock(BeatClock):
+    """A sound card's input, through ``sounddevice`` (PortAudio). The audio thread only
+    queues blocks; the engine's thread tracks them when it reads the clock. The stream's
+    time maps to the engine's by the least delay seen between a block's end and its
+    reading (the sound card's and the computer's clocks drift apart slowly)."""
+
+    name = "live"
+
+    def __init__(
+        self, device: str | int | None = None, beats_per_measure: int = 4, start: bool = True
+    ) -> None:
+        self.device = device
+        self.beats_per_measure = check_meter(int(beats_per_measure))
+        self._blocks: deque[npt.NDArray[np.float32]] = deque()
+        self._lock = threading.Lock()
+        self._offset: float | None = None
+        self._offset_at = 0.0
+        self.tracker: BeatTracker | None = None
+        self.stream: Any = None
+        self.samplerate = 0
+        if start:
+            self._open()
+
+    def _open(self) -> None:
+        try:
+            import sounddevice as sd
+        except (ImportError, OSError) as e:
+            raise ClockError(
+                f"the live audio clock needs sounddevice and PortAudio ({e}): pip install "
+                "sounddevice, and on Debian apt install libportaudio2"
+            ) from None
+        try:
+            info = sd.query_devices(self.device, "input")
+            rate = int(info["default_samplerate"])
+            self.stream = sd.InputStream(
+                device=self.device,
+                channels=1,
+                samplerate=rate,
+                dtype="float32",
+                callback=self._callback,
+            )
+            self.stream.start()
+        except Exception as e:  # PortAudio reports a missing device in many ways
+            which = "the default input" if self.device is None else f"input {self.device!r}"
+            raise ClockError(f"cannot open {which} for the live audio clock: {e}") from None
+        self.begin(rate)
+
+    def begin(self, samplerate: int) -> None:
+        """Start tracking a stream at ``samplerate`` (done by the constructor; a test feeds
+        `push` itself)."""
+        self.samplerate = int(samplerate)
+        self.tracker = BeatTracker(self.samplerate, self.beats_per_measure)
+
+    def _callback(self, indata: Any, frames: int, time: Any, status: Any) -> None:
+        self.push(np.asarray(indata, dtype=np.float32)[:, 0])
+
+    def push(self, block: npt.ArrayLike) -> None:
+        """A block of input samples (the audio thread)."""
+        with self._lock:
+            self._blocks.append(np.array(block, dtype=np.float32).reshape(-1))
+
+    def read(self, t: float) -> ClockState | None:
+        tracker = self.tracker
+        if tracker is None:
+            return None
+        with self._lock:
+            blocks = list(self._blocks)
+            self._blocks.clear()
+        for b in blocks:
+            tracker.feed(b)
+        end = tracker.heard / self.samplerate
+        if blocks:
+            # Blocks reach us late, never early: the least delay is the mapping. It may
+            # grow by 1 ms per second (the clocks' drift, far more than a crystal's).
+            seen = t - end
+            if self._offset is None or seen < self._offset:
+                self._offset = seen
+            else:
+                self._offset = min(seen, self._offset + 1e-3 * max(0.0, t - self._offset_at))
+            self._offset_at = t
+        if self._offset is None:
+            return None
+        return tracker.state(self.name, t, self._offset)
+
+    def close(self) -> None:
+        """Stop the input stream."""
+        if self.stream is not None:
+            self.stream.stop()
+            self.stream.close()
+            self.stream = None
+
+
+@dataclass(frozen=True)
+class TrackedBeats:
+    """What a whole file's beat tracking found (`track_file`)."""
+
+    bpm: float
+    beats: tuple[float, ...]
+    """Every beat heard, seconds from the file's start."""
+    first_downbeat: float
+    """Seconds of the first downbeat (the loudest beat of the measure), 0 or more."""
+    residual: float
+    """RMS of the beats' distance to one steady tempo, seconds."""
+
+
+def track_file(path: str | Path, beats_per_measure: int = 4) -> TrackedBeats | None:
+    """Beat-track a WAV file offline: one steady tempo through all its beats (the first two
+    seconds, while the tracker settles, left out; folded to the louder half above
+    `FOLD_ABOVE` as live), and its first downbeat, the beat of the measure loudest on
+    average. None when it has too few beats."""
+    samples, rate = read_wav(path)
+    tracker = BeatTracker(rate, beats_per_measure, keep_beats=True)
+    tracker.feed(samples)
+    assert tracker.beat_times is not None
+    times = np.array([b for b in tracker.beat_times if b >= 2.0])
+    if len(times) < MIN_BEATS:
+        return None
+    # Index every beat on the median interval (a missed beat still counts).
+    step = float(np.median(np.diff(times)))
+    k = np.round((times - times[0]) / step).astype(int)
+    keep = np.concatenate([[True], np.diff(k) > 0])
+    k, times = k[keep], times[keep]
+    levels = np.array([_level(samples, rate, float(b)) for b in times])
+    if 60.0 / step > FOLD_ABOVE:
+        parity = int(levels[k % 2 == 1].mean() > levels[k % 2 == 0].mean())
+        pick = k % 2 == parity
+        k, times, levels = k[pick] // 2, times[pick], levels[pick]
+    if len(times) < MIN_BEATS:
+        return None
+    x = k - k.mean()
+    period = float(np.dot(x, times - times.mean()) / np.dot(x, x))
+    origin = float(times.mean() - period * k.mean())  # the time of beat index 0
+    resid = times - (origin + period * k)
+    cls = k % beats_per_measure
+    means = [levels[cls == c].mean() if (cls == c).any() else 0.0 for c in range(beats_per_measure)]
+    first = origin + int(np.argmax(means)) * period
+    measure = beats_per_measure * period
+    first -= math.floor(first / measure) * measure
+    return TrackedBeats(
+        bpm=60.0 / period,
+        beats=tuple(float(b) for b in tracker.beat_times),
+        first_downbeat=float(first),
+        residual=float(np.sqrt(np.mean(resid**2))),
+    )
+
+
+def _level(samples: npt.NDArray[np.float32], rate: int, t: float) -> float:
+    """The loudest hop's mean square from just before ``t`` to 50 ms after."""
+    a, b = max(0, int((t - 0.02) * rate)), min(len(samples), int((t + 0.05) * rate))
+    x = samples[a:b]
+    hop = max(16, round(HOP_SECONDS * rate))
+    if len(x) < hop:
+        return float(np.mean(x * x)) if len(x) else 0.0
+    hops = x[: len(x) // hop * hop].reshape(-1, hop)
+    return float((hops * hops).mean(axis=1).max())
+
+
+def default_track() -> Path:
+    """The embedded default music track (generated by ``data/generate_default.py``)."""
+    from pyengine.data import default_data_dir
+
+    return default_data_dir() / "music" / "clap_and_walk.wav"
+
+
+__all__ = [
+    "AudioFileClock",
+    "BeatFit",
+    "BeatTracker",
+    "LiveAudioClock",
+    "TrackedBeats",
+    "default_track",
+    "fit_beats",
+    "read_wav",
+    "track_file",
+    "write_wav",
+]
