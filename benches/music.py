@@ -161,34 +161,45 @@ def main() -> None:
     source_peak = max(
         joint_peak(c.motion.global_positions(), 0.01) for c in pyengine.load_default_database()
     )
-    print(f"phase lock band +-{100 * BAND:.0f}%, dancer 5% off the track's tempo, {SECONDS:.0f} s")
-    print("track            | boundaries median  p95  (target 20 / 40 ms) | locked at | peak speed")
+    print(
+        f"phase lock band +-{100 * BAND:.0f}%, the dancer's recordings 5% faster than the "
+        f"track, {SECONDS:.0f} s; the music starts with the show (downbeat at 0 s) or a "
+        "third of a measure later (the dancer has to catch up)"
+    )
+    print(
+        "track              start | boundaries from 8 s: median  p95 (20 / 40 ms) | "
+        "within 20 ms from | peak joint speed"
+    )
     rows = []
+    graphs: dict[float, pyengine.MotionGraph] = {}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         for bpm, drift in tracks:
-            first = 0.37 + 0.1 * bpm / 150.0
-            samples, beats, downbeats = drum_track(
-                bpm, SECONDS, RATE, drift=drift, first_downbeat=first
-            )
-            path = folder / f"drums-{bpm:g}-{drift:g}.wav"
-            write_wav(path, samples, RATE)
+            name = f"{bpm:.0f} BPM" + (f" +{100 * drift:.0f}%/min" if drift else "")
             dancer = bpm * 1.05
-            graph = stretched_graph(dancer, folder)
+            if dancer not in graphs:
+                graphs[dancer] = stretched_graph(dancer, folder)
             # The recordings' own fastest joint at the dancer's tempo.
             peak_src = source_peak * dancer / 120.0
-            lock = phase_lock(path, downbeats, graph)
-            name = f"{bpm:.0f} BPM" + (f" +{100 * drift:.0f}%/min" if drift else "")
-            print(
-                f"{name:16} | {1000 * lock['median']:17.1f} {1000 * lock['p95']:5.1f}"
-                f"{'':22}| {lock['locked']:7.1f} s | {lock['peak'] / peak_src:5.2f}x source"
-                f" (<= {1 + BAND:.2f})  rate {lock['rate'][0]:.3f}..{lock['rate'][1]:.3f}"
-            )
+            for late_start in (False, True):
+                first = 4 * 60.0 / bpm / 3 if late_start else 0.0
+                samples, beats, downbeats = drum_track(
+                    bpm, SECONDS, RATE, drift=drift, first_downbeat=first
+                )
+                path = folder / f"drums-{bpm:g}-{drift:g}-{first:.3f}.wav"
+                write_wav(path, samples, RATE)
+                lock = phase_lock(path, downbeats, graphs[dancer])
+                print(
+                    f"{name:16} {first:6.2f} s | {1000 * lock['median']:24.1f} "
+                    f"{1000 * lock['p95']:6.1f}{'':14}| {lock['locked']:10.1f} s     | "
+                    f"{lock['peak'] / peak_src:4.2f}x source (<= {1 + BAND:.2f}), rate "
+                    f"{lock['rate'][0]:.3f}..{lock['rate'][1]:.3f}"
+                )
 
             def true_bpm(t: float, bpm: float = bpm, drift: float = drift) -> float:
                 return bpm * (1.0 + drift * t / SECONDS)
 
-            live = live_tracker(path, beats, true_bpm)
+            live = live_tracker(path, beats, true_bpm)  # the late start's track
             peer = librosa_beats(samples, beats)
             rows.append((name, live, peer, ours_offline(path, beats)))
     print()

@@ -38,10 +38,14 @@ def drum_track(
     drift: float = 0.0,
     first_downbeat: float = 0.0,
     seed: int = 0,
+    sparse: bool = False,
+    peak: float = 0.8,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(samples, beats, downbeats)``: a kick on the downbeat (accented) and on the middle
     beat of even meters, a snare on the other beats, a hi-hat on every eighth; beats and
-    downbeats are seconds. Beats before ``first_downbeat`` are a pickup (snare and hats)."""
+    downbeats are seconds. Beats before ``first_downbeat`` are a pickup (snare and hats).
+    ``sparse``: the kick on the downbeat alone (a quiet passage). ``peak``: the loudest
+    sample."""
     rng = np.random.default_rng(seed)
     n = round(seconds * rate)
     out = np.zeros(n)
@@ -76,13 +80,16 @@ def drum_track(
         pos = int(k) % beats_per_measure
         if pos == 0:
             place(t, kick(1.0))
+        elif sparse:
+            continue
         elif pos == half:
             place(t, kick(0.55))
         else:
             place(t, snare(0.45))
         place(t, hat(0.15))
     # The off-beat hats halfway between beats.
-    for t0, t1 in itertools.pairwise(beats):
-        place((t0 + t1) / 2.0, hat(0.1))
-    out *= 0.8 / np.abs(out).max()
+    if not sparse:
+        for t0, t1 in itertools.pairwise(beats):
+            place((t0 + t1) / 2.0, hat(0.1))
+    out *= peak / np.abs(out).max()
     return out, beats[index >= 0], beats[(index >= 0) & (index % beats_per_measure == 0)]

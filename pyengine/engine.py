@@ -477,7 +477,7 @@ class Engine:
         period = c.beats_per_measure * 60.0 / c.bpm
         phase = min(max(c.phase, 0.0), 1.0)
         conf = min(max(c.confidence, 0.0), 1.0)
-        self._sim.set_music((period, phase, c.time, conf))
+        self._sim.set_music((period, phase, c.time, conf), c.loudness, c.onset_rate)
 
     def _publish(self) -> None:
         snap = self._snapshot()

@@ -299,15 +299,28 @@ impl PySim {
     }
 
     /// The music the phase lock follows: `(seconds per measure, phase 0..1, at time,
-    /// confidence 0..1)`, or None for the recorded tempo.
-    #[pyo3(signature = (music = None))]
-    fn set_music(&mut self, music: Option<(f64, f64, f64, f64)>) -> PyResult<()> {
+    /// confidence 0..1)`, or None for the recorded tempo; with what the clock hears of the
+    /// audio (loudness dBFS, onsets per second), which the `music` mode follows.
+    #[pyo3(signature = (music = None, loudness = None, onset_rate = None))]
+    fn set_music(
+        &mut self,
+        music: Option<(f64, f64, f64, f64)>,
+        loudness: Option<f64>,
+        onset_rate: Option<f64>,
+    ) -> PyResult<()> {
         let music = music
             .map(|(period, phase, time, conf)| Music::new(period, phase, time, conf))
             .transpose()
-            .map_err(crate::error::to_py)?;
+            .map_err(crate::error::to_py)?
+            .map(|m| m.with_audio(loudness, onset_rate));
         self.inner.set_music(music);
         Ok(())
+    }
+
+    /// The music's energy (0..1, smoothed) as the `music` mode follows it, or None.
+    #[getter]
+    fn music_energy(&self) -> Option<f64> {
+        self.inner.music_energy()
     }
 
     /// The playback rate of the last tick (1: the recorded tempo).

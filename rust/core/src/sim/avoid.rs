@@ -190,8 +190,19 @@ impl Sim {
     }
 
     pub(super) fn decide_avoid(&mut self, cands: &[Candidate], params: &AvoidParams) -> Decision {
+        self.decide_clear(cands, params, None)
+    }
+
+    /// Keep clear of the performer (and the stage's edges): among the candidates that do,
+    /// the one `prefer` scores highest (ties at random), or one at random without it.
+    pub(super) fn decide_clear(
+        &mut self,
+        cands: &[Candidate],
+        params: &AvoidParams,
+        prefer: Option<&[f64]>,
+    ) -> Decision {
         let Some(perf) = self.performer else {
-            return self.decide_random(cands, "no performer: random walk");
+            return self.decide_random_preferring(cands, "no performer: random walk", prefer);
         };
         let age = (self.time() - perf.time).max(0.0);
         let stale = age > params.stale_after;
@@ -232,7 +243,7 @@ impl Sim {
             // integrated over the walk (the farthest closest approach can be a walk that
             // stays near the performer for good, none of its moves leading away).
             let md = params.min_distance;
-            let short = self.least_costs(cands, &|q, t| {
+            let short = self.least_costs(cands, &|_, q, t| {
                 (md - self.clear_at(&perf, params, q, t)).max(0.0)
             });
             let best = short
@@ -249,10 +260,10 @@ impl Sim {
             )
         } else {
             (
-                if ample.is_empty() {
-                    argmax(&scores)
-                } else {
-                    self.pick(&ample)
+                match (ample.is_empty(), prefer) {
+                    (false, _) => self.pick_preferred(&ample, prefer),
+                    (true, Some(_)) => self.pick_preferred(&safe, prefer),
+                    (true, None) => argmax(&scores),
                 },
                 format!(
                     "{lead}{} of {} candidates keep {} m",

@@ -22,11 +22,12 @@ use crate::graph::{Carrier, Floor, LocalPose, MotionGraph, wrap_angle};
 
 mod avoid;
 pub mod modes;
+mod music;
 mod random;
 mod seek;
 pub mod warp;
 
-pub use modes::{AvoidParams, MODES, Mode, ModeSpec, ParamSpec, SeekParams};
+pub use modes::{AvoidParams, MODES, Mode, ModeSpec, MusicParams, ParamSpec, SeekParams};
 pub use warp::Music;
 use warp::PhaseLock;
 
@@ -209,6 +210,10 @@ pub struct Sim {
     played_in_tick: u32,
     /// Edges begun since the start (measures, in a measure-synchronous graph).
     started: u64,
+    /// The music's energy as the `music` mode follows it (smoothed, 0 to 1).
+    energy: Option<f64>,
+    /// The graph's move energies that quiet and loud music ask for, m/s.
+    energy_range: (f64, f64),
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -263,6 +268,8 @@ impl Sim {
             .fold(0.05, f64::max);
         let lookahead_stride = ((0.1 / graph.frame_time).round() as usize).max(1);
         let feet = FootLocker::new(FootLock::default(), &graph);
+        let graph_energies: Vec<f64> = graph.edges.iter().map(|e| e.annotations.energy).collect();
+        let graph_energies = graph_energies.into_iter();
         let mut sim = Sim {
             graph,
             stage,
@@ -291,6 +298,8 @@ impl Sim {
             in_tick: false,
             played_in_tick: 0,
             started: 0,
+            energy: None,
+            energy_range: music::energy_range(graph_energies),
         };
         sim.place_at(start);
         Ok(sim)
@@ -612,6 +621,7 @@ impl Sim {
         let dancer = self.dancer_phase();
         let rate = self.lock.update(self.time(), self.graph.frame_time, dancer);
         self.lag -= rate;
+        self.follow_energy();
         self.in_tick = true;
         self.played_in_tick = 0;
     }
@@ -637,6 +647,7 @@ impl Sim {
                 let decision = match self.mode {
                     Mode::Avoid(p) => self.decide_avoid(&cands, &p),
                     Mode::Seek(p) => self.decide_seek(&cands, &p),
+                    Mode::Music(p) => self.decide_music(&cands, &p),
                     Mode::Random | Mode::External => self.decide_random(&cands, "random walk"),
                 };
                 self.apply(&cands, decision);

@@ -92,6 +92,16 @@ const MAX_EXPANSIONS: ParamSpec = ParamSpec {
     doc: "partial walks the seek search may expand per decision (bounds its cost)",
 };
 
+const SMOOTHING: ParamSpec = ParamSpec {
+    name: "smoothing",
+    unit: "s",
+    default: 4.0,
+    min: 0.0,
+    max: 120.0,
+    integer: false,
+    doc: "seconds over which the music's energy is smoothed before moves are matched to it",
+};
+
 /// Every built-in mode, in the order the registry lists them.
 pub const MODES: &[ModeSpec] = &[
     ModeSpec {
@@ -115,6 +125,11 @@ pub const MODES: &[ModeSpec] = &[
             HORIZON,
             STALE_AFTER,
         ],
+    },
+    ModeSpec {
+        name: "music",
+        doc: "moves whose energy matches the music's (loudness and onsets), keeping clear",
+        params: &[SMOOTHING, MIN_DISTANCE, HORIZON, STALE_AFTER],
     },
 ];
 
@@ -164,6 +179,24 @@ impl Default for SeekParams {
     }
 }
 
+/// Parameters of `music`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MusicParams {
+    /// Seconds over which the music's energy is smoothed.
+    pub smoothing: f64,
+    /// Keeping clear of the performer.
+    pub avoid: AvoidParams,
+}
+
+impl Default for MusicParams {
+    fn default() -> Self {
+        MusicParams {
+            smoothing: SMOOTHING.default,
+            avoid: AvoidParams::default(),
+        }
+    }
+}
+
 /// The active behaviour.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Mode {
@@ -173,6 +206,8 @@ pub enum Mode {
     Avoid(AvoidParams),
     /// Reach the target, looking ahead with branch and bound.
     Seek(SeekParams),
+    /// Moves matched to the music's energy, keeping clear of the performer.
+    Music(MusicParams),
     /// The caller decides (a Python plugin): `step` stops at decision points.
     External,
 }
@@ -185,6 +220,7 @@ impl Mode {
             Mode::Random => "random",
             Mode::Avoid(_) => "avoid",
             Mode::Seek(_) => "seek",
+            Mode::Music(_) => "music",
             Mode::External => "external",
         }
     }
@@ -237,6 +273,10 @@ impl Mode {
                 max_expansions: get("max_expansions") as usize,
                 avoid: avoid(),
             }),
+            "music" => Mode::Music(MusicParams {
+                smoothing: get("smoothing"),
+                avoid: avoid(),
+            }),
             _ => Mode::Random,
         })
     }
@@ -263,6 +303,11 @@ impl Mode {
                 v.extend(avoid(&s.avoid));
                 v
             }
+            Mode::Music(m) => {
+                let mut v = vec![("smoothing", m.smoothing)];
+                v.extend(avoid(&m.avoid));
+                v
+            }
         }
     }
 
@@ -272,6 +317,7 @@ impl Mode {
         match self {
             Mode::Avoid(a) => Some(a),
             Mode::Seek(s) => Some(&s.avoid),
+            Mode::Music(m) => Some(&m.avoid),
             Mode::Random | Mode::External => None,
         }
     }

@@ -24,6 +24,9 @@ const ON_STAGE: f64 = 1e-6;
 /// Seconds the stage excess where a walk ends counts for, added to its time off the stage: of
 /// two walks off it as long, the one that ends nearer comes back first.
 const TERMINAL: f64 = 2.0;
+/// How far below the best preference score a candidate still counts as as good (a mode's
+/// preference, normalised to about 0 to 1, is never exact enough to break every tie).
+const PREFER_TIE: f64 = 0.05;
 /// Seconds of walk within which playing an edge again counts as a repeat.
 pub(super) const RECENT: f64 = 8.0;
 
@@ -33,8 +36,25 @@ const MARGIN: f64 = 0.75;
 /// How much more a meter past the edge costs than a meter inside the margin.
 const OUTSIDE: f64 = 10.0;
 
-/// A cost per second of being at a stage point `(x, z, heading)` a time ahead.
-pub(super) type Cost<'a> = &'a dyn Fn([f64; 3], f64) -> f64;
+/// A cost per second of playing an edge at a stage point `(x, z, heading)` a time ahead.
+pub(super) type Cost<'a> = &'a dyn Fn(u32, [f64; 3], f64) -> f64;
+
+/// The candidates of `among` within [`PREFER_TIE`] of the best by `prefer` (all of them
+/// without one).
+fn preferred(among: &[usize], prefer: Option<&[f64]>) -> Vec<usize> {
+    let Some(p) = prefer else {
+        return among.to_vec();
+    };
+    let best = among
+        .iter()
+        .map(|&i| p[i])
+        .fold(f64::NEG_INFINITY, f64::max);
+    among
+        .iter()
+        .copied()
+        .filter(|&i| p[i] >= best - PREFER_TIE)
+        .collect()
+}
 
 impl Sim {
     /// What being at `(x, z)` costs per second: meters into the margin, and far more per meter
@@ -51,15 +71,22 @@ impl Sim {
         among[(self.rng.next_u64() % among.len() as u64) as usize]
     }
 
+    /// One of `among`: at random, or with `prefer` (a score per candidate, higher better) at
+    /// random among those within [`PREFER_TIE`] of the best.
+    pub(super) fn pick_preferred(&mut self, among: &[usize], prefer: Option<&[f64]>) -> usize {
+        let near = preferred(among, prefer);
+        self.pick(&near)
+    }
+
     /// The integral of `cost` (per second, at a stage point and a time ahead) along a placed
     /// path starting now, sampled every `SAMPLE` frames (its first point is where the
     /// previous piece ended, counted there).
-    fn path_cost(&self, path: &[[f64; 3]], cost: Cost<'_>) -> f64 {
+    fn path_cost(&self, edge: u32, path: &[[f64; 3]], cost: Cost<'_>) -> f64 {
         let dt = self.graph.frame_time;
         let mut last = 0;
         let mut sum = 0.0;
         for (f, p) in samples_indexed(path).skip(1) {
-            sum += cost(*p, f as f64 * dt) * (f - last) as f64 * dt;
+            sum += cost(edge, *p, f as f64 * dt) * (f - last) as f64 * dt;
             last = f;
         }
         sum
@@ -77,7 +104,7 @@ impl Sim {
         let mut prev = 0;
         for f in (stride..=last).filter(|f| f % stride == 0 || *f == last) {
             let q = super::place(at, traj[f]);
-            sum += cost(q, t + f as f64 * dt) * (f - prev) as f64 * dt;
+            sum += cost(e, q, t + f as f64 * dt) * (f - prev) as f64 * dt;
             prev = f;
         }
         (sum, super::place(at, traj[last]), last as f64 * dt)
@@ -144,7 +171,7 @@ impl Sim {
         let t = t + dur;
         let mut v = v + off;
         if t >= STAGE_HORIZON {
-            v += TERMINAL * cost(end, t);
+            v += TERMINAL * cost(e, end, t);
         }
         (v, t, end)
     }
@@ -187,7 +214,7 @@ impl Sim {
             .iter()
             .enumerate()
             .map(|(i, c)| {
-                let first = self.path_cost(&c.path, cost);
+                let first = self.path_cost(c.edge, &c.path, cost);
                 let end = c.path[c.path.len() - 1];
                 let t = (c.path.len() - 1) as f64 * dt;
                 let node = self.graph.edges[c.edge as usize].to;
@@ -200,19 +227,34 @@ impl Sim {
     }
 
     pub(super) fn decide_random(&mut self, cands: &[Candidate], why: &str) -> Decision {
-        let off = self.least_costs(cands, &|q, _| self.stage_cost(q[0], q[1]));
+        self.decide_random_preferring(cands, why, None)
+    }
+
+    /// The random walk, picking by `prefer` (see [`Sim::pick_preferred`]) when given.
+    pub(super) fn decide_random_preferring(
+        &mut self,
+        cands: &[Candidate],
+        why: &str,
+        prefer: Option<&[f64]>,
+    ) -> Decision {
+        let off = self.least_costs(cands, &|_, q, _| self.stage_cost(q[0], q[1]));
         let scores: Vec<f64> = off.iter().map(|v| -v).collect();
         let on_stage: Vec<usize> = (0..cands.len()).filter(|&i| off[i] <= ON_STAGE).collect();
-        let fresh: Vec<usize> = on_stage
+        let k = on_stage.len();
+        // A mode's preference first, variety among the moves it likes as much.
+        let liked = preferred(&on_stage, prefer);
+        let fresh: Vec<usize> = liked
             .iter()
             .copied()
             .filter(|&i| !self.played_recently(cands[i].edge))
             .collect();
         let n = cands.len();
         let (chosen, reason) = if !fresh.is_empty() {
-            let k = on_stage.len();
-            let repeats = if fresh.len() < k {
-                format!(", {} played in the last {RECENT:.0} s", k - fresh.len())
+            let repeats = if fresh.len() < liked.len() {
+                format!(
+                    ", {} played in the last {RECENT:.0} s",
+                    liked.len() - fresh.len()
+                )
             } else {
                 String::new()
             };
@@ -222,7 +264,7 @@ impl Sim {
             )
         } else if !on_stage.is_empty() {
             (
-                self.pick(&on_stage),
+                self.pick(&liked),
                 format!(
                     "{why}; {} of {n} stay on stage, all played in the last {RECENT:.0} s",
                     on_stage.len()

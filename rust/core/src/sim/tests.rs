@@ -512,3 +512,64 @@ fn a_fallback_decision_starts_with_the_whole_work_budget() {
             .starts_with("plugin late")
     );
 }
+
+#[test]
+fn the_music_mode_walks_to_loud_music_and_stands_to_quiet() {
+    // The standing clip has no energy, the walking ones some: loud music (a loud, busy
+    // reading) asks for walking, silence-like music for standing (on a stage too large to
+    // turn the walk).
+    let g = graph(None);
+    let stage = Stage {
+        width: 200.0,
+        depth: 200.0,
+    };
+    let stand = g.edges[0].annotations.energy;
+    let walk = g.edges[FORWARD as usize].annotations.energy;
+    assert!(walk > stand + 0.1, "{stand} {walk}");
+    for (loudness, onsets, want_walk) in [(-12.0, 6.0, true), (-70.0, 0.0, false)] {
+        let mut sim = Sim::new(g.clone(), 2, stage, [0.0; 3]).unwrap();
+        let music = Music::new(1.0, 0.0, 0.0, 1.0)
+            .unwrap()
+            .with_audio(Some(loudness), Some(onsets));
+        sim.set_music(Some(music));
+        sim.set_mode(Mode::from_params("music", &[("smoothing", 0.5)]).unwrap());
+        let mut walking = 0;
+        let mut decisions = 0;
+        for _ in 0..3000 {
+            let before = sim.last_decision().map(|d| d.tick);
+            sim.step();
+            if let Some(d) = sim.last_decision() {
+                if Some(d.tick) != before {
+                    decisions += 1;
+                    walking += usize::from(direction(&sim, d.candidates[d.chosen]) != 0);
+                    assert!(d.reason.starts_with("music energy"), "{}", d.reason);
+                }
+            }
+        }
+        let share = walking as f64 / f64::from(decisions);
+        let energy = sim.music_energy().unwrap();
+        if want_walk {
+            assert!(energy > 0.9, "{energy}");
+            assert!(share > 0.9, "walked {share}");
+        } else {
+            assert!(energy < 0.05, "{energy}");
+            assert!(share < 0.1, "walked {share}");
+        }
+    }
+}
+
+#[test]
+fn music_energy_is_loudness_and_onsets_or_confidence() {
+    let m = Music::new(2.0, 0.0, 0.0, 0.7).unwrap();
+    assert!((m.energy() - 0.7).abs() < 1e-12, "no audio: the confidence");
+    let (quiet, full) = warp::LOUDNESS_RANGE;
+    let mid = m.with_audio(Some(0.5 * (quiet + full)), Some(warp::ONSETS_FULL));
+    assert!((mid.energy() - 0.75).abs() < 1e-12, "{}", mid.energy());
+    let loud = m.with_audio(Some(0.0), None);
+    assert!((loud.energy() - 1.0).abs() < 1e-12);
+    let bad = m.with_audio(Some(f64::NAN), Some(-1.0));
+    assert!(
+        (bad.energy() - 0.7).abs() < 1e-12,
+        "bad readings are dropped"
+    );
+}

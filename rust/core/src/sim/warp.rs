@@ -37,7 +37,16 @@ pub struct Music {
     pub time: f64,
     /// 0 to 1: how sure the clock is.
     pub confidence: f64,
+    /// The music's loudness, dBFS, when the clock hears audio.
+    pub loudness: Option<f64>,
+    /// The music's onsets per second, when the clock hears audio.
+    pub onset_rate: Option<f64>,
 }
+
+/// The loudness (dBFS) heard as no energy, and as full energy.
+pub const LOUDNESS_RANGE: (f64, f64) = (-50.0, -15.0);
+/// Onsets per second heard as full energy.
+pub const ONSETS_FULL: f64 = 5.0;
 
 impl Music {
     /// A reading, checked.
@@ -67,7 +76,35 @@ impl Music {
             phase,
             time,
             confidence,
+            loudness: None,
+            onset_rate: None,
         })
+    }
+
+    /// The reading with what the clock hears of the audio: loudness (dBFS) and onsets per
+    /// second (each finite, onsets not negative; a value that is not is dropped).
+    #[must_use]
+    pub fn with_audio(mut self, loudness: Option<f64>, onset_rate: Option<f64>) -> Music {
+        self.loudness = loudness.filter(|v| v.is_finite());
+        self.onset_rate = onset_rate.filter(|v| v.is_finite() && *v >= 0.0);
+        self
+    }
+
+    /// The music's energy, 0 to 1: its loudness across [`LOUDNESS_RANGE`] and its onset
+    /// density up to [`ONSETS_FULL`], half each; without audio, the clock's confidence (a
+    /// steady beat is music playing).
+    #[must_use]
+    pub fn energy(&self) -> f64 {
+        let (quiet, full) = LOUDNESS_RANGE;
+        let loud = self
+            .loudness
+            .map(|l| ((l - quiet) / (full - quiet)).clamp(0.0, 1.0));
+        let busy = self.onset_rate.map(|o| (o / ONSETS_FULL).clamp(0.0, 1.0));
+        match (loud, busy) {
+            (Some(l), Some(b)) => 0.5 * (l + b),
+            (Some(x), None) | (None, Some(x)) => x,
+            (None, None) => self.confidence,
+        }
     }
 
     /// Position within the measure at simulation time `t` (the reading run at its tempo).
