@@ -19,6 +19,7 @@ modes (`ClockState.loudness`, `ClockState.onset_rate`).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import threading
 import wave
@@ -47,11 +48,16 @@ MIN_BEATS = 4
 """Beats heard before the clock gives a tempo."""
 ACCENT_BEATS = 64
 """Beats over which each beat of the measure's loudness is averaged to find the downbeat."""
-FOLD_ABOVE = 160.0
-"""Beats per minute above which the tracker is taken to follow eighth notes: the pulse is
-the louder half of its beats (a drummer's hi-hat doubles the tempo a tracker hears)."""
+PULSE_RANGE = (70.0, 160.0)
+"""Beats per minute of the pulse: a tracker faster than this is taken to follow eighth notes
+(a drummer's hi-hat doubles the tempo it hears) and the louder half of its beats is the
+pulse; one slower, half notes, and the points halfway between its beats join them."""
 ACCENT_SWITCH = 1.15
 """How much louder another beat of the measure must be to become the downbeat."""
+ACCENT_SURE = 1.5
+"""How much louder than every other beat the downbeat must be for full confidence."""
+RAW_BEATS = 64
+"""The tracker's beats kept (for the tempo's median interval and the downbeat's loudness)."""
 LOUDNESS_WINDOW = 0.5
 """Seconds the loudness (RMS, dBFS) is measured over."""
 ONSET_WINDOW = 2.0
@@ -171,13 +177,16 @@ class BeatTracker:
         self._pending = np.zeros(0, dtype=np.float32)
         self.samples = 0
         """Samples consumed so far."""
-        # The tracker's beats (index, time, loudness once heard), and the pulse fitted.
-        self._raw: deque[list[float]] = deque(maxlen=2 * FIT_BEATS)
-        self._levels: deque[tuple[int, float]] = deque(maxlen=ACCENT_BEATS)
+        # The tracker's beats (index, time), a beat that did not fit them, the pulse fitted
+        # (the beats folded into the tempo range) and the loudness heard at beat times.
+        self._raw: deque[tuple[int, float]] = deque(maxlen=RAW_BEATS)
+        self._odd: float | None = None
         self._pulse: list[tuple[int, float]] = []
         self._fit: BeatFit | None = None
-        self._folded = False
+        self._octave = 0
+        self._levels: dict[float, float] = {}
         self._downbeat: int | None = None
+        self._accent_contrast = 0.0
         # Energy per hop over the last second: (time of the hop's end, mean square).
         self._energy: deque[tuple[float, float]] = deque()
         self._onsets: deque[float] = deque()
@@ -223,86 +232,114 @@ class BeatTracker:
     def _beat(self, t: float) -> None:
         if self.beat_times is not None:
             self.beat_times.append(t)
-        if self._raw:
-            k0, t0 = int(self._raw[-1][0]), self._raw[-1][1]
-            raw = self._raw_period()
-            period = raw if raw is not None else t - t0
-            if t - t0 < 0.5 * period:
-                return  # a second report of the same beat
-            # A beat the tracker missed still counts: the index follows the time.
-            k = k0 + max(1, round((t - t0) / period))
-            if k - k0 > 8:
-                # A long silence: the music may have started afresh.
-                self._raw.clear()
-                self._levels.clear()
-                k = k0 + 1
-        else:
-            k = 0
-        self._raw.append([k, t, math.nan])
+        if not self._raw:
+            self._raw.append((0, t))
+            return
+        k0, t0 = self._raw[-1]
+        period = self._raw_period() or (t - t0)
+        steps = (t - t0) / period
+        n = round(steps)
+        if n > 8:
+            # A long silence: the music may have started afresh.
+            self._restart([(0, t)])
+            return
+        if n < 1 or abs(steps - n) > 0.25:
+            # Off the tracker's own grid: a stray beat, or its tempo jumped (it often starts
+            # on half or double the tempo). Two in a row are a new grid.
+            if self._odd is not None and t - self._odd > 0.1:
+                self._restart([(0, self._odd), (1, t)])
+            else:
+                self._odd = t
+            return
+        # A beat the tracker missed still counts: the index follows the time.
+        self._odd = None
+        self._raw.append((k0 + n, t))
+        self._refit()
+
+    def _restart(self, beats: list[tuple[int, float]]) -> None:
+        self._raw.clear()
+        self._raw.extend(beats)
+        self._odd = None
+        self._downbeat = None
         self._refit()
 
     def _raw_period(self) -> float | None:
         """The tracker's own beat period: the median interval per index step."""
         if len(self._raw) < 2:
             return None
-        steps = [
-            (b[1] - a[1]) / (b[0] - a[0])
-            for a, b in zip(list(self._raw)[:-1], list(self._raw)[1:], strict=True)
-        ]
+        raw = list(self._raw)
+        steps = [(b[1] - a[1]) / (b[0] - a[0]) for a, b in itertools.pairwise(raw)]
         return float(np.median(steps))
 
     def _refit(self) -> None:
-        """The pulse: the tracker's beats, or the louder half of them when it follows a
-        tempo above `FOLD_ABOVE` (its beats are then on every eighth note)."""
+        """The pulse: the tracker's beats folded into `PULSE_RANGE` (the louder half of
+        them above it: its beats are on every eighth note; with the points halfway between
+        them below it), and its line."""
         raw = self._raw_period()
-        beats = [(int(b[0]), b[1]) for b in self._raw]
-        self._folded = raw is not None and 60.0 / raw > FOLD_ABOVE
-        if self._folded:
-            loud = [0.0, 0.0]
-            count = [0, 0]
-            for k, level in self._levels:
-                loud[k % 2] += level
-                count[k % 2] += 1
-            parity = int(loud[1] * count[0] > loud[0] * count[1])
+        beats = list(self._raw)
+        lo, hi = PULSE_RANGE
+        self._octave = 0
+        if raw is not None and 60.0 / raw > hi:
+            self._octave = 1
+            loud, count = [0.0, 0.0], [0, 0]
+            for k, t in beats:
+                level = self._levels.get(t)
+                if level is not None:
+                    loud[k % 2] += level
+                    count[k % 2] += 1
+            # The louder on average, or the only one heard.
+            mean = [loud[i] / count[i] if count[i] else -1.0 for i in (0, 1)]
+            if not any(count):
+                mean = [float(sum(1 for k, _ in beats if k % 2 == i)) for i in (0, 1)]
+            parity = int(mean[1] > mean[0])
             beats = [(k // 2, t) for k, t in beats if k % 2 == parity]
-        self._pulse = beats[-FIT_BEATS:]
-        if len({k for k, _ in self._pulse}) >= 3:
-            ks, ts = zip(*self._pulse, strict=True)
+        elif raw is not None and 60.0 / raw < lo:
+            self._octave = -1
+            doubled = []
+            for (ka, ta), (kb, tb) in itertools.pairwise(beats):
+                doubled.append((2 * ka, ta))
+                if kb == ka + 1:
+                    doubled.append((2 * ka + 1, 0.5 * (ta + tb)))
+            beats = [*doubled, (2 * beats[-1][0], beats[-1][1])]
+        self._pulse = beats
+        fitted = beats[-FIT_BEATS:]
+        if len({k for k, _ in fitted}) >= 3:
+            ks, ts = zip(*fitted, strict=True)
             self._fit = fit_beats(ks, ts)
         else:
             self._fit = None
 
     def _weigh_beats(self, now: float) -> None:
         # A beat's loudness is the strongest hop from just before it to 50 ms after: wait
-        # until that much of the stream has been heard.
-        changed = False
-        for b in self._raw:
-            if math.isnan(b[2]) and b[1] + 0.05 <= now:
-                t = b[1]
-                b[2] = max((e for at, e in self._energy if t - 0.02 <= at <= t + 0.05), default=0.0)
-                self._levels.append((int(b[0]), b[2]))
-                changed = True
-        if not changed:
+        # until that much of the stream has been heard (the energy kept is the last second).
+        times = {t for _, t in self._raw} | {t for _, t in self._pulse}
+        fresh = [t for t in times if t not in self._levels and now - 1.0 < t <= now - 0.05]
+        if not fresh:
             return
+        for t in fresh:
+            self._levels[t] = max(
+                (e for at, e in self._energy if t - 0.02 <= at <= t + 0.05), default=0.0
+            )
+        for t in [t for t in self._levels if t < now - 120.0]:
+            del self._levels[t]
         self._refit()
-        # The downbeat: the beat of the measure loudest on average over the last measures.
+        # The downbeat: the beat of the measure loudest on average over the pulse heard.
         beats = self.beats_per_measure
-        pulse_level: dict[int, float] = {}
-        for k, level in self._levels:
-            if self._folded:
-                pulse_level[k // 2] = max(pulse_level.get(k // 2, 0.0), level)
-            else:
-                pulse_level[k] = level
         sums, counts = np.zeros(beats), np.zeros(beats)
-        for k, level in pulse_level.items():
-            sums[k % beats] += level
-            counts[k % beats] += 1
+        for k, t in self._pulse[-ACCENT_BEATS:]:
+            level = self._levels.get(t)
+            if level is not None:
+                sums[k % beats] += level
+                counts[k % beats] += 1
         if not counts.all():
             return
         accent = sums / counts
         best = int(np.argmax(accent))
         if self._downbeat is None or accent[best] > ACCENT_SWITCH * accent[self._downbeat]:
             self._downbeat = best
+        others = np.delete(accent, self._downbeat)
+        top = float(others.max()) if len(others) else 0.0
+        self._accent_contrast = float(accent[self._downbeat] / top) if top > 0 else 2.0
 
     @property
     def fit(self) -> BeatFit | None:
@@ -325,16 +362,20 @@ class BeatTracker:
     def state(self, name: str, t: float, offset: float) -> ClockState | None:
         """The clock at engine time ``t``, where engine time = stream time + ``offset``."""
         fit = self._fit
-        if fit is None or len(self._pulse) < MIN_BEATS:
+        if fit is None or len(self._pulse) < MIN_BEATS or self._downbeat is None:
             return None
         period = fit.period
         bpm = 60.0 / period
-        down = self._downbeat or 0
+        down = self._downbeat
         # The line's downbeats: beat indices down, down + B, ...
         first = fit.origin + down * period + offset
         conf = min(1.0, len(self._pulse) / (2 * MIN_BEATS)) * max(
             0.0, 1.0 - fit.residual / (0.04 * period)
         )
+        if self.beats_per_measure > 1:
+            # Which beat is the one: sure when it is clearly the loudest (one and a half
+            # times the next), not at all when every beat is as loud.
+            conf *= min(1.0, max(0.0, (self._accent_contrast - 1.0) / (ACCENT_SURE - 1.0)))
         # Silence: the music has stopped (a tracker misses beats in music, not all of them).
         loud = self.loudness()
         conf *= min(1.0, max(0.0, (loud - QUIET_DB) / 10.0))
@@ -493,7 +534,7 @@ class TrackedBeats:
 def track_file(path: str | Path, beats_per_measure: int = 4) -> TrackedBeats | None:
     """Beat-track a WAV file offline: one steady tempo through all its beats (the first two
     seconds, while the tracker settles, left out; folded to the louder half above
-    `FOLD_ABOVE` as live), and its first downbeat, the beat of the measure loudest on
+    `PULSE_RANGE` as live), and its first downbeat, the beat of the measure loudest on
     average. None when it has too few beats."""
     samples, rate = read_wav(path)
     tracker = BeatTracker(rate, beats_per_measure, keep_beats=True)
@@ -508,7 +549,7 @@ def track_file(path: str | Path, beats_per_measure: int = 4) -> TrackedBeats | N
     keep = np.concatenate([[True], np.diff(k) > 0])
     k, times = k[keep], times[keep]
     levels = np.array([_level(samples, rate, float(b)) for b in times])
-    if 60.0 / step > FOLD_ABOVE:
+    if 60.0 / step > PULSE_RANGE[1]:
         parity = int(levels[k % 2 == 1].mean() > levels[k % 2 == 0].mean())
         pick = k % 2 == parity
         k, times, levels = k[pick] // 2, times[pick], levels[pick]

@@ -323,7 +323,7 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
 
 def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
     p.add_argument("--config", type=Path, help="stage setup file (TOML); options override it")
-    p.add_argument("--mode", help="behaviour mode (random, avoid, seek or a plugin)")
+    p.add_argument("--mode", help="behaviour mode (random, avoid, seek, music or a plugin)")
     p.add_argument(
         "--param",
         type=param,
