@@ -64,8 +64,8 @@ def test_moves_follow_the_musics_energy(alternating: Path) -> None:
     graph = pyengine.build_graph(pyengine.load_default_database(), progress=False)
     follows = [loud_minus_quiet(graph, alternating, "music", s) for s in range(3)]
     random = [loud_minus_quiet(graph, alternating, "random", s) for s in range(3)]
-    assert np.mean(follows) > 0.08, follows
-    assert np.mean(follows) > np.mean(random) + 0.08, (follows, random)
+    assert min(follows) > 0.15, follows
+    assert np.mean(follows) > np.mean(random) + 0.2, (follows, random)
 
 
 def test_without_audio_the_clocks_confidence_is_the_energy(

@@ -22,14 +22,20 @@ const SPREAD: f64 = 0.25;
 /// Clearance, in minimum distances, beyond which the avoid lookahead stops telling walks apart.
 const SAFE_MARGIN: f64 = 1.5;
 
-/// Seconds the avoid lookahead walks: the performer's horizon, or as far as the random walk
-/// looks for the stage if that is farther (the performer's prediction stops at its horizon;
-/// the stage's edges do not move).
-fn walk_horizon(params: &AvoidParams) -> f64 {
-    params.horizon.max(STAGE_HORIZON)
-}
+/// Typical edges a walk must see past to know where it leads: a candidate and the forced
+/// moves after it (a measure-synchronous graph's edges are two seconds each).
+const WALK_EDGES: f64 = 3.0;
 
 impl Sim {
+    /// Seconds the avoid lookahead walks: the performer's horizon, or [`WALK_EDGES`] typical
+    /// edges if that is farther (at most the random walk's stage horizon): the performer's
+    /// prediction stops at its horizon, the stage's edges do not move.
+    fn walk_horizon(&self, params: &AvoidParams) -> f64 {
+        params
+            .horizon
+            .max((WALK_EDGES * self.edge_seconds).min(STAGE_HORIZON))
+    }
+
     /// Where the performer is predicted `t` seconds from now, as `[x, z, slack]`: the slack
     /// grows with the distance extrapolated (`SPREAD` of it), since a performer who turns
     /// leaves a straight-line prediction; clearances subtract it.
@@ -117,7 +123,7 @@ impl Sim {
         let mut heap = BinaryHeap::from([(Ordered(so_far.min(cap)), Ordered(t), 0_usize)]);
         let mut used = 0;
         while let Some((Ordered(v), Ordered(t), id)) = heap.pop() {
-            if t >= walk_horizon(params) {
+            if t >= self.walk_horizon(params) {
                 return (v, used);
             }
             let (node, at) = pool[id];
@@ -157,9 +163,9 @@ impl Sim {
             let mut next = self.graph.out_edges(edge.to);
             if !self.spend(0) {
                 // The decision's work is spent: this walk ends here, as if at the horizon.
-                return (v, t.max(walk_horizon(params)), edge.to, at);
+                return (v, t.max(self.walk_horizon(params)), edge.to, at);
             }
-            if t >= walk_horizon(params) || next.len() != 1 {
+            if t >= self.walk_horizon(params) || next.len() != 1 {
                 return (v, t, edge.to, at);
             }
             e = next.next().unwrap_or(e);
@@ -177,7 +183,7 @@ impl Sim {
         mut t: f64,
         mut v: f64,
     ) -> f64 {
-        while t < walk_horizon(params) {
+        while t < self.walk_horizon(params) {
             let best = self
                 .graph
                 .out_edges(node)

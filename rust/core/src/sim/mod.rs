@@ -214,6 +214,10 @@ pub struct Sim {
     energy: Option<f64>,
     /// The graph's move energies that quiet and loud music ask for, m/s.
     energy_range: (f64, f64),
+    /// The median edge's seconds (how far lookaheads must see to pass a typical edge).
+    edge_seconds: f64,
+    /// The `music` mode's plan: per node and music level, the least mismatch ahead.
+    energy_plan: Option<Arc<Vec<[f64; music::LEVELS]>>>,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -270,6 +274,9 @@ impl Sim {
         let feet = FootLocker::new(FootLock::default(), &graph);
         let graph_energies: Vec<f64> = graph.edges.iter().map(|e| e.annotations.energy).collect();
         let graph_energies = graph_energies.into_iter();
+        let mut seconds: Vec<f64> = graph.edges.iter().map(|e| e.annotations.duration).collect();
+        seconds.sort_by(f64::total_cmp);
+        let edge_seconds = seconds[seconds.len() / 2];
         let mut sim = Sim {
             graph,
             stage,
@@ -300,6 +307,8 @@ impl Sim {
             started: 0,
             energy: None,
             energy_range: music::energy_range(graph_energies),
+            edge_seconds,
+            energy_plan: None,
         };
         sim.place_at(start);
         Ok(sim)
@@ -418,6 +427,9 @@ impl Sim {
     pub fn set_mode(&mut self, mode: Mode) {
         self.mode = mode;
         self.arrived = false;
+        if matches!(mode, Mode::Music(_)) {
+            self.energy_plan();
+        }
     }
 
     /// The performer's latest measurement (`None` to forget it).

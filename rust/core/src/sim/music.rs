@@ -2,15 +2,18 @@
 //! density, or the clock's confidence without audio, [`super::Music::energy`]), smoothed
 //! over the mode's `smoothing` seconds, keeping clear of the performer and on the stage as
 //! `avoid` does: among the candidates that keep clear, the one starting the walk nearest in
-//! energy over the next seconds.
+//! energy, its mismatch discounted by half every three seconds ahead (value iteration over
+//! the whole graph, once, for five music levels; a decision interpolates between them).
 //!
 //! The music's energy, 0 to 1, is mapped onto the graph's own range of move energies (its
 //! 10th to 90th percentile), so a quiet passage asks for the database's calm moves and a
 //! loud one for its most energetic, whatever the dance.
 
+use std::sync::Arc;
+
 use super::modes::MusicParams;
-use super::random::STAGE_HORIZON;
 use super::{Candidate, Decision, Mode, Sim};
+use crate::graph::MotionGraph;
 
 /// The quantiles of the graph's edge energies that quiet and loud music ask for.
 pub(super) const ENERGY_QUANTILES: (f64, f64) = (0.1, 0.9);
@@ -42,6 +45,16 @@ impl Sim {
         });
     }
 
+    /// The plan of the `music` mode, made the first time it is asked for (when the mode is
+    /// set: tens of milliseconds on a large graph, at the operator's switch, not mid-walk).
+    pub(super) fn energy_plan(&mut self) -> Arc<Vec<[f64; LEVELS]>> {
+        let range = self.energy_range;
+        let graph = self.graph.clone();
+        self.energy_plan
+            .get_or_insert_with(|| Arc::new(plan(&graph, range)))
+            .clone()
+    }
+
     /// The music's energy as the `music` mode follows it (smoothed), once it has heard any.
     #[must_use]
     pub fn music_energy(&self) -> Option<f64> {
@@ -57,15 +70,24 @@ impl Sim {
             return d;
         };
         let target = lo + level * span;
-        // A move is judged by the walk it starts, over the random walk's horizon: one short
-        // edge (a transition of a third of a second) says little of the energy to come. The
-        // cost per second is the energy mismatch, and the stage as the random walk counts it.
-        let graph = self.graph.clone();
-        let mismatch = self.least_costs(cands, &|e, q, _| {
-            (graph.edges[e as usize].annotations.energy - target).abs() / span
-                + self.stage_cost(q[0], q[1])
-        });
-        let prefer: Vec<f64> = mismatch.iter().map(|m| -m / STAGE_HORIZON).collect();
+        let plan = self.energy_plan();
+        // A move is judged by the walk it starts: its own mismatch, then the least
+        // discounted mismatch of any walk from where it ends (the plan, between its levels).
+        let x = level.clamp(0.0, 1.0) * (LEVELS - 1) as f64;
+        let (i, w) = (
+            (x.floor() as usize).min(LEVELS - 2),
+            x - x.floor().min((LEVELS - 2) as f64),
+        );
+        let prefer: Vec<f64> = cands
+            .iter()
+            .map(|c| {
+                let e = &self.graph.edges[c.edge as usize];
+                let (cost, keep) =
+                    edge_cost(e.annotations.energy, e.annotations.duration, target, span);
+                let after = plan[e.to as usize];
+                -(cost + keep * ((1.0 - w) * after[i] + w * after[i + 1]))
+            })
+            .collect();
         let mut d = self.decide_clear(cands, &params.avoid, Some(&prefer));
         let chosen = self.graph.edges[cands[d.chosen].edge as usize]
             .annotations
@@ -76,4 +98,62 @@ impl Sim {
         );
         d
     }
+}
+
+/// Music energies the plan is computed for, evenly from quiet to loud.
+pub(super) const LEVELS: usize = 5;
+/// Seconds ahead at which a walk's energy mismatch counts half.
+const HALF_LIFE: f64 = 3.0;
+/// Sweeps of value iteration at most (each updates in place, so values spread fast).
+const SWEEPS: usize = 200;
+/// A sweep that changes no value by more than this (mismatch seconds) ends the iteration.
+const TOLERANCE: f64 = 1e-4;
+
+/// What playing an edge of `energy` for `seconds` costs against `target` (the mismatch in
+/// units of the graph's energy range, times the seconds), and the discount after it.
+fn edge_cost(energy: f64, seconds: f64, target: f64, span: f64) -> (f64, f64) {
+    let keep = 0.5_f64.powf(seconds / HALF_LIFE);
+    ((energy - target).abs() / span * seconds, keep)
+}
+
+/// Per node and music level, the least discounted energy mismatch of any walk from it:
+/// value iteration over the whole graph (Bellman: a node's value is its best out-edge's
+/// cost plus the discounted value where that edge ends), computed once per simulation.
+fn plan(graph: &MotionGraph, (lo, hi): (f64, f64)) -> Vec<[f64; LEVELS]> {
+    let span = (hi - lo).max(1e-9);
+    let costs: Vec<[(f64, f64); LEVELS]> = graph
+        .edges
+        .iter()
+        .map(|e| {
+            std::array::from_fn(|l| {
+                let target = lo + span * l as f64 / (LEVELS - 1) as f64;
+                edge_cost(e.annotations.energy, e.annotations.duration, target, span)
+            })
+        })
+        .collect();
+    let mut values = vec![[0.0; LEVELS]; graph.nodes.len()];
+    for _ in 0..SWEEPS {
+        let mut changed = 0.0_f64;
+        for n in 0..graph.nodes.len() {
+            let mut best = [f64::INFINITY; LEVELS];
+            for e in graph.out_edges(n as u32) {
+                let edge = &graph.edges[e as usize];
+                let after = values[edge.to as usize];
+                for l in 0..LEVELS {
+                    let (cost, keep) = costs[e as usize][l];
+                    best[l] = best[l].min(cost + keep * after[l]);
+                }
+            }
+            if best[0].is_finite() {
+                for l in 0..LEVELS {
+                    changed = changed.max((best[l] - values[n][l]).abs());
+                }
+                values[n] = best;
+            }
+        }
+        if changed < TOLERANCE {
+            break;
+        }
+    }
+    values
 }
