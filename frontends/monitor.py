@@ -97,7 +97,7 @@ def render(
     mode = Text.assemble(("mode ", "bold"), (snap.mode, "bold yellow"), f"  {_params(snap)}")
     mode.truncate(width, overflow="ellipsis")
     walk = Table.grid(padding=(0, 1))
-    walk.add_column(style="bold", no_wrap=True)
+    walk.add_column(style="bold", no_wrap=True, min_width=len("phase lock"))
     walk.add_column(no_wrap=True, overflow="ellipsis")
     walk.add_row("clip", f"{snap.clip}  edge {snap.edge}  frame {snap.frame}")
     if snap.measure is not None:
@@ -135,6 +135,13 @@ def render(
         dist = math.dist((snap.root[0], snap.root[2]), p.position)
         stale = Text(" STALE", style="bold red") if p.stale else Text("")
         walk.add_row("performer", Text.assemble(f"{_xz(p.position)}  distance {dist:.2f} m", stale))
+        if p.qualities is not None:
+            q = p.qualities
+            walk.add_row(
+                "moving",
+                f"energy {q.energy:.2f}/s  expansion {q.expansion:.2f}  level {q.level:.2f}  "
+                f"symmetry {q.symmetry:.2f}",
+            )
     else:
         walk.add_row("performer", "none")
     if snap.target is not None:

@@ -64,6 +64,8 @@ ONSET_WINDOW = 2.0
 """Seconds the onset density is counted over."""
 SILENCE_DB = -70.0
 """The loudness of silence, dBFS (the floor of `ClockState.loudness`)."""
+LIVE_BLOCKS = 4096
+"""Input blocks the live clock queues between two readings at most (tens of seconds)."""
 QUIET_DB = -60.0
 """Below this loudness the clock has no confidence; 10 dB above it, all it has."""
 
@@ -439,7 +441,8 @@ class LiveAudioClock(BeatClock):
     ) -> None:
         self.device = device
         self.beats_per_measure = check_meter(int(beats_per_measure))
-        self._blocks: deque[npt.NDArray[np.float32]] = deque()
+        # Bounded: a paused engine reads no clock, and the oldest audio is the least use.
+        self._blocks: deque[npt.NDArray[np.float32]] = deque(maxlen=LIVE_BLOCKS)
         self._lock = threading.Lock()
         self._offset: float | None = None
         self._offset_at = 0.0

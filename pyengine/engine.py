@@ -34,10 +34,10 @@ from pyengine import _core
 from pyengine import modes as _modes
 from pyengine._core import MotionGraph, Sim
 from pyengine.clock import BeatClock, ClockError
-from pyengine.records import Decision, PerformerState, TickSnapshot
+from pyengine.records import Decision, PerformerState, Qualities, TickSnapshot
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Iterator
+    from collections.abc import Callable, Iterator, Sequence
 
     import numpy.typing as npt
 
@@ -179,6 +179,8 @@ class Engine:
         self._plugin: _modes.Mode | None = None
         self._note: str | None = None
         self._performer_pose: npt.NDArray[np.float32] | None = None
+        self._qualities: _core.QualityTracker | None = None
+        self._performer_qualities: Qualities | None = None
         self._target: tuple[float, float] | None = None
         self._prev_root: tuple[tuple[float, float, float], int] | None = None
         self._vel = (0.0, 0.0, 0.0)
@@ -289,6 +291,8 @@ class Engine:
         if position is None and pose is None:
             self._sim.clear_performer()
             self._performer_pose = None
+            self._performer_qualities = None
+            self._sim.set_performer_qualities(None)
             return
         frozen = None
         if pose is not None:
@@ -302,9 +306,34 @@ class Engine:
         v = None if velocity is None else (float(velocity[0]), float(velocity[1]))
         self._sim.observe_performer(float(position[0]), float(position[1]), v)
         self._performer_pose = frozen
+        if frozen is not None and self._qualities is not None:
+            try:
+                q = self._qualities.observe(self._sim.time, frozen)
+                self._performer_qualities = Qualities(*q)
+                self._sim.set_performer_qualities(q)
+            except ValueError:
+                # A pose of another skeleton: no qualities until the body is set again.
+                self._qualities, self._performer_qualities = None, None
+                self._sim.set_performer_qualities(None)
         if frozen is not None and self._clock is not None:
             # A clock that reads the performer's motion (the others ignore it).
             self._clock.observe(self._sim.time, frozen)
+
+    def set_performer_body(
+        self,
+        names: Sequence[str],
+        rest: npt.ArrayLike,
+        root: int = 0,
+        window: float = _core.DEFAULT_QUALITY_WINDOW,
+    ) -> None:
+        """The performer's skeleton: joint ``names`` and ``rest`` positions (J, 3) in the
+        order of the poses `set_performer` will get, its pelvis ``root``; from then on each
+        pose's qualities of movement, smoothed over ``window`` seconds, are in the snapshot
+        (`PerformerState.qualities`) and the plugins' `Context`."""
+        tracker = _core.QualityTracker(
+            list(names), np.asarray(rest, dtype=np.float32), int(root), float(window)
+        )
+        self._qualities, self._performer_qualities = tracker, None
 
     def warn(self, note: str) -> None:
         """Show ``note`` to the operator in the next snapshots (a failed request, a plugin)."""
@@ -423,6 +452,7 @@ class Engine:
             params=MappingProxyType(dict(self._params)),
             rng=self._rng,
             clock=snap.clock,
+            performer_qualities=None if perf is None else perf.qualities,
         )
 
     def _call_plugin(self, cands: list[_modes.Candidate], ctx: _modes.Context) -> object:
@@ -511,7 +541,9 @@ class Engine:
         perf = None
         known = self._sim.performer()
         if known is not None:
-            perf = PerformerState(**known, pose=self._performer_pose)
+            perf = PerformerState(
+                **known, pose=self._performer_pose, qualities=self._performer_qualities
+            )
             if perf.stale and note is None:
                 note = f"performer stale: no update for {perf.age:.1f} s"
         meter = self._sim.meter()

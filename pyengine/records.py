@@ -30,6 +30,21 @@ class Placement(NamedTuple):
 
 
 @dataclass(frozen=True)
+class Qualities:
+    """Qualities of movement (`rust/core/src/qualities.rs`), one definition for both dancers,
+    each normalised by the body's standing height."""
+
+    energy: float
+    """Mean joint speed over the body's size, 1/s."""
+    expansion: float
+    """Mean distance of hands, feet and head from the body's centroid over its size."""
+    level: float
+    """Mean height of the pelvis and the head over the size (about 0.7 standing)."""
+    symmetry: float
+    """1 for a mirror-symmetric pose, less the more the two sides differ."""
+
+
+@dataclass(frozen=True)
 class Edge:
     """One edge of a motion graph with its annotations (`MotionGraph.edge`)."""
 
@@ -63,6 +78,8 @@ class Edge:
     """Mean joint speed, m/s."""
     extension: float
     """Mean distance of hands, feet and head from the root, meters."""
+    qualities: Qualities
+    """The qualities of movement over the frames it plays (the mean)."""
 
     def __post_init__(self) -> None:
         self.trajectory.flags.writeable = False
@@ -143,6 +160,9 @@ class PerformerState:
     """No update for longer than the active mode's ``stale_after`` (decided by the core)."""
     pose: npt.NDArray[np.float32] | None
     """Global joint positions (J, 3) if a whole pose was given."""
+    qualities: Qualities | None = None
+    """How the performer moves (smoothed), when the engine knows its skeleton
+    (`Engine.set_performer_body`)."""
 
 
 @dataclass(frozen=True)

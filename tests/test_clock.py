@@ -5,6 +5,7 @@ command line. Phases are checked against the analytic beat grid."""
 from __future__ import annotations
 
 import io
+import re
 
 import pytest
 from rich.console import Console
@@ -118,7 +119,7 @@ def test_the_control_channel_taps_and_the_monitor_shows_it(graph: pyengine.Motio
     tel = show.telemetry()
     console = Console(width=80, height=24, record=True, file=io.StringIO(), color_system=None)
     console.print(monitor.render(snap, tel, 80, 24))
-    assert "clock tap 120.0 BPM 4/4" in console.export_text()
+    assert re.search(r"clock +tap 120.0 BPM 4/4", console.export_text())
     plain = Show(pyengine.Engine(graph, seed=2), publish=None)
     reply = plain.handle(Tap())
     assert not reply.ok

@@ -90,7 +90,7 @@ def test_a_three_four_graph_counts_three_beats(graph: pyengine.MotionGraph) -> N
 
 
 def test_the_mode_table_is_the_cores(graph: pyengine.MotionGraph) -> None:
-    assert list(BUILTIN) == ["random", "avoid", "seek", "music"]
+    assert list(BUILTIN) == ["random", "avoid", "seek", "music", "mirror", "contrast"]
     e = Engine(graph)
     for name, spec in BUILTIN.items():
         e.set_mode(name)
@@ -105,7 +105,13 @@ def test_the_mode_table_is_the_cores(graph: pyengine.MotionGraph) -> None:
 def test_staleness_is_decided_once(graph: pyengine.MotionGraph) -> None:
     """The snapshot's stale flag and the decision's reason agree, for every mode's own
     ``stale_after`` (Python used to decide it again with its own default)."""
-    for mode, stale_after in (("avoid", 0.5), ("seek", 2.5), ("music", 1.5), ("random", None)):
+    for mode, stale_after in (
+        ("avoid", 0.5),
+        ("seek", 2.5),
+        ("music", 1.5),
+        ("mirror", 0.7),
+        ("random", None),
+    ):
         e = Engine(graph, seed=2)
         e.set_mode(mode, **({} if stale_after is None else {"stale_after": stale_after}))
         e.set_target((1.0, 1.0))

@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pyengine import _core
-from pyengine.records import ClockState, ModeSpec, ParamSpec
+from pyengine.records import ClockState, ModeSpec, ParamSpec, Qualities
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -69,6 +69,10 @@ class Context:
     clock: ClockState | None = None
     """The beat clock's reading now (tempo, meter, phase of the live music), if the show
     has a clock."""
+    performer_qualities: Qualities | None = None
+    """How the performer moves now (`Qualities`, smoothed over the engine's quality window),
+    when the engine knows the performer's skeleton; a candidate's own are in
+    ``candidate.annotations["qualities"]``, defined the same way."""
 
     def on_stage(self, x: float, z: float) -> bool:
         """Whether ``(x, z)`` is inside the stage."""

@@ -687,12 +687,18 @@ def follow(engine: Engine, client: NatNetClient) -> EngineSubscription:
     that stopped. A frame the engine refuses is skipped with a note, never unsubscribing.
     Returns the engine subscription (unsubscribe to stop following)."""
     last: list[int | None] = [None]
+    body: list[object] = [None]
 
     def feed(_: object) -> None:
         pose = client.pose()
         if pose is None or pose.frame_number == last[0]:
             return
         last[0] = pose.frame_number
+        sk = client.skeleton
+        if sk is not None and sk is not body[0] and sk.names == pose.names:
+            # A new skeleton (the first, or after a Motive restart): its qualities' body.
+            body[0] = sk
+            engine.set_performer_body(sk.names, sk.rest_positions())
         try:
             engine.set_performer(
                 position=(pose.root[0], pose.root[2]), velocity=pose.velocity, pose=pose.positions

@@ -51,6 +51,13 @@ class PerformerSkeleton:
     parents: tuple[int, ...]
     offsets: npt.NDArray[np.float64]
 
+    def rest_positions(self) -> npt.NDArray[np.float32]:
+        """Global joint positions (J, 3) of the rest pose: offsets summed down the tree."""
+        rest = np.zeros((len(self.names), 3))
+        for i, p in enumerate(self.parents):
+            rest[i] = self.offsets[i] + (rest[p] if p >= 0 else 0.0)
+        return rest.astype(np.float32)
+
     @classmethod
     def from_description(cls, desc: SkeletonDescription) -> PerformerSkeleton:
         if not desc.bones:

@@ -34,6 +34,7 @@ pub mod graph;
 pub mod io;
 pub mod joints;
 pub mod motion;
+pub mod qualities;
 pub mod rotation;
 pub mod sim;
 pub mod skeleton;

@@ -455,6 +455,15 @@ impl PyMotionGraph {
         d.set_item("trajectory", arr)?;
         d.set_item("energy", a.energy)?;
         d.set_item("extension", a.extension)?;
+        let q = self.inner.edge_qualities(index);
+        let qd = PyDict::new(py);
+        for (k, v) in duet_core::qualities::Qualities::NAMES
+            .iter()
+            .zip(q.to_array())
+        {
+            qd.set_item(k, v)?;
+        }
+        d.set_item("qualities", record(py, "Qualities", &qd)?)?;
         record(py, "Edge", &d)
     }
 

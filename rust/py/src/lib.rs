@@ -13,6 +13,7 @@ mod error;
 mod gil;
 mod graph;
 mod motion;
+mod qualities;
 mod sim;
 mod writer;
 
@@ -28,6 +29,16 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<motion::PyMotion>()?;
     m.add_class::<graph::PyMotionGraph>()?;
     m.add_class::<sim::PySim>()?;
+    m.add_class::<qualities::PyQualityTracker>()?;
+    m.add_function(wrap_pyfunction!(qualities::movement_qualities, m)?)?;
+    m.add(
+        "QUALITY_NAMES",
+        duet_core::qualities::Qualities::NAMES.to_vec(),
+    )?;
+    m.add(
+        "DEFAULT_QUALITY_WINDOW",
+        duet_core::qualities::DEFAULT_WINDOW,
+    )?;
     m.add_function(wrap_pyfunction!(sim::builtin_modes, m)?)?;
     m.add("DEFAULT_STAGE", sim::default_stage())?;
     m.add("FRAME_TIME_RANGE", duet_core::motion::FRAME_TIME_RANGE)?;

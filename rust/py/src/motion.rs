@@ -336,6 +336,25 @@ impl PyMotion {
         rest_height(&self.inner.skeleton)
     }
 
+    /// Per frame, the qualities of movement (F, 4), in `QUALITY_NAMES`' order: the body's
+    /// size its rest height, its pelvis the carrier joint (no smoothing).
+    fn qualities<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let m = &self.inner;
+        let root = duet_core::motion::carrier_joint(&[m]);
+        let body = duet_core::qualities::Body::of_skeleton(&m.skeleton, root);
+        let j = m.skeleton.num_joints();
+        let out: Vec<f64> = py.detach(|| {
+            let pos = duet_core::fk::forward_kinematics(m, false).positions;
+            duet_core::qualities::take_qualities(&body, &pos, j, m.frame_time)
+                .iter()
+                .flat_map(duet_core::qualities::Qualities::to_array)
+                .collect()
+        });
+        numpy::ndarray::Array2::from_shape_vec((out.len() / 4, 4), out)
+            .map(|a| a.into_pyarray(py))
+            .map_err(|e| PyValueError::new_err(e.to_string()))
+    }
+
     /// The unit decided from the figure's standing height over the take: `"m"`, `"cm"`,
     /// `"in"`, or `None` when no unit, or more than one, gives a human size (see
     /// `unit_guess` for the reasoning).

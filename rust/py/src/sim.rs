@@ -317,6 +317,20 @@ impl PySim {
         Ok(())
     }
 
+    /// How the performer moves now, `(energy, expansion, level, symmetry)` as
+    /// `QUALITY_NAMES`, or None to forget it (what `mirror` and `contrast` answer).
+    #[pyo3(signature = (qualities = None))]
+    fn set_performer_qualities(&mut self, qualities: Option<[f64; 4]>) {
+        self.inner.set_performer_qualities(qualities.map(
+            |[energy, expansion, level, symmetry]| duet_core::qualities::Qualities {
+                energy,
+                expansion,
+                level,
+                symmetry,
+            },
+        ));
+    }
+
     /// The music's energy (0..1, smoothed) as the `music` mode follows it, or None.
     #[getter]
     fn music_energy(&self) -> Option<f64> {

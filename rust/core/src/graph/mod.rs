@@ -13,6 +13,7 @@ use glam::{DVec3, Quat, Vec3};
 
 use crate::distance::Alignment;
 use crate::motion::Motion;
+use crate::qualities::Qualities;
 use crate::skeleton::Skeleton;
 
 mod annotate;
@@ -213,17 +214,32 @@ pub struct GraphClip {
     translations: Vec<Vec3>,
     contacts: Vec<u8>,
     glitches: Vec<Range<usize>>,
+    qualities: Vec<Qualities>,
 }
 
-/// A clip's foot contacts and glitch frames, from one pass of FK (derived from the motion,
-/// so a graph file needs no field for them and an older file gets them too).
-fn clip_features(motion: &Motion) -> (Vec<u8>, Vec<Range<usize>>) {
+/// What one pass of FK tells of a clip (derived from the motion, so a graph file needs no
+/// field for it and an older file gets it too).
+struct ClipFeatures {
+    contacts: Vec<u8>,
+    glitches: Vec<Range<usize>>,
+    qualities: Vec<Qualities>,
+}
+
+/// A clip's foot contacts, glitch frames and qualities of movement per frame.
+fn clip_features(motion: &Motion) -> ClipFeatures {
     let legs = crate::feet::legs(&motion.skeleton);
     let jn = motion.skeleton.num_joints();
     let pos = crate::fk::forward_kinematics(motion, false).positions;
     let contacts = crate::feet::detect_contacts(&pos, jn, motion.frame_time, &legs);
     let (_, glitches) = crate::glitch::glitches_in(&pos, jn, motion.frame_time);
-    (contacts, glitches.into_iter().map(|g| g.frames).collect())
+    let root = crate::motion::carrier_joint(&[motion]);
+    let body = crate::qualities::Body::of_skeleton(&motion.skeleton, root);
+    let qualities = crate::qualities::take_qualities(&body, &pos, jn, motion.frame_time);
+    ClipFeatures {
+        contacts,
+        glitches: glitches.into_iter().map(|g| g.frames).collect(),
+        qualities,
+    }
 }
 
 impl GraphClip {
@@ -231,7 +247,11 @@ impl GraphClip {
     /// contacts ([`crate::feet`]) and its capture glitches ([`crate::glitch`]) found.
     #[must_use]
     pub fn new(name: String, motion: Motion) -> Self {
-        let (contacts, glitches) = clip_features(&motion);
+        let ClipFeatures {
+            contacts,
+            glitches,
+            qualities,
+        } = clip_features(&motion);
         let rotations = motion.local_rotations();
         let translations = motion
             .local_translations()
@@ -245,7 +265,14 @@ impl GraphClip {
             translations,
             contacts,
             glitches,
+            qualities,
         }
+    }
+
+    /// Per frame, the qualities of movement ([`crate::qualities`]).
+    #[must_use]
+    pub fn qualities(&self) -> &[Qualities] {
+        &self.qualities
     }
 
     /// Frames of capture glitches ([`crate::glitch`]), which no edge plays.
@@ -610,6 +637,20 @@ impl MotionGraph {
     #[must_use]
     pub fn carrier(&self) -> &Carrier {
         &self.carrier
+    }
+
+    /// The qualities of movement of edge `e`: the mean over the frames it plays, read in the
+    /// clip it ends in (its blend, the destination's frames it leads into).
+    ///
+    /// # Panics
+    /// If `e` is not an edge of the graph.
+    #[must_use]
+    pub fn edge_qualities(&self, e: usize) -> Qualities {
+        let edge = &self.edges[e];
+        let q = self.clips[edge.clip as usize].qualities();
+        let end = (edge.tail.end as usize).min(q.len());
+        let start = end.saturating_sub(edge.frames as usize);
+        Qualities::mean(&q[start..end])
     }
 
     /// The legs foot locking holds (bit `i` of every contact mask is leg `i`).

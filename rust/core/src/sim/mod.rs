@@ -19,6 +19,7 @@ use rand_pcg::Pcg64Mcg;
 use crate::error::CoreError;
 use crate::feet::{FootLock, FootLocker};
 use crate::graph::{Carrier, Floor, LocalPose, MotionGraph, wrap_angle};
+use crate::qualities::Qualities;
 
 mod avoid;
 pub mod modes;
@@ -218,6 +219,13 @@ pub struct Sim {
     edge_seconds: f64,
     /// The `music` mode's plan: per node and music level, the least mismatch ahead.
     energy_plan: Option<Arc<Vec<[f64; music::LEVELS]>>>,
+    /// How the performer moves, as the engine last measured it.
+    performer_qualities: Option<Qualities>,
+    /// The performer's energy over the last `music::PERFORMER_MEMORY` seconds (every tenth
+    /// of a second): the range `mirror` and `contrast` read it against.
+    performer_energies: std::collections::VecDeque<(f64, f64)>,
+    /// The graph's moves' energy quality (10th and 90th percentiles), 1/s.
+    quality_energy_range: (f64, f64),
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -277,6 +285,8 @@ impl Sim {
         let mut seconds: Vec<f64> = graph.edges.iter().map(|e| e.annotations.duration).collect();
         seconds.sort_by(f64::total_cmp);
         let edge_seconds = seconds[seconds.len() / 2];
+        let quality_energy_range =
+            music::energy_range((0..graph.edges.len()).map(|e| graph.edge_qualities(e).energy));
         let mut sim = Sim {
             graph,
             stage,
@@ -309,6 +319,9 @@ impl Sim {
             energy_range: music::energy_range(graph_energies),
             edge_seconds,
             energy_plan: None,
+            performer_qualities: None,
+            performer_energies: std::collections::VecDeque::new(),
+            quality_energy_range,
         };
         sim.place_at(start);
         Ok(sim)
@@ -427,7 +440,7 @@ impl Sim {
     pub fn set_mode(&mut self, mode: Mode) {
         self.mode = mode;
         self.arrived = false;
-        if matches!(mode, Mode::Music(_)) {
+        if matches!(mode, Mode::Music(_) | Mode::Mirror(_) | Mode::Contrast(_)) {
             self.energy_plan();
         }
     }
@@ -514,6 +527,29 @@ impl Sim {
             beats,
             beat: beats.map(|b| ((phase * f64::from(b)).floor() as u32).min(b - 1)),
         })
+    }
+
+    /// How the performer moves now (`None` to forget it): what `mirror` and `contrast`
+    /// answer.
+    pub fn set_performer_qualities(&mut self, qualities: Option<Qualities>) {
+        self.performer_qualities = qualities.filter(|q| q.to_array().iter().all(|v| v.is_finite()));
+        let now = self.time();
+        if let Some(q) = self.performer_qualities {
+            if self
+                .performer_energies
+                .back()
+                .is_none_or(|b| now - b.0 >= 0.1)
+            {
+                self.performer_energies.push_back((now, q.energy));
+            }
+        }
+        while self
+            .performer_energies
+            .front()
+            .is_some_and(|f| now - f.0 > music::PERFORMER_MEMORY)
+        {
+            self.performer_energies.pop_front();
+        }
     }
 
     /// The music the phase lock follows (`None`: the recorded tempo). Only a
@@ -660,6 +696,8 @@ impl Sim {
                     Mode::Avoid(p) => self.decide_avoid(&cands, &p),
                     Mode::Seek(p) => self.decide_seek(&cands, &p),
                     Mode::Music(p) => self.decide_music(&cands, &p),
+                    Mode::Mirror(p) => self.decide_partner_energy(&cands, &p, false),
+                    Mode::Contrast(p) => self.decide_partner_energy(&cands, &p, true),
                     Mode::Random | Mode::External => self.decide_random(&cands, "random walk"),
                 };
                 self.apply(&cands, decision);

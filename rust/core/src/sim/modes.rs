@@ -131,6 +131,16 @@ pub const MODES: &[ModeSpec] = &[
         doc: "moves whose energy matches the music's (loudness and onsets), keeping clear",
         params: &[SMOOTHING, MIN_DISTANCE, HORIZON, STALE_AFTER],
     },
+    ModeSpec {
+        name: "mirror",
+        doc: "moves whose energy matches the performer's recent energy, keeping clear",
+        params: &[MIN_DISTANCE, HORIZON, STALE_AFTER],
+    },
+    ModeSpec {
+        name: "contrast",
+        doc: "moves whose energy is the opposite of the performer's, keeping clear",
+        params: &[MIN_DISTANCE, HORIZON, STALE_AFTER],
+    },
 ];
 
 /// Parameters of the `avoid` rule, also used by `seek` to keep clear of the performer.
@@ -208,6 +218,10 @@ pub enum Mode {
     Seek(SeekParams),
     /// Moves matched to the music's energy, keeping clear of the performer.
     Music(MusicParams),
+    /// Moves matched to the performer's energy, keeping clear of them.
+    Mirror(AvoidParams),
+    /// Moves of the opposite energy to the performer's, keeping clear of them.
+    Contrast(AvoidParams),
     /// The caller decides (a Python plugin): `step` stops at decision points.
     External,
 }
@@ -221,6 +235,8 @@ impl Mode {
             Mode::Avoid(_) => "avoid",
             Mode::Seek(_) => "seek",
             Mode::Music(_) => "music",
+            Mode::Mirror(_) => "mirror",
+            Mode::Contrast(_) => "contrast",
             Mode::External => "external",
         }
     }
@@ -277,6 +293,8 @@ impl Mode {
                 smoothing: get("smoothing"),
                 avoid: avoid(),
             }),
+            "mirror" => Mode::Mirror(avoid()),
+            "contrast" => Mode::Contrast(avoid()),
             _ => Mode::Random,
         })
     }
@@ -293,7 +311,7 @@ impl Mode {
         };
         match self {
             Mode::Random | Mode::External => Vec::new(),
-            Mode::Avoid(a) => avoid(a).to_vec(),
+            Mode::Avoid(a) | Mode::Mirror(a) | Mode::Contrast(a) => avoid(a).to_vec(),
             Mode::Seek(s) => {
                 let mut v = vec![
                     ("radius", s.radius),
@@ -315,9 +333,9 @@ impl Mode {
     #[must_use]
     pub fn avoid(&self) -> Option<&AvoidParams> {
         match self {
-            Mode::Avoid(a) => Some(a),
             Mode::Seek(s) => Some(&s.avoid),
             Mode::Music(m) => Some(&m.avoid),
+            Mode::Avoid(a) | Mode::Mirror(a) | Mode::Contrast(a) => Some(a),
             Mode::Random | Mode::External => None,
         }
     }

@@ -11,9 +11,12 @@
 
 use std::sync::Arc;
 
-use super::modes::MusicParams;
+use super::modes::{AvoidParams, MusicParams};
 use super::{Candidate, Decision, Mode, Sim};
 use crate::graph::MotionGraph;
+
+/// Seconds of the performer's energy `mirror` and `contrast` remember for its range.
+pub(super) const PERFORMER_MEMORY: f64 = 60.0;
 
 /// The quantiles of the graph's edge energies that quiet and loud music ask for.
 pub(super) const ENERGY_QUANTILES: (f64, f64) = (0.1, 0.9);
@@ -62,13 +65,77 @@ impl Sim {
     }
 
     pub(super) fn decide_music(&mut self, cands: &[Candidate], params: &MusicParams) -> Decision {
-        let (lo, hi) = self.energy_range;
-        let span = (hi - lo).max(1e-9);
         let Some(level) = self.energy else {
             let mut d = self.decide_clear(cands, &params.avoid, None);
             d.reason = format!("no music heard: {}", d.reason);
             return d;
         };
+        self.decide_energy(
+            cands,
+            &params.avoid,
+            level,
+            &format!("music energy {level:.2}"),
+        )
+    }
+
+    /// The performer's energy (`crate::qualities`), 0 to 1: where it stands among the
+    /// performer's own energies over the last [`PERFORMER_MEMORY`] seconds (the share below
+    /// it, ties half), so a partner answers how the performer's energy changes, whatever
+    /// their style's absolute level. While those energies span less than a quarter of the
+    /// graph's own range (a performer who has not changed), it is read on the graph's range
+    /// instead, so stillness reads as calm and constant dancing as energetic.
+    fn performer_level(&self) -> Option<f64> {
+        let q = self.performer_qualities?;
+        let (glo, ghi) = self.quality_energy_range;
+        let (lo, hi) = energy_range(self.performer_energies.iter().map(|e| e.1));
+        if hi - lo < 0.25 * (ghi - glo) {
+            return Some(((q.energy - glo) / (ghi - glo).max(1e-9)).clamp(0.0, 1.0));
+        }
+        let n = self.performer_energies.len() as f64;
+        let below = self
+            .performer_energies
+            .iter()
+            .map(|e| match e.1.total_cmp(&q.energy) {
+                std::cmp::Ordering::Less => 1.0,
+                std::cmp::Ordering::Equal => 0.5,
+                std::cmp::Ordering::Greater => 0.0,
+            })
+            .sum::<f64>();
+        Some((below / n).clamp(0.0, 1.0))
+    }
+
+    /// `mirror` (`contrast` false) or `contrast`: the performer's energy level, or its
+    /// opposite, as the level the moves are matched to.
+    pub(super) fn decide_partner_energy(
+        &mut self,
+        cands: &[Candidate],
+        params: &AvoidParams,
+        contrast: bool,
+    ) -> Decision {
+        let Some(level) = self.performer_level() else {
+            let mut d = self.decide_clear(cands, params, None);
+            d.reason = format!("the performer's qualities are not known: {}", d.reason);
+            return d;
+        };
+        let (target, what) = if contrast {
+            (1.0 - level, "opposite the performer's energy")
+        } else {
+            (level, "with the performer's energy")
+        };
+        self.decide_energy(cands, params, target, &format!("{what} {level:.2}"))
+    }
+
+    /// Among the candidates that keep clear, the one whose walk best matches `level` (0 to
+    /// 1 of the graph's move energies); `note` opens the reason.
+    fn decide_energy(
+        &mut self,
+        cands: &[Candidate],
+        params: &AvoidParams,
+        level: f64,
+        note: &str,
+    ) -> Decision {
+        let (lo, hi) = self.energy_range;
+        let span = (hi - lo).max(1e-9);
         let target = lo + level * span;
         let plan = self.energy_plan();
         // A move is judged by the walk it starts: its own mismatch, then the least
@@ -88,12 +155,12 @@ impl Sim {
                 -(cost + keep * ((1.0 - w) * after[i] + w * after[i + 1]))
             })
             .collect();
-        let mut d = self.decide_clear(cands, &params.avoid, Some(&prefer));
+        let mut d = self.decide_clear(cands, params, Some(&prefer));
         let chosen = self.graph.edges[cands[d.chosen].edge as usize]
             .annotations
             .energy;
         d.reason = format!(
-            "music energy {level:.2}: moves near {target:.2} m/s, this one {chosen:.2}; {}",
+            "{note}: moves near {target:.2} m/s, this one {chosen:.2}; {}",
             d.reason
         );
         d

@@ -1,0 +1,410 @@
+//! Qualities of movement, one definition for both dancers (the performer's live pose and every
+//! frame of the database), in the tradition of the expressive-gesture literature (Camurri and
+//! colleagues): how much the body moves, how far it reaches, how high it is, how symmetric.
+//!
+//! Every quality is normalised by the body's size (its standing height), so a child and a tall
+//! dancer, or a skeleton in centimetres and one in metres, compare directly:
+//!
+//! - `energy`: the mean joint speed over the body's size (1/s): quantity of motion.
+//! - `expansion`: the mean distance of the extremities (hands, feet, head) from the body's
+//!   centroid over its size: the inverse of the contraction index (a sad body contracts, an
+//!   angry one expands).
+//! - `level`: the mean height of the pelvis (the root) and the head over the size: about 0.7
+//!   standing, lower crouching or on the floor.
+//! - `symmetry`: 1 minus the mean distance between each left joint and its right twin mirrored
+//!   across the body's sagittal plane (through the centroid, across the left-right axis), over
+//!   the size; 1 for a mirror-symmetric pose.
+//!
+//! A [`QualityTracker`] smooths them over a window (a first-order filter, time constant the
+//! window) for a live stream.
+
+use glam::Vec3;
+
+use crate::joints;
+use crate::skeleton::Skeleton;
+
+/// Seconds over which live qualities are smoothed when nothing else is asked.
+pub const DEFAULT_WINDOW: f64 = 1.0;
+
+/// The roles of a skeleton's joints that the qualities read, and its size.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Body {
+    /// The pelvis: joint 0, or the carrier below a dummy root.
+    pub root: usize,
+    /// The head, if the skeleton names one.
+    pub head: Option<usize>,
+    /// Hands, feet and head.
+    pub extremities: Vec<usize>,
+    /// Left and right twins (`LeftArm`/`RightArm`, `LHand`/`RHand`, `lfemur`/`rfemur`).
+    pub pairs: Vec<(usize, usize)>,
+    /// Standing height, in the positions' unit.
+    pub size: f32,
+}
+
+/// The side a name is on and the rest of it: `Left…`, `L…` (before a capital or `_`), `l…`.
+fn side(name: &str) -> Option<(bool, String)> {
+    let lower = name.to_ascii_lowercase();
+    for (prefix, left) in [("left", true), ("right", false)] {
+        if let Some(rest) = lower.strip_prefix(prefix) {
+            return Some((left, rest.trim_start_matches(['_', ' ', '-']).to_string()));
+        }
+    }
+    let mut chars = name.chars();
+    let first = chars.next()?;
+    let rest: String = chars.collect();
+    let second = rest.chars().next()?;
+    let left = match first {
+        'L' | 'l' => true,
+        'R' | 'r' => false,
+        _ => return None,
+    };
+    // `LHand`, `L_Hand`, `lhand` (CMU's lower case); not `Ribs` or `Look`.
+    let marked = second.is_ascii_uppercase()
+        || second == '_'
+        || (first.is_ascii_lowercase() && rest.chars().all(|c| c.is_ascii_lowercase()));
+    marked.then(|| (left, rest.trim_start_matches('_').to_ascii_lowercase()))
+}
+
+impl Body {
+    /// The body of a skeleton: the roles from its joints' names, the size its rest height
+    /// (`io::units::rest_height`, the one the unit decision reads), `root` the pelvis (the
+    /// carrier, below any dummy root).
+    #[must_use]
+    pub fn of_skeleton(skeleton: &Skeleton, root: usize) -> Body {
+        let names = skeleton.joint_names();
+        let size = crate::io::units::rest_height(skeleton) as f32;
+        Body::with_size(&names, root, size)
+    }
+
+    /// The roles from the joints' names; the size from the rest positions (the pose the
+    /// skeleton stands in with no rotation: its height, at least a tenth of a unit).
+    #[must_use]
+    pub fn new<S: AsRef<str>>(names: &[S], rest: &[Vec3], root: usize) -> Body {
+        let (lo, hi) = rest
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p.y), hi.max(p.y))
+            });
+        Body::with_size(names, root, if hi > lo { hi - lo } else { 1.0 })
+    }
+
+    /// The roles from the joints' names, with the size given (at least a tenth of a unit).
+    #[must_use]
+    pub fn with_size<S: AsRef<str>>(names: &[S], root: usize, size: f32) -> Body {
+        let name = |i: usize| names[i].as_ref();
+        let head = (0..names.len()).find(|&i| joints::is_head(name(i)));
+        let extremities = (0..names.len())
+            .filter(|&i| joints::is_effector(name(i)))
+            .collect();
+        let sides: Vec<Option<(bool, String)>> = (0..names.len()).map(|i| side(name(i))).collect();
+        let mut pairs = Vec::new();
+        for (l, s) in sides.iter().enumerate() {
+            let Some((true, key)) = s else { continue };
+            if let Some(r) = sides
+                .iter()
+                .position(|o| matches!(o, Some((false, k)) if k == key))
+            {
+                pairs.push((l, r));
+            }
+        }
+        let size = if size.is_finite() { size.max(0.1) } else { 1.0 };
+        Body {
+            root,
+            head,
+            extremities,
+            pairs,
+            size,
+        }
+    }
+}
+
+/// The qualities of one pose (see the module's docs).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Qualities {
+    /// Mean joint speed over the body's size, 1/s.
+    pub energy: f64,
+    /// Mean distance of the extremities from the centroid over the size.
+    pub expansion: f64,
+    /// Mean height of the pelvis and the head over the size.
+    pub level: f64,
+    /// 1 for a mirror-symmetric pose, less the more the two sides differ.
+    pub symmetry: f64,
+}
+
+impl Qualities {
+    /// The names of the fields, in order (the binding and the docs read them).
+    pub const NAMES: [&'static str; 4] = ["energy", "expansion", "level", "symmetry"];
+
+    /// The fields in [`Qualities::NAMES`]' order.
+    #[must_use]
+    pub fn to_array(&self) -> [f64; 4] {
+        [self.energy, self.expansion, self.level, self.symmetry]
+    }
+
+    fn from_array(a: [f64; 4]) -> Qualities {
+        Qualities {
+            energy: a[0],
+            expansion: a[1],
+            level: a[2],
+            symmetry: a[3],
+        }
+    }
+
+    /// The mean of several.
+    #[must_use]
+    pub fn mean(all: &[Qualities]) -> Qualities {
+        if all.is_empty() {
+            return Qualities::default();
+        }
+        let mut sum = [0.0; 4];
+        for q in all {
+            for (s, v) in sum.iter_mut().zip(q.to_array()) {
+                *s += v;
+            }
+        }
+        Qualities::from_array(sum.map(|s| s / all.len() as f64))
+    }
+}
+
+/// The qualities of `pose` (global positions), its energy from the pose `dt` seconds before
+/// (none without it).
+#[must_use]
+pub fn pose_qualities(body: &Body, pose: &[Vec3], before: Option<(&[Vec3], f64)>) -> Qualities {
+    let n = pose.len().max(1) as f32;
+    let size = body.size;
+    let centroid = pose.iter().copied().sum::<Vec3>() / n;
+    let energy = match before {
+        Some((prev, dt)) if dt > 0.0 && prev.len() == pose.len() => {
+            let moved: f32 = pose.iter().zip(prev).map(|(a, b)| a.distance(*b)).sum();
+            f64::from(moved / n / size) / dt
+        }
+        _ => 0.0,
+    };
+    let expansion = if body.extremities.is_empty() {
+        0.0
+    } else {
+        let reach: f32 = body
+            .extremities
+            .iter()
+            .map(|&e| pose[e].distance(centroid))
+            .sum();
+        f64::from(reach / body.extremities.len() as f32 / size)
+    };
+    let root = pose.get(body.root).map_or(0.0, |p| p.y);
+    let level = match body.head {
+        Some(h) => 0.5 * (root + pose[h].y),
+        None => root,
+    };
+    let symmetry = if body.pairs.is_empty() {
+        1.0
+    } else {
+        // The left-right axis: from the left joints' mean to the right ones', on the floor.
+        let (l, r) = body
+            .pairs
+            .iter()
+            .fold((Vec3::ZERO, Vec3::ZERO), |(l, r), &(a, b)| {
+                (l + pose[a], r + pose[b])
+            });
+        let axis = Vec3::new(r.x - l.x, 0.0, r.z - l.z).normalize_or_zero();
+        let apart: f32 = body
+            .pairs
+            .iter()
+            .map(|&(a, b)| {
+                let mirrored = pose[b] - 2.0 * (pose[b] - centroid).dot(axis) * axis;
+                pose[a].distance(mirrored)
+            })
+            .sum();
+        f64::from((1.0 - apart / body.pairs.len() as f32 / size).clamp(0.0, 1.0))
+    };
+    Qualities {
+        energy,
+        expansion,
+        level: f64::from(level / size),
+        symmetry,
+    }
+}
+
+/// Per frame, the qualities of a take's global positions (`frames × joints`, frame-major),
+/// its energy from the frame before (the first frame's from the one after).
+#[must_use]
+pub fn take_qualities(body: &Body, positions: &[Vec3], joints: usize, dt: f64) -> Vec<Qualities> {
+    let frames = positions.len() / joints.max(1);
+    let frame = |f: usize| &positions[f * joints..(f + 1) * joints];
+    (0..frames)
+        .map(|f| {
+            let other = if f > 0 {
+                f - 1
+            } else {
+                (f + 1).min(frames - 1)
+            };
+            let before = (other != f).then(|| (frame(other), dt));
+            pose_qualities(body, frame(f), before)
+        })
+        .collect()
+}
+
+/// Live qualities of a pose stream, smoothed over a window.
+#[derive(Debug, Clone)]
+pub struct QualityTracker {
+    body: Body,
+    window: f64,
+    last: Option<(f64, Vec<Vec3>)>,
+    smoothed: Option<Qualities>,
+}
+
+impl QualityTracker {
+    /// A tracker for `body`, smoothing over `window` seconds (0: none).
+    #[must_use]
+    pub fn new(body: Body, window: f64) -> QualityTracker {
+        QualityTracker {
+            body,
+            window: window.max(0.0),
+            last: None,
+            smoothed: None,
+        }
+    }
+
+    /// The body it reads.
+    #[must_use]
+    pub fn body(&self) -> &Body {
+        &self.body
+    }
+
+    /// The pose at `t` seconds; returns the smoothed qualities. A pose of another size, or
+    /// at a time not after the last, starts afresh from it.
+    pub fn observe(&mut self, t: f64, pose: &[Vec3]) -> Qualities {
+        let before = match &self.last {
+            Some((t0, p)) if t > *t0 && p.len() == pose.len() => Some((p.as_slice(), t - t0)),
+            _ => None,
+        };
+        let dt = before.map_or(0.0, |b| b.1);
+        let now = pose_qualities(&self.body, pose, before);
+        let q = match (self.smoothed, before) {
+            (Some(s), Some(_)) => {
+                // Backward Euler of dq/dt = (now - q) / window: stable at any rate.
+                let a = dt / (self.window + dt);
+                let (s, n) = (s.to_array(), now.to_array());
+                Qualities::from_array(std::array::from_fn(|i| s[i] + a * (n[i] - s[i])))
+            }
+            _ => now,
+        };
+        self.smoothed = Some(q);
+        self.last = Some((t, pose.to_vec()));
+        q
+    }
+
+    /// The qualities as last smoothed.
+    #[must_use]
+    pub fn current(&self) -> Option<Qualities> {
+        self.smoothed
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn body() -> (Vec<&'static str>, Vec<Vec3>) {
+        // Hips at 1 m, head at 1.7, hands out at the sides at 1.4, feet at 0.
+        let names = vec![
+            "Hips",
+            "Head",
+            "LeftHand",
+            "RightHand",
+            "LeftFoot",
+            "RightFoot",
+        ];
+        let rest = vec![
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(0.0, 1.7, 0.0),
+            Vec3::new(0.6, 1.4, 0.0),
+            Vec3::new(-0.6, 1.4, 0.0),
+            Vec3::new(0.1, 0.0, 0.0),
+            Vec3::new(-0.1, 0.0, 0.0),
+        ];
+        (names, rest)
+    }
+
+    #[test]
+    fn sides_are_read_from_the_common_names() {
+        for (name, want) in [
+            ("LeftUpLeg", Some((true, "upleg"))),
+            ("RightHand", Some((false, "hand"))),
+            ("LHand", Some((true, "hand"))),
+            ("RFArm", Some((false, "farm"))),
+            ("lfemur", Some((true, "femur"))),
+            ("Ribs", None),
+            ("Look", None),
+            ("Hips", None),
+        ] {
+            let got = side(name);
+            assert_eq!(got.as_ref().map(|(l, k)| (*l, k.as_str())), want, "{name}");
+        }
+    }
+
+    #[test]
+    fn the_qualities_of_an_analytic_pose() {
+        let (names, rest) = body();
+        let b = Body::new(&names, &rest, 0);
+        assert_eq!(b.head, Some(1));
+        assert_eq!(b.extremities, vec![1, 2, 3, 4, 5]);
+        assert_eq!(b.pairs, vec![(2, 3), (4, 5)]);
+        assert!((b.size - 1.7).abs() < 1e-6);
+        let q = pose_qualities(&b, &rest, None);
+        let c = rest.iter().copied().sum::<Vec3>() / 6.0;
+        let reach: f32 = rest[1..].iter().map(|p| p.distance(c)).sum::<f32>() / 5.0;
+        assert!((q.expansion - f64::from(reach / 1.7)).abs() < 1e-6);
+        assert!((q.level - 1.35 / 1.7).abs() < 1e-6);
+        assert!((q.symmetry - 1.0).abs() < 1e-6, "a mirror-symmetric pose");
+        assert!(q.energy.abs() < 1e-12);
+        // Every joint 1.7 cm further in 0.01 s: 1 size per second.
+        let moved: Vec<Vec3> = rest
+            .iter()
+            .map(|p| *p + Vec3::new(0.0, 0.0, 0.017))
+            .collect();
+        let q = pose_qualities(&b, &moved, Some((&rest, 0.01)));
+        assert!((q.energy - 1.0).abs() < 1e-4, "{}", q.energy);
+        // The left hand raised 0.34 m: its mirror twin is 0.34 m off, half the pairs' mean.
+        let mut raised = rest.clone();
+        raised[2].y += 0.34;
+        let q = pose_qualities(&b, &raised, None);
+        assert!(
+            (q.symmetry - (1.0 - 0.17 / 1.7)).abs() < 1e-4,
+            "{}",
+            q.symmetry
+        );
+        // Crouching lowers the level; arms in contract.
+        let mut low = rest.clone();
+        low[0].y = 0.5;
+        low[1].y = 1.1;
+        low[2] = Vec3::new(0.1, 1.0, 0.0);
+        low[3] = Vec3::new(-0.1, 1.0, 0.0);
+        let lq = pose_qualities(&b, &low, None);
+        let rq = pose_qualities(&b, &rest, None);
+        assert!(lq.level < rq.level && lq.expansion < rq.expansion);
+        // The same pose in centimetres has the same qualities.
+        let cm: Vec<Vec3> = rest.iter().map(|p| *p * 100.0).collect();
+        let qc = pose_qualities(&Body::new(&names, &cm, 0), &cm, None);
+        assert!((qc.expansion - rq.expansion).abs() < 1e-5);
+        assert!((qc.level - rq.level).abs() < 1e-5);
+    }
+
+    #[test]
+    fn the_tracker_smooths_over_its_window() {
+        let (names, rest) = body();
+        let mut t = QualityTracker::new(Body::new(&names, &rest, 0), 0.5);
+        let mut pose = rest.clone();
+        t.observe(0.0, &pose);
+        // Moving at 1 size per second from t = 0: after the window, 63% of it.
+        let dt = 0.001;
+        let mut e = 0.0;
+        for k in 1..=500 {
+            for p in &mut pose {
+                p.z += 1.7 * dt as f32;
+            }
+            e = t.observe(f64::from(k) * dt, &pose).energy;
+        }
+        assert!((e - 0.632).abs() < 0.01, "{e}");
+        assert!(t.current().is_some());
+    }
+}
