@@ -238,6 +238,8 @@ class BeatTracker:
             self._raw.append((0, t))
             return
         k0, t0 = self._raw[-1]
+        if t - t0 < 0.05:
+            return  # the same beat reported again (or out of order): no interval to read
         period = self._raw_period() or (t - t0)
         steps = (t - t0) / period
         n = round(steps)

@@ -142,6 +142,17 @@ def test_a_file_clock_loops_and_a_cue_restarts_it(tmp_path: Path) -> None:
     assert parse_clock(f"audio:{default_track()}:3").tracker.beats_per_measure == 3
 
 
+def test_repeated_or_backward_beat_reports_are_ignored() -> None:
+    # A tracker that reports one beat twice, or a time before the last, must not divide by
+    # a zero interval or count a beat.
+    tracker = BeatTracker(RATE)
+    for t in (1.0, 1.0, 1.5, 1.5, 2.0, 1.9, 2.5, 3.0):
+        tracker._beat(t)
+    assert [t for _, t in tracker._raw] == [1.0, 1.5, 2.0, 2.5, 3.0]
+    assert tracker.fit is not None
+    assert tracker.fit.period == pytest.approx(0.5)
+
+
 def test_silence_has_no_tempo_and_an_ending_track_loses_confidence(tmp_path: Path) -> None:
     silent = tmp_path / "silence.wav"
     write_wav(silent, np.zeros(RATE * 5), RATE)
