@@ -309,7 +309,9 @@ class Engine:
         if frozen is not None and self._qualities is not None:
             try:
                 q = self._qualities.observe(self._sim.time, frozen)
-                self._performer_qualities = Qualities(*q)
+                self._performer_qualities = Qualities(
+                    **dict(zip(_core.QUALITY_NAMES, q, strict=True))
+                )
                 self._sim.set_performer_qualities(q)
             except ValueError:
                 # A pose of another skeleton: no qualities until the body is set again.

@@ -104,7 +104,6 @@ def test_the_performers_qualities_are_smoothed_in_the_snapshot() -> None:
     window = 0.5
     eng.set_performer_body(take.joint_names, rest, window=window)
     dt = graph.frame_time
-    tracker_energy = None
     raw = []
     seen = []
     snaps = []

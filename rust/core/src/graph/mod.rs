@@ -214,32 +214,20 @@ pub struct GraphClip {
     translations: Vec<Vec3>,
     contacts: Vec<u8>,
     glitches: Vec<Range<usize>>,
-    qualities: Vec<Qualities>,
+    /// Made on first use: only the modes that answer the performer read them, and a graph
+    /// loads without the work.
+    qualities: std::sync::OnceLock<Vec<Qualities>>,
 }
 
-/// What one pass of FK tells of a clip (derived from the motion, so a graph file needs no
-/// field for it and an older file gets it too).
-struct ClipFeatures {
-    contacts: Vec<u8>,
-    glitches: Vec<Range<usize>>,
-    qualities: Vec<Qualities>,
-}
-
-/// A clip's foot contacts, glitch frames and qualities of movement per frame.
-fn clip_features(motion: &Motion) -> ClipFeatures {
+/// A clip's foot contacts and glitch frames, from one pass of FK (derived from the motion,
+/// so a graph file needs no field for them and an older file gets them too).
+fn clip_features(motion: &Motion) -> (Vec<u8>, Vec<Range<usize>>) {
     let legs = crate::feet::legs(&motion.skeleton);
     let jn = motion.skeleton.num_joints();
     let pos = crate::fk::forward_kinematics(motion, false).positions;
     let contacts = crate::feet::detect_contacts(&pos, jn, motion.frame_time, &legs);
     let (_, glitches) = crate::glitch::glitches_in(&pos, jn, motion.frame_time);
-    let root = crate::motion::carrier_joint(&[motion]);
-    let body = crate::qualities::Body::of_skeleton(&motion.skeleton, root);
-    let qualities = crate::qualities::take_qualities(&body, &pos, jn, motion.frame_time);
-    ClipFeatures {
-        contacts,
-        glitches: glitches.into_iter().map(|g| g.frames).collect(),
-        qualities,
-    }
+    (contacts, glitches.into_iter().map(|g| g.frames).collect())
 }
 
 impl GraphClip {
@@ -247,11 +235,7 @@ impl GraphClip {
     /// contacts ([`crate::feet`]) and its capture glitches ([`crate::glitch`]) found.
     #[must_use]
     pub fn new(name: String, motion: Motion) -> Self {
-        let ClipFeatures {
-            contacts,
-            glitches,
-            qualities,
-        } = clip_features(&motion);
+        let (contacts, glitches) = clip_features(&motion);
         let rotations = motion.local_rotations();
         let translations = motion
             .local_translations()
@@ -265,14 +249,21 @@ impl GraphClip {
             translations,
             contacts,
             glitches,
-            qualities,
+            qualities: std::sync::OnceLock::new(),
         }
     }
 
-    /// Per frame, the qualities of movement ([`crate::qualities`]).
+    /// Per frame, the qualities of movement ([`crate::qualities`]), the body's pelvis the
+    /// carrier (made the first time they are asked for).
     #[must_use]
     pub fn qualities(&self) -> &[Qualities] {
-        &self.qualities
+        self.qualities.get_or_init(|| {
+            let m = &self.motion;
+            let root = crate::motion::carrier_joint(&[m]);
+            let body = crate::qualities::Body::of_skeleton(&m.skeleton, root);
+            let pos = crate::fk::forward_kinematics(m, false).positions;
+            crate::qualities::take_qualities(&body, &pos, m.skeleton.num_joints(), m.frame_time)
+        })
     }
 
     /// Frames of capture glitches ([`crate::glitch`]), which no edge plays.

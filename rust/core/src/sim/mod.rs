@@ -224,8 +224,9 @@ pub struct Sim {
     /// The performer's energy over the last `music::PERFORMER_MEMORY` seconds (every tenth
     /// of a second): the range `mirror` and `contrast` read it against.
     performer_energies: std::collections::VecDeque<(f64, f64)>,
-    /// The graph's moves' energy quality (10th and 90th percentiles), 1/s.
-    quality_energy_range: (f64, f64),
+    /// The graph's moves' energy quality (10th and 90th percentiles), 1/s: made when
+    /// `mirror` or `contrast` is set (it reads every clip's qualities).
+    quality_energy_range: Option<(f64, f64)>,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -280,13 +281,10 @@ impl Sim {
             .fold(0.05, f64::max);
         let lookahead_stride = ((0.1 / graph.frame_time).round() as usize).max(1);
         let feet = FootLocker::new(FootLock::default(), &graph);
-        let graph_energies: Vec<f64> = graph.edges.iter().map(|e| e.annotations.energy).collect();
-        let graph_energies = graph_energies.into_iter();
+        let energy_range = music::energy_range(graph.edges.iter().map(|e| e.annotations.energy));
         let mut seconds: Vec<f64> = graph.edges.iter().map(|e| e.annotations.duration).collect();
         seconds.sort_by(f64::total_cmp);
         let edge_seconds = seconds[seconds.len() / 2];
-        let quality_energy_range =
-            music::energy_range((0..graph.edges.len()).map(|e| graph.edge_qualities(e).energy));
         let mut sim = Sim {
             graph,
             stage,
@@ -316,12 +314,12 @@ impl Sim {
             played_in_tick: 0,
             started: 0,
             energy: None,
-            energy_range: music::energy_range(graph_energies),
+            energy_range,
             edge_seconds,
             energy_plan: None,
             performer_qualities: None,
             performer_energies: std::collections::VecDeque::new(),
-            quality_energy_range,
+            quality_energy_range: None,
         };
         sim.place_at(start);
         Ok(sim)
@@ -442,6 +440,14 @@ impl Sim {
         self.arrived = false;
         if matches!(mode, Mode::Music(_) | Mode::Mirror(_) | Mode::Contrast(_)) {
             self.energy_plan();
+        }
+        if matches!(mode, Mode::Mirror(_) | Mode::Contrast(_))
+            && self.quality_energy_range.is_none()
+        {
+            let g = &self.graph;
+            self.quality_energy_range = Some(music::energy_range(
+                (0..g.edges.len()).map(|e| g.edge_qualities(e).energy),
+            ));
         }
     }
 
@@ -709,6 +715,15 @@ impl Sim {
         StepResult::Advanced
     }
 
+    /// Play a choice taken from outside the step (`choose`, `choose_fallback`): its edge's
+    /// first frame counts against the tick, which then finishes.
+    fn take_choice(&mut self, cands: &[Candidate], d: Decision) {
+        self.begin_tick();
+        self.apply(cands, d);
+        self.played_decided();
+        self.advance();
+    }
+
     /// Count the first frame of an edge chosen from outside (`choose`) against the tick.
     fn played_decided(&mut self) {
         // A choice taken when the tick owed no frame still shows the new edge's first one.
@@ -778,10 +793,7 @@ impl Sim {
             chosen,
             reason,
         };
-        self.begin_tick();
-        self.apply(&cands, d);
-        self.played_decided();
-        self.advance();
+        self.take_choice(&cands, d);
         Ok(())
     }
 
@@ -797,10 +809,7 @@ impl Sim {
         self.begin_decision();
         let mut d = self.decide_random(&cands, why);
         d.mode = mode.to_string();
-        self.begin_tick();
-        self.apply(&cands, d);
-        self.played_decided();
-        self.advance();
+        self.take_choice(&cands, d);
         Ok(())
     }
 

@@ -86,7 +86,7 @@ impl Sim {
     /// instead, so stillness reads as calm and constant dancing as energetic.
     fn performer_level(&self) -> Option<f64> {
         let q = self.performer_qualities?;
-        let (glo, ghi) = self.quality_energy_range;
+        let (glo, ghi) = self.quality_energy_range?;
         let (lo, hi) = energy_range(self.performer_energies.iter().map(|e| e.1));
         if hi - lo < 0.25 * (ghi - glo) {
             return Some(((q.energy - glo) / (ghi - glo).max(1e-9)).clamp(0.0, 1.0));
