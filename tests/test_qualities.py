@@ -134,15 +134,18 @@ def test_the_performers_qualities_are_smoothed_in_the_snapshot() -> None:
 
 def performer_stream(db: pyengine.Database, frames: int) -> np.ndarray:
     """A performer who alternates 20 s standing (swaying a centimetre) with 20 s dancing the
-    embedded `party` take."""
+    embedded `party` take, forward then backward (a dancer does not jump back to the take's
+    start: a jump would read as a burst of energy the dancer cannot follow)."""
     party = db["party"].motion.global_positions()
+    n = len(party)
     out = np.empty((frames, *party.shape[1:]), dtype=np.float32)
     for f in range(frames):
         if (f // 2000) % 2 == 0:
             out[f] = party[0]
             out[f, :, 0] += 0.01 * np.sin(f * 0.05)
         else:
-            out[f] = party[f % len(party)]
+            k = f % (2 * n - 2)
+            out[f] = party[k if k < n else 2 * n - 2 - k]
     return out
 
 
@@ -169,15 +172,16 @@ def energy_correlation(
 
 
 def test_mirror_follows_and_contrast_opposes_the_performers_energy() -> None:
-    # The issue's targets are 0.5 and -0.3 (random about 0); measured on this stream with the
-    # embedded graph: mirror 0.28 / 0.24, contrast -0.33 / -0.28, random 0.19 / 0.10.
+    # The issue's targets: at least 0.5 in mirror, at most -0.3 in contrast, random about 0.
+    # Measured on this stream with the embedded graph, seeds 0 / 1 / 2: mirror 0.62 / 0.47 /
+    # 0.61, contrast -0.25 / -0.47 / -0.54, random -0.05 / -0.08 / -0.04.
     db = pyengine.load_default_database()
     graph = pyengine.build_graph(db, progress=False)
     stream = performer_stream(db, 12000)
     corr = {
-        m: [energy_correlation(graph, stream, m, s) for s in (0, 1)]
+        m: [energy_correlation(graph, stream, m, s) for s in (0, 1, 2)]
         for m in ("mirror", "contrast", "random")
     }
-    assert np.mean(corr["mirror"]) > np.mean(corr["random"]) + 0.05, corr
-    assert np.mean(corr["contrast"]) < np.mean(corr["random"]) - 0.25, corr
-    assert np.mean(corr["contrast"]) < -0.2, corr
+    assert np.mean(corr["mirror"]) >= 0.5, corr
+    assert np.mean(corr["contrast"]) <= -0.3, corr
+    assert abs(np.mean(corr["random"])) < 0.2, corr

@@ -221,12 +221,12 @@ pub struct Sim {
     energy_plan: Option<Arc<Vec<[f64; music::LEVELS]>>>,
     /// How the performer moves, as the engine last measured it.
     performer_qualities: Option<Qualities>,
-    /// The performer's energy over the last `music::PERFORMER_MEMORY` seconds (every tenth
-    /// of a second): the range `mirror` and `contrast` read it against.
-    performer_energies: std::collections::VecDeque<(f64, f64)>,
-    /// The graph's moves' energy quality (10th and 90th percentiles), 1/s: made when
-    /// `mirror` or `contrast` is set (it reads every clip's qualities).
-    quality_energy_range: Option<(f64, f64)>,
+    /// The performer's qualities over the last `music::PERFORMER_MEMORY` seconds (every
+    /// tenth of a second): the ranges `mirror` and `contrast` read them against.
+    performer_memory: std::collections::VecDeque<(f64, Qualities)>,
+    /// Every edge's qualities and the graph's ranges of them: made when `mirror` or
+    /// `contrast` is set (it reads every clip's qualities).
+    quality_match: Option<Arc<music::QualityMatch>>,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -318,8 +318,8 @@ impl Sim {
             edge_seconds,
             energy_plan: None,
             performer_qualities: None,
-            performer_energies: std::collections::VecDeque::new(),
-            quality_energy_range: None,
+            performer_memory: std::collections::VecDeque::new(),
+            quality_match: None,
         };
         sim.place_at(start);
         Ok(sim)
@@ -441,13 +441,8 @@ impl Sim {
         if matches!(mode, Mode::Music(_) | Mode::Mirror(_) | Mode::Contrast(_)) {
             self.energy_plan();
         }
-        if matches!(mode, Mode::Mirror(_) | Mode::Contrast(_))
-            && self.quality_energy_range.is_none()
-        {
-            let g = &self.graph;
-            self.quality_energy_range = Some(music::energy_range(
-                (0..g.edges.len()).map(|e| g.edge_qualities(e).energy),
-            ));
+        if matches!(mode, Mode::Mirror(_) | Mode::Contrast(_)) && self.quality_match.is_none() {
+            self.quality_match = Some(Arc::new(music::QualityMatch::of(&self.graph)));
         }
     }
 
@@ -542,19 +537,19 @@ impl Sim {
         let now = self.time();
         if let Some(q) = self.performer_qualities {
             if self
-                .performer_energies
+                .performer_memory
                 .back()
                 .is_none_or(|b| now - b.0 >= 0.1)
             {
-                self.performer_energies.push_back((now, q.energy));
+                self.performer_memory.push_back((now, q));
             }
         }
         while self
-            .performer_energies
+            .performer_memory
             .front()
             .is_some_and(|f| now - f.0 > music::PERFORMER_MEMORY)
         {
-            self.performer_energies.pop_front();
+            self.performer_memory.pop_front();
         }
     }
 
@@ -702,8 +697,8 @@ impl Sim {
                     Mode::Avoid(p) => self.decide_avoid(&cands, &p),
                     Mode::Seek(p) => self.decide_seek(&cands, &p),
                     Mode::Music(p) => self.decide_music(&cands, &p),
-                    Mode::Mirror(p) => self.decide_partner_energy(&cands, &p, false),
-                    Mode::Contrast(p) => self.decide_partner_energy(&cands, &p, true),
+                    Mode::Mirror(p) => self.decide_partner_qualities(&cands, &p, false),
+                    Mode::Contrast(p) => self.decide_partner_qualities(&cands, &p, true),
                     Mode::Random | Mode::External => self.decide_random(&cands, "random walk"),
                 };
                 self.apply(&cands, decision);

@@ -133,12 +133,12 @@ pub const MODES: &[ModeSpec] = &[
     },
     ModeSpec {
         name: "mirror",
-        doc: "moves whose energy matches the performer's recent energy, keeping clear",
+        doc: "moves matching the performer's energy, expansion and height, keeping clear",
         params: &[MIN_DISTANCE, HORIZON, STALE_AFTER],
     },
     ModeSpec {
         name: "contrast",
-        doc: "moves whose energy is the opposite of the performer's, keeping clear",
+        doc: "moves opposite the performer's energy, expansion and height, keeping clear",
         params: &[MIN_DISTANCE, HORIZON, STALE_AFTER],
     },
 ];
@@ -218,9 +218,9 @@ pub enum Mode {
     Seek(SeekParams),
     /// Moves matched to the music's energy, keeping clear of the performer.
     Music(MusicParams),
-    /// Moves matched to the performer's energy, keeping clear of them.
+    /// Moves matched to the performer's qualities, keeping clear of them.
     Mirror(AvoidParams),
-    /// Moves of the opposite energy to the performer's, keeping clear of them.
+    /// Moves of the opposite qualities to the performer's, keeping clear of them.
     Contrast(AvoidParams),
     /// The caller decides (a Python plugin): `step` stops at decision points.
     External,

@@ -14,9 +14,35 @@ use std::sync::Arc;
 use super::modes::{AvoidParams, MusicParams};
 use super::{Candidate, Decision, Mode, Sim};
 use crate::graph::MotionGraph;
+use crate::qualities::Qualities;
 
-/// Seconds of the performer's energy `mirror` and `contrast` remember for its range.
+/// Seconds of the performer's qualities `mirror` and `contrast` remember for their ranges.
 pub(super) const PERFORMER_MEMORY: f64 = 60.0;
+
+/// The qualities `mirror` and `contrast` match, as indices into [`Qualities::NAMES`]:
+/// energy (first: it leads), expansion and level.
+const MATCHED: [usize; 3] = [0, 1, 2];
+
+/// The weight of each shape quality's mismatch against energy's (1).
+const SHAPE_WEIGHT: f64 = 0.2;
+
+/// What `mirror` and `contrast` read on the graph: every edge's qualities (the mean over the
+/// frames it plays) and the graph's range of each quality (its [`ENERGY_QUANTILES`]).
+#[derive(Debug)]
+pub(super) struct QualityMatch {
+    edges: Vec<Qualities>,
+    ranges: [(f64, f64); 4],
+}
+
+impl QualityMatch {
+    pub(super) fn of(graph: &MotionGraph) -> QualityMatch {
+        let edges: Vec<Qualities> = (0..graph.edges.len())
+            .map(|e| graph.edge_qualities(e))
+            .collect();
+        let ranges = std::array::from_fn(|i| energy_range(edges.iter().map(|q| q.to_array()[i])));
+        QualityMatch { edges, ranges }
+    }
+}
 
 /// The quantiles of the graph's edge energies that quiet and loud music ask for.
 pub(super) const ENERGY_QUANTILES: (f64, f64) = (0.1, 0.9);
@@ -74,64 +100,91 @@ impl Sim {
             cands,
             &params.avoid,
             level,
+            None,
             &format!("music energy {level:.2}"),
         )
     }
 
-    /// The performer's energy (`crate::qualities`), 0 to 1: where it stands among the
-    /// performer's own energies over the last [`PERFORMER_MEMORY`] seconds (the share below
-    /// it, ties half), so a partner answers how the performer's energy changes, whatever
-    /// their style's absolute level. While those energies span less than a quarter of the
-    /// graph's own range (a performer who has not changed), it is read on the graph's range
-    /// instead, so stillness reads as calm and constant dancing as energetic.
-    fn performer_level(&self) -> Option<f64> {
-        let q = self.performer_qualities?;
-        let (glo, ghi) = self.quality_energy_range?;
-        let (lo, hi) = energy_range(self.performer_energies.iter().map(|e| e.1));
-        if hi - lo < 0.25 * (ghi - glo) {
-            return Some(((q.energy - glo) / (ghi - glo).max(1e-9)).clamp(0.0, 1.0));
-        }
-        let n = self.performer_energies.len() as f64;
-        let below = self
-            .performer_energies
-            .iter()
-            .map(|e| match e.1.total_cmp(&q.energy) {
-                std::cmp::Ordering::Less => 1.0,
-                std::cmp::Ordering::Equal => 0.5,
-                std::cmp::Ordering::Greater => 0.0,
-            })
-            .sum::<f64>();
-        Some((below / n).clamp(0.0, 1.0))
+    /// Where the performer stands now in each quality the partner modes match
+    /// ([`MATCHED`]), 0 to 1: between their own low and high (the [`ENERGY_QUANTILES`] of
+    /// that quality over the last [`PERFORMER_MEMORY`] seconds), so a partner answers how
+    /// the performer changes, whatever their style's absolute level. While a quality spans
+    /// less than a quarter of the graph's own range of it (a performer who has not changed),
+    /// it is read on the graph's range instead, so stillness reads as calm and constant
+    /// dancing as energetic.
+    fn performer_levels(&self, matched: &QualityMatch) -> Option<[f64; MATCHED.len()]> {
+        let q = self.performer_qualities?.to_array();
+        Some(std::array::from_fn(|k| {
+            let i = MATCHED[k];
+            let (glo, ghi) = matched.ranges[i];
+            let (mut lo, mut hi) =
+                energy_range(self.performer_memory.iter().map(|m| m.1.to_array()[i]));
+            if hi - lo < 0.25 * (ghi - glo) {
+                (lo, hi) = (glo, ghi);
+            }
+            ((q[i] - lo) / (hi - lo).max(1e-9)).clamp(0.0, 1.0)
+        }))
     }
 
-    /// `mirror` (`contrast` false) or `contrast`: the performer's energy level, or its
-    /// opposite, as the level the moves are matched to.
-    pub(super) fn decide_partner_energy(
+    /// `mirror` (`contrast` false) or `contrast`: the performer's levels of energy,
+    /// expansion and height, or their opposites, as the levels the moves are matched to.
+    pub(super) fn decide_partner_qualities(
         &mut self,
         cands: &[Candidate],
         params: &AvoidParams,
         contrast: bool,
     ) -> Decision {
-        let Some(level) = self.performer_level() else {
+        let matched = self
+            .quality_match
+            .get_or_insert_with(|| Arc::new(QualityMatch::of(&self.graph)))
+            .clone();
+        let Some(levels) = self.performer_levels(&matched) else {
             let mut d = self.decide_clear(cands, params, None);
             d.reason = format!("the performer's qualities are not known: {}", d.reason);
             return d;
         };
-        let (target, what) = if contrast {
-            (1.0 - level, "opposite the performer's energy")
+        let targets = if contrast {
+            levels.map(|l| 1.0 - l)
         } else {
-            (level, "with the performer's energy")
+            levels
         };
-        self.decide_energy(cands, params, target, &format!("{what} {level:.2}"))
+        // Energy leads (the plan looks ahead for it); the shape of the body (expansion and
+        // height) tilts the choice among moves of like energy.
+        let shape: Vec<f64> = cands
+            .iter()
+            .map(|c| {
+                let q = matched.edges[c.edge as usize].to_array();
+                let seconds = self.graph.edges[c.edge as usize].annotations.duration;
+                (1..MATCHED.len())
+                    .map(|k| {
+                        let i = MATCHED[k];
+                        let (lo, hi) = matched.ranges[i];
+                        let span = (hi - lo).max(1e-9);
+                        SHAPE_WEIGHT * (q[i] - (lo + targets[k] * span)).abs() / span * seconds
+                    })
+                    .sum()
+            })
+            .collect();
+        let what = if contrast { "opposite" } else { "with" };
+        let [e, x, l] = levels;
+        self.decide_energy(
+            cands,
+            params,
+            targets[0],
+            Some(&shape),
+            &format!("{what} the performer (energy {e:.2}, expansion {x:.2}, height {l:.2})"),
+        )
     }
 
     /// Among the candidates that keep clear, the one whose walk best matches `level` (0 to
-    /// 1 of the graph's move energies); `note` opens the reason.
+    /// 1 of the graph's move energies), each candidate's `extra` cost added (mismatch
+    /// seconds, in the candidates' order); `note` opens the reason.
     fn decide_energy(
         &mut self,
         cands: &[Candidate],
         params: &AvoidParams,
         level: f64,
+        extra: Option<&[f64]>,
         note: &str,
     ) -> Decision {
         let (lo, hi) = self.energy_range;
@@ -147,12 +200,14 @@ impl Sim {
         );
         let prefer: Vec<f64> = cands
             .iter()
-            .map(|c| {
+            .enumerate()
+            .map(|(k, c)| {
                 let e = &self.graph.edges[c.edge as usize];
                 let (cost, keep) =
                     edge_cost(e.annotations.energy, e.annotations.duration, target, span);
                 let after = plan[e.to as usize];
-                -(cost + keep * ((1.0 - w) * after[i] + w * after[i + 1]))
+                let extra = extra.map_or(0.0, |x| x[k]);
+                -(cost + extra + keep * ((1.0 - w) * after[i] + w * after[i + 1]))
             })
             .collect();
         let mut d = self.decide_clear(cands, params, Some(&prefer));
