@@ -110,6 +110,7 @@ def main() -> None:
     for mode, params in (
         ("random", []),
         ("avoid", []),
+        ("partner", []),
         ("seek", []),
         ("seek", hostile),  # every range at its limit: the work budget bounds it
     ):

@@ -142,6 +142,9 @@ def render(
                 f"energy {q.energy:.2f}/s  expansion {q.expansion:.2f}  level {q.level:.2f}  "
                 f"symmetry {q.symmetry:.2f}",
             )
+        if snap.facing is not None:
+            them = "" if p.facing is None else f"  performer {math.degrees(p.facing):3.0f}° off"
+            walk.add_row("facing", f"dancer {math.degrees(snap.facing):3.0f}° off{them}")
     else:
         walk.add_row("performer", "none")
     if snap.target is not None:

@@ -16,6 +16,7 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from frontends.window import NoDisplay, check_display, run_window, settled
+from pyengine.modes import BUILTIN
 from pyengine.show.control import Pause, Resume, SetMode, SetTarget
 
 if TYPE_CHECKING:
@@ -41,9 +42,12 @@ TARGET = (250, 204, 21)
 TEXT = (230, 230, 235)
 PULSE = (167, 243, 208)
 """The beat pulse around the dancer (brightest on the downbeat)."""
+MODE_KEYS = list(BUILTIN)[:9]
+"""The built-in modes on the number keys 1 to 9, in the registry's order."""
+
 KEYS = [
     ("click", "set the target"),
-    ("1 / 2 / 3", "random / avoid / seek"),
+    *((str(i + 1), f"mode {name}") for i, name in enumerate(MODE_KEYS)),
     ("space", "pause / resume"),
     ("c", "clear the target"),
     ("h", "this help"),
@@ -260,7 +264,7 @@ def run(
         elif ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1 and view is not None:
             _send(control, SetTarget(view.to_stage(*ev.pos)))
         elif ev.type == pygame.KEYDOWN:
-            modes = {pygame.K_1: "random", pygame.K_2: "avoid", pygame.K_3: "seek"}
+            modes = {pygame.K_1 + i: name for i, name in enumerate(MODE_KEYS)}
             if ev.key in modes:
                 _send(control, SetMode(modes[ev.key]))
             elif ev.key == pygame.K_SPACE:

@@ -24,6 +24,7 @@ import threading
 import time
 import traceback
 import warnings
+from collections import deque
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
@@ -181,6 +182,8 @@ class Engine:
         self._performer_pose: npt.NDArray[np.float32] | None = None
         self._qualities: _core.QualityTracker | None = None
         self._performer_qualities: Qualities | None = None
+        # The performer's qualities over the last seconds (the plugins' Context reads them).
+        self._history: deque[tuple[float, Qualities]] = deque()
         self._target: tuple[float, float] | None = None
         self._prev_root: tuple[tuple[float, float, float], int] | None = None
         self._vel = (0.0, 0.0, 0.0)
@@ -292,6 +295,7 @@ class Engine:
             self._sim.clear_performer()
             self._performer_pose = None
             self._performer_qualities = None
+            self._history.clear()
             self._sim.set_performer_qualities(None)
             return
         frozen = None
@@ -313,13 +317,25 @@ class Engine:
                     **dict(zip(_core.QUALITY_NAMES, q, strict=True))
                 )
                 self._sim.set_performer_qualities(q)
+                self._sim.set_performer_heading(self._qualities.heading)
+                self._remember(self._performer_qualities)
             except ValueError:
                 # A pose of another skeleton: no qualities until the body is set again.
                 self._qualities, self._performer_qualities = None, None
+                self._history.clear()
                 self._sim.set_performer_qualities(None)
+                self._sim.set_performer_heading(None)
         if frozen is not None and self._clock is not None:
             # A clock that reads the performer's motion (the others ignore it).
             self._clock.observe(self._sim.time, frozen)
+
+    def _remember(self, q: Qualities) -> None:
+        now = self._sim.time
+        h = self._history
+        if not h or now - h[-1][0] >= _modes.HISTORY_STEP - 1e-9:
+            h.append((now, q))
+        while h and now - h[0][0] > _modes.HISTORY:
+            h.popleft()
 
     def set_performer_body(
         self,
@@ -455,6 +471,9 @@ class Engine:
             rng=self._rng,
             clock=snap.clock,
             performer_qualities=None if perf is None else perf.qualities,
+            performer_history=tuple(self._history),
+            facing=snap.facing,
+            performer_facing=None if perf is None else perf.facing,
         )
 
     def _call_plugin(self, cands: list[_modes.Candidate], ctx: _modes.Context) -> object:
@@ -542,9 +561,13 @@ class Engine:
         note = self._note
         perf = None
         known = self._sim.performer()
+        facing = self._sim.facing
         if known is not None:
             perf = PerformerState(
-                **known, pose=self._performer_pose, qualities=self._performer_qualities
+                **known,
+                pose=self._performer_pose,
+                qualities=self._performer_qualities,
+                facing=None if facing is None else facing[1],
             )
             if perf.stale and note is None:
                 note = f"performer stale: no update for {perf.age:.1f} s"
@@ -575,6 +598,7 @@ class Engine:
             warp=self._sim.warp,
             phase_locked=self._sim.phase_locked,
             phase_error=self._sim.phase_error,
+            facing=None if facing is None else facing[0],
         )
 
 

@@ -163,6 +163,9 @@ class PerformerState:
     qualities: Qualities | None = None
     """How the performer moves (smoothed), when the engine knows its skeleton
     (`Engine.set_performer_body`)."""
+    facing: float | None = None
+    """Radians (0 to pi) the performer's front turns from facing the dancer, when their pose
+    and skeleton tell their front."""
 
 
 @dataclass(frozen=True)
@@ -239,6 +242,9 @@ class TickSnapshot:
     phase_error: float | None = None
     """Seconds the dancer's measure is ahead of the music's (negative: behind), in a
     measure-synchronous graph with a clock."""
+    facing: float | None = None
+    """Radians (0 to pi) the dancer's front turns from facing the performer, when there is
+    one."""
 
 
 @dataclass(frozen=True)

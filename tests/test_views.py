@@ -188,6 +188,7 @@ def test_the_stage_view_turns_clicks_and_keys_into_requests(
             for ev in (
                 pygame.event.Event(pygame.MOUSEBUTTONDOWN, button=1, pos=click),
                 pygame.event.Event(pygame.KEYDOWN, key=pygame.K_3),
+                pygame.event.Event(pygame.KEYDOWN, key=pygame.K_7),
                 pygame.event.Event(pygame.KEYDOWN, key=pygame.K_SPACE),
                 pygame.event.Event(pygame.KEYDOWN, key=pygame.K_h),
                 pygame.event.Event(pygame.KEYDOWN, key=pygame.K_c),
@@ -200,6 +201,7 @@ def test_the_stage_view_turns_clicks_and_keys_into_requests(
     target = next(r for r in sent if isinstance(r, SetTarget) and r.target is not None)
     assert target.target == pytest.approx((1.25, -0.75), abs=8.0 / 800)
     assert SetMode("seek") in sent
+    assert SetMode("partner") in sent
     assert Pause() in sent
     assert SetTarget(None) in sent
 

@@ -73,10 +73,24 @@ class Context:
     """How the performer moves now (`Qualities`, smoothed over the engine's quality window),
     when the engine knows the performer's skeleton; a candidate's own are in
     ``candidate.annotations["qualities"]``, defined the same way."""
+    performer_history: tuple[tuple[float, Qualities], ...] = ()
+    """``(time, qualities)`` of the performer every `HISTORY_STEP` s over the last
+    `HISTORY` s, oldest first."""
+    facing: float | None = None
+    """Radians (0 to pi) the dancer's front turns from facing the performer."""
+    performer_facing: float | None = None
+    """Radians (0 to pi) the performer's front turns from facing the dancer, when their
+    skeleton is known."""
 
     def on_stage(self, x: float, z: float) -> bool:
         """Whether ``(x, z)`` is inside the stage."""
         return abs(x) <= self.stage[0] / 2 and abs(z) <= self.stage[1] / 2
+
+
+HISTORY = 10.0
+"""Seconds of the performer's qualities a `Context` holds."""
+HISTORY_STEP = 0.1
+"""Seconds between them."""
 
 
 @runtime_checkable

@@ -14,6 +14,11 @@ pub const LEG: &[&str] = &[
 ];
 /// Feet and ankles: the joints foot locking holds (toes are fine joints).
 pub const FOOT: &[&str] = &["foot", "ankle"];
+/// Joints of the hips and the shoulders, which turn with the body's front (hands and
+/// fingers turn on their own).
+pub const GIRDLE: &[&str] = &[
+    "upleg", "thigh", "buttock", "hip", "collar", "clavicle", "shoulder", "shldr",
+];
 /// The body's extremities: hands, feet and the head.
 pub const EFFECTOR: &[&str] = &["hand", "foot", "head"];
 
@@ -44,6 +49,12 @@ pub fn is_effector(name: &str) -> bool {
 #[must_use]
 pub fn is_foot(name: &str) -> bool {
     !is_fine(name) && has(name, FOOT)
+}
+
+/// A hip or shoulder joint (and not a fine one).
+#[must_use]
+pub fn is_girdle(name: &str) -> bool {
+    !is_fine(name) && has(name, GIRDLE)
 }
 
 /// The head (and not an eye or the jaw on it).

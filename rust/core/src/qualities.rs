@@ -37,6 +37,9 @@ pub struct Body {
     pub extremities: Vec<usize>,
     /// Left and right twins (`LeftArm`/`RightArm`, `LHand`/`RHand`, `lfemur`/`rfemur`).
     pub pairs: Vec<(usize, usize)>,
+    /// The twins of the hips and shoulders ([`joints::is_girdle`]), which give the front;
+    /// all the twins when the names tell none.
+    pub girdle: Vec<(usize, usize)>,
     /// Standing height, in the positions' unit.
     pub size: f32,
 }
@@ -108,13 +111,41 @@ impl Body {
             }
         }
         let size = if size.is_finite() { size.max(0.1) } else { 1.0 };
+        let mut girdle: Vec<(usize, usize)> = pairs
+            .iter()
+            .copied()
+            .filter(|&(l, _)| joints::is_girdle(name(l)))
+            .collect();
+        if girdle.is_empty() {
+            girdle.clone_from(&pairs);
+        }
         Body {
             root,
             head,
             extremities,
             pairs,
+            girdle,
             size,
         }
+    }
+}
+
+impl Body {
+    /// Which way the body faces in `pose`, as a heading (radians, the yaw of its front from
+    /// +Z towards +X, the convention of the simulation's root headings): the front is up
+    /// crossed with the left-to-right axis of its hips and shoulders. `None` without twins
+    /// or when they stand on one vertical line.
+    #[must_use]
+    pub fn heading(&self, pose: &[Vec3]) -> Option<f64> {
+        let (l, r) = self
+            .girdle
+            .iter()
+            .filter(|&&(a, b)| a < pose.len() && b < pose.len())
+            .fold((Vec3::ZERO, Vec3::ZERO), |(l, r), &(a, b)| {
+                (l + pose[a], r + pose[b])
+            });
+        let front = Vec3::Y.cross(Vec3::new(r.x - l.x, 0.0, r.z - l.z));
+        (front.length_squared() > 1e-12).then(|| f64::from(front.x).atan2(f64::from(front.z)))
     }
 }
 
@@ -250,6 +281,7 @@ pub struct QualityTracker {
     window: f64,
     last: Option<(f64, Vec<Vec3>)>,
     smoothed: Option<Qualities>,
+    heading: Option<f64>,
 }
 
 impl QualityTracker {
@@ -261,6 +293,7 @@ impl QualityTracker {
             window: window.max(0.0),
             last: None,
             smoothed: None,
+            heading: None,
         }
     }
 
@@ -289,8 +322,15 @@ impl QualityTracker {
             _ => now,
         };
         self.smoothed = Some(q);
+        self.heading = self.body.heading(pose);
         self.last = Some((t, pose.to_vec()));
         q
+    }
+
+    /// Which way the last pose faced ([`Body::heading`]), not smoothed.
+    #[must_use]
+    pub fn heading(&self) -> Option<f64> {
+        self.heading
     }
 
     /// The qualities as last smoothed.
@@ -387,6 +427,22 @@ mod tests {
         let qc = pose_qualities(&Body::new(&names, &cm, 0), &cm, None);
         assert!((qc.expansion - rq.expansion).abs() < 1e-5);
         assert!((qc.level - rq.level).abs() < 1e-5);
+    }
+
+    #[test]
+    fn the_heading_is_the_front_of_the_twins() {
+        let (names, rest) = body();
+        let b = Body::new(&names, &rest, 0);
+        // Left on +X: the body faces +Z, heading 0.
+        assert!(b.heading(&rest).unwrap().abs() < 1e-6);
+        for yaw in [0.5_f32, 1.7, -2.9] {
+            let q = glam::Quat::from_rotation_y(yaw);
+            let turned: Vec<Vec3> = rest.iter().map(|p| q * *p).collect();
+            let h = b.heading(&turned).unwrap();
+            assert!((h - f64::from(yaw)).abs() < 1e-5, "{h} for {yaw}");
+        }
+        let lone = Body::new(&names[..2], &rest[..2], 0);
+        assert_eq!(lone.heading(&rest[..2]), None, "no twins, no front");
     }
 
     #[test]

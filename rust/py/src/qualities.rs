@@ -95,6 +95,12 @@ impl PyQualityTracker {
         Ok(self.inner.observe(t, &p).to_array())
     }
 
+    /// Which way the last pose faced, radians (yaw from +Z towards +X), or None.
+    #[getter]
+    fn heading(&self) -> Option<f64> {
+        self.inner.heading()
+    }
+
     /// The body's size (its rest height) in the positions' unit.
     #[getter]
     fn size(&self) -> f32 {

@@ -169,6 +169,20 @@ impl PySim {
     /// Forget the performer.
     fn clear_performer(&mut self) {
         self.inner.set_performer(None);
+        self.inner.set_performer_heading(None);
+    }
+
+    /// Which way the performer's body faces (radians, yaw from +Z towards +X), or None.
+    #[pyo3(signature = (heading = None))]
+    fn set_performer_heading(&mut self, heading: Option<f64>) {
+        self.inner.set_performer_heading(heading);
+    }
+
+    /// How far each dancer turns from facing the other, radians: `(dancer, performer)`
+    /// (the performer's None until a pose told their front), or None without a performer.
+    #[getter]
+    fn facing(&self) -> Option<(f64, Option<f64>)> {
+        self.inner.facing()
     }
 
     /// The performer as the simulation knows it: `{position, velocity, age, stale}`, or None.

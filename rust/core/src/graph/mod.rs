@@ -630,6 +630,38 @@ impl MotionGraph {
         &self.carrier
     }
 
+    /// How far the body's front ([`crate::qualities::Body::heading`]) turns from the
+    /// carrier's +Z (the heading the simulation tracks), radians: the circular mean over up
+    /// to 64 frames of the first clip (a skeleton's front is fixed to its pelvis, whatever
+    /// the clip). 0 without twin joints to read a front from.
+    #[must_use]
+    pub fn front_offset(&self) -> f64 {
+        let Some(clip) = self.clips.first() else {
+            return 0.0;
+        };
+        let m = &clip.motion;
+        let jn = m.skeleton.num_joints();
+        let frames = m.num_frames();
+        if jn == 0 || frames == 0 {
+            return 0.0;
+        }
+        let body = crate::qualities::Body::of_skeleton(&m.skeleton, self.carrier.joint);
+        let fk = crate::fk::forward_kinematics(m, true);
+        let (mut s, mut c) = (0.0, 0.0);
+        for f in (0..frames).step_by(frames.div_ceil(64)) {
+            let pose = &fk.positions[f * jn..(f + 1) * jn];
+            let Some(front) = body.heading(pose) else {
+                return 0.0;
+            };
+            let fwd = fk.rotations[f * jn + self.carrier.joint] * Vec3::Z;
+            let root = f64::from(fwd.x).atan2(f64::from(fwd.z));
+            let d = front - root;
+            s += d.sin();
+            c += d.cos();
+        }
+        s.atan2(c)
+    }
+
     /// The qualities of movement of edge `e`: the mean over the frames it plays, read in the
     /// clip it ends in (its blend, the destination's frames it leads into).
     ///

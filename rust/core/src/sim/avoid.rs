@@ -7,7 +7,7 @@
 //! (Penalising the stage apart let the dancer flee over the edge where long moves are few.)
 
 use super::modes::AvoidParams;
-use super::random::STAGE_HORIZON;
+use super::random::{STAGE_HORIZON, STAGE_LOOKAHEAD};
 use super::{Candidate, Decision, Ordered, Performer, Sim, argmax, len2, place, samples_indexed};
 
 /// Branching walks the avoid lookahead may expand per decision, shared by the candidates
@@ -249,7 +249,7 @@ impl Sim {
             // integrated over the walk (the farthest closest approach can be a walk that
             // stays near the performer for good, none of its moves leading away).
             let md = params.min_distance;
-            let short = self.least_costs(cands, &|_, q, t| {
+            let short = self.least_costs(cands, STAGE_LOOKAHEAD, &|_, q, t| {
                 (md - self.clear_at(&perf, params, q, t)).max(0.0)
             });
             let best = short

@@ -24,6 +24,7 @@ use crate::qualities::Qualities;
 mod avoid;
 pub mod modes;
 mod music;
+mod partner;
 mod random;
 mod seek;
 pub mod warp;
@@ -227,6 +228,13 @@ pub struct Sim {
     /// Every edge's qualities and the graph's ranges of them: made when `mirror` or
     /// `contrast` is set (it reads every clip's qualities).
     quality_match: Option<Arc<music::QualityMatch>>,
+    /// Which way the performer's body faces, as their pose last told it (radians).
+    performer_heading: Option<f64>,
+    /// How far the database skeleton's front turns from its root's +Z (radians): what the
+    /// lookaheads add to a path's root heading.
+    front: f64,
+    /// The database skeleton's body, which reads the shown pose's front.
+    body: crate::qualities::Body,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -285,6 +293,7 @@ impl Sim {
         let mut seconds: Vec<f64> = graph.edges.iter().map(|e| e.annotations.duration).collect();
         seconds.sort_by(f64::total_cmp);
         let edge_seconds = seconds[seconds.len() / 2];
+        let body = crate::qualities::Body::of_skeleton(&graph.skeleton, graph.carrier().joint);
         let mut sim = Sim {
             graph,
             stage,
@@ -320,7 +329,11 @@ impl Sim {
             performer_qualities: None,
             performer_memory: std::collections::VecDeque::new(),
             quality_match: None,
+            performer_heading: None,
+            front: 0.0,
+            body,
         };
+        sim.front = sim.graph.front_offset();
         sim.place_at(start);
         Ok(sim)
     }
@@ -553,6 +566,12 @@ impl Sim {
         }
     }
 
+    /// Which way the performer's body faces (radians, [`crate::qualities::Body::heading`];
+    /// `None` to forget it): what the facing relation reads.
+    pub fn set_performer_heading(&mut self, heading: Option<f64>) {
+        self.performer_heading = heading.filter(|h| h.is_finite());
+    }
+
     /// The music the phase lock follows (`None`: the recorded tempo). Only a
     /// measure-synchronous graph is warped; in a free graph the music is only known.
     pub fn set_music(&mut self, music: Option<Music>) {
@@ -699,6 +718,7 @@ impl Sim {
                     Mode::Music(p) => self.decide_music(&cands, &p),
                     Mode::Mirror(p) => self.decide_partner_qualities(&cands, &p, false),
                     Mode::Contrast(p) => self.decide_partner_qualities(&cands, &p, true),
+                    Mode::Partner(p) => self.decide_partner(&cands, &p),
                     Mode::Random | Mode::External => self.decide_random(&cands, "random walk"),
                 };
                 self.apply(&cands, decision);

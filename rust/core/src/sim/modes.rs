@@ -102,6 +102,25 @@ const SMOOTHING: ParamSpec = ParamSpec {
     doc: "seconds over which the music's energy is smoothed before moves are matched to it",
 };
 
+const NEAR: ParamSpec = ParamSpec {
+    name: "near",
+    unit: "m",
+    default: 1.2,
+    min: 0.0,
+    max: 10.0,
+    integer: false,
+    doc: "the partner's band starts this far from the performer",
+};
+const FAR: ParamSpec = ParamSpec {
+    name: "far",
+    unit: "m",
+    default: 2.5,
+    min: 0.1,
+    max: 20.0,
+    integer: false,
+    doc: "the partner's band ends this far from the performer",
+};
+
 /// Every built-in mode, in the order the registry lists them.
 pub const MODES: &[ModeSpec] = &[
     ModeSpec {
@@ -140,6 +159,11 @@ pub const MODES: &[ModeSpec] = &[
         name: "contrast",
         doc: "moves opposite the performer's energy, expansion and height, keeping clear",
         params: &[MIN_DISTANCE, HORIZON, STALE_AFTER],
+    },
+    ModeSpec {
+        name: "partner",
+        doc: "keeps within near..far of the performer facing them, closer when they are still",
+        params: &[NEAR, FAR, MIN_DISTANCE, HORIZON, STALE_AFTER],
     },
 ];
 
@@ -207,6 +231,27 @@ impl Default for MusicParams {
     }
 }
 
+/// Parameters of `partner`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PartnerParams {
+    /// The band's inner edge, meters from the performer.
+    pub near: f64,
+    /// The band's outer edge, meters.
+    pub far: f64,
+    /// The performer rule (never closer than `min_distance`).
+    pub avoid: AvoidParams,
+}
+
+impl Default for PartnerParams {
+    fn default() -> Self {
+        PartnerParams {
+            near: NEAR.default,
+            far: FAR.default,
+            avoid: AvoidParams::default(),
+        }
+    }
+}
+
 /// The active behaviour.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Mode {
@@ -222,6 +267,8 @@ pub enum Mode {
     Mirror(AvoidParams),
     /// Moves of the opposite qualities to the performer's, keeping clear of them.
     Contrast(AvoidParams),
+    /// Keep within a band of distances from the performer, facing them.
+    Partner(PartnerParams),
     /// The caller decides (a Python plugin): `step` stops at decision points.
     External,
 }
@@ -237,6 +284,7 @@ impl Mode {
             Mode::Music(_) => "music",
             Mode::Mirror(_) => "mirror",
             Mode::Contrast(_) => "contrast",
+            Mode::Partner(_) => "partner",
             Mode::External => "external",
         }
     }
@@ -295,6 +343,19 @@ impl Mode {
             }),
             "mirror" => Mode::Mirror(avoid()),
             "contrast" => Mode::Contrast(avoid()),
+            "partner" => {
+                let (near, far) = (get("near"), get("far"));
+                if near >= far {
+                    return Err(CoreError::InvalidArgument(format!(
+                        "mode 'partner': near = {near} m must be less than far = {far} m"
+                    )));
+                }
+                Mode::Partner(PartnerParams {
+                    near,
+                    far,
+                    avoid: avoid(),
+                })
+            }
             _ => Mode::Random,
         })
     }
@@ -326,6 +387,11 @@ impl Mode {
                 v.extend(avoid(&m.avoid));
                 v
             }
+            Mode::Partner(p) => {
+                let mut v = vec![("near", p.near), ("far", p.far)];
+                v.extend(avoid(&p.avoid));
+                v
+            }
         }
     }
 
@@ -335,6 +401,7 @@ impl Mode {
         match self {
             Mode::Seek(s) => Some(&s.avoid),
             Mode::Music(m) => Some(&m.avoid),
+            Mode::Partner(p) => Some(&p.avoid),
             Mode::Avoid(a) | Mode::Mirror(a) | Mode::Contrast(a) => Some(a),
             Mode::Random | Mode::External => None,
         }

@@ -17,6 +17,22 @@ use rand_core::Rng;
 pub(super) const STAGE_HORIZON: f64 = 6.0;
 /// Branching walks the stage lookahead may expand per decision, shared by the candidates.
 const STAGE_BUDGET: usize = 192;
+
+/// How far a least-cost lookahead walks and how many branching walks it may expand per
+/// decision (shared by the candidates).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Lookahead {
+    /// Seconds.
+    pub horizon: f64,
+    /// Expansions.
+    pub budget: usize,
+}
+
+/// The random walk's lookahead for the stage.
+pub(super) const STAGE_LOOKAHEAD: Lookahead = Lookahead {
+    horizon: STAGE_HORIZON,
+    budget: STAGE_BUDGET,
+};
 /// Fewest expansions a candidate gets.
 const STAGE_MIN_SHARE: usize = 6;
 /// Meter-seconds off the stage below which a walk counts as staying on it (numerical slack).
@@ -117,6 +133,10 @@ impl Sim {
     /// found by diving). A walk that reaches the horizon also pays for where it ends
     /// ([`TERMINAL`]). Out of budget, the queue's best walk is finished greedily. Returns the
     /// value and the expansions used.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the search's starting state, passed as values so it allocates nothing else"
+    )]
     fn least_cost(
         &self,
         node: u32,
@@ -124,6 +144,7 @@ impl Sim {
         t: f64,
         so_far: f64,
         budget: usize,
+        look: Lookahead,
         cost: Cost<'_>,
     ) -> (f64, usize) {
         let mut pool: Vec<(u32, [f64; 3])> = vec![(node, at)];
@@ -136,16 +157,16 @@ impl Sim {
         while let Some((std::cmp::Reverse(Ordered(v)), Ordered(t), std::cmp::Reverse(id))) =
             heap.pop()
         {
-            if t >= STAGE_HORIZON {
+            if t >= look.horizon {
                 return (v, used);
             }
             let (node, at) = pool[id];
             if used == budget || !self.spend(0) {
-                return (self.finish_greedily(node, at, t, v, cost), used);
+                return (self.finish_greedily(node, at, t, v, look, cost), used);
             }
             used += 1;
             for e in self.graph.out_edges(node) {
-                let (v, t, end) = self.step_cost(e, at, t, v, cost);
+                let (v, t, end) = self.step_cost(e, at, t, v, look, cost);
                 pool.push((self.graph.edges[e as usize].to, end));
                 heap.push((
                     std::cmp::Reverse(Ordered(v)),
@@ -165,12 +186,13 @@ impl Sim {
         at: [f64; 3],
         t: f64,
         v: f64,
+        look: Lookahead,
         cost: Cost<'_>,
     ) -> (f64, f64, [f64; 3]) {
         let (off, end, dur) = self.edge_cost(e, at, t, cost);
         let t = t + dur;
         let mut v = v + off;
-        if t >= STAGE_HORIZON {
+        if t >= look.horizon {
             v += TERMINAL * cost(e, end, t);
         }
         (v, t, end)
@@ -184,13 +206,14 @@ impl Sim {
         mut at: [f64; 3],
         mut t: f64,
         mut v: f64,
+        look: Lookahead,
         cost: Cost<'_>,
     ) -> f64 {
-        while t < STAGE_HORIZON && self.spend(0) {
+        while t < look.horizon && self.spend(0) {
             let best = self
                 .graph
                 .out_edges(node)
-                .map(|e| (self.step_cost(e, at, t, v, cost), e))
+                .map(|e| (self.step_cost(e, at, t, v, look, cost), e))
                 .min_by(|a, b| a.0.0.total_cmp(&b.0.0));
             let Some(((nv, nt, end), e)) = best else {
                 break;
@@ -206,10 +229,15 @@ impl Sim {
     }
 
     /// Per candidate, the least integral of `cost` (per second, at a stage point and a time
-    /// ahead) of any walk starting with it over the next [`STAGE_HORIZON`] seconds.
-    pub(super) fn least_costs(&self, cands: &[Candidate], cost: Cost<'_>) -> Vec<f64> {
+    /// ahead) of any walk starting with it over the lookahead's horizon.
+    pub(super) fn least_costs(
+        &self,
+        cands: &[Candidate],
+        look: Lookahead,
+        cost: Cost<'_>,
+    ) -> Vec<f64> {
         let dt = self.graph.frame_time;
-        let mut left = STAGE_BUDGET;
+        let mut left = look.budget;
         cands
             .iter()
             .enumerate()
@@ -219,7 +247,7 @@ impl Sim {
                 let t = (c.path.len() - 1) as f64 * dt;
                 let node = self.graph.edges[c.edge as usize].to;
                 let share = (left / (cands.len() - i)).max(STAGE_MIN_SHARE);
-                let (v, used) = self.least_cost(node, end, t, first, share, cost);
+                let (v, used) = self.least_cost(node, end, t, first, share, look, cost);
                 left = left.saturating_sub(used);
                 v
             })
@@ -237,7 +265,9 @@ impl Sim {
         why: &str,
         prefer: Option<&[f64]>,
     ) -> Decision {
-        let off = self.least_costs(cands, &|_, q, _| self.stage_cost(q[0], q[1]));
+        let off = self.least_costs(cands, STAGE_LOOKAHEAD, &|_, q, _| {
+            self.stage_cost(q[0], q[1])
+        });
         let scores: Vec<f64> = off.iter().map(|v| -v).collect();
         let on_stage: Vec<usize> = (0..cands.len()).filter(|&i| off[i] <= ON_STAGE).collect();
         let k = on_stage.len();
