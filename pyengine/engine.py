@@ -35,7 +35,7 @@ from pyengine import _core
 from pyengine import modes as _modes
 from pyengine._core import MotionGraph, Sim
 from pyengine.clock import BeatClock, ClockError
-from pyengine.records import Decision, PerformerState, Qualities, TickSnapshot
+from pyengine.records import Answer, Decision, PerformerState, Qualities, TickSnapshot
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator, Sequence
@@ -180,7 +180,7 @@ class Engine:
         self._plugin: _modes.Mode | None = None
         self._note: str | None = None
         self._performer_pose: npt.NDArray[np.float32] | None = None
-        self._qualities: _core.QualityTracker | None = None
+        self._has_body = False
         self._performer_qualities: Qualities | None = None
         # The performer's qualities over the last seconds (the plugins' Context reads them).
         self._history: deque[tuple[float, Qualities]] = deque()
@@ -310,21 +310,20 @@ class Engine:
         v = None if velocity is None else (float(velocity[0]), float(velocity[1]))
         self._sim.observe_performer(float(position[0]), float(position[1]), v)
         self._performer_pose = frozen
-        if frozen is not None and self._qualities is not None:
+        if frozen is not None and self._has_body:
             try:
-                q = self._qualities.observe(self._sim.time, frozen)
-                self._performer_qualities = Qualities(
-                    **dict(zip(_core.QUALITY_NAMES, q, strict=True))
-                )
-                self._sim.set_performer_qualities(q)
-                self._sim.set_performer_heading(self._qualities.heading)
-                self._remember(self._performer_qualities)
+                q = self._sim.observe_performer_pose(frozen)
             except ValueError:
                 # A pose of another skeleton: no qualities until the body is set again.
-                self._qualities, self._performer_qualities = None, None
+                self._sim.set_performer_body(None)
+                self._has_body, q = False, None
+            self._performer_qualities = (
+                None if q is None else Qualities(**dict(zip(_core.QUALITY_NAMES, q, strict=True)))
+            )
+            if self._performer_qualities is None:
                 self._history.clear()
-                self._sim.set_performer_qualities(None)
-                self._sim.set_performer_heading(None)
+            else:
+                self._remember(self._performer_qualities)
         if frozen is not None and self._clock is not None:
             # A clock that reads the performer's motion (the others ignore it).
             self._clock.observe(self._sim.time, frozen)
@@ -348,10 +347,11 @@ class Engine:
         order of the poses `set_performer` will get, its pelvis ``root``; from then on each
         pose's qualities of movement, smoothed over ``window`` seconds, are in the snapshot
         (`PerformerState.qualities`) and the plugins' `Context`."""
-        tracker = _core.QualityTracker(
+        self._sim.set_performer_body(
             list(names), np.asarray(rest, dtype=np.float32), int(root), float(window)
         )
-        self._qualities, self._performer_qualities = tracker, None
+        self._has_body, self._performer_qualities = True, None
+        self._history.clear()
 
     def warn(self, note: str) -> None:
         """Show ``note`` to the operator in the next snapshots (a failed request, a plugin)."""
@@ -562,6 +562,7 @@ class Engine:
         perf = None
         known = self._sim.performer()
         facing = self._sim.facing
+        answer = self._sim.echo_answer()
         if known is not None:
             perf = PerformerState(
                 **known,
@@ -599,6 +600,7 @@ class Engine:
             phase_locked=self._sim.phase_locked,
             phase_error=self._sim.phase_error,
             facing=None if facing is None else facing[0],
+            answer=None if answer is None else Answer(**answer),
         )
 
 

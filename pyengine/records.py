@@ -169,6 +169,27 @@ class PerformerState:
 
 
 @dataclass(frozen=True)
+class Answer:
+    """What the `echo` mode answers the performer's last phrase with: a phrase of the
+    database, nearest the one they danced."""
+
+    clip: str
+    """The take it is from."""
+    start: int
+    """Its first frame in that take."""
+    end: int
+    """Its last frame."""
+    distance: float
+    """How far it is from the performer's phrase (the phrase features' distance, in body
+    sizes; 0 for the same movement)."""
+    asked: float
+    """When the performer's phrase ended, simulation seconds."""
+    joined: int | None
+    """The take's frame at which the dancer joined the phrase, once it has (until then it is
+    on its way there)."""
+
+
+@dataclass(frozen=True)
 class ClockState:
     """The beat clock at one tick (`pyengine.clock`): the live music's tempo, meter and phase,
     with times on the engine's clock."""
@@ -245,6 +266,8 @@ class TickSnapshot:
     facing: float | None = None
     """Radians (0 to pi) the dancer's front turns from facing the performer, when there is
     one."""
+    answer: Answer | None = None
+    """What the `echo` mode is answering, while it is."""
 
 
 @dataclass(frozen=True)

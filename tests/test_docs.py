@@ -18,21 +18,32 @@ def python_blocks(path: Path) -> list[str]:
     return re.findall(r"```python\n(.*?)```", path.read_text(encoding="utf-8"), re.DOTALL)
 
 
-def test_the_writing_a_mode_guide_runs() -> None:
+def run_guide_block(index: int, mode: str) -> Any:
+    """Run the guide's ``index``-th Python block, which registers ``mode``; its engine."""
     blocks = python_blocks(ROOT / "docs" / "writing-a-mode.md")
-    assert blocks
+    assert len(blocks) > index
     try:
         scope: dict[str, object] = {}
         with warnings.catch_warnings():
             # A decision late on a loaded machine warns (and the random walk makes it); the
             # plugin still decides the rest, as the last decision's mode shows.
-            warnings.filterwarnings("ignore", "mode 'stay-left' took over", RuntimeWarning)
-            warnings.filterwarnings("ignore", "mode 'stay-left' is still busy", RuntimeWarning)
-            exec(compile(blocks[0], "writing-a-mode.md", "exec"), scope)
-        engine = scope["engine"]
-        assert engine.snapshot.decision.mode == "stay-left"  # type: ignore[attr-defined]
+            warnings.filterwarnings("ignore", f"mode '{mode}' took over", RuntimeWarning)
+            warnings.filterwarnings("ignore", f"mode '{mode}' is still busy", RuntimeWarning)
+            exec(compile(blocks[index], "writing-a-mode.md", "exec"), scope)
+        return scope["engine"]
     finally:
-        unregister_mode("stay-left")
+        unregister_mode(mode)
+
+
+def test_the_writing_a_mode_guide_runs() -> None:
+    engine = run_guide_block(0, "stay-left")
+    assert engine.snapshot.decision.mode == "stay-left"
+
+
+def test_the_guides_qualities_mode_runs() -> None:
+    snap = run_guide_block(1, "rising").snapshot
+    assert snap.decision.mode == "rising"
+    assert snap.performer.qualities is not None
 
 
 def _pictures() -> Any:
@@ -102,3 +113,15 @@ def test_the_foot_lock_picture_shows_the_slide_and_the_lock(tmp_path: Path) -> N
         # The red trail is wider than the green dot: the slide shows.
         assert red > green + 10, (red, green)
         assert green > 0
+
+
+def test_the_readme_lists_every_built_in_mode_in_the_stage_views_key_order() -> None:
+    from frontends.stage import MODE_KEYS
+    from pyengine.modes import BUILTIN
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Modes", 1)[1].split("\n## ", 1)[0]
+    listed = re.findall(r"^- `([a-z]+)`:", section, re.MULTILINE)
+    assert listed == list(BUILTIN), listed
+    assert listed[:9] == MODE_KEYS
+    assert f"number keys (1 to {len(MODE_KEYS)}, in this order)" in section

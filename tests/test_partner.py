@@ -14,29 +14,7 @@ from rich.console import Console
 import pyengine
 from frontends import monitor
 from pyengine.records import Telemetry
-
-GIRDLE = ("upleg", "thigh", "buttock", "hip", "collar", "clavicle", "shoulder", "shldr")
-
-
-def girdle_pairs(names: list[str]) -> np.ndarray:
-    """(left, right) joint indices of the hips and shoulders, by their names."""
-    pairs = []
-    for i, n in enumerate(names):
-        for left, right in (("Left", "Right"), ("left", "right"), ("l", "r"), ("L", "R")):
-            twin = right + n[len(left) :]
-            marked = len(left) > 1 or n[1:2].isupper()
-            if n.startswith(left) and marked and twin in names:
-                if any(g in n.lower() for g in GIRDLE):
-                    pairs.append((i, names.index(twin)))
-                break
-    return np.array(pairs)
-
-
-def front(positions: np.ndarray, pairs: np.ndarray) -> float:
-    """The heading (from +Z towards +X) of up crossed with the left-to-right axis."""
-    lr = positions[pairs[:, 1]].sum(axis=0) - positions[pairs[:, 0]].sum(axis=0)
-    f = np.cross([0.0, 1.0, 0.0], [lr[0], 0.0, lr[2]])
-    return math.atan2(f[0], f[2])
+from tests.reference import front, girdle_pairs
 
 
 def circling(t: float) -> tuple[float, float]:

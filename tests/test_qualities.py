@@ -19,7 +19,11 @@ def reference(m: pyengine.Motion) -> np.ndarray:
     """The definitions in numpy: (F, 4) energy, expansion, level, symmetry."""
     p = m.global_positions().astype(np.float64)
     names = m.joint_names
-    size = m.rest_height()
+    # The height the joints span in the rest pose (offsets summed down the tree).
+    rest = np.zeros((m.num_joints, 3))
+    for i, parent in enumerate(m.parents):
+        rest[i] = m.offsets[i] + (rest[parent] if parent >= 0 else 0.0)
+    size = np.ptp(rest[:, 1])
     root = _core.carrier_joint([m])
     ext = [
         i

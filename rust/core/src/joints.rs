@@ -45,6 +45,12 @@ pub fn is_effector(name: &str) -> bool {
     !is_fine(name) && has(name, EFFECTOR)
 }
 
+/// A hand (and not a finger of one).
+#[must_use]
+pub fn is_hand(name: &str) -> bool {
+    !is_fine(name) && has(name, &["hand"])
+}
+
 /// A foot or ankle (and not a toe of one).
 #[must_use]
 pub fn is_foot(name: &str) -> bool {

@@ -25,6 +25,7 @@
 
 pub mod claps;
 pub mod distance;
+pub mod echo;
 pub mod error;
 pub mod feet;
 pub mod fk;

@@ -42,6 +42,11 @@ pub struct Body {
     pub girdle: Vec<(usize, usize)>,
     /// Standing height, in the positions' unit.
     pub size: f32,
+    /// The pelvis, head, left and right hand, left and right foot (what a phrase is read
+    /// from, [`crate::echo`]), when the names tell them all.
+    pub landmarks: Option<[usize; 6]>,
+    /// Joints in the skeleton.
+    pub joints: usize,
 }
 
 /// The side a name is on and the rest of it: `Left…`, `L…` (before a capital or `_`), `l…`.
@@ -69,14 +74,16 @@ fn side(name: &str) -> Option<(bool, String)> {
 }
 
 impl Body {
-    /// The body of a skeleton: the roles from its joints' names, the size its rest height
-    /// (`io::units::rest_height`, the one the unit decision reads), `root` the pelvis (the
-    /// carrier, below any dummy root).
+    /// The body of a skeleton: the roles from its joints' names, the size the height its
+    /// joints span standing in their rest pose (as [`Body::new`] reads a live performer's
+    /// rest positions, so the two compare; End Sites are left out, a live skeleton has
+    /// none), `root` the pelvis (the carrier, below any dummy root).
     #[must_use]
     pub fn of_skeleton(skeleton: &Skeleton, root: usize) -> Body {
         let names = skeleton.joint_names();
-        let size = crate::io::units::rest_height(skeleton) as f32;
-        Body::with_size(&names, root, size)
+        let (rest, _) = crate::fk::rest_positions(skeleton);
+        let rest: Vec<Vec3> = rest.iter().map(glam::DVec3::as_vec3).collect();
+        Body::new(&names, &rest, root)
     }
 
     /// The roles from the joints' names; the size from the rest positions (the pose the
@@ -119,6 +126,16 @@ impl Body {
         if girdle.is_empty() {
             girdle.clone_from(&pairs);
         }
+        let twin = |part: fn(&str) -> bool| {
+            pairs
+                .iter()
+                .copied()
+                .find(|&(l, _)| joints::is_effector(name(l)) && part(name(l)))
+        };
+        let landmarks = match (head, twin(joints::is_hand), twin(joints::is_foot)) {
+            (Some(h), Some((lh, rh)), Some((lf, rf))) => Some([root, h, lh, rh, lf, rf]),
+            _ => None,
+        };
         Body {
             root,
             head,
@@ -126,6 +143,8 @@ impl Body {
             pairs,
             girdle,
             size,
+            landmarks,
+            joints: names.len(),
         }
     }
 }
@@ -341,10 +360,11 @@ impl QualityTracker {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn body() -> (Vec<&'static str>, Vec<Vec3>) {
+    /// A standing body: hips, head, hands out to the sides, feet.
+    pub(crate) fn body() -> (Vec<&'static str>, Vec<Vec3>) {
         // Hips at 1 m, head at 1.7, hands out at the sides at 1.4, feet at 0.
         let names = vec![
             "Hips",

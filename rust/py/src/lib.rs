@@ -9,6 +9,7 @@
     reason = "PyO3 extracts Python arguments as owned values"
 )]
 
+mod echo;
 mod error;
 mod gil;
 mod graph;
@@ -30,6 +31,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<graph::PyMotionGraph>()?;
     m.add_class::<sim::PySim>()?;
     m.add_class::<qualities::PyQualityTracker>()?;
+    m.add_class::<echo::PyPhraseIndex>()?;
+    m.add("PHRASE_FEATURE", duet_core::echo::FEATURE)?;
     m.add_function(wrap_pyfunction!(qualities::movement_qualities, m)?)?;
     m.add(
         "QUALITY_NAMES",

@@ -8,7 +8,7 @@ use numpy::{IntoPyArray, PyArray2, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-fn points(a: &PyReadonlyArray2<'_, f32>, what: &str) -> PyResult<Vec<Vec3>> {
+pub(crate) fn points(a: &PyReadonlyArray2<'_, f32>, what: &str) -> PyResult<Vec<Vec3>> {
     let v = a.as_array();
     if v.ncols() != 3 {
         return Err(PyValueError::new_err(format!(
@@ -29,7 +29,7 @@ fn points(a: &PyReadonlyArray2<'_, f32>, what: &str) -> PyResult<Vec<Vec3>> {
     Ok(out)
 }
 
-fn body(names: &[String], rest: &[Vec3], root: usize) -> PyResult<Body> {
+pub(crate) fn body(names: &[String], rest: &[Vec3], root: usize) -> PyResult<Body> {
     if names.len() != rest.len() || names.is_empty() {
         return Err(PyValueError::new_err(format!(
             "{} joint names for {} rest positions",

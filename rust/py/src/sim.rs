@@ -172,10 +172,63 @@ impl PySim {
         self.inner.set_performer_heading(None);
     }
 
-    /// Which way the performer's body faces (radians, yaw from +Z towards +X), or None.
-    #[pyo3(signature = (heading = None))]
-    fn set_performer_heading(&mut self, heading: Option<f64>) {
-        self.inner.set_performer_heading(heading);
+    /// The performer's skeleton: joint `names` and `rest` positions (J, 3), the pelvis
+    /// `root`, qualities smoothed over `window` seconds; None for `names` forgets it.
+    #[pyo3(signature = (names, rest = None, root = 0, window = duet_core::qualities::DEFAULT_WINDOW))]
+    fn set_performer_body(
+        &mut self,
+        names: Option<Vec<String>>,
+        rest: Option<numpy::PyReadonlyArray2<'_, f32>>,
+        root: usize,
+        window: f64,
+    ) -> PyResult<()> {
+        let Some(names) = names else {
+            self.inner.set_performer_body(None, window);
+            return Ok(());
+        };
+        let Some(rest) = rest else {
+            return Err(PyValueError::new_err(
+                "a performer body needs its rest positions",
+            ));
+        };
+        if !(window.is_finite() && window >= 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "the quality window {window} s is not a duration"
+            )));
+        }
+        let rest = crate::qualities::points(&rest, "the rest positions")?;
+        let body = crate::qualities::body(&names, &rest, root)?;
+        self.inner.set_performer_body(Some(body), window);
+        Ok(())
+    }
+
+    /// The performer's pose now, (J, 3) global positions in the body's joint order: returns
+    /// its smoothed qualities in `QUALITY_NAMES`' order, or None without a body.
+    fn observe_performer_pose(
+        &mut self,
+        pose: numpy::PyReadonlyArray2<'_, f32>,
+    ) -> PyResult<Option<[f64; 4]>> {
+        let p = crate::qualities::points(&pose, "the pose")?;
+        self.inner
+            .observe_performer_pose(&p)
+            .map(|q| q.map(|q| q.to_array()))
+            .map_err(crate::error::to_py)
+    }
+
+    /// What `echo` answers now: `{clip, start, end, distance, asked, joined}`, or None.
+    fn echo_answer<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(a) = self.inner.echo_answer() else {
+            return Ok(None);
+        };
+        let d = PyDict::new(py);
+        let clip = &self.inner.graph().clips[a.phrase.clip as usize].name;
+        d.set_item("clip", clip)?;
+        d.set_item("start", a.phrase.start)?;
+        d.set_item("end", a.phrase.end)?;
+        d.set_item("distance", f64::from(a.phrase.distance))?;
+        d.set_item("asked", a.asked)?;
+        d.set_item("joined", a.joined)?;
+        Ok(Some(d))
     }
 
     /// How far each dancer turns from facing the other, radians: `(dancer, performer)`

@@ -200,12 +200,26 @@ impl Sim {
     }
 
     /// Keep clear of the performer (and the stage's edges): among the candidates that do,
-    /// the one `prefer` scores highest (ties at random), or one at random without it.
+    /// with the whole margin when some have it, the one `prefer` scores highest (ties at
+    /// random), or one at random without it.
     pub(super) fn decide_clear(
         &mut self,
         cands: &[Candidate],
         params: &AvoidParams,
         prefer: Option<&[f64]>,
+    ) -> Decision {
+        self.decide_keeping(cands, params, prefer, true)
+    }
+
+    /// [`Sim::decide_clear`]; with `margin` false, `prefer` chooses among every candidate
+    /// that keeps `min_distance`, those with the whole margin or not (a mode headed for a
+    /// particular move must not be turned from it by a margin it does not need).
+    pub(super) fn decide_keeping(
+        &mut self,
+        cands: &[Candidate],
+        params: &AvoidParams,
+        prefer: Option<&[f64]>,
+        margin: bool,
     ) -> Decision {
         let Some(perf) = self.performer else {
             return self.decide_random_preferring(cands, "no performer: random walk", prefer);
@@ -266,7 +280,7 @@ impl Sim {
             )
         } else {
             (
-                match (ample.is_empty(), prefer) {
+                match (ample.is_empty() || (!margin && prefer.is_some()), prefer) {
                     (false, _) => self.pick_preferred(&ample, prefer),
                     (true, Some(_)) => self.pick_preferred(&safe, prefer),
                     (true, None) => argmax(&scores),

@@ -21,6 +21,7 @@ use crate::feet::{FootLock, FootLocker};
 use crate::graph::{Carrier, Floor, LocalPose, MotionGraph, wrap_angle};
 use crate::qualities::Qualities;
 
+mod answer;
 mod avoid;
 pub mod modes;
 mod music;
@@ -235,6 +236,12 @@ pub struct Sim {
     front: f64,
     /// The database skeleton's body, which reads the shown pose's front.
     body: crate::qualities::Body,
+    /// The performer's skeleton, when the engine told it: their poses' qualities and front.
+    performer_tracker: Option<crate::qualities::QualityTracker>,
+    /// The performer's recent landmarks, read for their phrases (`echo`).
+    phrases: Option<crate::echo::PhraseRecorder>,
+    /// What `echo` answers and how far it has got.
+    echo: answer::EchoState,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -332,6 +339,9 @@ impl Sim {
             performer_heading: None,
             front: 0.0,
             body,
+            performer_tracker: None,
+            phrases: None,
+            echo: answer::EchoState::default(),
         };
         sim.front = sim.graph.front_offset();
         sim.place_at(start);
@@ -457,6 +467,9 @@ impl Sim {
         if matches!(mode, Mode::Mirror(_) | Mode::Contrast(_)) && self.quality_match.is_none() {
             self.quality_match = Some(Arc::new(music::QualityMatch::of(&self.graph)));
         }
+        if let Mode::Echo(p) = mode {
+            self.echo_index(p.window);
+        }
     }
 
     /// The performer's latest measurement (`None` to forget it).
@@ -564,6 +577,54 @@ impl Sim {
         {
             self.performer_memory.pop_front();
         }
+    }
+
+    /// The performer's skeleton (`None` to forget it), their qualities smoothed over
+    /// `window` seconds: from then on [`Sim::observe_performer_pose`] reads each pose's
+    /// qualities, front and phrase.
+    pub fn set_performer_body(&mut self, body: Option<crate::qualities::Body>, window: f64) {
+        self.phrases = body
+            .clone()
+            .and_then(|b| crate::echo::PhraseRecorder::new(b, answer::PHRASE_MEMORY));
+        self.performer_tracker = body.map(|b| crate::qualities::QualityTracker::new(b, window));
+        self.set_performer_qualities(None);
+        self.set_performer_heading(None);
+    }
+
+    /// The performer's pose now (global positions in the order of the body's joints): its
+    /// qualities (returned), front and phrase. `None` without a body.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] for a pose of another number of joints or with a value
+    /// that is not finite (nothing is changed).
+    pub fn observe_performer_pose(
+        &mut self,
+        pose: &[Vec3],
+    ) -> Result<Option<Qualities>, CoreError> {
+        let now = self.time();
+        let Some(tracker) = self.performer_tracker.as_mut() else {
+            return Ok(None);
+        };
+        let joints = tracker.body().joints;
+        if pose.len() != joints {
+            return Err(CoreError::InvalidArgument(format!(
+                "a pose of {} joints for a performer body of {joints}",
+                pose.len()
+            )));
+        }
+        if pose.iter().any(|p| !p.is_finite()) {
+            return Err(CoreError::InvalidArgument(
+                "the performer's pose has a value that is not finite".into(),
+            ));
+        }
+        let q = tracker.observe(now, pose);
+        let heading = tracker.heading();
+        if let Some(r) = self.phrases.as_mut() {
+            r.observe(now, pose);
+        }
+        self.set_performer_qualities(Some(q));
+        self.set_performer_heading(heading);
+        Ok(self.performer_qualities)
     }
 
     /// Which way the performer's body faces (radians, [`crate::qualities::Body::heading`];
@@ -719,6 +780,7 @@ impl Sim {
                     Mode::Mirror(p) => self.decide_partner_qualities(&cands, &p, false),
                     Mode::Contrast(p) => self.decide_partner_qualities(&cands, &p, true),
                     Mode::Partner(p) => self.decide_partner(&cands, &p),
+                    Mode::Echo(p) => self.decide_echo(&cands, &p),
                     Mode::Random | Mode::External => self.decide_random(&cands, "random walk"),
                 };
                 self.apply(&cands, decision);

@@ -121,6 +121,25 @@ const FAR: ParamSpec = ParamSpec {
     doc: "the partner's band ends this far from the performer",
 };
 
+const WINDOW: ParamSpec = ParamSpec {
+    name: "window",
+    unit: "s",
+    default: crate::echo::DEFAULT_WINDOW,
+    min: 0.25,
+    max: 10.0,
+    integer: false,
+    doc: "seconds of the performer's phrase (its end) matched in the database",
+};
+const PAUSE: ParamSpec = ParamSpec {
+    name: "pause",
+    unit: "s",
+    default: 0.5,
+    min: 0.1,
+    max: 10.0,
+    integer: false,
+    doc: "seconds the performer stands still before the dancer answers their phrase",
+};
+
 /// Every built-in mode, in the order the registry lists them.
 pub const MODES: &[ModeSpec] = &[
     ModeSpec {
@@ -164,6 +183,11 @@ pub const MODES: &[ModeSpec] = &[
         name: "partner",
         doc: "keeps within near..far of the performer facing them, closer when they are still",
         params: &[NEAR, FAR, MIN_DISTANCE, HORIZON, STALE_AFTER],
+    },
+    ModeSpec {
+        name: "echo",
+        doc: "answers the performer's phrase with the nearest one in the database, keeping clear",
+        params: &[WINDOW, PAUSE, MIN_DISTANCE, HORIZON, STALE_AFTER],
     },
 ];
 
@@ -252,6 +276,27 @@ impl Default for PartnerParams {
     }
 }
 
+/// Parameters of `echo`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EchoParams {
+    /// Seconds of the performer's phrase matched.
+    pub window: f64,
+    /// Seconds of stillness that end a phrase.
+    pub pause: f64,
+    /// Keeping clear of the performer.
+    pub avoid: AvoidParams,
+}
+
+impl Default for EchoParams {
+    fn default() -> Self {
+        EchoParams {
+            window: WINDOW.default,
+            pause: PAUSE.default,
+            avoid: AvoidParams::default(),
+        }
+    }
+}
+
 /// The active behaviour.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Mode {
@@ -269,6 +314,8 @@ pub enum Mode {
     Contrast(AvoidParams),
     /// Keep within a band of distances from the performer, facing them.
     Partner(PartnerParams),
+    /// Answer the performer's phrases with the nearest ones in the database.
+    Echo(EchoParams),
     /// The caller decides (a Python plugin): `step` stops at decision points.
     External,
 }
@@ -285,6 +332,7 @@ impl Mode {
             Mode::Mirror(_) => "mirror",
             Mode::Contrast(_) => "contrast",
             Mode::Partner(_) => "partner",
+            Mode::Echo(_) => "echo",
             Mode::External => "external",
         }
     }
@@ -356,6 +404,11 @@ impl Mode {
                     avoid: avoid(),
                 })
             }
+            "echo" => Mode::Echo(EchoParams {
+                window: get("window"),
+                pause: get("pause"),
+                avoid: avoid(),
+            }),
             _ => Mode::Random,
         })
     }
@@ -392,6 +445,11 @@ impl Mode {
                 v.extend(avoid(&p.avoid));
                 v
             }
+            Mode::Echo(e) => {
+                let mut v = vec![("window", e.window), ("pause", e.pause)];
+                v.extend(avoid(&e.avoid));
+                v
+            }
         }
     }
 
@@ -402,6 +460,7 @@ impl Mode {
             Mode::Seek(s) => Some(&s.avoid),
             Mode::Music(m) => Some(&m.avoid),
             Mode::Partner(p) => Some(&p.avoid),
+            Mode::Echo(e) => Some(&e.avoid),
             Mode::Avoid(a) | Mode::Mirror(a) | Mode::Contrast(a) => Some(a),
             Mode::Random | Mode::External => None,
         }
