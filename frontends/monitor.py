@@ -145,6 +145,10 @@ def render(
         if snap.facing is not None:
             them = "" if p.facing is None else f"  performer {math.degrees(p.facing):3.0f}° off"
             walk.add_row("facing", f"dancer {math.degrees(snap.facing):3.0f}° off{them}")
+        if snap.answer is not None:
+            a = snap.answer
+            state = "answering with" if a.joined is not None else "on the way to"
+            walk.add_row("echo", f"{state} {a.clip} {a.start}-{a.end}  (distance {a.distance:.2f})")
     else:
         walk.add_row("performer", "none")
     if snap.target is not None:

@@ -39,6 +39,7 @@ BOUNDS = (200, 200, 210)
 DANCER = (236, 72, 153)
 PERFORMER = (56, 189, 248)
 TARGET = (250, 204, 21)
+BAND = (134, 239, 172)
 TEXT = (230, 230, 235)
 PULSE = (167, 243, 208)
 """The beat pulse around the dancer (brightest on the downbeat)."""
@@ -100,6 +101,26 @@ class StageView:
                     pygame.draw.line(surf, color, pts[p], pts[j], 3)
         for q in pts:
             pygame.draw.circle(surf, color, q, 3)
+
+    def _dashed_circle(
+        self,
+        surf: pygame.Surface,
+        centre: tuple[float, float],
+        radius: float,
+        color: tuple[int, int, int],
+    ) -> None:
+        import pygame
+
+        steps = max(24, round(radius * self.scale / 6))
+        for k in range(0, steps, 2):
+            a0, a1 = 2 * math.pi * k / steps, 2 * math.pi * (k + 1) / steps
+            p0 = self.to_screen(
+                centre[0] + radius * math.sin(a0), centre[1] + radius * math.cos(a0)
+            )
+            p1 = self.to_screen(
+                centre[0] + radius * math.sin(a1), centre[1] + radius * math.cos(a1)
+            )
+            pygame.draw.line(surf, color, p0, p1, 1)
 
     def _heading(
         self, surf: pygame.Surface, x: float, z: float, h: float, color: tuple[int, int, int]
@@ -164,6 +185,11 @@ class StageView:
                 pygame.draw.circle(
                     surf, ring, self.to_screen(px, pz), round(float(min_d) * self.scale), 1
                 )
+            # The partner's band, dashed: where the dancer means to be.
+            for edge in ("near", "far"):
+                r = snap.mode_params.get(edge)
+                if r is not None and snap.mode == "partner":
+                    self._dashed_circle(surf, (px, pz), float(r), BAND)
             if perf.pose is not None:
                 self._skeleton(surf, perf.pose, tel.performer_parents, PERFORMER)
             else:

@@ -202,6 +202,29 @@ def test_salsa_echo(salsa_dir: object, salsa_graph: pyengine.MotionGraph) -> Non
     check(call_and_response(db, salsa_graph, 20, 1), retrieved=0.9, answered=0.75)
 
 
+def test_the_monitor_shows_the_answer() -> None:
+    import dataclasses
+    import io
+
+    from rich.console import Console
+
+    from frontends import monitor
+    from pyengine.records import Answer, PerformerState, Telemetry
+
+    graph = pyengine.build_graph(pyengine.load_default_database(), progress=False)
+    eng = pyengine.Engine(graph, seed=0)
+    eng.set_performer((-2.0, -1.0))
+    snap = eng.step(1)
+    perf = snap.performer
+    assert isinstance(perf, PerformerState)
+    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), 4, (), None, None, "test")
+    for joined, state in ((None, "on the way to"), (452, "answering with")):
+        answer = Answer("party", 450, 650, 0.0123, 3.0, joined)
+        console = Console(width=120, height=30, record=True, file=io.StringIO(), color_system=None)
+        console.print(monitor.render(dataclasses.replace(snap, answer=answer), tel, 120, 30))
+        assert f"{state} party 450-650  (distance 0.01)" in console.export_text()
+
+
 def test_no_answer_without_the_performers_pose() -> None:
     db = pyengine.load_default_database()
     graph = pyengine.build_graph(db, progress=False)

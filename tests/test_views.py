@@ -84,6 +84,33 @@ def test_the_stage_view_draws_both_dancers_where_they_are(
     assert near(stage.TARGET, img[ty - 3 : ty + 4, tx - 3 : tx + 4]).any()
 
 
+def test_the_stage_view_draws_the_partners_band(scene: tuple[TickSnapshot, Telemetry]) -> None:
+    import dataclasses
+    from types import MappingProxyType
+
+    snap, tel = scene
+    assert snap.performer is not None
+    view = stage.StageView((960, 720), tel.stage)
+    surf = pygame.Surface((960, 720))
+    params = MappingProxyType({"near": 1.2, "far": 2.5, "min_distance": 1.0})
+    view.draw(surf, dataclasses.replace(snap, mode="partner", mode_params=params), tel)
+    img = np.transpose(pygame.surfarray.array3d(surf), (1, 0, 2)).astype(int)
+    ys, xs = np.nonzero(near(stage.BAND, img, tol=10))
+    assert len(xs) > 100
+    # Every band pixel lies on one of the two circles round the performer.
+    px, py = view.to_screen(*snap.performer.position)
+    r = np.hypot(xs - px, ys - py) / view.scale
+    on = (np.abs(r - 1.2) < 0.05) | (np.abs(r - 2.5) < 0.05)
+    assert on.mean() > 0.95, r
+    assert (np.abs(r - 1.2) < 0.05).any()
+    assert (np.abs(r - 2.5) < 0.05).any()
+    # Not in other modes.
+    surf.fill((0, 0, 0))
+    view.draw(surf, dataclasses.replace(snap, mode="avoid", mode_params=params), tel)
+    img = np.transpose(pygame.surfarray.array3d(surf), (1, 0, 2)).astype(int)
+    assert near(stage.BAND, img, tol=10).sum() < 20
+
+
 def test_the_stage_view_pulses_on_the_beat(scene: tuple[TickSnapshot, Telemetry]) -> None:
     import dataclasses
 
