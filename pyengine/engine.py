@@ -310,7 +310,8 @@ class Engine:
         v = None if velocity is None else (float(velocity[0]), float(velocity[1]))
         self._sim.observe_performer(float(position[0]), float(position[1]), v)
         self._performer_pose = frozen
-        if frozen is not None and self._has_body:
+        if frozen is not None and self._has_body and np.isfinite(frozen).all():
+            # (A pose with a NaN, a marker lost for a frame, is skipped: the body stays.)
             try:
                 q = self._sim.observe_performer_pose(frozen)
             except ValueError:
@@ -346,7 +347,8 @@ class Engine:
         """The performer's skeleton: joint ``names`` and ``rest`` positions (J, 3) in the
         order of the poses `set_performer` will get, its pelvis ``root``; from then on each
         pose's qualities of movement, smoothed over ``window`` seconds, are in the snapshot
-        (`PerformerState.qualities`) and the plugins' `Context`."""
+        (`PerformerState.qualities`) and the plugins' `Context`, its front gives the facing
+        relation (`PerformerState.facing`) and its phrases are what `echo` answers."""
         self._sim.set_performer_body(
             list(names), np.asarray(rest, dtype=np.float32), int(root), float(window)
         )

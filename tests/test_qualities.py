@@ -130,6 +130,16 @@ def test_the_performers_qualities_are_smoothed_in_the_snapshot() -> None:
     np.testing.assert_allclose(seen[1:], want, rtol=1e-3, atol=1e-5)
     ctx = eng._context()
     assert ctx.performer_qualities == snaps[-1].performer.qualities  # type: ignore[union-attr]
+    # A pose with a lost marker is skipped; the body stays and the next pose is read.
+    lost = pos[400].copy()
+    lost[3] = np.nan
+    eng.set_performer(pose=lost)
+    eng.step(1)
+    eng.set_performer(pose=pos[401])
+    after = eng.step(1).performer
+    assert after is not None
+    assert after.qualities is not None
+    assert np.isfinite(after.qualities.energy)
     with pytest.raises(ValueError, match="3 joint names for 20 rest positions"):
         eng.set_performer_body(["a", "b", "c"], rest)
     with pytest.raises(ValueError, match="not a duration"):

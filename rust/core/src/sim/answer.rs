@@ -50,11 +50,12 @@ pub struct EchoState {
     index: Option<Arc<PhraseIndex>>,
     /// Per clip, the running count of the frames its clip edges play.
     played: Arc<Vec<Vec<u32>>>,
+    /// Per node, the edges into it: `(from, seconds)` (the reversed graph the walks to an
+    /// answer are searched on).
+    into: Arc<Vec<Vec<(u32, f64)>>>,
     answer: Option<Answer>,
     /// The end of the last phrase answered (performer time).
     answered: f64,
-    /// Phrases answered, and those none could be found for.
-    pub(super) count: (u64, u64),
 }
 
 impl Sim {
@@ -69,6 +70,11 @@ impl Sim {
                 // Only phrases the graph plays through: the frames of its clip edges.
                 let played = Arc::new(played_frames(&self.graph));
                 self.echo.played = played.clone();
+                let mut into = vec![Vec::new(); self.graph.nodes.len()];
+                for e in &self.graph.edges {
+                    into[e.to as usize].push((e.from, e.annotations.duration));
+                }
+                self.echo.into = Arc::new(into);
                 let index = Arc::new(PhraseIndex::keeping(&clips, window, |c, a, b| {
                     let p = &played[c as usize];
                     (b as usize) < p.len() && p[b as usize] - p[a as usize] == b - a
@@ -106,7 +112,7 @@ impl Sim {
         let apart = (params.window / self.graph.frame_time / 2.0) as u32;
         let here = self.graph.edges[self.edge as usize].to;
         for phrase in index.nearest(&feature, RETRIEVED, apart.max(1)) {
-            let to_go = Arc::new(walk_to(&self.graph, &self.echo.played, &phrase));
+            let to_go = Arc::new(walk_to(&self.graph, &self.echo, &phrase));
             if to_go[here as usize] <= REACH {
                 self.echo.answer = Some(Answer {
                     phrase,
@@ -116,11 +122,9 @@ impl Sim {
                     boarded: false,
                     to_go,
                 });
-                self.echo.count.0 += 1;
                 return None;
             }
         }
-        self.echo.count.1 += 1;
         Some("no phrase near the performer's is within reach".into())
     }
 
@@ -232,16 +236,13 @@ fn frames(seconds: f64, frame_time: f64) -> u32 {
 /// graph by edge duration, from the nodes of its clip up to [`LEAD`] seconds before its
 /// start (or [`LATE`] frames after) whose clip edges play on to it, each starting at the
 /// seconds it plays to get there.
-fn walk_to(graph: &MotionGraph, played: &[Vec<u32>], phrase: &Match) -> Vec<f64> {
+fn walk_to(graph: &MotionGraph, state: &EchoState, phrase: &Match) -> Vec<f64> {
     let n = graph.nodes.len();
-    let mut into: Vec<Vec<(u32, f64)>> = vec![Vec::new(); n];
-    for e in &graph.edges {
-        into[e.to as usize].push((e.from, e.annotations.duration));
-    }
+    let into = &state.into;
     let lead = frames(LEAD, graph.frame_time);
     let mut dist = vec![f64::INFINITY; n];
     let mut heap = BinaryHeap::new();
-    let through = played.get(phrase.clip as usize);
+    let through = state.played.get(phrase.clip as usize);
     for (i, node) in graph.nodes.iter().enumerate() {
         let f = node.frame;
         if node.clip != phrase.clip || f + lead < phrase.start || f > phrase.start + LATE {
