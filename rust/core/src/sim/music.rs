@@ -23,7 +23,9 @@ pub(super) const PERFORMER_MEMORY: f64 = 60.0;
 /// energy (first: it leads), expansion and level.
 const MATCHED: [usize; 3] = [0, 1, 2];
 
-/// The weight of each shape quality's mismatch against energy's (1).
+/// The weight of each shape quality's mismatch against energy's (1): a tilt. At 0.5 the
+/// embedded graph's mirror lost energy correlation and gained no expansion correlation (its
+/// calm moves barely differ in shape; a database that does will show it more).
 const SHAPE_WEIGHT: f64 = 0.2;
 
 /// What `mirror` and `contrast` read on the graph: every edge's qualities (the mean over the

@@ -1,11 +1,12 @@
 //! `partner`: keep within a band of distances from the performer (default 1.2 to 2.5 m),
-//! facing them; nearer the band's inner edge while they stand still, at its outer edge while
-//! they come closer. Each candidate is judged by the least integral, over the random walk's
-//! stage horizon, of what being at a point costs each second (the random walk's search,
-//! [`Sim::least_costs`]): meters outside the band and (less) outside the part of it
-//! preferred now, the angle off facing them beyond a free cone, far more for coming within
-//! `min_distance`, and the stage's own cost, so the dancer stays on the stage whatever the
-//! performer does. Good positions cost nothing, so the search dives to its horizon.
+//! facing them; in the band's inner half while they stand still, its outer part while they
+//! come closer. Each candidate is judged by the least integral, over the next two seconds,
+//! of what being at a point costs each second (the random walk's search,
+//! [`Sim::least_costs`], with its own [`PARTNER_LOOKAHEAD`]): meters outside the band and
+//! (less) outside the part of it preferred now, the angle off facing them beyond a free
+//! cone, far more for coming within `min_distance`, and the stage's own cost. Good positions
+//! cost nothing, so the search dives to its horizon. The choice is made among the moves
+//! `avoid` judges clear (of the performer and the stage's edges).
 
 use std::f64::consts::PI;
 
