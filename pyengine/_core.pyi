@@ -258,6 +258,18 @@ class PhraseIndex:
 
 PHRASE_FEATURE: int
 
+@final
+class StyleModel:
+    """Nearest-centroid dance styles from labelled style features."""
+
+    def __new__(cls, labels: Sequence[str], features: npt.ArrayLike) -> StyleModel: ...
+    @property
+    def names(self) -> list[str]: ...
+    def classify(self, feature: npt.ArrayLike) -> tuple[str, float]: ...
+
+def style_features(
+    qualities: npt.ArrayLike, frame_time: float, window: float = ..., hop: float | None = None
+) -> npt.NDArray[np.float64]: ...
 def movement_qualities(
     names: list[str],
     rest: npt.ArrayLike,

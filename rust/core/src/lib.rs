@@ -39,6 +39,7 @@ pub mod qualities;
 pub mod rotation;
 pub mod sim;
 pub mod skeleton;
+pub mod style;
 
 // The file formats keep their short paths (`duet_core::bvh`, ...).
 pub use io::{bvh, graph_file, units, write_atomic};

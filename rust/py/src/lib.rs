@@ -16,6 +16,7 @@ mod graph;
 mod motion;
 mod qualities;
 mod sim;
+mod style;
 mod writer;
 
 use pyo3::prelude::*;
@@ -32,6 +33,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sim::PySim>()?;
     m.add_class::<qualities::PyQualityTracker>()?;
     m.add_class::<echo::PyPhraseIndex>()?;
+    m.add_class::<style::PyStyleModel>()?;
+    m.add_function(wrap_pyfunction!(style::style_features, m)?)?;
     m.add("PHRASE_FEATURE", duet_core::echo::FEATURE)?;
     m.add_function(wrap_pyfunction!(qualities::movement_qualities, m)?)?;
     m.add(
