@@ -24,7 +24,6 @@ import threading
 import time
 import traceback
 import warnings
-from collections import deque
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
@@ -182,8 +181,6 @@ class Engine:
         self._performer_pose: npt.NDArray[np.float32] | None = None
         self._has_body = False
         self._performer_qualities: Qualities | None = None
-        # The performer's qualities over the last seconds (the plugins' Context reads them).
-        self._history: deque[tuple[float, Qualities]] = deque()
         self._target: tuple[float, float] | None = None
         self._prev_root: tuple[tuple[float, float, float], int] | None = None
         self._vel = (0.0, 0.0, 0.0)
@@ -295,7 +292,6 @@ class Engine:
             self._sim.clear_performer()
             self._performer_pose = None
             self._performer_qualities = None
-            self._history.clear()
             self._sim.set_performer_qualities(None)
             return
         frozen = None
@@ -318,24 +314,10 @@ class Engine:
                 # A pose of another skeleton: no qualities until the body is set again.
                 self._sim.set_performer_body(None)
                 self._has_body, q = False, None
-            self._performer_qualities = (
-                None if q is None else Qualities(**dict(zip(_core.QUALITY_NAMES, q, strict=True)))
-            )
-            if self._performer_qualities is None:
-                self._history.clear()
-            else:
-                self._remember(self._performer_qualities)
+            self._performer_qualities = None if q is None else _qualities(q)
         if frozen is not None and self._clock is not None:
             # A clock that reads the performer's motion (the others ignore it).
             self._clock.observe(self._sim.time, frozen)
-
-    def _remember(self, q: Qualities) -> None:
-        now = self._sim.time
-        h = self._history
-        if not h or now - h[-1][0] >= _modes.HISTORY_STEP - 1e-9:
-            h.append((now, q))
-        while h and now - h[0][0] > _modes.HISTORY:
-            h.popleft()
 
     def set_performer_body(
         self,
@@ -353,7 +335,6 @@ class Engine:
             list(names), np.asarray(rest, dtype=np.float32), int(root), float(window)
         )
         self._has_body, self._performer_qualities = True, None
-        self._history.clear()
 
     def warn(self, note: str) -> None:
         """Show ``note`` to the operator in the next snapshots (a failed request, a plugin)."""
@@ -473,7 +454,9 @@ class Engine:
             rng=self._rng,
             clock=snap.clock,
             performer_qualities=None if perf is None else perf.qualities,
-            performer_history=tuple(self._history),
+            performer_history=()
+            if perf is None
+            else tuple((t, _qualities(q)) for t, q in self._sim.performer_history(_modes.HISTORY)),
             facing=snap.facing,
             performer_facing=None if perf is None else perf.facing,
         )
@@ -604,6 +587,11 @@ class Engine:
             facing=None if facing is None else facing[0],
             answer=None if answer is None else Answer(**answer),
         )
+
+
+def _qualities(values: Sequence[float]) -> Qualities:
+    """A `Qualities` record from the core's numbers, in its names' order."""
+    return Qualities(**dict(zip(_core.QUALITY_NAMES, values, strict=True)))
 
 
 class _EdgeAnnotations(Mapping[str, Any]):

@@ -130,6 +130,13 @@ def test_the_performers_qualities_are_smoothed_in_the_snapshot() -> None:
     np.testing.assert_allclose(seen[1:], want, rtol=1e-3, atol=1e-5)
     ctx = eng._context()
     assert ctx.performer_qualities == snaps[-1].performer.qualities  # type: ignore[union-attr]
+    # The plugins' history: the qualities every 0.1 s, as the snapshots showed them then.
+    hist = ctx.performer_history
+    assert 38 <= len(hist) <= 41
+    gaps = np.diff([t for t, _ in hist])
+    np.testing.assert_allclose(gaps, 0.1, atol=dt + 1e-9)
+    for t, q in hist:
+        assert q.energy == pytest.approx(seen[round(t / dt)], abs=1e-12)
     # A pose with a lost marker is skipped; the body stays and the next pose is read.
     lost = pos[400].copy()
     lost[3] = np.nan

@@ -89,8 +89,8 @@ class Context:
 
 HISTORY = 10.0
 """Seconds of the performer's qualities a `Context` holds."""
-HISTORY_STEP = 0.1
-"""Seconds between them."""
+HISTORY_STEP = _core.PERFORMER_HISTORY_STEP
+"""Seconds between them (the core remembers them so)."""
 
 
 @runtime_checkable

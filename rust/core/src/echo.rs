@@ -248,6 +248,8 @@ pub struct PhraseRecorder {
     poses: std::collections::VecDeque<(f64, [Vec3; LANDMARKS], f64, bool)>,
     /// Seconds of poses kept.
     keep: f64,
+    /// When the latest moving pose was.
+    last_move: Option<f64>,
 }
 
 /// Mean landmark speed, in body sizes a second, under which the performer counts as still.
@@ -263,6 +265,7 @@ impl PhraseRecorder {
             body,
             poses: std::collections::VecDeque::new(),
             keep,
+            last_move: None,
         })
     }
 
@@ -276,6 +279,7 @@ impl PhraseRecorder {
         }
         if self.poses.back().is_some_and(|b| t <= b.0) {
             self.poses.clear();
+            self.last_move = None;
         }
         let now = marks.map(|j| pose[j]);
         let Some(front) = self.body.heading(pose).or(self.poses.back().map(|b| b.2)) else {
@@ -285,6 +289,9 @@ impl PhraseRecorder {
             let moved: f32 = now.iter().zip(before).map(|(a, b)| a.distance(*b)).sum();
             f64::from(moved / LANDMARKS as f32 / self.body.size) / (t - t0) > STILL
         });
+        if moving {
+            self.last_move = Some(t);
+        }
         self.poses.push_back((t, now, front, moving));
         while self.poses.front().is_some_and(|f| t - f.0 > self.keep) {
             self.poses.pop_front();
@@ -312,6 +319,12 @@ impl PhraseRecorder {
             }
         }
         Some((start, end))
+    }
+
+    /// When the performer last moved (cheap: a phrase cannot have ended since before it).
+    #[must_use]
+    pub fn last_move(&self) -> Option<f64> {
+        self.last_move
     }
 
     /// The time of the latest pose.

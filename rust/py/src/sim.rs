@@ -215,6 +215,15 @@ impl PySim {
             .map_err(crate::error::to_py)
     }
 
+    /// The performer's qualities over the last `seconds` (one every `PERFORMER_HISTORY_STEP`
+    /// s, at most a minute): `(time, qualities)` oldest first, in `QUALITY_NAMES`' order.
+    fn performer_history(&self, seconds: f64) -> Vec<(f64, [f64; 4])> {
+        self.inner
+            .performer_history(seconds)
+            .map(|(t, q)| (*t, q.to_array()))
+            .collect()
+    }
+
     /// What `echo` answers now: `{clip, start, end, distance, asked, joined}`, or None.
     fn echo_answer<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         let Some(a) = self.inner.echo_answer() else {

@@ -646,9 +646,18 @@ impl MotionGraph {
             return 0.0;
         }
         let body = crate::qualities::Body::of_skeleton(&m.skeleton, self.carrier.joint);
-        let fk = crate::fk::forward_kinematics(m, true);
+        // FK of the sampled frames only: this runs at every simulation's start.
+        let picked: Vec<f64> = (0..frames)
+            .step_by(frames.div_ceil(64))
+            .flat_map(|f| m.frame(f).iter().copied())
+            .collect();
+        let Ok(sample) = crate::motion::Motion::new(m.skeleton.clone(), m.frame_time, picked)
+        else {
+            return 0.0;
+        };
+        let fk = crate::fk::forward_kinematics(&sample, true);
         let (mut s, mut c) = (0.0, 0.0);
-        for f in (0..frames).step_by(frames.div_ceil(64)) {
+        for f in 0..sample.num_frames() {
             let pose = &fk.positions[f * jn..(f + 1) * jn];
             let Some(front) = body.heading(pose) else {
                 return 0.0;

@@ -95,11 +95,12 @@ impl Sim {
     /// the nearest reachable phrase of the database, as the new answer.
     fn listen(&mut self, params: &EchoParams) -> Option<String> {
         let rec = self.phrases.as_ref()?;
-        let (start, end) = rec.latest_phrase(params.pause)?;
-        let now = rec.now()?;
-        if end <= self.echo.answered + 1e-9 || now - end < params.pause {
+        let (last, now) = (rec.last_move()?, rec.now()?);
+        // Every decision asks: the phrase is only read back once it has ended, unanswered.
+        if last <= self.echo.answered + 1e-9 || now - last < params.pause {
             return None;
         }
+        let (start, end) = rec.latest_phrase(params.pause)?;
         self.echo.answered = end;
         if end - start < 0.5 * params.window {
             return Some(format!(

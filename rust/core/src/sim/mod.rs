@@ -25,6 +25,7 @@ mod answer;
 mod avoid;
 pub mod modes;
 mod music;
+pub use music::{MEMORY_STEP, PERFORMER_MEMORY};
 mod partner;
 mod random;
 mod seek;
@@ -223,8 +224,9 @@ pub struct Sim {
     energy_plan: Option<Arc<Vec<[f64; music::LEVELS]>>>,
     /// How the performer moves, as the engine last measured it.
     performer_qualities: Option<Qualities>,
-    /// The performer's qualities over the last `music::PERFORMER_MEMORY` seconds (every
-    /// tenth of a second): the ranges `mirror` and `contrast` read them against.
+    /// The performer's qualities over the last [`PERFORMER_MEMORY`] seconds (every
+    /// [`MEMORY_STEP`]): the ranges `mirror` and `contrast` read them against, and the
+    /// history plugins are given.
     performer_memory: std::collections::VecDeque<(f64, Qualities)>,
     /// Every edge's qualities and the graph's ranges of them: made when `mirror` or
     /// `contrast` is set (it reads every clip's qualities).
@@ -565,7 +567,7 @@ impl Sim {
             if self
                 .performer_memory
                 .back()
-                .is_none_or(|b| now - b.0 >= 0.1)
+                .is_none_or(|b| now - b.0 >= MEMORY_STEP - 1e-9)
             {
                 self.performer_memory.push_back((now, q));
             }
@@ -573,10 +575,18 @@ impl Sim {
         while self
             .performer_memory
             .front()
-            .is_some_and(|f| now - f.0 > music::PERFORMER_MEMORY)
+            .is_some_and(|f| now - f.0 > PERFORMER_MEMORY)
         {
             self.performer_memory.pop_front();
         }
+    }
+
+    /// The performer's qualities remembered over the last `seconds`, oldest first.
+    pub fn performer_history(&self, seconds: f64) -> impl Iterator<Item = &(f64, Qualities)> {
+        let now = self.time();
+        self.performer_memory
+            .iter()
+            .filter(move |m| now - m.0 <= seconds + 1e-9)
     }
 
     /// The performer's skeleton (`None` to forget it), their qualities smoothed over
@@ -587,6 +597,8 @@ impl Sim {
             .clone()
             .and_then(|b| crate::echo::PhraseRecorder::new(b, answer::PHRASE_MEMORY));
         self.performer_tracker = body.map(|b| crate::qualities::QualityTracker::new(b, window));
+        // Another skeleton's qualities do not compare with these.
+        self.performer_memory.clear();
         self.set_performer_qualities(None);
         self.set_performer_heading(None);
     }
