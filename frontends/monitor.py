@@ -149,6 +149,8 @@ def render(
             a = snap.answer
             state = "answering with" if a.joined is not None else "on the way to"
             walk.add_row("echo", f"{state} {a.clip} {a.start}-{a.end}  (distance {a.distance:.2f})")
+        if snap.style is not None:
+            walk.add_row("style", f"{snap.style.style}  (confidence {snap.style.confidence:.2f})")
     else:
         walk.add_row("performer", "none")
     if snap.target is not None:

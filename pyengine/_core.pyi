@@ -123,6 +123,8 @@ class MotionGraph:
     @property
     def clip_names(self) -> list[str]: ...
     @property
+    def clip_styles(self) -> list[str | None]: ...
+    @property
     def joint_names(self) -> list[str]: ...
     @property
     def database_frames(self) -> int: ...
@@ -167,6 +169,7 @@ def build_graph(
     progress: Callable[[int, int, str], object] | None = None,
     transition: str = "blend",
     carrier: int | None = None,
+    styles: Sequence[str | None] | None = None,
 ) -> MotionGraph: ...
 def load_graph(path: str | PathLike[str]) -> MotionGraph: ...
 def loads_graph(data: bytes, name: str = "<bytes>") -> MotionGraph: ...
@@ -221,6 +224,48 @@ FOOT_RULE: dict[str, float]
 PHASE_LOCK: dict[str, float]
 QUALITY_NAMES: list[str]
 DEFAULT_QUALITY_WINDOW: float
+GESTURE_THRESHOLD: float
+GESTURE_REFRACTORY: float
+
+@final
+class GestureTemplate:
+    """One recorded gesture, read from a skeleton's positions."""
+
+    def __new__(
+        cls,
+        name: str,
+        names: list[str],
+        rest: npt.ArrayLike,
+        positions: npt.ArrayLike,
+        frame_time: float,
+        threshold: float | None = None,
+        root: int = 0,
+    ) -> GestureTemplate: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def threshold(self) -> float: ...
+    @property
+    def duration(self) -> float: ...
+
+@final
+class GestureSpotter:
+    """Spots gesture templates in a skeleton's pose stream."""
+
+    def __new__(
+        cls,
+        names: list[str],
+        rest: npt.ArrayLike,
+        templates: Sequence[GestureTemplate],
+        refractory: float = ...,
+        root: int = 0,
+    ) -> GestureSpotter: ...
+    @property
+    def scores(self) -> list[float]: ...
+    def observe(self, t: float, pose: npt.ArrayLike) -> dict[str, Any] | None: ...
+    def observe_all(
+        self, positions: npt.ArrayLike, frame_time: float, t0: float = 0.0
+    ) -> list[dict[str, Any]]: ...
 
 @final
 class QualityTracker:
@@ -257,6 +302,7 @@ class PhraseIndex:
     ) -> list[tuple[int, int, int, float]]: ...
 
 PHRASE_FEATURE: int
+GRAPH_FILE_VERSION: int
 PERFORMER_HISTORY_STEP: float
 
 @final
@@ -339,6 +385,15 @@ class Sim:
     ) -> None: ...
     def observe_performer_pose(self, pose: npt.ArrayLike) -> list[float] | None: ...
     def echo_answer(self) -> dict[str, Any] | None: ...
+    def recognised_style(self) -> tuple[str, float] | None: ...
+    def set_gestures(
+        self, templates: Sequence[GestureTemplate] | None, refractory: float = ...
+    ) -> None: ...
+    def observe_gesture(self, t: float, pose: npt.ArrayLike) -> dict[str, Any] | None: ...
+    @property
+    def reads_gestures(self) -> bool: ...
+    @property
+    def style_names(self) -> list[str]: ...
     def performer_history(self, seconds: float) -> list[tuple[float, list[float]]]: ...
     @property
     def facing(self) -> tuple[float, float | None] | None: ...

@@ -42,13 +42,16 @@ def load_default_database() -> Database:
 
 def default_graph(progress: bool = False, measure: bool = False) -> MotionGraph:
     """The motion graph of the embedded data, built once and cached (``$XDG_CACHE_HOME/duet``,
-    keyed by the data's bytes and Duet's version), so later starts load it in milliseconds.
+    keyed by the data's bytes, Duet's version and the graph format's), so later starts load
+    it in milliseconds.
     ``measure`` gives its measure-synchronous graph (the one a beat clock phase-locks)."""
     from pyengine import __version__
+    from pyengine._core import GRAPH_FILE_VERSION
     from pyengine.graph import build_graph, load_graph, save_graph
 
     folder = default_data_dir()
     digest = hashlib.sha256(__version__.encode() + (b"measure" if measure else b""))
+    digest.update(GRAPH_FILE_VERSION.to_bytes(4, "little"))
     for f in sorted(folder.iterdir()):
         if f.is_file():
             digest.update(f.name.encode() + f.read_bytes())

@@ -145,6 +145,8 @@ class Clip:
     unit_detected: bool
     """True if the unit was guessed from the rest-pose height rather than given."""
     music: Music | None = None
+    style: str | None = None
+    """The dance style the clip is tagged with (what the `style` mode recognises)."""
     notes: tuple[str, ...] = field(default=())
     """Human-readable notes on conversions (units, resampling, skeleton mapping, glitches)."""
     glitches: tuple[tuple[int, int, str, float], ...] = ()
@@ -201,12 +203,16 @@ class Database:
         name: str | None = None,
         unit: str | None = None,
         music: Music | None = None,
+        style: str | None = None,
     ) -> Clip:
         """Add one clip (a `Motion` or a BVH path), converting it; returns the stored clip.
+        ``style`` tags it with a dance style (a non-empty name).
         Frames of capture glitches (a joint faster than a body moves, the core's rule) are
         found and reported in `Clip.glitches` and the notes."""
         m = motion if isinstance(motion, Motion) else load_bvh(motion)
         clip_name = name or Path(m.source).stem or f"clip{len(self._clips)}"
+        if style is not None and not (isinstance(style, str) and style.strip()):
+            raise DatabaseError(f"clip {clip_name!r}: style {style!r} is not a style name")
         if any(c.name == clip_name for c in self._clips):
             raise DatabaseError(f"clip {clip_name!r}: a clip with this name is already loaded")
         notes: list[str] = []
@@ -249,6 +255,7 @@ class Database:
             unit=name,
             unit_detected=was_detected,
             music=music,
+            style=None if style is None else style.strip(),
             notes=tuple(notes),
             glitches=tuple(glitches),
         )
@@ -275,7 +282,8 @@ class Database:
         joint carrying the translation and facing, when a dummy joint above it is not quite
         still; detected otherwise); each ``[[clip]]``
         has ``file`` (relative to the manifest) and optionally ``name``, ``unit``, ``bpm``,
-        ``beats_per_measure`` and ``first_downbeat`` (seconds).
+        ``beats_per_measure``, ``first_downbeat`` (seconds) and ``style`` (the dance style,
+        which the `style` mode recognises and prefers).
         """
         p = Path(path)
         try:
@@ -313,11 +321,17 @@ class Database:
                     beats_per_measure=int(entry.get("beats_per_measure", 4)),
                     first_downbeat=float(entry.get("first_downbeat", 0.0)),
                 )
+            style = entry.get("style")
+            if style is not None and not (isinstance(style, str) and style.strip()):
+                raise DatabaseError(
+                    f"{p}: [[clip]] number {k + 1} has style = {style!r}, not a style name"
+                )
             db.add(
                 p.parent / entry["file"],
                 name=entry.get("name"),
                 unit=entry.get("unit"),
                 music=music,
+                style=style,
             )
         return db
 
@@ -436,10 +450,11 @@ class Database:
                 else ""
             )
             how = "detected" if c.unit_detected else "given"
+            style = f", style {c.style}" if c.style is not None else ""
             notes = f" [{'; '.join(c.notes)}]" if c.notes else ""
             lines.append(
                 f"{c.name}: {c.num_frames} frames, {c.duration:.2f} s, source "
-                f"{1 / c.source_frame_time:.6g} fps in {c.unit} ({how}){music}{notes}"
+                f"{1 / c.source_frame_time:.6g} fps in {c.unit} ({how}){music}{style}{notes}"
             )
         return lines
 

@@ -34,7 +34,14 @@ from pyengine import _core
 from pyengine import modes as _modes
 from pyengine._core import MotionGraph, Sim
 from pyengine.clock import BeatClock, ClockError
-from pyengine.records import Answer, Decision, PerformerState, Qualities, TickSnapshot
+from pyengine.records import (
+    Answer,
+    Decision,
+    PerformerState,
+    Qualities,
+    RecognisedStyle,
+    TickSnapshot,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator, Sequence
@@ -548,6 +555,7 @@ class Engine:
         known = self._sim.performer()
         facing = self._sim.facing
         answer = self._sim.echo_answer()
+        style = self._sim.recognised_style()
         if known is not None:
             perf = PerformerState(
                 **known,
@@ -586,6 +594,7 @@ class Engine:
             phase_error=self._sim.phase_error,
             facing=None if facing is None else facing[0],
             answer=None if answer is None else Answer(**answer),
+            style=None if style is None else RecognisedStyle(*style),
         )
 
 

@@ -339,7 +339,10 @@ def build_graph(
     ok = False
     try:
         named = carrier if database.root is not None else None
-        graph = _core.build_graph(clips, k, w, rule, band_frames, spec, callback, transition, named)
+        styles = [c.style for c in database]
+        graph = _core.build_graph(
+            clips, k, w, rule, band_frames, spec, callback, transition, named, styles
+        )
         ok = True
         return graph
     finally:
@@ -395,6 +398,7 @@ def graph_report(graph: MotionGraph) -> list[str]:
         f"of {frames} database frames ({100 * pruned.frames / max(frames, 1):.1f}%)",
         f"frames playable {playable:.1%}; longest stretch without a choice "
         f"{longest_without_choice(graph):.2f} s",
+        *_styles_line(graph),
         *(
             [
                 f"fewer than {DEFAULT_COVERAGE:.0%} of the frames are playable: "
@@ -404,6 +408,19 @@ def graph_report(graph: MotionGraph) -> list[str]:
             else []
         ),
     ]
+
+
+def _styles_line(graph: MotionGraph) -> list[str]:
+    """``styles: arms (2 clips), steps (5 clips)``, or nothing when no clip is tagged."""
+    counts: dict[str, int] = {}
+    for s in graph.clip_styles:
+        if s is not None:
+            counts[s] = counts.get(s, 0) + 1
+    if not counts:
+        return []
+    untagged = len(graph.clip_styles) - sum(counts.values())
+    parts = [f"{s} ({n} clip{'s' * (n != 1)})" for s, n in sorted(counts.items())]
+    return [f"styles: {', '.join(parts)}" + (f"; {untagged} untagged" if untagged else "")]
 
 
 def playable_share(graph: MotionGraph) -> float:

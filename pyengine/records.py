@@ -190,6 +190,17 @@ class Answer:
 
 
 @dataclass(frozen=True)
+class RecognisedStyle:
+    """The dance style the `style` mode recognises the performer dancing."""
+
+    style: str
+    """A style tag of the graph's clips."""
+    confidence: float
+    """0 halfway to the next style (or while a verdict for another style is not sure enough
+    to switch), 1 on the style's centroid."""
+
+
+@dataclass(frozen=True)
 class ClockState:
     """The beat clock at one tick (`pyengine.clock`): the live music's tempo, meter and phase,
     with times on the engine's clock."""
@@ -268,6 +279,8 @@ class TickSnapshot:
     one."""
     answer: Answer | None = None
     """What the `echo` mode is answering, while it is."""
+    style: RecognisedStyle | None = None
+    """The performer's style as the `style` mode recognises it, in that mode."""
 
 
 @dataclass(frozen=True)

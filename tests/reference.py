@@ -2,15 +2,20 @@
 
 Per-joint intrinsic rotation order in channel order, position channels replacing OFFSET
 components, translation before rotation. Written from bvh-conventions.md, sharing no code with
-the Rust core. Also a body's front from its joint names and positions (the facing tests).
+the Rust core. Also a body's front from its joint names and positions (the facing tests), and
+a skeleton's rest positions.
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from bvh import Bvh
+
+if TYPE_CHECKING:
+    from pyengine._core import Motion
 
 
 def rot(axis: str, deg: np.ndarray) -> np.ndarray:
@@ -95,3 +100,26 @@ def front(positions: np.ndarray, pairs: np.ndarray) -> float:
     lr = positions[pairs[:, 1]].sum(axis=0) - positions[pairs[:, 0]].sum(axis=0)
     f = np.cross([0.0, 1.0, 0.0], [lr[0], 0.0, lr[2]])
     return math.atan2(f[0], f[2])
+
+
+def rest_of(m: Motion) -> np.ndarray:
+    """Rest positions (J, 3) of a motion's skeleton: the offsets summed down the tree."""
+    rest = np.zeros((m.num_joints, 3))
+    for i, p in enumerate(m.parents):
+        rest[i] = m.offsets[i] + (rest[p] if p >= 0 else 0.0)
+    return rest.astype(np.float32)
+
+
+def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of xyzw quaternions, broadcast."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )

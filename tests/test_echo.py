@@ -13,15 +13,7 @@ import pytest
 
 import pyengine
 from pyengine import _core
-from tests.reference import girdle_pairs
-
-
-def rest_of(m: _core.Motion) -> np.ndarray:
-    """Rest positions (J, 3): the offsets summed down the tree."""
-    rest = np.zeros((m.num_joints, 3))
-    for i, p in enumerate(m.parents):
-        rest[i] = m.offsets[i] + (rest[p] if p >= 0 else 0.0)
-    return rest.astype(np.float32)
+from tests.reference import girdle_pairs, rest_of
 
 
 def landmarks(names: list[str]) -> tuple[list[int], np.ndarray]:

@@ -91,7 +91,7 @@ def test_a_three_four_graph_counts_three_beats(graph: pyengine.MotionGraph) -> N
 
 def test_the_mode_table_is_the_cores(graph: pyengine.MotionGraph) -> None:
     assert list(BUILTIN) == [
-        *("random", "avoid", "seek", "music", "mirror", "contrast", "partner", "echo"),
+        *("random", "avoid", "seek", "music", "mirror", "contrast", "partner", "echo", "style"),
     ]
     e = Engine(graph)
     for name, spec in BUILTIN.items():

@@ -1,5 +1,7 @@
 """Telling dance styles apart from the qualities of movement (issue 15): windows of the
-embedded takes and of the salsa takes, each take classified by a model fit without it."""
+embedded takes and of the salsa takes, each take classified by a model fit without it; and
+the `style` mode, which recognises the style a performer dances among the graph's clips'
+tags and prefers moves of it."""
 
 from __future__ import annotations
 
@@ -9,7 +11,9 @@ import numpy as np
 import pytest
 
 import pyengine
+import pyengine.data
 from pyengine import _core
+from tests.reference import rest_of
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -70,3 +74,110 @@ def test_embedded_and_salsa_windows_are_told_apart(salsa_dir: Path) -> None:
             total += 1
     assert total > 100
     assert right / total >= 0.9, (right, total)
+
+
+def dance_styles(mode: str, seed: int, minutes: float = 3.0) -> tuple[float, float]:
+    """The performer dances takes the graph does not hold (the music database's, after their
+    count-in): 30 s of one led by the feet, then 30 s of one led by the arms, and so on.
+    Returns the share of ticks the style was recognised right and the share the dancer
+    played a move of the performer's style, from 6 s into each passage (a 4 s window and a
+    second to switch)."""
+    graph = pyengine.data.default_graph()
+    music = pyengine.Database.load(pyengine.default_data_dir() / "music")
+    takes = {"steps": music["clap_and_walk"].motion, "arms": music["clap_and_bounce"].motion}
+    eng = pyengine.Engine(graph, seed=seed, start=(2.0, 1.0, 0.0))
+    eng.set_mode(mode)
+    eng.set_performer_body(takes["steps"].joint_names, rest_of(takes["steps"]))
+    fps = round(1 / graph.frame_time)
+    style_of = dict(zip(graph.clip_names, graph.clip_styles, strict=True))
+    right, matched = [], []
+    for k in range(int(minutes * 2)):
+        want = ("steps", "arms")[k % 2]
+        pos = takes[want].global_positions()[5 * fps :]
+        loop = np.concatenate([pos, pos[::-1]])  # forward then back: no jump at the loop
+        at = np.array([-3.0, 0.0, -2.0], dtype=np.float32) - loop[0, 0] * [1, 0, 1]
+        for i in range(30 * fps):
+            eng.set_performer(pose=loop[i % len(loop)] + at)
+            snap = eng.step(1)
+            if i >= 6 * fps:
+                right.append(snap.style is not None and snap.style.style == want)
+                matched.append(style_of[snap.clip] == want)
+    return float(np.mean(right)), float(np.mean(matched))
+
+
+def test_the_style_mode_dances_the_performers_style() -> None:
+    # Measured, seeds 0 / 1 / 2 (3 minutes): recognised right 82% of the time (the walking
+    # take's side steps and turn read as the arms' style in some windows); the dancer in
+    # the performer's style 81 / 80 / 79% of the time, against 47 / 53 / 54% in random and
+    # 51 / 47 / 58% in avoid.
+    right, styled = dance_styles("style", 0)
+    _, random = dance_styles("random", 0)
+    assert right >= 0.75, right
+    assert styled >= 0.7, styled
+    assert styled >= random + 0.2, (styled, random)
+
+
+def test_the_style_mode_without_tags_says_so() -> None:
+    db = pyengine.load_default_database()
+    untagged = pyengine.Database(db.frame_time)
+    for t in list(db)[:3]:
+        untagged.add(t.motion, name=t.name)
+    graph = pyengine.build_graph(untagged, progress=False)
+    assert graph.clip_styles == [None, None, None]
+    eng = pyengine.Engine(graph, seed=0)
+    eng.set_mode("style")
+    eng.step(400)
+    d = eng._sim.last_decision()
+    assert d is not None
+    assert "no clip of the graph has a style tag" in d["reason"]
+    assert eng.step(0).style is None
+
+
+def test_styles_come_from_the_manifest_and_stay_in_the_graph(tmp_path: Path) -> None:
+    import shutil
+
+    src = pyengine.default_data_dir()
+    for name in ("party", "travel"):
+        shutil.copy(src / f"{name}.bvh", tmp_path)
+    manifest = tmp_path / "manifest.toml"
+    base = '[[clip]]\nfile = "party.bvh"\nunit = "cm"\n{}\n[[clip]]\nfile = "travel.bvh"\n'
+    manifest.write_text(base.format('style = " arms "'))
+    db = pyengine.Database.load(manifest)
+    assert [c.style for c in db] == ["arms", None]
+    assert any("style arms" in line for line in db.report())
+    graph = pyengine.build_graph(db, progress=False)
+    assert graph.clip_styles == ["arms", None]
+    back = pyengine.load_graph(_save(graph, tmp_path / "g.duetgraph"))
+    assert back.clip_styles == ["arms", None]
+    assert "styles: arms (1 clip); 1 untagged" in pyengine.graph_report(back)
+    for bad, what in (("style = 3", "style = 3"), ('style = ""', "style = ''")):
+        manifest.write_text(base.format(bad))
+        with pytest.raises(pyengine.DatabaseError, match=f"number 1 has {what}, not a style"):
+            pyengine.Database.load(manifest)
+    clips = [(c.name, c.motion) for c in db]
+    weights = [1.0] * db.clips[0].motion.num_joints
+    with pytest.raises(ValueError, match="1 style tags for 2 clips"):
+        _core.build_graph(clips, 33, weights, ("quantile", 0.01), 33, styles=["arms"])
+
+
+def _save(graph: pyengine.MotionGraph, path: Path) -> Path:
+    pyengine.save_graph(graph, path)
+    return path
+
+
+def test_the_monitor_shows_the_style() -> None:
+    import dataclasses
+    import io
+
+    from rich.console import Console
+
+    from frontends import monitor
+    from pyengine.records import RecognisedStyle, Telemetry
+
+    eng = pyengine.Engine(pyengine.data.default_graph(), seed=0)
+    eng.set_performer((-2.0, -1.0))
+    snap = dataclasses.replace(eng.step(1), style=RecognisedStyle("arms", 0.125))
+    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), 4, (), None, None, "test")
+    console = Console(width=120, height=30, record=True, file=io.StringIO(), color_system=None)
+    console.print(monitor.render(snap, tel, 120, 30))
+    assert "arms  (confidence 0.12)" in console.export_text()

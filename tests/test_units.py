@@ -11,26 +11,12 @@ import pytest
 
 import pyengine
 from pyengine._core import BvhWriter
+from tests.reference import qmul
 
 if TYPE_CHECKING:
     from pathlib import Path
 
 RAISED = np.array([np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)])  # 90 degrees about X
-
-
-def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton products of xyzw quaternions, broadcast."""
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
 
 
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:

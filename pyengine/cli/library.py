@@ -82,6 +82,8 @@ def _write_manifest(db: Database, found: list[ClapBeats], out: Path, beats: int)
         rel = os.path.relpath(clip.source, out.resolve().parent)
         lines += ["", "[[clip]]", f"file = {_toml(rel)}", f"name = {_toml(clip.name)}"]
         lines.append(f"unit = {_toml(clip.unit)}")
+        if clip.style is not None:
+            lines.append(f"style = {_toml(clip.style)}")
         why = beat.disagreement()
         if why is not None:
             lines.append(f"# claps and audio disagree: {why}")

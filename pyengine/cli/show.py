@@ -13,6 +13,7 @@ from pyengine.cli.args import add_natnet_client, pair, param, size
 from pyengine.data import default_data_dir
 from pyengine.engine import DEFAULT_PLUGIN_BUDGET
 from pyengine.graph import load_graph
+from pyengine.modes import BUILTIN
 from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT
 from pyengine.show.addresses import DEFAULT_PUBLISH
 
@@ -323,7 +324,9 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
 
 def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
     p.add_argument("--config", type=Path, help="stage setup file (TOML); options override it")
-    p.add_argument("--mode", help="behaviour mode (random, avoid, seek, music or a plugin)")
+    p.add_argument(
+        "--mode", help=f"behaviour mode (built in: {', '.join(BUILTIN)}; or a plugin's name)"
+    )
     p.add_argument(
         "--param",
         type=param,

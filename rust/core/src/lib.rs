@@ -30,6 +30,7 @@ pub mod error;
 pub mod feet;
 pub mod fk;
 mod gemm;
+pub mod gesture;
 pub mod glitch;
 pub mod graph;
 pub mod io;

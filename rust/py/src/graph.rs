@@ -285,6 +285,12 @@ impl PyMotionGraph {
         self.inner.clips.iter().map(|c| c.name.clone()).collect()
     }
 
+    /// Each clip's dance style tag (None where it has none), in database order.
+    #[getter]
+    fn clip_styles(&self) -> Vec<Option<String>> {
+        self.inner.clips.iter().map(|c| c.style.clone()).collect()
+    }
+
     /// Joint names of the skeleton.
     #[getter]
     fn joint_names(&self) -> Vec<String> {
@@ -571,12 +577,13 @@ pub fn loads_graph(py: Python<'_>, data: &[u8], name: &str) -> PyResult<PyMotion
 /// `threshold` is `("absolute", D)`, `("quantile", q)` or `("coverage", share)`; `measure` is
 /// `(frames per measure, beats per measure or None, first downbeat frame of each clip)`;
 /// `transition` one of `TRANSITION_METHODS`; `carrier` the joint index the database names as
-/// carrying the body (None: detected). `progress(done, total, stage name)` is called
+/// carrying the body (None: detected); `styles` each clip's style tag (None: untagged).
+/// `progress(done, total, stage name)` is called
 /// about ten times a second from the calling thread; Ctrl-C stops the build.
 #[pyfunction]
 #[pyo3(signature = (
     clips, window, weights, threshold, band, measure = None, progress = None,
-    transition = "blend", carrier = None
+    transition = "blend", carrier = None, styles = None
 ))]
 #[allow(
     clippy::too_many_arguments,
@@ -593,7 +600,16 @@ pub fn build_graph(
     progress: Option<Bound<'_, PyAny>>,
     transition: &str,
     carrier: Option<usize>,
+    styles: Option<Vec<Option<String>>>,
 ) -> PyResult<PyMotionGraph> {
+    let styles = styles.unwrap_or_else(|| vec![None; clips.len()]);
+    if styles.len() != clips.len() {
+        return Err(PyValueError::new_err(format!(
+            "{} style tags for {} clips",
+            styles.len(),
+            clips.len()
+        )));
+    }
     let transition = TransitionMethod::from_name(transition).ok_or_else(|| {
         PyValueError::new_err(format!(
             "unknown transition method '{transition}'; choose one of {}",
@@ -632,7 +648,8 @@ pub fn build_graph(
         let worker = s.spawn(|| {
             let clips = motions
                 .iter()
-                .map(|(n, m)| GraphClip::new(n.clone(), (**m).clone()))
+                .zip(&styles)
+                .map(|((n, m), s)| GraphClip::new(n.clone(), (**m).clone()).with_style(s.clone()))
                 .collect();
             MotionGraph::build(clips, &params, &state)
         });

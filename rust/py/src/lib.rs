@@ -11,6 +11,7 @@
 
 mod echo;
 mod error;
+mod gesture;
 mod gil;
 mod graph;
 mod motion;
@@ -32,11 +33,16 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<graph::PyMotionGraph>()?;
     m.add_class::<sim::PySim>()?;
     m.add_class::<qualities::PyQualityTracker>()?;
+    m.add_class::<gesture::PyGestureTemplate>()?;
+    m.add_class::<gesture::PyGestureSpotter>()?;
+    m.add("GESTURE_THRESHOLD", duet_core::gesture::DEFAULT_THRESHOLD)?;
+    m.add("GESTURE_REFRACTORY", duet_core::gesture::DEFAULT_REFRACTORY)?;
     m.add_class::<echo::PyPhraseIndex>()?;
     m.add_class::<style::PyStyleModel>()?;
     m.add_function(wrap_pyfunction!(style::style_features, m)?)?;
     m.add("PHRASE_FEATURE", duet_core::echo::FEATURE)?;
     m.add("PERFORMER_HISTORY_STEP", duet_core::sim::MEMORY_STEP)?;
+    m.add("GRAPH_FILE_VERSION", duet_core::io::graph_file::VERSION)?;
     m.add_function(wrap_pyfunction!(qualities::movement_qualities, m)?)?;
     m.add(
         "QUALITY_NAMES",

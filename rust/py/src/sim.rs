@@ -240,6 +240,55 @@ impl PySim {
         Ok(Some(d))
     }
 
+    /// The gestures to spot in the performer's poses (None for none), none firing within
+    /// `refractory` seconds of another; read once the performer's body is set.
+    #[pyo3(signature = (templates, refractory = duet_core::gesture::DEFAULT_REFRACTORY))]
+    fn set_gestures(
+        &mut self,
+        templates: Option<Vec<PyRef<'_, crate::gesture::PyGestureTemplate>>>,
+        refractory: f64,
+    ) -> PyResult<()> {
+        let set = templates.map(|t| (crate::gesture::templates(&t), refractory));
+        self.inner.set_gestures(set).map_err(crate::error::to_py)
+    }
+
+    /// The performer's pose (J, 3) at `t` seconds on the gesture clock (it goes on while the
+    /// show is paused): the gesture it completes as a dict, or None.
+    fn observe_gesture<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: f64,
+        pose: numpy::PyReadonlyArray2<'_, f32>,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let pose = crate::qualities::points(&pose, "the pose")?;
+        let d = self
+            .inner
+            .observe_gesture(t, &pose)
+            .map_err(crate::error::to_py)?;
+        d.map(|d| crate::gesture::detection(py, &d)).transpose()
+    }
+
+    /// Whether gestures are read (templates given, and a performer body naming a head,
+    /// hands and feet).
+    #[getter]
+    fn reads_gestures(&self) -> bool {
+        self.inner.reads_gestures()
+    }
+
+    /// The performer's dance style as the `style` mode recognises it: `(style, confidence)`,
+    /// or None (another mode, or not yet a window of movement).
+    fn recognised_style(&self) -> Option<(String, f64)> {
+        self.inner
+            .recognised_style()
+            .map(|r| (r.style, r.confidence))
+    }
+
+    /// The styles the `style` mode knows from the graph's tags (empty until it is set).
+    #[getter]
+    fn style_names(&self) -> Vec<String> {
+        self.inner.style_names().to_vec()
+    }
+
     /// How far each dancer turns from facing the other, radians: `(dancer, performer)`
     /// (the performer's None until a pose told their front), or None without a performer.
     #[getter]

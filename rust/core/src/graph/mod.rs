@@ -210,6 +210,9 @@ pub struct GraphClip {
     pub name: String,
     /// Its motion (meters, the graph's frame time and skeleton).
     pub motion: Motion,
+    /// The dance style the manifest tags it with (what the `style` mode recognises and
+    /// prefers), if any.
+    pub style: Option<String>,
     rotations: Vec<Quat>,
     translations: Vec<Vec3>,
     contacts: Vec<u8>,
@@ -245,12 +248,20 @@ impl GraphClip {
         GraphClip {
             name,
             motion,
+            style: None,
             rotations,
             translations,
             contacts,
             glitches,
             qualities: std::sync::OnceLock::new(),
         }
+    }
+
+    /// The clip tagged with a dance style (`None`, or an empty name, for none).
+    #[must_use]
+    pub fn with_style(mut self, style: Option<String>) -> Self {
+        self.style = style.filter(|s| !s.is_empty());
+        self
     }
 
     /// Per frame, the qualities of movement ([`crate::qualities`]), the body's pelvis the

@@ -25,9 +25,9 @@ use crate::motion::Motion;
 /// The file's magic bytes.
 pub const MAGIC: &[u8; 8] = b"DUETGRPH";
 /// The format version this build writes. Version 2 appends [`ExtrasV2`] to the version 1
-/// payload, version 3 [`ExtrasV3`] after it; older files still load (with no meter, with
-/// blended transitions).
-pub const VERSION: u32 = 3;
+/// payload, version 3 [`ExtrasV3`] after it, version 4 [`ExtrasV4`]; older files still load
+/// (with no meter, with blended transitions, with no styles).
+pub const VERSION: u32 = 4;
 /// The oldest format version this build reads.
 pub const OLDEST_VERSION: u32 = 1;
 const HEADER: usize = 8 + 4 + 4 + 8 + 4;
@@ -56,6 +56,13 @@ struct ExtrasV3 {
     transition: u8,
     /// The carrier joint the database named.
     carrier: Option<u32>,
+}
+
+/// What version 4 added, after [`ExtrasV3`].
+#[derive(Serialize, Deserialize)]
+struct ExtrasV4 {
+    /// Each clip's style tag, in clip order.
+    styles: Vec<Option<String>>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -218,6 +225,10 @@ pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
         carrier: g.info.carrier.map(|j| j as u32),
     };
     payload.extend(postcard::to_allocvec(&v3).unwrap_or_default());
+    let v4 = ExtrasV4 {
+        styles: g.clips.iter().map(|c| c.style.clone()).collect(),
+    };
+    payload.extend(postcard::to_allocvec(&v4).unwrap_or_default());
     let mut out = Vec::with_capacity(HEADER + payload.len());
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&VERSION.to_le_bytes());
@@ -320,13 +331,30 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
             rest,
         )
     };
+    let (v4, rest) = if version >= 4 {
+        postcard::take_from_bytes::<ExtrasV4>(rest).map_err(corrupt)?
+    } else {
+        (
+            ExtrasV4 {
+                styles: vec![None; file.clips.len()],
+            },
+            rest,
+        )
+    };
     if !rest.is_empty() {
         return Err(bad(format!(
             "corrupt contents: {} bytes left after the graph",
             rest.len()
         )));
     }
-    build(file, &extras, &v3).map_err(bad)
+    if v4.styles.len() != file.clips.len() {
+        return Err(bad(format!(
+            "corrupt contents: {} style tags for {} clips",
+            v4.styles.len(),
+            file.clips.len()
+        )));
+    }
+    build(file, &extras, &v3, v4).map_err(bad)
 }
 
 /// `Err` naming the first value of `values` that is not finite.
@@ -345,7 +373,7 @@ fn finite_floor(what: &str, f: (f64, f64, f64)) -> Result<(), String> {
 }
 
 #[allow(clippy::too_many_lines, reason = "one pass that reads best whole")]
-fn build(f: FileV1, extras: &ExtrasV2, v3: &ExtrasV3) -> Result<MotionGraph, String> {
+fn build(f: FileV1, extras: &ExtrasV2, v3: &ExtrasV3, v4: ExtrasV4) -> Result<MotionGraph, String> {
     let transition = match v3.transition {
         0 => TransitionMethod::Blend,
         1 => TransitionMethod::Inertialize,
@@ -555,7 +583,8 @@ fn build(f: FileV1, extras: &ExtrasV2, v3: &ExtrasV3) -> Result<MotionGraph, Str
     let graph_clips = names
         .into_iter()
         .zip(motions)
-        .map(|(n, m)| GraphClip::new(n, m))
+        .zip(v4.styles)
+        .map(|((n, m), s)| GraphClip::new(n, m).with_style(s))
         .collect();
     Ok(MotionGraph::from_parts(
         skeleton,
@@ -608,6 +637,36 @@ mod tests {
         let g = from_bytes(&tampered(|_, _| {}), "ok").unwrap();
         assert_eq!(g.edges.len(), 16);
         assert_eq!(g.info.measure_beats, Some(4));
+    }
+
+    #[test]
+    fn styles_round_trip_and_a_version_3_file_loads_without_them() {
+        let mut g = crate::sim::tests::graph(Some((50, 4)));
+        let styles = [Some("salsa".to_string()), None];
+        let only = std::sync::Arc::get_mut(&mut g).expect("a fresh graph");
+        for (c, s) in only.clips.iter_mut().zip(styles.iter().cycle()) {
+            c.style.clone_from(s);
+        }
+        let bytes = to_bytes(&g);
+        let back = from_bytes(&bytes, "v4").unwrap();
+        let read: Vec<_> = back.clips.iter().map(|c| c.style.clone()).collect();
+        let want: Vec<_> = g.clips.iter().map(|c| c.style.clone()).collect();
+        assert_eq!(read, want);
+        assert!(read.iter().any(Option::is_some) && read.iter().any(Option::is_none));
+        // The same graph as version 3 wrote it: no style extras, version 3 in the header.
+        let tail = postcard::to_allocvec(&ExtrasV4 { styles: want })
+            .unwrap()
+            .len();
+        let payload = &bytes[HEADER..bytes.len() - tail];
+        let mut old = MAGIC.to_vec();
+        old.extend_from_slice(&3u32.to_le_bytes());
+        old.extend_from_slice(&0u32.to_le_bytes());
+        old.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        old.extend_from_slice(&crc32fast::hash(payload).to_le_bytes());
+        old.extend_from_slice(payload);
+        let v3 = from_bytes(&old, "v3").unwrap();
+        assert!(v3.clips.iter().all(|c| c.style.is_none()));
+        assert_eq!(v3.edges.len(), g.edges.len());
     }
 
     #[test]

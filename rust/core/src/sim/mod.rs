@@ -29,9 +29,13 @@ pub use music::{MEMORY_STEP, PERFORMER_MEMORY};
 mod partner;
 mod random;
 mod seek;
+mod styles;
+pub use styles::{Recognised, SWITCH_AFTER};
 pub mod warp;
 
-pub use modes::{AvoidParams, MODES, Mode, ModeSpec, MusicParams, ParamSpec, SeekParams};
+pub use modes::{
+    AvoidParams, MODES, Mode, ModeSpec, MusicParams, ParamSpec, SeekParams, StyleParams,
+};
 pub use warp::Music;
 use warp::PhaseLock;
 
@@ -244,6 +248,14 @@ pub struct Sim {
     phrases: Option<crate::echo::PhraseRecorder>,
     /// What `echo` answers and how far it has got.
     echo: answer::EchoState,
+    /// The `style` mode's model and plan, made when the mode is set.
+    style_plan: Option<Arc<styles::StylePlan>>,
+    /// The performer's style as last recognised.
+    recognised: Option<styles::Reading>,
+    /// The gestures the performer's poses are read for, and their refractory seconds.
+    gesture_set: Option<(Vec<crate::gesture::GestureTemplate>, f64)>,
+    /// Their spotter, on the performer's body (when both are known).
+    spotter: Option<crate::gesture::GestureSpotter>,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -344,6 +356,10 @@ impl Sim {
             performer_tracker: None,
             phrases: None,
             echo: answer::EchoState::default(),
+            style_plan: None,
+            recognised: None,
+            gesture_set: None,
+            spotter: None,
         };
         sim.front = sim.graph.front_offset();
         sim.place_at(start);
@@ -472,6 +488,10 @@ impl Sim {
         if let Mode::Echo(p) = mode {
             self.echo_index(p.window);
         }
+        if let Mode::Style(p) = mode {
+            self.style_plan(p.window);
+            self.recognise_style();
+        }
     }
 
     /// The performer's latest measurement (`None` to forget it).
@@ -570,6 +590,7 @@ impl Sim {
                 .is_none_or(|b| now - b.0 >= MEMORY_STEP - 1e-9)
             {
                 self.performer_memory.push_back((now, q));
+                self.recognise_style();
             }
         }
         while self
@@ -579,6 +600,92 @@ impl Sim {
         {
             self.performer_memory.pop_front();
         }
+    }
+
+    /// The gestures to spot in the performer's poses (`None` for none), none firing within
+    /// `refractory` seconds of another. They are read once the performer's body is known.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] for a refractory time that is negative or not finite,
+    /// or a performer body that does not name a head, hands and feet (nothing is changed).
+    pub fn set_gestures(
+        &mut self,
+        gestures: Option<(Vec<crate::gesture::GestureTemplate>, f64)>,
+    ) -> Result<(), CoreError> {
+        let before = std::mem::replace(&mut self.gesture_set, gestures);
+        match self.make_spotter_checked() {
+            Ok(s) => {
+                self.spotter = s;
+                Ok(())
+            }
+            Err(e) => {
+                self.gesture_set = before;
+                Err(e)
+            }
+        }
+    }
+
+    fn make_spotter_checked(&self) -> Result<Option<crate::gesture::GestureSpotter>, CoreError> {
+        let (Some((templates, refractory)), Some(tracker)) =
+            (&self.gesture_set, &self.performer_tracker)
+        else {
+            if let Some((_, r)) = &self.gesture_set {
+                if !(r.is_finite() && *r >= 0.0) {
+                    return Err(CoreError::InvalidArgument(format!(
+                        "a refractory time of {r} s"
+                    )));
+                }
+            }
+            return Ok(None);
+        };
+        crate::gesture::GestureSpotter::new(tracker.body().clone(), templates.clone(), *refractory)
+            .map(Some)
+    }
+
+    /// The spotter for a new performer body: none when that body cannot be read for
+    /// gestures (its qualities still can).
+    fn make_spotter(&self) -> Option<crate::gesture::GestureSpotter> {
+        self.make_spotter_checked().ok().flatten()
+    }
+
+    /// Whether gestures are being read (templates given and a performer body that names a
+    /// head, hands and feet).
+    #[must_use]
+    pub fn reads_gestures(&self) -> bool {
+        self.spotter.is_some()
+    }
+
+    /// The performer's pose at `t` seconds on the gesture clock (which goes on while the
+    /// show is paused, so a gesture can resume it): the gesture it completes, if one fires.
+    /// `None` without gestures or a body that names a head, hands and feet.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] for a pose of another number of joints or with a value
+    /// that is not finite, or a time that is not finite (nothing is changed).
+    pub fn observe_gesture(
+        &mut self,
+        t: f64,
+        pose: &[Vec3],
+    ) -> Result<Option<crate::gesture::Detection>, CoreError> {
+        let Some(spotter) = self.spotter.as_mut() else {
+            return Ok(None);
+        };
+        if !t.is_finite() || pose.iter().any(|p| !p.is_finite()) {
+            return Err(CoreError::InvalidArgument(
+                "the performer's pose or its time is not finite".into(),
+            ));
+        }
+        let joints = self
+            .performer_tracker
+            .as_ref()
+            .map_or(0, |tr| tr.body().joints);
+        if pose.len() != joints {
+            return Err(CoreError::InvalidArgument(format!(
+                "a pose of {} joints for a performer body of {joints}",
+                pose.len()
+            )));
+        }
+        Ok(spotter.observe(t, pose))
     }
 
     /// The performer's qualities remembered over the last `seconds`, oldest first.
@@ -597,8 +704,10 @@ impl Sim {
             .clone()
             .and_then(|b| crate::echo::PhraseRecorder::new(b, answer::PHRASE_MEMORY));
         self.performer_tracker = body.map(|b| crate::qualities::QualityTracker::new(b, window));
+        self.spotter = self.make_spotter();
         // Another skeleton's qualities do not compare with these.
         self.performer_memory.clear();
+        self.recognised = None;
         self.set_performer_qualities(None);
         self.set_performer_heading(None);
     }
@@ -634,6 +743,7 @@ impl Sim {
         if let Some(r) = self.phrases.as_mut() {
             r.observe(now, pose);
         }
+
         self.set_performer_qualities(Some(q));
         self.set_performer_heading(heading);
         Ok(self.performer_qualities)
@@ -793,6 +903,7 @@ impl Sim {
                     Mode::Contrast(p) => self.decide_partner_qualities(&cands, &p, true),
                     Mode::Partner(p) => self.decide_partner(&cands, &p),
                     Mode::Echo(p) => self.decide_echo(&cands, &p),
+                    Mode::Style(p) => self.decide_style(&cands, &p),
                     Mode::Random | Mode::External => self.decide_random(&cands, "random walk"),
                 };
                 self.apply(&cands, decision);

@@ -140,6 +140,16 @@ const PAUSE: ParamSpec = ParamSpec {
     doc: "seconds the performer stands still before the dancer answers their phrase",
 };
 
+const STYLE_WINDOW: ParamSpec = ParamSpec {
+    name: "window",
+    unit: "s",
+    default: crate::style::DEFAULT_WINDOW,
+    min: 1.0,
+    max: 30.0,
+    integer: false,
+    doc: "seconds of the performer's movement their style is read from",
+};
+
 /// Every built-in mode, in the order the registry lists them.
 pub const MODES: &[ModeSpec] = &[
     ModeSpec {
@@ -188,6 +198,11 @@ pub const MODES: &[ModeSpec] = &[
         name: "echo",
         doc: "answers the performer's phrase with the nearest one in the database, keeping clear",
         params: &[WINDOW, PAUSE, MIN_DISTANCE, HORIZON, STALE_AFTER],
+    },
+    ModeSpec {
+        name: "style",
+        doc: "recognises the performer's dance style and prefers moves of it, keeping clear",
+        params: &[STYLE_WINDOW, MIN_DISTANCE, HORIZON, STALE_AFTER],
     },
 ];
 
@@ -297,6 +312,24 @@ impl Default for EchoParams {
     }
 }
 
+/// Parameters of `style`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StyleParams {
+    /// Seconds of the performer's movement their style is read from.
+    pub window: f64,
+    /// Keeping clear of the performer.
+    pub avoid: AvoidParams,
+}
+
+impl Default for StyleParams {
+    fn default() -> Self {
+        StyleParams {
+            window: STYLE_WINDOW.default,
+            avoid: AvoidParams::default(),
+        }
+    }
+}
+
 /// The active behaviour.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Mode {
@@ -316,6 +349,8 @@ pub enum Mode {
     Partner(PartnerParams),
     /// Answer the performer's phrases with the nearest ones in the database.
     Echo(EchoParams),
+    /// Moves of the dance style the performer is recognised dancing.
+    Style(StyleParams),
     /// The caller decides (a Python plugin): `step` stops at decision points.
     External,
 }
@@ -333,6 +368,7 @@ impl Mode {
             Mode::Contrast(_) => "contrast",
             Mode::Partner(_) => "partner",
             Mode::Echo(_) => "echo",
+            Mode::Style(_) => "style",
             Mode::External => "external",
         }
     }
@@ -409,6 +445,10 @@ impl Mode {
                 pause: get("pause"),
                 avoid: avoid(),
             }),
+            "style" => Mode::Style(StyleParams {
+                window: get("window"),
+                avoid: avoid(),
+            }),
             _ => Mode::Random,
         })
     }
@@ -450,6 +490,11 @@ impl Mode {
                 v.extend(avoid(&e.avoid));
                 v
             }
+            Mode::Style(s) => {
+                let mut v = vec![("window", s.window)];
+                v.extend(avoid(&s.avoid));
+                v
+            }
         }
     }
 
@@ -461,6 +506,7 @@ impl Mode {
             Mode::Music(m) => Some(&m.avoid),
             Mode::Partner(p) => Some(&p.avoid),
             Mode::Echo(e) => Some(&e.avoid),
+            Mode::Style(s) => Some(&s.avoid),
             Mode::Avoid(a) | Mode::Mirror(a) | Mode::Contrast(a) => Some(a),
             Mode::Random | Mode::External => None,
         }
