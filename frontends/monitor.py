@@ -149,6 +149,18 @@ def render(
             a = snap.answer
             state = "answering with" if a.joined is not None else "on the way to"
             walk.add_row("echo", f"{state} {a.clip} {a.start}-{a.end}  (distance {a.distance:.2f})")
+        if snap.gesture is not None:
+            g = snap.gesture
+            did = f": {g.action}" if g.action else ""
+            ago = snap.time - g.time
+            failed = Text(f"  FAILED {g.error}", style="bold red") if g.error else Text("")
+            walk.add_row(
+                "gesture",
+                Text.assemble(
+                    f"#{g.number} {g.name} ({g.confidence:.2f}) {ago:.1f} s ago{did}",
+                    failed,
+                ),
+            )
         if snap.style is not None:
             walk.add_row("style", f"{snap.style.style}  (confidence {snap.style.confidence:.2f})")
     else:

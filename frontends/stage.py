@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 from frontends.window import NoDisplay, check_display, run_window, settled
 from pyengine.modes import BUILTIN
-from pyengine.show.control import Pause, Resume, SetMode, SetTarget
+from pyengine.show.control import GesturesOn, Pause, Resume, SetMode, SetTarget
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -51,6 +51,7 @@ KEYS = [
     *((str(i + 1), f"mode {name}") for i, name in enumerate(MODE_KEYS)),
     ("space", "pause / resume"),
     ("c", "clear the target"),
+    ("g", "gesture actions on / off"),
     ("h", "this help"),
     ("q, esc", "quit (the engine goes on)"),
 ]
@@ -298,6 +299,8 @@ def run(
                 _send(control, Resume() if paused else Pause())
             elif ev.key == pygame.K_c:
                 _send(control, SetTarget(None))
+            elif ev.key == pygame.K_g and cur is not None:
+                _send(control, GesturesOn(not cur[0].gestures_on))
             elif ev.key == pygame.K_h and view is not None:
                 view.show_help = not view.show_help
 

@@ -226,6 +226,7 @@ QUALITY_NAMES: list[str]
 DEFAULT_QUALITY_WINDOW: float
 GESTURE_THRESHOLD: float
 GESTURE_REFRACTORY: float
+STILL_SPEED: float
 
 @final
 class GestureTemplate:
@@ -392,6 +393,8 @@ class Sim:
     def observe_gesture(self, t: float, pose: npt.ArrayLike) -> dict[str, Any] | None: ...
     @property
     def reads_gestures(self) -> bool: ...
+    @property
+    def performer_landmarks(self) -> tuple[int, int, int, int, int, int] | None: ...
     @property
     def style_names(self) -> list[str]: ...
     def performer_history(self, seconds: float) -> list[tuple[float, list[float]]]: ...

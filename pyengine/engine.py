@@ -34,9 +34,11 @@ from pyengine import _core
 from pyengine import modes as _modes
 from pyengine._core import MotionGraph, Sim
 from pyengine.clock import BeatClock, ClockError
+from pyengine.gestures import GestureAction, GestureRecording, parse_action, pointed_at
 from pyengine.records import (
     Answer,
     Decision,
+    GestureEvent,
     PerformerState,
     Qualities,
     RecognisedStyle,
@@ -194,6 +196,12 @@ class Engine:
         self._clips = graph.clip_names
         self._edge_clip = graph.edge_table()
         self._nodes = graph.nodes()
+        self._gesture: GestureEvent | None = None
+        self._gesture_actions: dict[str, GestureAction] = {}
+        self.gesture_actions_on = True
+        """Whether recognised gestures apply their actions (they are reported either way)."""
+        self._paused_seconds = 0.0
+        self._idle: list[Callable[[], object]] = []
         self.alpha = 0.0
         """Fraction of a tick elapsed since the last one (for renderers), set by `run`."""
         self._last: TickSnapshot = self._snapshot()
@@ -322,6 +330,7 @@ class Engine:
                 self._sim.set_performer_body(None)
                 self._has_body, q = False, None
             self._performer_qualities = None if q is None else _qualities(q)
+            self._spot_gesture(frozen)
         if frozen is not None and self._clock is not None:
             # A clock that reads the performer's motion (the others ignore it).
             self._clock.observe(self._sim.time, frozen)
@@ -342,6 +351,102 @@ class Engine:
             list(names), np.asarray(rest, dtype=np.float32), int(root), float(window)
         )
         self._has_body, self._performer_qualities = True, None
+
+    def set_gestures(
+        self,
+        recordings: Sequence[GestureRecording] | None,
+        actions: Mapping[str, GestureAction | str] | None = None,
+        refractory: float = _core.GESTURE_REFRACTORY,
+    ) -> None:
+        """Read the performer's poses for the gestures of ``recordings`` (None for none),
+        none within ``refractory`` seconds of another, each applying its action from
+        ``actions`` (by gesture name; texts as `pyengine.gestures.parse_action` reads them).
+        The performer's body must be set (`set_performer_body`) for gestures to be read; a
+        recognised gesture is in every later snapshot (`TickSnapshot.gesture`)."""
+        templates = None if recordings is None else [r.template() for r in recordings]
+        parsed = {
+            k: v if isinstance(v, GestureAction) else parse_action(v)
+            for k, v in (actions or {}).items()
+        }
+        self._sim.set_gestures(templates, float(refractory))
+        self._gesture_actions = parsed
+
+    def map_gesture(self, name: str, action: GestureAction | str | None) -> None:
+        """Make gesture ``name`` do ``action`` (None: only report it)."""
+        if action is None:
+            self._gesture_actions.pop(name, None)
+        else:
+            self._gesture_actions[name] = (
+                action if isinstance(action, GestureAction) else parse_action(action)
+            )
+
+    @property
+    def gesture_actions(self) -> Mapping[str, GestureAction]:
+        """What each gesture does, by name."""
+        return MappingProxyType(dict(self._gesture_actions))
+
+    def while_paused(self, callback: Callable[[], object]) -> None:
+        """Call ``callback()`` every few milliseconds while `run` is paused (a performer
+        source keeps feeding poses, so a gesture can resume the show)."""
+        self._idle.append(callback)
+
+    def _gesture_clock(self) -> float:
+        """Seconds on the clock gestures are read on: the simulation's, plus the time spent
+        paused (gestures go on being read while the show stands still)."""
+        return self._sim.time + self._paused_seconds
+
+    def _spot_gesture(self, pose: npt.NDArray[np.float32]) -> None:
+        if not self._sim.reads_gestures:
+            return
+        d = self._sim.observe_gesture(self._gesture_clock(), pose)
+        if d is None:
+            return
+        action = self._gesture_actions.get(d["name"]) if self.gesture_actions_on else None
+        error = None
+        if action is not None:
+            try:
+                self._apply_gesture(action, pose)
+            except (ValueError, TypeError) as e:
+                error = f"{type(e).__name__}: {e}"
+                self._note = f"gesture {d['name']}: {action} failed: {error}"
+        number = 1 if self._gesture is None else self._gesture.number + 1
+        self._gesture = GestureEvent(
+            name=d["name"],
+            confidence=float(d["confidence"]),
+            time=self._sim.time,
+            number=number,
+            seconds=float(d["end"] - d["start"]),
+            action=None if action is None else str(action),
+            error=error,
+        )
+
+    def _apply_gesture(self, action: GestureAction, pose: npt.NDArray[np.float32]) -> None:
+        match action.kind:
+            case "mode":
+                assert action.mode is not None
+                self.set_mode(action.mode, **action.params)
+            case "param":
+                self.set_mode(self._mode, **{**self._params, **action.params})
+            case "target":
+                if action.target == "clear":
+                    self.set_target(None)
+                elif action.target == "performer":
+                    self.set_target((float(pose[0, 0]), float(pose[0, 2])))
+                else:
+                    marks = self._sim.performer_landmarks
+                    if marks is None:
+                        raise ValueError("the performer's skeleton names no head and hands")
+                    at = pointed_at(pose, marks[1], (marks[2], marks[3]), marks[0])
+                    if at is None:
+                        raise ValueError("the performer points at no place on the floor")
+                    w, d = self.stage
+                    self.set_target(
+                        (min(max(at[0], -w / 2), w / 2), min(max(at[1], -d / 2), d / 2))
+                    )
+            case "pause":
+                self.paused = True
+            case "resume":
+                self.paused = False
 
     def warn(self, note: str) -> None:
         """Show ``note`` to the operator in the next snapshots (a failed request, a plugin)."""
@@ -414,10 +519,20 @@ class Engine:
             if should_stop is not None and should_stop():
                 break
             if self.paused:
-                # Time stands still: no debt builds up, the loop keeps polling.
+                # Time stands still: no debt builds up, the loop keeps polling (and the
+                # performer's gestures keep being read, on a clock that goes on).
                 time.sleep(0.005)
-                last = time.perf_counter_ns()
+                now = time.perf_counter_ns()
+                self._paused_seconds += (now - last) / 1e9
+                last = now
                 acc = 0
+                for callback in list(self._idle):
+                    try:
+                        callback()
+                    except Exception as e:  # a broken source must not stop the show
+                        self._note = f"{callback!r} raised {e!r} while paused; dropped"
+                        warnings.warn(self._note, RuntimeWarning, stacklevel=2)
+                        self._idle.remove(callback)
                 continue
             if not realtime:
                 n = 1024 if total is None else min(1024, total - ticks)
@@ -595,6 +710,8 @@ class Engine:
             facing=None if facing is None else facing[0],
             answer=None if answer is None else Answer(**answer),
             style=None if style is None else RecognisedStyle(*style),
+            gesture=self._gesture,
+            gestures_on=self._sim.reads_gestures and self.gesture_actions_on,
         )
 
 

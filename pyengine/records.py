@@ -201,6 +201,27 @@ class RecognisedStyle:
 
 
 @dataclass(frozen=True)
+class GestureEvent:
+    """A gesture the performer made, as the spotter recognised it."""
+
+    name: str
+    confidence: float
+    """0 at the gesture's threshold, 1 for its recording itself."""
+    time: float
+    """Simulation seconds when it was recognised."""
+    number: int
+    """Gestures recognised since the engine started, this one included: a subscriber that
+    missed snapshots tells a new gesture by a higher number."""
+    seconds: float
+    """How long the matched movement lasted."""
+    action: str | None
+    """What it did (an action's text, `pyengine.gestures`), or None if it is not mapped or
+    gesture actions are off."""
+    error: str | None = None
+    """Why its action failed, if it did."""
+
+
+@dataclass(frozen=True)
 class ClockState:
     """The beat clock at one tick (`pyengine.clock`): the live music's tempo, meter and phase,
     with times on the engine's clock."""
@@ -281,6 +302,10 @@ class TickSnapshot:
     """What the `echo` mode is answering, while it is."""
     style: RecognisedStyle | None = None
     """The performer's style as the `style` mode recognises it, in that mode."""
+    gesture: GestureEvent | None = None
+    """The latest gesture recognised, if any (it stays until the next one)."""
+    gestures_on: bool = False
+    """Gestures are read and their actions applied (`Engine.set_gestures`)."""
 
 
 @dataclass(frozen=True)

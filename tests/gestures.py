@@ -14,11 +14,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pyengine import _core
 from tests.reference import qmul, rest_of
+
+if TYPE_CHECKING:
+    from pathlib import Path
 
 GESTURES = {"arms_up": 1.2, "right_up": 1.0, "clap": 1.2}
 """Each gesture's duration at its own speed, seconds."""
@@ -89,10 +93,20 @@ def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 def gesture_frames(
     m: _core.Motion, frame: int, name: str, seconds: float, amplitude: float = 1.0
 ) -> np.ndarray:
-    """Global positions (F, J, 3) of gesture ``name`` made from ``m``'s pose at ``frame``,
-    lasting ``seconds`` (at ``m``'s frame rate), reaching ``amplitude`` of the way to its
-    key pose. Each moved upper arm and forearm turns (the shortest way) towards the
-    gesture's direction for it (a raised arm straightens, whatever its bend in the dance)."""
+    """Global positions (F, J, 3) of `gesture_locals`."""
+    rots, trans = gesture_locals(m, frame, name, seconds, amplitude)
+    out, _ = _core.forward_kinematics([int(p) for p in m.parents], rots, trans)
+    return out
+
+
+def gesture_locals(
+    m: _core.Motion, frame: int, name: str, seconds: float, amplitude: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Local rotations (F, J, 4) and translations (F, J, 3) of gesture ``name`` made from
+    ``m``'s pose at ``frame``, lasting ``seconds`` (at ``m``'s frame rate), reaching
+    ``amplitude`` of the way to its key pose. Each moved upper arm and forearm turns (the
+    shortest way) towards the gesture's direction for it (a raised arm straightens, whatever
+    its bend in the dance)."""
     names, parents = m.joint_names, [int(p) for p in m.parents]
     arms = Arms.of(names, parents)
     local = m.local_rotations()[frame].astype(np.float64)
@@ -145,9 +159,7 @@ def gesture_frames(
                 r = _arc(d_f, _toward(d_f, fore_dir, w))
                 rot[e] = qmul(qinv(g_u), qmul(r, qmul(q_u, g0[e])))
         frames.append(rot)
-    rots = np.array(frames, dtype=np.float32)
-    out, _ = _core.forward_kinematics(parents, rots, np.repeat(trans[None], n, axis=0))
-    return out
+    return np.array(frames, dtype=np.float32), np.repeat(trans[None], n, axis=0)
 
 
 def splice(
@@ -214,3 +226,30 @@ def score(
             hit[k] = True
             delays.append(t - truth[k][2])
     return (sum(hit) / max(len(truth), 1), false, delays)
+
+
+def write_take_with_gestures(
+    m: _core.Motion, path: Path, at: list[tuple[int, str]]
+) -> list[tuple[str, float, float]]:
+    """Write ``m`` as a BVH take with gesture ``name`` made at each ``(frame, name)`` (the take
+    stopping there, as in `splice`); returns each gesture's ``(name, start, end)`` seconds."""
+    rots = m.local_rotations()
+    trans = m.local_translations()
+    ft = m.frame_time
+    parts_r, parts_t, truth, done, t = [], [], [], 0, 0.0
+    for frame, name in sorted(at):
+        parts_r.append(rots[done:frame])
+        parts_t.append(trans[done:frame])
+        t += (frame - done) * ft
+        r, tr = gesture_locals(m, frame, name, GESTURES[name])
+        parts_r.append(r)
+        parts_t.append(tr)
+        truth.append((name, t, t + (len(r) - 1) * ft))
+        t += len(r) * ft
+        done = frame
+    parts_r.append(rots[done:])
+    parts_t.append(trans[done:])
+    with _core.BvhWriter(path, m) as w:
+        for r, tr in zip(np.concatenate(parts_r), np.concatenate(parts_t), strict=True):
+            w.append_local(r.astype(np.float64), tr.astype(np.float64))
+    return truth

@@ -16,7 +16,7 @@ import traceback
 from typing import TYPE_CHECKING
 
 from pyengine._core import BvhError, GraphFileError
-from pyengine.cli import library, natnet, show
+from pyengine.cli import gesture, library, natnet, show
 from pyengine.database import DatabaseError
 
 if TYPE_CHECKING:
@@ -29,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="duet", description="Duet: a virtual dance partner for live performance."
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for part in (library, natnet, show):
+    for part in (library, natnet, show, gesture):
         part.add_commands(sub)
     return p
 

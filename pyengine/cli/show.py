@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES, PHASE_LOCK
-from pyengine.cli.args import add_natnet_client, pair, param, size
+from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES, GESTURE_REFRACTORY, PHASE_LOCK
+from pyengine.cli.args import add_natnet_client, pair, param, positive, size
 from pyengine.data import default_data_dir
 from pyengine.engine import DEFAULT_PLUGIN_BUDGET
 from pyengine.graph import load_graph
@@ -21,7 +21,9 @@ if TYPE_CHECKING:
     import argparse
     from collections.abc import Callable
 
+    from pyengine.engine import Engine
     from pyengine.records import Telemetry, TickSnapshot
+    from pyengine.show.config import Config
     from pyengine.show.control import Request
     from pyengine.show.remote import RemoteEngine
     from pyengine.show.server import Show
@@ -103,6 +105,7 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
     target = args.target or cfg.engine.get("target")
     if target is not None:
         engine.set_target((float(target[0]), float(target[1])))
+    _gestures(engine, args, cfg)
     server = client = None
     source = "none"
     replay = args.replay
@@ -157,6 +160,32 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
             server.stop()
         raise
     return show, publish
+
+
+def _gestures(engine: Engine, args: argparse.Namespace, cfg: Config) -> None:
+    """The gestures of the setup file and the options (``--gestures``, ``--gesture``)."""
+    from pyengine.gestures import GestureError, load_recordings, parse_actions
+
+    g = cfg.gestures
+    where = args.gestures
+    if where is None and g.get("recordings"):
+        assert cfg.source is not None
+        where = cfg.source.parent / str(g["recordings"])  # relative to the file
+    actions = parse_actions(dict(g.get("actions", {})))
+    actions.update(parse_actions(args.gesture or []))
+    if where is None:
+        if actions:
+            raise GestureError("gesture actions are given but no recordings (--gestures DIR)")
+        return
+    recordings = load_recordings(where)
+    unknown = sorted(set(actions) - {r.name for r in recordings})
+    if unknown:
+        raise GestureError(f"{where}: no recording of the gesture {', '.join(unknown)}")
+    engine.set_gestures(
+        recordings,
+        actions,
+        args.gesture_refractory or float(g.get("refractory", GESTURE_REFRACTORY)),
+    )
 
 
 def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
@@ -370,6 +399,25 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         metavar="FRACTION",
         help="in a measure-synchronous graph with a confident clock, the playback rate stays "
         f"within 1 +- this (default {PHASE_LOCK['band']:g}, at most {PHASE_LOCK['max_band']:g})",
+    )
+    p.add_argument(
+        "--gestures",
+        type=Path,
+        metavar="DIR",
+        help="gesture recordings to read the performer for (a folder or one file)",
+    )
+    p.add_argument(
+        "--gesture",
+        action="append",
+        metavar="NAME=ACTION",
+        help="what a gesture does (repeatable): mode:NAME[,P=V], param:NAME=VALUE, "
+        "target:performer|pointed|clear, pause, resume, none",
+    )
+    p.add_argument(
+        "--gesture-refractory",
+        type=positive,
+        metavar="S",
+        help=f"seconds after a gesture in which no other fires (default {GESTURE_REFRACTORY:g})",
     )
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")

@@ -684,7 +684,8 @@ def follow(engine: Engine, client: NatNetClient) -> EngineSubscription:
     """Make ``client``'s performer the ``engine``'s: after each engine tick a newer pose, if
     one came, becomes the performer (position, velocity from the stream's timestamps, whole
     pose). No new frame means no update, so the engine's stale-performer rule sees a stream
-    that stopped. A frame the engine refuses is skipped with a note, never unsubscribing.
+    that stopped. While the engine is paused its poses still come (so a gesture can resume
+    it). A frame the engine refuses is skipped with a note, never unsubscribing.
     Returns the engine subscription (unsubscribe to stop following)."""
     last: list[int | None] = [None]
     body: list[object] = [None]
@@ -708,4 +709,5 @@ def follow(engine: Engine, client: NatNetClient) -> EngineSubscription:
             # this frame only: following must outlive any one frame.
             engine.warn(f"performer frame {pose.frame_number} skipped: {e}")
 
+    engine.while_paused(lambda: feed(None))
     return engine.subscribe(feed)

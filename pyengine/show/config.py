@@ -29,6 +29,15 @@ warp_band = 0.12              # the phase lock's playback-rate band (measure gra
 [modes.avoid]
 min_distance = 1.2
 
+[gestures]
+recordings = "gestures"      # a folder of recordings (duet gesture record), or one file
+refractory = 1.5             # seconds after a gesture in which no other fires
+
+[gestures.actions]           # what each gesture does (pyengine.gestures: the action texts)
+arms_up = "mode:echo"
+right_up = "target:pointed"
+clap = "pause"
+
 [publish]
 address = "tcp://127.0.0.1:5570"
 control = "tcp://127.0.0.1:5571"   # default: the next port
@@ -65,6 +74,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
         "warp_band": (int, float),
     },
     "publish": {"address": str, "control": str, "keys": str},
+    "gestures": {"recordings": str, "refractory": (int, float), "actions": dict},
 }
 
 
@@ -79,6 +89,7 @@ class Config:
     engine: dict[str, Any] = field(default_factory=dict)
     modes: dict[str, dict[str, Any]] = field(default_factory=dict)
     publish: dict[str, Any] = field(default_factory=dict)
+    gestures: dict[str, Any] = field(default_factory=dict)
     source: Path | None = None
 
     @classmethod

@@ -51,11 +51,27 @@ class Cue:
 
 
 @dataclass(frozen=True)
+class MapGesture:
+    """Make gesture ``name`` do ``action`` (an action's text, `pyengine.gestures`), or only
+    report it with None."""
+
+    name: str
+    action: str | None = None
+
+
+@dataclass(frozen=True)
+class GesturesOn:
+    """Turn the gestures' actions on or off (gestures are still recognised and reported)."""
+
+    on: bool
+
+
+@dataclass(frozen=True)
 class Status:
     """Ask for the engine's state; changes nothing."""
 
 
-Request = SetMode | SetTarget | Pause | Resume | Tap | Cue | Status
+Request = SetMode | SetTarget | Pause | Resume | Tap | Cue | MapGesture | GesturesOn | Status
 
 COMMANDS: dict[str, type[Request]] = {
     "mode": SetMode,
@@ -64,6 +80,8 @@ COMMANDS: dict[str, type[Request]] = {
     "resume": Resume,
     "tap": Tap,
     "cue": Cue,
+    "gesture": MapGesture,
+    "gestures": GesturesOn,
     "status": Status,
 }
 _NAMES = {cls: name for name, cls in COMMANDS.items()}

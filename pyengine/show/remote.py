@@ -18,6 +18,8 @@ import zmq
 from pyengine.show.addresses import control_address, tcp_address
 from pyengine.show.control import (
     ControlError,
+    GesturesOn,
+    MapGesture,
     Pause,
     Reply,
     Request,
@@ -119,6 +121,14 @@ class RemoteEngine:
 
     def resume(self) -> Reply:
         return self.request(Resume())
+
+    def map_gesture(self, name: str, action: str | None) -> Reply:
+        """Make gesture ``name`` do ``action`` (None: only report it)."""
+        return self.request(MapGesture(name, action))
+
+    def gestures_on(self, on: bool) -> Reply:
+        """Turn the gestures' actions on or off."""
+        return self.request(GesturesOn(on))
 
     def status(self) -> Reply:
         return self.request(Status())

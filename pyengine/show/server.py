@@ -27,6 +27,8 @@ from pyengine.show.addresses import control_address
 from pyengine.show.control import (
     ControlError,
     Cue,
+    GesturesOn,
+    MapGesture,
     Pause,
     Reply,
     Request,
@@ -258,6 +260,10 @@ class Show:
                     e.tap()
                 case Cue():
                     e.cue()
+                case MapGesture(name, action):
+                    e.map_gesture(name, action)
+                case GesturesOn(on):
+                    e.gesture_actions_on = on
                 case Status():
                     pass
         except (ValueError, TypeError) as err:

@@ -30,8 +30,9 @@ pub const SAMPLE: usize = 28;
 /// The score under which a template matches when its own threshold is not given: the mean
 /// distance per template sample, in sample units (body sizes, and body sizes per quarter
 /// second for the rates); lower for a
-/// template that moves little ([`STILL_SHARE`]).
-pub const DEFAULT_THRESHOLD: f64 = 0.3;
+/// template that moves little ([`STILL_SHARE`]). Set on salsa (`tests/test_gestures.py`):
+/// 0.3 missed 8% of the gestures made in it, 0.36 fired four times in 15 minutes without.
+pub const DEFAULT_THRESHOLD: f64 = 0.33;
 /// A template's threshold when not given is at most this share of its score against
 /// holding still in its first or last pose: a match must be nearer the gesture than
 /// standing still is (a gesture that moves little gets a lower threshold).

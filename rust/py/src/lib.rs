@@ -37,6 +37,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<gesture::PyGestureSpotter>()?;
     m.add("GESTURE_THRESHOLD", duet_core::gesture::DEFAULT_THRESHOLD)?;
     m.add("GESTURE_REFRACTORY", duet_core::gesture::DEFAULT_REFRACTORY)?;
+    m.add("STILL_SPEED", duet_core::echo::STILL)?;
     m.add_class::<echo::PyPhraseIndex>()?;
     m.add_class::<style::PyStyleModel>()?;
     m.add_function(wrap_pyfunction!(style::style_features, m)?)?;

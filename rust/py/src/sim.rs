@@ -268,6 +268,13 @@ impl PySim {
         d.map(|d| crate::gesture::detection(py, &d)).transpose()
     }
 
+    /// The performer body's (pelvis, head, left hand, right hand, left foot, right foot)
+    /// joint indices, when it names them all.
+    #[getter]
+    fn performer_landmarks(&self) -> Option<[usize; 6]> {
+        self.inner.performer_landmarks()
+    }
+
     /// Whether gestures are read (templates given, and a performer body naming a head,
     /// hands and feet).
     #[getter]

@@ -648,6 +648,12 @@ impl Sim {
         self.make_spotter_checked().ok().flatten()
     }
 
+    /// The performer body's pelvis, head, hands and feet (joint indices), when it names them.
+    #[must_use]
+    pub fn performer_landmarks(&self) -> Option<[usize; 6]> {
+        self.performer_tracker.as_ref()?.body().landmarks
+    }
+
     /// Whether gestures are being read (templates given and a performer body that names a
     /// head, hands and feet).
     #[must_use]
