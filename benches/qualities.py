@@ -7,7 +7,8 @@ Run by hand (not a test): ``python benches/qualities.py``. Measures, with the ta
 - the live tracker (`_core.QualityTracker.observe`, smoothed, one call per frame through the
   binding, as the engine calls it for every performer pose);
 - a whole take at once (`Motion.qualities`: FK and every frame's qualities in the core);
-- the same definitions in numpy, one frame at a time, in the same run (the peer).
+- the same definitions in numpy, one frame at a time, in the same run (the peer; without
+  the tempo, which needs the stream's history).
 """
 
 from __future__ import annotations

@@ -286,7 +286,7 @@ TAKES: dict[str, list[str]] = {
 
 # Each take's dance style, for the `style` mode: the takes led by the arms (waves, bounces)
 # against those led by the feet (steps, walks, turns), the split the qualities of movement
-# tell apart best in these takes (87% of 4 s windows, each take left out of the model).
+# tell apart best in these takes (85% of 4 s windows, each take left out of the model).
 STYLES: dict[str, str] = {
     "steps_and_turns": "steps",
     "waves": "arms",

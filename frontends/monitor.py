@@ -140,7 +140,7 @@ def render(
             walk.add_row(
                 "moving",
                 f"energy {q.energy:.2f}/s  expansion {q.expansion:.2f}  level {q.level:.2f}  "
-                f"symmetry {q.symmetry:.2f}",
+                f"symmetry {q.symmetry:.2f}  tempo {q.tempo:.1f}/s",
             )
         if snap.facing is not None:
             them = "" if p.facing is None else f"  performer {math.degrees(p.facing):3.0f}° off"

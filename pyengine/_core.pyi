@@ -375,7 +375,7 @@ class Sim:
     @property
     def music_energy(self) -> float | None: ...
     def set_performer_qualities(
-        self, qualities: tuple[float, float, float, float] | list[float] | None = None
+        self, qualities: tuple[float, float, float, float, float] | list[float] | None = None
     ) -> None: ...
     def set_performer_body(
         self,

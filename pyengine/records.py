@@ -42,6 +42,8 @@ class Qualities:
     """Mean height of the pelvis and the head over the size (about 0.7 standing)."""
     symmetry: float
     """1 for a mirror-symmetric pose, less the more the two sides differ."""
+    tempo: float
+    """Accents of the movement (peaks of its speed) per second over the last 4 s."""
 
 
 @dataclass(frozen=True)

@@ -15,8 +15,29 @@ from pyengine.records import Qualities
 HANDS_FEET_HEAD = ("Hand", "Foot", "Head", "hand", "foot", "head")
 
 
+def tempo_reference(energy: np.ndarray, dt: float) -> np.ndarray:
+    """Tempo by its definition: accents per second over the last 4 s, an accent a peak of the
+    speed smoothed over 0.08 s that is at least 1.2 times its 1 s mean and 0.15 body sizes a
+    second, 0.2 s at least after the one before (backward-Euler filters)."""
+    fast = slow = float(energy[0])
+    rising, peak, times, out = False, 0.0, [], [0.0]
+    for k in range(1, len(energy)):
+        before = fast
+        fast += (energy[k] - fast) * dt / (0.08 + dt)
+        slow += (energy[k] - slow) * dt / (1.0 + dt)
+        if fast > before:
+            rising, peak = True, fast
+        elif rising:
+            rising = False
+            t0 = (k - 1) * dt
+            if (not times or t0 - times[-1] >= 0.2) and peak >= 0.15 and peak >= 1.2 * slow:
+                times.append(t0)
+        out.append(sum(1 for a in times if k * dt - a <= 4.0) / 4.0)
+    return np.array(out)
+
+
 def reference(m: pyengine.Motion) -> np.ndarray:
-    """The definitions in numpy: (F, 4) energy, expansion, level, symmetry."""
+    """The definitions in numpy: (F, 5) energy, expansion, level, symmetry, tempo."""
     p = m.global_positions().astype(np.float64)
     names = m.joint_names
     # The height the joints span in the rest pose (offsets summed down the tree).
@@ -62,11 +83,12 @@ def reference(m: pyengine.Motion) -> np.ndarray:
     d = ((rp - c[:, None]) * axis[:, None]).sum(axis=2)
     mirrored = rp - 2.0 * d[:, :, None] * axis[:, None]
     symmetry = 1.0 - np.linalg.norm(p[:, la] - mirrored, axis=2).mean(axis=1) / size
-    return np.stack([energy, expansion, level, np.clip(symmetry, 0, 1)], axis=1)
+    tempo = tempo_reference(energy, m.frame_time)
+    return np.stack([energy, expansion, level, np.clip(symmetry, 0, 1), tempo], axis=1)
 
 
 def test_the_core_computes_the_definitions() -> None:
-    assert _core.QUALITY_NAMES == ["energy", "expansion", "level", "symmetry"]
+    assert _core.QUALITY_NAMES == ["energy", "expansion", "level", "symmetry", "tempo"]
     for clip in pyengine.load_default_database():
         got = clip.motion.qualities()
         want = reference(clip.motion)
@@ -75,6 +97,8 @@ def test_the_core_computes_the_definitions() -> None:
     q = pyengine.load_default_database()["party"].motion.qualities()
     assert q[:, 0].max() > 0.5
     assert 0.55 < np.median(q[:, 2]) < 0.8  # standing
+    # Steps at 120 BPM hit about twice a second.
+    assert 1.0 < np.median(q[400:, 4]) < 4.0, np.median(q[400:, 4])
 
 
 @pytest.mark.salsa

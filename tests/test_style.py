@@ -34,19 +34,19 @@ def test_the_style_feature_is_its_definition() -> None:
     q = m.qualities()
     got = _core.style_features(q, m.frame_time, 4.0, 1.5)
     np.testing.assert_allclose(got, numpy_features(q, m.frame_time, 4.0, 1.5), rtol=1e-9)
-    assert _core.style_features(q[:10], m.frame_time).shape == (0, 8)
+    assert _core.style_features(q[:10], m.frame_time).shape == (0, 2 * len(_core.QUALITY_NAMES))
     with pytest.raises(ValueError, match="window 0 s is not a duration"):
         _core.style_features(q, m.frame_time, 0.0)
 
 
 def test_the_model_is_the_nearest_centroid() -> None:
     rng = np.random.default_rng(1)
-    a = rng.normal([0, 0, 0, 0, 1, 1, 1, 1], 0.1, size=(20, 8))
-    b = rng.normal([1, 3, 0, 0, 1, 1, 1, 1], 0.1, size=(20, 8))
+    a = rng.normal([0, 0, 0, 0, 0, 1, 1, 1, 1, 1], 0.1, size=(20, 10))
+    b = rng.normal([1, 3, 0, 0, 2, 1, 1, 1, 1, 1], 0.1, size=(20, 10))
     model = _core.StyleModel(["a"] * 20 + ["b"] * 20, np.vstack([a, b]))
     assert model.names == ["a", "b"]
     scale = np.vstack([a, b]).std(axis=0)
-    for x in rng.normal([0.6, 1.5, 0, 0, 1, 1, 1, 1], 0.5, size=(50, 8)):
+    for x in rng.normal([0.6, 1.5, 0, 0, 1, 1, 1, 1, 1, 1], 0.5, size=(50, 10)):
         d = [np.linalg.norm((x - c.mean(axis=0)) / scale) for c in (a, b)]
         name, confidence = model.classify(x)
         assert name == "ab"[int(np.argmin(d))]
@@ -108,7 +108,7 @@ def dance_styles(mode: str, seed: int, minutes: float = 3.0) -> tuple[float, flo
 def test_the_style_mode_dances_the_performers_style() -> None:
     # Measured, seeds 0 / 1 / 2 (3 minutes): recognised right 82% of the time (the walking
     # take's side steps and turn read as the arms' style in some windows); the dancer in
-    # the performer's style 81 / 80 / 79% of the time, against 47 / 53 / 54% in random and
+    # the performer's style 85 / 78 / 74% of the time, against 47 / 53 / 54% in random and
     # 51 / 47 / 58% in avoid.
     right, styled = dance_styles("style", 0)
     _, random = dance_styles("random", 0)

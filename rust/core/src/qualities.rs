@@ -14,6 +14,10 @@
 //! - `symmetry`: 1 minus the mean distance between each left joint and its right twin mirrored
 //!   across the body's sagittal plane (through the centroid, across the left-right axis), over
 //!   the size; 1 for a mirror-symmetric pose.
+//! - `tempo`: accents per second over the last [`TEMPO_WINDOW`] seconds, an accent a peak of
+//!   the body's speed (its energy, lightly smoothed) that stands out from the speed of the
+//!   last second ([`Accents`]): how often the movement hits, not how much it moves. One pose
+//!   has none (0); a take's frames and a live stream count them causally, the same way.
 //!
 //! A [`QualityTracker`] smooths them over a window (a first-order filter, time constant the
 //! window) for a live stream.
@@ -179,24 +183,41 @@ pub struct Qualities {
     pub level: f64,
     /// 1 for a mirror-symmetric pose, less the more the two sides differ.
     pub symmetry: f64,
+    /// Accents of the movement per second over the last [`TEMPO_WINDOW`] seconds.
+    pub tempo: f64,
 }
 
+/// Seconds over which the accents of the movement are counted for its tempo.
+pub const TEMPO_WINDOW: f64 = 4.0;
+
 impl Qualities {
+    /// How many qualities there are.
+    pub const COUNT: usize = 5;
     /// The names of the fields, in order (the binding and the docs read them).
-    pub const NAMES: [&'static str; 4] = ["energy", "expansion", "level", "symmetry"];
+    pub const NAMES: [&'static str; Qualities::COUNT] =
+        ["energy", "expansion", "level", "symmetry", "tempo"];
 
     /// The fields in [`Qualities::NAMES`]' order.
     #[must_use]
-    pub fn to_array(&self) -> [f64; 4] {
-        [self.energy, self.expansion, self.level, self.symmetry]
+    pub fn to_array(&self) -> [f64; Qualities::COUNT] {
+        [
+            self.energy,
+            self.expansion,
+            self.level,
+            self.symmetry,
+            self.tempo,
+        ]
     }
 
-    fn from_array(a: [f64; 4]) -> Qualities {
+    /// The qualities from their values in [`Qualities::NAMES`]' order.
+    #[must_use]
+    pub fn from_array(a: [f64; Qualities::COUNT]) -> Qualities {
         Qualities {
             energy: a[0],
             expansion: a[1],
             level: a[2],
             symmetry: a[3],
+            tempo: a[4],
         }
     }
 
@@ -206,7 +227,7 @@ impl Qualities {
         if all.is_empty() {
             return Qualities::default();
         }
-        let mut sum = [0.0; 4];
+        let mut sum = [0.0; Qualities::COUNT];
         for q in all {
             for (s, v) in sum.iter_mut().zip(q.to_array()) {
                 *s += v;
@@ -271,6 +292,66 @@ pub fn pose_qualities(body: &Body, pose: &[Vec3], before: Option<(&[Vec3], f64)>
         expansion,
         level: f64::from(level / size),
         symmetry,
+        tempo: 0.0,
+    }
+}
+
+/// Seconds of the light smoothing of the speed whose peaks are accents.
+const ACCENT_SMOOTHING: f64 = 0.08;
+/// Seconds of the slow mean an accent must stand out from.
+const ACCENT_BASELINE: f64 = 1.0;
+/// An accent peaks at least this many times the slow mean of the speed...
+const ACCENT_RATIO: f64 = 1.2;
+/// ...and at least this fast (body sizes a second: a little above stillness).
+const ACCENT_FLOOR: f64 = 0.15;
+/// Seconds at least between two accents (no movement accents faster than ~5 a second).
+const ACCENT_GAP: f64 = 0.2;
+
+/// Counts the accents of a speed signal as it comes, for the `tempo` quality.
+#[derive(Debug, Clone, Default)]
+pub struct Accents {
+    last: Option<f64>,
+    fast: f64,
+    slow: f64,
+    rising: bool,
+    peak: f64,
+    times: std::collections::VecDeque<f64>,
+}
+
+impl Accents {
+    /// The speed (energy) at `t` seconds; returns the accents per second over the last
+    /// [`TEMPO_WINDOW`] seconds (a time not after the last starts afresh).
+    pub fn observe(&mut self, t: f64, speed: f64) -> f64 {
+        let Some(t0) = self.last.filter(|&t0| t > t0) else {
+            *self = Accents {
+                last: Some(t),
+                fast: speed,
+                slow: speed,
+                ..Accents::default()
+            };
+            return 0.0;
+        };
+        let dt = t - t0;
+        self.last = Some(t);
+        let before = self.fast;
+        // Backward Euler filters: stable at any rate.
+        self.fast += (speed - self.fast) * dt / (ACCENT_SMOOTHING + dt);
+        self.slow += (speed - self.slow) * dt / (ACCENT_BASELINE + dt);
+        if self.fast > before {
+            self.rising = true;
+            self.peak = self.fast;
+        } else if self.rising {
+            // The smoothed speed has turned down: the sample before was a peak.
+            self.rising = false;
+            let apart = self.times.back().is_none_or(|&a| t0 - a >= ACCENT_GAP);
+            if apart && self.peak >= ACCENT_FLOOR && self.peak >= ACCENT_RATIO * self.slow {
+                self.times.push_back(t0);
+            }
+        }
+        while self.times.front().is_some_and(|&a| t - a > TEMPO_WINDOW) {
+            self.times.pop_front();
+        }
+        self.times.len() as f64 / TEMPO_WINDOW
     }
 }
 
@@ -280,6 +361,7 @@ pub fn pose_qualities(body: &Body, pose: &[Vec3], before: Option<(&[Vec3], f64)>
 pub fn take_qualities(body: &Body, positions: &[Vec3], joints: usize, dt: f64) -> Vec<Qualities> {
     let frames = positions.len() / joints.max(1);
     let frame = |f: usize| &positions[f * joints..(f + 1) * joints];
+    let mut accents = Accents::default();
     (0..frames)
         .map(|f| {
             let other = if f > 0 {
@@ -288,7 +370,9 @@ pub fn take_qualities(body: &Body, positions: &[Vec3], joints: usize, dt: f64) -
                 (f + 1).min(frames - 1)
             };
             let before = (other != f).then(|| (frame(other), dt));
-            pose_qualities(body, frame(f), before)
+            let mut q = pose_qualities(body, frame(f), before);
+            q.tempo = accents.observe(f as f64 * dt, q.energy);
+            q
         })
         .collect()
 }
@@ -301,6 +385,7 @@ pub struct QualityTracker {
     last: Option<(f64, Vec<Vec3>)>,
     smoothed: Option<Qualities>,
     heading: Option<f64>,
+    accents: Accents,
 }
 
 impl QualityTracker {
@@ -313,6 +398,7 @@ impl QualityTracker {
             last: None,
             smoothed: None,
             heading: None,
+            accents: Accents::default(),
         }
     }
 
@@ -330,7 +416,11 @@ impl QualityTracker {
             _ => None,
         };
         let dt = before.map_or(0.0, |b| b.1);
-        let now = pose_qualities(&self.body, pose, before);
+        let mut now = pose_qualities(&self.body, pose, before);
+        if before.is_none() {
+            self.accents = Accents::default();
+        }
+        now.tempo = self.accents.observe(t, now.energy);
         let q = match (self.smoothed, before) {
             (Some(s), Some(_)) => {
                 // Backward Euler of dq/dt = (now - q) / window: stable at any rate.
@@ -383,6 +473,31 @@ pub(crate) mod tests {
             Vec3::new(-0.1, 0.0, 0.0),
         ];
         (names, rest)
+    }
+
+    #[test]
+    fn tempo_counts_the_accents_of_the_speed() {
+        // A speed beating 2.5 times a second at 100 fps: 2.5 accents a second once the
+        // window is full; a steady speed, stillness and a tremor under the floor: none.
+        let rate = |f: &dyn Fn(f64) -> f64| {
+            let mut a = Accents::default();
+            (0..800)
+                .map(|k| {
+                    let t = f64::from(k) / 100.0;
+                    a.observe(t, f(t))
+                })
+                .last()
+                .unwrap()
+        };
+        let beat = rate(&|t| 0.5 + 0.4 * (std::f64::consts::TAU * 2.5 * t).sin());
+        assert!((beat - 2.5).abs() <= 0.25 + 1e-9, "{beat}");
+        assert!(rate(&|_| 0.6).abs() < 1e-12);
+        assert!(rate(&|_| 0.0).abs() < 1e-12);
+        let tremor = rate(&|t| 0.05 + 0.04 * (std::f64::consts::TAU * 3.0 * t).sin());
+        assert!(tremor.abs() < 1e-12, "{tremor}");
+        // Faster than an accent can come (every 0.2 s at most): counted at most 5 a second.
+        let buzz = rate(&|t| 0.5 + 0.4 * (std::f64::consts::TAU * 9.0 * t).sin());
+        assert!(buzz <= 5.0 + 1e-9, "{buzz}");
     }
 
     #[test]

@@ -17,13 +17,14 @@ pub const DEFAULT_WINDOW: f64 = 4.0;
 pub fn window_feature(frames: &[Qualities]) -> [f64; FEATURE] {
     let n = frames.len().max(1) as f64;
     let mean = Qualities::mean(frames).to_array();
-    let mut var = [0.0; 4];
+    let mut var = [0.0; Qualities::COUNT];
     for q in frames {
         for (v, (x, m)) in var.iter_mut().zip(q.to_array().iter().zip(&mean)) {
             *v += (x - m) * (x - m) / n;
         }
     }
-    std::array::from_fn(|i| if i < 4 { mean[i] } else { var[i - 4].sqrt() })
+    let k = Qualities::COUNT;
+    std::array::from_fn(|i| if i < k { mean[i] } else { var[i - k].sqrt() })
 }
 
 /// The features of a take's windows of `window` seconds every `hop` seconds, at `frame_time`.
@@ -149,6 +150,7 @@ mod tests {
             expansion,
             level: 0.7,
             symmetry: 0.9,
+            tempo: 2.0,
         }
     }
 
@@ -156,14 +158,14 @@ mod tests {
     fn a_window_is_its_mean_and_spread() {
         let f = window_feature(&[q(1.0, 0.2), q(3.0, 0.4)]);
         assert!(
-            (f[0] - 2.0).abs() < 1e-12 && (f[4] - 1.0).abs() < 1e-12,
+            (f[0] - 2.0).abs() < 1e-12 && (f[5] - 1.0).abs() < 1e-12,
             "{f:?}"
         );
         assert!(
-            (f[1] - 0.3).abs() < 1e-12 && (f[5] - 0.1).abs() < 1e-12,
+            (f[1] - 0.3).abs() < 1e-12 && (f[6] - 0.1).abs() < 1e-12,
             "{f:?}"
         );
-        assert!(f[6].abs() < 1e-12, "a constant level does not spread");
+        assert!(f[7].abs() < 1e-12, "a constant level does not spread");
         let frames: Vec<Qualities> = (0..100).map(|i| q(f64::from(i), 0.3)).collect();
         let w = take_features(&frames, 0.1, 4.0, 2.0);
         assert_eq!(w.len(), 4, "windows of 40 frames every 20 in 100");

@@ -336,7 +336,7 @@ impl PyMotion {
         rest_height(&self.inner.skeleton)
     }
 
-    /// Per frame, the qualities of movement (F, 4), in `QUALITY_NAMES`' order: the body's
+    /// Per frame, the qualities of movement (F, Q), in `QUALITY_NAMES`' order: the body's
     /// size its rest height, its pelvis the carrier joint (no smoothing).
     fn qualities<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let m = &self.inner;
@@ -350,7 +350,8 @@ impl PyMotion {
                 .flat_map(duet_core::qualities::Qualities::to_array)
                 .collect()
         });
-        numpy::ndarray::Array2::from_shape_vec((out.len() / 4, 4), out)
+        let n = duet_core::qualities::Qualities::COUNT;
+        numpy::ndarray::Array2::from_shape_vec((out.len() / n, n), out)
             .map(|a| a.into_pyarray(py))
             .map_err(|e| PyValueError::new_err(e.to_string()))
     }

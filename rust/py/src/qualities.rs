@@ -1,7 +1,7 @@
 //! Qualities of movement (`duet_core::qualities`): a live tracker for the performer and the
 //! qualities of a take, frame by frame.
 
-use duet_core::qualities::{Body, DEFAULT_WINDOW, QualityTracker, take_qualities};
+use duet_core::qualities::{Body, DEFAULT_WINDOW, Qualities, QualityTracker, take_qualities};
 use glam::Vec3;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArray2, PyReadonlyArray3};
@@ -80,7 +80,11 @@ impl PyQualityTracker {
 
     /// The pose (J, 3) at `t` seconds; returns the smoothed qualities, in `QUALITY_NAMES`'
     /// order.
-    fn observe(&mut self, t: f64, pose: PyReadonlyArray2<'_, f32>) -> PyResult<[f64; 4]> {
+    fn observe(
+        &mut self,
+        t: f64,
+        pose: PyReadonlyArray2<'_, f32>,
+    ) -> PyResult<[f64; Qualities::COUNT]> {
         let p = points(&pose, "the pose")?;
         if p.len() != self.joints {
             return Err(PyValueError::new_err(format!(
@@ -120,7 +124,7 @@ impl PyQualityTracker {
     }
 }
 
-/// Per frame, the qualities (F, 4) of positions (F, J, 3) `frame_time` seconds apart, for a
+/// Per frame, the qualities (F, Q) of positions (F, J, 3) `frame_time` seconds apart, for a
 /// skeleton with joint `names`, `rest` positions and pelvis `root` (no smoothing).
 #[pyfunction]
 #[pyo3(signature = (names, rest, positions, frame_time, root = 0))]
@@ -160,7 +164,7 @@ pub fn movement_qualities<'py>(
         .iter()
         .flat_map(duet_core::qualities::Qualities::to_array)
         .collect();
-    Array2::from_shape_vec((frames, 4), out)
+    Array2::from_shape_vec((frames, Qualities::COUNT), out)
         .map(|a| a.into_pyarray(py))
         .map_err(|e| PyValueError::new_err(e.to_string()))
 }

@@ -5,6 +5,7 @@
 //! built with `Record(**dict)`: a field added on one side and not the other fails at once.
 
 use duet_core::feet::FootLock;
+use duet_core::qualities::Qualities;
 use duet_core::sim::{MODES, Mode, Music, Sim, Stage, StepResult};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
@@ -207,7 +208,7 @@ impl PySim {
     fn observe_performer_pose(
         &mut self,
         pose: numpy::PyReadonlyArray2<'_, f32>,
-    ) -> PyResult<Option<[f64; 4]>> {
+    ) -> PyResult<Option<[f64; Qualities::COUNT]>> {
         let p = crate::qualities::points(&pose, "the pose")?;
         self.inner
             .observe_performer_pose(&p)
@@ -217,7 +218,7 @@ impl PySim {
 
     /// The performer's qualities over the last `seconds` (one every `PERFORMER_HISTORY_STEP`
     /// s, at most a minute): `(time, qualities)` oldest first, in `QUALITY_NAMES`' order.
-    fn performer_history(&self, seconds: f64) -> Vec<(f64, [f64; 4])> {
+    fn performer_history(&self, seconds: f64) -> Vec<(f64, [f64; Qualities::COUNT])> {
         self.inner
             .performer_history(seconds)
             .map(|(t, q)| (*t, q.to_array()))
@@ -449,18 +450,12 @@ impl PySim {
         Ok(())
     }
 
-    /// How the performer moves now, `(energy, expansion, level, symmetry)` as
-    /// `QUALITY_NAMES`, or None to forget it (what `mirror` and `contrast` answer).
+    /// How the performer moves now, one value per name of `QUALITY_NAMES`, or None to
+    /// forget it (what `mirror` and `contrast` answer).
     #[pyo3(signature = (qualities = None))]
-    fn set_performer_qualities(&mut self, qualities: Option<[f64; 4]>) {
-        self.inner.set_performer_qualities(qualities.map(
-            |[energy, expansion, level, symmetry]| duet_core::qualities::Qualities {
-                energy,
-                expansion,
-                level,
-                symmetry,
-            },
-        ));
+    fn set_performer_qualities(&mut self, qualities: Option<[f64; Qualities::COUNT]>) {
+        self.inner
+            .set_performer_qualities(qualities.map(Qualities::from_array));
     }
 
     /// The music's energy (0..1, smoothed) as the `music` mode follows it, or None.

@@ -47,14 +47,9 @@ pub fn style_features<'py>(
             )));
         }
     }
-    let q: Vec<Qualities> = rows::<4>(&qualities, "the qualities")?
+    let q: Vec<Qualities> = rows::<{ Qualities::COUNT }>(&qualities, "the qualities")?
         .into_iter()
-        .map(|[energy, expansion, level, symmetry]| Qualities {
-            energy,
-            expansion,
-            level,
-            symmetry,
-        })
+        .map(Qualities::from_array)
         .collect();
     let f = take_features(&q, frame_time, window, hop);
     let flat: Vec<f64> = f.iter().flatten().copied().collect();

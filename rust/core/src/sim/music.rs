@@ -35,7 +35,7 @@ const SHAPE_WEIGHT: f64 = 0.2;
 #[derive(Debug)]
 pub(super) struct QualityMatch {
     edges: Vec<Qualities>,
-    ranges: [(f64, f64); 4],
+    ranges: [(f64, f64); Qualities::COUNT],
 }
 
 impl QualityMatch {
