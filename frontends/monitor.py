@@ -223,6 +223,15 @@ def render(
     parts: list[RenderableType] = [head, mode, body, net]
     if net_stats is not None:
         parts.append(net_stats)
+    for o in tel.outputs:
+        bad = Text(f"  dropped {o.dropped}", style="bold red" if o.dropped else "")
+        line = Text.assemble(
+            ("out ", "bold"), f"{o.kind} {o.target}  {o.rate:.0f}/s  {o.bundles} ticks", bad
+        )
+        if o.last_error:
+            line.append(f"  ({o.last_error})", style="red")
+        line.truncate(width, overflow="ellipsis")
+        parts.append(line)
     if snap.note:
         parts.append(Text(f"note: {snap.note}", style="bold red", overflow="ellipsis"))
     return Group(*parts)

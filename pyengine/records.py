@@ -347,6 +347,24 @@ class NatNetStats:
 
 
 @dataclass(frozen=True)
+class OutputState:
+    """One stage output's counters (`pyengine.outputs`)."""
+
+    kind: str
+    """What it sends: ``osc/duet``."""
+    target: str
+    """Where: ``HOST:PORT``."""
+    rate: float
+    """Ticks sent over the last second."""
+    bundles: int
+    """Ticks sent whole."""
+    datagrams: int
+    dropped: int
+    """Datagrams the network would not take, or that failed."""
+    last_error: str | None = None
+
+
+@dataclass(frozen=True)
 class Telemetry:
     """What a frontend shows besides the snapshot: facts about the show, not the tick."""
 
@@ -366,6 +384,8 @@ class Telemetry:
     natnet: NatNetStats | None
     source: str
     """Where the performer comes from: "none", "natnet HOST:PORT", "replay TAKE"."""
+    outputs: tuple[OutputState, ...] = ()
+    """The stage outputs the show sends to."""
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     from collections.abc import Callable
 
     from pyengine.engine import Engine
+    from pyengine.outputs import OscOutput
     from pyengine.records import Telemetry, TickSnapshot
     from pyengine.show.config import Config
     from pyengine.show.control import Request
@@ -142,8 +143,10 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
         if keys is None and cfg.publish.get("keys"):
             assert cfg.source is not None
             keys = cfg.source.parent / str(cfg.publish["keys"])  # relative to the file
+        outputs = _outputs(engine, args, cfg)
         show = Show(
             engine,
+            outputs=outputs,
             client=client,
             server=server,
             source=source,
@@ -160,6 +163,15 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
             server.stop()
         raise
     return show, publish
+
+
+def _outputs(engine: Engine, args: argparse.Namespace, cfg: Config) -> list[OscOutput]:
+    """The stage outputs of the setup file and the options (``--osc HOST:PORT``)."""
+    from pyengine.outputs import OscOutput, parse_target
+
+    names = engine.graph.joint_names
+    targets = [*cfg.outputs.get("osc", []), *(args.osc or [])]
+    return [OscOutput(*parse_target(t), names) for t in targets]
 
 
 def _gestures(engine: Engine, args: argparse.Namespace, cfg: Config) -> None:
@@ -418,6 +430,12 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         type=positive,
         metavar="S",
         help=f"seconds after a gesture in which no other fires (default {GESTURE_REFRACTORY:g})",
+    )
+    p.add_argument(
+        "--osc",
+        action="append",
+        metavar="HOST:PORT",
+        help="send every tick as OSC to this receiver (repeatable; the /duet scheme)",
     )
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")

@@ -38,6 +38,9 @@ arms_up = "mode:echo"
 right_up = "target:pointed"
 clap = "pause"
 
+[outputs]
+osc = ["192.168.0.30:9000"]  # the virtual dancer as OSC (the numbers-only /duet scheme)
+
 [publish]
 address = "tcp://127.0.0.1:5570"
 control = "tcp://127.0.0.1:5571"   # default: the next port
@@ -75,6 +78,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     },
     "publish": {"address": str, "control": str, "keys": str},
     "gestures": {"recordings": str, "refractory": (int, float), "actions": dict},
+    "outputs": {"osc": list},
 }
 
 
@@ -90,6 +94,7 @@ class Config:
     modes: dict[str, dict[str, Any]] = field(default_factory=dict)
     publish: dict[str, Any] = field(default_factory=dict)
     gestures: dict[str, Any] = field(default_factory=dict)
+    outputs: dict[str, Any] = field(default_factory=dict)
     source: Path | None = None
 
     @classmethod
@@ -123,6 +128,9 @@ class Config:
                 if not isinstance(value, want) or (want is int and isinstance(value, bool)):
                     raise ConfigError(f"{p}: [{section}] {key} = {value!r} has the wrong type")
             getattr(cfg, section).update(body)
+        osc = cfg.outputs.get("osc", [])
+        if not all(isinstance(x, str) for x in osc):
+            raise ConfigError(f'{p}: [outputs] osc is a list of "HOST:PORT" texts')
         for key, n in (("start", 3), ("target", 2)):
             v = cfg.engine.get(key)
             if v is not None and (len(v) != n or not all(isinstance(x, (int, float)) for x in v)):

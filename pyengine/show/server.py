@@ -44,6 +44,7 @@ from pyengine.show.keys import authenticator, is_loopback, load_server_keys, sec
 from pyengine.show.wire import encode
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
     from pathlib import Path
 
     from zmq.auth.thread import ThreadAuthenticator
@@ -51,6 +52,7 @@ if TYPE_CHECKING:
     from pyengine.engine import Engine
     from pyengine.natnet.client import NatNetClient
     from pyengine.natnet.server import ReplayServer
+    from pyengine.outputs import OscOutput
     from pyengine.records import TickSnapshot
 
 
@@ -90,9 +92,12 @@ class Show:
         record: str | Path | None = None,
         keys: str | Path | None = None,
         insecure: bool = False,
+        outputs: Sequence[OscOutput] = (),
     ) -> None:
         from pyengine.natnet.client import follow
 
+        self.outputs = list(outputs)
+        """The stage outputs every tick is sent to (`pyengine.outputs`)."""
         self.engine, self.client, self.server, self.source = engine, client, server, source
         self._ctx: zmq.Context[zmq.Socket[bytes]] | None = None
         self._pub: zmq.Socket[bytes] | None = None
@@ -168,10 +173,13 @@ class Show:
             performer_parents=perf_parents,
             natnet=None if self.client is None else self.client.stats(),
             source=self.source,
+            outputs=tuple(o.state() for o in self.outputs),
         )
 
     def _on_tick(self, snap: TickSnapshot) -> None:
         self._rate.tick(time.monotonic())
+        for out in self.outputs:
+            out.send(snap)  # never blocks, never raises: it counts what it could not send
         tel = self.telemetry()
         with self._lock:
             self._latest = (snap, tel)
@@ -300,6 +308,8 @@ class Show:
         if getattr(self, "recorder", None) is not None:
             assert self.recorder is not None
             self.recorder.close()
+        for out in getattr(self, "outputs", ()):
+            out.close()
         for s in (self._pub, self._rep):
             if s is not None:
                 s.close(0)

@@ -1,0 +1,233 @@
+"""Stage outputs: the virtual dancer streamed to the tools that render and light it.
+
+`OscOutput` sends every tick as OSC over UDP (with the well-kept ``python-osc``), one bundle a
+tick, split into several when it would pass `MAX_DATAGRAM` bytes. The ``duet`` scheme is
+numbers only, for TouchDesigner's OSC In CHOP, Max and Isadora (meters, Y up, right-handed,
+the stage floor XZ, quaternions xyzw, radians):
+
+- ``/duet/<dancer>/root x y z heading``: the root's position and the yaw of its +Z axis;
+- ``/duet/<dancer>/<joint> px py pz qx qy qz qw``: each joint's global position and rotation;
+- ``/duet/<dancer>/tick tick time``: the engine's tick and seconds (an int and a float);
+
+and, as they happen, cue events: ``/duet/<dancer>/beat beat measure`` (each new beat of a
+measure-synchronous graph, the downbeat 0), ``/duet/<dancer>/mode NAME`` (a mode change),
+``/duet/<dancer>/arrived`` (at the target) and ``/duet/<dancer>/gesture NAME confidence
+number`` (a gesture the performer made). Joint names keep only the characters an OSC
+address allows.
+
+Sending never blocks the engine: the socket is non-blocking and a datagram the system will
+not take now is counted as dropped, as is any error; `OscOutput.state` reports the rate,
+the counts and the last error for the telemetry and the monitor.
+
+The per-tick messages, whose addresses and type tags never change, are encoded from
+templates made once, their numbers packed big-endian by numpy: python-osc's builders took
+2.1 ms a tick for 20 joints, against 0.3 ms allowed (`benches/outputs.py`). The events use
+python-osc's builder, and the tests decode everything with python-osc's own server.
+"""
+
+from __future__ import annotations
+
+import collections
+import re
+import socket
+import struct
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from pythonosc.osc_bundle_builder import IMMEDIATELY
+from pythonosc.osc_message_builder import OscMessageBuilder
+
+from pyengine.records import OutputState
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from pythonosc.osc_message import OscMessage
+
+    from pyengine.records import TickSnapshot
+
+MAX_DATAGRAM = 9216
+"""Bytes a datagram may hold: the common UDP limit (macOS's default)."""
+SCHEMES = ("duet",)
+"""The address schemes an OSC output can send."""
+
+_BAD = re.compile(r"[^A-Za-z0-9_.\-]")
+
+
+def osc_name(name: str) -> str:
+    """``name`` as one part of an OSC address (characters outside ``A-Za-z0-9_.-`` as ``_``)."""
+    return _BAD.sub("_", name) or "_"
+
+
+def parse_target(text: str, default_port: int | None = None) -> tuple[str, int]:
+    """``HOST:PORT`` (or ``HOST`` with a default port) as ``(host, port)``, or ValueError."""
+    host, sep, port = text.rpartition(":")
+    if not sep:
+        host, port = text, ""
+    if not port and default_port is not None:
+        port = str(default_port)
+    try:
+        number = int(port)
+    except ValueError:
+        raise ValueError(f"{text!r}: expected HOST:PORT") from None
+    if not host or not 0 < number < 65536:
+        raise ValueError(f"{text!r}: expected HOST:PORT with a port from 1 to 65535")
+    return host, number
+
+
+def _osc_string(text: str) -> bytes:
+    """An OSC string: the bytes, a NUL, padded with NULs to a multiple of 4."""
+    b = text.encode("ascii") + b"\0"
+    return b + b"\0" * (-len(b) % 4)
+
+
+def _float_template(address: str, count: int) -> bytes:
+    """A bundle element's size and head for a message of ``count`` floats at ``address``."""
+    head = _osc_string(address) + _osc_string("," + "f" * count)
+    return struct.pack(">i", len(head) + 4 * count) + head
+
+
+_BUNDLE_HEAD = _osc_string("#bundle") + struct.pack(">Q", IMMEDIATELY)
+
+
+def _message(address: str, *args: float | int | str) -> OscMessage:
+    m = OscMessageBuilder(address=address)
+    for a in args:
+        m.add_arg(a)
+    return m.build()
+
+
+class OscOutput:
+    """Every tick of one dancer as OSC to ``host:port`` (module docs)."""
+
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        joint_names: Sequence[str],
+        dancer: str = "dancer",
+        scheme: str = "duet",
+    ) -> None:
+        if scheme not in SCHEMES:
+            raise ValueError(f"OSC scheme {scheme!r}: one of {', '.join(SCHEMES)}")
+        self.host, self.port, self.scheme = host, int(port), scheme
+        self.dancer = osc_name(dancer)
+        base = f"/duet/{self.dancer}"
+        self._joints = [_float_template(f"{base}/{osc_name(n)}", 7) for n in joint_names]
+        self._root = _float_template(f"{base}/root", 4)
+        tick = _osc_string(f"{base}/tick") + _osc_string(",if")
+        self._tick = struct.pack(">i", len(tick) + 8) + tick
+        self._events = {k: f"{base}/{k}" for k in ("beat", "mode", "arrived", "gesture")}
+        try:
+            info = socket.getaddrinfo(host, self.port, type=socket.SOCK_DGRAM)
+        except OSError as e:
+            raise ValueError(f"OSC output {host}:{port}: {e}") from None
+        family, _, _, _, address = info[0]
+        self._address: tuple[Any, ...] = tuple(address)
+        self._sock = socket.socket(family, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+        self.bundles = 0
+        """Ticks sent whole."""
+        self.datagrams = 0
+        self.dropped = 0
+        """Datagrams the system would not take, or that failed."""
+        self.last_error: str | None = None
+        self.send_seconds = 0.0
+        """Seconds spent building and sending, over all ticks."""
+        self._stamps: collections.deque[float] = collections.deque()
+        self._last: TickSnapshot | None = None
+
+    def _elements(self, snap: TickSnapshot) -> list[bytes]:
+        """The tick's bundle elements (each its size and message): tick, root, joints, then
+        any events."""
+        numbers = np.hstack((snap.positions, snap.rotations)).astype(">f4").tobytes()
+        out = [
+            self._tick + struct.pack(">if", snap.tick, snap.time),
+            self._root + struct.pack(">ffff", *snap.root, snap.heading),
+        ]
+        out += [t + numbers[28 * k : 28 * k + 28] for k, t in enumerate(self._joints)]
+        events: list[OscMessage] = []
+        last = self._last
+        if snap.beat is not None and (
+            last is None or (last.beat, last.measure) != (snap.beat, snap.measure)
+        ):
+            events.append(_message(self._events["beat"], snap.beat, snap.measure or 0))
+        if last is not None and last.mode != snap.mode:
+            events.append(_message(self._events["mode"], snap.mode))
+        if snap.arrived and (last is None or not last.arrived):
+            events.append(_message(self._events["arrived"], 1))
+        g = snap.gesture
+        before = None if last is None or last.gesture is None else last.gesture.number
+        if g is not None and g.number != before:
+            events.append(_message(self._events["gesture"], g.name, g.confidence, g.number))
+        out += [struct.pack(">i", m.size) + m.dgram for m in events]
+        return out
+
+    def send(self, snap: TickSnapshot) -> None:
+        """Send one tick (never raises, never blocks: failures are counted)."""
+        start = time.perf_counter()
+        try:
+            elements = self._elements(snap)
+        except Exception as e:  # a snapshot it cannot encode must not stop the show
+            self.dropped += 1
+            self.last_error = f"{type(e).__name__}: {e}"
+            return
+        self._last = snap
+        ok = True
+        for dgram in _bundles(elements):
+            try:
+                self._sock.sendto(dgram, self._address)
+                self.datagrams += 1
+            except BlockingIOError:
+                ok = False
+                self.dropped += 1
+                self.last_error = "the network would block: datagram dropped"
+            except OSError as e:
+                ok = False
+                self.dropped += 1
+                self.last_error = str(e)
+        if ok:
+            self.bundles += 1
+        now = time.perf_counter()
+        self.send_seconds += now - start
+        self._stamps.append(now)
+        while self._stamps and now - self._stamps[0] > 1.0:
+            self._stamps.popleft()
+
+    def state(self) -> OutputState:
+        """The output's counters now."""
+        return OutputState(
+            kind=f"osc/{self.scheme}",
+            target=f"{self.host}:{self.port}",
+            rate=float(len(self._stamps)),
+            bundles=self.bundles,
+            datagrams=self.datagrams,
+            dropped=self.dropped,
+            last_error=self.last_error,
+        )
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def __enter__(self) -> OscOutput:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _bundles(elements: list[bytes]) -> list[bytes]:
+    """Bundle elements (each a size and a message) as bundles of at most `MAX_DATAGRAM` bytes
+    (one if they fit)."""
+    out: list[bytes] = []
+    part: list[bytes] = [_BUNDLE_HEAD]
+    size = len(_BUNDLE_HEAD)
+    for e in elements:
+        if size + len(e) > MAX_DATAGRAM and len(part) > 1:
+            out.append(b"".join(part))
+            part, size = [_BUNDLE_HEAD], len(_BUNDLE_HEAD)
+        part.append(e)
+        size += len(e)
+    out.append(b"".join(part))
+    return out
