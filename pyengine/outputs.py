@@ -1,7 +1,20 @@
 """Stage outputs: the virtual dancer streamed to the tools that render and light it.
 
 `OscOutput` sends every tick as OSC over UDP (with the well-kept ``python-osc``), one bundle a
-tick, split into several when it would pass `MAX_DATAGRAM` bytes. The ``duet`` scheme is
+tick, split into several when it would pass `MAX_DATAGRAM` bytes, in one of two schemes.
+
+The ``vmc`` scheme is the VMC protocol (protocol.vmc.info), which avatar receivers in Unity
+(EVMC4U), Unreal (VMC4UE), Blender (VMC4B) and Godot understand, default port `VMC_PORT`:
+``/VMC/Ext/Root/Pos "root" p q`` (the dancer's place on the floor and its heading),
+``/VMC/Ext/Bone/Pos NAME p q`` for every joint mapped to a humanoid bone (`humanoid_bones`:
+its position and rotation relative to the mapped bone above it, the Hips relative to the
+root), ``/VMC/Ext/OK 1`` and ``/VMC/Ext/T seconds``. VMC is Unity's frame, left-handed: a
+position ``(x, y, z)`` is sent as ``(-x, y, z)`` and a rotation ``(qx, qy, qz, qw)`` as
+``(qx, -qy, -qz, qw)``. Rotations are relative to the database skeleton's rest pose, which
+is what a normalized humanoid (VRM) takes when that rest pose is a T-pose (as the embedded
+skeleton's and CMU's are).
+
+The ``duet`` scheme is
 numbers only, for TouchDesigner's OSC In CHOP, Max and Isadora (meters, Y up, right-handed,
 the stage floor XZ, quaternions xyzw, radians):
 
@@ -28,6 +41,7 @@ python-osc's builder, and the tests decode everything with python-osc's own serv
 from __future__ import annotations
 
 import collections
+import math
 import re
 import socket
 import struct
@@ -38,10 +52,11 @@ import numpy as np
 from pythonosc.osc_bundle_builder import IMMEDIATELY
 from pythonosc.osc_message_builder import OscMessageBuilder
 
+from pyengine._core import global_to_local
 from pyengine.records import OutputState
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Mapping, Sequence
 
     from pythonosc.osc_message import OscMessage
 
@@ -49,8 +64,90 @@ if TYPE_CHECKING:
 
 MAX_DATAGRAM = 9216
 """Bytes a datagram may hold: the common UDP limit (macOS's default)."""
-SCHEMES = ("duet",)
+SCHEMES = ("duet", "vmc")
 """The address schemes an OSC output can send."""
+VMC_PORT = 39539
+"""Where VMC receivers listen when not told otherwise."""
+
+HUMANOID_BONES = (
+    "Hips", "Spine", "Chest", "UpperChest", "Neck", "Head",
+    *(
+        f"{side}{part}"
+        for side in ("Left", "Right")
+        for part in (
+            "Shoulder", "UpperArm", "LowerArm", "Hand", "UpperLeg", "LowerLeg", "Foot", "Toes",
+        )
+    ),
+)  # fmt: skip
+"""Unity's humanoid bones a VMC receiver moves (the hands' fingers are left out)."""
+
+# Each humanoid bone's names in BVH skeletons (the embedded one, Mixamo-style, CMU's BVH and
+# ASF names), without the side: the first joint that matches claims the bone.
+_BONE_WORDS = {
+    "Hips": ("hips", "hip", "pelvis"),
+    "Spine": ("spine", "spine1", "abdomen", "lowerback"),
+    "Chest": ("chest", "spine2", "upperback", "thorax"),
+    "UpperChest": ("upperchest", "spine3"),
+    "Neck": ("neck", "lowerneck", "neck1"),
+    "Head": ("head",),
+    "Shoulder": ("shoulder", "collar", "clavicle"),
+    "UpperArm": ("arm", "upperarm", "shldr", "humerus"),
+    "LowerArm": ("forearm", "lowerarm", "radius", "elbow"),
+    "Hand": ("hand", "wrist"),
+    "UpperLeg": ("upleg", "upperleg", "thigh", "femur"),
+    "LowerLeg": ("leg", "lowerleg", "shin", "tibia", "knee"),
+    "Foot": ("foot", "ankle"),
+    "Toes": ("toebase", "toe", "toes"),
+}
+
+
+def _side(name: str) -> tuple[str, str]:
+    """``("Left" | "Right" | "", the rest of the name in lower case)``."""
+    low = name.lower()
+    for word, side in (("left", "Left"), ("right", "Right")):
+        if low.startswith(word):
+            return side, low[len(word) :].lstrip("_ -")
+    if len(name) > 1 and name[0] in "lLrR" and (name[1].isupper() or name[1] == "_"):
+        return ("Left" if name[0] in "lL" else "Right"), low[1:].lstrip("_")
+    if len(name) > 1 and name[0] in "lr" and name.islower():
+        # CMU's lower-case names: lhumerus, rfoot.
+        rest = low[1:]
+        if any(rest == w for words in _BONE_WORDS.values() for w in words):
+            return ("Left" if name[0] == "l" else "Right"), rest
+    return "", low
+
+
+def humanoid_bones(
+    joint_names: Sequence[str], overrides: Mapping[str, str] | None = None
+) -> dict[int, str]:
+    """The humanoid bone each joint moves, by joint index: from the names (`_BONE_WORDS`),
+    then ``overrides`` (joint name to humanoid bone, or to "" to leave a joint out)."""
+    out: dict[int, str] = {}
+    taken: set[str] = set()
+    for i, name in enumerate(joint_names):
+        side, rest = _side(name)
+        for bone, words in _BONE_WORDS.items():
+            sided = bone not in ("Hips", "Spine", "Chest", "UpperChest", "Neck", "Head")
+            full = f"{side}{bone}" if sided else bone
+            if rest in words and bool(side) == sided and full not in taken:
+                out[i] = full
+                taken.add(full)
+                break
+    for joint, bone in (overrides or {}).items():
+        if joint not in joint_names:
+            raise ValueError(f"VMC bone map: no joint {joint!r} in the skeleton")
+        if bone and bone not in HUMANOID_BONES:
+            raise ValueError(f"VMC bone map: {bone!r} is not a humanoid bone")
+        i = list(joint_names).index(joint)
+        out = {k: v for k, v in out.items() if v != bone}
+        if bone:
+            out[i] = bone
+        else:
+            out.pop(i, None)
+    if "Hips" not in out.values():
+        raise ValueError("VMC bone map: no joint is the Hips (name one in the bone map)")
+    return dict(sorted(out.items()))
+
 
 _BAD = re.compile(r"[^A-Za-z0-9_.\-]")
 
@@ -108,10 +205,16 @@ class OscOutput:
         joint_names: Sequence[str],
         dancer: str = "dancer",
         scheme: str = "duet",
+        parents: Sequence[int] | None = None,
+        bones: Mapping[str, str] | None = None,
     ) -> None:
         if scheme not in SCHEMES:
             raise ValueError(f"OSC scheme {scheme!r}: one of {', '.join(SCHEMES)}")
         self.host, self.port, self.scheme = host, int(port), scheme
+        if scheme == "vmc":
+            if parents is None:
+                raise ValueError("a VMC output needs the skeleton's parents")
+            self._vmc_setup(joint_names, parents, bones)
         self.dancer = osc_name(dancer)
         base = f"/duet/{self.dancer}"
         self._joints = [_float_template(f"{base}/{osc_name(n)}", 7) for n in joint_names]
@@ -137,6 +240,51 @@ class OscOutput:
         """Seconds spent building and sending, over all ticks."""
         self._stamps: collections.deque[float] = collections.deque()
         self._last: TickSnapshot | None = None
+
+    def _vmc_setup(
+        self, names: Sequence[str], parents: Sequence[int], bones: Mapping[str, str] | None
+    ) -> None:
+        self.bones = humanoid_bones(names, bones)
+        """The humanoid bone each joint moves, by joint index."""
+        mapped = list(self.bones)
+        # Each mapped joint's nearest mapped ancestor (index into [root, *mapped]).
+        up = []
+        for j in mapped:
+            p = parents[j]
+            while p >= 0 and p not in self.bones:
+                p = parents[p]
+            up.append(0 if p < 0 else 1 + mapped.index(p))
+        self._mapped = np.array(mapped)
+        self._up = [-1, *up]
+
+        def element(bone: str) -> bytes:
+            head = _osc_string("/VMC/Ext/Bone/Pos") + _osc_string(",sfffffff") + _osc_string(bone)
+            return struct.pack(">i", len(head) + 28) + head
+
+        root = _osc_string("/VMC/Ext/Root/Pos") + _osc_string(",sfffffff") + _osc_string("root")
+        self._vmc_root = struct.pack(">i", len(root) + 28) + root
+        self._vmc_bones = [element(self.bones[j]) for j in mapped]
+        ok = _message("/VMC/Ext/OK", 1)
+        self._vmc_ok = struct.pack(">i", ok.size) + ok.dgram
+        t = _osc_string("/VMC/Ext/T") + _osc_string(",f")
+        self._vmc_t = struct.pack(">i", len(t) + 4) + t
+
+    def _vmc_elements(self, snap: TickSnapshot) -> list[bytes]:
+        """The VMC messages of a tick (module docs)."""
+        h = snap.heading
+        root_p = np.array([[snap.root[0], 0.0, snap.root[2]]])
+        root_q = np.array([[0.0, math.sin(h / 2), 0.0, math.cos(h / 2)]])
+        pos = np.vstack([root_p, snap.positions[self._mapped]])
+        rot = np.vstack([root_q, snap.rotations[self._mapped]])
+        # Each one relative to the mapped bone above it (the core's inverse FK).
+        q, p = global_to_local(self._up, pos.astype(np.float64), rot.astype(np.float64))
+        p = p * np.array([-1.0, 1.0, 1.0], dtype=np.float32)  # to Unity's left-handed frame
+        q = q * np.array([1.0, -1.0, -1.0, 1.0], dtype=np.float32)
+        numbers = np.hstack((p, q)).astype(">f4").tobytes()
+        out = [self._vmc_ok, self._vmc_t + struct.pack(">f", snap.time)]
+        out.append(self._vmc_root + numbers[:28])
+        out += [t + numbers[28 * (k + 1) : 28 * (k + 2)] for k, t in enumerate(self._vmc_bones)]
+        return out
 
     def _elements(self, snap: TickSnapshot) -> list[bytes]:
         """The tick's bundle elements (each its size and message): tick, root, joints, then
@@ -168,7 +316,7 @@ class OscOutput:
         """Send one tick (never raises, never blocks: failures are counted)."""
         start = time.perf_counter()
         try:
-            elements = self._elements(snap)
+            elements = self._vmc_elements(snap) if self.scheme == "vmc" else self._elements(snap)
         except Exception as e:  # a snapshot it cannot encode must not stop the show
             self.dropped += 1
             self.last_error = f"{type(e).__name__}: {e}"

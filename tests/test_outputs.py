@@ -19,6 +19,7 @@ from pythonosc.osc_server import ThreadingOSCUDPServer
 import pyengine
 import pyengine.data
 from pyengine.outputs import MAX_DATAGRAM, OscOutput, _bundles, osc_name, parse_target
+from tests.reference import qmul
 
 if TYPE_CHECKING:
     from pyengine.records import TickSnapshot
@@ -181,3 +182,169 @@ def test_the_show_sends_and_the_monitor_reports(receiver: Receiver) -> None:
     console = Console(width=120, height=30, record=True, file=io.StringIO(), color_system=None)
     console.print(monitor.render(snap, tel, 120, 30))
     assert f"out osc/duet 127.0.0.1:{receiver.port}" in console.export_text()
+
+
+# Unity's humanoid hierarchy, as the VMC receivers know it: each bone's parent bone (the
+# nearest one the avatar has is used).
+UNITY_PARENT = {
+    "Spine": "Hips",
+    "Chest": "Spine",
+    "UpperChest": "Chest",
+    "Neck": "UpperChest",
+    "Head": "Neck",
+    **{
+        f"{s}{b}": f"{s}{p}" if p != "UpperChest" else p
+        for s in ("Left", "Right")
+        for b, p in (
+            ("Shoulder", "UpperChest"),
+            ("UpperArm", "Shoulder"),
+            ("LowerArm", "UpperArm"),
+            ("Hand", "LowerArm"),
+            ("LowerLeg", "UpperLeg"),
+            ("Foot", "LowerLeg"),
+            ("Toes", "Foot"),
+        )
+    },
+    "LeftUpperLeg": "Hips",
+    "RightUpperLeg": "Hips",
+}
+
+
+def unity_fk(bones: dict[str, tuple[float, ...]], root: tuple[float, ...]) -> dict[str, np.ndarray]:
+    """A receiver's pose from VMC: each bone's local transform under its parent bone (the
+    Hips under the root), in Unity's frame; returned as right-handed global positions."""
+
+    def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        conj = q * np.array([-1.0, -1.0, -1.0, 1.0])
+        return qmul(qmul(q, np.append(v, 0.0)), conj)[:3]
+
+    glob: dict[str, tuple[np.ndarray, np.ndarray]] = {
+        "root": (np.array(root[:3], dtype=np.float64), np.array(root[3:], dtype=np.float64))
+    }
+
+    def place(name: str) -> tuple[np.ndarray, np.ndarray]:
+        if name not in glob:
+            parent = "root" if name == "Hips" else UNITY_PARENT[name]
+            while parent not in bones and parent != "root":
+                parent = "root" if parent == "Hips" else UNITY_PARENT[parent]
+            pp, pr = place(parent)
+            p = np.array(bones[name][:3], dtype=np.float64)
+            q = np.array(bones[name][3:], dtype=np.float64)
+            glob[name] = (pp + rotate(pr, p), qmul(pr, q))
+        return glob[name]
+
+    mirror = np.array([-1.0, 1.0, 1.0])
+    return {name: place(name)[0] * mirror for name in bones}
+
+
+@pytest.mark.parametrize("which", ["embedded", "salsa"])
+def test_a_vmc_receiver_rebuilds_the_pose(receiver: Receiver, which: str, request) -> None:  # type: ignore[no-untyped-def]
+    if which == "salsa":
+        graph = request.getfixturevalue("salsa_graph")
+    else:
+        graph = pyengine.data.default_graph()
+    names = graph.joint_names
+    parents = [int(p) for p in graph.clip_motion(0).parents]
+    eng = pyengine.Engine(graph, seed=1, start=(1.0, -0.5, 2.0))
+    out = OscOutput("127.0.0.1", receiver.port, names, scheme="vmc", parents=parents)
+    snaps = []
+    for _ in range(60):
+        snaps.append(eng.step(3))
+        out.send(snaps[-1])
+        time.sleep(0.001)
+    receiver.wait("/VMC/Ext/T", len(snaps))
+    assert len(receiver.got["/VMC/Ext/OK"]) == len(snaps)
+    roots = receiver.got["/VMC/Ext/Root/Pos"]
+    bone_msgs = receiver.got["/VMC/Ext/Bone/Pos"]
+    per_tick = len(out.bones)
+    assert len(bone_msgs) == per_tick * len(snaps)
+    index = {b: j for j, b in out.bones.items()}
+    for k, snap in enumerate(snaps):
+        assert roots[k][0] == "root"
+        bones = {m[0]: m[1:] for m in bone_msgs[k * per_tick : (k + 1) * per_tick]}
+        assert set(bones) == set(index)
+        got = unity_fk(bones, roots[k][1:])
+        for bone, p in got.items():
+            np.testing.assert_allclose(p, snap.positions[index[bone]], atol=2e-5, err_msg=bone)
+    out.close()
+
+
+def test_the_bone_map_reads_common_names_and_takes_overrides() -> None:
+    from pyengine.outputs import humanoid_bones
+
+    cmu = ["hip", "abdomen", "chest", "neck", "head", "rCollar", "rShldr", "rForeArm", "rHand"]
+    assert humanoid_bones(cmu) == {
+        0: "Hips",
+        1: "Spine",
+        2: "Chest",
+        3: "Neck",
+        4: "Head",
+        5: "RightShoulder",
+        6: "RightUpperArm",
+        7: "RightLowerArm",
+        8: "RightHand",
+    }
+    asf = ["root", "lowerback", "upperback", "thorax", "lhumerus", "lradius", "lhand", "lfemur"]
+    got = humanoid_bones(asf, {"root": "Hips"})
+    assert got == {
+        0: "Hips",
+        1: "Spine",
+        2: "Chest",
+        4: "LeftUpperArm",
+        5: "LeftLowerArm",
+        6: "LeftHand",
+        7: "LeftUpperLeg",
+    }
+    assert 3 not in got  # thorax: the Chest is taken by upperback
+    assert humanoid_bones(cmu, {"chest": ""}).get(2) is None
+    with pytest.raises(ValueError, match="no joint is the Hips"):
+        humanoid_bones(["a", "b"])
+    with pytest.raises(ValueError, match="'Tail' is not a humanoid bone"):
+        humanoid_bones(cmu, {"neck": "Tail"})
+
+
+def test_the_setup_file_and_the_command_line_choose_outputs(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import argparse
+
+    from pyengine.cli.show import _outputs
+    from pyengine.show.config import Config, ConfigError
+
+    setup = tmp_path / "stage.toml"
+    setup.write_text(
+        '[outputs]\nosc = ["127.0.0.1:9000"]\nvmc = ["127.0.0.1"]\n'
+        '[outputs.vmc_bones]\nSpine1 = "Chest"\n'
+    )
+    eng = pyengine.Engine(pyengine.data.default_graph())
+    args = argparse.Namespace(osc=["127.0.0.1:9001"], vmc=["127.0.0.1:40000"])
+    outs = _outputs(eng, args, Config.load(setup))
+    got = [(o.state().kind, o.state().target) for o in outs]
+    assert got == [
+        ("osc/duet", "127.0.0.1:9000"),
+        ("osc/duet", "127.0.0.1:9001"),
+        ("osc/vmc", "127.0.0.1:39539"),
+        ("osc/vmc", "127.0.0.1:40000"),
+    ]
+    assert outs[2].bones[1] == "Chest"
+    for o in outs:
+        o.close()
+    setup.write_text("[outputs]\nvmc = [5]\n")
+    with pytest.raises(ConfigError, match=r"\[outputs\] vmc is a list"):
+        Config.load(setup)
+
+
+def test_duet_demo_streams_vmc(receiver: Receiver) -> None:
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "pyengine", "demo", "--frontend", "none", "--seconds", "1.5"]
+    run = subprocess.run(
+        [*cmd, "--vmc", f"127.0.0.1:{receiver.port}", "-q"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stderr
+    receiver.wait("/VMC/Ext/T", 100)
+    assert len(receiver.got["/VMC/Ext/T"]) >= 100
+    hips = [m for m in receiver.got["/VMC/Ext/Bone/Pos"] if m[0] == "Hips"]
+    assert len(hips) == len(receiver.got["/VMC/Ext/T"])

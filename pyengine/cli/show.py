@@ -166,12 +166,21 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
 
 
 def _outputs(engine: Engine, args: argparse.Namespace, cfg: Config) -> list[OscOutput]:
-    """The stage outputs of the setup file and the options (``--osc HOST:PORT``)."""
-    from pyengine.outputs import OscOutput, parse_target
+    """The stage outputs of the setup file and the options (``--osc HOST:PORT``,
+    ``--vmc HOST[:PORT]``)."""
+    from pyengine.outputs import VMC_PORT, OscOutput, parse_target
 
     names = engine.graph.joint_names
-    targets = [*cfg.outputs.get("osc", []), *(args.osc or [])]
-    return [OscOutput(*parse_target(t), names) for t in targets]
+    parents = [int(p) for p in engine.graph.clip_motion(0).parents]
+    bones = dict(cfg.outputs.get("vmc_bones", {}))
+    osc = [*cfg.outputs.get("osc", []), *(args.osc or [])]
+    vmc = [*cfg.outputs.get("vmc", []), *(args.vmc or [])]
+    out = [OscOutput(*parse_target(t), names) for t in osc]
+    out += [
+        OscOutput(*parse_target(t, VMC_PORT), names, scheme="vmc", parents=parents, bones=bones)
+        for t in vmc
+    ]
+    return out
 
 
 def _gestures(engine: Engine, args: argparse.Namespace, cfg: Config) -> None:
@@ -436,6 +445,13 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         action="append",
         metavar="HOST:PORT",
         help="send every tick as OSC to this receiver (repeatable; the /duet scheme)",
+    )
+    p.add_argument(
+        "--vmc",
+        action="append",
+        metavar="HOST[:PORT]",
+        help="send every tick as VMC (avatar receivers in Unity, Unreal, Blender, Godot; "
+        "port 39539 unless given; repeatable)",
     )
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")

@@ -40,6 +40,10 @@ clap = "pause"
 
 [outputs]
 osc = ["192.168.0.30:9000"]  # the virtual dancer as OSC (the numbers-only /duet scheme)
+vmc = ["192.168.0.31"]       # as VMC, to an avatar receiver (port 39539 unless given)
+
+[outputs.vmc_bones]          # joint = humanoid bone, where the names do not tell ("" leaves out)
+Pelvis = "Hips"
 
 [publish]
 address = "tcp://127.0.0.1:5570"
@@ -78,7 +82,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     },
     "publish": {"address": str, "control": str, "keys": str},
     "gestures": {"recordings": str, "refractory": (int, float), "actions": dict},
-    "outputs": {"osc": list},
+    "outputs": {"osc": list, "vmc": list, "vmc_bones": dict},
 }
 
 
@@ -128,9 +132,11 @@ class Config:
                 if not isinstance(value, want) or (want is int and isinstance(value, bool)):
                     raise ConfigError(f"{p}: [{section}] {key} = {value!r} has the wrong type")
             getattr(cfg, section).update(body)
-        osc = cfg.outputs.get("osc", [])
-        if not all(isinstance(x, str) for x in osc):
-            raise ConfigError(f'{p}: [outputs] osc is a list of "HOST:PORT" texts')
+        for key in ("osc", "vmc"):
+            if not all(isinstance(x, str) for x in cfg.outputs.get(key, [])):
+                raise ConfigError(f'{p}: [outputs] {key} is a list of "HOST:PORT" texts')
+        if not all(isinstance(v, str) for v in cfg.outputs.get("vmc_bones", {}).values()):
+            raise ConfigError(f"{p}: [outputs.vmc_bones] maps joint names to bone names")
         for key, n in (("start", 3), ("target", 2)):
             v = cfg.engine.get(key)
             if v is not None and (len(v) != n or not all(isinstance(x, (int, float)) for x in v)):
