@@ -46,7 +46,7 @@ import re
 import socket
 import struct
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from pythonosc.osc_bundle_builder import IMMEDIATELY
@@ -150,6 +150,14 @@ def humanoid_bones(
 
 
 _BAD = re.compile(r"[^A-Za-z0-9_.\-]")
+
+
+class Output(Protocol):
+    """What the show asks of a stage output: each tick sent, its counters, closing."""
+
+    def send(self, snap: TickSnapshot) -> None: ...
+    def state(self) -> OutputState: ...
+    def close(self) -> None: ...
 
 
 def osc_name(name: str) -> str:
@@ -379,3 +387,77 @@ def _bundles(elements: list[bytes]) -> list[bytes]:
         size += len(e)
     out.append(b"".join(part))
     return out
+
+
+class NatNetOutput:
+    """The dancer as a Motive skeleton: a NatNet server (`pyengine.natnet.server.LiveServer`)
+    on ``bind:command_port`` that every tick's pose is published on, so OptiTrack's plugins
+    for Unreal, Unity and MotionBuilder, or any NatNet client, receive it as from Motive."""
+
+    def __init__(
+        self,
+        bind: str,
+        command_port: int,
+        joint_names: Sequence[str],
+        parents: Sequence[int],
+        offsets: np.ndarray,
+        rate: float,
+        *,
+        name: str = "Duet",
+        multicast: bool = True,
+        data_port: int | None = None,
+        group: str | None = None,
+    ) -> None:
+        from pyengine.natnet.protocol import DEFAULT_DATA_PORT, DEFAULT_MULTICAST_GROUP
+        from pyengine.natnet.server import LiveServer
+
+        self.server = LiveServer(
+            list(joint_names),
+            list(parents),
+            offsets,
+            rate,
+            name=name,
+            multicast=multicast,
+            bind=bind,
+            command_port=command_port,
+            data_port=DEFAULT_DATA_PORT if data_port is None else data_port,
+            group=DEFAULT_MULTICAST_GROUP if group is None else group,
+        )
+        self.server.start()
+        self.last_error: str | None = None
+        self.failed = 0
+        self._stamps: collections.deque[float] = collections.deque()
+
+    def send(self, snap: TickSnapshot) -> None:
+        """Publish one tick (never raises: a failure is counted)."""
+        try:
+            self.server.publish(snap.positions, snap.rotations)
+        except Exception as e:  # the show goes on without this frame
+            self.failed += 1
+            self.last_error = f"{type(e).__name__}: {e}"
+            return
+        now = time.perf_counter()
+        self._stamps.append(now)
+        while self._stamps and now - self._stamps[0] > 1.0:
+            self._stamps.popleft()
+
+    def state(self) -> OutputState:
+        s = self.server
+        return OutputState(
+            kind="natnet" + ("" if s.multicast else "/unicast"),
+            target=f"{s.bind}:{s.command_port}",
+            rate=float(len(self._stamps)),
+            bundles=s.frames_sent,
+            datagrams=s.frames_sent,
+            dropped=s.send_errors + self.failed,
+            last_error=self.last_error,
+        )
+
+    def close(self) -> None:
+        self.server.stop()
+
+    def __enter__(self) -> NatNetOutput:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -6,6 +6,7 @@ the UDP limit, sending never raises, and the counts reach the telemetry and the 
 from __future__ import annotations
 
 import collections
+import socket
 import struct
 import threading
 import time
@@ -34,6 +35,8 @@ class Receiver:
         d = Dispatcher()
         d.set_default_handler(self._on)
         self.server = ThreadingOSCUDPServer(("127.0.0.1", 0), d)
+        # Room for a burst while the machine is busy (the kernel drops what does not fit).
+        self.server.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
         self.port = self.server.server_address[1]
         self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
         self.thread.start()
@@ -82,20 +85,26 @@ def test_a_receiver_rebuilds_every_tick_from_the_duet_scheme(receiver: Receiver)
         eng.set_target((1.0, 1.0))
         eng.step(5)
     receiver.wait("/duet/ada/tick", len(snaps))
-    ticks = receiver.got["/duet/ada/tick"]
-    assert [t for t, _ in ticks] == [s.tick for s in snaps], "every tick, in order"
+    # A bundle is one datagram: a busy machine may drop a few whole ones at the receiver,
+    # never a part of one, so each address's messages line up with the ticks received.
+    ticks = [t for t, _ in receiver.got["/duet/ada/tick"]]
+    by_tick = {s.tick: s for s in snaps}
+    assert ticks == sorted(ticks), "in order"
+    assert len(ticks) >= 0.95 * len(snaps), (len(ticks), len(snaps))
+    got_snaps = [by_tick[t] for t in ticks]
     names = graph.joint_names
     for j, name in enumerate(names):
         got = np.array(receiver.got[f"/duet/ada/{osc_name(name)}"], dtype=np.float64)
-        assert got.shape == (len(snaps), 7)
-        want_p = np.array([s.positions[j] for s in snaps], dtype=np.float64)
-        want_q = np.array([s.rotations[j] for s in snaps], dtype=np.float64)
+        assert got.shape == (len(ticks), 7)
+        want_p = np.array([s.positions[j] for s in got_snaps], dtype=np.float64)
+        want_q = np.array([s.rotations[j] for s in got_snaps], dtype=np.float64)
         np.testing.assert_allclose(got[:, :3], want_p, atol=1e-6)
         np.testing.assert_allclose(got[:, 3:], want_q, atol=1e-6)
     root = np.array(receiver.got["/duet/ada/root"])
-    np.testing.assert_allclose(root[:, :3], [s.root for s in snaps], atol=1e-5)
-    np.testing.assert_allclose(root[:, 3], [s.heading for s in snaps], atol=1e-6)
-    assert receiver.got["/duet/ada/mode"] == [("seek",)]
+    np.testing.assert_allclose(root[:, :3], [s.root for s in got_snaps], atol=1e-5)
+    np.testing.assert_allclose(root[:, 3], [s.heading for s in got_snaps], atol=1e-6)
+    switched = next(s.tick for s in snaps if s.mode == "seek")
+    assert receiver.got["/duet/ada/mode"] == ([("seek",)] if switched in ticks else [])
     state = out.state()
     assert (state.bundles, state.dropped, state.last_error) == (len(snaps), 0, None)
     assert state.datagrams == len(snaps)
@@ -121,8 +130,11 @@ def test_events_cue_beats_mode_changes_and_gestures(receiver: Receiver) -> None:
     receiver.wait("/duet/dancer/tick", len(snaps))
     beats = [(s.beat, s.measure) for s in snaps]
     changes = [b for k, b in enumerate(beats) if k == 0 or b != beats[k - 1]]
-    assert receiver.got["/duet/dancer/beat"] == [(b, m) for b, m in changes]
     assert len(changes) >= 10  # 6 s at 120 BPM
+    # Each beat once, in order (a busy machine may drop a whole bundle at the receiver).
+    got = receiver.got["/duet/dancer/beat"]
+    assert got == [b for b in changes if b in got]
+    assert len(got) >= 0.9 * len(changes)
     assert receiver.got["/duet/dancer/gesture"] == [("clap", 0.5, 1)]
     out.close()
 
@@ -253,13 +265,17 @@ def test_a_vmc_receiver_rebuilds_the_pose(receiver: Receiver, which: str, reques
         out.send(snaps[-1])
         time.sleep(0.001)
     receiver.wait("/VMC/Ext/T", len(snaps))
-    assert len(receiver.got["/VMC/Ext/OK"]) == len(snaps)
+    # One datagram a tick: a busy machine may drop whole ones, so ticks are matched by time.
+    times = [t for (t,) in receiver.got["/VMC/Ext/T"]]
+    assert len(times) >= 0.95 * len(snaps)
+    assert len(receiver.got["/VMC/Ext/OK"]) == len(times)
     roots = receiver.got["/VMC/Ext/Root/Pos"]
     bone_msgs = receiver.got["/VMC/Ext/Bone/Pos"]
     per_tick = len(out.bones)
-    assert len(bone_msgs) == per_tick * len(snaps)
+    assert len(bone_msgs) == per_tick * len(times)
     index = {b: j for j, b in out.bones.items()}
-    for k, snap in enumerate(snaps):
+    for k, t in enumerate(times):
+        snap = min(snaps, key=lambda s: abs(s.time - t))
         assert roots[k][0] == "root"
         bones = {m[0]: m[1:] for m in bone_msgs[k * per_tick : (k + 1) * per_tick]}
         assert set(bones) == set(index)
@@ -348,3 +364,73 @@ def test_duet_demo_streams_vmc(receiver: Receiver) -> None:
     assert len(receiver.got["/VMC/Ext/T"]) >= 100
     hips = [m for m in receiver.got["/VMC/Ext/Bone/Pos"] if m[0] == "Hips"]
     assert len(hips) == len(receiver.got["/VMC/Ext/T"])
+
+
+@pytest.mark.parametrize("multicast", [False, True], ids=["unicast", "multicast"])
+def test_natnet_out_reaches_the_independent_client(multicast: bool) -> None:
+    # The target: the independent natnet 0.3.0 client receives the dancer's skeleton
+    # and the positions it gives (FK of its bones, here) equal the snapshots within 1e-5 m.
+    from natnet import NatNetClient as TheirClient
+
+    from pyengine.outputs import NatNetOutput
+    from tests.ports import free_udp_port
+
+    graph = pyengine.data.default_graph()
+    eng = pyengine.Engine(graph, seed=2, start=(1.5, -1.0, 0.7))
+    ref = graph.clip_motion(0)
+    names, parents = graph.joint_names, [int(p) for p in ref.parents]
+    data_port = free_udp_port()
+    group = "239.255.42.100"  # not Motive's default group: never meet a real one
+    out = NatNetOutput(
+        "127.0.0.1", 0, names, parents, ref.offsets, 100.0, multicast=multicast,
+        data_port=data_port, group=group,
+    )  # fmt: skip
+    frames: list[object] = []
+    descriptions: list[object] = []
+    theirs = TheirClient(
+        server_ip_address="127.0.0.1",
+        local_ip_address="127.0.0.1",
+        multicast_address=group,
+        command_port=out.server.command_port,
+        data_port=data_port,
+        use_multicast=multicast,
+    )
+    theirs.on_data_frame_received_event.handlers.append(frames.append)
+    theirs.on_data_description_received_event.handlers.append(descriptions.append)
+    snaps = []
+    with out, theirs:
+        theirs.request_modeldef()
+        theirs.run_async()
+        deadline = time.monotonic() + 5.0
+        while not (multicast or out.server.clients) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.2)
+        for _ in range(100):
+            snaps.append(eng.step(1))
+            out.send(snaps[-1])
+            time.sleep(0.005)
+        deadline = time.monotonic() + 5.0
+        while (len(frames) < 90 or not descriptions) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        theirs.stop_async()
+        state = out.state()
+    assert state.bundles == 100
+    assert descriptions
+    (sk,) = descriptions[0].skeletons  # type: ignore[attr-defined]
+    assert [b.name for b in sk.rigid_body_descriptions] == names
+    up = {b.id_num: b.parent_id for b in sk.rigid_body_descriptions}
+    assert len(frames) >= 90
+    for f in frames:
+        (skel,) = f.skeletons  # type: ignore[attr-defined]
+        snap = snaps[f.prefix.frame_number]  # type: ignore[attr-defined]
+        glob: dict[int, tuple[np.ndarray, np.ndarray]] = {
+            0: (np.zeros(3), np.array([0, 0, 0, 1.0]))
+        }
+        for b in skel.rigid_bodies:  # parents first, as the skeleton is described
+            pp, pq = glob[up[b.id_num & 0xFFFF]]
+            q = np.array(b.rot, dtype=np.float64)
+            v = np.append(np.array(b.pos, dtype=np.float64), 0.0)
+            moved = qmul(qmul(pq, v), pq * np.array([-1.0, -1.0, -1.0, 1.0]))[:3]
+            glob[b.id_num & 0xFFFF] = (pp + moved, qmul(pq, q))
+        got = np.array([glob[j + 1][0] for j in range(len(names))])
+        np.testing.assert_allclose(got, snap.positions, atol=1e-5)

@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from collections.abc import Callable
 
     from pyengine.engine import Engine
-    from pyengine.outputs import OscOutput
+    from pyengine.outputs import Output
     from pyengine.records import Telemetry, TickSnapshot
     from pyengine.show.config import Config
     from pyengine.show.control import Request
@@ -165,21 +165,38 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
     return show, publish
 
 
-def _outputs(engine: Engine, args: argparse.Namespace, cfg: Config) -> list[OscOutput]:
+def _outputs(engine: Engine, args: argparse.Namespace, cfg: Config) -> list[Output]:
     """The stage outputs of the setup file and the options (``--osc HOST:PORT``,
-    ``--vmc HOST[:PORT]``)."""
-    from pyengine.outputs import VMC_PORT, OscOutput, parse_target
+    ``--vmc HOST[:PORT]``, ``--natnet-out BIND[:PORT]``)."""
+    from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT as NATNET_PORT
+    from pyengine.outputs import VMC_PORT, NatNetOutput, OscOutput, parse_target
 
     names = engine.graph.joint_names
     parents = [int(p) for p in engine.graph.clip_motion(0).parents]
     bones = dict(cfg.outputs.get("vmc_bones", {}))
     osc = [*cfg.outputs.get("osc", []), *(args.osc or [])]
     vmc = [*cfg.outputs.get("vmc", []), *(args.vmc or [])]
-    out = [OscOutput(*parse_target(t), names) for t in osc]
+    out: list[Output] = [OscOutput(*parse_target(t), names) for t in osc]
     out += [
         OscOutput(*parse_target(t, VMC_PORT), names, scheme="vmc", parents=parents, bones=bones)
         for t in vmc
     ]
+    natnet = getattr(args, "natnet_out", None) or cfg.outputs.get("natnet")
+    if natnet:
+        unicast = getattr(args, "natnet_out_unicast", False) or cfg.outputs.get(
+            "natnet_unicast", False
+        )
+        ref = engine.graph.clip_motion(0)
+        out.append(
+            NatNetOutput(
+                *parse_target(str(natnet), NATNET_PORT),
+                names,
+                parents,
+                ref.offsets,
+                1 / engine.graph.frame_time,
+                multicast=not unicast,
+            )
+        )
     return out
 
 
@@ -452,6 +469,15 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         metavar="HOST[:PORT]",
         help="send every tick as VMC (avatar receivers in Unity, Unreal, Blender, Godot; "
         "port 39539 unless given; repeatable)",
+    )
+    p.add_argument(
+        "--natnet-out",
+        metavar="BIND[:PORT]",
+        help="serve the dancer as a Motive skeleton over NatNet on this address (command "
+        "port 1510 unless given; multicast as Motive does)",
+    )
+    p.add_argument(
+        "--natnet-out-unicast", action="store_true", help="NatNet out to each client, unicast"
     )
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")

@@ -65,6 +65,14 @@ MAX_CLIENTS = 32
 stream beyond it."""
 
 
+def _bone_records(frames: int, joints: int) -> np.ndarray:
+    """Bone records of skeleton 1 for ``frames`` frames (ids ``1 << 16 | bone``, valid)."""
+    bones = np.zeros((frames, joints), RIGID_BODY)
+    bones["id"] = (1 << 16) | np.arange(1, joints + 1)
+    bones["params"] = 1
+    return bones
+
+
 @dataclass
 class _Client:
     version: Version
@@ -110,32 +118,63 @@ class ReplayServer:
                 raise ValueError(f"--rate must be a positive number of frames per second: {rate}")
             if abs(rate - motion.fps) > 1e-9 * rate:
                 motion = motion.resampled(1.0 / rate)
-        self.motion, self.name, self.unit = motion, name, unit_name
-        self.rate = 1.0 / motion.frame_time
+        self.motion, self.unit = motion, unit_name
+        self._setup(
+            name,
+            motion.joint_names,
+            [int(p) for p in motion.parents],
+            np.asarray(motion.offsets, dtype=np.float64),
+            1.0 / motion.frame_time,
+            loop=loop,
+            version=version,
+            multicast=multicast,
+            group=group,
+            bind=bind,
+            ports=(command_port, data_port),
+            client_timeout=client_timeout,
+            ttl=ttl,
+        )
+        # Every frame's bone records, built once: streaming is then a slice and a copy.
+        self._bones = _bone_records(motion.num_frames, motion.num_joints)
+        self._bones["pos"] = motion.local_translations().astype(np.float32)
+        self._bones["rot"] = motion.local_rotations()
+
+    def _setup(
+        self,
+        name: str,
+        joint_names: list[str],
+        parents: list[int],
+        offsets: np.ndarray,
+        rate: float,
+        *,
+        loop: bool,
+        version: Version,
+        multicast: bool,
+        group: str,
+        bind: str,
+        ports: tuple[int, int],
+        client_timeout: float,
+        ttl: int,
+    ) -> None:
+        """What a server of one skeleton holds, whatever feeds its frames."""
+        self.name = name
+        self.rate = rate
         self.loop, self.version = loop, check_version(version)
         self.multicast, self.group, self.bind, self.ttl = multicast, group, bind, ttl
-        self._want_ports = (command_port, data_port)
-        self.command_port, self.data_port = command_port, data_port
+        self._want_ports = ports
+        self.command_port, self.data_port = ports
         self.client_timeout = client_timeout
-        parents = motion.parents
-        offsets = motion.offsets
         bones = tuple(
             RigidBodyDescription(
                 name=jn,
                 id=j + 1,
-                parent_id=int(parents[j]) + 1,
+                parent_id=parents[j] + 1,
                 offset=(float(offsets[j, 0]), float(offsets[j, 1]), float(offsets[j, 2])),
             )
-            for j, jn in enumerate(motion.joint_names)
+            for j, jn in enumerate(joint_names)
         )
         self.models = ModelDefinitions(skeletons=(SkeletonDescription(name, 1, bones),))
-        # Every frame's bone records, built once: streaming is then a slice and a copy.
-        f, jn = motion.num_frames, motion.num_joints
-        self._bones = np.zeros((f, jn), RIGID_BODY)
-        self._bones["id"] = (1 << 16) | np.arange(1, jn + 1)
-        self._bones["pos"] = motion.local_translations().astype(np.float32)
-        self._bones["rot"] = motion.local_rotations()
-        self._bones["params"] = 1
+        self._live = False
         self._cmd: socket.socket | None = None
         self._data: socket.socket | None = None
         self._thread: threading.Thread | None = None
@@ -241,6 +280,15 @@ class ReplayServer:
         t0 = time.perf_counter_ns()
         n = 0  # frames since t0
         while not self._stop.is_set():
+            if self._live:
+                # Frames leave as they are published; this thread only answers commands.
+                try:
+                    ready, _, _ = select.select([self._cmd], [], [], 0.05)
+                except (OSError, ValueError):
+                    return
+                if ready:
+                    self._drain(buf)
+                continue
             due = t0 + round(n * period)
             wait = (due - time.perf_counter_ns()) / 1e9 if self._playing else 0.05
             try:
@@ -372,7 +420,7 @@ class ReplayServer:
             return encode_response(0)
         if key == "setplaybackcurrentframe":
             try:
-                self._cursor = max(0, min(int(arg), self.motion.num_frames - 1))
+                self._cursor = max(0, min(int(arg), len(self._bones) - 1))
             except ValueError:
                 return encode_response(-1)
             return encode_response(0)
@@ -391,7 +439,7 @@ class ReplayServer:
 
     def _send_frame(self, due_ns: int) -> None:
         due_ticks = due_ns - self._started
-        frames = self.motion.num_frames
+        frames = len(self._bones)
         now = time.monotonic()
         with self._lock:
             gone = [a for a, c in self._clients.items() if now - c.last_seen > self.client_timeout]
@@ -417,6 +465,8 @@ class ReplayServer:
                     )
                 self._reply(data, addr)
         self.frames_sent += 1
+        if self._live:
+            return  # the next frame is the next one published
         self._cursor += 1
         if self._cursor >= frames:
             if self.loop:
@@ -424,3 +474,60 @@ class ReplayServer:
             else:
                 self._cursor = frames - 1
                 self.finished.set()
+
+
+class LiveServer(ReplayServer):
+    """Stream poses as they are made (the virtual dancer, `publish` once a tick) as one
+    Motive skeleton named ``name``: bone ids, parents and the wire are the replay server's,
+    so OptiTrack's plugins and any NatNet client receive it as if from Motive."""
+
+    def __init__(
+        self,
+        joint_names: list[str],
+        parents: list[int],
+        offsets: np.ndarray,
+        rate: float,
+        *,
+        name: str = "Duet",
+        version: Version = DEFAULT_VERSION,
+        multicast: bool = True,
+        group: str = DEFAULT_MULTICAST_GROUP,
+        bind: str = "127.0.0.1",
+        command_port: int = DEFAULT_COMMAND_PORT,
+        data_port: int = DEFAULT_DATA_PORT,
+        client_timeout: float = 5.0,
+        ttl: int = 1,
+    ) -> None:
+        self._setup(
+            name,
+            list(joint_names),
+            [int(p) for p in parents],
+            np.asarray(offsets, dtype=np.float64),
+            rate,
+            loop=False,
+            version=version,
+            multicast=multicast,
+            group=group,
+            bind=bind,
+            ports=(command_port, data_port),
+            client_timeout=client_timeout,
+            ttl=ttl,
+        )
+        self._live = True
+        self._parents = [int(p) for p in parents]
+        self._bones = _bone_records(1, len(joint_names))
+
+    def publish(self, positions: np.ndarray, rotations: np.ndarray) -> None:
+        """Send one pose (global positions (J, 3), rotations (J, 4) xyzw) to every client now,
+        as local bone transforms; the frame number counts the poses published."""
+        from pyengine._core import global_to_local
+
+        rot, trans = global_to_local(
+            self._parents,
+            np.asarray(positions, dtype=np.float64),
+            np.asarray(rotations, dtype=np.float64),
+        )
+        with self._lock:
+            self._bones["pos"][0] = trans
+            self._bones["rot"][0] = rot
+        self._send_frame(time.perf_counter_ns())

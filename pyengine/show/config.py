@@ -41,6 +41,8 @@ clap = "pause"
 [outputs]
 osc = ["192.168.0.30:9000"]  # the virtual dancer as OSC (the numbers-only /duet scheme)
 vmc = ["192.168.0.31"]       # as VMC, to an avatar receiver (port 39539 unless given)
+natnet = "192.168.0.20"      # as a Motive skeleton, served on this address (port 1510)
+natnet_unicast = false       # multicast unless true
 
 [outputs.vmc_bones]          # joint = humanoid bone, where the names do not tell ("" leaves out)
 Pelvis = "Hips"
@@ -82,7 +84,13 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     },
     "publish": {"address": str, "control": str, "keys": str},
     "gestures": {"recordings": str, "refractory": (int, float), "actions": dict},
-    "outputs": {"osc": list, "vmc": list, "vmc_bones": dict},
+    "outputs": {
+        "osc": list,
+        "vmc": list,
+        "vmc_bones": dict,
+        "natnet": str,
+        "natnet_unicast": bool,
+    },
 }
 
 

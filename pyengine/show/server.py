@@ -52,7 +52,7 @@ if TYPE_CHECKING:
     from pyengine.engine import Engine
     from pyengine.natnet.client import NatNetClient
     from pyengine.natnet.server import ReplayServer
-    from pyengine.outputs import OscOutput
+    from pyengine.outputs import Output
     from pyengine.records import TickSnapshot
 
 
@@ -92,7 +92,7 @@ class Show:
         record: str | Path | None = None,
         keys: str | Path | None = None,
         insecure: bool = False,
-        outputs: Sequence[OscOutput] = (),
+        outputs: Sequence[Output] = (),
     ) -> None:
         from pyengine.natnet.client import follow
 
