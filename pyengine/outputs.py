@@ -461,3 +461,137 @@ class NatNetOutput:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+PSN_GROUP = "236.10.10.10"
+"""PosiStageNet's multicast group and port."""
+PSN_PORT = 56565
+PSN_RATE = 60.0
+"""Data packets a second at most (PosiStageNet's usual rate)."""
+PSN_INFO_PERIOD = 1.0
+"""Seconds between info packets (the system and tracker names)."""
+
+
+def _psn_chunk(ident: int, payload: bytes, children: bool = False) -> bytes:
+    """A PosiStageNet chunk: its id, its length (15 bits) and whether it holds chunks, little
+    endian, then the payload."""
+    if len(payload) > 0x7FFF:
+        raise ValueError(f"a PosiStageNet chunk of {len(payload)} bytes is over 32767")
+    return struct.pack("<HH", ident, len(payload) | (0x8000 if children else 0)) + payload
+
+
+class PsnOutput:
+    """Each dancer's position as PosiStageNet trackers (version 2), the protocol lighting
+    desks and media servers follow performers with: tracker 0 the virtual dancer, tracker 1
+    the performer when known, each with position, speed, orientation (its heading about the
+    vertical axis) and validity (the performer's 0 while stale), in meters and radians on
+    Duet's axes (Y up, the stage floor XZ). Data packets at most `PSN_RATE` a second, an info
+    packet (the system and tracker names) every `PSN_INFO_PERIOD`; written from the public
+    PosiStageNet specification."""
+
+    def __init__(self, host: str = PSN_GROUP, port: int = PSN_PORT, name: str = "Duet") -> None:
+        try:
+            info = socket.getaddrinfo(host, int(port), type=socket.SOCK_DGRAM)
+        except OSError as e:
+            raise ValueError(f"PosiStageNet output {host}:{port}: {e}") from None
+        family, _, _, _, address = info[0]
+        self.host, self.port, self.name = host, int(port), name
+        self._address: tuple[Any, ...] = tuple(address)
+        self._sock = socket.socket(family, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+        if family == socket.AF_INET:
+            self._sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+        self._frame = 0
+        self._last_data = -math.inf
+        self._last_info = -math.inf
+        self.packets = 0
+        self.dropped = 0
+        self.last_error: str | None = None
+        self._stamps: collections.deque[float] = collections.deque()
+
+    @staticmethod
+    def _header(time_s: float, frame: int) -> bytes:
+        return _psn_chunk(0x0000, struct.pack("<QBBBB", round(time_s * 1e6), 2, 3, frame, 1))
+
+    def data_packet(self, snap: TickSnapshot) -> bytes:
+        """The PosiStageNet data packet of a tick."""
+        trackers = [_psn_tracker(0, snap.root, snap.velocity, snap.heading, 1.0)]
+        p = snap.performer
+        if p is not None:
+            pos = (p.position[0], 0.0, p.position[1])
+            speed = (p.velocity[0], 0.0, p.velocity[1])
+            trackers.append(_psn_tracker(1, pos, speed, 0.0, 0.0 if p.stale else 1.0))
+        body = self._header(snap.time, self._frame % 256)
+        body += _psn_chunk(0x0001, b"".join(trackers), children=True)
+        return _psn_chunk(0x6755, body, children=True)
+
+    def info_packet(self, snap: TickSnapshot) -> bytes:
+        """The PosiStageNet info packet: the system's and the trackers' names."""
+        names = [(0, "dancer")] + ([(1, "performer")] if snap.performer is not None else [])
+        trackers = b"".join(
+            _psn_chunk(i, _psn_chunk(0x0000, n.encode("utf-8")), children=True) for i, n in names
+        )
+        body = self._header(snap.time, self._frame % 256)
+        body += _psn_chunk(0x0001, self.name.encode("utf-8"))
+        body += _psn_chunk(0x0002, trackers, children=True)
+        return _psn_chunk(0x6756, body, children=True)
+
+    def send(self, snap: TickSnapshot) -> None:
+        """Send the tick's packets when due (never raises, never blocks)."""
+        packets = []
+        if snap.time - self._last_data >= 1.0 / PSN_RATE - 1e-9:
+            self._last_data = snap.time
+            packets.append(self.data_packet(snap))
+        if snap.time - self._last_info >= PSN_INFO_PERIOD - 1e-9:
+            self._last_info = snap.time
+            packets.append(self.info_packet(snap))
+        if not packets:
+            return
+        self._frame += 1
+        for data in packets:
+            try:
+                self._sock.sendto(data, self._address)
+                self.packets += 1
+            except OSError as e:
+                self.dropped += 1
+                self.last_error = str(e)
+        now = time.perf_counter()
+        self._stamps.append(now)
+        while self._stamps and now - self._stamps[0] > 1.0:
+            self._stamps.popleft()
+
+    def state(self) -> OutputState:
+        return OutputState(
+            kind="psn",
+            target=f"{self.host}:{self.port}",
+            rate=float(len(self._stamps)),
+            bundles=self.packets,
+            datagrams=self.packets,
+            dropped=self.dropped,
+            last_error=self.last_error,
+        )
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def __enter__(self) -> PsnOutput:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _psn_tracker(
+    ident: int,
+    pos: tuple[float, float, float],
+    speed: tuple[float, float, float],
+    heading: float,
+    validity: float,
+) -> bytes:
+    fields = (
+        _psn_chunk(0x0000, struct.pack("<fff", *pos))
+        + _psn_chunk(0x0001, struct.pack("<fff", *speed))
+        + _psn_chunk(0x0002, struct.pack("<fff", 0.0, heading, 0.0))
+        + _psn_chunk(0x0003, struct.pack("<f", validity))
+    )
+    return _psn_chunk(ident, fields, children=True)

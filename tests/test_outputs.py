@@ -6,6 +6,7 @@ the UDP limit, sending never raises, and the counts reach the telemetry and the 
 from __future__ import annotations
 
 import collections
+import itertools
 import socket
 import struct
 import threading
@@ -434,3 +435,56 @@ def test_natnet_out_reaches_the_independent_client(multicast: bool) -> None:
             glob[b.id_num & 0xFFFF] = (pp + moved, qmul(pq, q))
         got = np.array([glob[j + 1][0] for j in range(len(names))])
         np.testing.assert_allclose(got, snap.positions, atol=1e-5)
+
+
+def test_posistagenet_trackers_read_back_with_pypsn() -> None:
+    # pypsn (the maintained Python parser) reads what Duet packs from the specification.
+    import pypsn
+
+    from pyengine.outputs import PSN_RATE, PsnOutput
+
+    graph = pyengine.data.default_graph()
+    eng = pyengine.Engine(graph, seed=4)
+    eng.set_performer((-2.0, -1.0), velocity=(0.5, 0.0))
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(2.0)
+    snaps = []
+    with PsnOutput("127.0.0.1", sock.getsockname()[1]) as out:
+        for _ in range(200):  # 2 s at 100 Hz
+            snaps.append(eng.step(1))
+            out.send(snaps[-1])
+        state = out.state()
+    packets = []
+    while True:
+        try:
+            packets.append(pypsn.parse_psn_packet(sock.recv(1500)))
+        except TimeoutError:
+            break
+    sock.close()
+    data = [p for p in packets if isinstance(p, pypsn.psn_data_packet)]
+    info = [p for p in packets if isinstance(p, pypsn.psn_info_packet)]
+    assert len(info) == 2  # one a second
+    assert info[0].name == b"Duet"
+    assert [(t.tracker_id, t.tracker_name) for t in info[0].trackers] == [
+        (0, b"dancer"),
+        (1, b"performer"),
+    ]
+    assert len(data) == state.bundles - len(info)
+    assert {p.trackers[1].status for p in data} == {0.0, 1.0}  # stale after a second
+    assert 0.8 * 2 * PSN_RATE <= len(data) <= 2 * PSN_RATE + 1  # at most 60 a second
+    by_time = {round(s.time * 1e6): s for s in snaps}
+    frames = [p.info.frame_id for p in data]
+    assert all((b - a) % 256 >= 1 for a, b in itertools.pairwise(frames))
+    for p in data:
+        snap = by_time[p.info.timestamp]
+        dancer, performer = p.trackers
+        np.testing.assert_allclose(tuple(dancer.pos), snap.root, atol=1e-5)
+        np.testing.assert_allclose(tuple(dancer.speed), snap.velocity, atol=1e-4)
+        np.testing.assert_allclose(tuple(dancer.ori), (0.0, snap.heading, 0.0), atol=1e-6)
+        assert snap.performer is not None
+        live = 0.0 if snap.performer.stale else 1.0  # a stale performer is not valid
+        assert (dancer.id, performer.id, dancer.status, performer.status) == (0, 1, 1.0, live)
+        np.testing.assert_allclose(
+            tuple(performer.pos), (snap.performer.position[0], 0.0, snap.performer.position[1])
+        )

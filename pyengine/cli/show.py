@@ -167,9 +167,16 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
 
 def _outputs(engine: Engine, args: argparse.Namespace, cfg: Config) -> list[Output]:
     """The stage outputs of the setup file and the options (``--osc HOST:PORT``,
-    ``--vmc HOST[:PORT]``, ``--natnet-out BIND[:PORT]``)."""
+    ``--vmc HOST[:PORT]``, ``--natnet-out BIND[:PORT]``, ``--psn [GROUP[:PORT]]``)."""
     from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT as NATNET_PORT
-    from pyengine.outputs import VMC_PORT, NatNetOutput, OscOutput, parse_target
+    from pyengine.outputs import (
+        PSN_PORT,
+        VMC_PORT,
+        NatNetOutput,
+        OscOutput,
+        PsnOutput,
+        parse_target,
+    )
 
     names = engine.graph.joint_names
     parents = [int(p) for p in engine.graph.clip_motion(0).parents]
@@ -181,6 +188,9 @@ def _outputs(engine: Engine, args: argparse.Namespace, cfg: Config) -> list[Outp
         OscOutput(*parse_target(t, VMC_PORT), names, scheme="vmc", parents=parents, bones=bones)
         for t in vmc
     ]
+    psn = getattr(args, "psn", None) or cfg.outputs.get("psn")
+    if psn:
+        out.append(PsnOutput(*parse_target(str(psn), PSN_PORT)))
     natnet = getattr(args, "natnet_out", None) or cfg.outputs.get("natnet")
     if natnet:
         unicast = getattr(args, "natnet_out_unicast", False) or cfg.outputs.get(
@@ -478,6 +488,14 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
     )
     p.add_argument(
         "--natnet-out-unicast", action="store_true", help="NatNet out to each client, unicast"
+    )
+    p.add_argument(
+        "--psn",
+        nargs="?",
+        const="236.10.10.10",
+        metavar="GROUP[:PORT]",
+        help="send the dancers' positions as PosiStageNet (lighting desks, media servers; "
+        "default 236.10.10.10:56565)",
     )
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")

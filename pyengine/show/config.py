@@ -43,6 +43,7 @@ osc = ["192.168.0.30:9000"]  # the virtual dancer as OSC (the numbers-only /duet
 vmc = ["192.168.0.31"]       # as VMC, to an avatar receiver (port 39539 unless given)
 natnet = "192.168.0.20"      # as a Motive skeleton, served on this address (port 1510)
 natnet_unicast = false       # multicast unless true
+psn = "236.10.10.10"         # the dancers' positions as PosiStageNet (port 56565)
 
 [outputs.vmc_bones]          # joint = humanoid bone, where the names do not tell ("" leaves out)
 Pelvis = "Hips"
@@ -90,6 +91,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
         "vmc_bones": dict,
         "natnet": str,
         "natnet_unicast": bool,
+        "psn": str,
     },
 }
 
