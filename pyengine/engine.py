@@ -119,15 +119,24 @@ def _frozen(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
 
 
 class Subscription:
-    """Returned by `Engine.subscribe`; call `unsubscribe` (or use it as a context manager)."""
+    """Returned by `Engine.subscribe` and `Engine.while_paused`; call `unsubscribe` (or use it
+    as a context manager)."""
 
-    def __init__(self, engine: Engine, callback: Callable[[TickSnapshot], object]) -> None:
+    def __init__(self, engine: Engine, callback: Callable[..., object]) -> None:
         self._engine = engine
         self.callback = callback
+        self._linked: list[Subscription] = []
+
+    def link(self, other: Subscription) -> Subscription:
+        """Unsubscribe ``other`` too when this one is (one handle for a source's two)."""
+        self._linked.append(other)
+        return self
 
     def unsubscribe(self) -> None:
         """Stop receiving ticks (idempotent)."""
         self._engine._drop(self)
+        for other in self._linked:
+            other.unsubscribe()
 
     def __enter__(self) -> Subscription:
         return self
@@ -198,10 +207,11 @@ class Engine:
         self._nodes = graph.nodes()
         self._gesture: GestureEvent | None = None
         self._gesture_actions: dict[str, GestureAction] = {}
+        self._gestures_set = False
         self.gesture_actions_on = True
         """Whether recognised gestures apply their actions (they are reported either way)."""
         self._paused_seconds = 0.0
-        self._idle: list[Callable[[], object]] = []
+        self._idle: list[Subscription] = []
         self.alpha = 0.0
         """Fraction of a tick elapsed since the last one (for renderers), set by `run`."""
         self._last: TickSnapshot = self._snapshot()
@@ -351,6 +361,10 @@ class Engine:
             list(names), np.asarray(rest, dtype=np.float32), int(root), float(window)
         )
         self._has_body, self._performer_qualities = True, None
+        if self._gestures_set and not self._sim.reads_gestures:
+            self._note = (
+                "gestures cannot be read: the performer's skeleton names no head, hands and feet"
+            )
 
     def set_gestures(
         self,
@@ -370,6 +384,7 @@ class Engine:
         }
         self._sim.set_gestures(templates, float(refractory))
         self._gesture_actions = parsed
+        self._gestures_set = bool(templates)
 
     def map_gesture(self, name: str, action: GestureAction | str | None) -> None:
         """Make gesture ``name`` do ``action`` (None: only report it)."""
@@ -385,10 +400,13 @@ class Engine:
         """What each gesture does, by name."""
         return MappingProxyType(dict(self._gesture_actions))
 
-    def while_paused(self, callback: Callable[[], object]) -> None:
+    def while_paused(self, callback: Callable[[], object]) -> Subscription:
         """Call ``callback()`` every few milliseconds while `run` is paused (a performer
-        source keeps feeding poses, so a gesture can resume the show)."""
-        self._idle.append(callback)
+        source keeps feeding poses, so a gesture can resume the show); returns a handle to
+        unsubscribe."""
+        sub = Subscription(self, callback)
+        self._idle.append(sub)
+        return sub
 
     def _gesture_clock(self) -> float:
         """Seconds on the clock gestures are read on: the simulation's, plus the time spent
@@ -469,6 +487,7 @@ class Engine:
 
     def _drop(self, sub: Subscription) -> None:
         self._subscribers = [s for s in self._subscribers if s is not sub]
+        self._idle = [s for s in self._idle if s is not sub]
 
     @property
     def snapshot(self) -> TickSnapshot:
@@ -526,13 +545,13 @@ class Engine:
                 self._paused_seconds += (now - last) / 1e9
                 last = now
                 acc = 0
-                for callback in list(self._idle):
+                for sub in list(self._idle):
                     try:
-                        callback()
+                        sub.callback()
                     except Exception as e:  # a broken source must not stop the show
-                        self._note = f"{callback!r} raised {e!r} while paused; dropped"
+                        self._note = f"{sub.callback!r} raised {e!r} while paused; dropped"
                         warnings.warn(self._note, RuntimeWarning, stacklevel=2)
-                        self._idle.remove(callback)
+                        sub.unsubscribe()
                 continue
             if not realtime:
                 n = 1024 if total is None else min(1024, total - ticks)

@@ -252,7 +252,7 @@ def test_a_gesture_resumes_a_paused_show() -> None:
         k = min(int((time.monotonic() - began) / m.frame_time), len(stream) - 1)
         eng.set_performer(pose=stream[k])
 
-    eng.while_paused(source)
+    handle = eng.while_paused(source)
     eng.paused = True
     tick0 = eng.snapshot.tick
     done = threading.Event()
@@ -265,6 +265,12 @@ def test_a_gesture_resumes_a_paused_show() -> None:
     assert snap.gesture.name == "arms_up"
     assert snap.gesture.action == "resume"
     assert snap.tick == tick0 + 50
+    handle.unsubscribe()
+    assert not eng._idle, "a source that unsubscribes is no longer called"
+    # A performer skeleton without a head, hands and feet: said, not silently ignored.
+    eng.set_performer_body(["a", "b"], np.array([[0, 0, 0], [0, 1, 0]], dtype=np.float32))
+    assert eng.step(1).note is not None
+    assert "gestures cannot be read" in eng.snapshot.note
 
 
 def test_the_monitor_shows_the_gesture() -> None:

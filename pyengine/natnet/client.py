@@ -709,5 +709,4 @@ def follow(engine: Engine, client: NatNetClient) -> EngineSubscription:
             # this frame only: following must outlive any one frame.
             engine.warn(f"performer frame {pose.frame_number} skipped: {e}")
 
-    engine.while_paused(lambda: feed(None))
-    return engine.subscribe(feed)
+    return engine.subscribe(feed).link(engine.while_paused(lambda: feed(None)))
