@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SALSA = ROOT.parent / "shared" / "data" / "bvh" / "cmu-salsa"
 sys.path.insert(0, str(ROOT))
 
-from tests.gestures import GESTURES, gesture_frames, score, splice  # noqa: E402
+from tests.gestures import GESTURES, gesture_frames, trial  # noqa: E402
 from tests.reference import rest_of  # noqa: E402
 
 
@@ -62,29 +62,8 @@ def main() -> None:
         db = pyengine.load_default_database()
         source, frames, where = "party", [100, 250, 400, 550, 700, 850], "embedded takes"
     tpls = templates(db[source].motion, frames)
-    hits, false, delays, clean, minutes = [], 0, [], 0, 0.0
-    cost, n = 0.0, 0
-    for t in db:
-        if t.name == source:
-            continue
-        m = t.motion
-        for seed in range(4):
-            pos, truth = splice(m, np.random.default_rng([seed, *map(ord, t.name)]), 5.0)
-            sp = _core.GestureSpotter(m.joint_names, rest_of(m), tpls)
-            start = time.perf_counter()
-            found = sp.observe_all(pos, m.frame_time)
-            cost += time.perf_counter() - start
-            n += len(pos)
-            r, f, d = score(found, truth)
-            hits += [r] * len(truth)
-            false += f
-            delays += d
-        plain = m.global_positions()
-        mirrored = plain * np.array([-1.0, 1.0, 1.0], dtype=np.float32)
-        for take in (plain, mirrored, plain[::-1].copy(), mirrored[::-1].copy()):
-            sp = _core.GestureSpotter(m.joint_names, rest_of(m), tpls)
-            clean += len(sp.observe_all(take, m.frame_time))
-            minutes += m.duration / 60
+    got = trial(db, tpls, source)
+    hits, false, delays, clean, minutes = got.hits, got.false, got.delays, got.clean, got.minutes
     print(f"{where}: {len(hits)} gestures made, {len(tpls)} templates from {source}")
     print(
         f"  recognised within 0.5 s of their end: {100 * np.mean(hits):.1f}% (target 90%); "
@@ -95,7 +74,7 @@ def main() -> None:
         f"  without gestures: {clean} false triggers in {minutes:.1f} minutes = "
         f"{clean / minutes * 10:.2f} per 10 minutes (target at most 1)"
     )
-    per_frame = cost / n
+    per_frame = got.seconds / got.frames
     joints = db[source].motion.num_joints
     lengths = [round(t.duration / 0.05) for t in tpls]
     rng = np.random.default_rng(0)
@@ -104,7 +83,7 @@ def main() -> None:
     start = time.perf_counter()
     numpy_spring(stream, fake)
     numpy_per_sample = (time.perf_counter() - start) / len(stream)
-    # One sample every 0.05 s: at 120 fps, one frame in six samples.
+    # One sample every 0.05 s: at 120 fps, one sample for every six frames.
     frame_rate = 1 / db[source].motion.frame_time
     numpy_per_frame = numpy_per_sample * 20 / frame_rate
     print(

@@ -152,6 +152,22 @@ def humanoid_bones(
 _BAD = re.compile(r"[^A-Za-z0-9_.\-]")
 
 
+class Rate:
+    """Events over the last second (a send rate, the engine's tick rate)."""
+
+    def __init__(self) -> None:
+        self._stamps: collections.deque[float] = collections.deque()
+
+    def tick(self, now: float) -> None:
+        self._stamps.append(now)
+        self.value(now)
+
+    def value(self, now: float) -> float:
+        while self._stamps and now - self._stamps[0] > 1.0:
+            self._stamps.popleft()
+        return float(len(self._stamps))
+
+
 class Output(Protocol):
     """What the show asks of a stage output: each tick sent, its counters, closing."""
 
@@ -246,7 +262,7 @@ class OscOutput:
         self.last_error: str | None = None
         self.send_seconds = 0.0
         """Seconds spent building and sending, over all ticks."""
-        self._stamps: collections.deque[float] = collections.deque()
+        self._rate = Rate()
         self._last: TickSnapshot | None = None
 
     def _vmc_setup(
@@ -347,16 +363,14 @@ class OscOutput:
             self.bundles += 1
         now = time.perf_counter()
         self.send_seconds += now - start
-        self._stamps.append(now)
-        while self._stamps and now - self._stamps[0] > 1.0:
-            self._stamps.popleft()
+        self._rate.tick(now)
 
     def state(self) -> OutputState:
         """The output's counters now."""
         return OutputState(
             kind=f"osc/{self.scheme}",
             target=f"{self.host}:{self.port}",
-            rate=float(len(self._stamps)),
+            rate=self._rate.value(time.perf_counter()),
             bundles=self.bundles,
             datagrams=self.datagrams,
             dropped=self.dropped,
@@ -426,7 +440,7 @@ class NatNetOutput:
         self.server.start()
         self.last_error: str | None = None
         self.failed = 0
-        self._stamps: collections.deque[float] = collections.deque()
+        self._rate = Rate()
 
     def send(self, snap: TickSnapshot) -> None:
         """Publish one tick (never raises: a failure is counted)."""
@@ -436,17 +450,14 @@ class NatNetOutput:
             self.failed += 1
             self.last_error = f"{type(e).__name__}: {e}"
             return
-        now = time.perf_counter()
-        self._stamps.append(now)
-        while self._stamps and now - self._stamps[0] > 1.0:
-            self._stamps.popleft()
+        self._rate.tick(time.perf_counter())
 
     def state(self) -> OutputState:
         s = self.server
         return OutputState(
             kind="natnet" + ("" if s.multicast else "/unicast"),
             target=f"{s.bind}:{s.command_port}",
-            rate=float(len(self._stamps)),
+            rate=self._rate.value(time.perf_counter()),
             bundles=s.frames_sent,
             datagrams=s.frames_sent,
             dropped=s.send_errors + self.failed,
@@ -507,7 +518,7 @@ class PsnOutput:
         self.packets = 0
         self.dropped = 0
         self.last_error: str | None = None
-        self._stamps: collections.deque[float] = collections.deque()
+        self._rate = Rate()
 
     @staticmethod
     def _header(time_s: float, frame: int) -> bytes:
@@ -555,16 +566,13 @@ class PsnOutput:
             except OSError as e:
                 self.dropped += 1
                 self.last_error = str(e)
-        now = time.perf_counter()
-        self._stamps.append(now)
-        while self._stamps and now - self._stamps[0] > 1.0:
-            self._stamps.popleft()
+        self._rate.tick(time.perf_counter())
 
     def state(self) -> OutputState:
         return OutputState(
             kind="psn",
             target=f"{self.host}:{self.port}",
-            rate=float(len(self._stamps)),
+            rate=self._rate.value(time.perf_counter()),
             bundles=self.packets,
             datagrams=self.packets,
             dropped=self.dropped,

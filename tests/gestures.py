@@ -13,6 +13,7 @@ rotations, independent of the core's spotter. Three gestures:
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -22,7 +23,10 @@ from pyengine import _core
 from tests.reference import qmul, rest_of
 
 if TYPE_CHECKING:
+    from collections.abc import Iterable
     from pathlib import Path
+
+    from pyengine.database import Clip
 
 GESTURES = {"arms_up": 1.2, "right_up": 1.0, "clap": 1.2}
 """Each gesture's duration at its own speed, seconds."""
@@ -253,3 +257,54 @@ def write_take_with_gestures(
         for r, tr in zip(np.concatenate(parts_r), np.concatenate(parts_t), strict=True):
             w.append_local(r.astype(np.float64), tr.astype(np.float64))
     return truth
+
+
+@dataclass
+class Trial:
+    """What the spotter made of gestures spliced into takes, and of the takes without."""
+
+    hits: list[float]
+    """Per gesture made, the share of its take's gestures recognised."""
+    false: int
+    """Firings in the spliced takes that match no gesture."""
+    delays: list[float]
+    """Seconds from each recognised gesture's end to its firing."""
+    clean: int
+    """Firings in the takes without gestures (as danced, mirrored, backwards)."""
+    minutes: float
+    """Minutes of takes without gestures read."""
+    seconds: float
+    """Seconds the spotter took over the spliced takes."""
+    frames: int
+    """Frames of the spliced takes."""
+
+
+def trial(
+    db: Iterable[Clip], templates: list[_core.GestureTemplate], skip: str, seeds: int = 4
+) -> Trial:
+    """Every take of ``db`` but ``skip`` (the recordings' own), ``seeds`` times with gestures
+    spliced about every 5 s, then as danced, mirrored and played backwards without."""
+    out = Trial([], 0, [], 0, 0.0, 0.0, 0)
+    for t in db:
+        if t.name == skip:
+            continue
+        m = t.motion
+        for seed in range(seeds):
+            pos, truth = splice(m, np.random.default_rng([seed, *map(ord, t.name)]), 5.0)
+            sp = _core.GestureSpotter(m.joint_names, rest_of(m), templates)
+            start = time.perf_counter()
+            found = sp.observe_all(pos, m.frame_time)
+            out.seconds += time.perf_counter() - start
+            out.frames += len(pos)
+            r, f, d = score(found, truth)
+            out.hits += [r] * len(truth)
+            out.false += f
+            out.delays += d
+        plain = m.global_positions()
+        # Mirrored, the left and right joints trade places: the body is a mirror image.
+        mirrored = plain * np.array([-1.0, 1.0, 1.0], dtype=np.float32)
+        for take in (plain, mirrored, plain[::-1].copy(), mirrored[::-1].copy()):
+            sp = _core.GestureSpotter(m.joint_names, rest_of(m), templates)
+            out.clean += len(sp.observe_all(take, m.frame_time))
+            out.minutes += m.duration / 60
+    return out

@@ -27,7 +27,14 @@ from pyengine.gestures import (
     pointed_at,
     record_from_motion,
 )
-from tests.gestures import GESTURES, gesture_frames, score, splice, write_take_with_gestures
+from tests.gestures import (
+    GESTURES,
+    gesture_frames,
+    score,
+    splice,
+    trial,
+    write_take_with_gestures,
+)
 from tests.reference import rest_of
 
 if TYPE_CHECKING:
@@ -89,23 +96,8 @@ def test_gestures_spliced_into_salsa_are_recognised(salsa_dir: Path) -> None:
     # as danced, mirrored and played backwards).
     db = pyengine.Database.load(salsa_dir)
     recs = recordings(db["61_01_scaled"].motion, [200, 500, 800, 1100, 1400, 1700])
-    hits, false, delays, clean, minutes = [], 0, [], 0, 0.0
-    for t in db:
-        if t.name == "61_01_scaled":
-            continue
-        m = t.motion
-        for seed in range(4):
-            pos, truth = splice(m, np.random.default_rng([seed, *map(ord, t.name)]), 5.0)
-            r, f, d = score(spot(recs, m, pos), truth)
-            hits += [r] * len(truth)
-            false += f
-            delays += d
-        plain = m.global_positions()
-        mirrored = plain * np.array([-1.0, 1.0, 1.0], dtype=np.float32)
-        # Mirrored, the left and right joints trade places: the body is a mirror image.
-        for take in (plain, mirrored, plain[::-1].copy(), mirrored[::-1].copy()):
-            clean += len(spot(recs, m, take))
-            minutes += m.duration / 60
+    got = trial(db, [r.template() for r in recs], "61_01_scaled")
+    hits, false, delays, clean, minutes = got.hits, got.false, got.delays, got.clean, got.minutes
     assert len(hits) >= 100
     assert np.mean(hits) >= 0.9, np.mean(hits)
     assert max(delays) <= 0.5, delays

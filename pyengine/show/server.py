@@ -15,13 +15,13 @@ import contextlib
 import threading
 import time
 import warnings
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 import zmq
 
 from pyengine._core import BvhWriter, global_to_local
+from pyengine.outputs import Rate
 from pyengine.records import Telemetry
 from pyengine.show.addresses import control_address
 from pyengine.show.control import (
@@ -54,21 +54,6 @@ if TYPE_CHECKING:
     from pyengine.natnet.server import ReplayServer
     from pyengine.outputs import Output
     from pyengine.records import TickSnapshot
-
-
-@dataclass
-class _Rate:
-    stamps: collections.deque[float] = field(default_factory=collections.deque)
-
-    def tick(self, now: float) -> None:
-        self.stamps.append(now)
-        while self.stamps and now - self.stamps[0] > 1.0:
-            self.stamps.popleft()
-
-    def value(self, now: float) -> float:
-        while self.stamps and now - self.stamps[0] > 1.0:
-            self.stamps.popleft()
-        return float(len(self.stamps))
 
 
 class Show:
@@ -140,7 +125,7 @@ class Show:
         graph = engine.graph
         ref = graph.clip_motion(0)
         self.parents = tuple(int(p) for p in ref.parents)
-        self._rate = _Rate()
+        self._rate = Rate()
         self._lock = threading.Lock()
         self._latest: tuple[TickSnapshot, Telemetry] | None = None
         self._stop = threading.Event()

@@ -71,18 +71,22 @@ impl Sampler {
         })
     }
 
+    /// Whether a pose at `t` starts the stream afresh: the first, one back in time, or one
+    /// after a gap.
+    fn restarts_at(&self, t: f64) -> bool {
+        self.last.is_none_or(|(at, ..)| t < at || t - at > GAP)
+    }
+
     /// The sample of `pose` at `t`, when one is due (the first pose of a run gives none: the
     /// rates need two).
     fn observe(&mut self, t: f64, pose: &[Vec3]) -> Option<Sample> {
         if pose.len() != self.body.joints {
             return None;
         }
-        if let Some((at, ..)) = self.last {
-            if t < at || t - at > GAP {
-                self.last = None;
-            } else if t - at < STEP - 1e-9 {
-                return None;
-            }
+        if self.restarts_at(t) {
+            self.last = None;
+        } else if self.last.is_some_and(|(at, ..)| t - at < STEP - 1e-9) {
+            return None;
         }
         let heading = self.body.heading(pose)?;
         let pelvis = pose[self.marks[0]];
@@ -308,10 +312,7 @@ impl GestureSpotter {
     /// The performer's pose at `t` (global positions in the body's joint order): the
     /// gesture it completes, if one fires now.
     pub fn observe(&mut self, t: f64, pose: &[Vec3]) -> Option<Detection> {
-        let restarted = self
-            .sampler
-            .last
-            .is_none_or(|(at, ..)| t < at || t - at > GAP);
+        let restarted = self.sampler.restarts_at(t);
         let x = self.sampler.observe(t, pose);
         if restarted {
             for (c, tpl) in self.columns.iter_mut().zip(&self.templates) {

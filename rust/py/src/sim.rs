@@ -291,12 +291,6 @@ impl PySim {
             .map(|r| (r.style, r.confidence))
     }
 
-    /// The styles the `style` mode knows from the graph's tags (empty until it is set).
-    #[getter]
-    fn style_names(&self) -> Vec<String> {
-        self.inner.style_names().to_vec()
-    }
-
     /// How far each dancer turns from facing the other, radians: `(dancer, performer)`
     /// (the performer's None until a pose told their front), or None without a performer.
     #[getter]

@@ -146,13 +146,6 @@ impl Sim {
         }
     }
 
-    /// The styles the graph's clips are tagged with, as the `style` mode knows them (empty
-    /// until that mode has been set, or when no clip is tagged).
-    #[must_use]
-    pub fn style_names(&self) -> &[String] {
-        self.style_plan.as_ref().map_or(&[], |p| p.names())
-    }
-
     /// The style the performer is recognised dancing (in the `style` mode, once it has seen
     /// a window of their movement).
     #[must_use]
