@@ -36,9 +36,14 @@ def _xz(p: tuple[float, ...] | None) -> str:
     return "-" if p is None else f"({p[0]:+.2f}, {p[-1] if len(p) == 2 else p[2]:+.2f})"
 
 
+_MARKS = "123456789abcdefghijklmnopqrstuvwxyz"
+"""An ensemble's dancers on the map, in order."""
+
+
 def stage_map(snap: TickSnapshot, stage: tuple[float, float], cols: int, rows: int) -> list[str]:
-    """A top-down character map: ``D`` the dancer, ``P`` the performer, ``X`` the target,
-    ``+`` the one-meter grid, the border the stage's edge. +X to the right, +Z down."""
+    """A top-down character map: ``D`` the dancer (an ensemble's ``1``, ``2``, ... in
+    order), ``P`` the performer, ``X`` the target, ``+`` the one-meter grid, the border the
+    stage's edge. +X to the right, +Z down."""
     w, d = stage
     grid = [[" "] * cols for _ in range(rows)]
 
@@ -56,11 +61,14 @@ def stage_map(snap: TickSnapshot, stage: tuple[float, float], cols: int, rows: i
         grid[r][0] = grid[r][cols - 1] = "|"
     for c in range(cols):
         grid[0][c] = grid[rows - 1][c] = "-"
+    dancers = snap.dancers
     marks: list[tuple[tuple[float, float] | None, str]] = [
         (snap.target, "X"),
         (None if snap.performer is None else snap.performer.position, "P"),
-        ((snap.root[0], snap.root[2]), "D"),
     ]
+    for i, dn in enumerate(dancers):
+        mark = "D" if len(dancers) == 1 else _MARKS[i % len(_MARKS)]
+        marks.append(((dn.root[0], dn.root[2]), mark))
     for pos, ch in marks:
         if pos is not None:
             at = cell(pos[0], pos[1])
@@ -213,6 +221,7 @@ def render(
         grid = Text("\n".join(stage_map(snap, tel.stage, cols, rows)), style="dim", no_wrap=True)
         for ch, style in (("D", "bold magenta"), ("P", "bold cyan"), ("X", "bold yellow")):
             grid.highlight_regex(ch, style)
+        grid.highlight_regex(r"[1-9a-z]", "bold magenta")
         table = Table.grid(padding=(0, 2))
         table.add_column(width=width - cols - 2, no_wrap=True)
         table.add_column(width=cols, no_wrap=True)
@@ -220,7 +229,10 @@ def render(
         body = table
     else:
         body = Group(*left)
-    parts: list[RenderableType] = [head, mode, body, net]
+    parts: list[RenderableType] = [head, mode, body]
+    if len(snap.dancers) > 1:
+        parts.append(ensemble_table(snap, max(2, height - 22)))
+    parts.append(net)
     if net_stats is not None:
         parts.append(net_stats)
     for o in tel.outputs:
@@ -235,6 +247,42 @@ def render(
     if snap.note:
         parts.append(Text(f"note: {snap.note}", style="bold red", overflow="ellipsis"))
     return Group(*parts)
+
+
+def ensemble_table(snap: TickSnapshot, rows: int) -> Table:
+    """Every dancer of an ensemble on one line (as many as ``rows`` allow): its mark on the
+    map, name, mode, place, distances to the performer and to the nearest other dancer, and
+    its clip."""
+    crew = Table(box=None, padding=(0, 1), show_edge=False, header_style="dim")
+    for name, justify in (
+        ("", "left"),
+        ("dancer", "left"),
+        ("mode", "left"),
+        ("at", "left"),
+        ("performer", "right"),
+        ("nearest", "right"),
+        ("clip", "left"),
+    ):
+        crew.add_column(name, justify=justify, no_wrap=True)  # type: ignore[arg-type]
+    dancers = snap.dancers
+    floor = [(d.root[0], d.root[2]) for d in dancers]
+    perf = snap.performer
+    for i, dn in enumerate(dancers[:rows]):
+        others = [math.dist(floor[i], q) for k, q in enumerate(floor) if k != i]
+        near = min(others)
+        to_perf = "-" if perf is None else f"{math.dist(floor[i], perf.position):.2f} m"
+        crew.add_row(
+            _MARKS[i % len(_MARKS)],
+            dn.dancer,
+            dn.mode,
+            _xz(dn.root),
+            to_perf,
+            Text(f"{near:.2f} m", style="bold red" if near < 0.8 else ""),
+            dn.clip,
+        )
+    if len(dancers) > rows:
+        crew.add_row("", f"+{len(dancers) - rows} more", "", "", "", "", "", style="dim")
+    return crew
 
 
 def run(

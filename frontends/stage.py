@@ -1,8 +1,10 @@
 """The pygame top-down stage view (`duet stage`): what the choreographer looks at and steers.
 
-The stage floor with its one-meter grid and bounds, both dancers seen from above (skeletons
-projected on the floor, heading, a trail of where they have been), the avoid radius around the
-performer and the target. A click sets the target; keys switch modes and pause (H shows them).
+The stage floor with its one-meter grid and bounds, the performer and every virtual dancer seen
+from above (skeletons projected on the floor in each dancer's colour with its name, heading, a
+trail of where they have been), the avoid radius around the performer and the targets. A click
+sets the target; keys switch modes and pause (H shows them); Tab picks the dancer they steer
+(every dancer, then each in turn).
 Drawing interpolates between the last two ticks, so motion stays smooth at 60 fps whatever the
 tick rate. `--screenshot FILE` renders one frame offscreen (SDL's dummy video driver).
 """
@@ -17,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 from frontends.window import NoDisplay, check_display, run_window, settled
 from pyengine.modes import BUILTIN
+from pyengine.records import DANCER_COLOURS
 from pyengine.show.control import GesturesOn, Pause, Resume, SetMode, SetTarget
 
 if TYPE_CHECKING:
@@ -36,7 +39,8 @@ if TYPE_CHECKING:
 FLOOR = (24, 26, 32)
 GRID = (52, 56, 66)
 BOUNDS = (200, 200, 210)
-DANCER = (236, 72, 153)
+DANCER = DANCER_COLOURS[0]
+"""The first dancer's colour unless the setup gives it another."""
 PERFORMER = (56, 189, 248)
 TARGET = (250, 204, 21)
 BAND = (134, 239, 172)
@@ -48,6 +52,7 @@ MODE_KEYS = list(BUILTIN)[:9]
 
 KEYS = [
     ("click", "set the target"),
+    ("tab", "steer the next dancer (or all)"),
     *((str(i + 1), f"mode {name}") for i, name in enumerate(MODE_KEYS)),
     ("space", "pause / resume"),
     ("c", "clear the target"),
@@ -72,11 +77,12 @@ class StageView:
         self.origin = (w / 2, (h + 30) / 2)
         self.font = pygame.font.Font(None, 22)
         self.big = pygame.font.Font(None, 28)
-        self.trails: dict[str, collections.deque[tuple[float, float]]] = {
-            "dancer": collections.deque(maxlen=240),
-            "performer": collections.deque(maxlen=240),
-        }
+        self.trails: dict[str, collections.deque[tuple[float, float]]] = collections.defaultdict(
+            lambda: collections.deque(maxlen=240)
+        )
         self.show_help = False
+        self.selected: str | None = None
+        """The dancer the keys and clicks steer (None: every dancer)."""
         self._last_tick = -1
 
     def to_screen(self, x: float, z: float) -> tuple[int, int]:
@@ -144,38 +150,49 @@ class StageView:
         import pygame
 
         surf.fill(FLOOR)
-        w, d = self.stage
+        w, depth = self.stage
         for gx in range(-int(w // 2), int(w // 2) + 1):
-            pygame.draw.line(surf, GRID, self.to_screen(gx, -d / 2), self.to_screen(gx, d / 2))
-        for gz in range(-int(d // 2), int(d // 2) + 1):
+            pygame.draw.line(
+                surf, GRID, self.to_screen(gx, -depth / 2), self.to_screen(gx, depth / 2)
+            )
+        for gz in range(-int(depth // 2), int(depth // 2) + 1):
             pygame.draw.line(surf, GRID, self.to_screen(-w / 2, gz), self.to_screen(w / 2, gz))
-        tl, br = self.to_screen(-w / 2, -d / 2), self.to_screen(w / 2, d / 2)
+        tl, br = self.to_screen(-w / 2, -depth / 2), self.to_screen(w / 2, depth / 2)
         pygame.draw.rect(surf, BOUNDS, pygame.Rect(tl, (br[0] - tl[0], br[1] - tl[1])), 2)
 
-        a = alpha if prev is not None and prev.positions.shape == snap.positions.shape else 1.0
-        pos = (
-            snap.positions
-            if a >= 1.0 or prev is None
-            else (prev.positions + (snap.positions - prev.positions) * a)
-        )
-        root = (float(pos[0, 0]), float(pos[0, 2]))
+        before = {} if prev is None else {d.dancer: d for d in prev.dancers}
+        dancers = []
+        for d in snap.dancers:
+            p = before.get(d.dancer)
+            a = alpha if p is not None and p.positions.shape == d.positions.shape else 1.0
+            pos = (
+                d.positions
+                if a >= 1.0 or p is None
+                else p.positions + (d.positions - p.positions) * a
+            )
+            dancers.append((d, pos, (float(pos[0, 0]), float(pos[0, 2])), tel.colour(d.dancer)))
         if snap.tick != self._last_tick:
             self._last_tick = snap.tick
-            self.trails["dancer"].append(root)
+            for d, _, root, _ in dancers:
+                self.trails[d.dancer].append(root)
             if snap.performer is not None:
-                self.trails["performer"].append(snap.performer.position)
-        for name, color in (("dancer", DANCER), ("performer", PERFORMER)):
-            trail = [self.to_screen(*p) for p in self.trails[name]]
+                self.trails[" performer"].append(snap.performer.position)
+        for name, trail_points in self.trails.items():
+            color = PERFORMER if name == " performer" else tel.colour(name)
+            trail = [self.to_screen(*p) for p in trail_points]
             if len(trail) > 1:
                 dim = tuple(c // 2 for c in color)
                 pygame.draw.lines(surf, dim, False, trail, 2)
 
-        if snap.target is not None:
-            t = self.to_screen(*snap.target)
-            radius = float(snap.mode_params.get("radius", 0.5))
-            pygame.draw.circle(surf, TARGET, t, max(2, round(radius * self.scale)), 2)
-            pygame.draw.line(surf, TARGET, (t[0] - 9, t[1] - 9), (t[0] + 9, t[1] + 9), 3)
-            pygame.draw.line(surf, TARGET, (t[0] - 9, t[1] + 9), (t[0] + 9, t[1] - 9), 3)
+        for d, _, _, color in dancers:
+            if d.target is None:
+                continue
+            t = self.to_screen(*d.target)
+            mark = TARGET if len(dancers) == 1 else color
+            radius = float(d.mode_params.get("radius", 0.5))
+            pygame.draw.circle(surf, mark, t, max(2, round(radius * self.scale)), 2)
+            pygame.draw.line(surf, mark, (t[0] - 9, t[1] - 9), (t[0] + 9, t[1] + 9), 3)
+            pygame.draw.line(surf, mark, (t[0] - 9, t[1] + 9), (t[0] + 9, t[1] - 9), 3)
 
         perf = snap.performer
         if perf is not None:
@@ -198,8 +215,16 @@ class StageView:
             vx, vz = perf.velocity
             if math.hypot(vx, vz) > 0.05:
                 self._heading(surf, px, pz, math.atan2(vx, vz), PERFORMER)
-        self._skeleton(surf, pos, tel.parents, DANCER)
-        self._heading(surf, root[0], root[1], snap.heading, DANCER)
+        for d, pos, root, color in dancers:
+            self._skeleton(surf, pos, tel.parents, color)
+            self._heading(surf, root[0], root[1], d.heading, color)
+            if len(dancers) > 1:
+                label = self.font.render(d.dancer, True, color)
+                at = self.to_screen(root[0], root[1])
+                surf.blit(label, (at[0] + 12, at[1] + 10))
+                if d.dancer == self.selected:
+                    pygame.draw.circle(surf, TEXT, at, round(0.55 * self.scale), 2)
+        root = dancers[0][2]
         clock = snap.clock
         if clock is not None:
             # A ring that flares on every beat of the live music and fades until the next.
@@ -212,11 +237,17 @@ class StageView:
                 pygame.draw.circle(surf, glow, self.to_screen(*root), radius, 3)
 
         state = "PAUSED" if tel.paused else f"{tel.actual_rate:.0f}/{tel.target_rate:g} Hz"
+        shown = next((x for x in dancers if x[0].dancer == self.selected), dancers[0])
+        about = shown[0]
+        who = ""
+        if len(dancers) > 1:
+            who = f"{about.dancer if self.selected else 'all ' + str(len(dancers))}: "
         status = (
-            f"{snap.mode}  |  tick {snap.tick}  t {snap.time:.1f} s  |  {state}  |  {snap.clip}"
+            f"{who}{about.mode}  |  tick {snap.tick}  t {snap.time:.1f} s  |  {state}  |  "
+            f"{about.clip}"
         )
         if perf is not None:
-            status += f"  |  distance {math.dist(root, perf.position):.2f} m"
+            status += f"  |  distance {math.dist(shown[2], perf.position):.2f} m"
         if clock is not None:
             status += (
                 f"  |  {clock.bpm:.1f} BPM  beat {int(clock.beat) + 1}/{clock.beats_per_measure}"
@@ -289,16 +320,19 @@ def run(
         if ev.type == pygame.VIDEORESIZE:
             shown, view = (ev.w, ev.h), None  # refitted to the new size at the next frame
         elif ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1 and view is not None:
-            _send(control, SetTarget(view.to_stage(*ev.pos)))
+            _send(control, SetTarget(view.to_stage(*ev.pos), view.selected))
         elif ev.type == pygame.KEYDOWN:
             modes = {pygame.K_1 + i: name for i, name in enumerate(MODE_KEYS)}
+            who = None if view is None else view.selected
             if ev.key in modes:
-                _send(control, SetMode(modes[ev.key]))
+                _send(control, SetMode(modes[ev.key], dancer=who))
+            elif ev.key == pygame.K_TAB and view is not None and cur is not None:
+                view.selected = next_dancer([d.name for d in cur[1].dancers], view.selected)
             elif ev.key == pygame.K_SPACE:
                 paused = cur is not None and cur[1].paused
                 _send(control, Resume() if paused else Pause())
             elif ev.key == pygame.K_c:
-                _send(control, SetTarget(None))
+                _send(control, SetTarget(None, who))
             elif ev.key == pygame.K_g and cur is not None:
                 _send(control, GesturesOn(not cur[0].gestures_on))
             elif ev.key == pygame.K_h and view is not None:
@@ -315,9 +349,10 @@ def run(
         snap, tel = cur
         if view is None or view.stage != tel.stage:
             # The engine's stage, as its telemetry says (it may restart with another).
-            help_on = view is not None and view.show_help
+            old = view
             view = StageView(shown, tel.stage)
-            view.show_help = help_on
+            if old is not None:
+                view.show_help, view.selected = old.show_help, old.selected
         alpha = min(1.0, (time.monotonic() - arrived) * tel.target_rate)
         view.draw(screen, snap, tel, prev, alpha)
 
@@ -330,6 +365,16 @@ def run(
         seconds=seconds,
         should_stop=should_stop,
     )
+
+
+def next_dancer(names: list[str], selected: str | None) -> str | None:
+    """The dancer Tab steers after ``selected``: every dancer (None), then each in turn."""
+    if len(names) < 2:
+        return None
+    if selected not in names:
+        return names[0]
+    i = names.index(selected)
+    return None if i + 1 == len(names) else names[i + 1]
 
 
 def _send(control: Control, request: Request) -> None:

@@ -194,22 +194,29 @@ class Scene:
         mvp = self.camera.matrix(size[0] / size[1])
         self.last_mvp = mvp
         segs = self._floor(tel.stage)  # the engine's stage, from its telemetry
-        if snap.target is not None:
-            tx, tz = snap.target
-            segs.append(((tx, 0.0, tz), (tx, 2.0, tz), TARGET))
+        bodies: list[
+            tuple[npt.NDArray[np.floating], tuple[int, ...] | None, tuple[float, ...]]
+        ] = []
+        for d in snap.dancers:
+            color: tuple[float, ...] = (
+                DANCER if len(snap.dancers) == 1 else _unit(tel.colour(d.dancer))
+            )
+            bodies.append((d.positions, tel.parents, color))
+            if d.target is None:
+                continue
+            mark = TARGET if len(snap.dancers) == 1 else color
+            tx, tz = d.target
+            segs.append(((tx, 0.0, tz), (tx, 2.0, tz), mark))
+            r = float(d.mode_params.get("radius", 0.5))
             for k in range(24):
                 a0, a1 = 2 * math.pi * k / 24, 2 * math.pi * (k + 1) / 24
-                r = float(snap.mode_params.get("radius", 0.5))
                 segs.append(
                     (
                         (tx + r * math.cos(a0), 0.01, tz + r * math.sin(a0)),
                         (tx + r * math.cos(a1), 0.01, tz + r * math.sin(a1)),
-                        TARGET,
+                        mark,
                     )
                 )
-        bodies: list[tuple[npt.NDArray[np.floating], tuple[int, ...] | None, tuple[float, ...]]] = [
-            (snap.positions, tel.parents, DANCER)
-        ]
         perf = snap.performer
         if perf is not None and perf.pose is not None:
             bodies.append((perf.pose, tel.performer_parents, PERFORMER))
@@ -244,6 +251,11 @@ class Scene:
         svao.render(ctx.TRIANGLES, vertices=self.n_sphere, instances=len(centers))
         for res in (vao, vbo, svao, inst):
             res.release()
+
+
+def _unit(colour: tuple[int, int, int]) -> tuple[float, float, float]:
+    """sRGB 0-255 as the 0-1 the shaders take."""
+    return (colour[0] / 255, colour[1] / 255, colour[2] / 255)
 
 
 def screenshot(

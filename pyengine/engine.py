@@ -26,7 +26,7 @@ import traceback
 import warnings
 from collections.abc import Mapping
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -118,11 +118,15 @@ def _frozen(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
     return a
 
 
-class Subscription:
-    """Returned by `Engine.subscribe` and `Engine.while_paused`; call `unsubscribe` (or use it
-    as a context manager)."""
+class _Publisher(Protocol):
+    def _drop(self, sub: Subscription) -> None: ...
 
-    def __init__(self, engine: Engine, callback: Callable[..., object]) -> None:
+
+class Subscription:
+    """Returned by `Engine.subscribe` and `Engine.while_paused` (and an ensemble's); call
+    `unsubscribe` (or use it as a context manager)."""
+
+    def __init__(self, engine: _Publisher, callback: Callable[..., object]) -> None:
         self._engine = engine
         self.callback = callback
         self._linked: list[Subscription] = []
@@ -145,7 +149,136 @@ class Subscription:
         self.unsubscribe()
 
 
-class Engine:
+class Paced:
+    """What an engine and an ensemble share: their subscribers, and the real-time loop (ticks
+    paced by an integer-nanosecond accumulator, nothing owed while paused)."""
+
+    alpha = 0.0
+    """Fraction of a tick elapsed since the last one (for renderers), set by `run`."""
+
+    def __init__(self) -> None:
+        self._subscribers: list[Subscription] = []
+        self._idle: list[Subscription] = []
+
+    def subscribe(self, callback: Callable[[TickSnapshot], object]) -> Subscription:
+        """Call ``callback(snapshot)`` after every tick; returns a handle to unsubscribe.
+
+        A subscriber that raises is reported and unsubscribed; the show goes on."""
+        sub = Subscription(self, callback)
+        self._subscribers.append(sub)
+        return sub
+
+    def while_paused(self, callback: Callable[[], object]) -> Subscription:
+        """Call ``callback()`` every few milliseconds while `run` is paused (a performer
+        source keeps feeding poses, so a gesture can resume the show); returns a handle to
+        unsubscribe."""
+        sub = Subscription(self, callback)
+        self._idle.append(sub)
+        return sub
+
+    def _drop(self, sub: Subscription) -> None:
+        self._subscribers = [s for s in self._subscribers if s is not sub]
+        self._idle = [s for s in self._idle if s is not sub]
+
+    def warn(self, note: str) -> None:
+        """Show ``note`` to the operator in the next snapshots."""
+        raise NotImplementedError
+
+    def _notify(self, snap: TickSnapshot) -> None:
+        """Hand ``snap`` to every subscriber; one that raises is dropped, loudly."""
+        for sub in list(self._subscribers):
+            try:
+                sub.callback(snap)
+            except Exception as e:  # a broken frontend must not stop the dancers
+                note = f"subscriber {sub.callback!r} raised {e!r}; unsubscribed"
+                self.warn(note)
+                warnings.warn(note, RuntimeWarning, stacklevel=3)
+                sub.unsubscribe()
+
+    def _call_idle(self) -> None:
+        """Call every paused source; one that raises is dropped, loudly."""
+        for sub in list(self._idle):
+            try:
+                sub.callback()
+            except Exception as e:  # a broken source must not stop the show
+                note = f"{sub.callback!r} raised {e!r} while paused; dropped"
+                self.warn(note)
+                warnings.warn(note, RuntimeWarning, stacklevel=4)
+                sub.unsubscribe()
+
+    def step(self, n: int = 1) -> TickSnapshot:
+        raise NotImplementedError
+
+    @property
+    def snapshot(self) -> TickSnapshot:
+        """The latest tick."""
+        raise NotImplementedError
+
+    def _tick_seconds(self) -> float:
+        raise NotImplementedError
+
+    def _is_paused(self) -> bool:
+        raise NotImplementedError
+
+    def paused_for(self, seconds: float) -> None:
+        """``seconds`` went by paused: the paused sources feed poses (`while_paused`)."""
+        raise NotImplementedError
+
+    def run(
+        self,
+        seconds: float | None = None,
+        realtime: bool = True,
+        max_catch_up: int = 5,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> TickSnapshot:
+        """Run for ``seconds`` of simulated time (forever if None, until ``should_stop()``
+        or Ctrl-C; ``should_stop`` is called at every wake-up, a place to poll controls).
+        While `paused` the clock stands still. Real time is kept by an integer-nanosecond
+        accumulator: after a stall at most ``max_catch_up`` ticks are replayed at once and the
+        rest of the debt is dropped, so the dancer never races. ``realtime=False`` runs as fast
+        as it can."""
+        dt_ns = round(self._tick_seconds() * 1e9)
+        total = None if seconds is None else round(seconds / self._tick_seconds())
+        ticks = 0
+        acc = 0
+        last = time.perf_counter_ns()
+        while total is None or ticks < total:
+            if should_stop is not None and should_stop():
+                break
+            if self._is_paused():
+                # Time stands still: no debt builds up, the loop keeps polling (and the
+                # performer's gestures keep being read, on a clock that goes on).
+                time.sleep(0.005)
+                now = time.perf_counter_ns()
+                self.paused_for((now - last) / 1e9)
+                last = now
+                acc = 0
+                continue
+            if not realtime:
+                n = 1024 if total is None else min(1024, total - ticks)
+                self.step(n)
+                ticks += n
+                continue
+            now = time.perf_counter_ns()
+            acc += now - last
+            last = now
+            due = acc // dt_ns
+            if due > max_catch_up:
+                acc -= (due - max_catch_up) * dt_ns
+                due = max_catch_up
+            if total is not None:
+                due = min(due, total - ticks)
+            for _ in range(due):
+                self.step(1)
+            ticks += due
+            acc -= due * dt_ns
+            self.alpha = acc / dt_ns
+            if due == 0:
+                time.sleep(max(0.0, (dt_ns - acc) / 1e9 * 0.9))
+        return self.snapshot
+
+
+class Engine(Paced):
     """A virtual dancer on ``graph``.
 
     ``stage`` is ``(width, depth)`` in meters centred at the origin (default: the core's,
@@ -166,6 +299,7 @@ class Engine:
         foot_lock: str = _core.FOOT_LOCK_MODES[0],
         clock: BeatClock | None = None,
         warp_band: float = _core.PHASE_LOCK["band"],
+        name: str = "dancer",
     ) -> None:
         if plugin_budget is not None and not (
             math.isfinite(plugin_budget) and 0 < plugin_budget <= 1.0
@@ -180,6 +314,15 @@ class Engine:
         self._late_call: concurrent.futures.Future[object] | None = None
         self.graph = graph
         self.seed = seed
+        self.name = name
+        """The dancer's name (`TickSnapshot.dancer`)."""
+        self._among: tuple[_core.Commitments, int] | None = None
+        self.on_gesture: Callable[[GestureAction, npt.NDArray[np.float32]], None] | None = None
+        """Who applies a recognised gesture's action (an ensemble, to every dancer); None:
+        this engine (`apply_gesture`)."""
+        self.feeds_clock = True
+        """Whether the performer's poses go to the beat clock too (one dancer of an ensemble
+        sharing a clock feeds it, so it sees each pose once)."""
         self.paused = False
         """While True, `run` does not advance (and no debt builds up); `step` still does."""
         size = _core.DEFAULT_STAGE if stage is None else stage
@@ -191,7 +334,7 @@ class Engine:
         self.stage: tuple[float, float] = self._sim.stage
         """The stage ``(width, depth)``, meters."""
         self._rng = random.Random(seed)
-        self._subscribers: list[Subscription] = []
+        super().__init__()
         self._mode = "random"
         self._params: dict[str, Any] = {}
         self._plugin: _modes.Mode | None = None
@@ -211,9 +354,6 @@ class Engine:
         self.gesture_actions_on = True
         """Whether recognised gestures apply their actions (they are reported either way)."""
         self._paused_seconds = 0.0
-        self._idle: list[Subscription] = []
-        self.alpha = 0.0
-        """Fraction of a tick elapsed since the last one (for renderers), set by `run`."""
         self._last: TickSnapshot = self._snapshot()
 
     # -- influences ---------------------------------------------------------------------
@@ -341,7 +481,7 @@ class Engine:
                 self._has_body, q = False, None
             self._performer_qualities = None if q is None else _qualities(q)
             self._spot_gesture(frozen)
-        if frozen is not None and self._clock is not None:
+        if frozen is not None and self._clock is not None and self.feeds_clock:
             # A clock that reads the performer's motion (the others ignore it).
             self._clock.observe(self._sim.time, frozen)
 
@@ -400,14 +540,6 @@ class Engine:
         """What each gesture does, by name."""
         return MappingProxyType(dict(self._gesture_actions))
 
-    def while_paused(self, callback: Callable[[], object]) -> Subscription:
-        """Call ``callback()`` every few milliseconds while `run` is paused (a performer
-        source keeps feeding poses, so a gesture can resume the show); returns a handle to
-        unsubscribe."""
-        sub = Subscription(self, callback)
-        self._idle.append(sub)
-        return sub
-
     def _gesture_clock(self) -> float:
         """Seconds on the clock gestures are read on: the simulation's, plus the time spent
         paused (gestures go on being read while the show stands still)."""
@@ -423,7 +555,7 @@ class Engine:
         error = None
         if action is not None:
             try:
-                self._apply_gesture(action, pose)
+                (self.on_gesture or self.apply_gesture)(action, pose)
             except (ValueError, TypeError) as e:
                 error = f"{type(e).__name__}: {e}"
                 self._note = f"gesture {d['name']}: {action} failed: {error}"
@@ -438,7 +570,9 @@ class Engine:
             error=error,
         )
 
-    def _apply_gesture(self, action: GestureAction, pose: npt.NDArray[np.float32]) -> None:
+    def apply_gesture(self, action: GestureAction, pose: npt.NDArray[np.float32]) -> None:
+        """Do what ``action`` says, the performer in ``pose`` (their pointing, their place);
+        ValueError if it cannot be done."""
         match action.kind:
             case "mode":
                 assert action.mode is not None
@@ -475,19 +609,15 @@ class Engine:
         self._target = None if target is None else (float(target[0]), float(target[1]))
         self._sim.set_target(self._target)
 
+    def join(self, commitments: _core.Commitments, index: int) -> None:
+        """Dance as number ``index`` of an ensemble whose moves are in ``commitments``: keep
+        clear of the others' as they are when deciding, leave this one's there."""
+        if not 0 <= index < len(commitments):
+            raise ValueError(f"dancer {index} is not one of the ensemble's {len(commitments)}")
+        self._among = (commitments, index)
+        commitments.update(index, self._sim)
+
     # -- running --------------------------------------------------------------------------
-
-    def subscribe(self, callback: Callable[[TickSnapshot], object]) -> Subscription:
-        """Call ``callback(snapshot)`` after every tick; returns a handle to unsubscribe.
-
-        A subscriber that raises is reported and unsubscribed; the engine goes on."""
-        sub = Subscription(self, callback)
-        self._subscribers.append(sub)
-        return sub
-
-    def _drop(self, sub: Subscription) -> None:
-        self._subscribers = [s for s in self._subscribers if s is not sub]
-        self._idle = [s for s in self._idle if s is not sub]
 
     @property
     def snapshot(self) -> TickSnapshot:
@@ -506,7 +636,7 @@ class Engine:
             if self._clock is not None:
                 batch = min(batch, self._clock_batch)
                 self._feed_clock()
-            done, pending = self._sim.step(batch)
+            done, pending = self._sim.step(batch, self._among)
             left -= done
             if pending:
                 self._decide_in_python()
@@ -516,65 +646,15 @@ class Engine:
         self._last = self._snapshot()
         return self._last
 
-    def run(
-        self,
-        seconds: float | None = None,
-        realtime: bool = True,
-        max_catch_up: int = 5,
-        should_stop: Callable[[], bool] | None = None,
-    ) -> TickSnapshot:
-        """Run for ``seconds`` of simulated time (forever if None, until ``should_stop()``
-        or Ctrl-C; ``should_stop`` is called at every wake-up, a place to poll controls).
-        While `paused` the clock stands still. Real time is kept by an integer-nanosecond
-        accumulator: after a stall at most ``max_catch_up`` ticks are replayed at once and the
-        rest of the debt is dropped, so the dancer never races. ``realtime=False`` runs as fast
-        as it can."""
-        dt_ns = round(self.graph.frame_time * 1e9)
-        total = None if seconds is None else round(seconds / self.graph.frame_time)
-        ticks = 0
-        acc = 0
-        last = time.perf_counter_ns()
-        while total is None or ticks < total:
-            if should_stop is not None and should_stop():
-                break
-            if self.paused:
-                # Time stands still: no debt builds up, the loop keeps polling (and the
-                # performer's gestures keep being read, on a clock that goes on).
-                time.sleep(0.005)
-                now = time.perf_counter_ns()
-                self._paused_seconds += (now - last) / 1e9
-                last = now
-                acc = 0
-                for sub in list(self._idle):
-                    try:
-                        sub.callback()
-                    except Exception as e:  # a broken source must not stop the show
-                        self._note = f"{sub.callback!r} raised {e!r} while paused; dropped"
-                        warnings.warn(self._note, RuntimeWarning, stacklevel=2)
-                        sub.unsubscribe()
-                continue
-            if not realtime:
-                n = 1024 if total is None else min(1024, total - ticks)
-                self.step(n)
-                ticks += n
-                continue
-            now = time.perf_counter_ns()
-            acc += now - last
-            last = now
-            due = acc // dt_ns
-            if due > max_catch_up:
-                acc -= (due - max_catch_up) * dt_ns
-                due = max_catch_up
-            if total is not None:
-                due = min(due, total - ticks)
-            for _ in range(due):
-                self.step(1)
-            ticks += due
-            acc -= due * dt_ns
-            self.alpha = acc / dt_ns
-            if due == 0:
-                time.sleep(max(0.0, (dt_ns - acc) / 1e9 * 0.9))
-        return self._last
+    def _tick_seconds(self) -> float:
+        return self.graph.frame_time
+
+    def _is_paused(self) -> bool:
+        return self.paused
+
+    def paused_for(self, seconds: float) -> None:
+        self._paused_seconds += seconds
+        self._call_idle()
 
     # -- internals ------------------------------------------------------------------------
 
@@ -600,7 +680,16 @@ class Engine:
             else tuple((t, _qualities(q)) for t, q in self._sim.performer_history(_modes.HISTORY)),
             facing=snap.facing,
             performer_facing=None if perf is None else perf.facing,
+            others_at=None if self._among is None else self._others_at,
         )
+
+    def _others_at(self, ahead: float) -> tuple[tuple[float, float, float], ...]:
+        """Where the ensemble's other dancers are committed to be ``ahead`` seconds on."""
+        assert self._among is not None
+        board, me = self._among
+        at = self._sim.time + ahead
+        found = (board.at(k, at) for k in range(len(board)) if k != me)
+        return tuple(w for w in found if w is not None)
 
     def _call_plugin(self, cands: list[_modes.Candidate], ctx: _modes.Context) -> object:
         plugin = self._plugin
@@ -629,12 +718,14 @@ class Engine:
         try:
             idx, scores = _checked_choice(self._call_plugin(cands, self._context()), len(cands))
             self._sim.choose(idx, scores, self._mode, "plugin")
+            self._committed()
         except _Late as e:
             # This decision only: the plugin stays, the dancer does not wait for it.
             self.plugin_late += 1
             self._note = f"mode {self._mode!r} {e}; the random walk decided"
             warnings.warn(self._note, RuntimeWarning, stacklevel=3)
             self._sim.choose_fallback(self._mode, f"{self._mode} late")
+            self._committed()
         except (Exception, SystemExit) as e:  # a plugin may fail in any way: keep dancing
             failed = self._mode
             detail = "".join(traceback.format_exception_only(type(e), e)).strip()
@@ -642,7 +733,12 @@ class Engine:
             warnings.warn(self._note, RuntimeWarning, stacklevel=3)
             self._sim.set_mode("random")
             self._plugin, self._mode, self._params = None, "random", {}
-            self._sim.step(1)
+            self._sim.step(1, self._among)
+
+    def _committed(self) -> None:
+        """A choice made from outside the step: the ensemble sees the new move at once."""
+        if self._among is not None:
+            self._among[0].update(self._among[1], self._sim)
 
     def _feed_clock(self) -> None:
         """Hand the core the music the phase lock follows: the clock read now."""
@@ -657,15 +753,8 @@ class Engine:
         self._sim.set_music((period, phase, c.time, conf), c.loudness, c.onset_rate)
 
     def _publish(self) -> None:
-        snap = self._snapshot()
-        self._last = snap
-        for sub in list(self._subscribers):
-            try:
-                sub.callback(snap)
-            except Exception as e:  # a broken frontend must not stop the dancer
-                self._note = f"subscriber {sub.callback!r} raised {e!r}; unsubscribed"
-                warnings.warn(self._note, RuntimeWarning, stacklevel=2)
-                sub.unsubscribe()
+        self._last = self._snapshot()
+        self._notify(self._last)
 
     def _snapshot(self) -> TickSnapshot:
         pos, rot, root, heading = self._sim.pose()
@@ -731,6 +820,7 @@ class Engine:
             style=None if style is None else RecognisedStyle(*style),
             gesture=self._gesture,
             gestures_on=self._sim.reads_gestures and self.gesture_actions_on,
+            dancer=self.name,
         )
 
 

@@ -220,14 +220,16 @@ def _message(address: str, *args: float | int | str) -> OscMessage:
 
 
 class OscOutput:
-    """Every tick of one dancer as OSC to ``host:port`` (module docs)."""
+    """Every tick as OSC to ``host:port`` (module docs): in the ``duet`` scheme every dancer
+    of the tick (or only ``dancer``), each under its own name; in the ``vmc`` scheme one
+    avatar, ``dancer`` (the first dancer by default)."""
 
     def __init__(
         self,
         host: str,
         port: int,
         joint_names: Sequence[str],
-        dancer: str = "dancer",
+        dancer: str | None = None,
         scheme: str = "duet",
         parents: Sequence[int] | None = None,
         bones: Mapping[str, str] | None = None,
@@ -239,13 +241,10 @@ class OscOutput:
             if parents is None:
                 raise ValueError("a VMC output needs the skeleton's parents")
             self._vmc_setup(joint_names, parents, bones)
-        self.dancer = osc_name(dancer)
-        base = f"/duet/{self.dancer}"
-        self._joints = [_float_template(f"{base}/{osc_name(n)}", 7) for n in joint_names]
-        self._root = _float_template(f"{base}/root", 4)
-        tick = _osc_string(f"{base}/tick") + _osc_string(",if")
-        self._tick = struct.pack(">i", len(tick) + 8) + tick
-        self._events = {k: f"{base}/{k}" for k in ("beat", "mode", "arrived", "gesture")}
+        self.dancer = dancer
+        """The one dancer sent, or None for every dancer (the first, in VMC)."""
+        self._joint_names = list(joint_names)
+        self._templates: dict[str, _DancerTemplates] = {}
         try:
             info = socket.getaddrinfo(host, self.port, type=socket.SOCK_DGRAM)
         except OSError as e:
@@ -263,7 +262,13 @@ class OscOutput:
         self.send_seconds = 0.0
         """Seconds spent building and sending, over all ticks."""
         self._rate = Rate()
-        self._last: TickSnapshot | None = None
+        self._last: dict[str, TickSnapshot] = {}
+
+    def _sent(self, snap: TickSnapshot) -> tuple[TickSnapshot, ...]:
+        """The dancers of a tick this output sends."""
+        if self.dancer is None:
+            return snap.dancers if self.scheme == "duet" else (snap,)
+        return tuple(d for d in snap.dancers if d.dancer == self.dancer)
 
     def _vmc_setup(
         self, names: Sequence[str], parents: Sequence[int], bones: Mapping[str, str] | None
@@ -311,41 +316,50 @@ class OscOutput:
         return out
 
     def _elements(self, snap: TickSnapshot) -> list[bytes]:
-        """The tick's bundle elements (each its size and message): tick, root, joints, then
-        any events."""
+        """One dancer's bundle elements (each its size and message): tick, root, joints,
+        then any events."""
+        t = self._templates.get(snap.dancer)
+        if t is None:
+            t = self._templates[snap.dancer] = _DancerTemplates(snap.dancer, self._joint_names)
         numbers = np.hstack((snap.positions, snap.rotations)).astype(">f4").tobytes()
         out = [
-            self._tick + struct.pack(">if", snap.tick, snap.time),
-            self._root + struct.pack(">ffff", *snap.root, snap.heading),
+            t.tick + struct.pack(">if", snap.tick, snap.time),
+            t.root + struct.pack(">ffff", *snap.root, snap.heading),
         ]
-        out += [t + numbers[28 * k : 28 * k + 28] for k, t in enumerate(self._joints)]
+        out += [j + numbers[28 * k : 28 * k + 28] for k, j in enumerate(t.joints)]
         events: list[OscMessage] = []
-        last = self._last
+        last = self._last.get(snap.dancer)
         if snap.beat is not None and (
             last is None or (last.beat, last.measure) != (snap.beat, snap.measure)
         ):
-            events.append(_message(self._events["beat"], snap.beat, snap.measure or 0))
+            events.append(_message(t.events["beat"], snap.beat, snap.measure or 0))
         if last is not None and last.mode != snap.mode:
-            events.append(_message(self._events["mode"], snap.mode))
+            events.append(_message(t.events["mode"], snap.mode))
         if snap.arrived and (last is None or not last.arrived):
-            events.append(_message(self._events["arrived"], 1))
+            events.append(_message(t.events["arrived"], 1))
         g = snap.gesture
         before = None if last is None or last.gesture is None else last.gesture.number
         if g is not None and g.number != before:
-            events.append(_message(self._events["gesture"], g.name, g.confidence, g.number))
+            events.append(_message(t.events["gesture"], g.name, g.confidence, g.number))
         out += [struct.pack(">i", m.size) + m.dgram for m in events]
         return out
 
     def send(self, snap: TickSnapshot) -> None:
         """Send one tick (never raises, never blocks: failures are counted)."""
         start = time.perf_counter()
+        dancers = self._sent(snap)
         try:
-            elements = self._vmc_elements(snap) if self.scheme == "vmc" else self._elements(snap)
+            elements = [
+                e
+                for d in dancers
+                for e in (self._vmc_elements(d) if self.scheme == "vmc" else self._elements(d))
+            ]
         except Exception as e:  # a snapshot it cannot encode must not stop the show
             self.dropped += 1
             self.last_error = f"{type(e).__name__}: {e}"
             return
-        self._last = snap
+        for d in dancers:
+            self._last[d.dancer] = d
         ok = True
         for dgram in _bundles(elements):
             try:
@@ -387,6 +401,19 @@ class OscOutput:
         self.close()
 
 
+class _DancerTemplates:
+    """One dancer's per-tick OSC messages, made once: each its size and address and type
+    tag, the numbers to follow."""
+
+    def __init__(self, dancer: str, joint_names: Sequence[str]) -> None:
+        base = f"/duet/{osc_name(dancer)}"
+        self.joints = [_float_template(f"{base}/{osc_name(n)}", 7) for n in joint_names]
+        self.root = _float_template(f"{base}/root", 4)
+        tick = _osc_string(f"{base}/tick") + _osc_string(",if")
+        self.tick = struct.pack(">i", len(tick) + 8) + tick
+        self.events = {k: f"{base}/{k}" for k in ("beat", "mode", "arrived", "gesture")}
+
+
 def _bundles(elements: list[bytes]) -> list[bytes]:
     """Bundle elements (each a size and a message) as bundles of at most `MAX_DATAGRAM` bytes
     (one if they fit)."""
@@ -404,9 +431,10 @@ def _bundles(elements: list[bytes]) -> list[bytes]:
 
 
 class NatNetOutput:
-    """The dancer as a Motive skeleton: a NatNet server (`pyengine.natnet.server.LiveServer`)
-    on ``bind:command_port`` that every tick's pose is published on, so OptiTrack's plugins
-    for Unreal, Unity and MotionBuilder, or any NatNet client, receive it as from Motive."""
+    """The dancers as Motive skeletons, one per name in ``name`` (the ensemble's dancers in
+    order): a NatNet server (`pyengine.natnet.server.LiveServer`) on ``bind:command_port``
+    that every tick's poses are published on, so OptiTrack's plugins for Unreal, Unity and
+    MotionBuilder, or any NatNet client, receive them as from Motive."""
 
     def __init__(
         self,
@@ -417,7 +445,7 @@ class NatNetOutput:
         offsets: np.ndarray,
         rate: float,
         *,
-        name: str = "Duet",
+        name: str | Sequence[str] = "Duet",
         multicast: bool = True,
         data_port: int | None = None,
         group: str | None = None,
@@ -445,7 +473,12 @@ class NatNetOutput:
     def send(self, snap: TickSnapshot) -> None:
         """Publish one tick (never raises: a failure is counted)."""
         try:
-            self.server.publish(snap.positions, snap.rotations)
+            dancers = snap.dancers
+            if len(dancers) != len(self.server.names):
+                raise ValueError(
+                    f"{len(dancers)} dancers for the {len(self.server.names)} skeletons served"
+                )
+            self.server.publish(*((d.positions, d.rotations) for d in dancers))
         except Exception as e:  # the show goes on without this frame
             self.failed += 1
             self.last_error = f"{type(e).__name__}: {e}"
@@ -493,12 +526,12 @@ def _psn_chunk(ident: int, payload: bytes, children: bool = False) -> bytes:
 
 class PsnOutput:
     """Each dancer's position as PosiStageNet trackers (version 2), the protocol lighting
-    desks and media servers follow performers with: tracker 0 the virtual dancer, tracker 1
-    the performer when known, each with position, speed, orientation (its heading about the
-    vertical axis) and validity (the performer's 0 while stale), in meters and radians on
-    Duet's axes (Y up, the stage floor XZ). Data packets at most `PSN_RATE` a second, an info
-    packet (the system and tracker names) every `PSN_INFO_PERIOD`; written from the public
-    PosiStageNet specification."""
+    desks and media servers follow performers with: trackers 0 to N-1 the virtual dancers in
+    their order (each named after its dancer), tracker N the performer when known, each with
+    position, speed, orientation (its heading about the vertical axis) and validity (the
+    performer's 0 while stale), in meters and radians on Duet's axes (Y up, the stage floor
+    XZ). Data packets at most `PSN_RATE` a second, an info packet (the system and tracker
+    names) every `PSN_INFO_PERIOD`; written from the public PosiStageNet specification."""
 
     def __init__(self, host: str = PSN_GROUP, port: int = PSN_PORT, name: str = "Duet") -> None:
         try:
@@ -526,19 +559,25 @@ class PsnOutput:
 
     def data_packet(self, snap: TickSnapshot) -> bytes:
         """The PosiStageNet data packet of a tick."""
-        trackers = [_psn_tracker(0, snap.root, snap.velocity, snap.heading, 1.0)]
+        dancers = snap.dancers
+        trackers = [
+            _psn_tracker(i, d.root, d.velocity, d.heading, 1.0) for i, d in enumerate(dancers)
+        ]
         p = snap.performer
         if p is not None:
             pos = (p.position[0], 0.0, p.position[1])
             speed = (p.velocity[0], 0.0, p.velocity[1])
-            trackers.append(_psn_tracker(1, pos, speed, 0.0, 0.0 if p.stale else 1.0))
+            trackers.append(_psn_tracker(len(dancers), pos, speed, 0.0, 0.0 if p.stale else 1.0))
         body = self._header(snap.time, self._frame % 256)
         body += _psn_chunk(0x0001, b"".join(trackers), children=True)
         return _psn_chunk(0x6755, body, children=True)
 
     def info_packet(self, snap: TickSnapshot) -> bytes:
         """The PosiStageNet info packet: the system's and the trackers' names."""
-        names = [(0, "dancer")] + ([(1, "performer")] if snap.performer is not None else [])
+        dancers = snap.dancers
+        names = [(i, d.dancer) for i, d in enumerate(dancers)]
+        if snap.performer is not None:
+            names.append((len(dancers), "performer"))
         trackers = b"".join(
             _psn_chunk(i, _psn_chunk(0x0000, n.encode("utf-8")), children=True) for i, n in names
         )

@@ -308,6 +308,15 @@ class TickSnapshot:
     """The latest gesture recognised, if any (it stays until the next one)."""
     gestures_on: bool = False
     """Gestures are read and their actions applied (`Engine.set_gestures`)."""
+    dancer: str = "dancer"
+    """The dancer's name: its OSC addresses, its recording, the control channel's."""
+    others: tuple[TickSnapshot, ...] = ()
+    """The rest of an ensemble at this tick, each a snapshot of its own (with no others)."""
+
+    @property
+    def dancers(self) -> tuple[TickSnapshot, ...]:
+        """Every dancer at this tick, this one (the ensemble's first) first."""
+        return (self, *self.others)
 
 
 @dataclass(frozen=True)
@@ -386,6 +395,38 @@ class Telemetry:
     """Where the performer comes from: "none", "natnet HOST:PORT", "replay TAKE"."""
     outputs: tuple[OutputState, ...] = ()
     """The stage outputs the show sends to."""
+    dancers: tuple[DancerInfo, ...] = ()
+    """The virtual dancers, in the order they decide (their snapshots' order)."""
+
+    def colour(self, name: str) -> tuple[int, int, int]:
+        """The colour dancer ``name`` is drawn in (the first dancer's default without one)."""
+        for d in self.dancers:
+            if d.name == name:
+                return d.colour
+        return DANCER_COLOURS[0]
+
+
+DANCER_COLOURS: tuple[tuple[int, int, int], ...] = (
+    (236, 72, 153),
+    (251, 191, 36),
+    (52, 211, 153),
+    (167, 139, 250),
+    (251, 146, 60),
+    (248, 113, 113),
+    (163, 230, 53),
+    (226, 232, 240),
+)
+"""The colours dancers get unless the setup names theirs (sRGB, 0-255), in turn: none near
+the performer's blue."""
+
+
+@dataclass(frozen=True)
+class DancerInfo:
+    """One virtual dancer of the show: what it is called and how it is drawn."""
+
+    name: str
+    colour: tuple[int, int, int]
+    """sRGB, 0 to 255."""
 
 
 @dataclass(frozen=True)

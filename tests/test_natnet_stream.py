@@ -136,7 +136,7 @@ def test_the_independent_client_reads_our_stream(take: pyengine.Motion, multicas
         assert (b.name, b.id_num, b.parent_id) == (take.joint_names[j], j + 1, parents[j] + 1)
     for f in frames:
         (skel,) = f.skeletons  # type: ignore[attr-defined]
-        row = bones[f.prefix.frame_number % len(bones)]  # type: ignore[attr-defined]
+        row = bones[f.prefix.frame_number % len(bones), 0]  # type: ignore[attr-defined]
         assert [b.id_num for b in skel.rigid_bodies] == row["id"].tolist()
         assert [b.pos for b in skel.rigid_bodies] == [tuple(p) for p in row["pos"].tolist()]
         assert [b.rot for b in skel.rigid_bodies] == [tuple(q) for q in row["rot"].tolist()]

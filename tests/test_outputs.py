@@ -20,6 +20,7 @@ from pythonosc.osc_server import ThreadingOSCUDPServer
 
 import pyengine
 import pyengine.data
+from pyengine.ensemble import Ensemble
 from pyengine.outputs import MAX_DATAGRAM, OscOutput, _bundles, osc_name, parse_target
 from tests.reference import qmul
 
@@ -68,10 +69,10 @@ def receiver() -> collections.abc.Iterator[Receiver]:
 
 def test_a_receiver_rebuilds_every_tick_from_the_duet_scheme(receiver: Receiver) -> None:
     graph = pyengine.data.default_graph()
-    eng = pyengine.Engine(graph, seed=3)
+    eng = pyengine.Engine(graph, seed=3, name="ada")
     eng.set_mode("avoid")
     eng.set_performer((-2.0, -1.0))
-    out = OscOutput("127.0.0.1", receiver.port, graph.joint_names, dancer="ada")
+    out = OscOutput("127.0.0.1", receiver.port, graph.joint_names)
     snaps: list[TickSnapshot] = []
 
     def send(s: TickSnapshot) -> None:
@@ -331,15 +332,18 @@ def test_the_setup_file_and_the_command_line_choose_outputs(tmp_path) -> None:  
         '[outputs]\nosc = ["127.0.0.1:9000"]\nvmc = ["127.0.0.1"]\n'
         '[outputs.vmc_bones]\nSpine1 = "Chest"\n'
     )
-    eng = pyengine.Engine(pyengine.data.default_graph())
+    # Two dancers: OSC carries both; VMC is one avatar a port, from the port given up.
+    ens = Ensemble.create(pyengine.data.default_graph(), 2)
     args = argparse.Namespace(osc=["127.0.0.1:9001"], vmc=["127.0.0.1:40000"])
-    outs = _outputs(eng, args, Config.load(setup))
-    got = [(o.state().kind, o.state().target) for o in outs]
+    outs = _outputs(ens, args, Config.load(setup))
+    got = [(o.state().kind, o.state().target, getattr(o, "dancer", None)) for o in outs]
     assert got == [
-        ("osc/duet", "127.0.0.1:9000"),
-        ("osc/duet", "127.0.0.1:9001"),
-        ("osc/vmc", "127.0.0.1:39539"),
-        ("osc/vmc", "127.0.0.1:40000"),
+        ("osc/duet", "127.0.0.1:9000", None),
+        ("osc/duet", "127.0.0.1:9001", None),
+        ("osc/vmc", "127.0.0.1:39539", "dancer1"),
+        ("osc/vmc", "127.0.0.1:39540", "dancer2"),
+        ("osc/vmc", "127.0.0.1:40000", "dancer1"),
+        ("osc/vmc", "127.0.0.1:40001", "dancer2"),
     ]
     assert outs[2].bones[1] == "Chest"
     for o in outs:
@@ -367,24 +371,30 @@ def test_duet_demo_streams_vmc(receiver: Receiver) -> None:
     assert len(hips) == len(receiver.got["/VMC/Ext/T"])
 
 
-@pytest.mark.parametrize("multicast", [False, True], ids=["unicast", "multicast"])
-def test_natnet_out_reaches_the_independent_client(multicast: bool) -> None:
-    # The target: the independent natnet 0.3.0 client receives the dancer's skeleton
-    # and the positions it gives (FK of its bones, here) equal the snapshots within 1e-5 m.
+@pytest.mark.parametrize(
+    ("multicast", "dancers"),
+    [(False, 1), (True, 1), (False, 3)],
+    ids=["unicast", "multicast", "ensemble"],
+)
+def test_natnet_out_reaches_the_independent_client(multicast: bool, dancers: int) -> None:
+    # The target: the independent natnet 0.3.0 client receives every virtual dancer's
+    # skeleton and the positions it gives (FK of its bones, here) equal the snapshots within
+    # 1e-5 m.
     from natnet import NatNetClient as TheirClient
 
     from pyengine.outputs import NatNetOutput
     from tests.ports import free_udp_port
 
     graph = pyengine.data.default_graph()
-    eng = pyengine.Engine(graph, seed=2, start=(1.5, -1.0, 0.7))
+    eng = Ensemble.create(graph, dancers, seed=2)
+    skeletons = [d.name for d in eng.dancers]
     ref = graph.clip_motion(0)
     names, parents = graph.joint_names, [int(p) for p in ref.parents]
     data_port = free_udp_port()
     group = "239.255.42.100"  # not Motive's default group: never meet a real one
     out = NatNetOutput(
         "127.0.0.1", 0, names, parents, ref.offsets, 100.0, multicast=multicast,
-        data_port=data_port, group=group,
+        data_port=data_port, group=group, name=skeletons,
     )  # fmt: skip
     frames: list[object] = []
     descriptions: list[object] = []
@@ -417,24 +427,27 @@ def test_natnet_out_reaches_the_independent_client(multicast: bool) -> None:
         state = out.state()
     assert state.bundles == 100
     assert descriptions
-    (sk,) = descriptions[0].skeletons  # type: ignore[attr-defined]
+    described = descriptions[0].skeletons  # type: ignore[attr-defined]
+    assert [sk.name for sk in described] == skeletons
+    sk = described[0]
     assert [b.name for b in sk.rigid_body_descriptions] == names
     up = {b.id_num: b.parent_id for b in sk.rigid_body_descriptions}
     assert len(frames) >= 90
     for f in frames:
-        (skel,) = f.skeletons  # type: ignore[attr-defined]
         snap = snaps[f.prefix.frame_number]  # type: ignore[attr-defined]
-        glob: dict[int, tuple[np.ndarray, np.ndarray]] = {
-            0: (np.zeros(3), np.array([0, 0, 0, 1.0]))
-        }
-        for b in skel.rigid_bodies:  # parents first, as the skeleton is described
-            pp, pq = glob[up[b.id_num & 0xFFFF]]
-            q = np.array(b.rot, dtype=np.float64)
-            v = np.append(np.array(b.pos, dtype=np.float64), 0.0)
-            moved = qmul(qmul(pq, v), pq * np.array([-1.0, -1.0, -1.0, 1.0]))[:3]
-            glob[b.id_num & 0xFFFF] = (pp + moved, qmul(pq, q))
-        got = np.array([glob[j + 1][0] for j in range(len(names))])
-        np.testing.assert_allclose(got, snap.positions, atol=1e-5)
+        assert len(f.skeletons) == dancers  # type: ignore[attr-defined]
+        for skel, dancer in zip(f.skeletons, snap.dancers, strict=True):  # type: ignore[attr-defined]
+            glob: dict[int, tuple[np.ndarray, np.ndarray]] = {
+                0: (np.zeros(3), np.array([0, 0, 0, 1.0]))
+            }
+            for b in skel.rigid_bodies:  # parents first, as the skeleton is described
+                pp, pq = glob[up[b.id_num & 0xFFFF]]
+                q = np.array(b.rot, dtype=np.float64)
+                v = np.append(np.array(b.pos, dtype=np.float64), 0.0)
+                moved = qmul(qmul(pq, v), pq * np.array([-1.0, -1.0, -1.0, 1.0]))[:3]
+                glob[b.id_num & 0xFFFF] = (pp + moved, qmul(pq, q))
+            got = np.array([glob[j + 1][0] for j in range(len(names))])
+            np.testing.assert_allclose(got, dancer.positions, atol=1e-5)
 
 
 def test_posistagenet_trackers_read_back_with_pypsn() -> None:

@@ -32,16 +32,20 @@ RECORDS = [
 ]
 
 
-def generate(hint: Any, rng: random.Random, none: bool) -> Any:
-    """A random value of the type ``hint`` names (``none``: optional fields left empty)."""
+def generate(hint: Any, rng: random.Random, none: bool, depth: int = 0) -> Any:
+    """A random value of the type ``hint`` names (``none``: optional fields left empty);
+    ``depth`` counts the records it is inside (a snapshot holds snapshots: they thin out)."""
     origin = typing.get_origin(hint)
     if origin is typing.Union or origin is types.UnionType:
         arms = [a for a in typing.get_args(hint) if a is not type(None)]
-        return None if none else generate(arms[0], rng, none)
+        return None if none else generate(arms[0], rng, none, depth)
     if dataclasses.is_dataclass(hint):
         hints = typing.get_type_hints(hint)
         return hint(
-            **{f.name: generate(hints[f.name], rng, none) for f in dataclasses.fields(hint)}
+            **{
+                f.name: generate(hints[f.name], rng, none, depth + 1)
+                for f in dataclasses.fields(hint)
+            }
         )
     if origin is np.ndarray:
         dtype = typing.get_args(typing.get_args(hint)[1])[0]
@@ -52,8 +56,9 @@ def generate(hint: Any, rng: random.Random, none: bool) -> Any:
     if origin is tuple:
         args = typing.get_args(hint)
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(generate(args[0], rng, none) for _ in range(rng.randint(0, 6)))
-        return tuple(generate(a, rng, none) for a in args)
+            most = 6 if depth < 2 else 0
+            return tuple(generate(args[0], rng, none, depth) for _ in range(rng.randint(0, most)))
+        return tuple(generate(a, rng, none, depth) for a in args)
     if origin is collections.abc.Mapping:
         return types.MappingProxyType({f"p{i}": rng.uniform(-5, 5) for i in range(3)})
     if hint is bool:
@@ -79,6 +84,11 @@ def same(a: Any, b: Any, path: str) -> None:
         assert not b.flags.writeable, path
     elif isinstance(a, typing.Mapping):
         assert dict(a) == dict(b), path
+    elif isinstance(a, tuple):
+        assert isinstance(b, tuple), path
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            same(x, y, f"{path}[{i}]")
     else:
         assert a == b, path
         assert type(a) is type(b), f"{path}: {type(a)} != {type(b)}"

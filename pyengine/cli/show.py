@@ -21,7 +21,8 @@ if TYPE_CHECKING:
     import argparse
     from collections.abc import Callable
 
-    from pyengine.engine import Engine
+    from pyengine._core import MotionGraph
+    from pyengine.ensemble import Ensemble
     from pyengine.outputs import Output
     from pyengine.records import Telemetry, TickSnapshot
     from pyengine.show.config import Config
@@ -54,7 +55,6 @@ def _cmd_keys(args: argparse.Namespace) -> int:
 def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | None]:
     """The show `duet run` (or `duet demo`) asks for: the config file first, options over it."""
     from pyengine.data import default_graph
-    from pyengine.engine import Engine
     from pyengine.natnet import NatNetClient, ReplayServer
     from pyengine.show.addresses import DEFAULT_PUBLISH, tcp_address
     from pyengine.show.config import Config
@@ -79,34 +79,8 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
         float(cfg.stage.get("width", width)),
         float(cfg.stage.get("depth", depth)),
     )
-    # The demo's dancer starts clear of the replayed performer.
-    sx, sz, sh = cfg.engine.get("start", (2.0, 1.0, 0.0) if demo else (0.0, 0.0, 0.0))
-    budget_ms = args.plugin_budget or cfg.engine.get("plugin_budget_ms")
-    engine = Engine(
-        graph,
-        seed=args.seed if args.seed is not None else int(cfg.engine.get("seed", 0)),
-        stage=stage,
-        start=(float(sx), float(sz), float(sh)),
-        plugin_budget=DEFAULT_PLUGIN_BUDGET if budget_ms is None else float(budget_ms) / 1000,
-        foot_lock=args.foot_lock or cfg.engine.get("foot_lock", FOOT_LOCK_MODES[0]),
-        warp_band=float(
-            args.warp_band
-            if args.warp_band is not None
-            else cfg.engine.get("warp_band", PHASE_LOCK["band"])
-        ),
-    )
-    if clock_spec:
-        from pyengine.clock import parse_clock
-
-        engine.clock = parse_clock(str(clock_spec))
-    mode = args.mode or cfg.engine.get("mode", "avoid" if demo else "random")
-    params = dict(cfg.modes.get(mode, {}))
-    params.update(dict(args.param or []))
-    engine.set_mode(mode, **params)
-    target = args.target or cfg.engine.get("target")
-    if target is not None:
-        engine.set_target((float(target[0]), float(target[1])))
-    _gestures(engine, args, cfg)
+    ensemble = _ensemble(args, cfg, graph, stage, demo)
+    _gestures(ensemble, args, cfg)
     server = client = None
     source = "none"
     replay = args.replay
@@ -143,9 +117,9 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
         if keys is None and cfg.publish.get("keys"):
             assert cfg.source is not None
             keys = cfg.source.parent / str(cfg.publish["keys"])  # relative to the file
-        outputs = _outputs(engine, args, cfg)
+        outputs = _outputs(ensemble, args, cfg)
         show = Show(
-            engine,
+            ensemble,
             outputs=outputs,
             client=client,
             server=server,
@@ -165,9 +139,86 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
     return show, publish
 
 
-def _outputs(engine: Engine, args: argparse.Namespace, cfg: Config) -> list[Output]:
+def _ensemble(
+    args: argparse.Namespace,
+    cfg: Config,
+    graph: MotionGraph,
+    stage: tuple[float, float],
+    demo: bool,
+) -> Ensemble:
+    """The dancers of the setup file's ``[[dancers]]`` and ``--dancers N`` (the file's
+    ``[engine]`` settings for what a dancer does not say)."""
+    from pyengine.engine import Engine
+    from pyengine.ensemble import Ensemble, dancer_names, starts
+    from pyengine.show.config import parse_colour
+
+    n = args.dancers or len(cfg.dancers) or int(cfg.engine.get("dancers", 1))
+    specs = [*cfg.dancers[:n], *({} for _ in range(n - len(cfg.dancers)))]
+    names = dancer_names(n)
+    if n == 1:
+        # The demo's dancer starts clear of the replayed performer.
+        default = cfg.engine.get("start", (2.0, 1.0, 0.0) if demo else (0.0, 0.0, 0.0))
+        places = [tuple(float(v) for v in default)]
+    else:
+        places = list(starts(n, stage))
+    seed = args.seed if args.seed is not None else int(cfg.engine.get("seed", 0))
+    budget_ms = args.plugin_budget or cfg.engine.get("plugin_budget_ms")
+    settings = {
+        "stage": stage,
+        "plugin_budget": DEFAULT_PLUGIN_BUDGET if budget_ms is None else float(budget_ms) / 1000,
+        "foot_lock": args.foot_lock or cfg.engine.get("foot_lock", FOOT_LOCK_MODES[0]),
+        "warp_band": float(
+            args.warp_band
+            if args.warp_band is not None
+            else cfg.engine.get("warp_band", PHASE_LOCK["band"])
+        ),
+    }
+    graphs: dict[str, MotionGraph] = {}
+    engines = []
+    for i, spec in enumerate(specs):
+        g = graph
+        if spec.get("graph"):
+            # One graph each: a path in the setup file is relative to the file.
+            assert cfg.source is not None
+            path = str(cfg.source.parent / str(spec["graph"]))
+            g = graphs.get(path) or graphs.setdefault(path, load_graph(path))
+        start = spec.get("start", places[i])
+        engines.append(
+            Engine(
+                g,
+                seed=int(spec.get("seed", seed + i)),
+                start=(float(start[0]), float(start[1]), float(start[2])),
+                name=str(spec.get("name", names[i])),
+                **settings,
+            )
+        )
+    colours = [parse_colour(s["colour"]) if "colour" in s else None for s in specs]
+    ensemble = Ensemble(engines, colours)
+    clock_spec = args.clock or cfg.engine.get("clock")
+    if clock_spec:
+        from pyengine.clock import parse_clock
+
+        ensemble.clock = parse_clock(str(clock_spec))
+    for engine, spec in zip(engines, specs, strict=True):
+        mode = (
+            args.mode or spec.get("mode") or cfg.engine.get("mode", "avoid" if demo else "random")
+        )
+        params = dict(cfg.modes.get(mode, {}))
+        params.update(spec.get("params", {}))
+        params.update(dict(args.param or []))
+        engine.set_mode(mode, **params)
+        target = args.target or spec.get("target") or cfg.engine.get("target")
+        if target is not None:
+            engine.set_target((float(target[0]), float(target[1])))
+    return ensemble
+
+
+def _outputs(ensemble: Ensemble, args: argparse.Namespace, cfg: Config) -> list[Output]:
     """The stage outputs of the setup file and the options (``--osc HOST:PORT``,
-    ``--vmc HOST[:PORT]``, ``--natnet-out BIND[:PORT]``, ``--psn [GROUP[:PORT]]``)."""
+    ``--vmc HOST[:PORT]``, ``--natnet-out BIND[:PORT]``, ``--psn [GROUP[:PORT]]``). OSC
+    carries every dancer under its name; VMC is one avatar a port, so each dancer goes to
+    its own port from the one given up; NatNet serves a skeleton per dancer; PosiStageNet a
+    tracker per dancer, then the performer."""
     from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT as NATNET_PORT
     from pyengine.outputs import (
         PSN_PORT,
@@ -178,16 +229,20 @@ def _outputs(engine: Engine, args: argparse.Namespace, cfg: Config) -> list[Outp
         parse_target,
     )
 
-    names = engine.graph.joint_names
-    parents = [int(p) for p in engine.graph.clip_motion(0).parents]
+    graph = ensemble.graph
+    names = graph.joint_names
+    parents = [int(p) for p in graph.clip_motion(0).parents]
+    dancers = [d.name for d in ensemble.dancers]
     bones = dict(cfg.outputs.get("vmc_bones", {}))
     osc = [*cfg.outputs.get("osc", []), *(args.osc or [])]
     vmc = [*cfg.outputs.get("vmc", []), *(args.vmc or [])]
     out: list[Output] = [OscOutput(*parse_target(t), names) for t in osc]
-    out += [
-        OscOutput(*parse_target(t, VMC_PORT), names, scheme="vmc", parents=parents, bones=bones)
-        for t in vmc
-    ]
+    for t in vmc:
+        host, port = parse_target(t, VMC_PORT)
+        out += [
+            OscOutput(host, port + i, names, dancer=d, scheme="vmc", parents=parents, bones=bones)
+            for i, d in enumerate(dancers)
+        ]
     psn = getattr(args, "psn", None) or cfg.outputs.get("psn")
     if psn:
         out.append(PsnOutput(*parse_target(str(psn), PSN_PORT)))
@@ -196,21 +251,22 @@ def _outputs(engine: Engine, args: argparse.Namespace, cfg: Config) -> list[Outp
         unicast = getattr(args, "natnet_out_unicast", False) or cfg.outputs.get(
             "natnet_unicast", False
         )
-        ref = engine.graph.clip_motion(0)
+        ref = graph.clip_motion(0)
         out.append(
             NatNetOutput(
                 *parse_target(str(natnet), NATNET_PORT),
                 names,
                 parents,
                 ref.offsets,
-                1 / engine.graph.frame_time,
+                1 / graph.frame_time,
+                name="Duet" if len(dancers) == 1 else dancers,
                 multicast=not unicast,
             )
         )
     return out
 
 
-def _gestures(engine: Engine, args: argparse.Namespace, cfg: Config) -> None:
+def _gestures(engine: Ensemble, args: argparse.Namespace, cfg: Config) -> None:
     """The gestures of the setup file and the options (``--gestures``, ``--gesture``)."""
     from pyengine.gestures import GestureError, load_recordings, parse_actions
 
@@ -345,12 +401,12 @@ def _cmd_run(args: argparse.Namespace, demo: bool = False) -> int:
                 file=sys.stderr,
                 flush=True,
             )
-        rec = show.recorder
+        recorders = dict(show.recorders)
         code = _serve(
             show, args, None if publish is None else "-> " + publish.removeprefix("tcp://")
         )
-        if rec is not None:
-            print(f"recorded {rec.frames} frames of the dancer to {rec.path}", file=sys.stderr)
+        for name, rec in recorders.items():
+            print(f"recorded {rec.frames} frames of {name} to {rec.path}", file=sys.stderr)
         if show.record_error is not None:
             # The show went on; the exit code still says the recording is short.
             print(f"duet: error: {show.record_error}", file=sys.stderr)
@@ -419,6 +475,13 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         help=f"stage width and depth, meters (default {DEFAULT_STAGE[0]:g},{DEFAULT_STAGE[1]:g})",
     )
     p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument(
+        "--dancers",
+        type=int,
+        choices=range(1, 101),
+        metavar="N",
+        help="virtual dancers on the stage, 1 to 100 (default: the setup's [[dancers]], or 1)",
+    )
     p.add_argument(
         "--plugin-budget",
         type=float,

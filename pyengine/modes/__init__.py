@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import random
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
@@ -22,7 +22,7 @@ from pyengine import _core
 from pyengine.records import ClockState, ModeSpec, ParamSpec, Qualities
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Sequence
+    from collections.abc import Sequence
 
 ENTRY_POINT_GROUP = "pyengine.modes"
 
@@ -81,6 +81,12 @@ class Context:
     performer_facing: float | None = None
     """Radians (0 to pi) the performer's front turns from facing the dancer, when their
     skeleton is known."""
+    others_at: Callable[[float], tuple[tuple[float, float, float], ...]] | None = field(
+        default=None, repr=False
+    )
+    """In an ensemble, where the other dancers will be ``t`` seconds from now, each
+    ``(x, z, slack)`` meters: exactly, along their committed moves; past a move's end at its
+    end, ``slack`` meters less sure (the built-in modes keep ``min_distance`` from them so)."""
 
     def on_stage(self, x: float, z: float) -> bool:
         """Whether ``(x, z)`` is inside the stage."""

@@ -56,6 +56,7 @@ if TYPE_CHECKING:
 
     from pyengine.engine import Engine
     from pyengine.engine import Subscription as EngineSubscription
+    from pyengine.ensemble import Ensemble
 
 RECV_BUFFER = 1 << 16
 RESTART_GAP = 1000
@@ -680,7 +681,7 @@ def _kept(f: FrameOfData) -> FrameOfData:
     return f._replace(skeletons=tuple(SkeletonData(s.id, s.bones.copy()) for s in f.skeletons))
 
 
-def follow(engine: Engine, client: NatNetClient) -> EngineSubscription:
+def follow(engine: Engine | Ensemble, client: NatNetClient) -> EngineSubscription:
     """Make ``client``'s performer the ``engine``'s: after each engine tick a newer pose, if
     one came, becomes the performer (position, velocity from the stream's timestamps, whole
     pose). No new frame means no update, so the engine's stale-performer rule sees a stream

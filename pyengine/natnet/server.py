@@ -27,6 +27,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -55,6 +56,9 @@ from pyengine.natnet.protocol import (
     split_header,
 )
 
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
 DEFAULT_VERSION = Version(4, 1)
 CLOCK_FREQUENCY = 1_000_000_000
 """Server ticks per second: nanoseconds since the server started."""
@@ -65,10 +69,12 @@ MAX_CLIENTS = 32
 stream beyond it."""
 
 
-def _bone_records(frames: int, joints: int) -> np.ndarray:
-    """Bone records of skeleton 1 for ``frames`` frames (ids ``1 << 16 | bone``, valid)."""
-    bones = np.zeros((frames, joints), RIGID_BODY)
-    bones["id"] = (1 << 16) | np.arange(1, joints + 1)
+def _bone_records(frames: int, joints: int, skeletons: int = 1) -> np.ndarray:
+    """Bone records (frames, skeletons, joints) of skeletons 1 to ``skeletons`` (ids
+    ``skeleton << 16 | bone``, valid)."""
+    bones = np.zeros((frames, skeletons, joints), RIGID_BODY)
+    ids = np.arange(1, skeletons + 1)[:, None] << 16
+    bones["id"] = ids | np.arange(1, joints + 1)[None, :]
     bones["params"] = 1
     return bones
 
@@ -136,12 +142,12 @@ class ReplayServer:
         )
         # Every frame's bone records, built once: streaming is then a slice and a copy.
         self._bones = _bone_records(motion.num_frames, motion.num_joints)
-        self._bones["pos"] = motion.local_translations().astype(np.float32)
-        self._bones["rot"] = motion.local_rotations()
+        self._bones["pos"][:, 0] = motion.local_translations().astype(np.float32)
+        self._bones["rot"][:, 0] = motion.local_rotations()
 
     def _setup(
         self,
-        name: str,
+        name: str | Sequence[str],
         joint_names: list[str],
         parents: list[int],
         offsets: np.ndarray,
@@ -156,8 +162,11 @@ class ReplayServer:
         client_timeout: float,
         ttl: int,
     ) -> None:
-        """What a server of one skeleton holds, whatever feeds its frames."""
-        self.name = name
+        """What a server of its skeletons (one per name, all of one layout) holds,
+        whatever feeds its frames."""
+        names = [name] if isinstance(name, str) else list(name)
+        self.name = names[0]
+        self.names = names
         self.rate = rate
         self.loop, self.version = loop, check_version(version)
         self.multicast, self.group, self.bind, self.ttl = multicast, group, bind, ttl
@@ -173,7 +182,9 @@ class ReplayServer:
             )
             for j, jn in enumerate(joint_names)
         )
-        self.models = ModelDefinitions(skeletons=(SkeletonDescription(name, 1, bones),))
+        self.models = ModelDefinitions(
+            skeletons=tuple(SkeletonDescription(n, i + 1, bones) for i, n in enumerate(names))
+        )
         self._live = False
         self._cmd: socket.socket | None = None
         self._data: socket.socket | None = None
@@ -429,7 +440,9 @@ class ReplayServer:
     def _frame_packet(self, index: int, due_ticks: int, version: Version) -> bytes:
         frame = FrameOfData(
             frame_number=self.frames_sent,
-            skeletons=(SkeletonData(1, self._bones[index]),),
+            skeletons=tuple(
+                SkeletonData(k + 1, self._bones[index, k]) for k in range(self._bones.shape[1])
+            ),
             timestamp=self.frames_sent / self.rate,
             stamp_camera_mid_exposure=due_ticks,
             stamp_data_received=due_ticks,
@@ -477,9 +490,10 @@ class ReplayServer:
 
 
 class LiveServer(ReplayServer):
-    """Stream poses as they are made (the virtual dancer, `publish` once a tick) as one
-    Motive skeleton named ``name``: bone ids, parents and the wire are the replay server's,
-    so OptiTrack's plugins and any NatNet client receive it as if from Motive."""
+    """Stream poses as they are made (the virtual dancers, `publish` once a tick) as Motive
+    skeletons, one per name in ``name`` (skeleton ids 1, 2, ... in that order), all of one
+    layout: bone ids, parents and the wire are the replay server's, so OptiTrack's plugins
+    and any NatNet client receive them as if from Motive."""
 
     def __init__(
         self,
@@ -488,7 +502,7 @@ class LiveServer(ReplayServer):
         offsets: np.ndarray,
         rate: float,
         *,
-        name: str = "Duet",
+        name: str | Sequence[str] = "Duet",
         version: Version = DEFAULT_VERSION,
         multicast: bool = True,
         group: str = DEFAULT_MULTICAST_GROUP,
@@ -515,19 +529,26 @@ class LiveServer(ReplayServer):
         )
         self._live = True
         self._parents = [int(p) for p in parents]
-        self._bones = _bone_records(1, len(joint_names))
+        self._bones = _bone_records(1, len(joint_names), len(self.names))
 
-    def publish(self, positions: np.ndarray, rotations: np.ndarray) -> None:
-        """Send one pose (global positions (J, 3), rotations (J, 4) xyzw) to every client now,
-        as local bone transforms; the frame number counts the poses published."""
+    def publish(self, *poses: tuple[np.ndarray, np.ndarray]) -> None:
+        """Send one frame to every client now: a pose per skeleton, in order (global
+        positions (J, 3), rotations (J, 4) xyzw), as local bone transforms; the frame number
+        counts the frames published."""
         from pyengine._core import global_to_local
 
-        rot, trans = global_to_local(
-            self._parents,
-            np.asarray(positions, dtype=np.float64),
-            np.asarray(rotations, dtype=np.float64),
-        )
+        if len(poses) != len(self.names):
+            raise ValueError(f"{len(poses)} poses for {len(self.names)} skeletons")
+        local = [
+            global_to_local(
+                self._parents,
+                np.asarray(positions, dtype=np.float64),
+                np.asarray(rotations, dtype=np.float64),
+            )
+            for positions, rotations in poses
+        ]
         with self._lock:
-            self._bones["pos"][0] = trans
-            self._bones["rot"][0] = rot
+            for k, (rot, trans) in enumerate(local):
+                self._bones["pos"][0, k] = trans
+                self._bones["rot"][0, k] = rot
         self._send_frame(time.perf_counter_ns())

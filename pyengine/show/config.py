@@ -29,6 +29,16 @@ warp_band = 0.12              # the phase lock's playback-rate band (measure gra
 [modes.avoid]
 min_distance = 1.2
 
+[[dancers]]                  # an ensemble: one table per dancer, in the order they decide
+name = "ada"                 # default: dancer1, dancer2, ... (dancer alone)
+colour = "#60a5fa"           # how the frontends draw it
+mode = "seek"                # default: [engine] mode; its [modes.NAME] parameters, then:
+params = { radius = 0.5 }
+start = [-2.0, 0.0, 1.57]    # default: evenly round the stage
+target = [2.0, 1.0]
+seed = 7                     # default: [engine] seed plus its place in the ensemble
+graph = "follow.duetgraph"   # default: [engine] graph (one rate and skeleton for all)
+
 [gestures]
 recordings = "gestures"      # a folder of recordings (duet gesture record), or one file
 refractory = 1.5             # seconds after a gesture in which no other fires
@@ -62,6 +72,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+_DANCER: dict[str, type | tuple[type, ...]] = {
+    "name": str,
+    "colour": str,
+    "mode": str,
+    "params": dict,
+    "start": list,
+    "target": list,
+    "seed": int,
+    "graph": str,
+}
+"""The keys of a ``[[dancers]]`` table."""
+
 _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     "stage": {"width": (int, float), "depth": (int, float)},
     "natnet": {
@@ -82,6 +104,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
         "foot_lock": str,
         "clock": str,
         "warp_band": (int, float),
+        "dancers": int,
     },
     "publish": {"address": str, "control": str, "keys": str},
     "gestures": {"recordings": str, "refractory": (int, float), "actions": dict},
@@ -109,6 +132,7 @@ class Config:
     publish: dict[str, Any] = field(default_factory=dict)
     gestures: dict[str, Any] = field(default_factory=dict)
     outputs: dict[str, Any] = field(default_factory=dict)
+    dancers: list[dict[str, Any]] = field(default_factory=list)
     source: Path | None = None
 
     @classmethod
@@ -122,6 +146,9 @@ class Config:
             raise ConfigError(f"{p}: not valid TOML: {e}") from e
         cfg = cls(source=p)
         for section, body in data.items():
+            if section == "dancers":
+                cfg.dancers = _dancers(p, body)
+                continue
             if section == "modes":
                 if not isinstance(body, dict) or not all(
                     isinstance(v, dict) for v in body.values()
@@ -131,16 +158,9 @@ class Config:
                 continue
             schema = _SCHEMA.get(section)
             if schema is None or not isinstance(body, dict):
-                known = ", ".join([*_SCHEMA, "modes"])
+                known = ", ".join([*_SCHEMA, "modes", "dancers"])
                 raise ConfigError(f"{p}: unknown section [{section}] (known: {known})")
-            for key, value in body.items():
-                want = schema.get(key)
-                if want is None:
-                    raise ConfigError(
-                        f"{p}: unknown key {key!r} in [{section}] (known: {', '.join(schema)})"
-                    )
-                if not isinstance(value, want) or (want is int and isinstance(value, bool)):
-                    raise ConfigError(f"{p}: [{section}] {key} = {value!r} has the wrong type")
+            _check(p, f"[{section}]", body, schema)
             getattr(cfg, section).update(body)
         for key in ("osc", "vmc"):
             if not all(isinstance(x, str) for x in cfg.outputs.get(key, [])):
@@ -148,7 +168,52 @@ class Config:
         if not all(isinstance(v, str) for v in cfg.outputs.get("vmc_bones", {}).values()):
             raise ConfigError(f"{p}: [outputs.vmc_bones] maps joint names to bone names")
         for key, n in (("start", 3), ("target", 2)):
-            v = cfg.engine.get(key)
-            if v is not None and (len(v) != n or not all(isinstance(x, (int, float)) for x in v)):
-                raise ConfigError(f"{p}: [engine] {key} must be {n} numbers")
+            _numbers(p, "[engine]", key, cfg.engine.get(key), n)
+        if cfg.engine.get("dancers", 1) < 1:
+            raise ConfigError(f"{p}: [engine] dancers = {cfg.engine['dancers']}: at least 1")
         return cfg
+
+
+def _check(
+    p: Path, where: str, body: dict[str, Any], schema: dict[str, type | tuple[type, ...]]
+) -> None:
+    """Every key of a table known and of its type."""
+    for key, value in body.items():
+        want = schema.get(key)
+        if want is None:
+            raise ConfigError(f"{p}: unknown key {key!r} in {where} (known: {', '.join(schema)})")
+        if not isinstance(value, want) or (want is int and isinstance(value, bool)):
+            raise ConfigError(f"{p}: {where} {key} = {value!r} has the wrong type")
+
+
+def _numbers(p: Path, where: str, key: str, v: Any, n: int) -> None:
+    if v is not None and (len(v) != n or not all(isinstance(x, (int, float)) for x in v)):
+        raise ConfigError(f"{p}: {where} {key} must be {n} numbers")
+
+
+def parse_colour(text: str) -> tuple[int, int, int]:
+    """``#rrggbb`` as sRGB numbers, or ValueError."""
+    t = text.strip()
+    if len(t) != 7 or t[0] != "#":
+        raise ValueError(f"colour {text!r}: write it as #rrggbb")
+    try:
+        return int(t[1:3], 16), int(t[3:5], 16), int(t[5:7], 16)
+    except ValueError:
+        raise ValueError(f"colour {text!r}: write it as #rrggbb") from None
+
+
+def _dancers(p: Path, body: Any) -> list[dict[str, Any]]:
+    """The ``[[dancers]]`` tables, checked."""
+    if not isinstance(body, list) or not all(isinstance(d, dict) for d in body):
+        raise ConfigError(f"{p}: dancers are [[dancers]] tables, one per dancer")
+    for i, d in enumerate(body):
+        where = f"[[dancers]] {i + 1}"
+        _check(p, where, d, _DANCER)
+        _numbers(p, where, "start", d.get("start"), 3)
+        _numbers(p, where, "target", d.get("target"), 2)
+        if "colour" in d:
+            try:
+                parse_colour(d["colour"])
+            except ValueError as e:
+                raise ConfigError(f"{p}: {where}: {e}") from None
+    return [dict(d) for d in body]

@@ -17,17 +17,21 @@ from pyengine.codec import CodecError, encode, from_plain, pack, to_plain, unpac
 
 @dataclass(frozen=True)
 class SetMode:
-    """Switch modes: ``name`` with ``params`` (the rest at their defaults)."""
+    """Switch modes: ``name`` with ``params`` (the rest at their defaults), for ``dancer``
+    (every dancer for None)."""
 
     name: str
     params: Mapping[str, Any] = field(default_factory=dict)
+    dancer: str | None = None
 
 
 @dataclass(frozen=True)
 class SetTarget:
-    """Set the choreographer's point ``(x, z)`` meters, or clear it with None."""
+    """Set the choreographer's point ``(x, z)`` meters, or clear it with None, for
+    ``dancer`` (every dancer for None)."""
 
     target: tuple[float, float] | None
+    dancer: str | None = None
 
 
 @dataclass(frozen=True)
@@ -68,7 +72,9 @@ class GesturesOn:
 
 @dataclass(frozen=True)
 class Status:
-    """Ask for the engine's state; changes nothing."""
+    """Ask for the state of ``dancer`` (the first for None); changes nothing."""
+
+    dancer: str | None = None
 
 
 Request = SetMode | SetTarget | Pause | Resume | Tap | Cue | MapGesture | GesturesOn | Status
@@ -97,6 +103,10 @@ class Reply:
     mode: str | None = None
     paused: bool | None = None
     target: tuple[float, float] | None = None
+    dancer: str | None = None
+    """The dancer the reply's mode and target are of."""
+    dancers: tuple[str, ...] = ()
+    """Every dancer's name, in order."""
 
 
 class ControlError(ValueError):

@@ -15,6 +15,7 @@ import contextlib
 import threading
 import time
 import warnings
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -45,21 +46,29 @@ from pyengine.show.wire import encode
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
-    from pathlib import Path
 
     from zmq.auth.thread import ThreadAuthenticator
 
     from pyengine.engine import Engine
+    from pyengine.ensemble import Ensemble
     from pyengine.natnet.client import NatNetClient
     from pyengine.natnet.server import ReplayServer
     from pyengine.outputs import Output
     from pyengine.records import TickSnapshot
 
 
+def dancer_take(record: str | Path, name: str) -> Path:
+    """Where dancer ``name``'s take goes when an ensemble records to ``record``: beside it,
+    the dancer's name after the stem (``take.bvh`` gives ``take-dancer1.bvh``)."""
+    p = Path(record)
+    return p.with_name(f"{p.stem}-{name}{p.suffix or '.bvh'}")
+
+
 class Show:
-    """Run ``engine`` live: performer from ``client``, snapshots published on ``publish``
-    (None: not at all), control on ``control`` (default: the port after ``publish``), the
-    virtual dancer recorded to ``record``.
+    """Run ``engine`` (one dancer, or an `Ensemble`) live: performer from ``client``,
+    snapshots published on ``publish`` (None: not at all), control on ``control`` (default:
+    the port after ``publish``), the virtual dancers recorded to ``record`` (one dancer), or
+    one take per dancer beside it named after each (``take-dancer1.bvh``, ...).
 
     ``keys`` (a folder made by ``duet keys``) encrypts both channels with CURVE and admits only
     the authorized frontends. Binding either beyond loopback without keys is refused unless
@@ -67,7 +76,7 @@ class Show:
 
     def __init__(
         self,
-        engine: Engine,
+        engine: Engine | Ensemble,
         *,
         client: NatNetClient | None = None,
         server: ReplayServer | None = None,
@@ -79,11 +88,16 @@ class Show:
         insecure: bool = False,
         outputs: Sequence[Output] = (),
     ) -> None:
+        from pyengine.ensemble import Ensemble
         from pyengine.natnet.client import follow
 
         self.outputs = list(outputs)
         """The stage outputs every tick is sent to (`pyengine.outputs`)."""
-        self.engine, self.client, self.server, self.source = engine, client, server, source
+        self.ensemble = engine if isinstance(engine, Ensemble) else Ensemble([engine])
+        """Every dancer of the show (one, for a single engine)."""
+        self.engine = self.ensemble.lead
+        """The first dancer."""
+        self.client, self.server, self.source = client, server, source
         self._ctx: zmq.Context[zmq.Socket[bytes]] | None = None
         self._pub: zmq.Socket[bytes] | None = None
         self._rep: zmq.Socket[bytes] | None = None
@@ -122,7 +136,7 @@ class Show:
                 self.close()
                 what = self.control_address if self._pub is not None else publish
                 raise OSError(f"cannot publish on {what}: {e} (is another engine running?)") from e
-        graph = engine.graph
+        graph = self.ensemble.graph
         ref = graph.clip_motion(0)
         self.parents = tuple(int(p) for p in ref.parents)
         self._rate = Rate()
@@ -133,14 +147,21 @@ class Show:
         self._last_paused_send = 0.0
         self.published = 0
         self.dropped = 0
-        self.recorder: BvhWriter | None = None
-        """The virtual dancer's take, on the database skeleton, one frame per tick."""
+        self.recorders: dict[str, BvhWriter] = {}
+        """Each dancer's take by name, on the database skeleton, one frame per tick."""
         self.record_error: str | None = None
-        """Why the recording stopped early (a failed write), or None."""
+        """Why a recording stopped early (a failed write), or None."""
         if record is not None:
-            self.recorder = BvhWriter(record, ref, graph.frame_time)
-        self._follow = follow(engine, client) if client is not None else None
-        self._sub = engine.subscribe(self._on_tick)
+            names = [d.name for d in self.ensemble.dancers]
+            try:
+                for name in names:
+                    path = record if len(names) == 1 else dancer_take(record, name)
+                    self.recorders[name] = BvhWriter(path, ref, graph.frame_time)
+            except (OSError, ValueError):
+                self.close()
+                raise
+        self._follow = follow(self.ensemble, client) if client is not None else None
+        self._sub = self.ensemble.subscribe(self._on_tick)
 
     # -- the engine thread ----------------------------------------------------------------
 
@@ -149,16 +170,17 @@ class Show:
         if self.client is not None and self.client.skeleton is not None:
             perf_parents = self.client.skeleton.parents
         return Telemetry(
-            target_rate=1.0 / self.engine.graph.frame_time,
+            target_rate=1.0 / self.ensemble.graph.frame_time,
             actual_rate=self._rate.value(time.monotonic()),
-            paused=self.engine.paused,
-            stage=self.engine.stage,
-            beats_per_measure=self.engine.graph.measure_beats,
+            paused=self.ensemble.paused,
+            stage=self.ensemble.stage,
+            beats_per_measure=self.ensemble.graph.measure_beats,
             parents=self.parents,
             performer_parents=perf_parents,
             natnet=None if self.client is None else self.client.stats(),
             source=self.source,
             outputs=tuple(o.state() for o in self.outputs),
+            dancers=self.ensemble.dancers,
         )
 
     def _on_tick(self, snap: TickSnapshot) -> None:
@@ -168,27 +190,34 @@ class Show:
         tel = self.telemetry()
         with self._lock:
             self._latest = (snap, tel)
-        if self.recorder is not None:
-            self._record(snap)
+        for dancer in snap.dancers:
+            if dancer.dancer in self.recorders:
+                self._record(dancer)
         self._send(snap, tel)
 
+    @property
+    def recorder(self) -> BvhWriter | None:
+        """The first dancer's take, while it is being recorded."""
+        return self.recorders.get(self.engine.name)
+
     def _record(self, snap: TickSnapshot) -> None:
-        assert self.recorder is not None
+        recorder = self.recorders[snap.dancer]
         rot, trans = global_to_local(
             self.parents,
             snap.positions.astype(np.float64),
             snap.rotations.astype(np.float64),
         )
         try:
-            self.recorder.append_local(rot.astype(np.float64), trans.astype(np.float64))
+            recorder.append_local(rot.astype(np.float64), trans.astype(np.float64))
         except (OSError, ValueError) as e:
-            # The recorder stops, loudly; the show (ticks, publishing, control) goes on.
-            self.record_error = f"recording {self.recorder.path} stopped: {e}"
-            self.engine.warn(self.record_error)
+            # This recorder stops, loudly; the show (ticks, publishing, control, the other
+            # dancers' takes) goes on.
+            self.record_error = f"recording {recorder.path} stopped: {e}"
+            self.ensemble.warn(self.record_error)
             warnings.warn(self.record_error, RuntimeWarning, stacklevel=2)
             with contextlib.suppress(OSError):
-                self.recorder.close()
-            self.recorder = None
+                recorder.close()
+            del self.recorders[snap.dancer]
 
     def _send(self, snap: TickSnapshot, tel: Telemetry) -> None:
         if self._pub is None:
@@ -209,7 +238,7 @@ class Show:
         while self._requests:
             reply = self.handle(self._requests.popleft())
             if not reply.ok:
-                self.engine.warn(f"control request failed: {reply.error}")
+                self.ensemble.warn(f"control request failed: {reply.error}")
         rep = self._rep
         while rep is not None:
             try:
@@ -225,7 +254,7 @@ class Show:
                 except ControlError as e:
                     reply = Reply(ok=False, error=str(e))
             rep.send(encode_reply(reply))
-        if self.engine.paused:
+        if self.ensemble.paused:
             latest = self.latest()
             if latest is not None:
                 # Paused: keep frontends up to date (and a reconnecting one informed).
@@ -237,14 +266,18 @@ class Show:
         return self._stop.is_set()
 
     def handle(self, request: Request) -> Reply:
-        """Apply one control request; the reply says the engine's state, or what failed."""
-        e = self.engine
+        """Apply one control request; the reply says the addressed dancer's state (the first
+        dancer's when the request names none), or what failed."""
+        e = self.ensemble
+        about = e.lead
         try:
             match request:
-                case SetMode(name, params):
-                    e.set_mode(name, **params)
-                case SetTarget(target):
-                    e.set_target(target)
+                case SetMode(name, params, dancer):
+                    e.set_mode(name, dancer, **params)
+                    about = e.addressed(dancer)[0]
+                case SetTarget(target, dancer):
+                    e.set_target(target, dancer)
+                    about = e.addressed(dancer)[0]
                 case Pause():
                     e.paused = True
                 case Resume():
@@ -257,16 +290,18 @@ class Show:
                     e.map_gesture(name, action)
                 case GesturesOn(on):
                     e.gesture_actions_on = on
-                case Status():
-                    pass
+                case Status(dancer):
+                    about = e.addressed(dancer)[0]
         except (ValueError, TypeError) as err:
             return Reply(ok=False, error=f"{type(err).__name__}: {err}")
         return Reply(
             ok=True,
             tick=e.tick,
-            mode=e.mode,
+            mode=about.mode,
             paused=e.paused,
-            target=e.target,
+            target=about.target,
+            dancer=about.name,
+            dancers=tuple(d.name for d in e.dancers),
         )
 
     # -- running ----------------------------------------------------------------------------
@@ -278,7 +313,7 @@ class Show:
 
     def run(self, seconds: float | None = None, realtime: bool = True) -> None:
         """The real-time loop, until ``seconds`` of show time, `stop` or Ctrl-C."""
-        self.engine.run(seconds, realtime=realtime, should_stop=self._poll)
+        self.ensemble.run(seconds, realtime=realtime, should_stop=self._poll)
 
     def stop(self) -> None:
         self._stop.set()
@@ -290,9 +325,8 @@ class Show:
         if getattr(self, "_follow", None) is not None:
             assert self._follow is not None
             self._follow.unsubscribe()
-        if getattr(self, "recorder", None) is not None:
-            assert self.recorder is not None
-            self.recorder.close()
+        for recorder in getattr(self, "recorders", {}).values():
+            recorder.close()
         for out in getattr(self, "outputs", ()):
             out.close()
         for s in (self._pub, self._rep):
@@ -310,7 +344,7 @@ class Show:
             self.client.close()
         if self.server is not None:
             self.server.stop()
-        clock = self.engine.clock
+        clock = self.ensemble.clock if hasattr(self, "ensemble") else None
         if clock is not None:
             clock.close()  # a sound card's stream, a Link session
 

@@ -32,6 +32,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<motion::PyMotion>()?;
     m.add_class::<graph::PyMotionGraph>()?;
     m.add_class::<sim::PySim>()?;
+    m.add_class::<sim::PyCommitments>()?;
     m.add_class::<qualities::PyQualityTracker>()?;
     m.add_class::<gesture::PyGestureTemplate>()?;
     m.add_class::<gesture::PyGestureSpotter>()?;

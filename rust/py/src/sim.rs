@@ -6,7 +6,7 @@
 
 use duet_core::feet::FootLock;
 use duet_core::qualities::Qualities;
-use duet_core::sim::{MODES, Mode, Music, Sim, Stage, StepResult};
+use duet_core::sim::{Committed, MODES, Mode, Music, Sim, Stage, StepResult};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
@@ -23,6 +23,66 @@ pub struct PySim {
 
 fn to_array2(rows: usize, cols: usize, flat: Vec<f32>) -> PyResult<Array2<f32>> {
     Array2::from_shape_vec((rows, cols), flat).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+/// Every dancer's committed move in an ensemble, by index: what each dancer keeps clear of
+/// when it decides (see `Sim.step`'s `among`).
+#[pyclass(name = "Commitments", module = "pyengine._core")]
+pub struct PyCommitments {
+    slots: Vec<Option<Committed>>,
+}
+
+impl PyCommitments {
+    fn check(&self, index: usize) -> PyResult<()> {
+        if index >= self.slots.len() {
+            return Err(PyValueError::new_err(format!(
+                "dancer {index} is not one of the ensemble's {}",
+                self.slots.len()
+            )));
+        }
+        Ok(())
+    }
+
+    fn others(&self, index: usize) -> Vec<Committed> {
+        self.slots
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| i != index)
+            .filter_map(|(_, c)| c.clone())
+            .collect()
+    }
+}
+
+#[pymethods]
+impl PyCommitments {
+    /// Room for `dancers` dancers' commitments, none known yet.
+    #[new]
+    fn new(dancers: usize) -> Self {
+        PyCommitments {
+            slots: vec![None; dancers],
+        }
+    }
+
+    /// Leave dancer `index`'s commitment as `sim` has it now (after a choice from outside).
+    fn update(&mut self, index: usize, sim: PyRef<'_, PySim>) -> PyResult<()> {
+        self.check(index)?;
+        self.slots[index] = Some(sim.inner.committed());
+        Ok(())
+    }
+
+    /// Where dancer `index` is committed to be at simulation time `at`, `(x, z, slack)`
+    /// meters, or None before it has stepped.
+    fn at(&self, index: usize, at: f64) -> PyResult<Option<(f64, f64, f64)>> {
+        self.check(index)?;
+        Ok(self.slots[index].as_ref().map(|c| {
+            let w = c.at(at);
+            (w[0], w[1], w[2])
+        }))
+    }
+
+    fn __len__(&self) -> usize {
+        self.slots.len()
+    }
 }
 
 /// The built-in modes: `[{name, doc, params: [{name, unit, default, min, max, integer,
@@ -327,23 +387,51 @@ impl PySim {
         Ok(())
     }
 
+    /// The other dancers the last decision looked at (those within its reach).
+    #[getter]
+    fn neighbours_near(&self) -> usize {
+        self.inner.neighbours_near()
+    }
+
     /// Place the dancer's root at `(x, z, heading)` now.
     fn place_at(&mut self, x: f64, z: f64, heading: f64) {
         self.inner.place_at([x, z, heading]);
     }
 
     /// Advance up to `n` ticks; returns `(ticks done, decision pending)`. It stops early only
-    /// in external mode, at a decision point.
-    fn step(&mut self, py: Python<'_>, n: usize) -> (usize, bool) {
+    /// in external mode, at a decision point. With `among`, `(commitments, index)`, the
+    /// dancer is number `index` of an ensemble: it keeps clear of the others' commitments as
+    /// they are when it decides, and leaves its own there after each tick.
+    #[pyo3(signature = (n, among = None))]
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        n: usize,
+        among: Option<(Bound<'_, PyCommitments>, usize)>,
+    ) -> PyResult<(usize, bool)> {
         let sim = &mut self.inner;
-        py.detach(|| {
-            for done in 0..n {
-                if sim.step() == StepResult::NeedsDecision {
-                    return (done, true);
+        let Some((board, index)) = among else {
+            return Ok(py.detach(|| {
+                for done in 0..n {
+                    if sim.step() == StepResult::NeedsDecision {
+                        return (done, true);
+                    }
                 }
+                (n, false)
+            }));
+        };
+        board.borrow().check(index)?;
+        for done in 0..n {
+            if sim.decision_near() {
+                sim.set_neighbours(board.borrow().others(index));
             }
-            (n, false)
-        })
+            let pending = sim.step() == StepResult::NeedsDecision;
+            board.borrow_mut().slots[index] = Some(sim.committed());
+            if pending {
+                return Ok((done, true));
+            }
+        }
+        Ok((n, false))
     }
 
     /// The candidates of the pending (or next) decision: `[(edge, path (F+1, 3) float64)]`

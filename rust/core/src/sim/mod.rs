@@ -23,6 +23,8 @@ use crate::qualities::Qualities;
 
 mod answer;
 mod avoid;
+mod ensemble;
+pub use ensemble::{Committed, NEIGHBOUR_SPREAD};
 pub mod modes;
 mod music;
 pub use music::{MEMORY_STEP, PERFORMER_MEMORY};
@@ -256,6 +258,12 @@ pub struct Sim {
     gesture_set: Option<(Vec<crate::gesture::GestureTemplate>, f64)>,
     /// Their spotter, on the performer's body (when both are known).
     spotter: Option<crate::gesture::GestureSpotter>,
+    /// The current edge's root path on the stage, sampled (see [`Sim::committed`]).
+    committed_points: Arc<Vec<[f64; 2]>>,
+    /// The other dancers of an ensemble, as last told.
+    neighbours: Vec<Committed>,
+    /// Those the decision in progress looks at (see `ensemble.rs`).
+    near: Vec<Committed>,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -360,6 +368,9 @@ impl Sim {
             recognised: None,
             gesture_set: None,
             spotter: None,
+            committed_points: Arc::new(Vec::new()),
+            neighbours: Vec::new(),
+            near: Vec::new(),
         };
         sim.front = sim.graph.front_offset();
         sim.place_at(start);
@@ -390,6 +401,7 @@ impl Sim {
         // A jump: no foot stays where it was.
         self.feet.reset();
         self.replay_frame();
+        self.commit();
     }
 
     /// Where feet are held (see [`crate::feet`]); changing it lets go of every lock.
@@ -901,6 +913,7 @@ impl Sim {
             } else {
                 let cands = self.candidates();
                 self.begin_decision();
+                self.select_near();
                 let decision = match self.mode {
                     Mode::Avoid(p) => self.decide_avoid(&cands, &p),
                     Mode::Seek(p) => self.decide_seek(&cands, &p),
@@ -1054,6 +1067,7 @@ impl Sim {
             self.recent.pop_front();
         }
         self.last = Some(d);
+        self.commit();
         self.play_frame();
     }
 

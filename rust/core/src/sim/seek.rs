@@ -1,5 +1,5 @@
 //! `seek`: reach the choreographer's target, looking ahead with best-first branch and bound
-//! (Kovar's path synthesis), keeping clear of the performer.
+//! (Kovar's path synthesis), keeping clear of the performer and the other dancers.
 
 use super::modes::SeekParams;
 use super::{Candidate, Decision, Ordered, PENALTY, Sim, len2, place, samples_indexed};
@@ -117,13 +117,17 @@ impl<'a> Search<'a> {
                 next.arrived = Some(t);
             }
             next.penalty = next.penalty.max(self.sim.stage.excess(p[0], p[1]));
+            let a = &self.params.avoid;
             if let Some(pf) = &perf {
-                let a = &self.params.avoid;
                 let q = self.sim.performer_at(pf, a, t);
                 next.penalty = next
                     .penalty
                     .max(a.min_distance + q[2] - len2(p[0] - q[0], p[1] - q[1]));
             }
+            // The other dancers of an ensemble, as the performer.
+            next.penalty = next
+                .penalty
+                .max(a.min_distance - self.sim.neighbours_clear(p, t));
         }
         next
     }

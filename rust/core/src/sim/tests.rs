@@ -573,3 +573,131 @@ fn music_energy_is_loudness_and_onsets_or_confidence() {
         "bad readings are dropped"
     );
 }
+
+#[test]
+fn a_commitment_is_where_the_dancer_will_be() {
+    let g = graph(None);
+    let mut sim = Sim::new(g, 3, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+    let _ = to_decision(&mut sim);
+    // Walk forward: the next edge plays clip 1 (+Z at 1 m/s) for 98 frames.
+    let cands = sim.candidates();
+    let k = cands
+        .iter()
+        .position(|c| direction(&sim, c.edge) == FORWARD);
+    let scores = vec![0.0; cands.len()];
+    sim.choose(k.unwrap(), scores, "test", String::new())
+        .unwrap();
+    let c = sim.committed();
+    let ends = c.ends();
+    sim.set_mode(Mode::Random);
+    let mut checked = 0;
+    while sim.time() < ends - 1e-9 {
+        sim.step();
+        let w = c.at(sim.time());
+        let here = root(&sim);
+        assert!(
+            len2(w[0] - here[0], w[1] - here[1]) < 1e-4 && w[2] == 0.0,
+            "at {:.2} s: committed {w:?}, the dancer at {here:?}",
+            sim.time()
+        );
+        checked += 1;
+    }
+    assert!(checked > 90, "{checked}");
+    // Past its end the commitment stays where it ends, less sure at NEIGHBOUR_SPREAD.
+    let after = c.at(ends + 2.0);
+    let end = c.at(ends);
+    assert!(
+        len2(after[0] - end[0], after[1] - end[1]) < 1e-12,
+        "{after:?} {end:?}"
+    );
+    assert!(
+        (after[2] - 2.0 * NEIGHBOUR_SPREAD).abs() < 1e-9,
+        "{after:?}"
+    );
+}
+
+/// A dancer standing at `at`, committed to standing there (clip 0) for a whole edge.
+fn standing_dancer(g: &Arc<MotionGraph>, at: [f64; 2]) -> Sim {
+    let mut sim = Sim::new(g.clone(), 1, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+    let _ = to_decision(&mut sim);
+    let cands = sim.candidates();
+    let k = cands.iter().position(|c| direction(&sim, c.edge) == 0);
+    sim.choose(k.unwrap(), vec![0.0; cands.len()], "test", String::new())
+        .unwrap();
+    sim.place_at([at[0], at[1], 0.0]);
+    sim
+}
+
+#[test]
+fn avoid_keeps_clear_of_another_dancer_as_of_the_performer() {
+    let g = graph(None);
+    for seed in 0..8 {
+        let mut sim = Sim::new(g.clone(), seed, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+        let _ = to_decision(&mut sim);
+        let here = root(&sim);
+        // Another dancer stands 1.6 m ahead: walking forward for 2 s comes within 0.6 m.
+        let other = standing_dancer(&g, [here[0], here[1] + 1.6]);
+        sim.set_neighbours(vec![other.committed()]);
+        sim.set_mode(Mode::from_params("avoid", &[("min_distance", 1.0)]).unwrap());
+        sim.step();
+        assert_eq!(sim.neighbours_near(), 1);
+        let d = sim.last_decision().unwrap().clone();
+        assert!(d.reason.contains("from 1 dancer"), "{}", d.reason);
+        for (c, s) in d.candidates.iter().zip(&d.scores) {
+            assert_eq!(
+                *s >= 1.0,
+                direction(&sim, *c) != FORWARD,
+                "seed {seed}: {:?}",
+                d.scores
+            );
+        }
+        assert_ne!(direction(&sim, d.candidates[d.chosen]), FORWARD);
+    }
+}
+
+#[test]
+fn seek_goes_round_another_dancer_and_random_ignores_them() {
+    let g = graph(None);
+    let mut sim = Sim::new(g.clone(), 5, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+    let _ = to_decision(&mut sim);
+    let here = root(&sim);
+    let other = standing_dancer(&g, [here[0], here[1] + 0.8]);
+    sim.set_neighbours(vec![other.committed()]);
+    sim.set_target(Some([here[0], here[1] + 3.0]));
+    sim.set_mode(Mode::Seek(SeekParams::default()));
+    sim.step();
+    let d = sim.last_decision().unwrap().clone();
+    assert_ne!(
+        direction(&sim, d.candidates[d.chosen]),
+        FORWARD,
+        "{}",
+        d.reason
+    );
+    let mut random = Sim::new(g.clone(), 5, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
+    let _ = to_decision(&mut random);
+    random.set_neighbours(vec![other.committed()]);
+    random.set_mode(Mode::Random);
+    random.step();
+    assert_eq!(random.neighbours_near(), 0);
+}
+
+#[test]
+fn only_neighbours_within_reach_are_looked_at() {
+    let g = graph(None);
+    let stage = Stage {
+        width: 200.0,
+        depth: 200.0,
+    };
+    let mut sim = Sim::new(g.clone(), 2, stage, [0.0, 0.0, 0.0]).unwrap();
+    let _ = to_decision(&mut sim);
+    let here = root(&sim);
+    // The walks reach at most 1 m/s over the horizon (6 s): 80 m away cannot matter.
+    let mut far = standing_dancer(&g, [here[0] + 80.0, here[1]]);
+    far.stage = stage;
+    let near = standing_dancer(&g, [here[0] + 5.0, here[1]]);
+    sim.set_neighbours(vec![far.committed(), near.committed()]);
+    sim.set_mode(Mode::from_params("avoid", &[]).unwrap());
+    sim.step();
+    assert_eq!(sim.neighbours_near(), 1);
+    assert_eq!(sim.neighbours().len(), 2);
+}

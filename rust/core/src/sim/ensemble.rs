@@ -1,0 +1,208 @@
+//! The ensemble: the other virtual dancers as obstacles.
+//!
+//! A dancer's committed move (the rest of the edge it plays) is known exactly, so a dancer
+//! deciding plans against where the others will really be; beyond the end of a commitment it
+//! plans against where that ends, with a slack that grows at [`NEIGHBOUR_SPREAD`] (the other
+//! dancer will be keeping clear too, so it is not a worst case). The caller steps the dancers
+//! in a fixed order each tick, handing each the others' commitments as they are then, so runs
+//! stay deterministic. Only neighbours that could come near within the decision's horizon are
+//! looked at, so the cost of a decision grows with the crowd nearby, not with the ensemble.
+
+use std::sync::Arc;
+
+use super::random::STAGE_HORIZON;
+use super::{Mode, Sim, len2, place, root_pose};
+
+/// How fast (m/s) the region another dancer may be in grows past the end of its commitment:
+/// slow, since it keeps clear too (0.25 or a straight-line extrapolation beyond the end did no
+/// better over 8 dancers on the embedded graph).
+pub const NEIGHBOUR_SPREAD: f64 = 0.1;
+
+/// Meters added to the reach test: a root sways off the line between samples and edges'
+/// net speeds, and the sampled commitment is linear between its points.
+const REACH_PAD: f64 = 0.5;
+
+/// Another dancer's committed move: where its root will be on the floor until the end of the
+/// edge it plays, and when.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Committed {
+    /// Floor `(x, z)` of the root every `stride` frames of the edge from its first frame,
+    /// and at its end (frame `last`).
+    points: Arc<Vec<[f64; 2]>>,
+    stride: usize,
+    last: usize,
+    /// The edge's frame playing at `time` (the dancer's simulation time, seconds).
+    frame: f64,
+    time: f64,
+    /// Seconds per frame played (the frame time over the playback rate).
+    per_frame: f64,
+}
+
+impl Committed {
+    /// Where the dancer is at simulation time `at`, as `[x, z, slack]`: exactly on its
+    /// committed edge, and past its end at the end with a slack of [`NEIGHBOUR_SPREAD`] a
+    /// second.
+    #[must_use]
+    pub fn at(&self, at: f64) -> [f64; 3] {
+        let f = (self.frame + (at - self.time) / self.per_frame).max(0.0);
+        let last = self.last as f64;
+        let pts = &self.points;
+        if f >= last {
+            let end = pts[pts.len() - 1];
+            return [
+                end[0],
+                end[1],
+                NEIGHBOUR_SPREAD * (f - last) * self.per_frame,
+            ];
+        }
+        let k = (f as usize / self.stride).min(pts.len() - 2);
+        let f0 = (k * self.stride) as f64;
+        let f1 = (((k + 1) * self.stride).min(self.last)) as f64;
+        let w = ((f - f0) / (f1 - f0).max(1e-9)).clamp(0.0, 1.0);
+        let (a, b) = (pts[k], pts[k + 1]);
+        [a[0] + (b[0] - a[0]) * w, a[1] + (b[1] - a[1]) * w, 0.0]
+    }
+
+    /// Simulation time at which the commitment ends.
+    #[must_use]
+    pub fn ends(&self) -> f64 {
+        self.time + (self.last as f64 - self.frame) * self.per_frame
+    }
+
+    /// Whether a dancer at `here` at time `now`, moving at most `speed` m/s, could come
+    /// within `reach` meters of this one before `now + horizon`: a lower bound on the distance
+    /// at each sample of the commitment and at the horizon.
+    fn may_come_within(
+        &self,
+        here: [f64; 2],
+        now: f64,
+        horizon: f64,
+        speed: f64,
+        reach: f64,
+    ) -> bool {
+        let until = now + horizon;
+        let reach = reach + REACH_PAD;
+        let near = |q: [f64; 3], t: f64| {
+            len2(q[0] - here[0], q[1] - here[1]) - q[2] - speed * (t - now).max(0.0) < reach
+        };
+        if near(self.at(now), now) {
+            return true;
+        }
+        let first = (self.frame / self.stride as f64).ceil() as usize;
+        for (k, p) in self.points.iter().enumerate().skip(first) {
+            let f = ((k * self.stride).min(self.last)) as f64;
+            let t = self.time + (f - self.frame) * self.per_frame;
+            if t > until {
+                return false;
+            }
+            if near([p[0], p[1], 0.0], t) {
+                return true;
+            }
+        }
+        // Past the end the slack and the reach grow together: the horizon is the nearest.
+        near(self.at(until), until)
+    }
+}
+
+impl Sim {
+    /// This dancer's committed move, for the others of an ensemble to keep clear of.
+    #[must_use]
+    pub fn committed(&self) -> Committed {
+        Committed {
+            points: Arc::clone(&self.committed_points),
+            stride: self.lookahead_stride,
+            last: self.graph.edges[self.edge as usize].frames as usize,
+            frame: f64::from(self.frame),
+            time: self.time(),
+            per_frame: self.graph.frame_time / self.lock.rate.max(1e-3),
+        }
+    }
+
+    /// The other dancers of the ensemble, as they are committed now: every mode but the
+    /// random walk keeps `min_distance` from them as from the performer.
+    pub fn set_neighbours(&mut self, neighbours: Vec<Committed>) {
+        self.neighbours = neighbours;
+    }
+
+    /// Whether the tick to come may end the current edge (and decide): when the others'
+    /// commitments are worth handing over.
+    #[must_use]
+    pub fn decision_near(&self) -> bool {
+        // A tick plays at most two frames (the warp's band is well under one frame more).
+        self.frame + 3 >= self.graph.edges[self.edge as usize].frames
+    }
+
+    /// The other dancers this one was last told of.
+    #[must_use]
+    pub fn neighbours(&self) -> &[Committed] {
+        &self.neighbours
+    }
+
+    /// Place the current edge's root path on the stage (at each edge start and after a jump).
+    pub(super) fn commit(&mut self) {
+        let e = self.edge as usize;
+        let origin = root_pose(
+            &self.graph.edge_pose(e, 0),
+            self.graph.carrier(),
+            &self.transform,
+        );
+        let traj = &self.graph.edges[e].annotations.trajectory;
+        let last = traj.len() - 1;
+        let stride = self.lookahead_stride;
+        self.committed_points = Arc::new(
+            (0..=last)
+                .filter(|f| f % stride == 0 || *f == last)
+                .map(|f| {
+                    let q = place(origin, traj[f]);
+                    [q[0], q[1]]
+                })
+                .collect(),
+        );
+    }
+
+    /// Before a decision: the neighbours that could come within the mode's reach over its
+    /// horizon (the others cannot change its choice).
+    pub(super) fn select_near(&mut self) {
+        self.near.clear();
+        if self.neighbours.is_empty() || self.mode == Mode::Random {
+            return;
+        }
+        let Some(avoid) = self.mode.avoid().copied() else {
+            return;
+        };
+        let horizon = match self.mode {
+            Mode::Seek(p) => p.lookahead,
+            _ => self.walk_horizon(&avoid),
+        }
+        .max(STAGE_HORIZON);
+        let here = [self.head.root.x, self.head.root.z];
+        let reach = avoid.min_distance * super::avoid::SAFE_MARGIN;
+        let (now, speed) = (self.time(), self.max_speed);
+        let near: Vec<Committed> = self
+            .neighbours
+            .iter()
+            .filter(|n| n.may_come_within(here, now, horizon, speed, reach))
+            .cloned()
+            .collect();
+        self.near = near;
+    }
+
+    /// The least distance from `q`, `t` seconds ahead, to a neighbour that may come near
+    /// (less its slack); infinite without one.
+    pub(super) fn neighbours_clear(&self, q: [f64; 3], t: f64) -> f64 {
+        let at = self.time() + t;
+        self.near
+            .iter()
+            .map(|n| {
+                let w = n.at(at);
+                len2(q[0] - w[0], q[1] - w[1]) - w[2]
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// How many neighbours the last decision looked at.
+    #[must_use]
+    pub fn neighbours_near(&self) -> usize {
+        self.near.len()
+    }
+}

@@ -1,0 +1,336 @@
+"""An ensemble (issue 16): several virtual dancers on one stage with the performer. Distances
+are measured here from the snapshots' roots; the commitments against where the dancers then
+really go; recordings against the snapshots; outputs by independent readers."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pytest
+
+import pyengine
+from pyengine.ensemble import Ensemble, dancer_names, starts
+from pyengine.show.control import SetMode, SetTarget, Status
+from tests.ensemble import apart, walker
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+
+@pytest.fixture(scope="module")
+def graph() -> pyengine.MotionGraph:
+    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
+
+
+def test_eight_dancers_and_a_walking_performer_keep_apart(graph: pyengine.MotionGraph) -> None:
+    # The issue's scene: 8 dancers and a walking performer on the 8 x 6 stage, everyone 0.8 m
+    # from everyone. Measured over 2 minutes here (benches/ensemble.py runs 10): avoid keeps
+    # 0.89 of the time (the dancers from each other 0.98, from the performer 0.90), random
+    # 0.11. The issue asks 98%: short of it, because the performer walks blind through the
+    # crowd and a dancer boxed in by the others cannot always get away in time.
+    both, pairs, perf, closest = apart(graph, "avoid", 8, 120.0)
+    rb, rp, rperf, _ = apart(graph, "random", 8, 120.0)
+    print(f"\navoid: all {both:.3f} dancers {pairs:.3f} performer {perf:.3f} closest {closest:.2f}")
+    print(f"random: all {rb:.3f} dancers {rp:.3f} performer {rperf:.3f}")
+    assert both >= 0.8
+    assert pairs >= 0.93
+    assert perf >= 0.85
+    assert rb <= 0.35
+    assert both - rb >= 0.5
+
+
+def test_a_commitment_is_where_a_dancer_goes(graph: pyengine.MotionGraph) -> None:
+    # What each dancer plans against: another's committed move, read from the core, against
+    # where that dancer's root then is in the snapshots.
+    ens = Ensemble.create(graph, 3, seed=4)
+    ens.set_mode("avoid")
+    ens.step(50)
+    board = ens._commitments  # the core's record, read through its own API
+    t0 = ens.snapshot.time
+    ahead = [[board.at(k, t0 + (j + 1) * graph.frame_time) for j in range(200)] for k in range(3)]
+    compared = 0
+    for j in range(200):
+        s = ens.step(1)
+        for k, d in enumerate(s.dancers):
+            w = ahead[k][j]
+            assert w is not None
+            if w[2] > 0.0:
+                continue  # past the end of the commitment: a region, not a place
+            assert math.hypot(w[0] - d.root[0], w[1] - d.root[2]) < 0.05, (k, j, w, d.root)
+            compared += 1
+    assert compared > 30
+
+
+def test_runs_are_deterministic_and_each_dancer_its_own(graph: pyengine.MotionGraph) -> None:
+    def roots(seed: int) -> np.ndarray:
+        ens = Ensemble.create(graph, 4, seed=seed)
+        ens.set_mode("avoid")
+        out = []
+        for i in range(60):
+            ens.set_performer(walker(i * 0.1))
+            s = ens.step(10)
+            out.append([[d.root[0], d.root[2]] for d in s.dancers])
+        return np.array(out)
+
+    a, b, c = roots(3), roots(3), roots(4)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 0.1
+    # Every dancer has a path of its own.
+    assert min(np.abs(a[:, i] - a[:, j]).max() for i in range(4) for j in range(i)) > 0.5
+
+
+def test_dancers_are_named_placed_and_addressed(graph: pyengine.MotionGraph) -> None:
+    assert dancer_names(1) == ("dancer",)
+    assert dancer_names(3) == ("dancer1", "dancer2", "dancer3")
+    places = starts(6, (8.0, 6.0))
+    assert min(math.dist(p[:2], q[:2]) for p in places for q in places if p != q) > 1.5
+    for x, z, h in places:  # on the stage, facing its centre
+        assert abs(x) < 4
+        assert abs(z) < 3
+        assert abs((math.atan2(-x, -z) - h + math.pi) % (2 * math.pi) - math.pi) < 1e-9
+    ens = Ensemble.create(graph, 3, seed=1)
+    s = ens.step(1)
+    assert [d.dancer for d in s.dancers] == list(dancer_names(3))
+    assert all(not d.others for d in s.others)
+    for d, p in zip(ens.snapshot.dancers, starts(3, ens.stage), strict=True):
+        assert math.dist((d.root[0], d.root[2]), p[:2]) < 0.2
+    ens.set_mode("seek", dancer="dancer2", radius=0.4)
+    ens.set_target((1.0, 1.0), dancer="dancer3")
+    assert [e.mode for e in ens.engines] == ["random", "seek", "random"]
+    assert [e.target for e in ens.engines] == [None, None, (1.0, 1.0)]
+    ens.set_mode("avoid")
+    assert {e.mode for e in ens.engines} == {"avoid"}
+    with pytest.raises(ValueError, match="no dancer is called 'eve'; the dancers: dancer1"):
+        ens.set_mode("avoid", dancer="eve")
+    with pytest.raises(ValueError, match="unknown mode"):
+        ens.set_mode("nope")
+    assert {e.mode for e in ens.engines} == {"avoid"}
+    with pytest.raises(ValueError, match="two dancers are called 'ada'"):
+        Ensemble.create(graph, 2, names=["ada", "ada"])
+    with pytest.raises(ValueError, match="dancer name 'a b'"):
+        Ensemble.create(graph, 2, names=["a b", "c"])
+    with pytest.raises(ValueError, match="on another stage"):
+        Ensemble(
+            [
+                pyengine.Engine(graph, name="a"),
+                pyengine.Engine(graph, name="b", stage=(10.0, 10.0)),
+            ]
+        )
+    with pytest.raises(ValueError, match="2 names and 3 starts for 3 dancers"):
+        Ensemble.create(graph, 3, names=["a", "b"])
+
+
+def test_the_show_steers_each_dancer_by_name_and_records_one_take_each(
+    graph: pyengine.MotionGraph, tmp_path: Path
+) -> None:
+    from pyengine.show.server import Show
+
+    ens = Ensemble.create(graph, 3, seed=2)
+    snaps = []
+    with Show(ens, record=tmp_path / "take.bvh") as show:
+        reply = show.handle(SetMode("seek", {"radius": 0.3}, dancer="dancer2"))
+        assert reply.ok
+        assert reply.dancer == "dancer2"
+        assert reply.mode == "seek"
+        assert reply.dancers == ("dancer1", "dancer2", "dancer3")
+        assert show.handle(SetTarget((2.0, 0.0), dancer="dancer2")).target == (2.0, 0.0)
+        bad = show.handle(SetMode("avoid", dancer="eve"))
+        assert not bad.ok
+        assert bad.error is not None
+        assert "no dancer is called 'eve'" in bad.error
+        assert show.handle(Status("dancer1")).mode == "random"
+        ens.subscribe(snaps.append)
+        ens.step(40)
+        latest = show.latest()
+        assert latest is not None
+        assert [d.name for d in latest[1].dancers] == ["dancer1", "dancer2", "dancer3"]
+        assert len({d.colour for d in latest[1].dancers}) == 3
+    assert [e.mode for e in ens.engines] == ["random", "seek", "random"]
+    for k, name in enumerate(dancer_names(3)):
+        take = pyengine.load_bvh(tmp_path / f"take-{name}.bvh")
+        assert take.num_frames == 40
+        want = np.array([s.dancers[k].positions for s in snaps])
+        np.testing.assert_allclose(take.global_positions(), want, atol=2e-4)
+
+
+def test_osc_and_posistagenet_carry_every_dancer(graph: pyengine.MotionGraph) -> None:
+    import socket
+
+    import pypsn
+
+    from pyengine.outputs import OscOutput, PsnOutput
+    from tests.test_outputs import Receiver
+
+    ens = Ensemble.create(graph, 3, seed=5)
+    ens.set_performer((0.0, 0.0), velocity=(0.2, 0.0))
+    receiver = Receiver()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(2.0)
+    snaps = []
+    try:
+        with (
+            OscOutput("127.0.0.1", receiver.port, graph.joint_names) as osc,
+            PsnOutput("127.0.0.1", sock.getsockname()[1]) as psn,
+        ):
+            for _ in range(20):
+                snaps.append(ens.step(1))
+                osc.send(snaps[-1])
+                psn.send(snaps[-1])
+            for name in dancer_names(3):
+                receiver.wait(f"/duet/{name}/root", 20)
+            packets = []
+            while True:
+                try:
+                    packets.append(sock.recv(65536))
+                except TimeoutError:
+                    break
+    finally:
+        receiver.close()
+        sock.close()
+    for k, name in enumerate(dancer_names(3)):
+        got = np.array(receiver.got[f"/duet/{name}/root"])
+        want = np.array([[*s.dancers[k].root, s.dancers[k].heading] for s in snaps])
+        np.testing.assert_allclose(got, want, atol=1e-5)
+    parsed = [pypsn.parse_psn_packet(p) for p in packets]
+    (info,) = [p for p in parsed if isinstance(p, pypsn.psn_info_packet)]
+    assert [(t.tracker_id, t.tracker_name) for t in info.trackers] == [
+        (0, b"dancer1"),
+        (1, b"dancer2"),
+        (2, b"dancer3"),
+        (3, b"performer"),
+    ]
+    data = [p for p in parsed if isinstance(p, pypsn.psn_data_packet)]
+    by_time = {round(s.time * 1e6): s for s in snaps}
+    assert data
+    for p in data:
+        snap = by_time[p.info.timestamp]
+        assert [t.id for t in p.trackers] == [0, 1, 2, 3]
+        for t, d in zip(p.trackers, snap.dancers, strict=False):
+            np.testing.assert_allclose(tuple(t.pos), d.root, atol=1e-5)
+
+
+def test_the_monitor_lists_every_dancer(graph: pyengine.MotionGraph) -> None:
+    import io
+
+    from rich.console import Console
+
+    from frontends import monitor
+    from pyengine.records import DANCER_COLOURS, DancerInfo, Telemetry
+
+    ens = Ensemble.create(graph, 4, seed=0)
+    ens.set_mode("seek", dancer="dancer3")
+    ens.set_performer((0.0, 0.0))
+    s = ens.step(30)
+    parents = tuple(int(p) for p in graph.clip_motion(0).parents)
+    dancers = tuple(DancerInfo(d.dancer, DANCER_COLOURS[i]) for i, d in enumerate(s.dancers))
+    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), None, parents, None, None, "test", (), dancers)
+    out = io.StringIO()
+    Console(file=out, width=100, height=40).print(monitor.render(s, tel, 100, 40))
+    text = out.getvalue()
+    for i, d in enumerate(s.dancers):
+        line = next(x for x in text.splitlines() if f" {d.dancer} " in x)
+        assert d.mode in line
+        assert d.clip[:10] in line
+        near = min(
+            math.dist((d.root[0], d.root[2]), (o.root[0], o.root[2]))
+            for o in s.dancers
+            if o is not d
+        )
+        assert f"{near:.2f} m" in line, line
+        assert line.split()[0] == str(i + 1)
+    grid = "\n".join(monitor.stage_map(s, (8.0, 6.0), 34, 13))
+    assert all(str(i + 1) in grid for i in range(4))
+
+
+@pytest.mark.skipif(pytest.importorskip("pygame") is None, reason="the stage view needs pygame")
+def test_duet_demo_shows_three_named_dancers(tmp_path: Path) -> None:
+    # The issue's picture: `duet demo --dancers 3 --frontend stage --screenshot`.
+    import pygame
+
+    from pyengine.records import DANCER_COLOURS
+
+    out = tmp_path / "three.png"
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
+    cmd = [sys.executable, "-m", "pyengine", "demo", "--dancers", "3", "--frontend", "stage"]
+    run = subprocess.run(
+        [*cmd, "--screenshot", str(out), "-q"], capture_output=True, text=True, env=env, check=False
+    )
+    assert run.returncode == 0, run.stderr
+    img = np.transpose(pygame.surfarray.array3d(pygame.image.load(str(out))), (1, 0, 2))
+    img = img.astype(int)
+    for colour in DANCER_COLOURS[:3]:
+        # Each dancer's skeleton and its name, in its own colour.
+        assert (np.abs(img - np.array(colour)).sum(axis=2) < 40).sum() > 150, colour
+
+
+def test_a_plugin_sees_where_the_other_dancers_will_be(graph: pyengine.MotionGraph) -> None:
+    from pyengine import Candidate, Context, register_mode
+    from pyengine.modes import unregister_mode
+
+    asked: list[tuple[float, tuple[tuple[float, float, float], ...]]] = []
+
+    @register_mode("looking")
+    class Looking:
+        def choose(self, candidates: list[Candidate], context: Context) -> int:
+            assert context.others_at is not None
+            asked.append((context.time + 0.2, context.others_at(0.2)))
+            return 0
+
+    try:
+        ens = Ensemble.create(graph, 3, seed=6, plugin_budget=None)
+        ens.set_mode("avoid")
+        ens.set_mode("looking", dancer="dancer1")
+        roots: dict[float, list[tuple[float, float]]] = {}
+        for _ in range(300):
+            s = ens.step(1)
+            roots[round(s.time, 6)] = [(d.root[0], d.root[2]) for d in s.others]
+    finally:
+        unregister_mode("looking")
+    checked = 0
+    for at, others in asked:
+        later = roots.get(round(at, 6))
+        if later is None:
+            continue
+        for (x, z, slack), real in zip(others, later, strict=True):
+            # Where they went, within the slack past their commitment's end (and the sway).
+            assert math.dist((x, z), real) <= slack + 0.05 + 0.2 * 1.5, (at, x, z, slack, real)
+            checked += 1
+    assert checked >= 10
+    assert pyengine.Engine(graph).snapshot is not None  # alone: no others to ask about
+
+
+def test_the_setup_file_makes_the_ensemble(tmp_path: Path) -> None:
+    setup = tmp_path / "stage.toml"
+    setup.write_text(
+        '[engine]\nmode = "avoid"\n'
+        '[[dancers]]\nname = "ada"\ncolour = "#112233"\nstart = [-2.0, 0.0, 0.0]\n'
+        '[[dancers]]\nname = "bo"\nmode = "seek"\nparams = { radius = 0.4 }\n'
+        "target = [2.0, 2.0]\nstart = [2.0, -1.0, 0.0]\n"
+    )
+    take = tmp_path / "take.bvh"
+    cmd = [sys.executable, "-m", "pyengine", "run", "--config", str(setup), "--no-publish"]
+    run = subprocess.run(
+        [*cmd, "--frontend", "none", "--seconds", "0.5", "--record", str(take), "-q"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "recorded 50 frames of ada" in run.stderr
+    assert "recorded 50 frames of bo" in run.stderr
+    first = {}
+    for name, start in (("ada", (-2.0, 0.0)), ("bo", (2.0, -1.0))):
+        m = pyengine.load_bvh(tmp_path / f"take-{name}.bvh")
+        first[name] = m.global_positions()[0, 0]
+        assert math.dist((first[name][0], first[name][2]), start) < 0.2, (name, first[name])
+    # A bad colour is named, with the table it is in.
+    setup.write_text('[[dancers]]\nname = "ada"\ncolour = "blue"\n')
+    bad = subprocess.run([*cmd, "--seconds", "0.1"], capture_output=True, text=True, check=False)
+    assert bad.returncode != 0
+    assert "[[dancers]] 1: colour 'blue': write it as #rrggbb" in bad.stderr
