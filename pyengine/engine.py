@@ -348,6 +348,9 @@ class Engine(Paced):
         self._clips = graph.clip_names
         self._edge_clip = graph.edge_table()
         self._nodes = graph.nodes()
+        self._clip_of_edge: dict[int, str] = {}
+        self._decision: tuple[int, Decision | None] = (-1, None)
+        self._params_view: tuple[dict[str, Any], Mapping[str, Any]] = ({}, MappingProxyType({}))
         self._gesture: GestureEvent | None = None
         self._gesture_actions: dict[str, GestureAction] = {}
         self._gestures_set = False
@@ -771,8 +774,14 @@ class Engine(Paced):
             self._vel = (float(vel[0]), float(vel[1]), float(vel[2]))
         self._prev_root = (r, tick)
         edge, frame = self._sim.position
-        d = self._sim.last_decision()
-        decision = None if d is None else Decision(**d)
+        # Records made only when what they hold changes (a snapshot a dancer a tick).
+        made = self._sim.decisions
+        if made != self._decision[0]:
+            d = self._sim.last_decision()
+            self._decision = (made, None if d is None else Decision(**d))
+        decision = self._decision[1]
+        if self._params is not self._params_view[0]:
+            self._params_view = (self._params, MappingProxyType(dict(self._params)))
         note = self._note
         perf = None
         known = self._sim.performer()
@@ -789,8 +798,12 @@ class Engine(Paced):
             if perf.stale and note is None:
                 note = f"performer stale: no update for {perf.age:.1f} s"
         meter = self._sim.meter()
-        clip_index = int(self._nodes[self._edge_clip[edge, 0], 0])
-        return TickSnapshot(
+        clip = self._clip_of_edge.get(edge)
+        if clip is None:
+            clip = self._clip_of_edge[edge] = self._clips[
+                int(self._nodes[self._edge_clip[edge, 0], 0])
+            ]
+        return TickSnapshot.assemble(
             tick=self._sim.tick,
             time=t,
             positions=pos,
@@ -802,11 +815,11 @@ class Engine(Paced):
             target=self._target,
             arrived=self._sim.arrived,
             mode=self._mode,
-            mode_params=MappingProxyType(dict(self._params)),
+            mode_params=self._params_view[1],
             decision=decision,
             edge=int(edge),
             frame=int(frame),
-            clip=self._clips[clip_index],
+            clip=clip,
             measure=None if meter is None else meter["measure"],
             beat=None if meter is None else meter["beat"],
             measure_phase=None if meter is None else meter["phase"],

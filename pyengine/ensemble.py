@@ -15,7 +15,6 @@ every dancer. A tick's snapshot is the first dancer's with the others in
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import re
 from typing import TYPE_CHECKING, Any
@@ -48,18 +47,33 @@ def dancer_names(n: int) -> tuple[str, ...]:
     return ("dancer",) if n == 1 else tuple(f"dancer{i + 1}" for i in range(n))
 
 
+RING = 8
+"""Up to this many dancers start round an ellipse; more start on a grid over the stage."""
+
+
 def starts(n: int, stage: tuple[float, float]) -> tuple[tuple[float, float, float], ...]:
-    """Where ``n`` dancers start unless the setup says: one at the centre; more evenly round
-    an ellipse at 60% of the way to the stage's edges, each facing the centre."""
+    """Where ``n`` dancers start unless the setup says, each facing the stage's centre: one
+    at the centre; up to `RING` evenly round an ellipse at 60% of the way to the edges; more
+    on the cells of a grid over the stage (as near square as the stage allows), so a crowd
+    starts with its room shared out."""
     if n == 1:
         return ((0.0, 0.0, 0.0),)
-    rx, rz = 0.3 * stage[0], 0.3 * stage[1]
-    out = []
-    for i in range(n):
-        a = 2 * math.pi * i / n
-        x, z = rx * math.sin(a), -rz * math.cos(a)
-        out.append((x, z, math.atan2(-x, -z)))
-    return tuple(out)
+    w, d = stage
+    if n <= RING:
+        spots = [
+            (0.3 * w * math.sin(2 * math.pi * i / n), -0.3 * d * math.cos(2 * math.pi * i / n))
+            for i in range(n)
+        ]
+    else:
+        cols = max(1, round(math.sqrt(n * w / d)))
+        rows = math.ceil(n / cols)
+        cols = math.ceil(n / rows)
+        spots = [
+            ((c + 0.5) * w / cols - w / 2, (r + 0.5) * d / rows - d / 2)
+            for r in range(rows)
+            for c in range(cols)
+        ][:n]
+    return tuple((x, z, math.atan2(-x, -z)) for x, z in spots)
 
 
 def check_name(name: str) -> str:
@@ -315,7 +329,7 @@ class Ensemble(Paced):
         snaps = [e.snapshot for e in self.engines]
         if len(snaps) == 1:
             return snaps[0]
-        return dataclasses.replace(snaps[0], others=tuple(snaps[1:]))
+        return snaps[0].with_others(tuple(snaps[1:]))
 
     def _tick_seconds(self) -> float:
         return self.graph.frame_time

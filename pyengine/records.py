@@ -11,8 +11,9 @@ module imports nothing but numpy: a frontend on another machine needs only it an
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -317,6 +318,35 @@ class TickSnapshot:
     def dancers(self) -> tuple[TickSnapshot, ...]:
         """Every dancer at this tick, this one (the ensemble's first) first."""
         return (self, *self.others)
+
+    @classmethod
+    def assemble(cls, **fields: Any) -> TickSnapshot:
+        """The snapshot of ``fields`` (every field without a default given), made at once:
+        the engine makes one a dancer a tick, and a frozen dataclass's ``__init__`` sets its
+        39 fields one ``object.__setattr__`` at a time (11 us on the reference machine,
+        against 1 us)."""
+        missing = _REQUIRED - fields.keys()
+        unknown = fields.keys() - _FIELDS
+        if missing or unknown:
+            raise TypeError(f"TickSnapshot: missing {sorted(missing)}, unknown {sorted(unknown)}")
+        snap = object.__new__(cls)
+        snap.__dict__.update(_DEFAULTS)
+        snap.__dict__.update(fields)
+        return snap
+
+    def with_others(self, others: tuple[TickSnapshot, ...]) -> TickSnapshot:
+        """This snapshot with ``others`` as the rest of its ensemble."""
+        snap = object.__new__(type(self))
+        snap.__dict__.update(self.__dict__)
+        snap.__dict__["others"] = others
+        return snap
+
+
+_FIELDS = frozenset(f.name for f in dataclasses.fields(TickSnapshot))
+_DEFAULTS = {
+    f.name: f.default for f in dataclasses.fields(TickSnapshot) if f.default is not MISSING
+}
+_REQUIRED = _FIELDS - _DEFAULTS.keys()
 
 
 @dataclass(frozen=True)

@@ -194,8 +194,9 @@ def test_osc_and_posistagenet_carry_every_dancer(graph: pyengine.MotionGraph) ->
         receiver.close()
         sock.close()
     for k, name in enumerate(dancer_names(3)):
-        got = np.array(receiver.got[f"/duet/{name}/root"])
-        want = np.array([[*s.dancers[k].root, s.dancers[k].heading] for s in snaps])
+        # (The receiver handles each datagram on a thread of its own: order them.)
+        got = np.array(sorted(receiver.got[f"/duet/{name}/root"]))
+        want = np.array(sorted((*s.dancers[k].root, s.dancers[k].heading) for s in snaps))
         np.testing.assert_allclose(got, want, atol=1e-5)
     parsed = [pypsn.parse_psn_packet(p) for p in packets]
     (info,) = [p for p in parsed if isinstance(p, pypsn.psn_info_packet)]
@@ -334,3 +335,65 @@ def test_the_setup_file_makes_the_ensemble(tmp_path: Path) -> None:
     bad = subprocess.run([*cmd, "--seconds", "0.1"], capture_output=True, text=True, check=False)
     assert bad.returncode != 0
     assert "[[dancers]] 1: colour 'blue': write it as #rrggbb" in bad.stderr
+
+
+def test_a_remote_frontend_steers_one_dancer_and_sees_them_all(
+    graph: pyengine.MotionGraph,
+) -> None:
+    import threading
+
+    from pyengine.show.remote import RemoteEngine
+    from pyengine.show.server import Show
+    from tests.ports import free_tcp_pair
+
+    port = free_tcp_pair()
+    ens = Ensemble.create(graph, 3, seed=3)
+    ens.paused = True
+    with Show(ens, publish=f"tcp://127.0.0.1:{port}") as show:
+        worker = threading.Thread(target=show.run, args=(20.0, False), daemon=True)
+        worker.start()
+        with RemoteEngine(f"127.0.0.1:{port}", timeout=5.0) as remote:
+            assert remote.status("dancer3").dancers == ("dancer1", "dancer2", "dancer3")
+            assert remote.set_mode("seek", dancer="dancer3", radius=0.3).mode == "seek"
+            assert remote.set_target((2.0, 1.0), dancer="dancer3").target == (2.0, 1.0)
+            with pytest.raises(ValueError, match="no dancer is called 'nobody'"):
+                remote.set_mode("avoid", dancer="nobody")
+            assert remote.resume().paused is False
+            worker.join(timeout=60)
+            latest = remote.latest(wait=2.0)
+    assert latest is not None
+    snap, tel = latest
+    assert [d.dancer for d in snap.dancers] == ["dancer1", "dancer2", "dancer3"]
+    assert [d.mode for d in snap.dancers] == ["random", "random", "seek"]
+    assert snap.dancers[2].target == (2.0, 1.0)
+    assert [d.name for d in tel.dancers] == ["dancer1", "dancer2", "dancer3"]
+
+
+def test_the_3d_view_draws_every_dancer_in_its_colour(
+    graph: pyengine.MotionGraph, tmp_path: Path
+) -> None:
+    pygame = pytest.importorskip("pygame")
+    pytest.importorskip("moderngl")
+    from frontends import view3d
+    from pyengine.records import DANCER_COLOURS, DancerInfo, Telemetry
+
+    ens = Ensemble.create(graph, 3, seed=8)
+    snap = ens.step(20)
+    parents = tuple(int(p) for p in graph.clip_motion(0).parents)
+    dancers = tuple(DancerInfo(d.dancer, DANCER_COLOURS[i]) for i, d in enumerate(snap.dancers))
+    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), None, parents, None, None, "test", (), dancers)
+    out = tmp_path / "three.png"
+    size = (960, 720)
+    mvp, drawn = view3d.screenshot(lambda: (snap, tel), str(out), size=size)
+    img = np.transpose(pygame.surfarray.array3d(pygame.image.load(str(out))), (1, 0, 2))
+    img = img.astype(float)
+    hue = img / np.maximum(np.linalg.norm(img, axis=2, keepdims=True), 1.0)
+    for d, info in zip(drawn.dancers, dancers, strict=True):
+        want = np.array(info.colour, float) / np.linalg.norm(info.colour)
+        mask = (hue @ want > 0.995) & (img.sum(axis=2) > 120)
+        pts = np.array([view3d.project(mvp, tuple(map(float, p)), size) for p in d.positions])
+        hits = sum(
+            bool(mask[max(0, y - 4) : y + 5, max(0, x - 4) : x + 5].any())
+            for x, y in pts.astype(int)
+        )
+        assert hits >= 0.8 * len(pts), (d.dancer, hits, len(pts))

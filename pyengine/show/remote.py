@@ -110,11 +110,14 @@ class RemoteEngine:
             raise ValueError(reply.error or "the engine refused the request")
         return reply
 
-    def set_mode(self, name: str, **params: Any) -> Reply:
-        return self.request(SetMode(name, params))
+    def set_mode(self, name: str, dancer: str | None = None, **params: Any) -> Reply:
+        """Mode ``name`` with ``params`` for ``dancer`` (every dancer for None)."""
+        return self.request(SetMode(name, params, dancer))
 
-    def set_target(self, target: tuple[float, float] | None) -> Reply:
-        return self.request(SetTarget(None if target is None else (target[0], target[1])))
+    def set_target(self, target: tuple[float, float] | None, dancer: str | None = None) -> Reply:
+        """The choreographer's point for ``dancer`` (every dancer for None)."""
+        point = None if target is None else (target[0], target[1])
+        return self.request(SetTarget(point, dancer))
 
     def pause(self) -> Reply:
         return self.request(Pause())
@@ -130,8 +133,9 @@ class RemoteEngine:
         """Turn the gestures' actions on or off."""
         return self.request(GesturesOn(on))
 
-    def status(self) -> Reply:
-        return self.request(Status())
+    def status(self, dancer: str | None = None) -> Reply:
+        """The state of ``dancer`` (the first for None) and every dancer's name."""
+        return self.request(Status(dancer))
 
     def close(self) -> None:
         self._sub.close(0)

@@ -387,6 +387,13 @@ impl PySim {
         Ok(())
     }
 
+    /// Decisions taken since the start (edges begun): what changes when `last_decision`
+    /// does.
+    #[getter]
+    fn decisions(&self) -> u64 {
+        self.inner.edges_started()
+    }
+
     /// The other dancers the last decision looked at (those within its reach).
     #[getter]
     fn neighbours_near(&self) -> usize {

@@ -437,7 +437,12 @@ pub struct MotionGraph {
     effectors: Vec<usize>,
     legs: Vec<crate::feet::Leg>,
     carrier: Carrier,
+    /// How far a walk can carry the root, by frames (see [`MotionGraph::walk_reach`]).
+    walk_reach: std::sync::OnceLock<Vec<f32>>,
 }
+
+/// Seconds of walks [`MotionGraph::walk_reach`] tabulates (beyond, it adds up).
+pub const WALK_REACH_SECONDS: f64 = 10.0;
 
 /// A local pose: per joint rotation and translation.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -632,7 +637,64 @@ impl MotionGraph {
             effectors,
             legs,
             carrier,
+            walk_reach: std::sync::OnceLock::new(),
         }
+    }
+
+    /// An upper bound on how far (meters, on the floor) any walk starting at a node can
+    /// carry the root within `seconds`: by dynamic programming over the edges, each
+    /// edge's farthest excursion from its start, or its net displacement and the best of
+    /// what follows. Tabulated by frame up to [`WALK_REACH_SECONDS`] on first use (after
+    /// the annotations, which it reads); beyond that, walks add up (a walk of `a + b`
+    /// seconds goes no farther than one of `a` and one of `b`).
+    #[must_use]
+    pub fn walk_reach(&self, seconds: f64) -> f64 {
+        let table = self.walk_reach.get_or_init(|| self.tabulate_reach());
+        let last = table.len() - 1;
+        let frames = (seconds.max(0.0) / self.frame_time).ceil();
+        if frames <= last as f64 {
+            return f64::from(table[frames as usize]);
+        }
+        let whole = (frames / last as f64).ceil();
+        whole * f64::from(table[last])
+    }
+
+    fn tabulate_reach(&self) -> Vec<f32> {
+        let frames = ((WALK_REACH_SECONDS / self.frame_time).ceil() as usize).max(1);
+        let floor = |p: [f32; 3]| f64::from(p[0]).hypot(f64::from(p[1]));
+        let edges: Vec<(usize, usize, f64, f64)> = self
+            .edges
+            .iter()
+            .map(|e| {
+                let t = &e.annotations.trajectory;
+                let far = t.iter().map(|&p| floor(p)).fold(0.0, f64::max);
+                let net = t.last().map_or(0.0, |&p| floor(p));
+                (e.frames.max(1) as usize, e.to as usize, far, net)
+            })
+            .collect();
+        let n = self.nodes.len();
+        // reach[f * n + node]: the farthest a walk from `node` gets within f frames.
+        let mut reach = vec![0.0_f32; (frames + 1) * n];
+        let mut table = vec![0.0_f32; frames + 1];
+        for f in 1..=frames {
+            for (node, out) in self.out_start.windows(2).enumerate() {
+                let mut best = 0.0_f64;
+                for &(len, to, far, net) in &edges[out[0] as usize..out[1] as usize] {
+                    let v = if len > f {
+                        far
+                    } else {
+                        far.max(net + f64::from(reach[(f - len) * n + to]))
+                    };
+                    best = best.max(v);
+                }
+                reach[f * n + node] = best as f32;
+            }
+            table[f] = reach[f * n..(f + 1) * n]
+                .iter()
+                .copied()
+                .fold(0.0, f32::max);
+        }
+        table
     }
 
     /// The joint placed on the stage (see [`Carrier`]).

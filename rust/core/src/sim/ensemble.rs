@@ -18,8 +18,11 @@ use super::{Mode, Sim, len2, place, root_pose};
 /// better over 8 dancers on the embedded graph).
 pub const NEIGHBOUR_SPREAD: f64 = 0.1;
 
-/// Meters added to the reach test: a root sways off the line between samples and edges'
-/// net speeds, and the sampled commitment is linear between its points.
+/// Most neighbours a decision looks at: in a crowd, the nearest (beyond them, the ones
+/// between are in the way first).
+pub const NEAR_MOST: usize = 16;
+
+/// Meters added to the reach test: the sampled commitment is linear between its points.
 const REACH_PAD: f64 = 0.5;
 
 /// Another dancer's committed move: where its root will be on the floor until the end of the
@@ -69,21 +72,22 @@ impl Committed {
         self.time + (self.last as f64 - self.frame) * self.per_frame
     }
 
-    /// Whether a dancer at `here` at time `now`, moving at most `speed` m/s, could come
-    /// within `reach` meters of this one before `now + horizon`: a lower bound on the distance
-    /// at each sample of the commitment and at the horizon.
+    /// Whether a dancer at `here` at time `now`, whose walks carry it at most `walk(t)`
+    /// meters in `t` seconds, could come within `reach` meters of this one before
+    /// `now + horizon`: a lower bound on the distance at each sample of the commitment and at
+    /// the horizon.
     fn may_come_within(
         &self,
         here: [f64; 2],
         now: f64,
         horizon: f64,
-        speed: f64,
+        walk: &dyn Fn(f64) -> f64,
         reach: f64,
     ) -> bool {
         let until = now + horizon;
         let reach = reach + REACH_PAD;
         let near = |q: [f64; 3], t: f64| {
-            len2(q[0] - here[0], q[1] - here[1]) - q[2] - speed * (t - now).max(0.0) < reach
+            len2(q[0] - here[0], q[1] - here[1]) - q[2] - walk((t - now).max(0.0)) < reach
         };
         if near(self.at(now), now) {
             return true;
@@ -177,13 +181,24 @@ impl Sim {
         .max(STAGE_HORIZON);
         let here = [self.head.root.x, self.head.root.z];
         let reach = avoid.min_distance * super::avoid::SAFE_MARGIN;
-        let (now, speed) = (self.time(), self.max_speed);
-        let near: Vec<Committed> = self
+        let now = self.time();
+        let graph = Arc::clone(&self.graph);
+        let walk = |t: f64| graph.walk_reach(t);
+        let mut near: Vec<Committed> = self
             .neighbours
             .iter()
-            .filter(|n| n.may_come_within(here, now, horizon, speed, reach))
+            .filter(|n| n.may_come_within(here, now, horizon, &walk, reach))
             .cloned()
             .collect();
+        if near.len() > NEAR_MOST {
+            // A crowd: the nearest now, so a decision's cost stays bounded.
+            let gap = |n: &Committed| {
+                let w = n.at(now);
+                len2(w[0] - here[0], w[1] - here[1])
+            };
+            near.sort_by(|a, b| gap(a).total_cmp(&gap(b)));
+            near.truncate(NEAR_MOST);
+        }
         self.near = near;
     }
 

@@ -457,6 +457,12 @@ impl Sim {
         &self.graph
     }
 
+    /// Edges begun since the start: each is one decision taken.
+    #[must_use]
+    pub fn edges_started(&self) -> u64 {
+        self.started
+    }
+
     /// Ticks done.
     #[must_use]
     pub fn tick(&self) -> u64 {

@@ -701,3 +701,21 @@ fn only_neighbours_within_reach_are_looked_at() {
     assert_eq!(sim.neighbours_near(), 1);
     assert_eq!(sim.neighbours().len(), 2);
 }
+
+#[test]
+fn the_walk_reach_bounds_how_far_a_walk_goes() {
+    // Walking at 1 m/s, a walk covers t meters in t seconds; the bound counts a started
+    // edge's whole excursion (0.98 m), so it lies between t and t + 0.98 m.
+    let g = graph(None);
+    for t in [0.5, 1.0, 2.0, 6.0, 9.5] {
+        let r = g.walk_reach(t);
+        assert!(
+            r >= t - 1e-6 && r <= t + 0.98 + 1e-4 + t / 98.0,
+            "{t} s: {r} m"
+        );
+    }
+    // Past the table, three walks of its 10 s.
+    let r = g.walk_reach(25.0);
+    assert!((25.0..=3.0 * g.walk_reach(10.0) + 1e-4).contains(&r), "{r}");
+    assert!(g.walk_reach(0.0).abs() < 1e-12);
+}
