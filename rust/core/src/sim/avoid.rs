@@ -62,7 +62,9 @@ impl Sim {
             let w = self.performer_at(p, params, t);
             len2(q[0] - w[0], q[1] - w[1]) - w[2]
         });
-        stage.min(performer).min(self.neighbours_clear(q, t))
+        // Past the margin every clearance is as good (see `best_clearance`).
+        let limit = params.min_distance * SAFE_MARGIN;
+        stage.min(performer).min(self.neighbours_clear(q, t, limit))
     }
 
     /// Least clearance along a path (sampled) that starts `t0` seconds from now, meters.

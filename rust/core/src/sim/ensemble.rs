@@ -66,6 +66,38 @@ impl Committed {
         [a[0] + (b[0] - a[0]) * w, a[1] + (b[1] - a[1]) * w, 0.0]
     }
 
+    /// The floor box (`[x min, x max, z min, z max]`) the dancer's commitment spans from
+    /// `now` on: where it is at any later time, within its slack then.
+    fn bounds(&self, now: f64) -> [f64; 4] {
+        let first = ((self.frame + (now - self.time) / self.per_frame).max(0.0) as usize
+            / self.stride)
+            .min(self.points.len() - 1);
+        let mut b = [
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        let w = self.at(now);
+        for p in self.points[first..]
+            .iter()
+            .chain(std::iter::once(&[w[0], w[1]]))
+        {
+            b = [
+                b[0].min(p[0]),
+                b[1].max(p[0]),
+                b[2].min(p[1]),
+                b[3].max(p[1]),
+            ];
+        }
+        b
+    }
+
+    /// The slack at simulation time `at` (0 before the commitment's end).
+    fn slack(&self, at: f64) -> f64 {
+        NEIGHBOUR_SPREAD * (at - self.ends()).max(0.0)
+    }
+
     /// Simulation time at which the commitment ends.
     #[must_use]
     pub fn ends(&self) -> f64 {
@@ -199,20 +231,31 @@ impl Sim {
             near.sort_by(|a, b| gap(a).total_cmp(&gap(b)));
             near.truncate(NEAR_MOST);
         }
-        self.near = near;
+        self.near = near
+            .into_iter()
+            .map(|n| {
+                let b = n.bounds(now);
+                (n, b)
+            })
+            .collect();
     }
 
     /// The least distance from `q`, `t` seconds ahead, to a neighbour that may come near
-    /// (less its slack); infinite without one.
-    pub(super) fn neighbours_clear(&self, q: [f64; 3], t: f64) -> f64 {
+    /// (less its slack), or `limit` if none comes nearer: the callers tell no distance
+    /// beyond it apart, so a neighbour whose box is farther is not looked at.
+    pub(super) fn neighbours_clear(&self, q: [f64; 3], t: f64, limit: f64) -> f64 {
         let at = self.time() + t;
-        self.near
-            .iter()
-            .map(|n| {
-                let w = n.at(at);
-                len2(q[0] - w[0], q[1] - w[1]) - w[2]
-            })
-            .fold(f64::INFINITY, f64::min)
+        let mut best = limit;
+        for (n, b) in &self.near {
+            let dx = (b[0] - q[0]).max(q[0] - b[1]).max(0.0);
+            let dz = (b[2] - q[1]).max(q[1] - b[3]).max(0.0);
+            if len2(dx, dz) - n.slack(at) >= best {
+                continue;
+            }
+            let w = n.at(at);
+            best = best.min(len2(q[0] - w[0], q[1] - w[1]) - w[2]);
+        }
+        best
     }
 
     /// How many neighbours the last decision looked at.

@@ -262,8 +262,9 @@ pub struct Sim {
     committed_points: Arc<Vec<[f64; 2]>>,
     /// The other dancers of an ensemble, as last told.
     neighbours: Vec<Committed>,
-    /// Those the decision in progress looks at (see `ensemble.rs`).
-    near: Vec<Committed>,
+    /// Those the decision in progress looks at, each with the floor box its commitment spans
+    /// (see `ensemble.rs`).
+    near: Vec<(Committed, [f64; 4])>,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays

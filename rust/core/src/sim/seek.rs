@@ -127,7 +127,7 @@ impl<'a> Search<'a> {
             // The other dancers of an ensemble, as the performer.
             next.penalty = next
                 .penalty
-                .max(a.min_distance - self.sim.neighbours_clear(p, t));
+                .max(a.min_distance - self.sim.neighbours_clear(p, t, a.min_distance));
         }
         next
     }
