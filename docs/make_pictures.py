@@ -10,6 +10,7 @@ picture shows what its caption says.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -31,6 +32,8 @@ CAPTIONS = {
     "stage.png": "The stage view: the virtual dancer (pink) keeps its distance from the "
     "performer (blue); the yellow cross is the choreographer's target",
     "view3d.png": "The 3D view of both dancers and the target",
+    "ensemble.png": "An ensemble in the stage view: three named dancers, each in its colour, "
+    "keep clear of the performer (blue) and of each other",
 }
 """The README's caption of each picture (tests check the README uses these)."""
 FOOT_LOCK_PICTURE = "footlock.png"
@@ -74,6 +77,33 @@ class Scene:
     def __call__(self) -> tuple[TickSnapshot, Telemetry]:
         self.engine.set_performer(pose=self.pose)
         return self.engine.step(1), self.telemetry
+
+
+class EnsembleScene:
+    """Three dancers in ``avoid`` round the performer of `Scene` at the stage's centre, one
+    tick a call."""
+
+    def __init__(self) -> None:
+        from pyengine.ensemble import Ensemble
+        from pyengine.records import DancerInfo
+
+        graph = default_graph()
+        base = Scene()
+        # The performer at the centre, the dancers starting round it.
+        self.pose = base.pose.copy()
+        self.pose[:, [0, 2]] -= base.pose[0, [0, 2]]
+        self.ensemble = Ensemble.create(graph, 3, seed=2)
+        self.ensemble.set_mode("avoid")
+        self.telemetry = dataclasses.replace(
+            base.telemetry,
+            dancers=tuple(DancerInfo(d.name, d.colour) for d in self.ensemble.dancers),
+        )
+        for _ in range(300):
+            self()
+
+    def __call__(self) -> tuple[TickSnapshot, Telemetry]:
+        self.ensemble.set_performer(pose=self.pose)
+        return self.ensemble.step(1), self.telemetry
 
 
 def longest_run(on: np.ndarray) -> np.ndarray:
@@ -165,6 +195,7 @@ def make(out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     stage.screenshot(Scene(), str(out / "stage.png"), size=(960, 720), settle=1.0)
     view3d.screenshot(Scene(), str(out / "view3d.png"), size=(960, 640))
+    stage.screenshot(EnsembleScene(), str(out / "ensemble.png"), size=(960, 720), settle=1.0)
     foot_lock_picture(out / FOOT_LOCK_PICTURE)
     return [out / name for name in CAPTIONS]
 

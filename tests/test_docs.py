@@ -60,13 +60,22 @@ def _pictures() -> Any:
 
 
 def _shows_what_its_caption_says(path: Path) -> None:
-    """Both dancers (the frontends' pink and blue) and the target (yellow) are in the picture."""
+    """Both dancers (the frontends' pink and blue) and the target (yellow) are in the picture;
+    in the ensemble's, each of the three dancers' colours and the performer's blue."""
     import numpy as np
     import pygame
+
+    from pyengine.records import DANCER_COLOURS
 
     img = np.transpose(pygame.surfarray.array3d(pygame.image.load(str(path))), (1, 0, 2))
     rgb = img.astype(int)
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    if path.name == "ensemble.png":
+        for i, colour in enumerate(DANCER_COLOURS[:3]):
+            near = np.abs(rgb - np.array(colour)).sum(axis=2) < 40
+            assert int(near.sum()) > 100, f"{path.name} shows no dancer {i + 1}"
+        assert int(((b > 180) & (r < 120) & (g > 140)).sum()) > 20, f"{path.name}: no performer"
+        return
     dancer = (r > 180) & (g < 120) & (b > 100)
     performer = (b > 180) & (r < 120) & (g > 140)
     target = (r > 180) & (g > 150) & (b < 80)

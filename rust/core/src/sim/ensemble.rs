@@ -50,6 +50,11 @@ impl Committed {
         let f = (self.frame + (at - self.time) / self.per_frame).max(0.0);
         let last = self.last as f64;
         let pts = &self.points;
+        if pts.len() < 2 {
+            // (Never made so: a commitment holds an edge's first frame and its end.)
+            let p = pts.first().copied().unwrap_or_default();
+            return [p[0], p[1], 0.0];
+        }
         if f >= last {
             let end = pts[pts.len() - 1];
             return [
@@ -71,7 +76,7 @@ impl Committed {
     fn bounds(&self, now: f64) -> [f64; 4] {
         let first = ((self.frame + (now - self.time) / self.per_frame).max(0.0) as usize
             / self.stride)
-            .min(self.points.len() - 1);
+            .min(self.points.len().saturating_sub(1));
         let mut b = [
             f64::INFINITY,
             f64::NEG_INFINITY,
