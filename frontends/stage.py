@@ -47,6 +47,8 @@ BAND = (134, 239, 172)
 TEXT = (230, 230, 235)
 PULSE = (167, 243, 208)
 """The beat pulse around the dancer (brightest on the downbeat)."""
+_PERFORMER_TRAIL = " performer"
+"""The performer's trail among the dancers' (no dancer's name holds a space)."""
 MODE_KEYS = list(BUILTIN)[:9]
 """The built-in modes on the number keys 1 to 9, in the registry's order."""
 
@@ -176,9 +178,9 @@ class StageView:
             for d, _, root, _ in dancers:
                 self.trails[d.dancer].append(root)
             if snap.performer is not None:
-                self.trails[" performer"].append(snap.performer.position)
+                self.trails[_PERFORMER_TRAIL].append(snap.performer.position)
         for name, trail_points in self.trails.items():
-            color = PERFORMER if name == " performer" else tel.colour(name)
+            color = PERFORMER if name == _PERFORMER_TRAIL else tel.colour(name)
             trail = [self.to_screen(*p) for p in trail_points]
             if len(trail) > 1:
                 dim = tuple(c // 2 for c in color)

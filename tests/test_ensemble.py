@@ -397,3 +397,15 @@ def test_the_3d_view_draws_every_dancer_in_its_colour(
             for x, y in pts.astype(int)
         )
         assert hits >= 0.8 * len(pts), (d.dancer, hits, len(pts))
+
+
+def test_tab_steers_every_dancer_then_each_in_turn() -> None:
+    from frontends.stage import next_dancer
+
+    names = ["dancer1", "dancer2", "dancer3"]
+    seen = [None]
+    for _ in range(4):
+        seen.append(next_dancer(names, seen[-1]))
+    assert seen == [None, "dancer1", "dancer2", "dancer3", None]
+    assert next_dancer(["dancer"], None) is None  # one dancer: it is every dancer
+    assert next_dancer(names, "gone") == "dancer1"  # a dancer no longer in the show
