@@ -30,7 +30,7 @@ def graph() -> pyengine.MotionGraph:
 def test_eight_dancers_and_a_walking_performer_keep_apart(graph: pyengine.MotionGraph) -> None:
     # The issue's scene: 8 dancers and a walking performer on the 8 x 6 stage, everyone 0.8 m
     # from everyone. Measured over 2 minutes here (benches/ensemble.py runs 10): avoid keeps
-    # 0.89 of the time (the dancers from each other 0.98, from the performer 0.90), random
+    # 0.90 of the time (the dancers from each other 0.98, from the performer 0.92), random
     # 0.11. The issue asks 98%: short of it, because the performer walks blind through the
     # crowd and a dancer boxed in by the others cannot always get away in time.
     both, pairs, perf, closest = apart(graph, "avoid", 8, 120.0)
@@ -303,7 +303,8 @@ def test_a_plugin_sees_where_the_other_dancers_will_be(graph: pyengine.MotionGra
             assert math.dist((x, z), real) <= slack + 0.05 + 0.2 * 1.5, (at, x, z, slack, real)
             checked += 1
     assert checked >= 10
-    assert pyengine.Engine(graph).snapshot is not None  # alone: no others to ask about
+    alone = pyengine.Engine(graph)
+    assert alone._context().others_at is None  # alone: no others to ask about
 
 
 def test_the_setup_file_makes_the_ensemble(tmp_path: Path) -> None:
@@ -409,3 +410,14 @@ def test_tab_steers_every_dancer_then_each_in_turn() -> None:
     assert seen == [None, "dancer1", "dancer2", "dancer3", None]
     assert next_dancer(["dancer"], None) is None  # one dancer: it is every dancer
     assert next_dancer(names, "gone") == "dancer1"  # a dancer no longer in the show
+
+
+def test_natnet_out_refuses_more_dancers_than_a_frame_holds(graph: pyengine.MotionGraph) -> None:
+    from pyengine.natnet.server import LiveServer
+
+    ref = graph.clip_motion(0)
+    parents = [int(p) for p in ref.parents]
+    names = [f"d{i}" for i in range(100)]
+    with pytest.raises(ValueError, match=r"100 skeletons of \d+ bones do not fit one NatNet frame"):
+        LiveServer(graph.joint_names, parents, ref.offsets, 100.0, name=names, command_port=0)
+    LiveServer(graph.joint_names, parents, ref.offsets, 100.0, name=names[:8], command_port=0)

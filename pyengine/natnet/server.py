@@ -530,6 +530,14 @@ class LiveServer(ReplayServer):
         self._live = True
         self._parents = [int(p) for p in parents]
         self._bones = _bone_records(1, len(joint_names), len(self.names))
+        try:
+            self._frame_packet(0, 0, self.version)
+        except ValueError as e:
+            # The protocol's limit: say so now, not with every frame of the show.
+            raise ValueError(
+                f"{len(self.names)} skeletons of {len(joint_names)} bones do not fit one NatNet "
+                f"frame ({e}): serve fewer dancers"
+            ) from None
 
     def publish(self, *poses: tuple[np.ndarray, np.ndarray]) -> None:
         """Send one frame to every client now: a pose per skeleton, in order (global
