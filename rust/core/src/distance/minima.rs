@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use crate::error::CoreError;
 
-use super::pass::{Prepared, RowSink, mean_y, strip, strips};
+use super::pass::{Prepared, RowSink, block_rows, strip, strips};
 use super::{Progress, check_inputs};
 
 /// Every how many rows the distance histogram samples (cheap, and plenty for a quantile).
@@ -94,8 +94,25 @@ pub struct Candidates {
     pub pairs: u64,
 }
 
+impl Candidates {
+    /// Add what another block of the same matrix found (blocks must not overlap); call
+    /// [`Candidates::sort`] after the last.
+    pub fn merge(&mut self, other: &Candidates) {
+        self.minima.extend_from_slice(&other.minima);
+        self.histogram.merge(&other.histogram);
+        self.pairs += other.pairs;
+    }
+
+    /// Sort the minima by `(from, to)`, the order a search of the whole matrix gives.
+    pub fn sort(&mut self) {
+        self.minima.sort_by_key(|m| (m.from, m.to));
+    }
+}
+
 struct MinimaSink {
     own: Range<usize>,
+    /// The block's own rows (the rows above and below only serve the 3 x 3 test).
+    own_rows: Range<usize>,
     /// The last three rows: (row index, distances padded with `+inf` on both sides, band).
     ring: [(usize, Vec<f32>, Range<usize>); 3],
     filled: usize,
@@ -134,9 +151,10 @@ fn minima_mask(up: &[f32], mid: &[f32], down: &[f32], mask: &mut [u8]) -> (usize
 }
 
 impl MinimaSink {
-    fn new(own: Range<usize>) -> Self {
+    fn new(own: Range<usize>, own_rows: Range<usize>) -> Self {
         MinimaSink {
             own,
+            own_rows,
             ring: Default::default(),
             filled: 0,
             mask: Vec::new(),
@@ -148,6 +166,9 @@ impl MinimaSink {
     /// Test the middle row against its neighbours (`above`/`below` absent at the edges).
     fn test(&mut self, c_lo: usize, above: Option<usize>, below: Option<usize>) {
         let (row, band) = (self.ring[1].0, self.ring[1].2.clone());
+        if !self.own_rows.contains(&row) {
+            return;
+        }
         let centre = &self.ring[1].1;
         if self.inf_row.len() != centre.len() {
             self.inf_row = vec![f32::INFINITY; centre.len()];
@@ -228,6 +249,115 @@ impl RowSink<f32> for MinimaSink {
     }
 }
 
+/// The all-pairs search over a set of clips laid end to end, ready to search any block of
+/// its distance matrix. A pair's distance, and so whether it is a local minimum, does not
+/// depend on how the matrix is cut into blocks: merging the candidates of blocks that tile
+/// the matrix gives exactly [`transition_candidates`] of the whole.
+pub struct PairSearch {
+    prep: Prepared,
+    band: usize,
+}
+
+impl PairSearch {
+    /// Prepare the search (see [`transition_candidates`] for the arguments).
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] on bad weights, window or positions.
+    pub fn new(
+        clips: &[&[Vec3]],
+        points: usize,
+        weights: &[f64],
+        window: usize,
+        band: usize,
+    ) -> Result<Self, CoreError> {
+        for c in clips {
+            check_inputs(c, points, weights)?;
+        }
+        if window == 0 {
+            return Err(CoreError::InvalidArgument(
+                "window must be at least 1 frame".into(),
+            ));
+        }
+        Ok(PairSearch {
+            prep: Prepared::new(clips, points, weights, window)?,
+            band,
+        })
+    }
+
+    /// Frames of all the clips together (the matrix's rows are window starts, its columns
+    /// window ends, both frame indices below this).
+    #[must_use]
+    pub fn frames(&self) -> usize {
+        self.prep.frames
+    }
+
+    /// The first frame of each clip, and the end of the last.
+    #[must_use]
+    pub fn clip_starts(&self) -> Vec<usize> {
+        let mut out: Vec<usize> = self.prep.clips.iter().map(|c| c.start).collect();
+        out.push(self.prep.frames);
+        out
+    }
+
+    /// The column strips a search of `cols` runs in parallel.
+    #[must_use]
+    pub fn strips(&self, cols: Range<usize>) -> Vec<Range<usize>> {
+        strips(cols.len())
+            .into_iter()
+            .map(|s| s.start + cols.start..s.end + cols.start)
+            .collect()
+    }
+
+    /// Progress units a search of this block reports.
+    #[must_use]
+    pub fn work(&self, rows: &Range<usize>, cols: &Range<usize>) -> u64 {
+        let (a, b) = block_rows(&self.prep, rows);
+        (self.strips(cols.clone()).len() * (b - a)) as u64
+    }
+
+    /// The candidates of one block: window starts `rows` against window ends `cols` (ranges
+    /// of frames; out-of-range parts are empty), its strips in parallel, sorted.
+    ///
+    /// # Errors
+    /// [`CoreError::Cancelled`] if `progress` is cancelled.
+    pub fn candidates(
+        &self,
+        rows: Range<usize>,
+        cols: Range<usize>,
+        progress: &Progress,
+    ) -> Result<Candidates, CoreError> {
+        let n = self.prep.frames;
+        let rows = rows.start.min(n)..rows.end.min(n);
+        let cols = cols.start.min(n)..cols.end.min(n);
+        let k = self.prep.window;
+        let found: Vec<Candidates> = self
+            .strips(cols)
+            .into_par_iter()
+            .map(|c| {
+                let own = c.start.max(k.saturating_sub(1))..c.end;
+                let mut sink = MinimaSink::new(own, rows.clone());
+                strip::<f32, _>(
+                    &self.prep,
+                    &self.prep,
+                    self.band,
+                    true,
+                    rows.clone(),
+                    c,
+                    &mut sink,
+                    progress,
+                )
+                .map(|()| sink.out)
+            })
+            .collect::<Result<_, _>>()?;
+        let mut all = Candidates::default();
+        for f in &found {
+            all.merge(f);
+        }
+        all.sort();
+        Ok(all)
+    }
+}
+
 /// Local minima of `D` over every pair of frames of every pair of clips (a clip with itself
 /// included), streaming: the pass never holds more than a ring of rows per strip.
 ///
@@ -246,32 +376,8 @@ pub fn transition_candidates(
     band: usize,
     progress: &Progress,
 ) -> Result<Candidates, CoreError> {
-    for c in clips {
-        check_inputs(c, points, weights)?;
-    }
-    if window == 0 {
-        return Err(CoreError::InvalidArgument(
-            "window must be at least 1 frame".into(),
-        ));
-    }
-    let prep = Prepared::new(clips, points, weights, window, mean_y(clips));
-    let n = prep.frames;
-    let parts = strips(n);
-    let rows = (n + 1).saturating_sub(window);
-    progress.start((parts.len() * rows) as u64);
-    let found: Vec<Candidates> = parts
-        .into_par_iter()
-        .map(|cols| {
-            let mut sink = MinimaSink::new(cols.start.max(window.saturating_sub(1))..cols.end);
-            strip::<f32, _>(&prep, &prep, band, true, cols, &mut sink, progress).map(|()| sink.out)
-        })
-        .collect::<Result<_, _>>()?;
-    let mut all = Candidates::default();
-    for f in &found {
-        all.minima.extend_from_slice(&f.minima);
-        all.histogram.merge(&f.histogram);
-        all.pairs += f.pairs;
-    }
-    all.minima.sort_by_key(|m| (m.from, m.to));
-    Ok(all)
+    let search = PairSearch::new(clips, points, weights, window, band)?;
+    let all = 0..search.frames();
+    progress.start(search.work(&all, &all));
+    search.candidates(all.clone(), all, progress)
 }

@@ -18,6 +18,9 @@ use super::{Progress, check_inputs};
 /// it. The cross sums then separate exactly, `Σ_m w p·p' = W_p c·c' + Σ_m w r·r'`, because
 /// `Σ_m w r = 0`: the matrix products see only body-sized offsets (where `f32` is ample) and
 /// the large centroid terms are added in `f64`.
+///
+/// Everything here is per clip (each clip is centred on its own floor), so a frame pair's
+/// distance depends only on the two clips and the two frames, never on the other clips.
 pub(super) struct Prepared {
     pub(super) frames: usize,
     pub(super) points: usize,
@@ -53,8 +56,7 @@ impl Prepared {
         points: usize,
         weights: &[f64],
         window: usize,
-        y_shift: f64,
-    ) -> Self {
+    ) -> Result<Self, CoreError> {
         let frames: usize = clips.iter().map(|c| c.len() / points).sum();
         let p = points;
         let w_frame: f64 = weights.iter().sum();
@@ -93,7 +95,7 @@ impl Prepared {
                 let c = c / w_frame;
                 let g = base + f;
                 me.cx[g] = c.x;
-                me.cy[g] = c.y - y_shift;
+                me.cy[g] = c.y;
                 me.cz[g] = c.z;
                 me.clip_of[g] = ci as u32;
                 let (mut sxz, mut sy) = (0.0, 0.0);
@@ -146,12 +148,68 @@ impl Prepared {
             me.clips.push(range);
             base += nf;
         }
-        me
+        me.check_fixed_range(&r2xz, &r2y)?;
+        Ok(me)
+    }
+
+    /// Whether every window sum of cross terms stays inside the exact range of [`Fixed`]:
+    /// by Cauchy-Schwarz one cross term is at most `max Σw|r|² + W max|c|²`.
+    fn check_fixed_range(&self, r2xz: &[f64], r2y: &[f64]) -> Result<(), CoreError> {
+        let max = |v: &[f64]| v.iter().copied().fold(0.0f64, f64::max);
+        let floor = self
+            .cx
+            .iter()
+            .zip(&self.cz)
+            .map(|(x, z)| x * x + z * z)
+            .fold(0.0f64, f64::max);
+        let height = self.cy.iter().map(|y| y * y).fold(0.0f64, f64::max);
+        let term = (max(r2xz) + self.w_frame * floor).max(max(r2y) + self.w_frame * height);
+        let bound = term * (self.window + 1) as f64;
+        if bound.is_finite() && bound < Fixed::LIMIT {
+            Ok(())
+        } else {
+            Err(CoreError::InvalidArgument(format!(
+                "positions too large for the distance pass: a window's cross sums reach                  {bound:.3e} (weight x m²), over {:.3e}; are the clips in meters?",
+                Fixed::LIMIT
+            )))
+        }
+    }
+}
+
+/// The fixed-point numbers the window sums run in: each cross term is rounded once to a
+/// multiple of 2^-26, so a sum along a diagonal is exact whichever frame it starts from. A
+/// pair's distance is then the same bit for bit however the matrix is cut into strips and
+/// rows (threads, an incremental build's new pairs, a cluster's workers). The step is far below
+/// the `f32` products' own rounding.
+pub(super) struct Fixed;
+
+#[allow(
+    clippy::inline_always,
+    reason = "called in the multiversioned loops: they must inline into each SIMD clone"
+)]
+impl Fixed {
+    const SCALE: f64 = (1u64 << 26) as f64;
+    const INV_SCALE: f64 = 1.0 / Self::SCALE;
+    /// `1.5 · 2^52`: adding it leaves an integer in the low mantissa bits (|v| < 2^51).
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    /// The largest real value a sum may reach (2^50 steps, a factor 2 inside the exact range).
+    const LIMIT: f64 = (1u64 << 50) as f64 / Self::SCALE;
+
+    /// `v` in steps, rounded to nearest; branch-free so loops over it vectorise.
+    #[inline(always)]
+    fn from_real(v: f64) -> i64 {
+        ((v * Self::SCALE + Self::MAGIC).to_bits() as i64) - (Self::MAGIC.to_bits() as i64)
+    }
+
+    /// Back to a real value (exact for the sums' range).
+    #[inline(always)]
+    fn to_real(v: i64) -> f64 {
+        (f64::from_bits((v + Self::MAGIC.to_bits() as i64) as u64) - Self::MAGIC) * Self::INV_SCALE
     }
 }
 
 /// Rows of G (frames of the row set) per matrix-multiply call.
-pub(super) const CHUNK: usize = 256;
+pub(super) const CHUNK: usize = 64;
 
 /// The element type of a row of distances: `f64` for the matrix the API returns, `f32` for
 /// the streaming minimum search (half the memory traffic, twice the SIMD lanes).
@@ -197,18 +255,8 @@ struct RowTerms {
     inv_w: f64,
 }
 
-/// One row frame's centroid, times the frame weight, and its G row (f32, `[G_a|G_b|G_y]`).
-#[derive(Clone, Copy)]
-struct GRow<'a> {
-    g: &'a [f32],
-    c: [f64; 3],
-}
-
-/// The column frames' centroids and per-window sums, sliced to one strip.
+/// The column frames' per-window sums, sliced to one strip.
 struct ColTerms<'a> {
-    cx: &'a [f64],
-    cy: &'a [f64],
-    cz: &'a [f64],
     sx: &'a [f64],
     sz: &'a [f64],
     syy: &'a [f64],
@@ -251,9 +299,31 @@ fn combine(
     r.syy + syy - 2.0 * y + r.qxz + qxz - 2.0 * m
 }
 
+/// Turn a tile of `f32` products (`m` rows of `[G_a | G_b | G_y]`, `cg` columns each) into
+/// fixed-point cross terms, adding each row's and column's centroid part in `f64` first.
+#[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma", "aarch64+neon"))]
+fn fix_tile(tile: &[f32], cg: usize, centroids: &[[f64; 3]], cols: [&[f64]; 3], out: &mut [i64]) {
+    let stride = 3 * cg;
+    let [ccx, ccy, ccz] = cols;
+    let (ccx, ccy, ccz) = (&ccx[..cg], &ccy[..cg], &ccz[..cg]);
+    for (r, &[x, y, z]) in centroids.iter().enumerate() {
+        let t = &tile[r * stride..(r + 1) * stride];
+        let o = &mut out[r * stride..(r + 1) * stride];
+        let (ta, tb, ty) = (&t[..cg], &t[cg..2 * cg], &t[2 * cg..3 * cg]);
+        let (oa, rest) = o.split_at_mut(cg);
+        let (ob, oy) = rest.split_at_mut(cg);
+        let (ob, oy) = (&mut ob[..cg], &mut oy[..cg]);
+        for q in 0..cg {
+            oa[q] = Fixed::from_real(f64::from(ta[q]) + x * ccx[q] + z * ccz[q]);
+            ob[q] = Fixed::from_real(f64::from(tb[q]) + x * ccz[q] - z * ccx[q]);
+            oy[q] = Fixed::from_real(f64::from(ty[q]) + y * ccy[q]);
+        }
+    }
+}
+
 /// One step down every diagonal of the window sums, fused with the combine:
-/// `H(i, c) = H(i-1, c-1) + G(i+k-1, c) - G(i-1, c-k)` (G's centroid part added in `f64`), then
-/// `D(i, c)`, for the strip's columns `h = 1 .. n`. SIMD-dispatched at run time.
+/// `H(i, c) = H(i-1, c-1) + E(i+k-1, c) - E(i-1, c-k)` in exact fixed point, then `D(i, c)`,
+/// for the strip's columns `h = 1 .. n`. SIMD-dispatched at run time.
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma", "aarch64+neon"))]
 #[allow(
     clippy::too_many_arguments,
@@ -262,12 +332,12 @@ fn combine(
 fn row_kernel<T: Element>(
     k: usize,
     cg: usize,
-    add: GRow<'_>,
-    sub: GRow<'_>,
+    add: &[i64],
+    sub: &[i64],
     cols: &ColTerms<'_>,
     r: RowTerms,
-    prev: &[Vec<f64>; 3],
-    next: &mut [Vec<f64>; 3],
+    prev: &[Vec<i64>; 3],
+    next: &mut [Vec<i64>; 3],
     d: &mut [T],
 ) {
     // `d` is padded: column h is d[h + 1]; this fills columns 1 .. n.
@@ -276,13 +346,11 @@ fn row_kernel<T: Element>(
     let (na, nb, ny) = (&mut na[1..=n], &mut nb[1..=n], &mut ny[1..=n]);
     let (pa, pb, py) = (&prev[0][..n], &prev[1][..n], &prev[2][..n]);
     let (aa, ab, ay) = (
-        &add.g[k..k + n],
-        &add.g[cg + k..cg + k + n],
-        &add.g[2 * cg + k..2 * cg + k + n],
+        &add[k..k + n],
+        &add[cg + k..cg + k + n],
+        &add[2 * cg + k..2 * cg + k + n],
     );
-    let (sa, sb, sy) = (&sub.g[..n], &sub.g[cg..cg + n], &sub.g[2 * cg..2 * cg + n]);
-    let (xa, ya, za) = (&cols.cx[k..k + n], &cols.cy[k..k + n], &cols.cz[k..k + n]);
-    let (xs, ys, zs) = (&cols.cx[..n], &cols.cy[..n], &cols.cz[..n]);
+    let (sa, sb, sy) = (&sub[..n], &sub[cg..cg + n], &sub[2 * cg..2 * cg + n]);
     let (csx, csz, csy, cq) = (
         &cols.sx[1..=n],
         &cols.sz[1..=n],
@@ -290,30 +358,36 @@ fn row_kernel<T: Element>(
         &cols.qxz[1..=n],
     );
     let out = &mut d[2..=n + 1];
-    let ([ax, ay_, az], [sx_, sy_, sz_]) = (add.c, sub.c);
     for h in 0..n {
-        let ga = pa[h] + (f64::from(aa[h]) + ax * xa[h] + az * za[h])
-            - (f64::from(sa[h]) + sx_ * xs[h] + sz_ * zs[h]);
-        let gb = pb[h] + (f64::from(ab[h]) + ax * za[h] - az * xa[h])
-            - (f64::from(sb[h]) + sx_ * zs[h] - sz_ * xs[h]);
-        let gy = py[h] + (f64::from(ay[h]) + ay_ * ya[h]) - (f64::from(sy[h]) + sy_ * ys[h]);
+        let ga = pa[h] + aa[h] - sa[h];
+        let gb = pb[h] + ab[h] - sb[h];
+        let gy = py[h] + ay[h] - sy[h];
         na[h] = ga;
         nb[h] = gb;
         ny[h] = gy;
+        let (a, b, y) = (Fixed::to_real(ga), Fixed::to_real(gb), Fixed::to_real(gy));
         // An invalid column window has qxz = +inf, so its distance is +inf too.
         out[h] =
-            T::from_f64(combine(T::EXACT, &r, ga, gb, gy, csx[h], csz[h], csy[h], cq[h]).max(0.0));
+            T::from_f64(combine(T::EXACT, &r, a, b, y, csx[h], csz[h], csy[h], cq[h]).max(0.0));
     }
 }
 
-/// One strip of columns `[j0, j1)` over every row: matrix products into a ring of G rows,
-/// running diagonal window sums, the combine, and the sink.
+/// One block of the distance matrix, rows (window starts) `rows` by columns (window ends)
+/// `cols_range`: matrix products into a ring of fixed-point cross terms, running diagonal
+/// window sums, the combine, and the sink. The sink also sees the row above and the row below
+/// the block (where they exist) so that it can test the block's edge rows; it keeps only the
+/// block's own rows.
 #[allow(clippy::too_many_lines, reason = "one pass that reads best whole")]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "a block is its two inputs, its ranges and its sink"
+)]
 pub(super) fn strip<T: Element, S: RowSink<T>>(
     rows: &Prepared,
     cols: &Prepared,
     band: usize,
     same: bool,
+    row_range: Range<usize>,
     cols_range: Range<usize>,
     sink: &mut S,
     progress: &Progress,
@@ -323,9 +397,10 @@ pub(super) fn strip<T: Element, S: RowSink<T>>(
     if rows.frames < k || cols.frames < k {
         return Ok(());
     }
+    let (first_row, end_row) = block_rows(rows, &row_range);
     let c_lo = cols_range.start.saturating_sub(1).max(k - 1);
     let c_hi = (cols_range.end + 1).min(cols.frames);
-    if c_lo >= c_hi {
+    if c_lo >= c_hi || first_row >= end_row {
         return Ok(());
     }
     let g_lo = c_lo + 1 - k;
@@ -336,59 +411,57 @@ pub(super) fn strip<T: Element, S: RowSink<T>>(
     right_xz.extend_from_slice(&cols.xz[g_lo * 2 * p..c_hi * 2 * p]);
     right_xz.extend_from_slice(&cols.zx[g_lo * 2 * p..c_hi * 2 * p]);
     let right_y = &cols.y[g_lo * p..c_hi * p];
-    let (ccx, ccy, ccz) = (
+    let col_centroids = [
         &cols.cx[g_lo..c_hi],
         &cols.cy[g_lo..c_hi],
         &cols.cz[g_lo..c_hi],
-    );
+    ];
     let wf = rows.w_frame;
-    // Ring of G rows (f32 products of the offsets): [G_a (cg) | G_b (cg) | G_y (cg)]. Row i
-    // of the distances needs rows i - 1 ..= i + k - 1.
+    // Ring of fixed-point cross-term rows, [E_a (cg) | E_b (cg) | E_y (cg)], filled a chunk
+    // at a time from one f32 tile. Row i of the distances needs rows i - 1 ..= i + k - 1.
     let cap = CHUNK * (1 + (k + 1).div_ceil(CHUNK));
     let stride = 3 * cg;
-    let mut ring = vec![0.0f32; cap * stride];
-    let mut computed = 0usize;
-    let mut hp = [vec![0.0f64; ch], vec![0.0f64; ch], vec![0.0f64; ch]];
+    let mut ring = vec![0i64; cap * stride];
+    let mut tile = vec![0.0f32; CHUNK * stride];
+    let mut centroids = Vec::with_capacity(CHUNK);
+    let mut computed = first_row;
+    let mut hp = [vec![0i64; ch], vec![0i64; ch], vec![0i64; ch]];
     let mut hn = hp.clone();
     // Padded with +inf on both sides, for the sinks' 3 x 3 tests.
     let mut d = vec![T::INF; ch + 2];
     let inv_w = 1.0 / (wf * k as f64);
     let s = g_lo..g_lo + ch;
     let col_terms = ColTerms {
-        cx: ccx,
-        cy: ccy,
-        cz: ccz,
         sx: &cols.sx[s.clone()],
         sz: &cols.sz[s.clone()],
         syy: &cols.syy[s.clone()],
         qxz: &cols.qxz[s],
     };
-    let last = rows.frames - k;
-    for i in 0..=last {
+    let slot = |f: usize| (f - first_row) % cap;
+    for i in first_row..end_row {
         while computed < i + k {
             let m = CHUNK.min(rows.frames - computed);
-            let slot = computed % cap;
-            let out = &mut ring[slot * stride..(slot + m) * stride];
             let a = &rows.xz[computed * 2 * p..(computed + m) * 2 * p];
-            gemm_abt(m, 2 * cg, 2 * p, a, 2 * p, &right_xz, 2 * p, out, stride);
+            let t = &mut tile[..m * stride];
+            gemm_abt(m, 2 * cg, 2 * p, a, 2 * p, &right_xz, 2 * p, t, stride);
             let ay = &rows.y[computed * p..(computed + m) * p];
-            gemm_abt(m, cg, p, ay, p, right_y, p, &mut out[2 * cg..], stride);
+            gemm_abt(m, cg, p, ay, p, right_y, p, &mut t[2 * cg..], stride);
+            centroids.clear();
+            centroids.extend(
+                (computed..computed + m)
+                    .map(|f| [wf * rows.cx[f], wf * rows.cy[f], wf * rows.cz[f]]),
+            );
+            let at = slot(computed);
+            fix_tile(
+                t,
+                cg,
+                &centroids,
+                col_centroids,
+                &mut ring[at * stride..(at + m) * stride],
+            );
             computed += m;
         }
-        let grow = |f: usize| GRow {
-            g: &ring[(f % cap) * stride..(f % cap + 1) * stride],
-            c: [wf * rows.cx[f], wf * rows.cy[f], wf * rows.cz[f]],
-        };
-        // Element (f, q) of the full cross sums: offsets (f32) plus centroids (f64).
-        let full = |f: usize, q: usize| -> [f64; 3] {
-            let r = grow(f);
-            let [x, y, z] = r.c;
-            [
-                f64::from(r.g[q]) + x * ccx[q] + z * ccz[q],
-                f64::from(r.g[cg + q]) + x * ccz[q] - z * ccx[q],
-                f64::from(r.g[2 * cg + q]) + y * ccy[q],
-            ]
-        };
+        let row = |f: usize| &ring[slot(f) * stride..(slot(f) + 1) * stride];
         let terms = RowTerms {
             sx: rows.sx[i],
             sz: rows.sz[i],
@@ -396,15 +469,17 @@ pub(super) fn strip<T: Element, S: RowSink<T>>(
             qxz: rows.qxz[i],
             inv_w,
         };
-        // The first column of the strip (and every column of the first row): k terms directly.
-        let first = if i == 0 { ch } else { 1 };
+        // The first column of the strip (and every column of the first row): k terms directly,
+        // equal to the running sums since fixed-point addition is exact.
+        let first = if i == first_row { ch } else { 1 };
         for h in 0..first {
-            let mut acc = [0.0f64; 3];
+            let mut acc = [0i64; 3];
             for t in 0..k {
-                let v = full(i + t, h + t);
-                for q in 0..3 {
-                    acc[q] += v[q];
-                }
+                let e = row(i + t);
+                let q = h + t;
+                acc[0] += e[q];
+                acc[1] += e[cg + q];
+                acc[2] += e[2 * cg + q];
             }
             for (q, hv) in hn.iter_mut().enumerate() {
                 hv[h] = acc[q];
@@ -412,9 +487,9 @@ pub(super) fn strip<T: Element, S: RowSink<T>>(
             let v = combine(
                 T::EXACT,
                 &terms,
-                acc[0],
-                acc[1],
-                acc[2],
+                Fixed::to_real(acc[0]),
+                Fixed::to_real(acc[1]),
+                Fixed::to_real(acc[2]),
                 col_terms.sx[h],
                 col_terms.sz[h],
                 col_terms.syy[h],
@@ -422,12 +497,12 @@ pub(super) fn strip<T: Element, S: RowSink<T>>(
             );
             d[h + 1] = T::from_f64(v.max(0.0));
         }
-        if i > 0 {
+        if i > first_row {
             row_kernel::<T>(
                 k,
                 cg,
-                grow(i + k - 1),
-                grow(i - 1),
+                row(i + k - 1),
+                row(i - 1),
                 &col_terms,
                 terms,
                 &hp,
@@ -447,20 +522,31 @@ pub(super) fn strip<T: Element, S: RowSink<T>>(
             0..0
         };
         sink.row(i, c_lo, &mut d, band_range);
-        if i % 64 == 63 {
+        if (i - first_row) % 64 == 63 {
             progress.advance(64)?;
         }
     }
-    progress.advance(((last + 1) % 64) as u64)?;
+    progress.advance(((end_row - first_row) % 64) as u64)?;
     sink.finish(c_lo);
     Ok(())
 }
 
-/// Split `[0, cols)` into strips so that every core gets several and each is at most 1024
-/// columns wide (its ring of G rows then stays within a few megabytes).
+/// The rows a block computes, `first .. end`: its own and one on either side, within the
+/// matrix (also the progress units it reports).
+pub(super) fn block_rows(rows: &Prepared, own: &Range<usize>) -> (usize, usize) {
+    if rows.frames < rows.window {
+        return (0, 0);
+    }
+    let last = rows.frames - rows.window;
+    let first = own.start.saturating_sub(1);
+    (first, (own.end + 1).min(last + 1).max(first))
+}
+
+/// Split `[0, cols)` into strips so that every core gets several and each is at most 512
+/// columns wide (its ring of cross terms then stays within a few megabytes).
 pub(super) fn strips(cols: usize) -> Vec<Range<usize>> {
     let threads = rayon::current_num_threads().max(1);
-    let width = cols.div_ceil(4 * threads).clamp(64, 1024);
+    let width = cols.div_ceil(4 * threads).clamp(64, 512);
     (0..cols.div_ceil(width))
         .map(|s| s * width..((s + 1) * width).min(cols))
         .collect()
@@ -492,9 +578,8 @@ pub fn distance_matrix(
              (got {fa} and {fb})"
         )));
     }
-    let y_shift = mean_y(&[a, b]);
-    let ra = Prepared::new(&[a], points, weights, window, y_shift);
-    let rb = Prepared::new(&[b], points, weights, window, y_shift);
+    let ra = Prepared::new(&[a], points, weights, window)?;
+    let rb = Prepared::new(&[b], points, weights, window)?;
     let (nr, nc) = (fa - window + 1, fb - window + 1);
     let parts = strips(fb);
     progress.start((parts.len() * nr) as u64);
@@ -505,7 +590,7 @@ pub fn distance_matrix(
                 cols: cols.start.max(window - 1)..cols.end,
                 data: Vec::new(),
             };
-            strip::<f64, _>(&ra, &rb, 0, false, cols, &mut sink, progress).map(|()| sink)
+            strip::<f64, _>(&ra, &rb, 0, false, 0..nr, cols, &mut sink, progress).map(|()| sink)
         })
         .collect::<Result<_, _>>()?;
     let mut out = vec![0.0; nr * nc];
@@ -520,19 +605,6 @@ pub fn distance_matrix(
         }
     }
     Ok((nr, nc, out))
-}
-
-pub(super) fn mean_y(clips: &[&[Vec3]]) -> f64 {
-    let n: usize = clips.iter().map(|c| c.len()).sum();
-    if n == 0 {
-        return 0.0;
-    }
-    clips
-        .iter()
-        .flat_map(|c| c.iter())
-        .map(|p| f64::from(p.y))
-        .sum::<f64>()
-        / n as f64
 }
 
 struct MatrixSink {

@@ -125,3 +125,94 @@ fn histogram_quantiles() {
     assert!((q - 500.0).abs() < 20.0, "{q}");
     assert!(h.quantile(0.0).unwrap() <= 1.1);
 }
+
+/// Three clips of different lengths, so blocks cross clip boundaries at odd places.
+fn three_clips(p: usize) -> Vec<Vec<Vec3>> {
+    vec![
+        wave(130, p, 0.0, Vec3::new(1.0, 0.0, 2.0), 0.3),
+        wave(77, p, 2.0, Vec3::new(-3.0, 0.0, 0.5), -0.8),
+        wave(151, p, 4.5, Vec3::new(0.2, 0.0, -1.0), 1.9),
+    ]
+}
+
+fn same_candidates(a: &Candidates, b: &Candidates) {
+    assert_eq!(a.minima.len(), b.minima.len());
+    for (x, y) in a.minima.iter().zip(&b.minima) {
+        assert_eq!((x.from, x.to), (y.from, y.to));
+        assert_eq!(x.distance.to_bits(), y.distance.to_bits(), "{x:?} vs {y:?}");
+    }
+    assert_eq!(a.pairs, b.pairs);
+    assert_eq!(a.histogram.samples, b.histogram.samples);
+    for q in [0.001, 0.01, 0.1, 0.5, 0.9] {
+        assert_eq!(a.histogram.quantile(q), b.histogram.quantile(q));
+    }
+}
+
+#[test]
+fn any_tiling_of_the_matrix_finds_the_same_candidates_bit_for_bit() {
+    let p = 5;
+    let w: Vec<f64> = (0..p).map(|m| 0.4 + m as f64 * 0.25).collect();
+    let clips = three_clips(p);
+    let views: Vec<&[Vec3]> = clips.iter().map(Vec::as_slice).collect();
+    let (k, band) = (6, 6);
+    let whole = transition_candidates(&views, p, &w, k, band, &Progress::default()).unwrap();
+    assert!(whole.minima.len() > 50, "{}", whole.minima.len());
+    let search = PairSearch::new(&views, p, &w, k, band).unwrap();
+    let n = search.frames();
+    // Cuts inside clips and on their boundaries, rows and columns cut differently.
+    for (row_cuts, col_cuts) in [
+        (vec![0, n], vec![0, 1, 2, 3, n]),
+        (vec![0, 41, 130, 131, 250, n], vec![0, 100, 207, n]),
+        (vec![0, 7, 8, 9, n], vec![0, 64, 65, 300, n]),
+    ] {
+        let mut merged = Candidates::default();
+        for r in row_cuts.windows(2) {
+            for c in col_cuts.windows(2) {
+                let part = search
+                    .candidates(r[0]..r[1], c[0]..c[1], &Progress::default())
+                    .unwrap();
+                merged.merge(&part);
+            }
+        }
+        merged.sort();
+        same_candidates(&whole, &merged);
+    }
+    // The strips' widths follow the thread count: one thread cuts the columns otherwise.
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let alone = one
+        .install(|| transition_candidates(&views, p, &w, k, band, &Progress::default()).unwrap());
+    same_candidates(&whole, &alone);
+}
+
+#[test]
+fn a_pair_does_not_depend_on_the_other_clips() {
+    // Adding a clip (far away on the floor, at another height) changes no existing pair.
+    let p = 4;
+    let w = vec![1.0; p];
+    let clips = three_clips(p);
+    let far = wave(90, p, 1.0, Vec3::new(40.0, 3.0, -25.0), 0.1);
+    let before: Vec<&[Vec3]> = clips[..2].iter().map(Vec::as_slice).collect();
+    let mut after = before.clone();
+    after.push(&far);
+    let a = transition_candidates(&before, p, &w, 5, 5, &Progress::default()).unwrap();
+    let s = PairSearch::new(&after, p, &w, 5, 5).unwrap();
+    let old = 0..clips[0].len() / p + clips[1].len() / p;
+    let b = s
+        .candidates(old.clone(), old, &Progress::default())
+        .unwrap();
+    same_candidates(&a, &b);
+}
+
+#[test]
+fn positions_beyond_the_fixed_point_range_are_refused() {
+    let p = 3;
+    let huge = wave(40, p, 0.0, Vec3::ZERO, 0.0)
+        .into_iter()
+        .map(|v| v * 1.0e5)
+        .collect::<Vec<_>>();
+    let err = PairSearch::new(&[&huge], p, &[1.0; 3], 5, 5).err().unwrap();
+    assert!(err.to_string().contains("meters"), "{err}");
+}
