@@ -107,10 +107,36 @@ impl Candidates {
     pub fn sort(&mut self) {
         self.minima.sort_by_key(|m| (m.from, m.to));
     }
+
+    /// The minima of the whole matrix from those of its upper half (what [`PairSearch`]
+    /// finds): each off the diagonal and its mirror image, `D(A_i, B_j) = D(A_{j-k+1},
+    /// B_{i+k-1})` with the same windows swapped; sorted. Pairs and histogram already count
+    /// both halves.
+    #[must_use]
+    pub fn mirrored(mut self, window: usize) -> Candidates {
+        let k = window as u32 - 1;
+        let mirror: Vec<Minimum> = self
+            .minima
+            .iter()
+            .filter(|m| m.to - k != m.from)
+            .map(|m| Minimum {
+                from: m.to - k,
+                to: m.from + k,
+                distance: m.distance,
+            })
+            .collect();
+        self.minima.extend(mirror);
+        self.sort();
+        self
+    }
 }
 
+/// Finds the local minima of one block's part of the matrix's upper half: the cells whose
+/// column window starts at or after the row's (`to − k + 1 >= from`).
 struct MinimaSink {
     own: Range<usize>,
+    /// The window, `k`: row `i`'s diagonal cell is column `i + k − 1`.
+    window: usize,
     /// The block's own rows (the rows above and below only serve the 3 x 3 test).
     own_rows: Range<usize>,
     /// The last three rows: (row index, distances padded with `+inf` on both sides, band).
@@ -122,8 +148,11 @@ struct MinimaSink {
 }
 
 /// `mask[h] = 1` where `mid[h + 1]` is a local minimum of its 3 x 3 neighbourhood (rows padded
-/// by one column each side). Earlier neighbours in row-major order must be strictly larger,
-/// later ones larger or equal, so a plateau yields one minimum. Branch-free, so it vectorises.
+/// by one column each side). The neighbours above and to the left must be strictly larger,
+/// those below, to the right and on the anti-diagonal larger or equal: a plateau along a row,
+/// a column or the diagonal yields one minimum, and the rule is its own mirror image across
+/// the matrix's diagonal (the search finds half the minima and mirrors them). Branch-free, so
+/// it vectorises.
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma", "aarch64+neon"))]
 #[allow(
     clippy::needless_bitwise_bool,
@@ -139,7 +168,7 @@ fn minima_mask(up: &[f32], mid: &[f32], down: &[f32], mask: &mut [u8]) -> (usize
             & (v <= mid[h + 2])
             & (v < up[h])
             & (v < up[h + 1])
-            & (v < up[h + 2])
+            & (v <= up[h + 2])
             & (v <= down[h])
             & (v <= down[h + 1])
             & (v <= down[h + 2]);
@@ -151,9 +180,10 @@ fn minima_mask(up: &[f32], mid: &[f32], down: &[f32], mask: &mut [u8]) -> (usize
 }
 
 impl MinimaSink {
-    fn new(own: Range<usize>, own_rows: Range<usize>) -> Self {
+    fn new(own: Range<usize>, own_rows: Range<usize>, window: usize) -> Self {
         MinimaSink {
             own,
+            window,
             own_rows,
             ring: Default::default(),
             filled: 0,
@@ -175,12 +205,14 @@ impl MinimaSink {
         }
         let up = above.map_or(&self.inf_row[..], |s| &self.ring[s].1[..]);
         let down = below.map_or(&self.inf_row[..], |s| &self.ring[s].1[..]);
-        let own = self.own.start - c_lo..self.own.end - c_lo;
-        if own.is_empty() {
+        let diagonal = row + self.window - 1;
+        let first = self.own.start.max(diagonal);
+        if first >= self.own.end {
             return;
         }
+        let own = first - c_lo..self.own.end - c_lo;
         // Padded: column h of the strip is at index h + 1.
-        let band_h = band.start.max(self.own.start).saturating_sub(c_lo)
+        let band_h = band.start.max(first).saturating_sub(c_lo)
             ..band.end.min(self.own.end).saturating_sub(c_lo);
         let in_band = if band_h.is_empty() {
             0
@@ -197,12 +229,21 @@ impl MinimaSink {
             &down[own.start..own.end + 2],
             &mut self.mask,
         );
-        self.out.pairs += finite - in_band;
+        // Every cell off the diagonal stands for itself and its mirror image.
+        let on_diagonal = u64::from(
+            first == diagonal
+                && centre[diagonal - c_lo + 1].is_finite()
+                && !band_h.contains(&(diagonal - c_lo)),
+        );
+        self.out.pairs += 2 * (finite - in_band) - on_diagonal;
         if row % SAMPLE_ROWS == 0 {
             for h in own.clone() {
                 let v = centre[h + 1];
                 if v.is_finite() && !band_h.contains(&h) {
                     self.out.histogram.add(v);
+                    if c_lo + h != diagonal {
+                        self.out.histogram.add(v);
+                    }
                 }
             }
         }
@@ -311,12 +352,34 @@ impl PairSearch {
     /// Progress units a search of this block reports.
     #[must_use]
     pub fn work(&self, rows: &Range<usize>, cols: &Range<usize>) -> u64 {
-        let (a, b) = block_rows(&self.prep, rows);
-        (self.strips(cols.clone()).len() * (b - a)) as u64
+        self.strips(self.clamp(cols))
+            .iter()
+            .map(|c| {
+                let (a, b) = block_rows(&self.prep, &self.upper_rows(rows, c));
+                (b - a) as u64
+            })
+            .sum()
     }
 
-    /// The candidates of one block: window starts `rows` against window ends `cols` (ranges
-    /// of frames; out-of-range parts are empty), its strips in parallel, sorted.
+    fn clamp(&self, r: &Range<usize>) -> Range<usize> {
+        let n = self.prep.frames;
+        r.start.min(n)..r.end.min(n)
+    }
+
+    /// The rows of `rows` with a cell of the upper half in columns `cols`.
+    fn upper_rows(&self, rows: &Range<usize>, cols: &Range<usize>) -> Range<usize> {
+        let rows = self.clamp(rows);
+        let end = rows
+            .end
+            .min((cols.end + 1).saturating_sub(self.prep.window));
+        rows.start..end.max(rows.start)
+    }
+
+    /// The candidates of one block's part of the matrix's upper half: window starts `rows`
+    /// against window ends `cols` (ranges of frames; out-of-range parts are empty), where the
+    /// column's window starts at or after the row's. Its strips run in parallel; the result
+    /// is sorted. The matrix is exactly symmetric, so [`Candidates::mirrored`] of the upper
+    /// half's candidates (blocks tiling it, merged) are the whole matrix's.
     ///
     /// # Errors
     /// [`CoreError::Cancelled`] if `progress` is cancelled.
@@ -326,25 +389,19 @@ impl PairSearch {
         cols: Range<usize>,
         progress: &Progress,
     ) -> Result<Candidates, CoreError> {
-        let n = self.prep.frames;
-        let rows = rows.start.min(n)..rows.end.min(n);
-        let cols = cols.start.min(n)..cols.end.min(n);
         let k = self.prep.window;
         let found: Vec<Candidates> = self
-            .strips(cols)
+            .strips(self.clamp(&cols))
             .into_par_iter()
             .map(|c| {
                 let own = c.start.max(k.saturating_sub(1))..c.end;
-                let mut sink = MinimaSink::new(own, rows.clone());
+                let rows = self.upper_rows(&rows, &c);
+                if rows.is_empty() {
+                    return Ok(Candidates::default());
+                }
+                let mut sink = MinimaSink::new(own, rows.clone(), k);
                 strip::<f32, _>(
-                    &self.prep,
-                    &self.prep,
-                    self.band,
-                    true,
-                    rows.clone(),
-                    c,
-                    &mut sink,
-                    progress,
+                    &self.prep, &self.prep, self.band, true, rows, c, &mut sink, progress,
                 )
                 .map(|()| sink.out)
             })
@@ -379,5 +436,7 @@ pub fn transition_candidates(
     let search = PairSearch::new(clips, points, weights, window, band)?;
     let all = 0..search.frames();
     progress.start(search.work(&all, &all));
-    search.candidates(all.clone(), all, progress)
+    Ok(search
+        .candidates(all.clone(), all, progress)?
+        .mirrored(window))
 }

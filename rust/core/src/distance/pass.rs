@@ -27,8 +27,6 @@ pub(super) struct Prepared {
     pub(super) window: usize,
     /// `(frames, 2P)`: `[√w r_x | √w r_z]`.
     pub(super) xz: Vec<f32>,
-    /// `(frames, 2P)`: `[√w r_z | −√w r_x]`, the right-hand side of the `b` products.
-    pub(super) zx: Vec<f32>,
     /// `(frames, P)`: `√w r_y`.
     pub(super) y: Vec<f32>,
     /// Weighted centroid of each frame (clip-centred on the floor, shifted in y).
@@ -66,7 +64,6 @@ impl Prepared {
             points,
             window,
             xz: vec![0.0; frames * 2 * p],
-            zx: vec![0.0; frames * 2 * p],
             y: vec![0.0; frames * p],
             cx: vec![0.0; frames],
             cy: vec![0.0; frames],
@@ -108,8 +105,6 @@ impl Prepared {
                     let row = g * 2 * p;
                     me.xz[row + m] = (sw * r.x) as f32;
                     me.xz[row + p + m] = (sw * r.z) as f32;
-                    me.zx[row + m] = (sw * r.z) as f32;
-                    me.zx[row + p + m] = (-sw * r.x) as f32;
                     me.y[g * p + m] = (sw * r.y) as f32;
                 }
                 r2xz[g] = sxz;
@@ -296,27 +291,47 @@ fn combine(
     } else {
         f64::from((m2 as f32).sqrt())
     };
-    r.syy + syy - 2.0 * y + r.qxz + qxz - 2.0 * m
+    // Grouped so that swapping the two windows gives the same value bit for bit.
+    (r.syy + syy) - 2.0 * y + (r.qxz + qxz) - 2.0 * m
 }
 
-/// Turn a tile of `f32` products (`m` rows of `[G_a | G_b | G_y]`, `cg` columns each) into
-/// fixed-point cross terms, adding each row's and column's centroid part in `f64` first.
+/// Turn a tile of `f32` products (`m` rows of `[G_a | XZ | ZX | G_y]`, `cg` columns each)
+/// into fixed-point cross terms `[E_a | E_b | E_y]`, adding the centroid parts in `f64` first.
+///
+/// Every term is formed so that swapping the two frames gives the same `E_a` and `E_y` and
+/// the negated `E_b` bit for bit (products commute; `XZ − ZX` and the centroids' `x z' − z x'`
+/// negate exactly; rounding to nearest is symmetric), so the matrix is exactly symmetric and
+/// a search may compute half of it.
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma", "aarch64+neon"))]
-fn fix_tile(tile: &[f32], cg: usize, centroids: &[[f64; 3]], cols: [&[f64]; 3], out: &mut [i64]) {
-    let stride = 3 * cg;
+fn fix_tile(
+    tile: &[f32],
+    cg: usize,
+    wf: f64,
+    centroids: &[[f64; 3]],
+    cols: [&[f64]; 3],
+    out: &mut [i64],
+) {
+    let (ts, os) = (4 * cg, 3 * cg);
     let [ccx, ccy, ccz] = cols;
     let (ccx, ccy, ccz) = (&ccx[..cg], &ccy[..cg], &ccz[..cg]);
     for (r, &[x, y, z]) in centroids.iter().enumerate() {
-        let t = &tile[r * stride..(r + 1) * stride];
-        let o = &mut out[r * stride..(r + 1) * stride];
-        let (ta, tb, ty) = (&t[..cg], &t[cg..2 * cg], &t[2 * cg..3 * cg]);
+        let t = &tile[r * ts..(r + 1) * ts];
+        let (ta, txz, tzx, ty) = (
+            &t[..cg],
+            &t[cg..2 * cg],
+            &t[2 * cg..3 * cg],
+            &t[3 * cg..4 * cg],
+        );
+        let o = &mut out[r * os..(r + 1) * os];
         let (oa, rest) = o.split_at_mut(cg);
         let (ob, oy) = rest.split_at_mut(cg);
         let (ob, oy) = (&mut ob[..cg], &mut oy[..cg]);
         for q in 0..cg {
-            oa[q] = Fixed::from_real(f64::from(ta[q]) + x * ccx[q] + z * ccz[q]);
-            ob[q] = Fixed::from_real(f64::from(tb[q]) + x * ccz[q] - z * ccx[q]);
-            oy[q] = Fixed::from_real(f64::from(ty[q]) + y * ccy[q]);
+            let (xq, yq, zq) = (ccx[q], ccy[q], ccz[q]);
+            oa[q] = Fixed::from_real(f64::from(ta[q]) + wf * (x * xq + z * zq));
+            let b = f64::from(txz[q]) - f64::from(tzx[q]);
+            ob[q] = Fixed::from_real(b + wf * (x * zq - z * xq));
+            oy[q] = Fixed::from_real(f64::from(ty[q]) + wf * (y * yq));
         }
     }
 }
@@ -406,10 +421,8 @@ pub(super) fn strip<T: Element, S: RowSink<T>>(
     let g_lo = c_lo + 1 - k;
     let cg = c_hi - g_lo;
     let ch = c_hi - c_lo;
-    // The strip's right-hand features, packed: [xz rows of its columns; zx rows of them].
-    let mut right_xz = Vec::with_capacity(2 * cg * 2 * p);
-    right_xz.extend_from_slice(&cols.xz[g_lo * 2 * p..c_hi * 2 * p]);
-    right_xz.extend_from_slice(&cols.zx[g_lo * 2 * p..c_hi * 2 * p]);
+    // The strip's right-hand features.
+    let right_xz = &cols.xz[g_lo * 2 * p..c_hi * 2 * p];
     let right_y = &cols.y[g_lo * p..c_hi * p];
     let col_centroids = [
         &cols.cx[g_lo..c_hi],
@@ -422,7 +435,7 @@ pub(super) fn strip<T: Element, S: RowSink<T>>(
     let cap = CHUNK * (1 + (k + 1).div_ceil(CHUNK));
     let stride = 3 * cg;
     let mut ring = vec![0i64; cap * stride];
-    let mut tile = vec![0.0f32; CHUNK * stride];
+    let mut tile = vec![0.0f32; CHUNK * 4 * cg];
     let mut centroids = Vec::with_capacity(CHUNK);
     let mut computed = first_row;
     let mut hp = [vec![0i64; ch], vec![0i64; ch], vec![0i64; ch]];
@@ -442,19 +455,32 @@ pub(super) fn strip<T: Element, S: RowSink<T>>(
         while computed < i + k {
             let m = CHUNK.min(rows.frames - computed);
             let a = &rows.xz[computed * 2 * p..(computed + m) * 2 * p];
-            let t = &mut tile[..m * stride];
-            gemm_abt(m, 2 * cg, 2 * p, a, 2 * p, &right_xz, 2 * p, t, stride);
-            let ay = &rows.y[computed * p..(computed + m) * p];
-            gemm_abt(m, cg, p, ay, p, right_y, p, &mut t[2 * cg..], stride);
-            centroids.clear();
-            centroids.extend(
-                (computed..computed + m)
-                    .map(|f| [wf * rows.cx[f], wf * rows.cy[f], wf * rows.cz[f]]),
+            let ts = 4 * cg;
+            let t = &mut tile[..m * ts];
+            // [x|z]·[x|z]ᵀ, x·zᵀ and z·xᵀ (E_b is their difference), y·yᵀ.
+            gemm_abt(m, cg, 2 * p, a, 2 * p, right_xz, 2 * p, t, ts);
+            gemm_abt(m, cg, p, a, 2 * p, &right_xz[p..], 2 * p, &mut t[cg..], ts);
+            gemm_abt(
+                m,
+                cg,
+                p,
+                &a[p..],
+                2 * p,
+                right_xz,
+                2 * p,
+                &mut t[2 * cg..],
+                ts,
             );
+            let ay = &rows.y[computed * p..(computed + m) * p];
+            gemm_abt(m, cg, p, ay, p, right_y, p, &mut t[3 * cg..], ts);
+            centroids.clear();
+            centroids
+                .extend((computed..computed + m).map(|f| [rows.cx[f], rows.cy[f], rows.cz[f]]));
             let at = slot(computed);
             fix_tile(
                 t,
                 cg,
+                wf,
                 &centroids,
                 col_centroids,
                 &mut ring[at * stride..(at + m) * stride],

@@ -75,10 +75,10 @@ fn minima_are_local_minima_of_the_matrix() {
                 continue;
             }
             let v = at(i, c);
-            let ok = [(-1, -1), (-1, 0), (-1, 1), (0, -1)]
+            let ok = [(-1, -1), (-1, 0), (0, -1)]
                 .iter()
                 .all(|(di, dc)| v < at(i + di, c + dc))
-                && [(0, 1), (1, -1), (1, 0), (1, 1)]
+                && [(-1, 1), (0, 1), (1, -1), (1, 0), (1, 1)]
                     .iter()
                     .all(|(di, dc)| v <= at(i + di, c + dc));
             if ok {
@@ -174,8 +174,7 @@ fn any_tiling_of_the_matrix_finds_the_same_candidates_bit_for_bit() {
                 merged.merge(&part);
             }
         }
-        merged.sort();
-        same_candidates(&whole, &merged);
+        same_candidates(&whole, &merged.mirrored(k));
     }
     // The strips' widths follow the thread count: one thread cuts the columns otherwise.
     let one = rayon::ThreadPoolBuilder::new()
@@ -203,7 +202,7 @@ fn a_pair_does_not_depend_on_the_other_clips() {
     let b = s
         .candidates(old.clone(), old, &Progress::default())
         .unwrap();
-    same_candidates(&a, &b);
+    same_candidates(&a, &b.mirrored(5));
 }
 
 #[test]
@@ -215,4 +214,53 @@ fn positions_beyond_the_fixed_point_range_are_refused() {
         .collect::<Vec<_>>();
     let err = PairSearch::new(&[&huge], p, &[1.0; 3], 5, 5).err().unwrap();
     assert!(err.to_string().contains("meters"), "{err}");
+}
+
+/// Every row of a block, as the search sees it.
+struct Collect(Vec<(usize, usize, Vec<f32>)>);
+
+impl super::pass::RowSink<f32> for Collect {
+    fn row(&mut self, i: usize, c_lo: usize, d: &mut Vec<f32>, _band: std::ops::Range<usize>) {
+        self.0.push((i, c_lo, d.clone()));
+    }
+    fn finish(&mut self, _c_lo: usize) {}
+}
+
+#[test]
+fn the_matrix_is_exactly_symmetric_and_the_halves_give_every_minimum() {
+    // D(A_i, B_j) = D(A_{j-k+1}, B_{i+k-1}) bit for bit, the ground for searching half.
+    let p = 6;
+    let w: Vec<f64> = (0..p).map(|m| 0.3 + m as f64 * 0.4).collect();
+    let clips = three_clips(p);
+    let views: Vec<&[Vec3]> = clips.iter().map(Vec::as_slice).collect();
+    let k = 7;
+    let prep = super::pass::Prepared::new(&views, p, &w, k).unwrap();
+    let n = prep.frames;
+    let mut sink = Collect(Vec::new());
+    super::pass::strip::<f32, _>(
+        &prep,
+        &prep,
+        0,
+        true,
+        0..n,
+        0..n,
+        &mut sink,
+        &Progress::default(),
+    )
+    .unwrap();
+    let mut d = vec![f32::NAN; n * n];
+    for (i, c_lo, row) in &sink.0 {
+        for (h, v) in row[1..row.len() - 1].iter().enumerate() {
+            d[i * n + c_lo + h] = *v;
+        }
+    }
+    let mut finite = 0;
+    for i in 0..=n - k {
+        for j in k - 1..n {
+            let (a, b) = (d[i * n + j], d[(j + 1 - k) * n + i + k - 1]);
+            assert_eq!(a.to_bits(), b.to_bits(), "({i}, {j}): {a} vs {b}");
+            finite += usize::from(a.is_finite());
+        }
+    }
+    assert!(finite > 50_000, "{finite}");
 }
