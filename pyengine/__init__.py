@@ -3,7 +3,8 @@
 The public API. BVH in and out (`load_bvh`, `save_bvh`, `loads_bvh`, `dumps_bvh`), forward
 kinematics on `Motion`, the motion database (`Database`), the motion graph built from it
 (`build_graph`, `MotionGraph` with its `Edge` and `Transition` records, `load_graph`,
-`save_graph`, `loads_graph`, `dumps_graph`) with Kovar's frame distance (`frame_distance`,
+`save_graph`, `loads_graph`, `dumps_graph`; new takes added with `takes_for` and
+`extend_graph`) with Kovar's frame distance (`frame_distance`,
 `distance_matrix`), and the virtual dancer walking it (`Engine`, its `TickSnapshot` per tick
 with the `Decision` taken, and the mode plugin API: `register_mode`, `Candidate`, `Context`).
 
@@ -33,12 +34,14 @@ from pyengine.graph import (
     build_graph,
     distance_matrix,
     dumps_graph,
+    extend_graph,
     frame_distance,
     graph_report,
     joint_weights,
     load_graph,
     loads_graph,
     save_graph,
+    takes_for,
 )
 from pyengine.modes import Candidate, Context, available_modes, register_mode
 from pyengine.records import (
@@ -82,6 +85,7 @@ __all__ = [
     "distance_matrix",
     "dumps_bvh",
     "dumps_graph",
+    "extend_graph",
     "forward_kinematics",
     "frame_distance",
     "graph_report",
@@ -95,4 +99,5 @@ __all__ = [
     "register_mode",
     "save_bvh",
     "save_graph",
+    "takes_for",
 ]

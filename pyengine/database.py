@@ -275,8 +275,9 @@ class Database:
         return [self.add(m, unit=unit, music=music) for m in motions]
 
     @classmethod
-    def from_manifest(cls, path: str | Path) -> Database:
-        """A database described by a TOML manifest.
+    def from_manifest(cls, path: str | Path, *, into: Database | None = None) -> Database:
+        """A database described by a TOML manifest (or, with ``into``, its clips added to that
+        database, whose rate and skeleton then rule).
 
         ``[database]`` may set ``frame_rate`` (fps), ``rename`` (a table) and ``root`` (the
         joint carrying the translation and facing, when a dummy joint above it is not quite
@@ -307,7 +308,11 @@ class Database:
         root = head.get("root")
         if root is not None and not isinstance(root, str):
             raise DatabaseError(f"{p}: [database] root = {root!r} is not a joint name")
-        db = cls(1.0 / float(rate) if rate else None, rename=head.get("rename"), root=root)
+        if into is None:
+            db = cls(1.0 / float(rate) if rate else None, rename=head.get("rename"), root=root)
+        else:
+            db = into
+            db._rename.update(head.get("rename") or {})
         clips = doc.get("clip", [])
         if not clips:
             raise DatabaseError(f"{p}: the manifest lists no [[clip]] entries")
@@ -336,13 +341,16 @@ class Database:
         return db
 
     @classmethod
-    def load(cls, *sources: str | Path, unit: str | None = None) -> Database:
-        """A database from a manifest (``.toml``), or from BVH files and folders."""
+    def load(
+        cls, *sources: str | Path, unit: str | None = None, into: Database | None = None
+    ) -> Database:
+        """A database from a manifest (``.toml``), or from BVH files and folders; with
+        ``into``, their clips are added to that database (its rate and skeleton rule)."""
         if len(sources) == 1 and Path(sources[0]).suffix == ".toml":
-            return cls.from_manifest(sources[0])
+            return cls.from_manifest(sources[0], into=into)
         if len(sources) == 1 and (Path(sources[0]) / "manifest.toml").is_file():
-            return cls.from_manifest(Path(sources[0]) / "manifest.toml")
-        db = cls()
+            return cls.from_manifest(Path(sources[0]) / "manifest.toml", into=into)
+        db = cls() if into is None else into
         db.add_files(sources, unit=unit)
         return db
 

@@ -350,6 +350,56 @@ def build_graph(
             bar.close(ok)
 
 
+def takes_for(graph: MotionGraph, *sources: str | Path, unit: str | None = None) -> Database:
+    """New takes (BVH files, folders or a manifest) as a database that fits ``graph``: in
+    meters, resampled to its rate, mapped onto its skeleton, ready for `extend_graph`."""
+    base = Database(graph.frame_time, reference=graph.clip_motion(0), root=graph.carrier)
+    db = Database.load(*sources, unit=unit, into=base)
+    clash = sorted(set(graph.clip_names) & {c.name for c in db})
+    if clash:
+        raise DatabaseError(
+            f"the graph already has clips named {', '.join(map(repr, clash))}; "
+            "rename the new takes (a manifest's name = ...)"
+        )
+    return db
+
+
+def extend_graph(
+    graph: MotionGraph,
+    database: Database,
+    progress: bool | Callable[[int, int, str], None] = True,
+) -> MotionGraph:
+    """``graph`` with the clips of ``database`` added (make it with `takes_for`).
+
+    The result is exactly the graph `build_graph` gives for the graph's clips and the new
+    ones with the graph's own window, weights, band, threshold rule and transition method:
+    only the new pairs (the new clips against every clip and themselves) are searched; the
+    stored candidates are merged with them, then the threshold, the transitions, pruning and
+    the annotations of the edges that changed are done again. Measure-synchronous graphs,
+    and files from before graph format 5, are built again instead (the error says so).
+    ``progress`` as for `build_graph`.
+    """
+    if len(database) == 0:
+        raise DatabaseError("no takes to add")
+    if abs(database.frame_time - graph.frame_time) > 1e-9 * graph.frame_time:
+        raise DatabaseError(
+            f"the takes are at {database.frame_rate:.6g} fps, the graph at "
+            f"{1 / graph.frame_time:.6g} fps (load them with takes_for)"
+        )
+    clips = [(c.name, c.motion) for c in database]
+    styles = [c.style for c in database]
+    bar = _Bar() if progress is True else None
+    callback = bar if bar is not None else (progress if callable(progress) else None)
+    ok = False
+    try:
+        extended = _core.extend_graph(graph, clips, styles, callback)
+        ok = True
+        return extended
+    finally:
+        if bar is not None:
+            bar.close(ok)
+
+
 def load_graph(path: str | Path) -> MotionGraph:
     """Read a graph file written by `save_graph` (raises `GraphFileError` if bad)."""
     return _core.load_graph(Path(path))
@@ -457,6 +507,7 @@ __all__ = [
     "build_graph",
     "distance_matrix",
     "dumps_graph",
+    "extend_graph",
     "frame_distance",
     "frames_in_window",
     "graph_report",
@@ -466,4 +517,5 @@ __all__ = [
     "longest_without_choice",
     "playable_share",
     "save_graph",
+    "takes_for",
 ]

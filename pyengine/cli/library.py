@@ -13,9 +13,11 @@ from pyengine.database import ClapBeats, Database
 from pyengine.graph import (
     DEFAULT_WINDOW_SECONDS,
     build_graph,
+    extend_graph,
     graph_report,
     load_graph,
     save_graph,
+    takes_for,
 )
 
 if TYPE_CHECKING:
@@ -112,6 +114,8 @@ def _toml(text: str) -> str:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
+    if args.add or args.to:
+        return _add_takes(args)
     sources = args.sources or [default_data_dir() / "manifest.toml"]
     db = Database.load(*sources, unit=args.unit)
     graph = build_graph(
@@ -123,9 +127,41 @@ def _cmd_build(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         transition=args.transition,
     )
-    save_graph(graph, args.output)
-    print(f"wrote {args.output}")
+    output = args.output or Path("motion.duetgraph")
+    save_graph(graph, output)
+    print(f"wrote {output}")
     for line in graph_report(graph):
+        print(f"  {line}")
+    return 0
+
+
+def _add_takes(args: argparse.Namespace) -> int:
+    """``duet build --add TAKES... --to GRAPH``: the graph with the takes added, searching
+    only the new pairs; written over GRAPH unless ``-o`` names another file."""
+    if not (args.add and args.to):
+        raise ValueError("--add TAKES... and --to GRAPH go together")
+    own = {
+        "sources": bool(args.sources),
+        "--window": args.window != DEFAULT_WINDOW_SECONDS,
+        "--threshold": args.threshold is not None,
+        "--weight": bool(args.weight),
+        "--measure": args.measure,
+        "--transition": args.transition != TRANSITION_METHODS[0],
+    }
+    given = [name for name, set_ in own.items() if set_]
+    if given:
+        raise ValueError(
+            f"--add: {', '.join(given)} cannot be given: the takes join the "
+            f"graph with its own parameters (see duet info {args.to})"
+        )
+    graph = load_graph(args.to)
+    takes = takes_for(graph, *args.add, unit=args.unit)
+    extended = extend_graph(graph, takes, progress=not args.quiet)
+    output = args.output or args.to
+    save_graph(extended, output)
+    added = ", ".join(c.name for c in takes)
+    print(f"wrote {output}: {len(takes)} take{'s' * (len(takes) != 1)} added ({added})")
+    for line in graph_report(extended):
         print(f"  {line}")
     return 0
 
@@ -182,12 +218,25 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         "build",
         help="build a motion graph file from BVH files, folders or a manifest",
         description="Build the motion graph of a database (default: the embedded data) and "
-        "save it. Shows a progress bar; Ctrl-C stops it and writes nothing.",
+        "save it, or add takes to a graph already built (--add TAKES... --to GRAPH: only the "
+        "new pairs are searched, and the result is the graph a full build would give). Shows "
+        "a progress bar; Ctrl-C stops it and writes nothing.",
     )
     add_sources(b)
     b.add_argument(
-        "-o", "--output", type=Path, default=Path("motion.duetgraph"), help="graph file to write"
+        "-o",
+        "--output",
+        type=Path,
+        help="graph file to write (default motion.duetgraph, or the --to graph)",
     )
+    b.add_argument(
+        "--add",
+        nargs="+",
+        type=Path,
+        metavar="TAKE",
+        help="BVH files, folders or a manifest to add to the --to graph",
+    )
+    b.add_argument("--to", type=Path, metavar="GRAPH", help="the graph file --add extends")
     b.add_argument(
         "--window",
         type=float,

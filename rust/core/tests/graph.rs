@@ -375,3 +375,61 @@ fn the_inertial_offset_starts_at_the_difference_and_ends_at_zero() {
         last = now;
     }
 }
+
+/// Two graphs are the same graph: nodes, edges with their annotations, transitions, the
+/// resolved threshold and what the search found.
+fn assert_same_graph(a: &MotionGraph, b: &MotionGraph) {
+    assert_eq!(a.nodes, b.nodes);
+    assert_eq!(a.transitions, b.transitions);
+    assert_eq!(a.edges.len(), b.edges.len());
+    for (i, (x, y)) in a.edges.iter().zip(&b.edges).enumerate() {
+        assert_eq!(x, y, "edge {i}");
+    }
+    assert_eq!(a.info.threshold.to_bits(), b.info.threshold.to_bits());
+    assert_eq!(
+        (a.info.pairs, a.info.candidates, a.info.transitions_before),
+        (b.info.pairs, b.info.candidates, b.info.transitions_before)
+    );
+    assert_eq!(a.info.pruned, b.info.pruned);
+    let (ca, cb) = (
+        a.candidates.as_deref().unwrap(),
+        b.candidates.as_deref().unwrap(),
+    );
+    assert_eq!(ca.minima, cb.minima);
+    assert_eq!(ca.histogram.counts(), cb.histogram.counts());
+}
+
+#[test]
+fn adding_takes_gives_the_graph_a_full_build_gives() {
+    let clips = default_clips();
+    for rule in [Threshold::Quantile(0.005), Threshold::Coverage(0.9)] {
+        let mut p = params(&clips, None);
+        p.threshold = rule;
+        let full = MotionGraph::build(clips.clone(), &p, &Progress::default()).unwrap();
+        // Built from the first three takes, saved and read back (as `duet build --add` does),
+        // then the last two added one at a time.
+        let first = MotionGraph::build(clips[..3].to_vec(), &p, &Progress::default()).unwrap();
+        let mut g = graph_file::from_bytes(&graph_file::to_bytes(&first), "first").unwrap();
+        for c in &clips[3..] {
+            g = g.extend(vec![c.clone()], &Progress::default()).unwrap();
+        }
+        assert!(full.transitions.len() > 20, "{}", full.transitions.len());
+        assert_same_graph(&full, &g);
+    }
+    // What cannot be extended says why.
+    let full = build(None);
+    let again = full.extend(vec![default_clips().remove(0)], &Progress::default());
+    assert!(
+        again
+            .unwrap_err()
+            .to_string()
+            .contains("already in the graph")
+    );
+    let measured = build(Some(60));
+    let more = measured.extend(default_clips()[..1].to_vec(), &Progress::default());
+    assert!(
+        more.unwrap_err()
+            .to_string()
+            .contains("measure-synchronous")
+    );
+}

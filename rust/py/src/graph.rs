@@ -176,6 +176,13 @@ fn edge_kind(e: &Edge) -> &'static str {
 
 #[pymethods]
 impl PyMotionGraph {
+    /// Whether the graph keeps what its all-pairs search found, so that takes can be added
+    /// to it (`extend_graph`); free graphs built by this version do.
+    #[getter]
+    fn extendable(&self) -> bool {
+        self.inner.candidates.is_some()
+    }
+
     /// Number of nodes.
     #[getter]
     fn num_nodes(&self) -> usize {
@@ -639,20 +646,37 @@ pub fn build_graph(
         transition,
         carrier,
     };
-    let motions: Vec<(String, Arc<Motion>)> = clips
+    let clips = graph_clips(&clips, &styles);
+    let graph = with_progress(py, progress.as_ref(), |state| {
+        MotionGraph::build(clips, &params, state)
+    })?;
+    Ok(PyMotionGraph {
+        inner: Arc::new(graph),
+    })
+}
+
+/// The core's clips from `(name, motion)` pairs and their style tags.
+fn graph_clips(
+    clips: &[(String, PyRef<'_, PyMotion>)],
+    styles: &[Option<String>],
+) -> Vec<GraphClip> {
+    clips
         .iter()
-        .map(|(n, m)| (n.clone(), m.inner.clone()))
-        .collect();
+        .zip(styles)
+        .map(|((n, m), s)| GraphClip::new(n.clone(), (*m.inner).clone()).with_style(s.clone()))
+        .collect()
+}
+
+/// Run a graph job on a worker thread, reporting `(done, total, stage)` to `progress` every
+/// 100 ms; Ctrl-C (or an exception from the callback) cancels it.
+fn with_progress(
+    py: Python<'_>,
+    progress: Option<&Bound<'_, PyAny>>,
+    job: impl FnOnce(&Progress) -> Result<MotionGraph, CoreError> + Send,
+) -> PyResult<MotionGraph> {
     let state = Progress::default();
-    let result = std::thread::scope(|s| -> PyResult<MotionGraph> {
-        let worker = s.spawn(|| {
-            let clips = motions
-                .iter()
-                .zip(&styles)
-                .map(|((n, m), s)| GraphClip::new(n.clone(), (**m).clone()).with_style(s.clone()))
-                .collect();
-            MotionGraph::build(clips, &params, &state)
-        });
+    std::thread::scope(|s| -> PyResult<MotionGraph> {
+        let worker = s.spawn(|| job(&state));
         let stop = |e: PyErr| {
             state.cancel.store(true, Ordering::Relaxed);
             e
@@ -670,7 +694,7 @@ pub fn build_graph(
         while !worker.is_finished() {
             py.detach(|| std::thread::sleep(Duration::from_millis(100)));
             py.check_signals().map_err(stop)?;
-            if let Some(cb) = &progress {
+            if let Some(cb) = progress {
                 report(cb).map_err(stop)?;
             }
         }
@@ -679,12 +703,37 @@ pub fn build_graph(
             .map_err(|_| PyValueError::new_err("internal error: the graph build panicked"))?
             .map_err(crate::error::to_py)?;
         // The last word is the finished state, however short the build (a bar ends at 100%).
-        if let Some(cb) = &progress {
+        if let Some(cb) = progress {
             report(cb)?;
         }
         Ok(graph)
-    })?;
+    })
+}
+
+/// `graph` with `clips` added (see the core's `MotionGraph::extend`): the graph a full
+/// build of all the clips gives, searching only the new pairs. `progress` as for
+/// `build_graph`.
+#[pyfunction]
+#[pyo3(signature = (graph, clips, styles=None, progress=None))]
+pub fn extend_graph(
+    py: Python<'_>,
+    graph: PyRef<'_, PyMotionGraph>,
+    clips: Vec<(String, PyRef<'_, PyMotion>)>,
+    styles: Option<Vec<Option<String>>>,
+    progress: Option<Bound<'_, PyAny>>,
+) -> PyResult<PyMotionGraph> {
+    let styles = styles.unwrap_or_else(|| vec![None; clips.len()]);
+    if styles.len() != clips.len() {
+        return Err(PyValueError::new_err(format!(
+            "{} style tags for {} clips",
+            styles.len(),
+            clips.len()
+        )));
+    }
+    let old = graph.inner.clone();
+    let clips = graph_clips(&clips, &styles);
+    let extended = with_progress(py, progress.as_ref(), |state| old.extend(clips, state))?;
     Ok(PyMotionGraph {
-        inner: Arc::new(result),
+        inner: Arc::new(extended),
     })
 }

@@ -77,6 +77,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(graph::default_joint_weight, m)?)?;
     m.add_function(wrap_pyfunction!(graph::transition_candidates, m)?)?;
     m.add_function(wrap_pyfunction!(graph::build_graph, m)?)?;
+    m.add_function(wrap_pyfunction!(graph::extend_graph, m)?)?;
     m.add_function(wrap_pyfunction!(graph::load_graph, m)?)?;
     m.add_function(wrap_pyfunction!(graph::loads_graph, m)?)?;
     m.add_function(wrap_pyfunction!(graph::save_graph, m)?)?;

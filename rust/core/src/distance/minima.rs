@@ -49,6 +49,22 @@ impl Histogram {
         self.samples += other.samples;
     }
 
+    /// The count of every bin (for storing; see [`Histogram::from_counts`]).
+    #[must_use]
+    pub fn counts(&self) -> &[u64] {
+        &self.counts
+    }
+
+    /// A histogram from stored bin counts; `None` unless there are exactly as many as bins.
+    #[must_use]
+    pub fn from_counts(counts: Vec<u64>) -> Option<Self> {
+        if counts.len() != HIST_BINS {
+            return None;
+        }
+        let samples = counts.iter().try_fold(0u64, |a, &c| a.checked_add(c))?;
+        Some(Histogram { counts, samples })
+    }
+
     /// The `q`-quantile (0..1) of the sampled distances, interpolated within its bin (bins
     /// are about 3% wide); `None` without samples.
     #[must_use]

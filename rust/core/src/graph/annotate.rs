@@ -36,12 +36,43 @@ pub(super) fn head_and_effectors(sk: &Skeleton) -> (usize, Vec<usize>) {
     (head, eff)
 }
 
+/// What an edge's annotations are a function of: its clip, frames and transition (the clips
+/// and the skeleton being the same).
+type EdgeKey = (u32, u32, u32, u32, Option<(u32, u32, u32, u32, [u64; 3])>);
+
 impl MotionGraph {
-    pub(crate) fn annotate(&mut self, progress: &Progress) -> Result<(), CoreError> {
+    fn edge_key(&self, e: &super::Edge) -> EdgeKey {
+        let t = e.transition.map(|t| {
+            let t = &self.transitions[t as usize];
+            let a = t.align;
+            let bits = [a.theta.to_bits(), a.x0.to_bits(), a.z0.to_bits()];
+            (t.from_clip, t.from_frame, t.to_clip, t.to_frame, bits)
+        });
+        (e.clip, e.tail.start, e.tail.end, e.frames, t)
+    }
+
+    /// Annotate every edge; with `reuse`, a graph of the same skeleton, clips (as a prefix)
+    /// and transition method, an edge it has is copied rather than computed again.
+    pub(crate) fn annotate(
+        &mut self,
+        progress: &Progress,
+        reuse: Option<&MotionGraph>,
+    ) -> Result<(), CoreError> {
+        let known: std::collections::HashMap<EdgeKey, &Annotations> = reuse
+            .map(|g| {
+                g.edges
+                    .iter()
+                    .map(|e| (g.edge_key(e), &e.annotations))
+                    .collect()
+            })
+            .unwrap_or_default();
         let anns: Vec<Annotations> = (0..self.edges.len())
             .into_par_iter()
             .map(|e| {
-                let a = self.annotations_of(e);
+                let a = match known.get(&self.edge_key(&self.edges[e])) {
+                    Some(a) => (*a).clone(),
+                    None => self.annotations_of(e),
+                };
                 progress.advance(1).map(|()| a)
             })
             .collect::<Result<_, _>>()?;

@@ -11,7 +11,7 @@ use super::{
     Annotations, BuildInfo, Edge, Floor, GraphClip, GraphParams, MeasureSpec, MotionGraph, Node,
     Pruned, Stage, Threshold, Transition,
 };
-use crate::distance::{Progress, frame_distance, transition_candidates};
+use crate::distance::{Candidates, PairSearch, Progress, frame_distance, transition_candidates};
 use crate::error::CoreError;
 use crate::fk::forward_kinematics;
 use crate::skeleton::Skeleton;
@@ -27,77 +27,180 @@ impl MotionGraph {
         params: &GraphParams,
         progress: &Progress,
     ) -> Result<MotionGraph, CoreError> {
-        let first = clips
-            .first()
-            .ok_or_else(|| CoreError::InvalidArgument("no clips to build a graph from".into()))?;
-        let skeleton = first.motion.skeleton.clone();
-        let frame_time = first.motion.frame_time;
+        check_clips(&clips, params)?;
+        let poses = positions(&clips);
+        let views: Vec<&[Vec3]> = poses.iter().map(Vec::as_slice).collect();
+        let p = clips[0].motion.skeleton.num_joints();
+        progress.begin(Stage::DISTANCES, 0);
+        let (found, candidates) = match &params.measure {
+            None => {
+                let cand = transition_candidates(
+                    &views,
+                    p,
+                    &params.weights,
+                    params.window,
+                    params.band,
+                    progress,
+                )?;
+                (
+                    free_transitions(&clips, &views, p, params, &cand)?,
+                    Some(cand),
+                )
+            }
+            Some(m) => (measure_transitions(&clips, &views, p, params, m)?, None),
+        };
+        finish(clips, params, &found, candidates, None, progress)
+    }
+
+    /// This graph with `clips` added to its database: the graph [`MotionGraph::build`] gives
+    /// for all the clips with this graph's parameters, edge for edge, at the cost of the new
+    /// pairs only (the new clips against every clip and themselves). The stored candidates
+    /// are merged with the new ones, then the threshold, the transitions, pruning and the
+    /// annotations of edges that changed are done again.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] for a measure-synchronous graph, a graph without stored
+    /// candidates (a file from before format version 5), a clip name already in the graph, or
+    /// clips that do not fit the graph; [`CoreError::Cancelled`] if `progress` is cancelled.
+    pub fn extend(
+        &self,
+        clips: Vec<GraphClip>,
+        progress: &Progress,
+    ) -> Result<MotionGraph, CoreError> {
+        if self.info.measure_frames.is_some() {
+            return Err(CoreError::InvalidArgument(
+                "a measure-synchronous graph is not extended: its transitions are searched \
+                 among measure boundaries only, so build it again with every take"
+                    .into(),
+            ));
+        }
+        let old = self.candidates.as_ref().ok_or_else(|| {
+            CoreError::InvalidArgument(
+                "this graph does not keep its candidates (a file written before format \
+                 version 5): build it again once, then add takes to it"
+                    .into(),
+            )
+        })?;
+        if clips.is_empty() {
+            return Err(CoreError::InvalidArgument("no clips to add".into()));
+        }
         for c in &clips {
-            if c.motion.skeleton != skeleton {
+            if self.clips.iter().any(|o| o.name == c.name) {
                 return Err(CoreError::InvalidArgument(format!(
-                    "clip {:?} does not have the first clip's skeleton",
+                    "clip {:?} is already in the graph",
                     c.name
                 )));
             }
-            if (c.motion.frame_time - frame_time).abs() > 1e-9 * frame_time {
-                return Err(CoreError::InvalidArgument(format!(
-                    "clip {:?} has frame time {} s, the first clip {} s",
-                    c.name, c.motion.frame_time, frame_time
-                )));
-            }
         }
-        let k = params.window;
-        if k < 2 {
-            return Err(CoreError::InvalidArgument(format!(
-                "the window must be at least 2 frames, got {k}"
-            )));
-        }
-        if params.weights.len() != skeleton.num_joints() {
-            return Err(CoreError::InvalidArgument(format!(
-                "{} weights for {} joints",
-                params.weights.len(),
-                skeleton.num_joints()
-            )));
-        }
-        if let Some(j) = params.carrier {
-            crate::motion::check_carrier(&clips.iter().map(|c| &c.motion).collect::<Vec<_>>(), j)
-                .map_err(CoreError::InvalidArgument)?;
-        }
-        match params.threshold {
-            Threshold::Absolute(v) if !(v.is_finite() && v >= 0.0) => {
-                return Err(CoreError::InvalidArgument(format!(
-                    "an absolute threshold must be a finite distance >= 0, got {v}"
-                )));
-            }
-            Threshold::Quantile(q) if !(q > 0.0 && q <= 1.0) => {
-                return Err(CoreError::InvalidArgument(format!(
-                    "a relative threshold must be a fraction in (0, 1], got {q}"
-                )));
-            }
-            Threshold::Coverage(c) if !(c > 0.0 && c <= 1.0) => {
-                return Err(CoreError::InvalidArgument(format!(
-                    "a coverage threshold must be a share of the frames in (0, 1], got {c}"
-                )));
-            }
-            _ => {}
-        }
-        let poses: Vec<Vec<Vec3>> = clips
-            .iter()
-            .map(|c| forward_kinematics(&c.motion, false).positions)
-            .collect();
-        let views: Vec<&[Vec3]> = poses.iter().map(Vec::as_slice).collect();
-        let p = skeleton.num_joints();
-        progress.begin(Stage::DISTANCES, 0);
-        let found = match &params.measure {
-            None => free_transitions(&clips, &views, p, params, progress)?,
-            Some(m) => measure_transitions(&clips, &views, p, params, m)?,
+        let params = GraphParams {
+            window: self.info.window,
+            weights: self.info.weights.clone(),
+            threshold: self.info.threshold_rule,
+            band: self.info.band,
+            measure: None,
+            transition: self.info.transition,
+            carrier: self.info.carrier,
         };
-        progress.check()?;
-        progress.begin(Stage::TRANSITIONS, 1);
-        let mut graph = assemble(skeleton, frame_time, clips, params, &found)?;
-        progress.begin(Stage::ANNOTATIONS, graph.edges.len() as u64);
-        graph.annotate(progress)?;
-        Ok(graph)
+        let before = self.clips.len();
+        let mut all = self.clips.clone();
+        all.extend(clips);
+        check_clips(&all, &params)?;
+        let poses = positions(&all);
+        let views: Vec<&[Vec3]> = poses.iter().map(Vec::as_slice).collect();
+        let p = self.skeleton.num_joints();
+        let search = PairSearch::new(&views, p, &params.weights, params.window, params.band)?;
+        let old_frames = search.clip_starts()[before];
+        let (rows, cols) = (0..search.frames(), old_frames..search.frames());
+        progress.begin(Stage::DISTANCES, search.work(&rows, &cols));
+        // The new columns' upper half holds every new pair or its mirror image.
+        let mut cand = search
+            .candidates(rows, cols, progress)?
+            .mirrored(params.window);
+        cand.merge(old);
+        cand.sort();
+        let found = free_transitions(&all, &views, p, &params, &cand)?;
+        finish(all, &params, &found, Some(cand), Some(self), progress)
+    }
+}
+
+/// Global joint positions of every clip, frame-major (the distance's point clouds).
+fn positions(clips: &[GraphClip]) -> Vec<Vec<Vec3>> {
+    clips
+        .par_iter()
+        .map(|c| forward_kinematics(&c.motion, false).positions)
+        .collect()
+}
+
+/// Thresholds, assembly and annotations, the same for a build and an extension.
+fn finish(
+    clips: Vec<GraphClip>,
+    params: &GraphParams,
+    found: &Found,
+    candidates: Option<Candidates>,
+    reuse: Option<&MotionGraph>,
+    progress: &Progress,
+) -> Result<MotionGraph, CoreError> {
+    progress.check()?;
+    progress.begin(Stage::TRANSITIONS, 1);
+    let skeleton = clips[0].motion.skeleton.clone();
+    let frame_time = clips[0].motion.frame_time;
+    let mut graph = assemble(skeleton, frame_time, clips, params, found)?;
+    progress.begin(Stage::ANNOTATIONS, graph.edges.len() as u64);
+    graph.annotate(progress, reuse)?;
+    graph.candidates = candidates.map(std::sync::Arc::new);
+    Ok(graph)
+}
+
+/// The clips and parameters a build needs: one skeleton and frame time, a window of at least
+/// two frames, weights for every joint, a carrier that fits, a threshold that makes sense.
+fn check_clips(clips: &[GraphClip], params: &GraphParams) -> Result<(), CoreError> {
+    let first = clips
+        .first()
+        .ok_or_else(|| CoreError::InvalidArgument("no clips to build a graph from".into()))?;
+    let skeleton = &first.motion.skeleton;
+    let frame_time = first.motion.frame_time;
+    for c in clips {
+        if c.motion.skeleton != *skeleton {
+            return Err(CoreError::InvalidArgument(format!(
+                "clip {:?} does not have the first clip's skeleton",
+                c.name
+            )));
+        }
+        if (c.motion.frame_time - frame_time).abs() > 1e-9 * frame_time {
+            return Err(CoreError::InvalidArgument(format!(
+                "clip {:?} has frame time {} s, the first clip {} s",
+                c.name, c.motion.frame_time, frame_time
+            )));
+        }
+    }
+    let k = params.window;
+    if k < 2 {
+        return Err(CoreError::InvalidArgument(format!(
+            "the window must be at least 2 frames, got {k}"
+        )));
+    }
+    if params.weights.len() != skeleton.num_joints() {
+        return Err(CoreError::InvalidArgument(format!(
+            "{} weights for {} joints",
+            params.weights.len(),
+            skeleton.num_joints()
+        )));
+    }
+    if let Some(j) = params.carrier {
+        crate::motion::check_carrier(&clips.iter().map(|c| &c.motion).collect::<Vec<_>>(), j)
+            .map_err(CoreError::InvalidArgument)?;
+    }
+    match params.threshold {
+        Threshold::Absolute(v) if !(v.is_finite() && v >= 0.0) => Err(CoreError::InvalidArgument(
+            format!("an absolute threshold must be a finite distance >= 0, got {v}"),
+        )),
+        Threshold::Quantile(q) if !(q > 0.0 && q <= 1.0) => Err(CoreError::InvalidArgument(
+            format!("a relative threshold must be a fraction in (0, 1], got {q}"),
+        )),
+        Threshold::Coverage(c) if !(c > 0.0 && c <= 1.0) => Err(CoreError::InvalidArgument(
+            format!("a coverage threshold must be a share of the frames in (0, 1], got {c}"),
+        )),
+        _ => Ok(()),
     }
 }
 
@@ -122,10 +225,9 @@ fn free_transitions(
     views: &[&[Vec3]],
     p: usize,
     params: &GraphParams,
-    progress: &Progress,
+    cand: &Candidates,
 ) -> Result<Found, CoreError> {
     let k = params.window;
-    let cand = transition_candidates(views, p, &params.weights, k, params.band, progress)?;
     let off = clip_offsets(views, p);
     let locate = |g: u32| {
         let g = g as usize;

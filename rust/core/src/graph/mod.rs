@@ -439,6 +439,10 @@ pub struct MotionGraph {
     carrier: Carrier,
     /// How far a walk can carry the root, by frames (see [`MotionGraph::walk_reach`]).
     walk_reach: std::sync::OnceLock<Vec<f32>>,
+    /// What the all-pairs search of a free graph found (every local minimum, the distance
+    /// histogram), kept so that [`MotionGraph::extend`] searches only the new pairs; `None`
+    /// for measure-synchronous graphs and files written before format version 5.
+    pub candidates: Option<std::sync::Arc<crate::distance::Candidates>>,
 }
 
 /// Seconds of walks [`MotionGraph::walk_reach`] tabulates (beyond, it adds up).
@@ -638,6 +642,7 @@ impl MotionGraph {
             legs,
             carrier,
             walk_reach: std::sync::OnceLock::new(),
+            candidates: None,
         }
     }
 

@@ -15,6 +15,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::distance::{Candidates, Histogram, Minimum};
 use crate::error::CoreError;
 use crate::graph::{
     Annotations, BuildInfo, Edge, Floor, GraphClip, MotionGraph, Node, Pruned, Threshold,
@@ -25,9 +26,10 @@ use crate::motion::Motion;
 /// The file's magic bytes.
 pub const MAGIC: &[u8; 8] = b"DUETGRPH";
 /// The format version this build writes. Version 2 appends [`ExtrasV2`] to the version 1
-/// payload, version 3 [`ExtrasV3`] after it, version 4 [`ExtrasV4`]; older files still load
-/// (with no meter, with blended transitions, with no styles).
-pub const VERSION: u32 = 4;
+/// payload, version 3 [`ExtrasV3`] after it, version 4 [`ExtrasV4`], version 5 [`ExtrasV5`];
+/// older files still load (with no meter, with blended transitions, with no styles, without
+/// the candidates an extension needs).
+pub const VERSION: u32 = 5;
 /// The oldest format version this build reads.
 pub const OLDEST_VERSION: u32 = 1;
 const HEADER: usize = 8 + 4 + 4 + 8 + 4;
@@ -63,6 +65,24 @@ struct ExtrasV3 {
 struct ExtrasV4 {
     /// Each clip's style tag, in clip order.
     styles: Vec<Option<String>>,
+}
+
+/// What version 5 added, after [`ExtrasV4`]: the all-pairs search's findings, for
+/// [`MotionGraph::extend`].
+#[derive(Serialize, Deserialize)]
+struct ExtrasV5 {
+    candidates: Option<CandidatesV5>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct CandidatesV5 {
+    /// Per minimum, little-endian `from: u32`, `to: u32`, `distance: f32`.
+    #[serde(with = "serde_bytes")]
+    minima: Vec<u8>,
+    /// Every histogram bin's count, little-endian `u64`.
+    #[serde(with = "serde_bytes")]
+    histogram: Vec<u8>,
+    pairs: u64,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -139,6 +159,10 @@ fn tuple_floor(t: (f64, f64, f64)) -> Floor {
 
 /// The graph as the bytes of a graph file.
 #[must_use]
+#[allow(
+    clippy::too_many_lines,
+    reason = "one field per line of the file's layout, in order"
+)]
 pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
     let skeleton = Motion::rest(g.skeleton.clone(), g.frame_time, 0);
     let file = FileV1 {
@@ -229,6 +253,10 @@ pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
         styles: g.clips.iter().map(|c| c.style.clone()).collect(),
     };
     payload.extend(postcard::to_allocvec(&v4).unwrap_or_default());
+    let v5 = ExtrasV5 {
+        candidates: g.candidates.as_deref().map(candidates_v5),
+    };
+    payload.extend(postcard::to_allocvec(&v5).unwrap_or_default());
     let mut out = Vec::with_capacity(HEADER + payload.len());
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&VERSION.to_le_bytes());
@@ -237,6 +265,29 @@ pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
     out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
     out.extend_from_slice(&payload);
     out
+}
+
+fn candidates_v5(c: &Candidates) -> CandidatesV5 {
+    CandidatesV5 {
+        minima: c
+            .minima
+            .iter()
+            .flat_map(|m| {
+                let mut b = [0u8; 12];
+                b[..4].copy_from_slice(&m.from.to_le_bytes());
+                b[4..8].copy_from_slice(&m.to.to_le_bytes());
+                b[8..].copy_from_slice(&m.distance.to_le_bytes());
+                b
+            })
+            .collect(),
+        histogram: c
+            .histogram
+            .counts()
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect(),
+        pairs: c.pairs,
+    }
 }
 
 /// Save a graph file atomically (temporary file, then rename).
@@ -341,6 +392,11 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
             rest,
         )
     };
+    let (v5, rest) = if version >= 5 {
+        postcard::take_from_bytes::<ExtrasV5>(rest).map_err(corrupt)?
+    } else {
+        (ExtrasV5 { candidates: None }, rest)
+    };
     if !rest.is_empty() {
         return Err(bad(format!(
             "corrupt contents: {} bytes left after the graph",
@@ -354,7 +410,48 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
             file.clips.len()
         )));
     }
-    build(file, &extras, &v3, v4).map_err(bad)
+    let mut graph = build(file, &extras, &v3, v4).map_err(bad)?;
+    if let Some(c) = v5.candidates {
+        graph.candidates = Some(std::sync::Arc::new(candidates(&c, &graph).map_err(bad)?));
+    }
+    Ok(graph)
+}
+
+/// The stored candidates, checked: whole records, frames inside the database, finite
+/// distances, one count per histogram bin.
+fn candidates(c: &CandidatesV5, g: &MotionGraph) -> Result<Candidates, String> {
+    if c.minima.len() % 12 != 0 || c.histogram.len() % 8 != 0 {
+        return Err("corrupt contents: the candidates are not whole records".into());
+    }
+    let frames: usize = g.clips.iter().map(GraphClip::num_frames).sum();
+    let word = |b: &[u8]| u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+    let mut minima = Vec::with_capacity(c.minima.len() / 12);
+    for (i, r) in c.minima.chunks_exact(12).enumerate() {
+        let m = Minimum {
+            from: word(&r[..4]),
+            to: word(&r[4..8]),
+            distance: f32::from_bits(word(&r[8..])),
+        };
+        if m.from as usize >= frames || m.to as usize >= frames {
+            return Err(format!("candidate {i} points outside the clips"));
+        }
+        if !(m.distance.is_finite() && m.distance >= 0.0) {
+            return Err(format!("candidate {i}'s distance is {}", m.distance));
+        }
+        minima.push(m);
+    }
+    let counts = c
+        .histogram
+        .chunks_exact(8)
+        .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
+        .collect();
+    let histogram = Histogram::from_counts(counts)
+        .ok_or("corrupt contents: the distance histogram has the wrong number of bins")?;
+    Ok(Candidates {
+        minima,
+        histogram,
+        pairs: c.pairs,
+    })
 }
 
 /// `Err` naming the first value of `values` that is not finite.
@@ -656,7 +753,10 @@ mod tests {
         // The same graph as version 3 wrote it: no style extras, version 3 in the header.
         let tail = postcard::to_allocvec(&ExtrasV4 { styles: want })
             .unwrap()
-            .len();
+            .len()
+            + postcard::to_allocvec(&ExtrasV5 { candidates: None })
+                .unwrap()
+                .len();
         let payload = &bytes[HEADER..bytes.len() - tail];
         let mut old = MAGIC.to_vec();
         old.extend_from_slice(&3u32.to_le_bytes());
@@ -667,6 +767,73 @@ mod tests {
         let v3 = from_bytes(&old, "v3").unwrap();
         assert!(v3.clips.iter().all(|c| c.style.is_none()));
         assert_eq!(v3.edges.len(), g.edges.len());
+    }
+
+    /// The bytes of `g` with its version 5 extras replaced by `v5` (the graph has none).
+    fn with_candidates(g: &MotionGraph, v5: &ExtrasV5) -> Vec<u8> {
+        let bytes = to_bytes(g);
+        let none = postcard::to_allocvec(&ExtrasV5 { candidates: None }).unwrap();
+        let mut payload = bytes[HEADER..bytes.len() - none.len()].to_vec();
+        payload.extend(postcard::to_allocvec(v5).unwrap());
+        let mut out = bytes[..16].to_vec();
+        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+        out.extend_from_slice(&payload);
+        out
+    }
+
+    #[test]
+    fn candidates_round_trip_and_bad_ones_are_refused() {
+        let g = crate::sim::tests::graph(Some((50, 4)));
+        let minima = [(3u32, 40u32, 0.25f32), (7, 90, 1.5)];
+        let record = |(f, t, d): (u32, u32, f32)| {
+            let mut b = f.to_le_bytes().to_vec();
+            b.extend(t.to_le_bytes());
+            b.extend(d.to_le_bytes());
+            b
+        };
+        let mut counts = vec![0u64; Histogram::default().counts().len()];
+        counts[100] = 5;
+        counts[2000] = 2;
+        let v5 = |minima: Vec<u8>, counts: &[u64]| ExtrasV5 {
+            candidates: Some(CandidatesV5 {
+                minima,
+                histogram: counts.iter().flat_map(|v| v.to_le_bytes()).collect(),
+                pairs: 1234,
+            }),
+        };
+        let good: Vec<u8> = minima.iter().copied().flat_map(record).collect();
+        let back = from_bytes(&with_candidates(&g, &v5(good.clone(), &counts)), "v5").unwrap();
+        let c = back.candidates.as_deref().expect("candidates");
+        let got: Vec<_> = c
+            .minima
+            .iter()
+            .map(|m| (m.from, m.to, m.distance))
+            .collect();
+        assert_eq!(got, minima);
+        assert_eq!((c.pairs, c.histogram.samples), (1234, 7));
+        assert_eq!(c.histogram.counts(), &counts[..]);
+        // And the bytes it writes read back the same.
+        let again = from_bytes(&to_bytes(&back), "again").unwrap();
+        assert_eq!(
+            again.candidates.as_deref().unwrap().minima,
+            c.minima,
+            "a second round trip"
+        );
+        let frames: u32 = g.clips.iter().map(|c| c.num_frames() as u32).sum();
+        for (bytes, want) in [
+            (
+                record((frames, 1, 0.5)),
+                "candidate 0 points outside the clips",
+            ),
+            (record((1, 2, f32::NAN)), "candidate 0's distance is NaN"),
+            (good[..11].to_vec(), "not whole records"),
+        ] {
+            let msg = refused(&with_candidates(&g, &v5(bytes, &counts)));
+            assert!(msg.contains(want), "{msg}");
+        }
+        let msg = refused(&with_candidates(&g, &v5(good, &counts[1..])));
+        assert!(msg.contains("wrong number of bins"), "{msg}");
     }
 
     #[test]

@@ -89,7 +89,7 @@ pub(crate) fn graph(measure: Option<(usize, u32)>) -> Arc<MotionGraph> {
     };
     let sk = clips[0].motion.skeleton.clone();
     let mut g = MotionGraph::from_parts(sk, 0.01, clips, nodes, edges, transitions, info);
-    g.annotate(&Progress::default()).unwrap();
+    g.annotate(&Progress::default(), None).unwrap();
     Arc::new(g)
 }
 
