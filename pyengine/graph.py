@@ -296,6 +296,8 @@ def build_graph(
     band: float | None = None,
     progress: bool | Callable[[int, int, str], None] = True,
     transition: str = TRANSITION_METHODS[0],
+    cluster: str | None = None,
+    workers: int | None = None,
 ) -> MotionGraph:
     """Build the motion graph of a database.
 
@@ -310,6 +312,10 @@ def build_graph(
     - ``transition``: how transitions play, one of `pyengine._core.TRANSITION_METHODS`:
       ``"blend"`` (Kovar's ease-in/out blend, the default) or ``"inertialize"`` (Holden's:
       the destination at once, the difference decaying over the window).
+    - ``cluster``: the address of a Dask scheduler (``tcp://host:8786``) whose workers run
+      the all-pairs search of a free graph; ``workers``: run it on a local cluster of that
+      many processes instead. The graph is identical to a build without them
+      (`pyengine.distributed`).
     - ``progress``: ``True`` for a progress bar on stderr, ``False`` for none, or a callable
       ``(done, total, stage)``. Ctrl-C stops the build with `KeyboardInterrupt`.
     """
@@ -340,8 +346,21 @@ def build_graph(
     try:
         named = carrier if database.root is not None else None
         styles = [c.style for c in database]
+        found = None
+        if cluster is not None or workers is not None:
+            if spec is not None:
+                raise ValueError(
+                    "a measure-synchronous graph compares measure boundaries only, which "
+                    "is quick: build it without a cluster"
+                )
+            from pyengine import distributed
+
+            motions = [m for _, m in clips]
+            found = distributed.search(
+                motions, w, k, band_frames, cluster=cluster, workers=workers, progress=callback
+            )
         graph = _core.build_graph(
-            clips, k, w, rule, band_frames, spec, callback, transition, named, styles
+            clips, k, w, rule, band_frames, spec, callback, transition, named, styles, found
         )
         ok = True
         return graph

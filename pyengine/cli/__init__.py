@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-FRONTEND_EXTRAS = ("monitor", "stage", "view3d")
+OPTIONAL_EXTRAS = ("monitor", "stage", "view3d", "cluster")
 """The optional installs a missing module may come from (pyproject.toml lists what each
 holds; the installed metadata is read, so the two cannot disagree)."""
 
@@ -53,7 +53,7 @@ def missing_module_hint(module: str, wanted: str | None = None) -> str:
         requires = []
     for req in requires:
         m = re.match(r"\s*([A-Za-z0-9_.-]+).*extra\s*==\s*['\"]([^'\"]+)['\"]", req)
-        if m is None or m.group(2) not in FRONTEND_EXTRAS:
+        if m is None or m.group(2) not in OPTIONAL_EXTRAS:
             continue
         dist = m.group(1).lower().replace("_", "-")
         if dist == top or dist.startswith(top + "-"):

@@ -23,6 +23,17 @@ def threshold(text: str) -> float | str:
         ) from None
 
 
+def positive_int(text: str) -> int:
+    """A whole number above zero."""
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number above 0, got {text!r}")
+    return v
+
+
 def positive(text: str) -> float:
     """A finite number above zero."""
     try:

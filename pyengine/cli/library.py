@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from pyengine._core import FOOT_LOCK_MODES, TRANSITION_METHODS
-from pyengine.cli.args import add_sources, positive, threshold, weight
+from pyengine.cli.args import add_sources, positive, positive_int, threshold, weight
 from pyengine.data import default_data_dir
 from pyengine.database import ClapBeats, Database
 from pyengine.graph import (
@@ -126,6 +126,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
         measure=True if args.measure else None,
         progress=not args.quiet,
         transition=args.transition,
+        cluster=args.cluster,
+        workers=args.workers,
     )
     output = args.output or Path("motion.duetgraph")
     save_graph(graph, output)
@@ -147,6 +149,8 @@ def _add_takes(args: argparse.Namespace) -> int:
         "--weight": bool(args.weight),
         "--measure": args.measure,
         "--transition": args.transition != TRANSITION_METHODS[0],
+        "--cluster": args.cluster is not None,
+        "--workers": args.workers is not None,
     }
     given = [name for name, set_ in own.items() if set_]
     if given:
@@ -237,6 +241,18 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         help="BVH files, folders or a manifest to add to the --to graph",
     )
     b.add_argument("--to", type=Path, metavar="GRAPH", help="the graph file --add extends")
+    where = b.add_mutually_exclusive_group()
+    where.add_argument(
+        "--cluster",
+        metavar="tcp://HOST:8786",
+        help="run the all-pairs search on this Dask scheduler's workers (the same graph)",
+    )
+    where.add_argument(
+        "--workers",
+        type=positive_int,
+        metavar="N",
+        help="run the all-pairs search on a local Dask cluster of N processes",
+    )
     b.add_argument(
         "--window",
         type=float,

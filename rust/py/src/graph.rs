@@ -584,13 +584,14 @@ pub fn loads_graph(py: Python<'_>, data: &[u8], name: &str) -> PyResult<PyMotion
 /// `threshold` is `("absolute", D)`, `("quantile", q)` or `("coverage", share)`; `measure` is
 /// `(frames per measure, beats per measure or None, first downbeat frame of each clip)`;
 /// `transition` one of `TRANSITION_METHODS`; `carrier` the joint index the database names as
-/// carrying the body (None: detected); `styles` each clip's style tag (None: untagged).
-/// `progress(done, total, stage name)` is called
+/// carrying the body (None: detected); `styles` each clip's style tag (None: untagged);
+/// `candidates` the whole matrix's, when the search ran elsewhere (`PairSearch` blocks,
+/// merged and mirrored). `progress(done, total, stage name)` is called
 /// about ten times a second from the calling thread; Ctrl-C stops the build.
 #[pyfunction]
 #[pyo3(signature = (
     clips, window, weights, threshold, band, measure = None, progress = None,
-    transition = "blend", carrier = None, styles = None
+    transition = "blend", carrier = None, styles = None, candidates = None
 ))]
 #[allow(
     clippy::too_many_arguments,
@@ -608,6 +609,7 @@ pub fn build_graph(
     transition: &str,
     carrier: Option<usize>,
     styles: Option<Vec<Option<String>>>,
+    candidates: Option<PyRef<'_, crate::search::PyCandidates>>,
 ) -> PyResult<PyMotionGraph> {
     let styles = styles.unwrap_or_else(|| vec![None; clips.len()]);
     if styles.len() != clips.len() {
@@ -647,8 +649,9 @@ pub fn build_graph(
         carrier,
     };
     let clips = graph_clips(&clips, &styles);
+    let found = candidates.map(|c| (*c.inner).clone());
     let graph = with_progress(py, progress.as_ref(), |state| {
-        MotionGraph::build(clips, &params, state)
+        MotionGraph::build_with(clips, &params, found, state)
     })?;
     Ok(PyMotionGraph {
         inner: Arc::new(graph),

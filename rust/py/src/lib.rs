@@ -16,6 +16,7 @@ mod gil;
 mod graph;
 mod motion;
 mod qualities;
+mod search;
 mod sim;
 mod style;
 mod writer;
@@ -31,6 +32,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("GraphFileError", py.get_type::<error::GraphFileError>())?;
     m.add_class::<motion::PyMotion>()?;
     m.add_class::<graph::PyMotionGraph>()?;
+    m.add_class::<search::PyPairSearch>()?;
+    m.add_class::<search::PyCandidates>()?;
     m.add_class::<sim::PySim>()?;
     m.add_class::<sim::PyCommitments>()?;
     m.add_class::<qualities::PyQualityTracker>()?;

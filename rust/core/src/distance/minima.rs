@@ -124,6 +124,73 @@ impl Candidates {
         self.minima.sort_by_key(|m| (m.from, m.to));
     }
 
+    /// The bytes [`Candidates::from_bytes`] reads: little-endian `pairs: u64`, the number
+    /// of minima `u64`, each minimum as `from: u32, to: u32, distance: f32`, then every
+    /// histogram bin's count `u64` (the graph file stores them, a cluster's workers send them).
+    #[must_use]
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(16 + 12 * self.minima.len() + 8 * HIST_BINS);
+        out.extend_from_slice(&self.pairs.to_le_bytes());
+        out.extend_from_slice(&(self.minima.len() as u64).to_le_bytes());
+        for m in &self.minima {
+            out.extend_from_slice(&m.from.to_le_bytes());
+            out.extend_from_slice(&m.to.to_le_bytes());
+            out.extend_from_slice(&m.distance.to_le_bytes());
+        }
+        for c in &self.histogram.counts {
+            out.extend_from_slice(&c.to_le_bytes());
+        }
+        out
+    }
+
+    /// Candidates from [`Candidates::to_bytes`], checked: whole records, frames below
+    /// `frames`, finite distances >= 0, one count per histogram bin.
+    ///
+    /// # Errors
+    /// A message naming what is wrong.
+    pub fn from_bytes(bytes: &[u8], frames: usize) -> Result<Candidates, String> {
+        let u64_at = |at: usize| -> Option<u64> {
+            let b: [u8; 8] = bytes.get(at..at + 8)?.try_into().ok()?;
+            Some(u64::from_le_bytes(b))
+        };
+        let short = || "the candidates are not whole records".to_string();
+        let pairs = u64_at(0).ok_or_else(short)?;
+        let n = usize::try_from(u64_at(8).ok_or_else(short)?).map_err(|_| short())?;
+        let hist_at = n
+            .checked_mul(12)
+            .and_then(|v| v.checked_add(16))
+            .ok_or_else(short)?;
+        if bytes.len() != hist_at.saturating_add(8 * HIST_BINS) {
+            return Err(short());
+        }
+        let word = |b: &[u8]| u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        let mut minima = Vec::with_capacity(n);
+        for (i, r) in bytes[16..hist_at].chunks_exact(12).enumerate() {
+            let m = Minimum {
+                from: word(&r[..4]),
+                to: word(&r[4..8]),
+                distance: f32::from_bits(word(&r[8..])),
+            };
+            if m.from as usize >= frames || m.to as usize >= frames {
+                return Err(format!("candidate {i} points outside the clips"));
+            }
+            if !(m.distance.is_finite() && m.distance >= 0.0) {
+                return Err(format!("candidate {i}'s distance is {}", m.distance));
+            }
+            minima.push(m);
+        }
+        let counts = bytes[hist_at..]
+            .chunks_exact(8)
+            .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
+            .collect();
+        let histogram = Histogram::from_counts(counts).ok_or("the distance histogram overflows")?;
+        Ok(Candidates {
+            minima,
+            histogram,
+            pairs,
+        })
+    }
+
     /// The minima of the whole matrix from those of its upper half (what [`PairSearch`]
     /// finds): each off the diagonal and its mirror image, `D(A_i, B_j) = D(A_{j-k+1},
     /// B_{i+k-1})` with the same windows swapped; sorted. Pairs and histogram already count
@@ -341,6 +408,33 @@ impl PairSearch {
         })
     }
 
+    /// [`PairSearch::candidates`] of one block searched as one strip, on the calling thread
+    /// (for a caller that spreads strips itself, as a cluster's workers do).
+    ///
+    /// # Errors
+    /// [`CoreError::Cancelled`] if `progress` is cancelled.
+    pub fn strip_candidates(
+        &self,
+        rows: Range<usize>,
+        cols: Range<usize>,
+        progress: &Progress,
+    ) -> Result<Candidates, CoreError> {
+        let k = self.prep.window;
+        let cols = self.clamp(&cols);
+        let own = cols.start.max(k.saturating_sub(1))..cols.end;
+        let rows = self.upper_rows(&rows, &cols);
+        if rows.is_empty() || cols.is_empty() {
+            return Ok(Candidates::default());
+        }
+        let mut sink = MinimaSink::new(own, rows.clone(), k);
+        strip::<f32, _>(
+            &self.prep, &self.prep, self.band, true, rows, cols, &mut sink, progress,
+        )?;
+        let mut out = sink.out;
+        out.sort();
+        Ok(out)
+    }
+
     /// Frames of all the clips together (the matrix's rows are window starts, its columns
     /// window ends, both frame indices below this).
     #[must_use]
@@ -405,22 +499,10 @@ impl PairSearch {
         cols: Range<usize>,
         progress: &Progress,
     ) -> Result<Candidates, CoreError> {
-        let k = self.prep.window;
         let found: Vec<Candidates> = self
             .strips(self.clamp(&cols))
             .into_par_iter()
-            .map(|c| {
-                let own = c.start.max(k.saturating_sub(1))..c.end;
-                let rows = self.upper_rows(&rows, &c);
-                if rows.is_empty() {
-                    return Ok(Candidates::default());
-                }
-                let mut sink = MinimaSink::new(own, rows.clone(), k);
-                strip::<f32, _>(
-                    &self.prep, &self.prep, self.band, true, rows, c, &mut sink, progress,
-                )
-                .map(|()| sink.out)
-            })
+            .map(|c| self.strip_candidates(rows.clone(), c, progress))
             .collect::<Result<_, _>>()?;
         let mut all = Candidates::default();
         for f in &found {

@@ -27,27 +27,61 @@ impl MotionGraph {
         params: &GraphParams,
         progress: &Progress,
     ) -> Result<MotionGraph, CoreError> {
+        Self::build_with(clips, params, None, progress)
+    }
+
+    /// [`MotionGraph::build`] of a free graph whose all-pairs search was done elsewhere (by
+    /// [`PairSearch`] blocks, on a cluster's workers, merged and mirrored): `candidates` must
+    /// be the whole matrix's, for these clips laid end to end and these parameters.
+    ///
+    /// # Errors
+    /// As [`MotionGraph::build`], and [`CoreError::InvalidArgument`] for a
+    /// measure-synchronous graph or candidates outside the clips.
+    pub fn build_with(
+        clips: Vec<GraphClip>,
+        params: &GraphParams,
+        candidates: Option<Candidates>,
+        progress: &Progress,
+    ) -> Result<MotionGraph, CoreError> {
         check_clips(&clips, params)?;
         let poses = positions(&clips);
         let views: Vec<&[Vec3]> = poses.iter().map(Vec::as_slice).collect();
         let p = clips[0].motion.skeleton.num_joints();
         progress.begin(Stage::DISTANCES, 0);
-        let (found, candidates) = match &params.measure {
-            None => {
-                let cand = transition_candidates(
-                    &views,
-                    p,
-                    &params.weights,
-                    params.window,
-                    params.band,
-                    progress,
-                )?;
+        let (found, candidates) = match (&params.measure, candidates) {
+            (None, given) => {
+                let cand = match given {
+                    Some(c) => {
+                        let frames: usize = clips.iter().map(GraphClip::num_frames).sum();
+                        if c.minima.iter().any(|m| m.from.max(m.to) as usize >= frames) {
+                            return Err(CoreError::InvalidArgument(
+                                "the candidates point outside the clips: they were searched \
+                                 over other clips"
+                                    .into(),
+                            ));
+                        }
+                        c
+                    }
+                    None => transition_candidates(
+                        &views,
+                        p,
+                        &params.weights,
+                        params.window,
+                        params.band,
+                        progress,
+                    )?,
+                };
                 (
                     free_transitions(&clips, &views, p, params, &cand)?,
                     Some(cand),
                 )
             }
-            Some(m) => (measure_transitions(&clips, &views, p, params, m)?, None),
+            (Some(_), Some(_)) => {
+                return Err(CoreError::InvalidArgument(
+                    "a measure-synchronous graph searches its measure boundaries itself".into(),
+                ));
+            }
+            (Some(m), None) => (measure_transitions(&clips, &views, p, params, m)?, None),
         };
         finish(clips, params, &found, candidates, None, progress)
     }

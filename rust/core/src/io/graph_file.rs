@@ -15,7 +15,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::distance::{Candidates, Histogram, Minimum};
+use crate::distance::Candidates;
 use crate::error::CoreError;
 use crate::graph::{
     Annotations, BuildInfo, Edge, Floor, GraphClip, MotionGraph, Node, Pruned, Threshold,
@@ -67,22 +67,12 @@ struct ExtrasV4 {
     styles: Vec<Option<String>>,
 }
 
-/// What version 5 added, after [`ExtrasV4`]: the all-pairs search's findings, for
-/// [`MotionGraph::extend`].
+/// What version 5 added, after [`ExtrasV4`]: the all-pairs search's findings
+/// ([`Candidates::to_bytes`]), for [`MotionGraph::extend`].
 #[derive(Serialize, Deserialize)]
 struct ExtrasV5 {
-    candidates: Option<CandidatesV5>,
-}
-
-#[derive(Serialize, Deserialize)]
-struct CandidatesV5 {
-    /// Per minimum, little-endian `from: u32`, `to: u32`, `distance: f32`.
     #[serde(with = "serde_bytes")]
-    minima: Vec<u8>,
-    /// Every histogram bin's count, little-endian `u64`.
-    #[serde(with = "serde_bytes")]
-    histogram: Vec<u8>,
-    pairs: u64,
+    candidates: Option<Vec<u8>>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -254,7 +244,7 @@ pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
     };
     payload.extend(postcard::to_allocvec(&v4).unwrap_or_default());
     let v5 = ExtrasV5 {
-        candidates: g.candidates.as_deref().map(candidates_v5),
+        candidates: g.candidates.as_deref().map(Candidates::to_bytes),
     };
     payload.extend(postcard::to_allocvec(&v5).unwrap_or_default());
     let mut out = Vec::with_capacity(HEADER + payload.len());
@@ -265,29 +255,6 @@ pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
     out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
     out.extend_from_slice(&payload);
     out
-}
-
-fn candidates_v5(c: &Candidates) -> CandidatesV5 {
-    CandidatesV5 {
-        minima: c
-            .minima
-            .iter()
-            .flat_map(|m| {
-                let mut b = [0u8; 12];
-                b[..4].copy_from_slice(&m.from.to_le_bytes());
-                b[4..8].copy_from_slice(&m.to.to_le_bytes());
-                b[8..].copy_from_slice(&m.distance.to_le_bytes());
-                b
-            })
-            .collect(),
-        histogram: c
-            .histogram
-            .counts()
-            .iter()
-            .flat_map(|v| v.to_le_bytes())
-            .collect(),
-        pairs: c.pairs,
-    }
 }
 
 /// Save a graph file atomically (temporary file, then rename).
@@ -315,6 +282,10 @@ pub fn load(path: &Path) -> Result<MotionGraph, CoreError> {
 ///
 /// # Errors
 /// See [`load`].
+#[allow(
+    clippy::too_many_lines,
+    reason = "the file's layout checked in order, one version's extras after another"
+)]
 pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
     let bad = |message: String| CoreError::GraphFile {
         path: name.to_string(),
@@ -412,46 +383,12 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
     }
     let mut graph = build(file, &extras, &v3, v4).map_err(bad)?;
     if let Some(c) = v5.candidates {
-        graph.candidates = Some(std::sync::Arc::new(candidates(&c, &graph).map_err(bad)?));
+        let frames = graph.clips.iter().map(GraphClip::num_frames).sum();
+        let found = Candidates::from_bytes(&c, frames)
+            .map_err(|e| bad(format!("corrupt contents: {e}")))?;
+        graph.candidates = Some(std::sync::Arc::new(found));
     }
     Ok(graph)
-}
-
-/// The stored candidates, checked: whole records, frames inside the database, finite
-/// distances, one count per histogram bin.
-fn candidates(c: &CandidatesV5, g: &MotionGraph) -> Result<Candidates, String> {
-    if c.minima.len() % 12 != 0 || c.histogram.len() % 8 != 0 {
-        return Err("corrupt contents: the candidates are not whole records".into());
-    }
-    let frames: usize = g.clips.iter().map(GraphClip::num_frames).sum();
-    let word = |b: &[u8]| u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-    let mut minima = Vec::with_capacity(c.minima.len() / 12);
-    for (i, r) in c.minima.chunks_exact(12).enumerate() {
-        let m = Minimum {
-            from: word(&r[..4]),
-            to: word(&r[4..8]),
-            distance: f32::from_bits(word(&r[8..])),
-        };
-        if m.from as usize >= frames || m.to as usize >= frames {
-            return Err(format!("candidate {i} points outside the clips"));
-        }
-        if !(m.distance.is_finite() && m.distance >= 0.0) {
-            return Err(format!("candidate {i}'s distance is {}", m.distance));
-        }
-        minima.push(m);
-    }
-    let counts = c
-        .histogram
-        .chunks_exact(8)
-        .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
-        .collect();
-    let histogram = Histogram::from_counts(counts)
-        .ok_or("corrupt contents: the distance histogram has the wrong number of bins")?;
-    Ok(Candidates {
-        minima,
-        histogram,
-        pairs: c.pairs,
-    })
 }
 
 /// `Err` naming the first value of `values` that is not finite.
@@ -784,56 +721,54 @@ mod tests {
 
     #[test]
     fn candidates_round_trip_and_bad_ones_are_refused() {
+        use crate::distance::{Histogram, Minimum};
         let g = crate::sim::tests::graph(Some((50, 4)));
-        let minima = [(3u32, 40u32, 0.25f32), (7, 90, 1.5)];
-        let record = |(f, t, d): (u32, u32, f32)| {
-            let mut b = f.to_le_bytes().to_vec();
-            b.extend(t.to_le_bytes());
-            b.extend(d.to_le_bytes());
-            b
-        };
-        let mut counts = vec![0u64; Histogram::default().counts().len()];
+        let mut counts = Histogram::default().counts().to_vec();
         counts[100] = 5;
         counts[2000] = 2;
-        let v5 = |minima: Vec<u8>, counts: &[u64]| ExtrasV5 {
-            candidates: Some(CandidatesV5 {
-                minima,
-                histogram: counts.iter().flat_map(|v| v.to_le_bytes()).collect(),
-                pairs: 1234,
-            }),
+        let make = |minima: Vec<(u32, u32, f32)>| Candidates {
+            minima: minima
+                .into_iter()
+                .map(|(from, to, distance)| Minimum { from, to, distance })
+                .collect(),
+            histogram: Histogram::from_counts(counts.clone()).unwrap(),
+            pairs: 1234,
         };
-        let good: Vec<u8> = minima.iter().copied().flat_map(record).collect();
-        let back = from_bytes(&with_candidates(&g, &v5(good.clone(), &counts)), "v5").unwrap();
+        let store = |c: &Candidates| ExtrasV5 {
+            candidates: Some(c.to_bytes()),
+        };
+        let good = make(vec![(3, 40, 0.25), (7, 90, 1.5)]);
+        let back = from_bytes(&with_candidates(&g, &store(&good)), "v5").unwrap();
         let c = back.candidates.as_deref().expect("candidates");
-        let got: Vec<_> = c
-            .minima
-            .iter()
-            .map(|m| (m.from, m.to, m.distance))
-            .collect();
-        assert_eq!(got, minima);
+        assert_eq!(c.minima, good.minima);
         assert_eq!((c.pairs, c.histogram.samples), (1234, 7));
         assert_eq!(c.histogram.counts(), &counts[..]);
         // And the bytes it writes read back the same.
         let again = from_bytes(&to_bytes(&back), "again").unwrap();
-        assert_eq!(
-            again.candidates.as_deref().unwrap().minima,
-            c.minima,
-            "a second round trip"
-        );
+        assert_eq!(again.candidates.as_deref().unwrap().minima, c.minima);
         let frames: u32 = g.clips.iter().map(|c| c.num_frames() as u32).sum();
-        for (bytes, want) in [
+        for (bad, want) in [
             (
-                record((frames, 1, 0.5)),
+                make(vec![(frames, 1, 0.5)]),
                 "candidate 0 points outside the clips",
             ),
-            (record((1, 2, f32::NAN)), "candidate 0's distance is NaN"),
-            (good[..11].to_vec(), "not whole records"),
+            (
+                make(vec![(1, 2, f32::NAN)]),
+                "candidate 0's distance is NaN",
+            ),
         ] {
-            let msg = refused(&with_candidates(&g, &v5(bytes, &counts)));
+            let msg = refused(&with_candidates(&g, &store(&bad)));
             assert!(msg.contains(want), "{msg}");
         }
-        let msg = refused(&with_candidates(&g, &v5(good, &counts[1..])));
-        assert!(msg.contains("wrong number of bins"), "{msg}");
+        let mut cut = good.to_bytes();
+        cut.pop();
+        let msg = refused(&with_candidates(
+            &g,
+            &ExtrasV5 {
+                candidates: Some(cut),
+            },
+        ));
+        assert!(msg.contains("not whole records"), "{msg}");
     }
 
     #[test]
