@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -298,6 +299,7 @@ def build_graph(
     transition: str = TRANSITION_METHODS[0],
     cluster: str | None = None,
     workers: int | None = None,
+    analysis_rate: float | None = None,
 ) -> MotionGraph:
     """Build the motion graph of a database.
 
@@ -316,6 +318,11 @@ def build_graph(
       the all-pairs search of a free graph; ``workers``: run it on a local cluster of that
       many processes instead. The graph is identical to a build without them
       (`pyengine.distributed`).
+    - ``analysis_rate``: frames per second to search distances at (a free graph of a
+      high-rate database: 30 for 120 fps takes searches every 4th frame, about 1/16 of the
+      pairs); the minima found are refined at the full rate, where the threshold, the
+      alignments and the blends are computed. Some transitions the full search finds are
+      missed (`analysis_report` counts them). ``None``: every frame.
     - ``progress``: ``True`` for a progress bar on stderr, ``False`` for none, or a callable
       ``(done, total, stage)``. Ctrl-C stops the build with `KeyboardInterrupt`.
     """
@@ -330,6 +337,7 @@ def build_graph(
         else (DEFAULT_MEASURE_THRESHOLD if spec else DEFAULT_THRESHOLD)
     )
     band_frames = k if band is None else max(0, round(band / ft))
+    stride = analysis_stride(database.frame_rate, analysis_rate, k)
     names = database.joint_names
     carrier = names.index(database.carrier)
     w = joint_weights(names, weights, carrier, database.reference.parents.tolist())
@@ -360,13 +368,127 @@ def build_graph(
                 motions, w, k, band_frames, cluster=cluster, workers=workers, progress=callback
             )
         graph = _core.build_graph(
-            clips, k, w, rule, band_frames, spec, callback, transition, named, styles, found
+            clips,
+            k,
+            w,
+            rule,
+            band_frames,
+            spec,
+            callback,
+            transition,
+            named,
+            styles,
+            found,
+            stride,
         )
         ok = True
         return graph
     finally:
         if bar is not None:
             bar.close(ok)
+
+
+def analysis_stride(frame_rate: float, analysis_rate: float | None, window: int) -> int:
+    """Every how many frames a search at ``analysis_rate`` fps looks (1 for ``None``)."""
+    if analysis_rate is None:
+        return 1
+    if not (math.isfinite(analysis_rate) and analysis_rate > 0):
+        raise ValueError(f"an analysis rate must be a positive number of fps, got {analysis_rate}")
+    stride = max(1, round(frame_rate / analysis_rate))
+    if stride > window // 2:
+        raise ValueError(
+            f"an analysis rate of {analysis_rate:g} fps is too coarse for a {window}-frame "
+            f"window at {frame_rate:.6g} fps (at least {frame_rate / (window // 2):.3g} fps)"
+        )
+    return stride
+
+
+@dataclass(frozen=True)
+class AnalysisReport:
+    """What a search at an analysis rate found against the search of every frame, both with
+    the full search's threshold (`analysis_report`)."""
+
+    full_seconds: float
+    coarse_seconds: float
+    stride: int
+    threshold: float
+    full: int
+    """Transitions under the threshold the full-rate search finds (before pruning)."""
+    kept: int
+    """Of those, the ones the coarse search finds too (the same frame pair)."""
+    near: int
+    """Of the missed, those the coarse search finds within a frame of the pair."""
+    extra: int
+    """Transitions under the threshold the coarse search finds that the full one does not."""
+
+    @property
+    def missed(self) -> int:
+        return self.full - self.kept
+
+    @property
+    def kept_share(self) -> float:
+        return self.kept / max(self.full, 1)
+
+    @property
+    def speedup(self) -> float:
+        return self.full_seconds / max(self.coarse_seconds, 1e-9)
+
+    def lines(self) -> list[str]:
+        return [
+            f"full rate: {self.full_seconds:.3f} s; every {_ordinal(self.stride)} frame: "
+            f"{self.coarse_seconds:.3f} s ({self.speedup:.1f}x faster)",
+            f"threshold D <= {self.threshold:.6g}: the full search finds {self.full} "
+            f"transitions, the coarse one keeps {self.kept} ({self.kept_share:.1%}) and "
+            f"misses {self.missed} ({self.near} of them within a frame); "
+            f"{self.extra} it finds are not among the full search's",
+        ]
+
+
+def _under(graph: MotionGraph, threshold: float) -> set[tuple[int, int]]:
+    """The frame pairs of the candidates under ``threshold`` whose destination goes on."""
+    found = graph.search_candidates()
+    if found is None:
+        raise ValueError("the graph keeps no candidates (a measure-synchronous graph?)")
+    ends = np.cumsum([graph.clip_motion(c).num_frames for c in range(len(graph.clip_names))])
+    m = found.minima()
+    keep = m[:, 2] <= threshold
+    to = m[:, 1].astype(np.int64)
+    clip_end = ends[np.searchsorted(ends, to, side="right")]
+    keep &= to + 1 < clip_end
+    return {(int(a), int(b)) for a, b in m[keep, :2]}
+
+
+def analysis_report(
+    database: Database, analysis_rate: float, threshold: float | str | None = None
+) -> AnalysisReport:
+    """Build ``database``'s free graph at the full rate and at ``analysis_rate`` (the latter
+    with the former's resolved threshold, as an absolute one) and compare the transitions
+    each finds under that threshold, before pruning."""
+    import time
+
+    t = time.perf_counter()
+    full = build_graph(database, threshold=threshold, progress=False)
+    full_seconds = time.perf_counter() - t
+    t = time.perf_counter()
+    coarse = build_graph(
+        database, threshold=full.threshold, progress=False, analysis_rate=analysis_rate
+    )
+    coarse_seconds = time.perf_counter() - t
+    a, b = _under(full, full.threshold), _under(coarse, full.threshold)
+    missed = a - b
+    near = sum(
+        1 for i, j in missed if any((i + di, j + dj) in b for di in (-1, 0, 1) for dj in (-1, 0, 1))
+    )
+    return AnalysisReport(
+        full_seconds=full_seconds,
+        coarse_seconds=coarse_seconds,
+        stride=coarse.analysis_stride,
+        threshold=full.threshold,
+        full=len(a),
+        kept=len(a & b),
+        near=near,
+        extra=len(b - a),
+    )
 
 
 def takes_for(graph: MotionGraph, *sources: str | Path, unit: str | None = None) -> Database:
@@ -447,6 +569,7 @@ def graph_report(graph: MotionGraph) -> list[str]:
     frames = graph.database_frames
     playable = playable_share(graph)
     meter = f", {graph.measure_beats} beats" if graph.measure_beats else ""
+    stride = graph.analysis_stride
     kind = (
         f"measure-synchronous, {graph.measure_frames} frames per measure{meter}"
         if graph.measure_frames
@@ -462,6 +585,14 @@ def graph_report(graph: MotionGraph) -> list[str]:
         f"threshold D <= {graph.threshold:.6g} ({how}; RMS point distance {rms * 100:.2f} cm)",
         f"candidates {graph.candidates} from {graph.pairs} frame pairs, "
         f"{graph.transitions_before_pruning} under the threshold",
+        *(
+            [
+                f"searched at {1 / (graph.frame_time * stride):.3g} fps (every "
+                f"{_ordinal(stride)} frame), minima refined at the full rate"
+            ]
+            if stride > 1
+            else []
+        ),
         f"pruned to the largest strongly connected component: {pruned.nodes} nodes, "
         f"{pruned.edges} edges, {pruned.transitions} transitions, {pruned.frames} "
         f"of {frames} database frames ({100 * pruned.frames / max(frames, 1):.1f}%)",
@@ -520,9 +651,12 @@ __all__ = [
     "DEFAULT_THRESHOLD",
     "DEFAULT_WINDOW_SECONDS",
     "STAGES",
+    "AnalysisReport",
     "FrameDistance",
     "GraphFileError",
     "MotionGraph",
+    "analysis_report",
+    "analysis_stride",
     "build_graph",
     "distance_matrix",
     "dumps_graph",

@@ -128,6 +128,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
         transition=args.transition,
         cluster=args.cluster,
         workers=args.workers,
+        analysis_rate=args.analysis_rate,
     )
     output = args.output or Path("motion.duetgraph")
     save_graph(graph, output)
@@ -151,6 +152,7 @@ def _add_takes(args: argparse.Namespace) -> int:
         "--transition": args.transition != TRANSITION_METHODS[0],
         "--cluster": args.cluster is not None,
         "--workers": args.workers is not None,
+        "--analysis-rate": args.analysis_rate is not None,
     }
     given = [name for name, set_ in own.items() if set_]
     if given:
@@ -241,6 +243,13 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         help="BVH files, folders or a manifest to add to the --to graph",
     )
     b.add_argument("--to", type=Path, metavar="GRAPH", help="the graph file --add extends")
+    b.add_argument(
+        "--analysis-rate",
+        type=positive,
+        metavar="FPS",
+        help="search distances at this rate (30 for 120 fps takes: about 1/16 of the pairs), "
+        "refining the minima at the full rate; a few transitions are missed",
+    )
     where = b.add_mutually_exclusive_group()
     where.add_argument(
         "--cluster",

@@ -43,6 +43,7 @@ fn main() {
         }),
         transition: duet_core::graph::TransitionMethod::Blend,
         carrier: None,
+        analysis: 1,
     };
     let t = Instant::now();
     let g = MotionGraph::build(clips, &params, &Progress::default()).expect("graph");

@@ -41,6 +41,7 @@ fn params(clips: &[GraphClip], measure: Option<usize>) -> GraphParams {
         }),
         transition: duet_core::graph::TransitionMethod::Blend,
         carrier: None,
+        analysis: 1,
     }
 }
 

@@ -180,7 +180,22 @@ impl PyMotionGraph {
     /// to it (`extend_graph`); free graphs built by this version do.
     #[getter]
     fn extendable(&self) -> bool {
-        self.inner.candidates.is_some()
+        self.inner.candidates.is_some() && self.inner.info.analysis == 1
+    }
+
+    /// The search ran on every `analysis_stride`-th frame (1: every frame), its minima
+    /// refined at the full rate.
+    #[getter]
+    fn analysis_stride(&self) -> usize {
+        self.inner.info.analysis
+    }
+
+    /// What the all-pairs search found (free graphs built by this version), else None.
+    fn search_candidates(&self) -> Option<crate::search::PyCandidates> {
+        self.inner
+            .candidates
+            .clone()
+            .map(|inner| crate::search::PyCandidates { inner })
     }
 
     /// Number of nodes.
@@ -586,12 +601,13 @@ pub fn loads_graph(py: Python<'_>, data: &[u8], name: &str) -> PyResult<PyMotion
 /// `transition` one of `TRANSITION_METHODS`; `carrier` the joint index the database names as
 /// carrying the body (None: detected); `styles` each clip's style tag (None: untagged);
 /// `candidates` the whole matrix's, when the search ran elsewhere (`PairSearch` blocks,
-/// merged and mirrored). `progress(done, total, stage name)` is called
+/// merged and mirrored); `analysis` the stride of a coarse search (1: every frame).
+/// `progress(done, total, stage name)` is called
 /// about ten times a second from the calling thread; Ctrl-C stops the build.
 #[pyfunction]
 #[pyo3(signature = (
     clips, window, weights, threshold, band, measure = None, progress = None,
-    transition = "blend", carrier = None, styles = None, candidates = None
+    transition = "blend", carrier = None, styles = None, candidates = None, analysis = 1
 ))]
 #[allow(
     clippy::too_many_arguments,
@@ -610,6 +626,7 @@ pub fn build_graph(
     carrier: Option<usize>,
     styles: Option<Vec<Option<String>>>,
     candidates: Option<PyRef<'_, crate::search::PyCandidates>>,
+    analysis: usize,
 ) -> PyResult<PyMotionGraph> {
     let styles = styles.unwrap_or_else(|| vec![None; clips.len()]);
     if styles.len() != clips.len() {
@@ -647,6 +664,7 @@ pub fn build_graph(
         }),
         transition,
         carrier,
+        analysis,
     };
     let clips = graph_clips(&clips, &styles);
     let found = candidates.map(|c| (*c.inner).clone());

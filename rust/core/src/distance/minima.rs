@@ -49,6 +49,22 @@ impl Histogram {
         self.samples += other.samples;
     }
 
+    /// The histogram of the same samples multiplied by `factor` (> 0): each bin's count moves
+    /// to the bin of its middle value times `factor` (within a bin's width, about 3%).
+    #[must_use]
+    pub fn scaled(&self, factor: f64) -> Histogram {
+        let mut out = Histogram::default();
+        for (bin, &c) in self.counts.iter().enumerate().filter(|(_, c)| **c > 0) {
+            let lo = f64::from(f32::from_bits((bin as u32) << HIST_SHIFT));
+            let hi = f64::from(f32::from_bits(((bin as u32) + 1) << HIST_SHIFT));
+            let v = (0.5 * (lo + hi) * factor) as f32;
+            let to = (v.to_bits() >> HIST_SHIFT) as usize;
+            out.counts[to.min(HIST_BINS - 1)] += c;
+        }
+        out.samples = self.samples;
+        out
+    }
+
     /// The count of every bin (for storing; see [`Histogram::from_counts`]).
     #[must_use]
     pub fn counts(&self) -> &[u64] {

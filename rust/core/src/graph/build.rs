@@ -62,6 +62,9 @@ impl MotionGraph {
                         }
                         c
                     }
+                    None if params.analysis > 1 => {
+                        super::coarse::candidates(&views, p, params, progress)?
+                    }
                     None => transition_candidates(
                         &views,
                         p,
@@ -108,6 +111,14 @@ impl MotionGraph {
                     .into(),
             ));
         }
+        if self.info.analysis > 1 {
+            return Err(CoreError::InvalidArgument(format!(
+                "this graph's search looked at one frame in {}, and which minima it \
+                 refined depends on the whole database's threshold: build it again with \
+                 every take",
+                self.info.analysis
+            )));
+        }
         let old = self.candidates.as_ref().ok_or_else(|| {
             CoreError::InvalidArgument(
                 "this graph does not keep its candidates (a file written before format \
@@ -134,6 +145,7 @@ impl MotionGraph {
             measure: None,
             transition: self.info.transition,
             carrier: self.info.carrier,
+            analysis: 1,
         };
         let before = self.clips.len();
         let mut all = self.clips.clone();
@@ -212,6 +224,20 @@ fn check_clips(clips: &[GraphClip], params: &GraphParams) -> Result<(), CoreErro
         return Err(CoreError::InvalidArgument(format!(
             "the window must be at least 2 frames, got {k}"
         )));
+    }
+    if params.analysis == 0 || params.analysis > k / 2 {
+        return Err(CoreError::InvalidArgument(format!(
+            "an analysis stride of {} frames does not fit the {k}-frame window (1 to {})",
+            params.analysis,
+            k / 2
+        )));
+    }
+    if params.analysis > 1 && params.measure.is_some() {
+        return Err(CoreError::InvalidArgument(
+            "a measure-synchronous graph compares measure boundaries at the full rate; \
+             an analysis rate is for free graphs"
+                .into(),
+        ));
     }
     if params.weights.len() != skeleton.num_joints() {
         return Err(CoreError::InvalidArgument(format!(
@@ -498,6 +524,7 @@ fn assemble(
         pairs: found.pairs,
         candidates: found.candidates,
         transitions_before: found.transitions.len(),
+        analysis: params.analysis,
         pruned: Pruned {
             nodes: shape.nodes_before - shape.nodes.len(),
             edges: shape.edges_before - shape.edges.len(),

@@ -18,6 +18,7 @@ use crate::skeleton::Skeleton;
 
 mod annotate;
 mod build;
+pub mod coarse;
 mod play;
 
 use annotate::head_and_effectors;
@@ -201,6 +202,9 @@ pub struct GraphParams {
     /// The joint that carries the translation and facing, when the database names it (the
     /// joints above it must never move); `None` detects it ([`crate::motion::carrier_joint`]).
     pub carrier: Option<usize>,
+    /// Free graphs: search distances on every `analysis`-th frame (1: every frame), then
+    /// refine the minima found at the full rate ([`crate::graph::coarse`]).
+    pub analysis: usize,
 }
 
 /// A clip of the graph's database.
@@ -412,6 +416,8 @@ pub struct BuildInfo {
     pub transitions_before: usize,
     /// What pruning removed.
     pub pruned: Pruned,
+    /// The analysis stride the search ran at (1: every frame).
+    pub analysis: usize,
 }
 
 /// A motion graph, ready to walk.

@@ -73,6 +73,8 @@ struct ExtrasV4 {
 struct ExtrasV5 {
     #[serde(with = "serde_bytes")]
     candidates: Option<Vec<u8>>,
+    /// The analysis stride the search ran at.
+    analysis: u32,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -245,6 +247,7 @@ pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
     payload.extend(postcard::to_allocvec(&v4).unwrap_or_default());
     let v5 = ExtrasV5 {
         candidates: g.candidates.as_deref().map(Candidates::to_bytes),
+        analysis: g.info.analysis as u32,
     };
     payload.extend(postcard::to_allocvec(&v5).unwrap_or_default());
     let mut out = Vec::with_capacity(HEADER + payload.len());
@@ -366,7 +369,13 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
     let (v5, rest) = if version >= 5 {
         postcard::take_from_bytes::<ExtrasV5>(rest).map_err(corrupt)?
     } else {
-        (ExtrasV5 { candidates: None }, rest)
+        (
+            ExtrasV5 {
+                candidates: None,
+                analysis: 1,
+            },
+            rest,
+        )
     };
     if !rest.is_empty() {
         return Err(bad(format!(
@@ -382,6 +391,13 @@ pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MotionGraph, CoreError> {
         )));
     }
     let mut graph = build(file, &extras, &v3, v4).map_err(bad)?;
+    if v5.analysis == 0 || v5.analysis as usize > graph.info.window {
+        return Err(bad(format!(
+            "corrupt contents: an analysis stride of {} frames",
+            v5.analysis
+        )));
+    }
+    graph.info.analysis = v5.analysis as usize;
     if let Some(c) = v5.candidates {
         let frames = graph.clips.iter().map(GraphClip::num_frames).sum();
         let found = Candidates::from_bytes(&c, frames)
@@ -607,6 +623,7 @@ fn build(f: FileV1, extras: &ExtrasV2, v3: &ExtrasV3, v4: ExtrasV4) -> Result<Mo
         pairs: i.pairs,
         candidates: i.candidates as usize,
         transitions_before: i.transitions_before as usize,
+        analysis: 1,
         pruned: Pruned {
             nodes: i.pruned.0 as usize,
             edges: i.pruned.1 as usize,
@@ -691,9 +708,12 @@ mod tests {
         let tail = postcard::to_allocvec(&ExtrasV4 { styles: want })
             .unwrap()
             .len()
-            + postcard::to_allocvec(&ExtrasV5 { candidates: None })
-                .unwrap()
-                .len();
+            + postcard::to_allocvec(&ExtrasV5 {
+                candidates: None,
+                analysis: 1,
+            })
+            .unwrap()
+            .len();
         let payload = &bytes[HEADER..bytes.len() - tail];
         let mut old = MAGIC.to_vec();
         old.extend_from_slice(&3u32.to_le_bytes());
@@ -709,7 +729,11 @@ mod tests {
     /// The bytes of `g` with its version 5 extras replaced by `v5` (the graph has none).
     fn with_candidates(g: &MotionGraph, v5: &ExtrasV5) -> Vec<u8> {
         let bytes = to_bytes(g);
-        let none = postcard::to_allocvec(&ExtrasV5 { candidates: None }).unwrap();
+        let none = postcard::to_allocvec(&ExtrasV5 {
+            candidates: None,
+            analysis: 1,
+        })
+        .unwrap();
         let mut payload = bytes[HEADER..bytes.len() - none.len()].to_vec();
         payload.extend(postcard::to_allocvec(v5).unwrap());
         let mut out = bytes[..16].to_vec();
@@ -736,6 +760,7 @@ mod tests {
         };
         let store = |c: &Candidates| ExtrasV5 {
             candidates: Some(c.to_bytes()),
+            analysis: 1,
         };
         let good = make(vec![(3, 40, 0.25), (7, 90, 1.5)]);
         let back = from_bytes(&with_candidates(&g, &store(&good)), "v5").unwrap();
@@ -766,6 +791,7 @@ mod tests {
             &g,
             &ExtrasV5 {
                 candidates: Some(cut),
+                analysis: 1,
             },
         ));
         assert!(msg.contains("not whole records"), "{msg}");

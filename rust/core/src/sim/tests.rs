@@ -86,6 +86,7 @@ pub(crate) fn graph(measure: Option<(usize, u32)>) -> Arc<MotionGraph> {
         candidates: 0,
         transitions_before: 16,
         pruned: Pruned::default(),
+        analysis: 1,
     };
     let sk = clips[0].motion.skeleton.clone();
     let mut g = MotionGraph::from_parts(sk, 0.01, clips, nodes, edges, transitions, info);
