@@ -22,21 +22,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from takes import time_warped
+
 import pyengine
 from pyengine import Database, build_graph, extend_graph
 from pyengine.graph import dumps_graph, load_graph, save_graph
 
 SALSA = Path(__file__).resolve().parents[2] / "shared" / "data" / "bvh" / "cmu-salsa"
 SECONDS = 20.0
-
-
-def slowed(m: pyengine.Motion, frames: int, frame_time: float) -> pyengine.Motion:
-    """``m`` played over ``frames`` frames of ``frame_time``: resampled, then relabelled."""
-    dense = m.resampled(m.duration / (frames - 1))
-    text = pyengine.dumps_bvh(dense)
-    head, _, rest = text.partition("Frame Time:")
-    _, _, values = rest.partition("\n")
-    return pyengine.loads_bvh(f"{head}Frame Time: {frame_time!r}\n{values}", "slowed")
 
 
 def main() -> None:
@@ -54,7 +47,8 @@ def main() -> None:
         if c is not held:
             base.add(c.motion, name=c.name, unit="m")
     new = Database(db.frame_time, reference=db.reference)
-    new.add(slowed(held.motion, frames, db.frame_time), name=f"{held.name}-20s", unit="m")
+    slow = time_warped(held.motion, (frames - 1) / (held.num_frames - 1))
+    new.add(slow, name=f"{held.name}-20s", unit="m")
     everything = Database(db.frame_time, reference=db.reference)
     for part in (base, new):
         for c in part:

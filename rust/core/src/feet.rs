@@ -104,8 +104,9 @@ pub fn detect_contacts(
         .iter()
         .flat_map(|l| (0..n).map(move |f| at(f, l.ankle).y))
         .collect();
-    heights.sort_by(f32::total_cmp);
-    let floor = heights[((heights.len() - 1) as f64 * FLOOR_QUANTILE).round() as usize];
+    // The quantile by an O(n) selection: the same element a sort would put there.
+    let nth = ((heights.len() - 1) as f64 * FLOOR_QUANTILE).round() as usize;
+    let floor = *heights.select_nth_unstable_by(nth, f32::total_cmp).1;
     let frames_of = |s: f64| (s / frame_time).round() as usize;
     let (min_gap, min_contact) = (frames_of(MIN_GAP), frames_of(MIN_CONTACT));
     for (i, leg) in legs.iter().enumerate() {

@@ -62,9 +62,10 @@ pub fn glitches_in(pos: &[glam::Vec3], jn: usize, dt: f64) -> (f64, Vec<Glitch>)
                 .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a })
         })
         .collect();
-    let mut sorted = speeds;
-    sorted.sort_by(f64::total_cmp);
-    let p99 = sorted[(sorted.len() - 1) * 99 / 100];
+    // The 99th percentile: an O(n) selection, the same element a sort would put there.
+    let mut speeds = speeds;
+    let at = (speeds.len() - 1) * 99 / 100;
+    let p99 = *speeds.select_nth_unstable_by(at, f64::total_cmp).1;
     let limit = SPEED_LIMIT.min((RELATIVE * p99).max(SPEED_FLOOR));
     let gap = ((BURST_GAP / dt).round() as usize).max(1);
     let mut out: Vec<Glitch> = Vec::new();

@@ -213,15 +213,18 @@ impl Candidates {
     /// both halves.
     #[must_use]
     pub fn mirrored(mut self, window: usize) -> Candidates {
-        let k = window as u32 - 1;
+        let k = u32::try_from(window.saturating_sub(1)).unwrap_or(u32::MAX);
+        // A minimum of the upper half has `to - k >= from`; anything else has no mirror here.
         let mirror: Vec<Minimum> = self
             .minima
             .iter()
-            .filter(|m| m.to - k != m.from)
-            .map(|m| Minimum {
-                from: m.to - k,
-                to: m.from + k,
-                distance: m.distance,
+            .filter_map(|m| {
+                let from = m.to.checked_sub(k).filter(|&f| f > m.from)?;
+                Some(Minimum {
+                    from,
+                    to: m.from.checked_add(k)?,
+                    distance: m.distance,
+                })
             })
             .collect();
         self.minima.extend(mirror);

@@ -29,7 +29,7 @@ pub(super) struct Prepared {
     pub(super) xz: Vec<f32>,
     /// `(frames, P)`: `√w r_y`.
     pub(super) y: Vec<f32>,
-    /// Weighted centroid of each frame (clip-centred on the floor, shifted in y).
+    /// Weighted centroid of each frame (clip-centred on the floor).
     pub(super) cx: Vec<f64>,
     pub(super) cy: Vec<f64>,
     pub(super) cz: Vec<f64>,
@@ -164,7 +164,8 @@ impl Prepared {
             Ok(())
         } else {
             Err(CoreError::InvalidArgument(format!(
-                "positions too large for the distance pass: a window's cross sums reach                  {bound:.3e} (weight x m²), over {:.3e}; are the clips in meters?",
+                "positions too large for the distance pass: a window's cross sums reach \
+                 {bound:.3e} (weight x m²), over {:.3e}; are the clips in meters?",
                 Fixed::LIMIT
             )))
         }

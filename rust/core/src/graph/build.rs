@@ -687,7 +687,9 @@ fn prune(clips: &[ClipShape<'_>], params: &GraphParams, transitions: &[Transitio
             e.frames,
         );
     }
-    let sccs = petgraph::algo::tarjan_scc(&g);
+    // Kosaraju's with petgraph's iterative depth-first searches: its Tarjan is recursive and
+    // overflowed the build thread's stack on a 330,000-frame library.
+    let sccs = petgraph::algo::kosaraju_scc(&g);
     let mut comp = vec![usize::MAX; nodes.len()];
     for (ci, scc) in sccs.iter().enumerate() {
         for n in scc {
@@ -701,7 +703,12 @@ fn prune(clips: &[ClipShape<'_>], params: &GraphParams, transitions: &[Transitio
             weight[a] += u64::from(e.frames);
         }
     }
-    let best = (0..sccs.len()).max_by_key(|&c| (weight[c], std::cmp::Reverse(c)));
+    // Ties go to the component with the first node, whatever order the search found them in.
+    let first: Vec<usize> = sccs
+        .iter()
+        .map(|c| c.iter().map(|n| n.index()).min().unwrap_or(usize::MAX))
+        .collect();
+    let best = (0..sccs.len()).max_by_key(|&c| (weight[c], std::cmp::Reverse(first[c])));
     let keep_node: Vec<bool> = match best {
         Some(b) if weight[b] > 0 => comp.iter().map(|&c| c == b).collect(),
         _ => vec![false; nodes.len()],
@@ -750,5 +757,46 @@ fn prune(clips: &[ClipShape<'_>], params: &GraphParams, transitions: &[Transitio
         edges: kept_edges,
         transitions: kept_trans,
         played: played.iter().flatten().filter(|p| **p).count(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pruning_a_long_chain_needs_little_stack() {
+        // One clip of 400,000 frames with a small backward jump every 10 frames and one from
+        // the end to the start: a single component 80,000 nodes deep. A recursive search
+        // overflows a 512 KiB stack long before that.
+        let k = 4u32;
+        let frames = 400_000usize;
+        let mut transitions: Vec<Transition> = (0..39_999u32)
+            .map(|m| sketch(0, (10 * m + 8) as usize, 0, (10 * m + 4) as usize, 1.0))
+            .collect();
+        transitions.push(sketch(0, frames - k as usize, 0, k as usize - 1, 1.0));
+        let params = GraphParams {
+            window: k as usize,
+            weights: vec![1.0],
+            threshold: Threshold::Absolute(1.0),
+            band: 0,
+            measure: None,
+            transition: super::super::TransitionMethod::Blend,
+            carrier: None,
+            analysis: 1,
+        };
+        let shapes = [ClipShape {
+            frames,
+            glitches: &[],
+        }];
+        let pruned = std::thread::Builder::new()
+            .stack_size(512 << 10)
+            .spawn(move || prune(&shapes, &params, &transitions))
+            .unwrap()
+            .join()
+            .expect("pruning ran out of stack");
+        assert_eq!(pruned.nodes.len(), pruned.nodes_before);
+        assert!(pruned.nodes.len() >= 80_000, "{}", pruned.nodes.len());
+        assert_eq!(pruned.transitions.len(), 40_000);
     }
 }

@@ -13,6 +13,7 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::distance::Candidates;
@@ -631,8 +632,10 @@ fn build(f: FileV1, extras: &ExtrasV2, v3: &ExtrasV3, v4: ExtrasV4) -> Result<Mo
             frames: i.pruned.3 as usize,
         },
     };
+    // Each clip derives its rotations, contacts and glitches (FK of every frame): in parallel,
+    // clip by clip, since most of a big graph's load time is here.
     let graph_clips = names
-        .into_iter()
+        .into_par_iter()
         .zip(motions)
         .zip(v4.styles)
         .map(|((n, m), s)| GraphClip::new(n, m).with_style(s))
