@@ -8,7 +8,7 @@ the same run it measures:
 
 - **the whole build** (`build_graph`, default settings) in a child process, with its peak
   memory (the child's peak resident set: Python, the database and the graph included;
-  target under 3 GB);
+  target under 3 GB), and the peak once the graph is saved (the file is written whole);
 - **the floor**: numpy (its BLAS, all cores) multiplying the same N x N x 5P float32
   features in 4096 x 4096 tiles into one preallocated tile, nothing done with the products
   (target: the build within 2.5x of it). The build computes half the matrix (it is
@@ -76,9 +76,10 @@ def child(path: str) -> None:
     t = time.perf_counter()
     g = pyengine.build_graph(db, progress=False)
     seconds = time.perf_counter() - t
-    pyengine.save_graph(g, path)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    out = {"seconds": seconds, "peak": peak, "report": pyengine.graph_report(g)}
+    pyengine.save_graph(g, path)
+    saved = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    out = {"seconds": seconds, "peak": peak, "saved": saved, "report": pyengine.graph_report(g)}
     print(json.dumps(out | {"frames": db.total_frames}))
 
 
@@ -104,7 +105,8 @@ def main() -> None:
         print(f"library: the salsa takes at {len(SPEEDS)} speeds, {frames} frames")
         print(
             f"whole build      {built['seconds']:8.1f} s  "
-            f"(peak memory {built['peak'] / 2**30:.2f} GiB, target < 3)"
+            f"(peak memory {built['peak'] / 2**30:.2f} GiB, target < 3; "
+            f"{built['saved'] / 2**30:.2f} GiB once saved)"
         )
         for line in built["report"]:
             print(f"    {line}")

@@ -361,6 +361,11 @@ def build_graph(
                     "a measure-synchronous graph compares measure boundaries only, which "
                     "is quick: build it without a cluster"
                 )
+            if stride > 1:
+                raise ValueError(
+                    "an analysis rate searches 1/stride² of the pairs on this machine; give "
+                    "it or a cluster, not both"
+                )
             from pyengine import distributed
 
             motions = [m for _, m in clips]

@@ -72,6 +72,8 @@ def test_a_failing_progress_callback_stops_the_search(default_db: pyengine.Datab
         build_graph(default_db, progress=stop, workers=2)
     with pytest.raises(ValueError, match="measure-synchronous"):
         build_graph(default_db, measure=True, progress=False, workers=2)
+    with pytest.raises(ValueError, match="not both"):
+        build_graph(default_db, analysis_rate=50, progress=False, workers=2)
 
 
 def test_duet_build_workers(tmp_path: Path) -> None:

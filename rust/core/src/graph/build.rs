@@ -51,6 +51,13 @@ impl MotionGraph {
         let (found, candidates) = match (&params.measure, candidates) {
             (None, given) => {
                 let cand = match given {
+                    Some(_) if params.analysis > 1 => {
+                        return Err(CoreError::InvalidArgument(
+                            "candidates searched elsewhere are the full rate's: an analysis \
+                             rate does not apply to them"
+                                .into(),
+                        ));
+                    }
                     Some(c) => {
                         let frames: usize = clips.iter().map(GraphClip::num_frames).sum();
                         if c.minima.iter().any(|m| m.from.max(m.to) as usize >= frames) {
@@ -280,6 +287,9 @@ fn clip_offsets(views: &[&[Vec3]], p: usize) -> Vec<usize> {
     off
 }
 
+/// A minimum located in its clips: `((clip, frame), (clip, frame), distance)`.
+type Located = ((usize, usize), (usize, usize), f64);
+
 fn free_transitions(
     clips: &[GraphClip],
     views: &[&[Vec3]],
@@ -294,29 +304,34 @@ fn free_transitions(
         let c = off.partition_point(|&o| o <= g) - 1;
         (c, g - off[c])
     };
-    let usable: Vec<_> = cand
-        .minima
-        .iter()
-        .map(|m| (locate(m.from), locate(m.to), f64::from(m.distance)))
-        // Land on a frame that exists: the destination clip must go on after the window.
-        .filter(|&(_, (cb, j), _)| j + 1 < clips[cb].num_frames())
-        .collect();
-    let threshold = match params.threshold {
-        Threshold::Absolute(v) => v,
-        Threshold::Quantile(q) => cand.histogram.quantile(q).unwrap_or(0.0),
+    // The minima at or under `limit` whose destination clip goes on after the window (a
+    // transition must land on a frame that exists), located in their clips. Only those under
+    // the threshold are ever held: a big library has tens of millions of minima.
+    let usable = |limit: f64| -> Vec<Located> {
+        cand.minima
+            .iter()
+            .filter(|m| f64::from(m.distance) <= limit)
+            .map(|m| (locate(m.from), locate(m.to), f64::from(m.distance)))
+            .filter(|&(_, (cb, j), _)| j + 1 < clips[cb].num_frames())
+            .collect()
+    };
+    let (threshold, under) = match params.threshold {
+        Threshold::Absolute(v) => (v, usable(v)),
+        Threshold::Quantile(q) => {
+            let t = cand.histogram.quantile(q).unwrap_or(0.0);
+            (t, usable(t))
+        }
         Threshold::Coverage(share) => {
-            let as_transitions: Vec<Transition> = usable
+            let all = usable(f64::INFINITY);
+            let as_transitions: Vec<Transition> = all
                 .iter()
                 .map(|&((ca, i), (cb, j), d)| sketch(ca, i, cb, j, d))
                 .collect();
-            coverage_threshold(clips, params, as_transitions, share)
+            let t = coverage_threshold(clips, params, as_transitions, share);
+            (t, all.into_iter().filter(|u| u.2 <= t).collect())
         }
     };
-    let kept: Vec<_> = usable
-        .iter()
-        .filter(|u| u.2 <= threshold)
-        .map(|&(a, b, _)| (a, b))
-        .collect();
+    let kept: Vec<_> = under.iter().map(|&(a, b, _)| (a, b)).collect();
     let transitions = kept
         .par_iter()
         .map(|&((ca, i), (cb, j))| {
