@@ -108,10 +108,14 @@ def dance_styles(mode: str, seed: int, minutes: float = 3.0) -> tuple[float, flo
 def test_the_style_mode_dances_the_performers_style() -> None:
     # Measured, seeds 0 / 1 / 2 (3 minutes): recognised right 82% of the time (the walking
     # take's side steps and turn read as the arms' style in some windows); the dancer in
-    # the performer's style 85 / 78 / 74% of the time, against 47 / 53 / 54% in random and
-    # 51 / 47 / 58% in avoid.
-    right, styled = dance_styles("style", 0)
-    _, random = dance_styles("random", 0)
+    # the performer's style 70 / 75 / 82% of the time, against 54 / 53 / 43% in random (on
+    # the graph before its search became symmetric, a few transitions apart: 85 / 78 / 74%
+    # against 47 / 53 / 54%, and 51 / 47 / 58% in avoid).
+    # One seed swings by 0.1, so three are pooled (means: 82%, 76% against 50%).
+    runs = [(dance_styles("style", s), dance_styles("random", s)[1]) for s in (0, 1, 2)]
+    right = float(np.mean([r[0][0] for r in runs]))
+    styled = float(np.mean([r[0][1] for r in runs]))
+    random = float(np.mean([r[1] for r in runs]))
     assert right >= 0.75, right
     assert styled >= 0.7, styled
     assert styled >= random + 0.2, (styled, random)

@@ -338,15 +338,22 @@ impl MinimaSink {
                 && !band_h.contains(&(diagonal - c_lo)),
         );
         self.out.pairs += 2 * (finite - in_band) - on_diagonal;
+        // The histogram samples every SAMPLE_ROWS-th row of the whole matrix. In the lower
+        // half those rows are, mirrored, the upper half's columns whose window starts on a
+        // multiple of SAMPLE_ROWS (the diagonal is its own mirror, counted once).
+        let sampled = |v: f32, h: usize| v.is_finite() && !band_h.contains(&h);
         if row % SAMPLE_ROWS == 0 {
             for h in own.clone() {
-                let v = centre[h + 1];
-                if v.is_finite() && !band_h.contains(&h) {
-                    self.out.histogram.add(v);
-                    if c_lo + h != diagonal {
-                        self.out.histogram.add(v);
-                    }
+                if sampled(centre[h + 1], h) {
+                    self.out.histogram.add(centre[h + 1]);
                 }
+            }
+        }
+        let first_start = c_lo + own.start + 1 - self.window;
+        let skip = (SAMPLE_ROWS - first_start % SAMPLE_ROWS) % SAMPLE_ROWS;
+        for h in (own.start + skip..own.end).step_by(SAMPLE_ROWS) {
+            if c_lo + h != diagonal && sampled(centre[h + 1], h) {
+                self.out.histogram.add(centre[h + 1]);
             }
         }
         if minima == 0 {
