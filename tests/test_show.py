@@ -148,6 +148,12 @@ def test_the_control_channel_steers_the_dancer(graph: pyengine.MotionGraph) -> N
     target = (3.0, -2.0)
     engine = Engine(graph, seed=9, start=(-2.5, 2.0, 0.0))
     engine.paused = True
+    # The closest the dancer comes: seek arrives, then walks on (seed 9 reaches 0.55 m at
+    # 25 s and is 5 m away at 40 s on the embedded graph), so the end is not the measure.
+    closest = [math.inf]
+    engine.subscribe(
+        lambda s: closest.__setitem__(0, min(closest[0], math.dist((s.root[0], s.root[2]), target)))
+    )
     twin = Engine(graph, seed=9, start=(-2.5, 2.0, 0.0))
     with Show(engine, publish=f"tcp://127.0.0.1:{port}") as show:
         # A subscriber that never reads: the engine must not wait for it.
@@ -173,11 +179,10 @@ def test_the_control_channel_steers_the_dancer(graph: pyengine.MotionGraph) -> N
     twin.step(engine.tick)
     assert latest is not None
     snap = engine.snapshot
-    near = math.dist((snap.root[0], snap.root[2]), target)
     free = math.dist((twin.snapshot.root[0], twin.snapshot.root[2]), target)
     assert snap.mode == "seek"
-    assert near < free
-    assert near < 1.0
+    assert closest[0] < free
+    assert closest[0] < 1.0
 
 
 def test_a_frontend_joining_late_sees_the_present(graph: pyengine.MotionGraph) -> None:
