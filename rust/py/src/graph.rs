@@ -628,14 +628,6 @@ pub fn build_graph(
     candidates: Option<PyRef<'_, crate::search::PyCandidates>>,
     analysis: usize,
 ) -> PyResult<PyMotionGraph> {
-    let styles = styles.unwrap_or_else(|| vec![None; clips.len()]);
-    if styles.len() != clips.len() {
-        return Err(PyValueError::new_err(format!(
-            "{} style tags for {} clips",
-            styles.len(),
-            clips.len()
-        )));
-    }
     let transition = TransitionMethod::from_name(transition).ok_or_else(|| {
         PyValueError::new_err(format!(
             "unknown transition method '{transition}'; choose one of {}",
@@ -666,7 +658,7 @@ pub fn build_graph(
         carrier,
         analysis,
     };
-    let clips = graph_clips(&clips, &styles);
+    let clips = graph_clips(&clips, styles)?;
     let found = candidates.map(|c| (*c.inner).clone());
     let graph = with_progress(py, progress.as_ref(), |state| {
         MotionGraph::build_with(clips, &params, found, state)
@@ -676,16 +668,24 @@ pub fn build_graph(
     })
 }
 
-/// The core's clips from `(name, motion)` pairs and their style tags.
+/// The core's clips from `(name, motion)` pairs and their style tags (none: untagged).
 fn graph_clips(
     clips: &[(String, PyRef<'_, PyMotion>)],
-    styles: &[Option<String>],
-) -> Vec<GraphClip> {
-    clips
+    styles: Option<Vec<Option<String>>>,
+) -> PyResult<Vec<GraphClip>> {
+    let styles = styles.unwrap_or_else(|| vec![None; clips.len()]);
+    if styles.len() != clips.len() {
+        return Err(PyValueError::new_err(format!(
+            "{} style tags for {} clips",
+            styles.len(),
+            clips.len()
+        )));
+    }
+    Ok(clips
         .iter()
         .zip(styles)
-        .map(|((n, m), s)| GraphClip::new(n.clone(), (*m.inner).clone()).with_style(s.clone()))
-        .collect()
+        .map(|((n, m), s)| GraphClip::new(n.clone(), (*m.inner).clone()).with_style(s))
+        .collect())
 }
 
 /// Run a graph job on a worker thread, reporting `(done, total, stage)` to `progress` every
@@ -743,16 +743,8 @@ pub fn extend_graph(
     styles: Option<Vec<Option<String>>>,
     progress: Option<Bound<'_, PyAny>>,
 ) -> PyResult<PyMotionGraph> {
-    let styles = styles.unwrap_or_else(|| vec![None; clips.len()]);
-    if styles.len() != clips.len() {
-        return Err(PyValueError::new_err(format!(
-            "{} style tags for {} clips",
-            styles.len(),
-            clips.len()
-        )));
-    }
     let old = graph.inner.clone();
-    let clips = graph_clips(&clips, &styles);
+    let clips = graph_clips(&clips, styles)?;
     let extended = with_progress(py, progress.as_ref(), |state| old.extend(clips, state))?;
     Ok(PyMotionGraph {
         inner: Arc::new(extended),
