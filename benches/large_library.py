@@ -8,7 +8,7 @@ the same run it measures:
 
 - **the whole build** (`build_graph`, default settings) in a child process, with its peak
   memory (the child's peak resident set: Python, the database and the graph included;
-  target under 3 GB), and the peak once the graph is saved (the file is written whole);
+  target under 3 GB), and the peak once the graph is saved (streamed out section by section);
 - **the floor**: numpy (its BLAS, all cores) multiplying the same N x N x 5P float32
   features in 4096 x 4096 tiles into one preallocated tile, nothing done with the products
   (target: the build within 2.5x of it). The build computes half the matrix (it is

@@ -40,6 +40,7 @@ pub mod qualities;
 pub mod rotation;
 pub mod sim;
 pub mod skeleton;
+pub mod store;
 pub mod style;
 
 // The file formats keep their short paths (`duet_core::bvh`, ...).

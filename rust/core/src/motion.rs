@@ -202,7 +202,7 @@ pub struct Motion {
     pub skeleton: Skeleton,
     /// Seconds between frames, exactly as the file says (never rounded to an integer fps).
     pub frame_time: f64,
-    channels: Vec<f64>,
+    channels: crate::store::Shared<f64>,
 }
 
 impl Motion {
@@ -212,6 +212,19 @@ impl Motion {
     /// [`CoreError::InvalidArgument`] if the value count is not a multiple of the channel
     /// count, a value is not finite, or `frame_time` is outside [`FRAME_TIME_RANGE`].
     pub fn new(skeleton: Skeleton, frame_time: f64, channels: Vec<f64>) -> Result<Self, CoreError> {
+        Motion::from_shared(skeleton, frame_time, channels.into())
+    }
+
+    /// [`Motion::new`] for values that may be a view of a mapped graph file (checked the
+    /// same way, without copying them).
+    ///
+    /// # Errors
+    /// See [`Motion::new`].
+    pub fn from_shared(
+        skeleton: Skeleton,
+        frame_time: f64,
+        channels: crate::store::Shared<f64>,
+    ) -> Result<Self, CoreError> {
         let c = skeleton.num_channels();
         check_frame_time(frame_time).map_err(CoreError::InvalidArgument)?;
         if (c == 0 && !channels.is_empty()) || (c > 0 && channels.len() % c != 0) {
@@ -220,7 +233,7 @@ impl Motion {
                 channels.len()
             )));
         }
-        if let Some(k) = channels.iter().position(|v| !v.is_finite()) {
+        if let Some(k) = crate::store::first_where(&channels, |v| !v.is_finite()) {
             return Err(CoreError::InvalidArgument(format!(
                 "channel value {k} is not finite ({})",
                 channels[k]
@@ -242,11 +255,10 @@ impl Motion {
                 frame[ci] = j.offset[axis.index()];
             }
         }
-        let channels = frame.repeat(frames);
         Motion {
             skeleton,
             frame_time,
-            channels,
+            channels: frame.repeat(frames).into(),
         }
     }
 
@@ -377,7 +389,7 @@ impl Motion {
             .flat_map(|j| j.position_channels().map(|(_, ci)| ci).collect::<Vec<_>>())
             .collect();
         if c > 0 {
-            for frame in m.channels.chunks_mut(c) {
+            for frame in m.channels.make_mut().chunks_mut(c) {
                 for &ci in &pos {
                     frame[ci] *= factor;
                 }
@@ -401,7 +413,7 @@ impl Motion {
         Ok(Motion {
             skeleton: self.skeleton.clone(),
             frame_time: self.frame_time,
-            channels: self.channels[start * c..end * c].to_vec(),
+            channels: self.channels[start * c..end * c].to_vec().into(),
         })
     }
 

@@ -105,7 +105,8 @@ impl Histogram {
 
 /// A local minimum of the distance matrix: the A window starting at frame `from`, the B window
 /// ending at frame `to` (indices into the clips laid end to end), and `D` (`f32`).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 pub struct Minimum {
     /// First frame of the A window.
     pub from: u32,
@@ -115,11 +116,33 @@ pub struct Minimum {
     pub distance: f32,
 }
 
+/// `Err` naming the first minimum of `minima` with a frame at or past `frames`, or a
+/// distance that is not finite and at least 0 (what a stored search must satisfy).
+///
+/// # Errors
+/// The message.
+pub fn check_minima(minima: &[Minimum], frames: usize) -> Result<(), String> {
+    let bad = |m: &Minimum| {
+        m.from as usize >= frames
+            || m.to as usize >= frames
+            || !(m.distance.is_finite() && m.distance >= 0.0)
+    };
+    let Some(i) = crate::store::first_where(minima, bad) else {
+        return Ok(());
+    };
+    let m = minima[i];
+    if m.from as usize >= frames || m.to as usize >= frames {
+        Err(format!("candidate {i} points outside the clips"))
+    } else {
+        Err(format!("candidate {i}'s distance is {}", m.distance))
+    }
+}
+
 /// What the all-pairs pass found.
 #[derive(Debug, Clone, Default)]
 pub struct Candidates {
     /// Local minima outside the trivial band, sorted by `(from, to)`.
-    pub minima: Vec<Minimum>,
+    pub minima: crate::store::Shared<Minimum>,
     /// Sampled distribution of all valid distances (outside the trivial band).
     pub histogram: Histogram,
     /// Frame pairs evaluated with both windows inside a clip.
@@ -130,14 +153,14 @@ impl Candidates {
     /// Add what another block of the same matrix found (blocks must not overlap); call
     /// [`Candidates::sort`] after the last.
     pub fn merge(&mut self, other: &Candidates) {
-        self.minima.extend_from_slice(&other.minima);
+        self.minima.make_mut().extend_from_slice(&other.minima);
         self.histogram.merge(&other.histogram);
         self.pairs += other.pairs;
     }
 
     /// Sort the minima by `(from, to)`, the order a search of the whole matrix gives.
     pub fn sort(&mut self) {
-        self.minima.sort_by_key(|m| (m.from, m.to));
+        self.minima.make_mut().sort_by_key(|m| (m.from, m.to));
     }
 
     /// The bytes [`Candidates::from_bytes`] reads: little-endian `pairs: u64`, the number
@@ -180,28 +203,22 @@ impl Candidates {
             return Err(short());
         }
         let word = |b: &[u8]| u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-        let mut minima = Vec::with_capacity(n);
-        for (i, r) in bytes[16..hist_at].chunks_exact(12).enumerate() {
-            let m = Minimum {
+        let minima: Vec<Minimum> = bytes[16..hist_at]
+            .chunks_exact(12)
+            .map(|r| Minimum {
                 from: word(&r[..4]),
                 to: word(&r[4..8]),
                 distance: f32::from_bits(word(&r[8..])),
-            };
-            if m.from as usize >= frames || m.to as usize >= frames {
-                return Err(format!("candidate {i} points outside the clips"));
-            }
-            if !(m.distance.is_finite() && m.distance >= 0.0) {
-                return Err(format!("candidate {i}'s distance is {}", m.distance));
-            }
-            minima.push(m);
-        }
+            })
+            .collect();
+        check_minima(&minima, frames)?;
         let counts = bytes[hist_at..]
             .chunks_exact(8)
             .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
             .collect();
         let histogram = Histogram::from_counts(counts).ok_or("the distance histogram overflows")?;
         Ok(Candidates {
-            minima,
+            minima: minima.into(),
             histogram,
             pairs,
         })
@@ -227,7 +244,7 @@ impl Candidates {
                 })
             })
             .collect();
-        self.minima.extend(mirror);
+        self.minima.make_mut().extend(mirror);
         self.sort();
         self
     }
@@ -362,7 +379,7 @@ impl MinimaSink {
         for (b, _) in self.mask.iter().enumerate().filter(|(_, m)| **m != 0) {
             let h = own.start + b;
             if !band_h.contains(&h) {
-                self.out.minima.push(Minimum {
+                self.out.minima.make_mut().push(Minimum {
                     from: row as u32,
                     to: (c_lo + h) as u32,
                     distance: centre[h + 1],

@@ -205,5 +205,5 @@ mod pass;
 #[cfg(test)]
 mod tests;
 
-pub use minima::{Candidates, Histogram, Minimum, PairSearch, transition_candidates};
+pub use minima::{Candidates, Histogram, Minimum, PairSearch, check_minima, transition_candidates};
 pub use pass::distance_matrix;

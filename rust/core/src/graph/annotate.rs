@@ -143,7 +143,7 @@ impl MotionGraph {
             accel_mean: mean(&accels),
             accel_max: max(&accels),
             head_end: head.normalize().to_array(),
-            trajectory,
+            trajectory: trajectory.into(),
             energy: joint_speed / (n * jn) as f64,
             extension: ext / (n * self.effectors.len().max(1)) as f64,
         }

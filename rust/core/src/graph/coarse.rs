@@ -86,11 +86,14 @@ pub(super) fn candidates(
             search.strip_candidates(rows, cols, progress)
         })
         .collect::<Result<_, _>>()?;
-    let mut minima: Vec<_> = found.into_iter().flat_map(|c| c.minima).collect();
+    let mut minima: Vec<_> = found
+        .iter()
+        .flat_map(|c| c.minima.iter().copied())
+        .collect();
     minima.sort_by_key(|m| (m.from, m.to));
     minima.dedup_by_key(|m| (m.from, m.to));
     let upper = Candidates {
-        minima,
+        minima: minima.into(),
         histogram,
         pairs: coarse.pairs * (s * s) as u64,
     };

@@ -15,6 +15,7 @@ use crate::distance::Alignment;
 use crate::motion::Motion;
 use crate::qualities::Qualities;
 use crate::skeleton::Skeleton;
+use crate::store::Shared;
 
 mod annotate;
 mod build;
@@ -217,13 +218,22 @@ pub struct GraphClip {
     /// The dance style the manifest tags it with (what the `style` mode recognises and
     /// prefers), if any.
     pub style: Option<String>,
-    rotations: Vec<Quat>,
-    translations: Vec<Vec3>,
-    contacts: Vec<u8>,
+    rotations: Shared<Quat>,
+    translations: Shared<Vec3>,
+    contacts: Shared<u8>,
     glitches: Vec<Range<usize>>,
     /// Made on first use: only the modes that answer the performer read them, and a graph
     /// loads without the work.
     qualities: std::sync::OnceLock<Vec<Qualities>>,
+}
+
+/// What a [`GraphClip`] derives from its motion (local rotations and translations, foot
+/// contacts, glitches), as a graph file stores it so that loading skips the FK.
+pub(crate) struct StoredClip {
+    pub rotations: Shared<Quat>,
+    pub translations: Shared<Vec3>,
+    pub contacts: Shared<u8>,
+    pub glitches: Vec<Range<usize>>,
 }
 
 /// A clip's foot contacts and glitch frames, from one pass of FK (derived from the motion,
@@ -244,7 +254,7 @@ impl GraphClip {
     pub fn new(name: String, motion: Motion) -> Self {
         let (contacts, glitches) = clip_features(&motion);
         let rotations = motion.local_rotations();
-        let translations = motion
+        let translations: Shared<Vec3> = motion
             .local_translations()
             .iter()
             .map(glam::DVec3::as_vec3)
@@ -253,11 +263,65 @@ impl GraphClip {
             name,
             motion,
             style: None,
+            rotations: rotations.into(),
+            translations,
+            contacts: contacts.into(),
+            glitches,
+            qualities: std::sync::OnceLock::new(),
+        }
+    }
+
+    /// A clip whose derived arrays were stored (a graph file's), checked for shape only:
+    /// `rotations` and `translations` are `(frames, joints)`, `contacts` one per frame.
+    ///
+    /// # Errors
+    /// A message naming the array whose length is wrong.
+    pub(crate) fn from_stored(
+        name: String,
+        motion: Motion,
+        derived: StoredClip,
+    ) -> Result<Self, String> {
+        let cells = motion.num_frames() * motion.skeleton.num_joints();
+        let StoredClip {
+            rotations,
+            translations,
+            contacts,
+            glitches,
+        } = derived;
+        for (what, len, want) in [
+            ("rotations", rotations.len(), cells),
+            ("translations", translations.len(), cells),
+            ("contacts", contacts.len(), motion.num_frames()),
+        ] {
+            if len != want {
+                return Err(format!("clip {name}: {len} {what}, not {want}"));
+            }
+        }
+        if glitches
+            .iter()
+            .any(|g| g.start >= g.end || g.end > motion.num_frames())
+        {
+            return Err(format!("clip {name}: a glitch outside its frames"));
+        }
+        Ok(GraphClip {
+            name,
+            motion,
+            style: None,
             rotations,
             translations,
             contacts,
             glitches,
             qualities: std::sync::OnceLock::new(),
+        })
+    }
+
+    /// The arrays derived from the motion, as a graph file stores them.
+    pub(crate) fn stored(&self) -> StoredClip {
+        StoredClip {
+            rotations: self.rotations.clone(),
+            translations: self.translations.clone(),
+            contacts: self.contacts.clone(),
+            glitches: self.glitches.clone(),
         }
     }
 
@@ -346,7 +410,7 @@ pub struct Annotations {
     /// World rotation of the head at the edge's last frame (xyzw), in the start frame.
     pub head_end: [f32; 4],
     /// Root `(x, z, heading)` at each frame and at the end (`frames + 1` entries).
-    pub trajectory: Vec<[f32; 3]>,
+    pub trajectory: Shared<[f32; 3]>,
     /// Mean joint speed, m/s (how energetic the move is).
     pub energy: f64,
     /// Mean distance of hands, feet and head from the root, m (how extended the body is).

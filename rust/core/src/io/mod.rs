@@ -13,6 +13,18 @@ use crate::error::CoreError;
 /// [`CoreError::Io`] if the file cannot be written.
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), CoreError> {
     use std::io::Write;
+    write_atomic_with(path, |f| f.write_all(bytes))
+}
+
+/// [`write_atomic`] for a file that `write` streams out (and may seek in), so a large one is
+/// never held in memory whole.
+///
+/// # Errors
+/// [`CoreError::Io`] if the file cannot be written.
+pub fn write_atomic_with(
+    path: &std::path::Path,
+    write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> Result<(), CoreError> {
     let io = |e: std::io::Error| CoreError::Io {
         path: path.display().to_string(),
         message: e.to_string(),
@@ -26,7 +38,7 @@ pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), CoreErro
     tmp_name.push(format!(".{}.tmp", std::process::id()));
     let tmp = path.with_file_name(tmp_name);
     let result = std::fs::File::create(&tmp)
-        .and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()))
+        .and_then(|mut f| write(&mut f).and_then(|()| f.sync_all()))
         .and_then(|()| std::fs::rename(&tmp, path));
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);

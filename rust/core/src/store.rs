@@ -1,0 +1,237 @@
+//! Arrays that are either owned or views into a shared buffer: a graph file mapped into
+//! memory ([`Buffer::map`]) lends its large arrays (channels, rotations, trajectories,
+//! candidates) to the graph it loads without copying them, so a graph of hundreds of
+//! thousands of frames loads in the time it takes to check it.
+//!
+//! A mapped file must not be changed in place while a graph from it is alive (the pages
+//! are the file's). Duet's own writes never do: they write a new file and rename it over
+//! the old one ([`crate::write_atomic`]), which leaves the mapped inode as it was.
+
+use std::fmt;
+use std::ops::Deref;
+use std::sync::Arc;
+
+use bytemuck::Pod;
+use rayon::prelude::*;
+
+/// Bytes shared by the arrays that view them.
+pub struct Buffer(Bytes);
+
+enum Bytes {
+    Map(memmap2::Mmap),
+    /// Bytes copied onto the heap, 16-byte aligned so any section can be viewed in place.
+    Heap(Vec<u128>, usize),
+}
+
+impl Buffer {
+    /// The file at `path`, mapped read-only.
+    ///
+    /// # Errors
+    /// The I/O error, if it cannot be opened or mapped.
+    #[allow(
+        unsafe_code,
+        reason = "mapping a file is unsafe only if the file changes under the map; Duet \
+                  replaces graph files by renaming, never in place (see the module's note)"
+    )]
+    pub fn map(path: &std::path::Path) -> std::io::Result<Buffer> {
+        let file = std::fs::File::open(path)?;
+        // SAFETY: see the reason above; the map is read-only.
+        let map = unsafe { memmap2::Mmap::map(&file)? };
+        Ok(Buffer(Bytes::Map(map)))
+    }
+
+    /// A copy of `bytes`, aligned for in-place views.
+    #[must_use]
+    pub fn copy_of(bytes: &[u8]) -> Buffer {
+        let mut words = vec![0u128; bytes.len().div_ceil(16)];
+        bytemuck::cast_slice_mut::<u128, u8>(&mut words)[..bytes.len()].copy_from_slice(bytes);
+        Buffer(Bytes::Heap(words, bytes.len()))
+    }
+
+    /// The bytes.
+    #[must_use]
+    pub fn bytes(&self) -> &[u8] {
+        match &self.0 {
+            Bytes::Map(m) => m,
+            Bytes::Heap(w, n) => &bytemuck::cast_slice::<u128, u8>(w)[..*n],
+        }
+    }
+}
+
+/// An array of `T`: owned, or a view of a [`Buffer`].
+pub struct Shared<T: Pod>(Repr<T>);
+
+enum Repr<T: Pod> {
+    Owned(Vec<T>),
+    /// `len` values of `T` from byte `start` of the buffer, checked aligned and in range
+    /// when made.
+    View {
+        buffer: Arc<Buffer>,
+        start: usize,
+        len: usize,
+    },
+}
+
+impl<T: Pod> Shared<T> {
+    /// A view of `len` values from byte `start` of `buffer`, or `None` if they are outside
+    /// it or not aligned for `T`.
+    #[must_use]
+    pub fn view(buffer: &Arc<Buffer>, start: usize, len: usize) -> Option<Shared<T>> {
+        let end = len
+            .checked_mul(size_of::<T>())
+            .and_then(|b| b.checked_add(start))?;
+        let bytes = buffer.bytes().get(start..end)?;
+        bytemuck::try_cast_slice::<u8, T>(bytes).ok()?;
+        Some(Shared(Repr::View {
+            buffer: Arc::clone(buffer),
+            start,
+            len,
+        }))
+    }
+
+    /// The values, made owned first if they were a view (copied once).
+    pub fn make_mut(&mut self) -> &mut Vec<T> {
+        if let Repr::View { .. } = self.0 {
+            self.0 = Repr::Owned(self.to_vec());
+        }
+        match &mut self.0 {
+            Repr::Owned(v) => v,
+            Repr::View { .. } => unreachable!("made owned above"),
+        }
+    }
+
+    /// Whether the values are a view of a buffer (not copied).
+    #[must_use]
+    pub fn is_view(&self) -> bool {
+        matches!(self.0, Repr::View { .. })
+    }
+}
+
+impl<T: Pod> Deref for Shared<T> {
+    type Target = [T];
+
+    fn deref(&self) -> &[T] {
+        match &self.0 {
+            Repr::Owned(v) => v,
+            Repr::View { buffer, start, len } => {
+                // Checked in range and aligned when the view was made.
+                bytemuck::cast_slice(&buffer.bytes()[*start..*start + *len * size_of::<T>()])
+            }
+        }
+    }
+}
+
+impl<T: Pod> From<Vec<T>> for Shared<T> {
+    fn from(v: Vec<T>) -> Self {
+        Shared(Repr::Owned(v))
+    }
+}
+
+impl<T: Pod> FromIterator<T> for Shared<T> {
+    fn from_iter<I: IntoIterator<Item = T>>(iter: I) -> Self {
+        Shared(Repr::Owned(iter.into_iter().collect()))
+    }
+}
+
+impl<'a, T: Pod> IntoIterator for &'a Shared<T> {
+    type Item = &'a T;
+    type IntoIter = std::slice::Iter<'a, T>;
+
+    fn into_iter(self) -> Self::IntoIter {
+        self.iter()
+    }
+}
+
+impl<T: Pod> Default for Shared<T> {
+    fn default() -> Self {
+        Shared(Repr::Owned(Vec::new()))
+    }
+}
+
+impl<T: Pod> Clone for Shared<T> {
+    fn clone(&self) -> Self {
+        Shared(match &self.0 {
+            Repr::Owned(v) => Repr::Owned(v.clone()),
+            Repr::View { buffer, start, len } => Repr::View {
+                buffer: Arc::clone(buffer),
+                start: *start,
+                len: *len,
+            },
+        })
+    }
+}
+
+impl<T: Pod + PartialEq> PartialEq for Shared<T> {
+    fn eq(&self, other: &Self) -> bool {
+        **self == **other
+    }
+}
+
+impl<T: Pod + fmt::Debug> fmt::Debug for Shared<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_list().entries(self.iter()).finish()
+    }
+}
+
+/// The index of the first value that is `bad`, checked on every core in long runs (a
+/// whole mapped section is checked this way on load, so it must go at memory speed).
+pub fn first_where<T: Sync>(values: &[T], bad: impl Fn(&T) -> bool + Sync) -> Option<usize> {
+    const RUN: usize = 1 << 16;
+    let (run, values_run) = values
+        .par_chunks(RUN)
+        .enumerate()
+        .find_first(|(_, c)| c.iter().any(&bad))?;
+    values_run.iter().position(&bad).map(|k| run * RUN + k)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_view_reads_the_buffer_and_refuses_what_is_outside_or_misaligned() {
+        let values: Vec<f64> = (0..10).map(f64::from).collect();
+        let buffer = Arc::new(Buffer::copy_of(bytemuck::cast_slice(&values)));
+        let v = Shared::<f64>::view(&buffer, 16, 3).unwrap();
+        assert_eq!(&*v, &[2.0, 3.0, 4.0]);
+        assert!(v.is_view());
+        assert!(Shared::<f64>::view(&buffer, 4, 1).is_none(), "misaligned");
+        assert!(
+            Shared::<f64>::view(&buffer, 8, 10).is_none(),
+            "past the end"
+        );
+        assert!(
+            Shared::<f64>::view(&buffer, 0, usize::MAX).is_none(),
+            "overflows"
+        );
+        let mut owned = v.clone();
+        owned.make_mut().push(9.5);
+        assert_eq!(&*owned, &[2.0, 3.0, 4.0, 9.5]);
+        assert!(!owned.is_view());
+        assert_eq!(&*v, &[2.0, 3.0, 4.0], "the view is untouched");
+    }
+
+    #[test]
+    fn the_first_bad_value_is_found_in_any_run() {
+        let mut v = vec![1.0f32; 300_000];
+        assert_eq!(first_where(&v, |x| !x.is_finite()), None);
+        v[250_001] = f32::NAN;
+        v[140_000] = f32::INFINITY;
+        assert_eq!(first_where(&v, |x| !x.is_finite()), Some(140_000));
+        assert_eq!(first_where(&v[..0], |x| !x.is_finite()), None);
+    }
+
+    #[test]
+    fn a_mapped_file_reads_as_its_bytes() {
+        let dir = std::env::temp_dir().join(format!("duet-store-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("words");
+        let words: Vec<u32> = (0..1000).collect();
+        std::fs::write(&path, bytemuck::cast_slice::<u32, u8>(&words)).unwrap();
+        let buffer = Arc::new(Buffer::map(&path).unwrap());
+        let v = Shared::<u32>::view(&buffer, 400, 10).unwrap();
+        assert_eq!(&*v, &words[100..110]);
+        drop((v, buffer));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
