@@ -86,6 +86,11 @@ def child(path: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--child", metavar="GRAPH", help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--no-floor",
+        action="store_true",
+        help="skip the floor (half the run): build, memory and loading only",
+    )
     args = ap.parse_args()
     if args.child:
         child(args.child)
@@ -117,6 +122,8 @@ def main() -> None:
             pyengine.load_graph(path)
             loads.append(time.perf_counter() - t)
         print(f"graph file {size / 2**20:.0f} MiB: load {min(loads):.3f} s (target well under 1)")
+    if args.no_floor:
+        return
     fl = floor(library())
     print(f"numpy GEMM floor {fl:8.1f} s  (N x N x 5P products, {TILE}-square tiles)")
     print(f"ratio build / floor {built['seconds'] / fl:.2f}x (target <= 2.5)")

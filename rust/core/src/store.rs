@@ -180,7 +180,8 @@ pub fn first_where<T: Sync>(values: &[T], bad: impl Fn(&T) -> bool + Sync) -> Op
     let (run, values_run) = values
         .par_chunks(RUN)
         .enumerate()
-        .find_first(|(_, c)| c.iter().any(&bad))?;
+        // A fold, not `any`: without the early exit the check vectorises, and a run is short.
+        .find_first(|(_, c)| c.iter().fold(false, |found, v| found | bad(v)))?;
     values_run.iter().position(&bad).map(|k| run * RUN + k)
 }
 

@@ -970,36 +970,15 @@ fn decode_v6(buffer: &Arc<Buffer>) -> Result<Decoded, String> {
     let records = at(Section::Edges, size_of::<EdgeRecord>())?;
     let records: Shared<EdgeRecord> = sub(buffer, records, 0, records.1)?;
     let points = at(Section::Trajectories, 12)?;
-    let mut edges = Vec::with_capacity(records.len());
+    // Where each edge's trajectory starts (checked to fit), then the edges on every core.
+    let mut starts = Vec::with_capacity(records.len());
     let mut next = 0usize;
     for (i, r) in records.iter().enumerate() {
-        let [from, to, transition, clip, tail_start, tail_end, frames, _] = r.ids;
-        let n = frames as usize + 1;
+        let n = r.ids[6] as usize + 1;
         if next + n > points.1 {
             return Err(format!("edge {i} is inconsistent with the nodes and clips"));
         }
-        let v = r.values;
-        edges.push(Edge {
-            from,
-            to,
-            transition: (transition != NO_TRANSITION).then_some(transition),
-            clip,
-            tail: tail_start..tail_end,
-            align: tuple_floor((r.align[0], r.align[1], r.align[2])),
-            frames,
-            annotations: Annotations {
-                duration: v[0],
-                displacement: [v[1], v[2], v[3]],
-                speed_mean: v[4],
-                speed_max: v[5],
-                accel_mean: v[6],
-                accel_max: v[7],
-                head_end: r.head_end,
-                trajectory: sub(buffer, points, next, n)?,
-                energy: v[8],
-                extension: v[9],
-            },
-        });
+        starts.push(next);
         next += n;
     }
     if next != points.1 {
@@ -1008,6 +987,42 @@ fn decode_v6(buffer: &Arc<Buffer>) -> Result<Decoded, String> {
             points.1
         ));
     }
+    let all_points: Shared<f32> = sub(buffer, points, 0, points.1 * 3)?;
+    if let Some(k) = first_where(&all_points, |v| !v.is_finite()) {
+        let i = starts.partition_point(|&s| s <= k / 3) - 1;
+        return Err(format!(
+            "edge {i}'s annotations hold a value that is not a finite number"
+        ));
+    }
+    let edges = records
+        .par_iter()
+        .zip(starts)
+        .map(|(r, start)| {
+            let [from, to, transition, clip, tail_start, tail_end, frames, _] = r.ids;
+            let v = r.values;
+            Ok(Edge {
+                from,
+                to,
+                transition: (transition != NO_TRANSITION).then_some(transition),
+                clip,
+                tail: tail_start..tail_end,
+                align: tuple_floor((r.align[0], r.align[1], r.align[2])),
+                frames,
+                annotations: Annotations {
+                    duration: v[0],
+                    displacement: [v[1], v[2], v[3]],
+                    speed_mean: v[4],
+                    speed_max: v[5],
+                    accel_mean: v[6],
+                    accel_max: v[7],
+                    head_end: r.head_end,
+                    trajectory: sub(buffer, points, start, frames as usize + 1)?,
+                    energy: v[8],
+                    extension: v[9],
+                },
+            })
+        })
+        .collect::<Result<Vec<Edge>, String>>()?;
     let transitions = at(Section::Transitions, size_of::<TransitionRecord>())?;
     let transitions: Shared<TransitionRecord> = sub(buffer, transitions, 0, transitions.1)?;
     let candidates = match meta.candidates {
@@ -1055,7 +1070,7 @@ fn decode_v6(buffer: &Arc<Buffer>) -> Result<Decoded, String> {
 }
 
 /// `Err` naming the first value of `values` that is not finite.
-fn finite(what: &str, values: &[f64]) -> Result<(), String> {
+fn finite(what: impl std::fmt::Display, values: &[f64]) -> Result<(), String> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
         Some(k) => Err(format!(
@@ -1065,7 +1080,7 @@ fn finite(what: &str, values: &[f64]) -> Result<(), String> {
     }
 }
 
-fn finite_floor(what: &str, f: (f64, f64, f64)) -> Result<(), String> {
+fn finite_floor(what: impl std::fmt::Display, f: (f64, f64, f64)) -> Result<(), String> {
     finite(what, &[f.0, f.1, f.2])
 }
 
@@ -1123,8 +1138,11 @@ fn assemble(d: Decoded) -> Result<MotionGraph, String> {
         if !ok {
             return Err(format!("transition {i} points outside the clips"));
         }
-        finite(&format!("transition {i}'s distance"), &[t.distance])?;
-        finite_floor(&format!("transition {i}'s alignment"), floor_tuple(t.align))?;
+        finite(format_args!("transition {i}'s distance"), &[t.distance])?;
+        finite_floor(
+            format_args!("transition {i}'s alignment"),
+            floor_tuple(t.align),
+        )?;
     }
     let mut prev_from = 0;
     let mut exits = vec![false; d.nodes.len()];
@@ -1148,14 +1166,18 @@ fn assemble(d: Decoded) -> Result<MotionGraph, String> {
         if !ok {
             return Err(format!("edge {i} is inconsistent with the nodes and clips"));
         }
-        finite_floor(&format!("edge {i}'s alignment"), floor_tuple(e.align))?;
-        if !annotations_finite(&e.annotations) {
-            return Err(format!(
-                "edge {i}'s annotations hold a value that is not a finite number"
-            ));
-        }
         exits[e.from as usize] = true;
         prev_from = e.from;
+    }
+    // Every value finite, checked on every core; the message says which.
+    if let Some(i) = first_where(&d.edges, |e| {
+        !(annotations_finite(&e.annotations) && floor_array(e.align).iter().all(|v| v.is_finite()))
+    }) {
+        let e = &d.edges[i];
+        finite_floor(format_args!("edge {i}'s alignment"), floor_tuple(e.align))?;
+        return Err(format!(
+            "edge {i}'s annotations hold a value that is not a finite number"
+        ));
     }
     if let Some(n) = exits.iter().position(|&x| !x) {
         // A walk that reaches it could not go on: the engine must never meet one.
