@@ -219,12 +219,13 @@ def energy_correlation(
 def test_mirror_follows_and_contrast_opposes_the_performers_energy() -> None:
     # The targets: at least 0.5 in mirror, at most -0.3 in contrast, random about 0.
     # Measured here (pytest) on this stream with the embedded graph, seeds 0 to 5: mirror
-    # 0.15 / 0.45 / 0.59 / 0.52 / 0.33 / 0.50 (mean 0.42), contrast -0.01 / -0.25 / -0.33 /
-    # -0.24 / -0.40 / -0.08 (mean -0.22), random -0.03 / 0.07 / 0.03 / -0.10 / -0.06 / 0.13:
-    # both short of the targets since the graph's search became symmetric (a few transitions
-    # apart, the graph before gave seeds 0 to 2 mirror 0.62 / 0.47 / 0.61, contrast -0.25 /
-    # -0.47 / -0.54). One seed swings by 0.4, so six are pooled, and the test holds what
-    # stays true: each mode moves the correlation well away from random's, its own way.
+    # 0.60 / 0.59 / 0.50 / 0.56 / 0.57 / 0.51 (mean 0.55), contrast -0.28 / -0.34 / -0.30 /
+    # -0.18 / -0.39 / -0.25 (mean -0.29), random -0.03 / 0.07 / 0.03 / -0.10 / -0.06 / 0.13;
+    # over seeds 0 to 11 mirror 0.54, contrast -0.27, random -0.01. Before the plan swept
+    # backwards and the shape tilt stopped charging by an edge's length, a walk could loop on
+    # calm moves under an energetic performer (mirror 0.42, contrast -0.22 over seeds 0-5).
+    # One seed swings by 0.3, so six are pooled: mirror holds the target, contrast moves the
+    # correlation well below random's (the embedded graph has few calm moves to answer with).
     db = pyengine.load_default_database()
     graph = pyengine.build_graph(db, progress=False)
     stream = performer_stream(db, 12000)
@@ -233,6 +234,6 @@ def test_mirror_follows_and_contrast_opposes_the_performers_energy() -> None:
         for m in ("mirror", "contrast", "random")
     }
     mean = {m: float(np.mean(c)) for m, c in corr.items()}
-    assert mean["mirror"] >= mean["random"] + 0.3, corr
-    assert mean["contrast"] <= mean["random"] - 0.15, corr
+    assert mean["mirror"] >= 0.5, corr
+    assert mean["contrast"] <= mean["random"] - 0.2, corr
     assert abs(np.mean(corr["random"])) < 0.2, corr

@@ -29,6 +29,12 @@ const MATCHED: [usize; 3] = [0, 1, 2];
 /// embedded graph's mirror lost energy correlation and gained no expansion correlation (its
 /// calm moves barely differ in shape; a database that does will show it more).
 const SHAPE_WEIGHT: f64 = 0.2;
+/// Seconds over which a candidate's shape mismatch is counted, the same for every candidate.
+/// Not the edge's own seconds: the plan carries energy alone, so a shape cost by length fell
+/// on long edges (transitions) and never on the short clip continuations after them, and
+/// walks stayed on a clip (on the embedded graph, a 20 s loop of calm moves under an
+/// energetic performer: seed 0's mirror correlation 0.15, 0.60 once counted this way).
+const SHAPE_SECONDS: f64 = 0.5;
 
 /// What `mirror` and `contrast` read on the graph: every edge's qualities (the mean over the
 /// frames it plays) and the graph's range of each quality (its [`ENERGY_QUANTILES`]).
@@ -158,13 +164,13 @@ impl Sim {
             .iter()
             .map(|c| {
                 let q = matched.edges[c.edge as usize].to_array();
-                let seconds = self.graph.edges[c.edge as usize].annotations.duration;
                 (1..MATCHED.len())
                     .map(|k| {
                         let i = MATCHED[k];
                         let (lo, hi) = matched.ranges[i];
                         let span = (hi - lo).max(1e-9);
-                        SHAPE_WEIGHT * (q[i] - (lo + targets[k] * span)).abs() / span * seconds
+                        SHAPE_WEIGHT * (q[i] - (lo + targets[k] * span)).abs() / span
+                            * SHAPE_SECONDS
                     })
                     .sum()
             })
@@ -260,7 +266,11 @@ fn plan(graph: &MotionGraph, (lo, hi): (f64, f64)) -> Vec<[f64; LEVELS]> {
     let mut values = vec![[0.0; LEVELS]; graph.nodes.len()];
     for _ in 0..SWEEPS {
         let mut changed = 0.0_f64;
-        for n in 0..graph.nodes.len() {
+        // Last node first: a clip's nodes are numbered in frame order and a node's value
+        // reads the next one's, so a sweep carries values back along a whole clip (in frame
+        // order it carried them one node a sweep: the embedded graph had not settled after
+        // 200 sweeps, and settles after 57 this way).
+        for n in (0..graph.nodes.len()).rev() {
             let mut best = [f64::INFINITY; LEVELS];
             for e in graph.out_edges(n as u32) {
                 let edge = &graph.edges[e as usize];
