@@ -413,6 +413,27 @@ def test_bad_graph_files_are_refused(free_graph: pyengine.MotionGraph, tmp_path:
         assert str(path) in str(info.value)
     with pytest.raises(OSError, match="missing"):
         load_graph(tmp_path / "missing.duetgraph")
+    with pytest.raises(OSError, match="Is a directory"):
+        load_graph(tmp_path)
+
+
+def test_a_loaded_graph_outlives_its_file_being_replaced(
+    free_graph: pyengine.MotionGraph, tmp_path: Path
+) -> None:
+    # A loaded graph views its file's pages; saving another graph over the path writes a new
+    # file and renames it, so the loaded one reads what it loaded (and deleting it is fine).
+    path = tmp_path / "show.duetgraph"
+    pyengine.save_graph(free_graph, path)
+    shown = load_graph(path)
+    walk = random_walk(shown, 30, seed=3)
+    want = shown.synthesize(walk).global_positions()
+    other = build_graph(pyengine.load_default_database(), threshold="1%", progress=False)
+    assert other.num_edges != shown.num_edges
+    pyengine.save_graph(other, path)
+    assert load_graph(path).num_edges == other.num_edges
+    path.unlink()
+    np.testing.assert_array_equal(shown.synthesize(walk).global_positions(), want)
+    assert pyengine.dumps_graph(shown) == pyengine.dumps_graph(free_graph)
 
 
 # -- progress and interruption --------------------------------------------------------------

@@ -554,10 +554,14 @@ pub fn save(g: &MotionGraph, path: &Path) -> Result<(), CoreError> {
 /// [`CoreError::Io`] if it cannot be read, [`CoreError::GraphFile`] if it is not a graph
 /// file, was written by another format version, is truncated or corrupt.
 pub fn load(path: &Path) -> Result<MotionGraph, CoreError> {
-    let buffer = Buffer::map(path).map_err(|e| CoreError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    })?;
+    // What cannot be mapped (a pipe, a file of /proc) is read; a path that cannot be read
+    // either says why in the reader's words ("Is a directory").
+    let buffer = Buffer::map(path)
+        .or_else(|_| std::fs::read(path).map(|b| Buffer::copy_of(&b)))
+        .map_err(|e| CoreError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
     from_buffer(&Arc::new(buffer), &path.display().to_string())
 }
 
