@@ -292,6 +292,26 @@ fn degrees_between(a: glam::Quat, b: glam::Quat) -> f32 {
 }
 
 #[test]
+fn a_blends_hemispheres_in_one_pass_are_those_of_each_frame() {
+    use duet_core::graph::{blend_hemisphere_refs, blend_hemispheres};
+    use glam::{Quat, Vec3};
+    // Rotations that wander through both hemispheres and flip sign from frame to frame.
+    for k in [1, 2, 7, 40] {
+        let q = |i: usize, s: f32| {
+            let axis = Vec3::new(1.0, (i as f32 * 0.7 + s).sin(), 0.3 * s).normalize();
+            let r = Quat::from_axis_angle(axis, 0.4 * i as f32 + 2.0 * s);
+            if (i + s as usize) % 3 == 0 { -r } else { r }
+        };
+        let pair = |i: usize| (q(i, 1.0), q(i, 3.0));
+        let all = blend_hemisphere_refs(k, pair);
+        assert_eq!(all.len(), k);
+        for (p, r) in all.iter().enumerate() {
+            assert_eq!(*r, blend_hemispheres(p, k, pair), "k {k} frame {p}");
+        }
+    }
+}
+
+#[test]
 fn a_blend_through_half_a_turn_never_flips_a_joint() {
     use duet_core::graph::{blend_hemispheres, blend_rotation, blend_weight};
     use glam::Quat;

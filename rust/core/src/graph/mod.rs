@@ -646,6 +646,37 @@ pub fn blend_hemispheres(p: usize, k: usize, pair: impl Fn(usize) -> (Quat, Quat
     r
 }
 
+/// [`blend_hemispheres`] for every frame `0..k` of a blend, in one pass outwards from the
+/// middle: the same values, each frame one step from its neighbour's.
+#[must_use]
+pub fn blend_hemisphere_refs(k: usize, pair: impl Fn(usize) -> (Quat, Quat)) -> Vec<Quat> {
+    let relative = |i: usize| {
+        let (a, b) = pair(i);
+        a.conjugate() * b
+    };
+    let mut out = vec![Quat::IDENTITY; k];
+    if k == 0 {
+        return out;
+    }
+    let mid = k / 2;
+    let mut r = relative(mid);
+    if r.w < 0.0 {
+        r = -r;
+    }
+    out[mid] = r;
+    let follow = |prev: Quat, i: usize| {
+        let next = relative(i);
+        if next.dot(prev) < 0.0 { -next } else { next }
+    };
+    for i in mid + 1..k {
+        out[i] = follow(out[i - 1], i);
+    }
+    for i in (0..mid).rev() {
+        out[i] = follow(out[i + 1], i);
+    }
+    out
+}
+
 /// The carrier of `clips` (`named`, or detected) and its static parent's world transform
 /// (from the first frame).
 fn find_carrier(skeleton: &Skeleton, clips: &[GraphClip], named: Option<usize>) -> Carrier {

@@ -3,8 +3,8 @@
 use glam::{Quat, Vec3};
 
 use super::{
-    Floor, LocalPose, MotionGraph, TransitionMethod, blend_hemispheres, blend_rotation,
-    blend_weight, inertial_offset,
+    Floor, LocalPose, MotionGraph, TransitionMethod, blend_hemisphere_refs, blend_hemispheres,
+    blend_rotation, blend_weight, inertial_offset,
 };
 use crate::error::CoreError;
 use crate::feet::{FootLock, FootLocker};
@@ -19,58 +19,75 @@ impl MotionGraph {
     pub fn edge_pose(&self, e: usize, p: usize) -> LocalPose {
         let edge = &self.edges[e];
         let k = self.info.window;
-        let jn = self.skeleton.num_joints();
-        let clip_frame = |clip: u32, f: usize| {
-            let c = &self.clips[clip as usize];
-            LocalPose {
-                rotations: c.rotations[f * jn..(f + 1) * jn].to_vec(),
-                translations: c.translations[f * jn..(f + 1) * jn].to_vec(),
-            }
-        };
         let blend_len = if edge.transition.is_some() { k } else { 0 };
         if p < blend_len && self.info.transition == TransitionMethod::Inertialize {
             self.inertialized(edge.transition.unwrap_or(0) as usize, p)
         } else if p < blend_len {
-            let t = &self.transitions[edge.transition.unwrap_or(0) as usize];
-            let a = clip_frame(t.from_clip, t.from_frame as usize + p);
-            let mut b = clip_frame(t.to_clip, t.to_frame as usize + 1 - k + p);
-            let carrier = self.carrier();
-            carrier.transform(&mut b, &t.align);
-            // Every joint turns the same way round for the whole blend (see blend_rotation).
-            let (ca, cb) = (
-                &self.clips[t.from_clip as usize],
-                &self.clips[t.to_clip as usize],
-            );
-            let (fa, fb) = (t.from_frame as usize, t.to_frame as usize + 1 - k);
-            let turn = carrier.turn(&t.align);
-            let w = (1.0 - blend_weight(p, k)) as f32;
-            LocalPose {
-                rotations: a
-                    .rotations
-                    .iter()
-                    .zip(&b.rotations)
-                    .enumerate()
-                    .map(|(j, (qa, qb))| {
-                        let reference = blend_hemispheres(p, k, |i| {
-                            let qb = cb.rotations[(fb + i) * jn + j];
-                            let qb = if j == carrier.joint { turn * qb } else { qb };
-                            (ca.rotations[(fa + i) * jn + j], qb)
-                        });
-                        blend_rotation(*qa, *qb, reference, w)
-                    })
-                    .collect(),
-                translations: a
-                    .translations
-                    .iter()
-                    .zip(&b.translations)
-                    .map(|(ta, tb)| ta.lerp(*tb, w))
-                    .collect(),
-            }
+            let t = edge.transition.unwrap_or(0) as usize;
+            self.blended(t, p, |j| blend_hemispheres(p, k, self.blend_pair(t, j)))
         } else {
             let f = edge.tail.start as usize + (p - blend_len);
-            let mut pose = clip_frame(edge.clip, f);
+            let mut pose = self.clip_pose(edge.clip, f);
             self.carrier().transform(&mut pose, &edge.align);
             pose
+        }
+    }
+
+    /// Frame `f` of clip `clip`, as stored (the clip's coordinates).
+    fn clip_pose(&self, clip: u32, f: usize) -> LocalPose {
+        let c = &self.clips[clip as usize];
+        let jn = self.skeleton.num_joints();
+        LocalPose {
+            rotations: c.rotations[f * jn..(f + 1) * jn].to_vec(),
+            translations: c.translations[f * jn..(f + 1) * jn].to_vec(),
+        }
+    }
+
+    /// Frame `i` of transition `t`'s blend window for joint `j`: the source's rotation and
+    /// the destination's (the carrier's turned by the alignment), what
+    /// [`blend_hemispheres`] follows.
+    fn blend_pair(&self, t: usize, j: usize) -> impl Fn(usize) -> (Quat, Quat) + '_ {
+        let t = &self.transitions[t];
+        let k = self.info.window;
+        let jn = self.skeleton.num_joints();
+        let carrier = self.carrier();
+        let (ca, cb) = (
+            &self.clips[t.from_clip as usize],
+            &self.clips[t.to_clip as usize],
+        );
+        let (fa, fb) = (t.from_frame as usize, t.to_frame as usize + 1 - k);
+        let turn = carrier.turn(&t.align);
+        move |i| {
+            let qb = cb.rotations[(fb + i) * jn + j];
+            let qb = if j == carrier.joint { turn * qb } else { qb };
+            (ca.rotations[(fa + i) * jn + j], qb)
+        }
+    }
+
+    /// Frame `p` of transition `t` blended, `reference(j)` giving joint `j`'s hemisphere
+    /// ([`blend_hemispheres`]).
+    fn blended(&self, t: usize, p: usize, reference: impl Fn(usize) -> Quat) -> LocalPose {
+        let t = &self.transitions[t];
+        let k = self.info.window;
+        let a = self.clip_pose(t.from_clip, t.from_frame as usize + p);
+        let mut b = self.clip_pose(t.to_clip, t.to_frame as usize + 1 - k + p);
+        self.carrier().transform(&mut b, &t.align);
+        // Every joint turns the same way round for the whole blend (see blend_rotation).
+        let w = (1.0 - blend_weight(p, k)) as f32;
+        LocalPose {
+            rotations: a
+                .rotations
+                .iter()
+                .zip(&b.rotations)
+                .enumerate()
+                .map(|(j, (qa, qb))| blend_rotation(*qa, *qb, reference(j), w))
+                .collect(),
+            translations: a
+                .translations
+                .iter()
+                .zip(&b.translations)
+                .map(|(ta, tb)| ta.lerp(*tb, w))
+                .collect(),
         }
     }
 
@@ -82,11 +99,7 @@ impl MotionGraph {
         let jn = self.skeleton.num_joints();
         let carrier = self.carrier();
         let frame = |clip: u32, f: usize, align: bool| {
-            let c = &self.clips[clip as usize];
-            let mut pose = LocalPose {
-                rotations: c.rotations[f * jn..(f + 1) * jn].to_vec(),
-                translations: c.translations[f * jn..(f + 1) * jn].to_vec(),
-            };
+            let mut pose = self.clip_pose(clip, f);
             if align {
                 carrier.transform(&mut pose, &t.align);
             }
@@ -124,19 +137,30 @@ impl MotionGraph {
         let n = edge.frames as usize;
         let mut rots = Vec::with_capacity((n + 1) * self.parents.len());
         let mut trans = Vec::with_capacity((n + 1) * self.parents.len());
+        let k = self.info.window;
+        let jn = self.parents.len();
+        // A blend's hemispheres for all its frames in one pass per joint: frame by frame,
+        // each costs a walk from the window's middle (k^2 / 4 steps a joint per edge).
+        let refs: Option<Vec<Quat>> = edge
+            .transition
+            .filter(|_| self.info.transition == TransitionMethod::Blend)
+            .map(|t| {
+                (0..jn)
+                    .flat_map(|j| blend_hemisphere_refs(k, self.blend_pair(t as usize, j)))
+                    .collect()
+            });
         for p in 0..n {
-            let pose = self.edge_pose(e, p);
+            let pose = match (&refs, edge.transition) {
+                (Some(refs), Some(t)) if p < k => self.blended(t as usize, p, |j| refs[j * k + p]),
+                _ => self.edge_pose(e, p),
+            };
             rots.extend_from_slice(&pose.rotations);
             trans.extend_from_slice(&pose.translations);
         }
         let node = self.nodes[edge.to as usize];
         let c = &self.clips[node.clip as usize];
-        let jn = self.parents.len();
         let f = (node.frame as usize).min(c.num_frames().saturating_sub(1));
-        let mut end = LocalPose {
-            rotations: c.rotations[f * jn..(f + 1) * jn].to_vec(),
-            translations: c.translations[f * jn..(f + 1) * jn].to_vec(),
-        };
+        let mut end = self.clip_pose(node.clip, f);
         self.carrier().transform(&mut end, &edge.align);
         rots.extend_from_slice(&end.rotations);
         trans.extend_from_slice(&end.translations);
@@ -184,5 +208,30 @@ impl MotionGraph {
             stage = stage.then_after(&edge.align);
         }
         Motion::from_local(self.skeleton.clone(), self.frame_time, &rots, &trans)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn an_edge_played_whole_is_its_frames_played_one_by_one() {
+        let g = crate::sim::tests::graph(None);
+        let jn = g.parents.len();
+        let mut blended = 0;
+        for e in 0..g.edges.len() {
+            let (rots, trans) = g.edge_frames_with_end(e);
+            for p in 0..g.edges[e].frames as usize {
+                let one = g.edge_pose(e, p);
+                // Bit for bit: the whole-edge path only computes the same steps once.
+                assert_eq!(
+                    &rots[p * jn..(p + 1) * jn],
+                    &one.rotations[..],
+                    "edge {e} frame {p}"
+                );
+                assert_eq!(&trans[p * jn..(p + 1) * jn], &one.translations[..]);
+            }
+            blended += usize::from(g.edges[e].transition.is_some());
+        }
+        assert!(blended >= 4, "the graph blends {blended} edges");
     }
 }
