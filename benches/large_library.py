@@ -3,7 +3,7 @@
 Run by hand (not a test; about 15 minutes on 2 cores): ``python benches/large_library.py``.
 
 The library is the CMU salsa takes played at ten speeds (0.85x to 1.3x, none at 1x), so its
-frames are new poses, not copies: about 317,000 frames at 120 fps, 44 minutes of dance. In
+frames are new poses, not copies: about 328,000 frames at 120 fps, 45 minutes of dance. In
 the same run it measures:
 
 - **the whole build** (`build_graph`, default settings) in a child process, with its peak
