@@ -57,24 +57,56 @@ def graph() -> pyengine.MotionGraph:
 
 def test_partner_keeps_the_band_and_faces_the_performer(graph: pyengine.MotionGraph) -> None:
     # The issue's targets: 90% in the band, 70% facing within 45 degrees. Measured over 10
-    # minutes, seeds 0 / 1 / 2, embedded graph: band 0.89 / 0.84 / 0.86, facing 0.67 / 0.60 /
-    # 0.64; salsa graph 0.86 / 0.85 / 0.87 and 0.71 / 0.69 / 0.74. Random: band 0.42-0.47,
-    # facing 0.23-0.27; avoid 0.26-0.39 and 0.24-0.26.
+    # minutes, seeds 0 / 1 / 2, embedded graph: band 0.85 / 0.86 / 0.86, facing 0.89 / 0.84 /
+    # 0.92 (0.64 / 0.60 / 0.67 with turn=0, facing by the moves alone); salsa graph band
+    # 0.87 / 0.85 / 0.86, facing 0.88 / 0.85 / 0.89 (0.71 / 0.69 / 0.74). Random: band
+    # 0.42-0.47, facing 0.23-0.27; avoid 0.26-0.39 and 0.24-0.26.
     band, face, close, agree = partner_run(graph, "partner", 0, 10)
     rband, rface, _, _ = partner_run(graph, "random", 0, 10)
     assert band >= 0.8, band
-    assert face >= 0.55, face
+    assert face >= 0.75, face
     assert band > rband + 0.3, (band, rband)
-    assert face > rface + 0.25, (face, rface)
+    assert face > rface + 0.45, (face, rface)
     assert close < 0.03, close
     # The core's facing is the one measured here from the joints.
     assert agree < 1e-3, agree
 
 
+def test_the_partner_turns_its_body_and_keeps_its_path(graph: pyengine.MotionGraph) -> None:
+    # The turn rotates the shown body about its root; the root's path, and so every decision,
+    # is the moves' own: the same with the turn as without it.
+    runs = {}
+    for turn in (0.0, 60.0):
+        eng = pyengine.Engine(graph, seed=2, start=(2.5, 1.5, 0.0))
+        eng.set_mode("partner", turn=turn)
+        pairs = girdle_pairs(graph.joint_names)
+        roots, offs, edges = [], [], []
+        for i in range(1200):
+            x, z = circling(i * 0.1)
+            eng.set_performer((x, z))
+            s = eng.step(10)
+            roots.append(s.root)
+            edges.append(s.edge)
+            want = math.atan2(x - s.root[0], z - s.root[2])
+            offs.append(abs((front(s.positions, pairs) - want + math.pi) % (2 * math.pi) - math.pi))
+        runs[turn] = (np.array(roots), np.array(offs), edges)
+    (r0, off0, e0), (r1, off1, e1) = runs[0.0], runs[60.0]
+    assert e0 == e1
+    # Within what the foot locker shifts the pelvis by to keep the turned feet planted
+    # (measured: median 0, 95th percentile 5 mm, 99th 11 mm, worst 33 mm).
+    shift = np.linalg.norm(r1 - r0, axis=1)
+    assert np.percentile(shift, 95) < 0.01, np.percentile(shift, 95)
+    assert shift.max() < 0.06, shift.max()
+    # Facing within 45 degrees: more often, and never turned past the limit from the move.
+    assert np.mean(off1 <= math.pi / 4) > np.mean(off0 <= math.pi / 4) + 0.15
+    with pytest.raises(ValueError, match="turn"):
+        pyengine.Engine(graph).set_mode("partner", turn=-1.0)
+
+
 def test_salsa_partner(salsa_graph: pyengine.MotionGraph) -> None:
     band, face, _, agree = partner_run(salsa_graph, "partner", 1, 10)
     assert band >= 0.8, band
-    assert face >= 0.6, face
+    assert face >= 0.75, face
     assert agree < 1e-3, agree
 
 

@@ -169,6 +169,17 @@ fn blends_start_at_the_source_and_end_exactly_at_the_destination() {
 }
 
 #[test]
+fn a_turn_about_a_point_leaves_it_and_turns_the_rest() {
+    let (x, z, theta) = (1.5, -0.7, 0.6_f64);
+    let t = Floor::about(theta, x, z);
+    let c = t.apply(DVec3::new(x, 2.0, z));
+    assert!((c - DVec3::new(x, 2.0, z)).length() < 1e-12);
+    // A point 1 m along +Z from it ends 1 m away along the heading turned by theta.
+    let q = t.apply(DVec3::new(x, 0.0, z + 1.0));
+    assert!((q.x - (x + theta.sin())).abs() < 1e-12 && (q.z - (z + theta.cos())).abs() < 1e-12);
+}
+
+#[test]
 fn floor_composition_applies_right_to_left() {
     let a = Floor {
         theta: 0.7,

@@ -44,6 +44,17 @@ impl Floor {
         z0: 0.0,
     };
 
+    /// The rotation by `theta` about the floor point `(x, z)` (which it leaves in place).
+    #[must_use]
+    pub fn about(theta: f64, x: f64, z: f64) -> Floor {
+        let (s, c) = theta.sin_cos();
+        Floor {
+            theta,
+            x0: x - (x * c + z * s),
+            z0: z - (-x * s + z * c),
+        }
+    }
+
     /// Apply to a point.
     #[must_use]
     pub fn apply(&self, p: DVec3) -> DVec3 {
@@ -237,7 +248,7 @@ pub(crate) struct StoredClip {
 }
 
 /// A clip's foot contacts and glitch frames, from one pass of FK (derived from the motion,
-/// so a graph file needs no field for them and an older file gets them too).
+/// so a graph file older than version 6, which does not store them, gets them too).
 fn clip_features(motion: &Motion) -> (Vec<u8>, Vec<Range<usize>>) {
     let legs = crate::feet::legs(&motion.skeleton);
     let jn = motion.skeleton.num_joints();

@@ -36,6 +36,13 @@ use crate::motion::Motion;
 use crate::skeleton::Skeleton;
 use crate::store::{Buffer, Shared, first_where};
 
+// Sections are written and viewed as the machine holds them: little-endian, as the layout
+// says, on every target Duet builds for.
+#[cfg(target_endian = "big")]
+compile_error!(
+    "the graph file's sections are little-endian: a big-endian target would misread them"
+);
+
 /// The file's magic bytes.
 pub const MAGIC: &[u8; 8] = b"DUETGRPH";
 /// The format version this build writes. Version 2 appends [`ExtrasV2`] to the version 1

@@ -242,6 +242,10 @@ pub struct Sim {
     /// How far the database skeleton's front turns from its root's +Z (radians): what the
     /// lookaheads add to a path's root heading.
     front: f64,
+    /// How far the shown body is turned about its root from the move's own heading
+    /// (radians): `partner` turns it toward the performer (its `turn` rate), every other
+    /// mode back to 0. The root's path is the move's, so what the searches plan holds.
+    turn: f64,
     /// The database skeleton's body, which reads the shown pose's front.
     body: crate::qualities::Body,
     /// The performer's skeleton, when the engine told it: their poses' qualities and front.
@@ -361,6 +365,7 @@ impl Sim {
             quality_match: None,
             performer_heading: None,
             front: 0.0,
+            turn: 0.0,
             body,
             performer_tracker: None,
             phrases: None,
@@ -434,13 +439,22 @@ impl Sim {
     /// Play the current frame: advance foot locking by it and keep its pose as the head.
     fn play_frame(&mut self) {
         std::mem::swap(&mut self.prev, &mut self.head);
+        self.turn = self.next_turn();
         self.render_head();
     }
 
     fn render_head(&mut self) {
         let (e, f) = (self.edge as usize, self.frame as usize);
         let mut local = self.graph.edge_pose(e, f);
-        self.graph.carrier().transform(&mut local, &self.transform);
+        let carrier = self.graph.carrier();
+        carrier.transform(&mut local, &self.transform);
+        if self.turn != 0.0 {
+            let (at, _) = carrier.world(&local);
+            carrier.transform(
+                &mut local,
+                &Floor::about(self.turn, at.x.into(), at.z.into()),
+            );
+        }
         let (positions, rotations) = self.feet.apply(&self.graph, e, f, &mut local);
         let c = self.graph.carrier().joint;
         let fwd = rotations[c] * Vec3::Z;

@@ -120,6 +120,16 @@ const FAR: ParamSpec = ParamSpec {
     integer: false,
     doc: "the partner's band ends this far from the performer",
 };
+const TURN: ParamSpec = ParamSpec {
+    name: "turn",
+    unit: "deg/s",
+    default: 60.0,
+    min: 0.0,
+    max: 360.0,
+    integer: false,
+    doc: "the partner turns its body toward the performer this fast, on top of its moves \
+          (0: only by choosing moves)",
+};
 
 const WINDOW: ParamSpec = ParamSpec {
     name: "window",
@@ -192,7 +202,7 @@ pub const MODES: &[ModeSpec] = &[
     ModeSpec {
         name: "partner",
         doc: "keeps within near..far of the performer facing them, closer when they are still",
-        params: &[NEAR, FAR, MIN_DISTANCE, HORIZON, STALE_AFTER],
+        params: &[NEAR, FAR, TURN, MIN_DISTANCE, HORIZON, STALE_AFTER],
     },
     ModeSpec {
         name: "echo",
@@ -277,6 +287,8 @@ pub struct PartnerParams {
     pub near: f64,
     /// The band's outer edge, meters.
     pub far: f64,
+    /// Degrees a second the body turns about its root toward facing the performer.
+    pub turn: f64,
     /// The performer rule (never closer than `min_distance`).
     pub avoid: AvoidParams,
 }
@@ -286,6 +298,7 @@ impl Default for PartnerParams {
         PartnerParams {
             near: NEAR.default,
             far: FAR.default,
+            turn: TURN.default,
             avoid: AvoidParams::default(),
         }
     }
@@ -437,6 +450,7 @@ impl Mode {
                 Mode::Partner(PartnerParams {
                     near,
                     far,
+                    turn: get("turn"),
                     avoid: avoid(),
                 })
             }
@@ -481,7 +495,7 @@ impl Mode {
                 v
             }
             Mode::Partner(p) => {
-                let mut v = vec![("near", p.near), ("far", p.far)];
+                let mut v = vec![("near", p.near), ("far", p.far), ("turn", p.turn)];
                 v.extend(avoid(&p.avoid));
                 v
             }

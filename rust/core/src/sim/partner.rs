@@ -12,7 +12,7 @@ use std::f64::consts::PI;
 
 use super::modes::PartnerParams;
 use super::random::Lookahead;
-use super::{Candidate, Decision, Performer, Sim, len2};
+use super::{Candidate, Decision, Mode, Performer, Sim, len2};
 use crate::graph::wrap_angle;
 
 /// Cost a second of each meter outside the preferred part of the band, against 1 outside
@@ -34,6 +34,9 @@ const PARTNER_LOOKAHEAD: Lookahead = Lookahead {
     horizon: 2.0,
     budget: 2048,
 };
+/// The most the body turns from the move's own heading, degrees: past this it would walk
+/// backwards.
+pub const MAX_TURN: f64 = 90.0;
 /// A performer slower than this (m/s) is still: the partner comes nearer.
 const STILL: f64 = 0.15;
 /// A performer closing in on the dancer faster than this (m/s): the partner gives way.
@@ -108,6 +111,34 @@ impl Sim {
             params.near, params.far, zone.0, zone.1, costs[d.chosen], d.reason
         );
         d
+    }
+
+    /// The body's turn about its root for the frame to come (the shown body turned, the
+    /// root's path the move's): toward facing the live performer in `partner`, at its
+    /// `turn` rate and within [`MAX_TURN`] of the move's heading; back to the move's own
+    /// heading otherwise, at the default rate. The lookahead plans the moves' own headings:
+    /// counting the turn there made it trade the band for facing the turn already gave
+    /// (embedded graph, seeds 0-2: band 0.85 to 0.68).
+    pub(super) fn next_turn(&self) -> f64 {
+        let toward = |target: f64, rate: f64| {
+            let step = rate.to_radians() * self.graph.frame_time;
+            self.turn + (target - self.turn).clamp(-step, step)
+        };
+        match (self.mode, self.performer) {
+            (Mode::Partner(params), Some(p))
+                if params.turn > 0.0 && self.performer_stale() != Some(true) =>
+            {
+                let here = self.prev.root;
+                let (dx, dz) = (p.position[0] - here.x, p.position[1] - here.z);
+                // The shown heading already holds the turn: the move's is the rest.
+                let moved = self.prev.heading - self.turn + self.front;
+                let want = wrap_angle(dx.atan2(dz) - moved);
+                let limit = MAX_TURN.to_radians();
+                toward(want.clamp(-limit, limit), params.turn)
+            }
+            _ if self.turn == 0.0 => 0.0,
+            _ => toward(0.0, PartnerParams::default().turn),
+        }
     }
 
     /// How far each dancer turns from facing the other, radians (0 to pi): the dancer's
