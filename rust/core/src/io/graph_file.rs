@@ -6,9 +6,9 @@
 //! their annotations, transitions, the search's candidates and build information, so a graph
 //! plays (and grows) without its database.
 //!
-//! Since version 6 the payload is a small postcard header ([`MetaV6`], with its length
+//! Since version 6 the payload is a small postcard header (`MetaV6`, with its length
 //! before it) followed by the large arrays as raw little-endian sections, each 64-byte
-//! aligned ([`Section`]). [`load`] maps the file and the graph views the sections in place
+//! aligned (`Section`). [`load`] maps the file and the graph views the sections in place
 //! ([`crate::store`]): nothing is parsed value by value or copied, and the FK a clip needs
 //! (contacts, glitches, local rotations) is stored, not redone. Versions 1 to 5 were one
 //! postcard payload (still read).

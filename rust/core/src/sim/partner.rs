@@ -6,7 +6,9 @@
 //! (less) outside the part of it preferred now, the angle off facing them beyond a free
 //! cone, far more for coming within `min_distance`, and the stage's own cost. Good positions
 //! cost nothing, so the search dives to its horizon. The choice is made among the moves
-//! `avoid` judges clear (of the performer and the stage's edges).
+//! `avoid` judges clear (of the performer and the stage's edges). On top of the moves, the
+//! body turns about its root toward the performer ([`Sim::next_turn`]): the root's path,
+//! and so every decision, stays the moves' own.
 
 use std::f64::consts::PI;
 
