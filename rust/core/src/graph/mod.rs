@@ -326,14 +326,9 @@ impl GraphClip {
         })
     }
 
-    /// The arrays derived from the motion, as a graph file stores them.
-    pub(crate) fn stored(&self) -> StoredClip {
-        StoredClip {
-            rotations: self.rotations.clone(),
-            translations: self.translations.clone(),
-            contacts: self.contacts.clone(),
-            glitches: self.glitches.clone(),
-        }
+    /// Its local rotations and translations, `(frames, joints)`, as a graph file stores them.
+    pub(crate) fn local_pose_arrays(&self) -> (&Shared<Quat>, &Shared<Vec3>) {
+        (&self.rotations, &self.translations)
     }
 
     /// The clip tagged with a dance style (`None`, or an empty name, for none).

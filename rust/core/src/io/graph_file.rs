@@ -482,12 +482,12 @@ fn write_section<W: Write>(
         }
         Section::Rotations => {
             for c in &g.clips {
-                w.put(bytemuck::cast_slice(&c.stored().rotations))?;
+                w.put(bytemuck::cast_slice(c.local_pose_arrays().0))?;
             }
         }
         Section::Translations => {
             for c in &g.clips {
-                w.put(bytemuck::cast_slice(&c.stored().translations))?;
+                w.put(bytemuck::cast_slice(c.local_pose_arrays().1))?;
             }
         }
         Section::Contacts => {
@@ -996,13 +996,6 @@ fn decode_v6(buffer: &Arc<Buffer>) -> Result<Decoded, String> {
         return Err(format!(
             "corrupt contents: {} trajectory points for edges that play {next}",
             points.1
-        ));
-    }
-    let all_points: Shared<f32> = sub(buffer, points, 0, points.1 * 3)?;
-    if let Some(k) = first_where(&all_points, |v| !v.is_finite()) {
-        let i = starts.partition_point(|&s| s <= k / 3) - 1;
-        return Err(format!(
-            "edge {i}'s annotations hold a value that is not a finite number"
         ));
     }
     let edges = records
@@ -1674,12 +1667,11 @@ mod tests {
             assert_eq!(a.style, b.style);
             // What was stored is what the clip derives from its motion afresh.
             let fresh = GraphClip::new(a.name.clone(), a.motion.clone());
-            let (s, f) = (a.stored(), fresh.stored());
-            assert!(s.rotations.is_view() && s.translations.is_view());
-            assert_eq!(s.rotations, f.rotations);
-            assert_eq!(s.translations, f.translations);
-            assert_eq!(s.contacts, f.contacts);
-            assert_eq!(s.glitches, f.glitches);
+            let ((r, t), (fr, ft)) = (a.local_pose_arrays(), fresh.local_pose_arrays());
+            assert!(r.is_view() && t.is_view());
+            assert_eq!((r, t), (fr, ft));
+            assert_eq!(a.contacts(), fresh.contacts());
+            assert_eq!(a.glitches(), fresh.glitches());
         }
         // And it writes back the same bytes.
         assert_eq!(to_bytes(&back), to_bytes(&g));
