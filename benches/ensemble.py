@@ -2,8 +2,9 @@
 
 1. Keeping apart: 8 dancers and a performer walking a Lissajous figure over the 8 x 6 stage
    (up to 0.75 m/s, blind to the dancers) for 10 minutes; the share of the time (sampled every
-   0.1 s) in which every two bodies are at least 0.8 m apart (target: 98%), for avoid and for
-   random, seeds 0 to 2.
+   0.1 s) in which every two bodies are at least 0.8 m apart (target: 98%), for avoid, for
+   avoid by its moves alone (``steer=0``: no slide) and for random, seeds 0 to 2; and how often
+   a dancer slides faster than 0.1 m/s.
 2. Cost: milliseconds a tick for 1, 10 and 100 dancers in avoid with the walking performer,
    decisions and snapshots included, as the show runs them (one Python thread, one core):
    100 Hz needs under 10 ms. On the 8 x 6 stage and on a stage grown with the ensemble to the
@@ -63,14 +64,18 @@ def main() -> None:
         label = "the embedded graph"
     print(f"{label}: {1 / graph.frame_time:.0f} fps")
     print("\n8 dancers and a walking performer, 10 minutes, share 0.8 m apart (target 98%)")
-    for mode in ("avoid", "random"):
+    for label, mode, params in (
+        ("avoid", "avoid", {}),
+        ("moves alone", "avoid", {"steer": 0.0}),
+        ("random", "random", {}),
+    ):
         for seed in range(3):
             t0 = time.perf_counter()
-            both, pairs, perf, closest = apart(graph, mode, 8, 600.0, seed)
+            both, pairs, perf, closest, sliding = apart(graph, mode, 8, 600.0, seed, **params)
             print(
-                f"  {mode:6} seed {seed}: all {100 * both:5.1f}%  dancers {100 * pairs:5.1f}%  "
+                f"  {label:11} seed {seed}: all {100 * both:5.1f}%  dancers {100 * pairs:5.1f}%  "
                 f"performer {100 * perf:5.1f}%  closest {closest:.2f} m  "
-                f"({time.perf_counter() - t0:.0f} s)"
+                f"sliding {100 * sliding:4.1f}%  ({time.perf_counter() - t0:.0f} s)"
             )
     print("\nms a tick, avoid, walking performer (100 Hz needs under 10 ms)")
     room = 48.0 / 9  # the 8-dancer crowd's square meters a body

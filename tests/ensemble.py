@@ -21,16 +21,22 @@ def walker(t: float) -> tuple[float, float]:
 
 
 def apart(
-    graph: pyengine.MotionGraph, mode: str, dancers: int, seconds: float, seed: int = 0
-) -> tuple[float, float, float, float]:
+    graph: pyengine.MotionGraph,
+    mode: str,
+    dancers: int,
+    seconds: float,
+    seed: int = 0,
+    **params: float,
+) -> tuple[float, float, float, float, float]:
     """Shares of the run (sampled every 0.1 s) in which every two bodies (dancers and the
     performer) are 0.8 m apart, every two dancers are, and every dancer is from the
-    performer; and the closest approach."""
+    performer; the closest approach; and the share of the dancers' samples sliding faster
+    than 0.1 m/s. ``params`` go to the mode."""
     ens = Ensemble.create(graph, dancers, seed=seed)
-    ens.set_mode(mode)
+    ens.set_mode(mode, **params)
     per = round(0.1 / graph.frame_time)
     n = round(seconds * 10)
-    both = pairs = performer = 0
+    both = pairs = performer = sliding = 0
     closest = math.inf
     for i in range(n):
         x, z = walker(i * 0.1)
@@ -44,4 +50,5 @@ def apart(
         performer += dp.min() >= 0.8
         both += min(dd.min(), dp.min()) >= 0.8
         closest = min(closest, dd.min(), dp.min())
-    return both / n, pairs / n, performer / n, closest
+        sliding += sum(math.hypot(*e._sim.slide) > 0.1 for e in ens.engines)
+    return both / n, pairs / n, performer / n, closest, sliding / (n * dancers)

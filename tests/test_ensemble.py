@@ -29,17 +29,28 @@ def graph() -> pyengine.MotionGraph:
 
 def test_eight_dancers_and_a_walking_performer_keep_apart(graph: pyengine.MotionGraph) -> None:
     # The issue's scene: 8 dancers and a walking performer on the 8 x 6 stage, everyone 0.8 m
-    # from everyone. Measured over 2 minutes here (benches/ensemble.py runs 10): avoid keeps
-    # 0.90 of the time (the dancers from each other 0.98, from the performer 0.92), random
-    # 0.11. The issue asks 98%: short of it, because the performer walks blind through the
-    # crowd and a dancer boxed in by the others cannot always get away in time.
-    both, pairs, perf, closest = apart(graph, "avoid", 8, 120.0)
-    rb, rp, rperf, _ = apart(graph, "random", 8, 120.0)
-    print(f"\navoid: all {both:.3f} dancers {pairs:.3f} performer {perf:.3f} closest {closest:.2f}")
+    # from everyone. Measured over 2 minutes here, seeds 0 / 1 (benches/ensemble.py runs 10):
+    # avoid keeps 0.978 / 0.993 of the time (the dancers from each other 1.000, closest
+    # 0.43 m); by the moves alone (steer=0) 0.878 / 0.836 (dancers 0.97, from the performer
+    # 0.91 / 0.86: the performer walks blind through the crowd faster than the moves carry a
+    # dancer away); random 0.03 / 0.04.
+    both, pairs, perf, closest, sliding = apart(graph, "avoid", 8, 120.0)
+    mb, mp, mperf, _, msliding = apart(graph, "avoid", 8, 120.0, steer=0.0)
+    rb, rp, rperf, _, rsliding = apart(graph, "random", 8, 120.0)
+    print(
+        f"\navoid: all {both:.3f} dancers {pairs:.3f} performer {perf:.3f} "
+        f"closest {closest:.2f} sliding {sliding:.3f}"
+    )
+    print(f"moves alone: all {mb:.3f} dancers {mp:.3f} performer {mperf:.3f}")
     print(f"random: all {rb:.3f} dancers {rp:.3f} performer {rperf:.3f}")
-    assert both >= 0.8
-    assert pairs >= 0.93
-    assert perf >= 0.85
+    assert both >= 0.95
+    assert pairs >= 0.98
+    assert perf >= 0.95
+    assert closest >= 0.3
+    assert both >= mb + 0.05
+    # The slide is the exception, and only where asked for.
+    assert 0.0 < sliding < 0.15
+    assert msliding == rsliding == 0.0
     assert rb <= 0.35
     assert both - rb >= 0.5
 

@@ -56,7 +56,13 @@ def loud_minus_quiet(graph: pyengine.MotionGraph, track: Path, mode: str, seed: 
 
 def test_the_music_mode_is_a_builtin_with_the_cores_parameters() -> None:
     spec = BUILTIN["music"]
-    assert [p.name for p in spec.params] == ["smoothing", "min_distance", "horizon", "stale_after"]
+    assert [p.name for p in spec.params] == [
+        "smoothing",
+        "min_distance",
+        "horizon",
+        "stale_after",
+        "steer",
+    ]
     assert spec.defaults["smoothing"] == 4.0
 
 

@@ -25,12 +25,13 @@ def circling(t: float) -> tuple[float, float]:
 
 
 def partner_run(
-    graph: pyengine.MotionGraph, mode: str, seed: int, minutes: float
+    graph: pyengine.MotionGraph, mode: str, seed: int, minutes: float, **params: float
 ) -> tuple[float, float, float, float]:
     """Shares of the time in the band, facing within 45 degrees, within min_distance, and
-    the largest difference between the core's facing and the one measured here."""
+    the largest difference between the core's facing and the one measured here (``params``
+    go to the mode)."""
     eng = pyengine.Engine(graph, seed=seed, start=(2.5, 1.5, 0.0))
-    eng.set_mode(mode)
+    eng.set_mode(mode, **params)
     pairs = girdle_pairs(graph.joint_names)
     n = round(minutes * 600)
     band = face = close = 0
@@ -57,28 +58,31 @@ def graph() -> pyengine.MotionGraph:
 
 def test_partner_keeps_the_band_and_faces_the_performer(graph: pyengine.MotionGraph) -> None:
     # The issue's targets: 90% in the band, 70% facing within 45 degrees. Measured over 10
-    # minutes, seeds 0 / 1 / 2, embedded graph: band 0.85 / 0.86 / 0.86, facing 0.89 / 0.84 /
-    # 0.92 (0.64 / 0.60 / 0.67 with turn=0, facing by the moves alone); salsa graph band
-    # 0.87 / 0.85 / 0.86, facing 0.88 / 0.85 / 0.89 (0.71 / 0.69 / 0.74). Random: band
+    # minutes, seeds 0 / 1 / 2, embedded graph: band 0.992 / 0.993 / 0.990, facing 0.92 /
+    # 0.93 / 0.95; by the moves alone (steer=0, no slide back into the band) band 0.85 / 0.86
+    # / 0.86; salsa graph band 0.986 / 0.990 / 0.982, facing 0.91 / 0.91 / 0.89. Random: band
     # 0.42-0.47, facing 0.23-0.27; avoid 0.26-0.39 and 0.24-0.26.
     band, face, close, agree = partner_run(graph, "partner", 0, 10)
+    mband, _, _, _ = partner_run(graph, "partner", 0, 10, steer=0.0)
     rband, rface, _, _ = partner_run(graph, "random", 0, 10)
-    assert band >= 0.8, band
-    assert face >= 0.75, face
+    assert band >= 0.95, band
+    assert face >= 0.8, face
+    assert band > mband + 0.05, (band, mband)
     assert band > rband + 0.3, (band, rband)
     assert face > rface + 0.45, (face, rface)
-    assert close < 0.03, close
+    assert close < 0.01, close
     # The core's facing is the one measured here from the joints.
     assert agree < 1e-3, agree
 
 
 def test_the_partner_turns_its_body_and_keeps_its_path(graph: pyengine.MotionGraph) -> None:
     # The turn rotates the shown body about its root; the root's path, and so every decision,
-    # is the moves' own: the same with the turn as without it.
+    # is the moves' own: the same with the turn as without it, and with the slide as well
+    # (which reads the path, not the turned body).
     runs = {}
-    for turn in (0.0, 60.0):
+    for turn, steer in ((0.0, 0.0), (60.0, 0.0), (0.0, 0.8), (60.0, 0.8)):
         eng = pyengine.Engine(graph, seed=2, start=(2.5, 1.5, 0.0))
-        eng.set_mode("partner", turn=turn)
+        eng.set_mode("partner", turn=turn, steer=steer)
         pairs = girdle_pairs(graph.joint_names)
         roots, offs, edges = [], [], []
         for i in range(1200):
@@ -89,11 +93,13 @@ def test_the_partner_turns_its_body_and_keeps_its_path(graph: pyengine.MotionGra
             edges.append(s.edge)
             want = math.atan2(x - s.root[0], z - s.root[2])
             offs.append(abs((front(s.positions, pairs) - want + math.pi) % (2 * math.pi) - math.pi))
-        runs[turn] = (np.array(roots), np.array(offs), edges)
-    (r0, off0, e0), (r1, off1, e1) = runs[0.0], runs[60.0]
+        runs[turn, steer] = (np.array(roots), np.array(offs), edges)
+    (r0, off0, e0), (r1, off1, e1) = runs[0.0, 0.0], runs[60.0, 0.0]
     assert e0 == e1
+    assert runs[0.0, 0.8][2] == runs[60.0, 0.8][2]
     # Within what the foot locker shifts the pelvis by to keep the turned feet planted
-    # (measured: median 0, 95th percentile 5 mm, 99th 11 mm, worst 33 mm).
+    # (measured: median 0, 95th percentile 5 mm, 99th 11 mm, worst 33 mm; with the slide,
+    # whose planted feet the locker holds too, the 95th percentile is 16 mm).
     shift = np.linalg.norm(r1 - r0, axis=1)
     assert np.percentile(shift, 95) < 0.01, np.percentile(shift, 95)
     assert shift.max() < 0.06, shift.max()
@@ -105,8 +111,8 @@ def test_the_partner_turns_its_body_and_keeps_its_path(graph: pyengine.MotionGra
 
 def test_salsa_partner(salsa_graph: pyengine.MotionGraph) -> None:
     band, face, _, agree = partner_run(salsa_graph, "partner", 1, 10)
-    assert band >= 0.8, band
-    assert face >= 0.75, face
+    assert band >= 0.95, band
+    assert face >= 0.8, face
     assert agree < 1e-3, agree
 
 

@@ -432,6 +432,11 @@ impl PySim {
             if sim.decision_near() {
                 sim.set_neighbours(board.borrow().others(index));
             }
+            {
+                let b = board.borrow();
+                let others = b.slots.iter().enumerate().filter(|&(i, _)| i != index);
+                sim.sense_crowd(others.filter_map(|(_, c)| c.as_ref()));
+            }
             let pending = sim.step() == StepResult::NeedsDecision;
             board.borrow_mut().slots[index] = Some(sim.committed());
             if pending {
@@ -580,6 +585,14 @@ impl PySim {
     #[getter]
     fn phase_error(&self) -> Option<f64> {
         self.inner.phase_error()
+    }
+
+    /// How fast the dancer's path slides now, on top of its moves, `(vx, vz)` m/s (the
+    /// mode's `steer` at most).
+    #[getter]
+    fn slide(&self) -> (f64, f64) {
+        let s = self.inner.slide();
+        (s[0], s[1])
     }
 
     /// Per leg of the graph, whether its foot is held now.

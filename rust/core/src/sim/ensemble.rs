@@ -7,10 +7,13 @@
 //! in a fixed order each tick, handing each the others' commitments as they are then, so runs
 //! stay deterministic. Only neighbours that could come near within the decision's horizon are
 //! looked at, so the cost of a decision grows with the crowd nearby, not with the ensemble.
+//! A commitment carries its dancer's slide (`steer.rs`): how far the path has slid since the
+//! edge began, known, and the slide's velocity, extrapolated for `SLIDE_AHEAD` seconds.
 
 use std::sync::Arc;
 
 use super::random::STAGE_HORIZON;
+use super::steer::SLIDE_AHEAD;
 use super::{Mode, Sim, len2, place, root_pose};
 
 /// How fast (m/s) the region another dancer may be in grows past the end of its commitment:
@@ -39,14 +42,39 @@ pub struct Committed {
     time: f64,
     /// Seconds per frame played (the frame time over the playback rate).
     per_frame: f64,
+    /// How far the dancer's path has slid since the edge began (see `steer.rs`), and how
+    /// fast it slides now.
+    slid: [f64; 2],
+    slide: [f64; 2],
 }
 
 impl Committed {
-    /// Where the dancer is at simulation time `at`, as `[x, z, slack]`: exactly on its
-    /// committed edge, and past its end at the end with a slack of [`NEIGHBOUR_SPREAD`] a
-    /// second.
+    /// Where the dancer is at simulation time `at`, as `[x, z, slack]`: on its committed
+    /// edge, slid as far as it has and as its slide goes on for `SLIDE_AHEAD` seconds, and
+    /// past its end at the end with a slack of [`NEIGHBOUR_SPREAD`] a second.
     #[must_use]
     pub fn at(&self, at: f64) -> [f64; 3] {
+        let w = self.on_edge(at);
+        // The slide so far is known; the one to come is its velocity for a little while.
+        let ahead = (at - self.time).clamp(0.0, SLIDE_AHEAD);
+        [
+            w[0] + self.slid[0] + self.slide[0] * ahead,
+            w[1] + self.slid[1] + self.slide[1] * ahead,
+            w[2],
+        ]
+    }
+
+    /// The dancer's floor velocity `(vx, vz)` at simulation time `at`, m/s: over the tenth of
+    /// a second after it (about a sample of the commitment).
+    #[must_use]
+    pub fn velocity(&self, at: f64) -> [f64; 2] {
+        const STEP: f64 = 0.1;
+        let (a, b) = (self.at(at), self.at(at + STEP));
+        [(b[0] - a[0]) / STEP, (b[1] - a[1]) / STEP]
+    }
+
+    /// [`Committed::at`] on the edge's path as it was placed, before any slide.
+    fn on_edge(&self, at: f64) -> [f64; 3] {
         let f = (self.frame + (at - self.time) / self.per_frame).max(0.0);
         let last = self.last as f64;
         let pts = &self.points;
@@ -83,7 +111,7 @@ impl Committed {
             f64::INFINITY,
             f64::NEG_INFINITY,
         ];
-        let w = self.at(now);
+        let w = self.on_edge(now);
         for p in self.points[first..]
             .iter()
             .chain(std::iter::once(&[w[0], w[1]]))
@@ -95,7 +123,14 @@ impl Committed {
                 b[3].max(p[1]),
             ];
         }
-        b
+        // Slid so far, and by as much as the slide to come may add.
+        let pad = SLIDE_AHEAD * len2(self.slide[0], self.slide[1]);
+        [
+            b[0] + self.slid[0] - pad,
+            b[1] + self.slid[0] + pad,
+            b[2] + self.slid[1] - pad,
+            b[3] + self.slid[1] + pad,
+        ]
     }
 
     /// The slack at simulation time `at` (0 before the commitment's end).
@@ -122,11 +157,14 @@ impl Committed {
         reach: f64,
     ) -> bool {
         let until = now + horizon;
-        let reach = reach + REACH_PAD;
+        // On the edge's path as placed: this dancer moved back by its slide, the reach grown
+        // by the slide to come.
+        let reach = reach + REACH_PAD + SLIDE_AHEAD * len2(self.slide[0], self.slide[1]);
+        let here = [here[0] - self.slid[0], here[1] - self.slid[1]];
         let near = |q: [f64; 3], t: f64| {
             len2(q[0] - here[0], q[1] - here[1]) - q[2] - walk((t - now).max(0.0)) < reach
         };
-        if near(self.at(now), now) {
+        if near(self.on_edge(now), now) {
             return true;
         }
         let first = (self.frame / self.stride as f64).ceil() as usize;
@@ -141,7 +179,7 @@ impl Committed {
             }
         }
         // Past the end the slack and the reach grow together: the horizon is the nearest.
-        near(self.at(until), until)
+        near(self.on_edge(until), until)
     }
 }
 
@@ -156,6 +194,11 @@ impl Sim {
             frame: f64::from(self.frame),
             time: self.time(),
             per_frame: self.graph.frame_time / self.lock.rate.max(1e-3),
+            slid: [
+                self.transform.x0 - self.committed_at[0],
+                self.transform.z0 - self.committed_at[1],
+            ],
+            slide: self.slide,
         }
     }
 
@@ -187,6 +230,7 @@ impl Sim {
             self.graph.carrier(),
             &self.transform,
         );
+        self.committed_at = [self.transform.x0, self.transform.z0];
         let traj = &self.graph.edges[e].annotations.trajectory;
         let last = traj.len() - 1;
         let stride = self.lookahead_stride;

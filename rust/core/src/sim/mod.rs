@@ -31,6 +31,7 @@ pub use music::{MEMORY_STEP, PERFORMER_MEMORY};
 mod partner;
 mod random;
 mod seek;
+mod steer;
 mod styles;
 pub use styles::{Recognised, SWITCH_AFTER};
 pub mod warp;
@@ -269,6 +270,17 @@ pub struct Sim {
     /// Those the decision in progress looks at, each with the floor box its commitment spans
     /// (see `ensemble.rs`).
     near: Vec<(Committed, [f64; 4])>,
+    /// Where the current frame puts the carrier on the floor, before the body's turn and the
+    /// foot locker: the path's own point, which the slide reads (so neither changes it).
+    path_root: [f64; 2],
+    /// How fast the path slides now, m/s on the floor (see `steer.rs`).
+    slide: [f64; 2],
+    /// The transform's translation when the current edge was committed: what it has slid
+    /// since is added to the commitment.
+    committed_at: [f64; 2],
+    /// The ensemble's other dancers near enough to slide from, as sensed this tick:
+    /// `[x, z, vx, vz]`.
+    crowd: Vec<[f64; 4]>,
 }
 
 /// A counter the searches bump through `&self` (atomic, not a `Cell`, only so a `Sim` stays
@@ -377,6 +389,10 @@ impl Sim {
             committed_points: Arc::new(Vec::new()),
             neighbours: Vec::new(),
             near: Vec::new(),
+            path_root: [0.0; 2],
+            slide: [0.0; 2],
+            committed_at: [0.0; 2],
+            crowd: Vec::new(),
         };
         sim.front = sim.graph.front_offset();
         sim.place_at(start);
@@ -440,6 +456,7 @@ impl Sim {
     fn play_frame(&mut self) {
         std::mem::swap(&mut self.prev, &mut self.head);
         self.turn = self.next_turn();
+        self.slide_frame(self.graph.frame_time / self.lock.rate.max(1e-3));
         self.render_head();
     }
 
@@ -448,8 +465,9 @@ impl Sim {
         let mut local = self.graph.edge_pose(e, f);
         let carrier = self.graph.carrier();
         carrier.transform(&mut local, &self.transform);
+        let (at, _) = carrier.world(&local);
+        self.path_root = [at.x.into(), at.z.into()];
         if self.turn != 0.0 {
-            let (at, _) = carrier.world(&local);
             carrier.transform(
                 &mut local,
                 &Floor::about(self.turn, at.x.into(), at.z.into()),

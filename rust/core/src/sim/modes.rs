@@ -64,6 +64,16 @@ const STALE_AFTER: ParamSpec = ParamSpec {
     integer: false,
     doc: "a performer measurement older than this is stale: avoid its last position",
 };
+const STEER: ParamSpec = ParamSpec {
+    name: "steer",
+    unit: "m/s",
+    default: 0.8,
+    min: 0.0,
+    max: 2.0,
+    integer: false,
+    doc: "fastest the dancer's path slides, on top of its moves, out of another body's way \
+          (0: by choosing moves alone)",
+};
 const RADIUS: ParamSpec = ParamSpec {
     name: "radius",
     unit: "m",
@@ -170,7 +180,7 @@ pub const MODES: &[ModeSpec] = &[
     ModeSpec {
         name: "avoid",
         doc: "random among the candidates that keep min_distance from the performer",
-        params: &[MIN_DISTANCE, HORIZON, STALE_AFTER],
+        params: &[MIN_DISTANCE, HORIZON, STALE_AFTER, STEER],
     },
     ModeSpec {
         name: "seek",
@@ -182,37 +192,38 @@ pub const MODES: &[ModeSpec] = &[
             MIN_DISTANCE,
             HORIZON,
             STALE_AFTER,
+            STEER,
         ],
     },
     ModeSpec {
         name: "music",
         doc: "moves whose energy matches the music's (loudness and onsets), keeping clear",
-        params: &[SMOOTHING, MIN_DISTANCE, HORIZON, STALE_AFTER],
+        params: &[SMOOTHING, MIN_DISTANCE, HORIZON, STALE_AFTER, STEER],
     },
     ModeSpec {
         name: "mirror",
         doc: "moves matching the performer's energy, expansion and height, keeping clear",
-        params: &[MIN_DISTANCE, HORIZON, STALE_AFTER],
+        params: &[MIN_DISTANCE, HORIZON, STALE_AFTER, STEER],
     },
     ModeSpec {
         name: "contrast",
         doc: "moves opposite the performer's energy, expansion and height, keeping clear",
-        params: &[MIN_DISTANCE, HORIZON, STALE_AFTER],
+        params: &[MIN_DISTANCE, HORIZON, STALE_AFTER, STEER],
     },
     ModeSpec {
         name: "partner",
         doc: "keeps within near..far of the performer facing them, closer when they are still",
-        params: &[NEAR, FAR, TURN, MIN_DISTANCE, HORIZON, STALE_AFTER],
+        params: &[NEAR, FAR, TURN, MIN_DISTANCE, HORIZON, STALE_AFTER, STEER],
     },
     ModeSpec {
         name: "echo",
         doc: "answers the performer's phrase with the nearest one in the database, keeping clear",
-        params: &[WINDOW, PAUSE, MIN_DISTANCE, HORIZON, STALE_AFTER],
+        params: &[WINDOW, PAUSE, MIN_DISTANCE, HORIZON, STALE_AFTER, STEER],
     },
     ModeSpec {
         name: "style",
         doc: "recognises the performer's dance style and prefers moves of it, keeping clear",
-        params: &[STYLE_WINDOW, MIN_DISTANCE, HORIZON, STALE_AFTER],
+        params: &[STYLE_WINDOW, MIN_DISTANCE, HORIZON, STALE_AFTER, STEER],
     },
 ];
 
@@ -226,6 +237,8 @@ pub struct AvoidParams {
     /// A measurement older than this (seconds) makes the performer stale: the dancer then
     /// avoids the last known position, standing still, and says so in its decisions.
     pub stale_after: f64,
+    /// Fastest the path slides out of another body's way, m/s (see `steer.rs`).
+    pub steer: f64,
 }
 
 impl Default for AvoidParams {
@@ -234,6 +247,7 @@ impl Default for AvoidParams {
             min_distance: MIN_DISTANCE.default,
             horizon: HORIZON.default,
             stale_after: STALE_AFTER.default,
+            steer: STEER.default,
         }
     }
 }
@@ -425,6 +439,7 @@ impl Mode {
             min_distance: get("min_distance"),
             horizon: get("horizon"),
             stale_after: get("stale_after"),
+            steer: get("steer"),
         };
         Ok(match spec.name {
             "avoid" => Mode::Avoid(avoid()),
@@ -475,6 +490,7 @@ impl Mode {
                 ("min_distance", a.min_distance),
                 ("horizon", a.horizon),
                 ("stale_after", a.stale_after),
+                ("steer", a.steer),
             ]
         };
         match self {

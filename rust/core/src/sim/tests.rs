@@ -720,3 +720,153 @@ fn the_walk_reach_bounds_how_far_a_walk_goes() {
     assert!((25.0..=3.0 * g.walk_reach(10.0) + 1e-4).contains(&r), "{r}");
     assert!(g.walk_reach(0.0).abs() < 1e-12);
 }
+
+/// A standing dancer at the origin in `avoid` (whose slide is `steer`), with a performer at
+/// `at` moving at `velocity`.
+fn facing_performer(g: &Arc<MotionGraph>, steer: f64, at: [f64; 2], velocity: [f64; 2]) -> Sim {
+    let mut sim = standing_dancer(g, [0.0, 0.0]);
+    sim.set_mode(Mode::from_params("avoid", &[("steer", steer)]).unwrap());
+    sim.observe_performer(at, Some(velocity)).unwrap();
+    sim
+}
+
+/// No slide at all (exactly: the goal is then the literal zero).
+fn still(v: [f64; 2]) -> bool {
+    v[0] == 0.0 && v[1] == 0.0
+}
+
+fn unit(v: [f64; 2]) -> [f64; 2] {
+    let l = len2(v[0], v[1]);
+    [v[0] / l, v[1] / l]
+}
+
+#[test]
+fn the_slide_steps_round_a_performer_coming_head_on() {
+    let g = graph(None);
+    // Walking at the dancer 0.2 m off its line: the closest approach (0.2 m, in 1.6 s, past
+    // the 1.5 s looked at) is to the dancer's -X side, so it steps to -X, not back.
+    let sim = facing_performer(&g, 0.8, [0.2, 1.2], [0.0, -0.75]);
+    let goal = sim.slide_goal();
+    // At the look's end (1.5 s) the gap is (-0.2, -0.075): the push lies along it.
+    let want = unit([-0.2, 1.5 * 0.75 - 1.2]);
+    let got = unit(goal);
+    assert!(len2(got[0] - want[0], got[1] - want[1]) < 1e-9, "{goal:?}");
+    assert!(
+        goal[0] < 0.0 && goal[0].abs() > 2.0 * goal[1].abs(),
+        "{goal:?}"
+    );
+    // Weight (1.5 - 0.214) / 1.5 / 2.5, times 3: 1.03, so the whole 0.8 m/s.
+    assert!((len2(goal[0], goal[1]) - 0.8).abs() < 1e-9, "{goal:?}");
+    // Walking away, or standing beyond min_distance: nothing to slide from.
+    for (at, v) in [([0.2, 1.2], [0.0, 0.75]), ([0.0, 1.2], [0.0, 0.0])] {
+        let goal = facing_performer(&g, 0.8, at, v).slide_goal();
+        assert!(still(goal), "{at:?} {v:?}: {goal:?}");
+    }
+    // Standing within it: straight away, (1 - 0.7) / 1 times 3 of the 0.8 m/s.
+    let goal = facing_performer(&g, 0.8, [0.0, 0.7], [0.0, 0.0]).slide_goal();
+    assert!(
+        goal[0].abs() < 1e-12 && (goal[1] + 0.72).abs() < 1e-9,
+        "{goal:?}"
+    );
+    // steer = 0 and the random walk never slide.
+    assert!(still(
+        facing_performer(&g, 0.0, [0.0, 0.7], [0.0, 0.0]).slide_goal()
+    ));
+    let mut random = facing_performer(&g, 0.8, [0.0, 0.7], [0.0, 0.0]);
+    random.set_mode(Mode::Random);
+    assert!(still(random.slide_goal()));
+}
+
+#[test]
+fn the_stage_edges_take_away_the_slide_that_would_leave() {
+    let g = graph(None);
+    let stage = Stage::default();
+    let mut sim = standing_dancer(&g, [stage.width / 2.0, 0.0]);
+    sim.set_mode(Mode::from_params("avoid", &[]).unwrap());
+    // Within min_distance, from inside the stage and a little to one side: away is out.
+    sim.observe_performer([stage.width / 2.0 - 0.6, -0.2], Some([0.0, 0.0]))
+        .unwrap();
+    let goal = sim.slide_goal();
+    assert!(goal[0].abs() < 1e-12, "{goal:?}");
+    assert!(
+        goal[1] > 0.1,
+        "along the edge, away from the performer's side: {goal:?}"
+    );
+    // Half the wall's depth in, half the outward part stays.
+    let mut inner = standing_dancer(&g, [stage.width / 2.0 - 0.25, 0.0]);
+    inner.set_mode(Mode::from_params("avoid", &[]).unwrap());
+    inner
+        .observe_performer([stage.width / 2.0 - 0.85, 0.0], Some([0.0, 0.0]))
+        .unwrap();
+    let goal = inner.slide_goal();
+    assert!((goal[0] - 0.5 * 0.8 * 1.0).abs() < 1e-9, "{goal:?}");
+}
+
+#[test]
+fn the_partner_slides_back_into_its_band() {
+    let g = graph(None);
+    let mut sim = standing_dancer(&g, [0.0, 0.0]);
+    sim.set_mode(Mode::from_params("partner", &[]).unwrap());
+    // 3.5 m away: a meter beyond the band, the whole pull toward them.
+    sim.observe_performer([2.1, 2.8], Some([0.0, 0.0])).unwrap();
+    let goal = sim.slide_goal();
+    assert!(
+        len2(goal[0] - 0.8 * 0.6, goal[1] - 0.8 * 0.8) < 1e-9,
+        "{goal:?}"
+    );
+    // In the band's middle, nothing.
+    sim.observe_performer([1.8, 0.0], Some([0.0, 0.0])).unwrap();
+    assert!(still(sim.slide_goal()));
+}
+
+#[test]
+fn the_slide_is_bounded_and_its_path_is_committed() {
+    let g = graph(None);
+    let mut sim = standing_dancer(&g, [0.0, 0.0]);
+    sim.set_mode(Mode::from_params("avoid", &[]).unwrap());
+    let dt = g.frame_time;
+    let (mut slid, mut before) = (0.0_f64, sim.slide());
+    for i in 0..300 {
+        // A performer walking through the dancer's place, on and on.
+        let t = f64::from(i) * dt;
+        sim.observe_performer([0.3, 2.0 - 0.75 * t], Some([0.0, -0.75]))
+            .unwrap();
+        sim.step();
+        let s = sim.slide();
+        let change = len2(s[0] - before[0], s[1] - before[1]);
+        assert!(len2(s[0], s[1]) <= 0.8 + 1e-9, "tick {i}: {s:?}");
+        assert!(change <= steer::ACCEL * dt + 1e-9, "tick {i}: {change}");
+        before = s;
+        slid = slid.max(len2(s[0], s[1]));
+        // What the others plan against is where the dancer is, slide and all.
+        let w = sim.committed().at(sim.time());
+        let here = root(&sim);
+        assert!(
+            len2(w[0] - here[0], w[1] - here[1]) < 1e-4,
+            "tick {i}: committed {w:?}, the dancer at {here:?}"
+        );
+    }
+    assert!(slid > 0.2, "it slid: {slid}");
+}
+
+#[test]
+fn the_crowd_sensed_is_the_others_near_enough() {
+    let g = graph(None);
+    let stage = Stage {
+        width: 200.0,
+        depth: 200.0,
+    };
+    let mut sim = standing_dancer(&g, [0.0, 0.0]);
+    sim.stage = stage;
+    sim.set_mode(Mode::from_params("avoid", &[]).unwrap());
+    let near = standing_dancer(&g, [0.7, 0.0]);
+    let far = standing_dancer(&g, [80.0, 0.0]);
+    sim.sense_crowd([near.committed(), far.committed()].iter());
+    assert_eq!(sim.crowd.len(), 1);
+    // Standing 0.7 m off: straight away at (1 - 0.7) / 1 times 3 of the 0.8 m/s.
+    let goal = sim.slide_goal();
+    assert!(
+        (goal[0] + 0.72).abs() < 1e-9 && goal[1].abs() < 1e-12,
+        "{goal:?}"
+    );
+}
