@@ -25,6 +25,7 @@
 //! of the time (88-91% without the slide), sliding faster than 0.1 m/s 5% of it.
 
 use super::avoid::SAFE_MARGIN;
+use super::ensemble::NEAR_MOST;
 use super::{Committed, Mode, Performer, Sim, len2};
 
 /// Seconds ahead a closest approach is looked for: a move and the start of the next (2.5 s
@@ -65,12 +66,23 @@ impl Sim {
         let here = self.path_root;
         // Both bodies at their fastest toward each other for the whole look.
         let reach = avoid.min_distance * SAFE_MARGIN + (avoid.steer + FASTEST) * CLOSING;
-        for c in others {
-            let w = c.at(now);
-            if len2(w[0] - here[0], w[1] - here[1]) < reach {
-                let v = c.velocity(now);
-                self.crowd.push([w[0], w[1], v[0], v[1]]);
-            }
+        let mut near: Vec<(f64, &Committed, [f64; 3])> = others
+            .filter_map(|c| {
+                let w = c.at(now);
+                let gap = len2(w[0] - here[0], w[1] - here[1]);
+                (gap < reach).then_some((gap, c, w))
+            })
+            .collect();
+        if near.len() > NEAR_MOST {
+            // A crowd: the nearest, as a decision looks at (the ones beyond are behind them).
+            near.select_nth_unstable_by(NEAR_MOST - 1, |a, b| a.0.total_cmp(&b.0));
+            near.truncate(NEAR_MOST);
+            // The same pushes in the same order whatever the selection left.
+            near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        }
+        for (_, c, w) in near {
+            let v = c.velocity(now);
+            self.crowd.push([w[0], w[1], v[0], v[1]]);
         }
     }
 
