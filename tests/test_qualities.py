@@ -218,22 +218,22 @@ def energy_correlation(
 
 def test_mirror_follows_and_contrast_opposes_the_performers_energy() -> None:
     # The targets: at least 0.5 in mirror, at most -0.3 in contrast, random about 0.
-    # Measured here (pytest) on this stream with the embedded graph, seeds 0 to 5: mirror
-    # 0.60 / 0.59 / 0.50 / 0.56 / 0.57 / 0.51 (mean 0.55), contrast -0.28 / -0.34 / -0.30 /
-    # -0.18 / -0.39 / -0.25 (mean -0.29), random -0.03 / 0.07 / 0.03 / -0.10 / -0.06 / 0.13;
-    # over seeds 0 to 11 mirror 0.54, contrast -0.27, random -0.01. Before the plan swept
-    # backwards and the shape tilt stopped charging by an edge's length, a walk could loop on
-    # calm moves under an energetic performer (mirror 0.42, contrast -0.22 over seeds 0-5).
-    # One seed swings by 0.3, so six are pooled: mirror holds the target, contrast moves the
-    # correlation well below random's (the embedded graph has few calm moves to answer with).
+    # Measured on this stream with the embedded graph, seeds 0 to 11 (benches/partners.py
+    # prints them): mirror mean 0.585 (0.42 to 0.71), contrast -0.302 (-0.53 to 0.00),
+    # random -0.011 (-0.27 to 0.18). Smoothing the performer's qualities over 1 s instead of
+    # 0.5 s lagged the answer by a second (mirror 0.54, contrast -0.24); before the plan
+    # swept backwards and the shape tilt stopped charging by an edge's length, a walk could
+    # loop on calm moves under an energetic performer (mirror 0.42, contrast -0.22). One seed
+    # swings by 0.4, so twelve are pooled; contrast meets its target by a hair, so it is held
+    # to stay well below random (the embedded graph has few calm moves to answer with).
     db = pyengine.load_default_database()
     graph = pyengine.build_graph(db, progress=False)
     stream = performer_stream(db, 12000)
     corr = {
-        m: [energy_correlation(graph, stream, m, s) for s in range(6)]
+        m: [energy_correlation(graph, stream, m, s) for s in range(12)]
         for m in ("mirror", "contrast", "random")
     }
     mean = {m: float(np.mean(c)) for m, c in corr.items()}
-    assert mean["mirror"] >= 0.5, corr
-    assert mean["contrast"] <= mean["random"] - 0.2, corr
+    assert mean["mirror"] >= 0.55, corr
+    assert mean["contrast"] <= mean["random"] - 0.25, corr
     assert abs(np.mean(corr["random"])) < 0.2, corr
