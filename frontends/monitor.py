@@ -24,6 +24,10 @@ from frontends import until
 LOCKED_WITHIN = 0.02
 """Seconds of phase error within which the monitor calls the dancer locked to the music."""
 
+SLIDING = 0.05
+"""Meters a second of slide (`TickSnapshot.slide`) from which the monitor shows it: below, a
+slide starting or ending."""
+
 if TYPE_CHECKING:
     from collections.abc import Callable
 
@@ -137,7 +141,14 @@ def render(
             )
         if c.loudness is not None:
             walk.add_row("music", f"{c.loudness:.0f} dBFS  {c.onset_rate or 0.0:.1f} onsets/s")
-    walk.add_row("dancer", f"{_xz(snap.root)}  heading {math.degrees(snap.heading):+5.0f}°")
+    slide = math.hypot(*snap.slide)
+    walk.add_row(
+        "dancer",
+        Text.assemble(
+            f"{_xz(snap.root)}  heading {math.degrees(snap.heading):+5.0f}°",
+            (f"  sliding {slide:.2f} m/s", "yellow") if slide >= SLIDING else "",
+        ),
+    )
     if snap.performer is not None:
         p = snap.performer
         dist = math.dist((snap.root[0], snap.root[2]), p.position)

@@ -829,6 +829,7 @@ class Engine(Paced):
             phase_locked=self._sim.phase_locked,
             phase_error=self._sim.phase_error,
             facing=None if facing is None else facing[0],
+            slide=self._sim.slide,
             answer=None if answer is None else Answer(**answer),
             style=None if style is None else RecognisedStyle(*style),
             gesture=self._gesture,

@@ -301,6 +301,9 @@ class TickSnapshot:
     facing: float | None = None
     """Radians (0 to pi) the dancer's front turns from facing the performer, when there is
     one."""
+    slide: tuple[float, float] = (0.0, 0.0)
+    """How fast the dancer's path slides now on top of its moves, out of another body's way
+    (the mode's ``steer`` at most): floor ``(x, z)`` m/s."""
     answer: Answer | None = None
     """What the `echo` mode is answering, while it is."""
     style: RecognisedStyle | None = None
@@ -323,7 +326,7 @@ class TickSnapshot:
     def assemble(cls, **fields: Any) -> TickSnapshot:
         """The snapshot of ``fields`` (every field without a default given), made at once:
         the engine makes one a dancer a tick, and a frozen dataclass's ``__init__`` sets its
-        39 fields one ``object.__setattr__`` at a time (11 us on the reference machine,
+        40 fields one ``object.__setattr__`` at a time (11 us on the reference machine,
         against 1 us)."""
         missing = _REQUIRED - fields.keys()
         unknown = fields.keys() - _FIELDS

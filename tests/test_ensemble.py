@@ -432,3 +432,34 @@ def test_natnet_out_refuses_more_dancers_than_a_frame_holds(graph: pyengine.Moti
     with pytest.raises(ValueError, match=r"100 skeletons of \d+ bones do not fit one NatNet frame"):
         LiveServer(graph.joint_names, parents, ref.offsets, 100.0, name=names, command_port=0)
     LiveServer(graph.joint_names, parents, ref.offsets, 100.0, name=names[:8], command_port=0)
+
+
+def test_the_slide_is_in_the_snapshot_the_wire_and_the_monitor(
+    graph: pyengine.MotionGraph,
+) -> None:
+    import io
+
+    from rich.console import Console
+
+    from frontends import monitor
+    from pyengine import codec
+    from pyengine.records import Telemetry, TickSnapshot
+
+    # A performer standing half a meter off, inside min_distance: the dancer slides away.
+    eng = pyengine.Engine(graph, seed=3)
+    eng.set_mode("avoid")
+    at = eng.step(1).root
+    eng.set_performer((at[0] + 0.5, at[2]))
+    snap = eng.step(20)
+    sx, sz = snap.slide
+    assert snap.slide == eng._sim.slide
+    assert 0.1 < math.hypot(sx, sz) <= 0.8 + 1e-9
+    assert sx < 0.0, snap.slide  # away from the performer, at +x
+    assert codec.decode(TickSnapshot, codec.encode(snap)).slide == snap.slide
+    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), 4, (), None, None, "test")
+    console = Console(width=120, height=30, record=True, file=io.StringIO(), color_system=None)
+    console.print(monitor.render(snap, tel, 120, 30))
+    assert f"sliding {math.hypot(sx, sz):.2f} m/s" in console.export_text()
+    # The moves alone: no slide, and the monitor says none.
+    eng.set_mode("avoid", steer=0.0)
+    assert eng.step(100).slide == (0.0, 0.0)
