@@ -13,16 +13,18 @@
 //! body is stepped around, not fled. Near the stage's edges the part of the slide that would
 //! leave is taken away (the edges are walls, not threats: pushing off them slid twice as
 //! much for the same keeping apart). It is a reciprocal velocity-obstacle rule in the spirit
-//! of ORCA, small enough to write out; the other dancers take their share because they run
-//! it too, and the performer, who does not, is kept from over the larger radius.
+//! of ORCA, small enough to write out: the other dancers take their share because they run
+//! it too; the performer, who does not, is kept from in the same way (a larger radius for
+//! them kept apart no better and slid more).
 //!
 //! The slide moves the transform, so what the lookaheads plan, the commitments the others
 //! plan against ([`super::Committed`] carries the slide), the recording and the outputs all
 //! see the path as it is. Planted feet stay planted through the foot locker. The random walk
 //! never slides (it is the blind baseline); `steer = 0` is the moves alone.
 //!
-//! On the embedded graph, 8 dancers and a walking performer over 10 minutes: apart 98.9-99.2%
-//! of the time (88-91% without the slide), sliding faster than 0.1 m/s 5% of it.
+//! On the embedded graph, 8 dancers and a walking performer over 10 minutes: apart 99.1-99.8%
+//! of the time (88-92% without the slide), a dancer sliding faster than 0.1 m/s 4-5% of it;
+//! planted ankles still (at most 0.015 m/s either way), ankles near the floor no faster.
 
 use super::avoid::SAFE_MARGIN;
 use super::ensemble::NEAR_MOST;
@@ -41,6 +43,7 @@ const WALL: f64 = 0.5;
 /// Share of the partner's band, inside each of its edges, past which the slide pulls back
 /// toward its middle; the pull is full [`BAND_RAMP`] meters further out.
 const BAND_EDGE: f64 = 0.1;
+/// Meters past that inset over which the partner's pull grows to full.
 const BAND_RAMP: f64 = 0.5;
 /// Faster than any dancer's root moves, m/s, its moves and slide together: others farther
 /// than this can reach are not sensed.
