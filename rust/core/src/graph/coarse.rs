@@ -18,8 +18,11 @@ use crate::distance::{Candidates, PairSearch, Progress, transition_candidates};
 use crate::error::CoreError;
 
 /// A coarse minimum is refined when its distance, scaled to the full window, is within this
-/// factor of the threshold (the coarse distance only estimates the full one).
-const MARGIN: f64 = 1.5;
+/// factor of the threshold (the coarse distance only estimates the full one). On salsa at
+/// 30 fps, 1.1 already refines every coarse minimum near a transition the refinement keeps
+/// (1.0 kept 95.2% of the full search's against 96.9%); 1.2 leaves room for other takes, and
+/// refines fewer blocks than 1.5 did (the whole build 0.90 s against 1.21 s).
+const MARGIN: f64 = 1.2;
 
 /// The full-rate candidates of `views` (clips laid end to end) found by a search at every
 /// `params.analysis`-th frame and refined at the full rate.
