@@ -658,7 +658,7 @@ pub fn build_graph(
         carrier,
         analysis,
     };
-    let clips = graph_clips(&clips, styles)?;
+    let clips = graph_clips(py, &clips, styles)?;
     let found = candidates.map(|c| (*c.inner).clone());
     let graph = with_progress(py, progress.as_ref(), |state| {
         MotionGraph::build_with(clips, &params, found, state)
@@ -670,6 +670,7 @@ pub fn build_graph(
 
 /// The core's clips from `(name, motion)` pairs and their style tags (none: untagged).
 fn graph_clips(
+    py: Python<'_>,
     clips: &[(String, PyRef<'_, PyMotion>)],
     styles: Option<Vec<Option<String>>>,
 ) -> PyResult<Vec<GraphClip>> {
@@ -681,11 +682,20 @@ fn graph_clips(
             clips.len()
         )));
     }
-    Ok(clips
+    let owned: Vec<(String, duet_core::Motion, Option<String>)> = clips
         .iter()
         .zip(styles)
-        .map(|((n, m), s)| GraphClip::new(n.clone(), (*m.inner).clone()).with_style(s))
-        .collect())
+        .map(|((n, m), s)| (n.clone(), (*m.inner).clone(), s))
+        .collect();
+    // Each clip's FK, contacts, qualities and glitches are its own: on every core, without
+    // the GIL (sequential, they were a tenth of a 30 fps salsa build).
+    Ok(py.detach(|| {
+        use rayon::prelude::*;
+        owned
+            .into_par_iter()
+            .map(|(n, m, s)| GraphClip::new(n, m).with_style(s))
+            .collect()
+    }))
 }
 
 /// Run a graph job on a worker thread, reporting `(done, total, stage)` to `progress` every
@@ -744,7 +754,7 @@ pub fn extend_graph(
     progress: Option<Bound<'_, PyAny>>,
 ) -> PyResult<PyMotionGraph> {
     let old = graph.inner.clone();
-    let clips = graph_clips(&clips, styles)?;
+    let clips = graph_clips(py, &clips, styles)?;
     let extended = with_progress(py, progress.as_ref(), |state| old.extend(clips, state))?;
     Ok(PyMotionGraph {
         inner: Arc::new(extended),
