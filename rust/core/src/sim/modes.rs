@@ -603,6 +603,8 @@ mod tests {
         for (mode, key, v) in [
             ("avoid", "horizon", 1e300),
             ("avoid", "min_distance", -1.0),
+            ("avoid", "steer", -0.1),
+            ("partner", "steer", 2.5),
             ("seek", "max_expansions", 2.5),
             ("seek", "lookahead", f64::NAN),
             ("seek", "radius", 0.0),
