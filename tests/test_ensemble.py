@@ -30,10 +30,11 @@ def graph() -> pyengine.MotionGraph:
 def test_eight_dancers_and_a_walking_performer_keep_apart(graph: pyengine.MotionGraph) -> None:
     # The scene: 8 dancers and a walking performer on the 8 x 6 stage, everyone 0.8 m
     # from everyone. Measured over 2 minutes here, seeds 0 / 1 (benches/ensemble.py runs 10):
-    # avoid keeps 0.978 / 0.993 of the time (the dancers from each other 1.000, closest
-    # 0.43 m); by the moves alone (steer=0) 0.878 / 0.836 (dancers 0.97, from the performer
-    # 0.91 / 0.86: the performer walks blind through the crowd faster than the moves carry a
-    # dancer away); random 0.03 / 0.04.
+    # avoid keeps 0.962 / 0.982 of the time (the dancers from each other 1.000, closest
+    # 0.47 m, a dancer sliding faster than 0.1 m/s 0.11 / 0.08 of it); by the moves alone
+    # (steer=0) 0.878 / 0.836 (dancers 0.97, from the performer 0.91 / 0.86: the performer
+    # walks blind through the crowd faster than the moves carry a dancer away); random 0.03 /
+    # 0.04.
     both, pairs, perf, closest, sliding = apart(graph, "avoid", 8, 120.0)
     mb, mp, mperf, _, msliding = apart(graph, "avoid", 8, 120.0, steer=0.0)
     rb, rp, rperf, _, rsliding = apart(graph, "random", 8, 120.0)

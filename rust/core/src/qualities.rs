@@ -30,7 +30,7 @@ use crate::skeleton::Skeleton;
 /// Seconds over which live qualities are smoothed when nothing else is asked: long enough to
 /// smooth a step's peaks, short enough that `mirror` and `contrast` answer within a beat
 /// (at 1 s their energy correlation, seeds 0 to 11, was 0.54 and -0.24; at 0.5 s, 0.59 and
-/// -0.30; at 0.25 s no better).
+/// -0.30; at 0.25 s about the same, 0.58 and -0.31).
 pub const DEFAULT_WINDOW: f64 = 0.5;
 
 /// The roles of a skeleton's joints that the qualities read, and its size.
