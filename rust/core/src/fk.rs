@@ -172,27 +172,55 @@ pub fn forward_kinematics_local(
         .enumerate()
         .for_each(|(task, (pos, rot))| {
             let base = task * FRAMES_PER_TASK * jn;
-            let mut gp = vec![Vec3A::ZERO; jn];
-            for k in 0..pos.len() / jn {
-                let off = base + k * jn;
-                let (lr, lt) = (&rotations[off..off + jn], &translations[off..off + jn]);
-                let gq = &mut rot[k * jn..(k + 1) * jn];
-                for j in 0..jn {
-                    let t = Vec3A::from(lt[j]);
-                    if let Some(p) = parents[j] {
-                        gp[j] = gp[p] + gq[p] * t;
-                        gq[j] = gq[p] * lr[j];
-                    } else {
-                        gp[j] = t;
-                        gq[j] = lr[j];
-                    }
-                }
-                for (dst, src) in pos[k * jn..(k + 1) * jn].iter_mut().zip(&gp) {
-                    *dst = Vec3::from(*src);
-                }
-            }
+            let end = base + pos.len();
+            let mut gp = Vec::new();
+            fk_local_into(
+                parents,
+                &rotations[base..end],
+                &translations[base..end],
+                pos,
+                rot,
+                &mut gp,
+            );
         });
     (pos, rot)
+}
+
+/// [`forward_kinematics_local`] on the calling thread, into `pos` and `rot` (as long as
+/// `rotations`), with `scratch` for one frame's positions: for a caller that already runs
+/// in parallel and reuses its buffers (the same arithmetic, so the same bits).
+pub fn fk_local_into(
+    parents: &[Option<usize>],
+    rotations: &[Quat],
+    translations: &[Vec3],
+    pos: &mut [Vec3],
+    rot: &mut [Quat],
+    scratch: &mut Vec<Vec3A>,
+) {
+    let jn = parents.len();
+    if jn == 0 {
+        return;
+    }
+    scratch.resize(jn, Vec3A::ZERO);
+    let gp = &mut scratch[..];
+    for k in 0..pos.len().min(rot.len()) / jn {
+        let off = k * jn;
+        let (lr, lt) = (&rotations[off..off + jn], &translations[off..off + jn]);
+        let gq = &mut rot[off..off + jn];
+        for j in 0..jn {
+            let t = Vec3A::from(lt[j]);
+            if let Some(p) = parents[j] {
+                gp[j] = gp[p] + gq[p] * t;
+                gq[j] = gq[p] * lr[j];
+            } else {
+                gp[j] = t;
+                gq[j] = lr[j];
+            }
+        }
+        for (dst, src) in pos[off..off + jn].iter_mut().zip(gp.iter()) {
+            *dst = Vec3::from(*src);
+        }
+    }
 }
 
 /// FK of one frame from local rotations and translations, without any threading (the

@@ -263,6 +263,8 @@ struct MinimaSink {
     filled: usize,
     mask: Vec<u8>,
     inf_row: Vec<f32>,
+    /// Whether the histogram samples this block's rows.
+    sample: bool,
     out: Candidates,
 }
 
@@ -299,7 +301,18 @@ fn minima_mask(up: &[f32], mid: &[f32], down: &[f32], mask: &mut [u8]) -> (usize
 }
 
 impl MinimaSink {
-    fn new(own: Range<usize>, own_rows: Range<usize>, window: usize) -> Self {
+    /// A sink for `own` columns of `own_rows`; with `sample`, it also fills the histogram.
+    fn new(own: Range<usize>, own_rows: Range<usize>, window: usize, sample: bool) -> Self {
+        // Without sampling the histogram stays binless: a refinement searches thousands of
+        // small blocks, and zeroing 64 KiB of bins for each cost as much as the search.
+        let histogram = if sample {
+            Histogram::default()
+        } else {
+            Histogram {
+                counts: Vec::new(),
+                samples: 0,
+            }
+        };
         MinimaSink {
             own,
             window,
@@ -308,7 +321,11 @@ impl MinimaSink {
             filled: 0,
             mask: Vec::new(),
             inf_row: Vec::new(),
-            out: Candidates::default(),
+            sample,
+            out: Candidates {
+                histogram,
+                ..Candidates::default()
+            },
         }
     }
 
@@ -359,7 +376,7 @@ impl MinimaSink {
         // half those rows are, mirrored, the upper half's columns whose window starts on a
         // multiple of SAMPLE_ROWS (the diagonal is its own mirror, counted once).
         let sampled = |v: f32, h: usize| v.is_finite() && !band_h.contains(&h);
-        if row % SAMPLE_ROWS == 0 {
+        if self.sample && row % SAMPLE_ROWS == 0 {
             for h in own.clone() {
                 if sampled(centre[h + 1], h) {
                     self.out.histogram.add(centre[h + 1]);
@@ -368,7 +385,12 @@ impl MinimaSink {
         }
         let first_start = c_lo + own.start + 1 - self.window;
         let skip = (SAMPLE_ROWS - first_start % SAMPLE_ROWS) % SAMPLE_ROWS;
-        for h in (own.start + skip..own.end).step_by(SAMPLE_ROWS) {
+        let sampled_cols = if self.sample {
+            own.start + skip
+        } else {
+            own.end
+        };
+        for h in (sampled_cols..own.end).step_by(SAMPLE_ROWS) {
             if c_lo + h != diagonal && sampled(centre[h + 1], h) {
                 self.out.histogram.add(centre[h + 1]);
             }
@@ -462,20 +484,50 @@ impl PairSearch {
         cols: Range<usize>,
         progress: &Progress,
     ) -> Result<Candidates, CoreError> {
+        Ok(self
+            .search_block(rows, cols, true, progress)?
+            .unwrap_or_default())
+    }
+
+    /// The local minima of one block (as [`PairSearch::strip_candidates`] finds them, sorted)
+    /// without the histogram or pair count: what refining a few small blocks needs.
+    ///
+    /// # Errors
+    /// [`CoreError::Cancelled`] if `progress` is cancelled.
+    pub fn strip_minima(
+        &self,
+        rows: Range<usize>,
+        cols: Range<usize>,
+        progress: &Progress,
+    ) -> Result<Vec<Minimum>, CoreError> {
+        Ok(self
+            .search_block(rows, cols, false, progress)?
+            .map(|c| c.minima.to_vec())
+            .unwrap_or_default())
+    }
+
+    /// One block searched as one strip, its minima sorted; `None` if it holds no cell.
+    fn search_block(
+        &self,
+        rows: Range<usize>,
+        cols: Range<usize>,
+        sample: bool,
+        progress: &Progress,
+    ) -> Result<Option<Candidates>, CoreError> {
         let k = self.prep.window;
         let cols = self.clamp(&cols);
         let own = cols.start.max(k.saturating_sub(1))..cols.end;
         let rows = self.upper_rows(&rows, &cols);
         if rows.is_empty() || cols.is_empty() {
-            return Ok(Candidates::default());
+            return Ok(None);
         }
-        let mut sink = MinimaSink::new(own, rows.clone(), k);
+        let mut sink = MinimaSink::new(own, rows.clone(), k, sample);
         strip::<f32, _>(
             &self.prep, &self.prep, self.band, true, rows, cols, &mut sink, progress,
         )?;
         let mut out = sink.out;
         out.sort();
-        Ok(out)
+        Ok(Some(out))
     }
 
     /// Frames of all the clips together (the matrix's rows are window starts, its columns

@@ -171,6 +171,13 @@ fn any_tiling_of_the_matrix_finds_the_same_candidates_bit_for_bit() {
                 let part = search
                     .candidates(r[0]..r[1], c[0]..c[1], &Progress::default())
                     .unwrap();
+                // The refinement's search without the histogram finds the same minima.
+                let none = Progress::default();
+                let bare = search.strip_minima(r[0]..r[1], c[0]..c[1], &none).unwrap();
+                let full = search
+                    .strip_candidates(r[0]..r[1], c[0]..c[1], &none)
+                    .unwrap();
+                assert_eq!(bare, full.minima.to_vec());
                 merged.merge(&part);
             }
         }

@@ -1,13 +1,14 @@
 //! Edge annotations: what the modes read of every edge (displacement, speeds, trajectory,
 //! energy, extension), computed once at build time.
 
-use glam::{DVec3, Quat, Vec3};
+use glam::{DVec3, Quat, Vec3, Vec3A};
 use rayon::prelude::*;
 
+use super::play::EdgeFrames;
 use super::{Annotations, MotionGraph, wrap_angle};
 use crate::distance::Progress;
 use crate::error::CoreError;
-use crate::fk::forward_kinematics_local;
+use crate::fk::fk_local_into;
 use crate::skeleton::Skeleton;
 
 pub(super) fn head_and_effectors(sk: &Skeleton) -> (usize, Vec<usize>) {
@@ -34,6 +35,15 @@ pub(super) fn head_and_effectors(sk: &Skeleton) -> (usize, Vec<usize>) {
             .collect();
     }
     (head, eff)
+}
+
+/// One thread's buffers for annotating edge after edge.
+#[derive(Default)]
+struct Scratch {
+    frames: EdgeFrames,
+    pos: Vec<Vec3>,
+    rot: Vec<Quat>,
+    fk: Vec<Vec3A>,
 }
 
 /// What an edge's annotations are a function of: its clip, frames and transition (the clips
@@ -68,10 +78,10 @@ impl MotionGraph {
             .unwrap_or_default();
         let anns: Vec<Annotations> = (0..self.edges.len())
             .into_par_iter()
-            .map(|e| {
+            .map_init(Scratch::default, |scratch, e| {
                 let a = match known.get(&self.edge_key(&self.edges[e])) {
                     Some(a) => (*a).clone(),
-                    None => self.annotations_of(e),
+                    None => self.annotations_of(e, scratch),
                 };
                 progress.advance(1).map(|()| a)
             })
@@ -82,11 +92,22 @@ impl MotionGraph {
         Ok(())
     }
 
-    fn annotations_of(&self, e: usize) -> Annotations {
+    fn annotations_of(&self, e: usize, scratch: &mut Scratch) -> Annotations {
         let jn = self.parents.len();
         let n = self.edges[e].frames as usize;
-        let (rots, trans) = self.edge_frames_with_end(e);
-        let (pos, grot) = forward_kinematics_local(&self.parents, &rots, &trans);
+        self.edge_frames_into(e, &mut scratch.frames);
+        let len = scratch.frames.rotations.len();
+        scratch.pos.resize(len, Vec3::ZERO);
+        scratch.rot.resize(len, Quat::IDENTITY);
+        fk_local_into(
+            &self.parents,
+            &scratch.frames.rotations,
+            &scratch.frames.translations,
+            &mut scratch.pos,
+            &mut scratch.rot,
+            &mut scratch.fk,
+        );
+        let (pos, grot) = (&scratch.pos, &scratch.rot);
         let dt = self.frame_time;
         // The dancer's root is the joint that carries the translation and facing.
         let carrier = self.carrier().joint;

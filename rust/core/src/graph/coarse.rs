@@ -14,7 +14,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::{GraphParams, Threshold};
-use crate::distance::{Candidates, PairSearch, Progress, transition_candidates};
+use crate::distance::{Candidates, Minimum, PairSearch, Progress, transition_candidates};
 use crate::error::CoreError;
 
 /// A coarse minimum is refined when its distance, scaled to the full window, is within this
@@ -76,7 +76,7 @@ pub(super) fn candidates(
     let reach = 2 * s + 1;
     // The upper half's coarse minima (their mirror images are the lower half's): each gives
     // a block of the full-rate upper half.
-    let found: Vec<Candidates> = coarse
+    let found: Vec<Vec<Minimum>> = coarse
         .minima
         .par_iter()
         .filter(|m| f64::from(m.distance) * scale <= limit && m.from + kc as u32 <= m.to + 1)
@@ -86,13 +86,10 @@ pub(super) fn candidates(
             let (i, j) = (full_off[ca] + ic * s, full_off[cb] + jc * s);
             let rows = i.saturating_sub(reach)..i + reach + 1;
             let cols = j.saturating_sub(reach)..j + reach + 1;
-            search.strip_candidates(rows, cols, progress)
+            search.strip_minima(rows, cols, progress)
         })
         .collect::<Result<_, _>>()?;
-    let mut minima: Vec<_> = found
-        .iter()
-        .flat_map(|c| c.minima.iter().copied())
-        .collect();
+    let mut minima: Vec<Minimum> = found.into_iter().flatten().collect();
     minima.sort_by_key(|m| (m.from, m.to));
     minima.dedup_by_key(|m| (m.from, m.to));
     let upper = Candidates {

@@ -566,15 +566,20 @@ impl Carrier {
 
     /// Apply a floor motion to `pose` (moving the carrier, and with it the body).
     pub fn transform(&self, pose: &mut LocalPose, f: &Floor) {
+        self.transform_frame(&mut pose.rotations, &mut pose.translations, f);
+    }
+
+    /// [`Carrier::transform`] of one frame's local rotations and translations.
+    pub fn transform_frame(&self, rotations: &mut [Quat], translations: &mut [Vec3], f: &Floor) {
         let j = self.joint;
-        if j >= pose.rotations.len().min(pose.translations.len()) {
+        if j >= rotations.len().min(translations.len()) {
             return;
         }
         let p = self.parent_rotation;
-        pose.rotations[j] = (self.turn(f) * pose.rotations[j]).normalize();
-        let world = self.parent_translation + p * pose.translations[j];
+        rotations[j] = (self.turn(f) * rotations[j]).normalize();
+        let world = self.parent_translation + p * translations[j];
         let moved = f.apply(world.as_dvec3()).as_vec3();
-        pose.translations[j] = p.conjugate() * (moved - self.parent_translation);
+        translations[j] = p.conjugate() * (moved - self.parent_translation);
     }
 
     /// The carrier's world position and rotation in `pose`.

@@ -10,6 +10,20 @@ use crate::error::CoreError;
 use crate::feet::{FootLock, FootLocker};
 use crate::motion::Motion;
 
+/// Buffers an edge's frames are written into (see [`MotionGraph::edge_frames_into`]).
+#[derive(Debug, Default)]
+pub(super) struct EdgeFrames {
+    /// `(frames + 1) * joints` local rotations.
+    pub rotations: Vec<Quat>,
+    /// `(frames + 1) * joints` local translations.
+    pub translations: Vec<Vec3>,
+    /// A blend's hemispheres, joint-major.
+    refs: Vec<Quat>,
+    /// The destination's frame moved by the alignment.
+    moved_r: Vec<Quat>,
+    moved_t: Vec<Vec3>,
+}
+
 impl MotionGraph {
     /// The local pose of frame `p` of edge `e`, in the edge's coordinates.
     ///
@@ -131,40 +145,97 @@ impl MotionGraph {
     }
 
     /// Every frame of edge `e` and then the first frame of what follows it (the end node's
-    /// frame), as `(frames + 1) * joints` local rotations and translations.
-    pub(super) fn edge_frames_with_end(&self, e: usize) -> (Vec<Quat>, Vec<Vec3>) {
+    /// frame), as `(frames + 1) * joints` local rotations and translations, into reused
+    /// buffers: the same values as [`MotionGraph::edge_pose`] frame by frame, without a
+    /// pose allocated for each (every build annotates hundreds of thousands of frames).
+    pub(super) fn edge_frames_into(&self, e: usize, out: &mut EdgeFrames) {
         let edge = &self.edges[e];
         let n = edge.frames as usize;
-        let mut rots = Vec::with_capacity((n + 1) * self.parents.len());
-        let mut trans = Vec::with_capacity((n + 1) * self.parents.len());
         let k = self.info.window;
         let jn = self.parents.len();
-        // A blend's hemispheres for all its frames in one pass per joint: frame by frame,
-        // each costs a walk from the window's middle (k^2 / 4 steps a joint per edge).
-        let refs: Option<Vec<Quat>> = edge
+        let carrier = self.carrier();
+        out.rotations.clear();
+        out.translations.clear();
+        let push_clip = |out: &mut EdgeFrames, clip: u32, f: usize| {
+            let c = &self.clips[clip as usize];
+            let at = out.rotations.len();
+            out.rotations
+                .extend_from_slice(&c.rotations[f * jn..(f + 1) * jn]);
+            out.translations
+                .extend_from_slice(&c.translations[f * jn..(f + 1) * jn]);
+            carrier.transform_frame(
+                &mut out.rotations[at..],
+                &mut out.translations[at..],
+                &edge.align,
+            );
+        };
+        let blend = edge
             .transition
-            .filter(|_| self.info.transition == TransitionMethod::Blend)
-            .map(|t| {
-                (0..jn)
-                    .flat_map(|j| blend_hemisphere_refs(k, self.blend_pair(t as usize, j)))
-                    .collect()
-            });
-        for p in 0..n {
-            let pose = match (&refs, edge.transition) {
-                (Some(refs), Some(t)) if p < k => self.blended(t as usize, p, |j| refs[j * k + p]),
-                _ => self.edge_pose(e, p),
-            };
-            rots.extend_from_slice(&pose.rotations);
-            trans.extend_from_slice(&pose.translations);
+            .filter(|_| self.info.transition == TransitionMethod::Blend);
+        let blend_len = if edge.transition.is_some() { k } else { 0 };
+        for p in 0..n.min(blend_len) {
+            if let Some(t) = blend {
+                if p == 0 {
+                    // A blend's hemispheres for all its frames in one pass per joint: frame
+                    // by frame, each costs a walk from the window's middle.
+                    out.refs.clear();
+                    for j in 0..jn {
+                        out.refs
+                            .extend(blend_hemisphere_refs(k, self.blend_pair(t as usize, j)));
+                    }
+                }
+                self.blend_into(t as usize, p, out);
+            } else {
+                let pose = self.edge_pose(e, p);
+                out.rotations.extend_from_slice(&pose.rotations);
+                out.translations.extend_from_slice(&pose.translations);
+            }
+        }
+        for p in blend_len..n {
+            push_clip(out, edge.clip, edge.tail.start as usize + (p - blend_len));
         }
         let node = self.nodes[edge.to as usize];
         let c = &self.clips[node.clip as usize];
-        let f = (node.frame as usize).min(c.num_frames().saturating_sub(1));
-        let mut end = self.clip_pose(node.clip, f);
-        self.carrier().transform(&mut end, &edge.align);
-        rots.extend_from_slice(&end.rotations);
-        trans.extend_from_slice(&end.translations);
-        (rots, trans)
+        push_clip(
+            out,
+            node.clip,
+            (node.frame as usize).min(c.num_frames().saturating_sub(1)),
+        );
+    }
+
+    /// Frame `p` of transition `t`'s blend appended to `out`, as [`MotionGraph::blended`]
+    /// computes it, with `out.refs[j * k + p]` joint `j`'s hemisphere.
+    fn blend_into(&self, t: usize, p: usize, out: &mut EdgeFrames) {
+        let tr = &self.transitions[t];
+        let k = self.info.window;
+        let jn = self.parents.len();
+        let (ca, cb) = (
+            &self.clips[tr.from_clip as usize],
+            &self.clips[tr.to_clip as usize],
+        );
+        let (fa, fb) = (tr.from_frame as usize + p, tr.to_frame as usize + 1 - k + p);
+        let (ra, ta) = (
+            &ca.rotations[fa * jn..(fa + 1) * jn],
+            &ca.translations[fa * jn..(fa + 1) * jn],
+        );
+        out.moved_r.clear();
+        out.moved_r
+            .extend_from_slice(&cb.rotations[fb * jn..(fb + 1) * jn]);
+        out.moved_t.clear();
+        out.moved_t
+            .extend_from_slice(&cb.translations[fb * jn..(fb + 1) * jn]);
+        self.carrier()
+            .transform_frame(&mut out.moved_r, &mut out.moved_t, &tr.align);
+        let w = (1.0 - blend_weight(p, k)) as f32;
+        for j in 0..jn {
+            out.rotations.push(blend_rotation(
+                ra[j],
+                out.moved_r[j],
+                out.refs[j * k + p],
+                w,
+            ));
+            out.translations.push(ta[j].lerp(out.moved_t[j], w));
+        }
     }
 
     /// The motion of a walk: `edges` played one after the other (each must start where the
@@ -219,7 +290,9 @@ mod tests {
         let jn = g.parents.len();
         let mut blended = 0;
         for e in 0..g.edges.len() {
-            let (rots, trans) = g.edge_frames_with_end(e);
+            let mut frames = super::EdgeFrames::default();
+            g.edge_frames_into(e, &mut frames);
+            let (rots, trans) = (&frames.rotations, &frames.translations);
             for p in 0..g.edges[e].frames as usize {
                 let one = g.edge_pose(e, p);
                 // Bit for bit: the whole-edge path only computes the same steps once.
