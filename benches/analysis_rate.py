@@ -5,7 +5,8 @@ Run by hand (not a test): ``python benches/analysis_rate.py [--rate FPS]``.
 Builds the CMU salsa graph at the full rate (120 fps) and at the analysis rate, the latter
 with the former's threshold, and prints both times (the whole build and its distance stage),
 how many of the full search's transitions the coarse one keeps (target: at least 95%) and
-how many it misses, and the speed-up (target: 8x).
+how many it misses, and the speed-up (target: 8x), with the most a faster search could
+give while the clips and the annotations cost what they do.
 """
 
 from __future__ import annotations
@@ -33,7 +34,9 @@ def stage_seconds(db: pyengine.Database, **kw: object) -> dict[str, float]:
     pyengine.build_graph(db, progress=cb, **kw)  # type: ignore[arg-type]
     end = time.perf_counter() - t0
     ends = [t for _, t in marks[1:]] + [end]
-    return {s: e - t for (s, t), e in zip(marks, ends, strict=True)} | {"whole": end}
+    stages = {s: e - t for (s, t), e in zip(marks, ends, strict=True)}
+    # Before the first stage: the clips made (FK, contacts, qualities, glitches).
+    return {"clips": marks[0][1] if marks else end} | stages | {"whole": end}
 
 
 def main() -> None:
@@ -57,6 +60,10 @@ def main() -> None:
         f"speed-up: whole build {full['whole'] / coarse['whole']:.1f}x, distance search "
         f"{full['distances'] / coarse['distances']:.1f}x (target 8x)"
     )
+    # The clips and the annotations (the blends at the full rate) are the same work at
+    # either rate: a search that took no time at all would still leave them.
+    fixed = coarse["clips"] + coarse.get("annotations", 0.0)
+    print(f"  the stages every rate does take {fixed:.3f} s: at most {full['whole'] / fixed:.1f}x")
     print(f"transitions kept {r.kept_share:.1%} (target >= 95%), missed {r.missed}")
 
 
