@@ -404,7 +404,10 @@ class Sim:
         stage: tuple[float, float],
         start: tuple[float, float, float],
     ) -> Sim: ...
-    def set_mode(self, name: str, params: Sequence[tuple[str, float]] | None = None) -> None: ...
+    def set_mode(self, name: str, params: Sequence[tuple[str, float]] | None = None) -> None:
+        """A built-in mode with ``params``, or ``"external"`` (a plugin decides), which with
+        ``params`` (the avoid mode's; empty for its defaults) slides out of other bodies' way
+        and without them does not."""
     def mode_params(self) -> list[tuple[str, float]]: ...
     def observe_performer(
         self, x: float, z: float, velocity: tuple[float, float] | None = None

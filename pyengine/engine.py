@@ -112,6 +112,17 @@ def _checked_choice(out: object, n: int) -> tuple[int, list[float]]:
     return int(idx), scores
 
 
+def _numbers(what: str, params: Mapping[str, Any]) -> list[tuple[str, float]]:
+    """Native mode parameters as the core takes them; a value that is not a real number (a
+    bool, a string) is refused, never coerced."""
+    given = []
+    for key, value in params.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{what}: {key} = {value!r} is not a number")
+        given.append((str(key), float(value)))
+    return given
+
+
 def _frozen(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
     a = np.array(a, copy=True)
     a.setflags(write=False)
@@ -419,15 +430,12 @@ class Engine(Paced):
         finishes and the new mode takes the next decision, so the motion never jumps.
 
         Built-in parameters are checked by the core against their ranges
-        (`pyengine.modes.BUILTIN`); a bad one raises ValueError and changes nothing."""
+        (`pyengine.modes.BUILTIN`); a bad one raises ValueError and changes nothing. A plugin
+        whose class sets ``keep_clear`` (``True``, or a mapping of the ``avoid`` mode's
+        parameters) slides out of other bodies' way as the built-in modes do."""
         native = _modes.BUILTIN.get(name)
         if native is not None:
-            given = []
-            for key, value in params.items():
-                if isinstance(value, bool) or not isinstance(value, (int, float)):
-                    raise ValueError(f"mode {name!r}: {key} = {value!r} is not a number")
-                given.append((key, float(value)))
-            self._sim.set_mode(name, given)
+            self._sim.set_mode(name, _numbers(f"mode {name!r}", params))
             integer = {p.name for p in native.params if p.integer}
             full: dict[str, Any] = {
                 k: int(v) if k in integer else v for k, v in self._sim.mode_params()
@@ -438,12 +446,28 @@ class Engine(Paced):
             if cls is None:
                 known = ", ".join(_modes.available_modes())
                 raise ValueError(f"unknown mode {name!r}; available: {known}")
+            keep = getattr(cls, "keep_clear", None)
+            if keep is None or keep is False:
+                keep_clear = None
+            elif keep is True:
+                keep_clear = []
+            elif isinstance(keep, Mapping):
+                keep_clear = _numbers(f"mode {name!r}: keep_clear", keep)
+            else:
+                raise ValueError(
+                    f"mode {name!r}: keep_clear is True, False or a mapping of the avoid "
+                    f"mode's parameters, not {keep!r}"
+                )
             try:
-                self._plugin = cls(**params)
+                plugin = cls(**params)
             except (Exception, SystemExit) as e:  # a plugin may fail in any way
                 detail = "".join(traceback.format_exception_only(type(e), e)).strip()
                 raise ValueError(f"mode {name!r} could not start: {detail}") from e
-            self._sim.set_mode("external")
+            try:
+                self._sim.set_mode("external", keep_clear)
+            except ValueError as e:
+                raise ValueError(f"mode {name!r}: {e}") from None
+            self._plugin = plugin
             full = dict(params)
         self._mode, self._params, self._note = name, full, None
 

@@ -8,7 +8,7 @@ import math
 import os
 import subprocess
 import sys
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 import pytest
@@ -464,3 +464,64 @@ def test_the_slide_is_in_the_snapshot_the_wire_and_the_monitor(
     # The moves alone: no slide, and the monitor says none.
     eng.set_mode("avoid", steer=0.0)
     assert eng.step(100).slide == (0.0, 0.0)
+
+
+def test_a_plugin_that_keeps_clear_slides_out_of_the_way(graph: pyengine.MotionGraph) -> None:
+    from pyengine import Candidate, Context, register_mode
+    from pyengine.modes import unregister_mode
+
+    class Blind:
+        """Any move, blind to every body."""
+
+        def choose(self, candidates: list[Candidate], context: Context) -> int:
+            return context.rng.randrange(len(candidates))
+
+    class Kept(Blind):
+        keep_clear: ClassVar[object] = {"min_distance": 0.8}
+
+    register_mode("blind")(Blind)
+    register_mode("kept")(Kept)
+    try:
+        # Three such dancers and the walking performer, 2 minutes, seeds 0 / 1. Measured:
+        # everyone 0.8 m apart 0.966 / 0.926 of the time when they keep clear (closest 0.58 /
+        # 0.43 m), 0.831 / 0.748 blind (closest 0.27 / 0.07 m).
+        kept = [apart(graph, "kept", 3, 120.0, seed=s) for s in (0, 1)]
+        blind = [apart(graph, "blind", 3, 120.0, seed=s) for s in (0, 1)]
+        assert all(b[4] == 0.0 for b in blind)  # a plugin without keep_clear never slides
+        assert all(k[4] > 0.0 for k in kept)
+        for k, b in zip(kept, blind, strict=True):
+            assert k[0] >= b[0] + 0.1, (k, b)
+            assert k[3] >= b[3] + 0.2, (k, b)
+        assert np.mean([k[0] for k in kept]) >= 0.92
+        # The slide changes where a plugin's moves go, never which: the same decisions.
+        walks = []
+        for mode in ("blind", "kept"):
+            eng = pyengine.Engine(graph, seed=4, plugin_budget=None)
+            eng.set_mode(mode)
+            edges, slid = [], 0.0
+            for i in range(200):
+                eng.set_performer(walker(i * 0.1))
+                s = eng.step(10)
+                edges.append(s.edge)
+                slid = max(slid, math.hypot(*s.slide))
+            walks.append(edges)
+            assert (slid > 0.1) == (mode == "kept"), (mode, slid)
+        assert walks[0] == walks[1]
+        # A keep_clear the avoid mode's table refuses is refused, naming it; nothing changes.
+        eng = pyengine.Engine(graph)
+        for keep, why in [
+            ({"min_distance": -1.0}, "keep_clear: min_distance = -1 m is outside"),
+            ({"speed": 1.0}, "keep_clear has no parameter 'speed'"),
+            ({"steer": True}, "keep_clear: steer = True is not a number"),
+            ("yes", "keep_clear is True, False or a mapping"),
+        ]:
+            Kept.keep_clear = keep
+            with pytest.raises(ValueError, match=why):
+                eng.set_mode("kept")
+            assert eng.mode == "random"
+        Kept.keep_clear = True
+        eng.set_mode("kept")
+        assert dict(eng._sim.mode_params())["steer"] == 0.8  # the avoid mode's defaults
+    finally:
+        unregister_mode("blind")
+        unregister_mode("kept")

@@ -274,7 +274,7 @@ fn simulation_is_deterministic_and_external_choices_are_checked() {
     assert_eq!(run(7), run(7));
     assert_ne!(run(7), run(8));
     let mut sim = Sim::new(g.clone(), 1, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
-    sim.set_mode(Mode::External);
+    sim.set_mode(Mode::External(None));
     if g.edges[sim.position().0 as usize].frames > 1 {
         // Mid-edge there is nothing to choose.
         assert!(sim.choose(0, vec![], "x", String::new()).is_err());

@@ -195,21 +195,20 @@ impl PySim {
     }
 
     /// Switch to the built-in mode `name` with `params` (the rest at their defaults, each
-    /// checked against its range), or to `external` (decisions come from `choose`).
+    /// checked against its range), or to `external` (decisions come from `choose`), which
+    /// with `params` (the `avoid` mode's; an empty list for its defaults) slides out of other
+    /// bodies' way as the built-in modes do, and without them does not.
     #[pyo3(signature = (name, params = None))]
     fn set_mode(&mut self, name: &str, params: Option<Vec<(String, f64)>>) -> PyResult<()> {
-        let params = params.unwrap_or_default();
+        let given: Option<Vec<(&str, f64)>> = params
+            .as_ref()
+            .map(|p| p.iter().map(|(k, v)| (k.as_str(), *v)).collect());
         let mode = if name == "external" {
-            if let Some((k, _)) = params.first() {
-                return Err(PyValueError::new_err(format!(
-                    "the external mode takes no native parameters, got '{k}'"
-                )));
-            }
-            Mode::External
+            Mode::external(given.as_deref())
         } else {
-            let given: Vec<(&str, f64)> = params.iter().map(|(k, v)| (k.as_str(), *v)).collect();
-            Mode::from_params(name, &given).map_err(crate::error::to_py)?
-        };
+            Mode::from_params(name, &given.unwrap_or_default())
+        }
+        .map_err(crate::error::to_py)?;
         self.inner.set_mode(mode);
         Ok(())
     }

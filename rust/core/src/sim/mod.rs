@@ -941,7 +941,7 @@ impl Sim {
             if self.frame + 1 < len {
                 self.frame += 1;
                 self.play_frame();
-            } else if self.mode == Mode::External {
+            } else if matches!(self.mode, Mode::External(_)) {
                 if self.played_in_tick == 0 {
                     return StepResult::NeedsDecision;
                 }
@@ -962,7 +962,7 @@ impl Sim {
                     Mode::Partner(p) => self.decide_partner(&cands, &p),
                     Mode::Echo(p) => self.decide_echo(&cands, &p),
                     Mode::Style(p) => self.decide_style(&cands, &p),
-                    Mode::Random | Mode::External => self.decide_random(&cands, "random walk"),
+                    Mode::Random | Mode::External(_) => self.decide_random(&cands, "random walk"),
                 };
                 self.apply(&cands, decision);
             }

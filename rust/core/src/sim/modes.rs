@@ -378,8 +378,10 @@ pub enum Mode {
     Echo(EchoParams),
     /// Moves of the dance style the performer is recognised dancing.
     Style(StyleParams),
-    /// The caller decides (a Python plugin): `step` stops at decision points.
-    External,
+    /// The caller decides (a Python plugin): `step` stops at decision points. With avoid
+    /// parameters the path slides out of other bodies' way as the built-in modes' does
+    /// (`steer.rs`); the decisions stay the caller's.
+    External(Option<AvoidParams>),
 }
 
 impl Mode {
@@ -396,7 +398,7 @@ impl Mode {
             Mode::Partner(_) => "partner",
             Mode::Echo(_) => "echo",
             Mode::Style(_) => "style",
-            Mode::External => "external",
+            Mode::External(_) => "external",
         }
     }
 
@@ -482,6 +484,27 @@ impl Mode {
         })
     }
 
+    /// The external mode, keeping clear with the `avoid` mode's parameters `keep_clear`
+    /// (the rest at their defaults, each checked against its [`ParamSpec`]), or not at all.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] naming the parameter, as [`Mode::from_params`].
+    pub fn external(keep_clear: Option<&[(&str, f64)]>) -> Result<Mode, CoreError> {
+        let Some(given) = keep_clear else {
+            return Ok(Mode::External(None));
+        };
+        match Mode::from_params("avoid", given) {
+            Ok(Mode::Avoid(a)) => Ok(Mode::External(Some(a))),
+            Ok(_) => unreachable!("the avoid mode's parameters make an avoid mode"),
+            Err(CoreError::InvalidArgument(why)) => Err(CoreError::InvalidArgument(why.replacen(
+                "mode 'avoid'",
+                "keep_clear",
+                1,
+            ))),
+            Err(e) => Err(e),
+        }
+    }
+
     /// Every parameter of the mode with its value, in the table's order.
     #[must_use]
     pub fn params(&self) -> Vec<(&'static str, f64)> {
@@ -494,8 +517,10 @@ impl Mode {
             ]
         };
         match self {
-            Mode::Random | Mode::External => Vec::new(),
-            Mode::Avoid(a) | Mode::Mirror(a) | Mode::Contrast(a) => avoid(a).to_vec(),
+            Mode::Random | Mode::External(None) => Vec::new(),
+            Mode::Avoid(a) | Mode::Mirror(a) | Mode::Contrast(a) | Mode::External(Some(a)) => {
+                avoid(a).to_vec()
+            }
             Mode::Seek(s) => {
                 let mut v = vec![
                     ("radius", s.radius),
@@ -538,7 +563,8 @@ impl Mode {
             Mode::Echo(e) => Some(&e.avoid),
             Mode::Style(s) => Some(&s.avoid),
             Mode::Avoid(a) | Mode::Mirror(a) | Mode::Contrast(a) => Some(a),
-            Mode::Random | Mode::External => None,
+            Mode::External(a) => a.as_ref(),
+            Mode::Random => None,
         }
     }
 }
@@ -619,5 +645,27 @@ mod tests {
             .to_string();
         assert!(e.contains("min_distance, horizon, stale_after"), "{e}");
         assert!(Mode::from_params("dance", &[]).is_err());
+    }
+
+    #[test]
+    fn the_external_mode_keeps_clear_with_the_avoid_modes_table() {
+        assert_eq!(Mode::external(None).unwrap(), Mode::External(None));
+        assert!(Mode::External(None).params().is_empty());
+        let kept = Mode::external(Some(&[("min_distance", 0.8)])).unwrap();
+        let want = AvoidParams {
+            min_distance: 0.8,
+            ..AvoidParams::default()
+        };
+        assert_eq!(kept, Mode::External(Some(want)));
+        assert_eq!(kept.avoid(), Some(&want));
+        assert_eq!(kept.params(), Mode::Avoid(want).params());
+        assert_eq!(kept.name(), "external");
+        for (key, v, says) in [
+            ("steer", 3.0, "keep_clear: steer = 3 m/s is outside"),
+            ("radius", 1.0, "keep_clear has no parameter 'radius'"),
+        ] {
+            let e = Mode::external(Some(&[(key, v)])).unwrap_err().to_string();
+            assert!(e.contains(says), "{e}");
+        }
     }
 }

@@ -101,7 +101,7 @@ fn direction(sim: &Sim, edge: u32) -> u32 {
 
 /// Run until the next decision point (external mode), returning the candidates.
 fn to_decision(sim: &mut Sim) -> Vec<Candidate> {
-    sim.set_mode(Mode::External);
+    sim.set_mode(Mode::External(None));
     while sim.step() == StepResult::Advanced {}
     sim.candidates()
 }
@@ -498,7 +498,7 @@ fn every_search_stays_within_its_work_budget_whatever_the_parameters() {
 fn a_fallback_decision_starts_with_the_whole_work_budget() {
     let g = graph(None);
     let mut sim = Sim::new(g, 1, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
-    sim.set_mode(Mode::External);
+    sim.set_mode(Mode::External(None));
     let _ = to_decision(&mut sim);
     // The budget spent by whatever searched last must not starve the stand-in's lookahead.
     let _ = sim.spend(WORK_BUDGET + 1);
@@ -775,6 +775,15 @@ fn the_slide_steps_round_a_performer_coming_head_on() {
     let mut random = facing_performer(&g, 0.8, [0.0, 0.7], [0.0, 0.0]);
     random.set_mode(Mode::Random);
     assert!(still(random.slide_goal()));
+    // A plugin's external mode slides only when it keeps clear, then exactly as avoid does.
+    let mut plugin = facing_performer(&g, 0.8, [0.0, 0.7], [0.0, 0.0]);
+    plugin.set_mode(Mode::external(None).unwrap());
+    assert!(still(plugin.slide_goal()));
+    plugin.set_mode(Mode::external(Some(&[("steer", 0.8)])).unwrap());
+    assert_eq!(
+        plugin.slide_goal().map(f64::to_bits),
+        goal.map(f64::to_bits)
+    );
 }
 
 #[test]
