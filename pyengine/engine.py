@@ -123,6 +123,21 @@ def _numbers(what: str, params: Mapping[str, Any]) -> list[tuple[str, float]]:
     return given
 
 
+def _keep_clear(name: str, keep: object) -> list[tuple[str, float]] | None:
+    """A plugin's ``keep_clear`` as the external mode takes it: None for no slide, the avoid
+    mode's parameters (an empty list for its defaults) for one."""
+    if keep is None or keep is False:
+        return None
+    if keep is True:
+        return []
+    if isinstance(keep, Mapping):
+        return _numbers(f"mode {name!r}: keep_clear", keep)
+    raise ValueError(
+        f"mode {name!r}: keep_clear is True, False or a mapping of the avoid mode's "
+        f"parameters, not {keep!r}"
+    )
+
+
 def _frozen(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
     a = np.array(a, copy=True)
     a.setflags(write=False)
@@ -431,8 +446,9 @@ class Engine(Paced):
 
         Built-in parameters are checked by the core against their ranges
         (`pyengine.modes.BUILTIN`); a bad one raises ValueError and changes nothing. A plugin
-        whose class sets ``keep_clear`` (``True``, or a mapping of the ``avoid`` mode's
-        parameters) slides out of other bodies' way as the built-in modes do."""
+        with a ``keep_clear`` attribute (``True``, or a mapping of the ``avoid`` mode's
+        parameters; on its class or set by its ``__init__``) slides out of other bodies' way
+        as the built-in modes do."""
         native = _modes.BUILTIN.get(name)
         if native is not None:
             self._sim.set_mode(name, _numbers(f"mode {name!r}", params))
@@ -446,25 +462,17 @@ class Engine(Paced):
             if cls is None:
                 known = ", ".join(_modes.available_modes())
                 raise ValueError(f"unknown mode {name!r}; available: {known}")
-            keep = getattr(cls, "keep_clear", None)
-            if keep is None or keep is False:
-                keep_clear = None
-            elif keep is True:
-                keep_clear = []
-            elif isinstance(keep, Mapping):
-                keep_clear = _numbers(f"mode {name!r}: keep_clear", keep)
-            else:
-                raise ValueError(
-                    f"mode {name!r}: keep_clear is True, False or a mapping of the avoid "
-                    f"mode's parameters, not {keep!r}"
-                )
             try:
                 plugin = cls(**params)
+                # Read from the instance: its __init__ may set it from the mode's parameters.
+                keep = getattr(plugin, "keep_clear", None)
             except (Exception, SystemExit) as e:  # a plugin may fail in any way
                 detail = "".join(traceback.format_exception_only(type(e), e)).strip()
                 raise ValueError(f"mode {name!r} could not start: {detail}") from e
             try:
-                self._sim.set_mode("external", keep_clear)
+                # The core checks the values against the avoid mode's table; a refusal changes
+                # nothing.
+                self._sim.set_mode("external", _keep_clear(name, keep))
             except ValueError as e:
                 raise ValueError(f"mode {name!r}: {e}") from None
             self._plugin = plugin

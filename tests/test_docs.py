@@ -50,7 +50,7 @@ def test_the_guides_keep_clear_mode_slides_away() -> None:
     engine = run_guide_block(2, "wander")
     assert engine.mode == "wander"
     sx, _ = engine.snapshot.slide
-    assert sx < -0.1, snap.slide  # away from the performer half a meter off at +x
+    assert sx < -0.1, engine.snapshot.slide  # away from the performer half a meter off at +x
 
 
 def _pictures() -> Any:

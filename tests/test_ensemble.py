@@ -521,7 +521,26 @@ def test_a_plugin_that_keeps_clear_slides_out_of_the_way(graph: pyengine.MotionG
             assert eng.mode == "random"
         Kept.keep_clear = True
         eng.set_mode("kept")
-        assert dict(eng._sim.mode_params())["steer"] == 0.8  # the avoid mode's defaults
+        table = {p.name: p.default for p in pyengine.modes.BUILTIN["avoid"].params}
+        assert dict(eng._sim.mode_params()) == table  # the avoid mode's defaults
+
+        # Set by __init__ from the mode's own parameters; one that fails to read fails to start.
+        class Own(Blind):
+            def __init__(self, gap: float = 1.0) -> None:
+                self.keep_clear = {"min_distance": gap, "steer": 0.5}
+
+        class Broken(Blind):
+            @property
+            def keep_clear(self) -> object:
+                raise RuntimeError("no idea")
+
+        register_mode("own")(Own)
+        register_mode("broken")(Broken)
+        eng.set_mode("own", gap=0.6)
+        assert dict(eng._sim.mode_params()) == table | {"min_distance": 0.6, "steer": 0.5}
+        with pytest.raises(ValueError, match="mode 'broken' could not start: RuntimeError"):
+            eng.set_mode("broken")
+        assert eng.mode == "own"
     finally:
-        unregister_mode("blind")
-        unregister_mode("kept")
+        for name in ("blind", "kept", "own", "broken"):
+            unregister_mode(name)

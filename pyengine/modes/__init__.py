@@ -102,9 +102,10 @@ HISTORY_STEP = _core.PERFORMER_HISTORY_STEP
 @runtime_checkable
 class Mode(Protocol):
     """What a plugin implements. ``choose`` returns the index of a candidate, or
-    ``(index, scores)`` with one score per candidate for the monitor. A class attribute
-    ``keep_clear`` (``True``, or a mapping of the ``avoid`` mode's parameters) slides the
-    dancer's path out of other bodies' way as the built-in modes do (`Engine.set_mode`)."""
+    ``(index, scores)`` with one score per candidate for the monitor. An attribute
+    ``keep_clear`` (``True``, or a mapping of the ``avoid`` mode's parameters; on the class or
+    set by ``__init__``) slides the dancer's path out of other bodies' way as the built-in
+    modes do (`Engine.set_mode`)."""
 
     def choose(
         self, candidates: Sequence[Candidate], context: Context
