@@ -364,6 +364,8 @@ class Engine(Paced):
         self._mode = "random"
         self._params: dict[str, Any] = {}
         self._plugin: _modes.Mode | None = None
+        # The avoid mode's parameters the plugin keeps clear with (None: it does not).
+        self._keep_clear: list[tuple[str, float]] | None = None
         self._note: str | None = None
         self._performer_pose: npt.NDArray[np.float32] | None = None
         self._has_body = False
@@ -456,7 +458,7 @@ class Engine(Paced):
             full: dict[str, Any] = {
                 k: int(v) if k in integer else v for k, v in self._sim.mode_params()
             }
-            self._plugin = None
+            self._plugin, self._keep_clear = None, None
         else:
             cls = _modes.plugin(name)
             if cls is None:
@@ -469,13 +471,14 @@ class Engine(Paced):
             except (Exception, SystemExit) as e:  # a plugin may fail in any way
                 detail = "".join(traceback.format_exception_only(type(e), e)).strip()
                 raise ValueError(f"mode {name!r} could not start: {detail}") from e
+            keep_clear = _keep_clear(name, keep)
             try:
                 # The core checks the values against the avoid mode's table; a refusal changes
                 # nothing.
-                self._sim.set_mode("external", _keep_clear(name, keep))
+                self._sim.set_mode("external", keep_clear)
             except ValueError as e:
                 raise ValueError(f"mode {name!r}: {e}") from None
-            self._plugin = plugin
+            self._plugin, self._keep_clear = plugin, keep_clear
             full = dict(params)
         self._mode, self._params, self._note = name, full, None
 
@@ -764,10 +767,15 @@ class Engine(Paced):
         except (Exception, SystemExit) as e:  # a plugin may fail in any way: keep dancing
             failed = self._mode
             detail = "".join(traceback.format_exception_only(type(e), e)).strip()
-            self._note = f"mode {failed!r} failed ({detail}); fell back to random"
+            # A plugin that kept clear is followed by the mode that keeps clear the same way:
+            # a show must not lose its safety net with its plugin.
+            fallback = "random" if self._keep_clear is None else "avoid"
+            self._note = f"mode {failed!r} failed ({detail}); fell back to {fallback}"
             warnings.warn(self._note, RuntimeWarning, stacklevel=3)
-            self._sim.set_mode("random")
-            self._plugin, self._mode, self._params = None, "random", {}
+            self._sim.set_mode(fallback, self._keep_clear)
+            params = dict(self._sim.mode_params())
+            self._plugin, self._keep_clear = None, None
+            self._mode, self._params = fallback, params
             self._sim.step(1, self._among)
 
     def _committed(self) -> None:

@@ -7,7 +7,7 @@ import subprocess
 import sys
 import threading
 import warnings
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import pytest
 
@@ -225,3 +225,30 @@ def test_duet_run_with_a_misbehaving_plugin(mode: str, code: int, said: str) -> 
     assert proc.returncode == code, proc.stderr
     assert said in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_a_plugin_that_kept_clear_fails_over_to_a_mode_that_keeps_clear(
+    graph: pyengine.MotionGraph,
+) -> None:
+    # A show must not lose its safety net with its plugin: the fallback is avoid, with the
+    # plugin's own keep_clear parameters, and it keeps sliding out of the performer's way.
+    @register_mode("kept-then-fails")
+    class KeptThenFails:
+        keep_clear: ClassVar[object] = {"min_distance": 0.7, "steer": 0.6}
+
+        def choose(self, candidates: Sequence[Candidate], context: Context) -> int:
+            raise RuntimeError("lost the plot")
+
+    try:
+        e = Engine(graph, seed=2, plugin_budget=0.5)
+        e.set_mode("kept-then-fails")
+        with pytest.warns(RuntimeWarning, match="fell back to avoid"):
+            s = e.step(400)
+    finally:
+        unregister_mode("kept-then-fails")
+    assert s.mode == "avoid"
+    assert e.mode_params["min_distance"] == 0.7
+    assert e.mode_params["steer"] == 0.6
+    at = s.root
+    e.set_performer((at[0] + 0.4, at[2]))
+    assert e.step(20).slide[0] < -0.1  # sliding away from the performer at +x
