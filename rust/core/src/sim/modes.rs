@@ -493,15 +493,18 @@ impl Mode {
         let Some(given) = keep_clear else {
             return Ok(Mode::External(None));
         };
-        match Mode::from_params("avoid", given) {
-            Ok(Mode::Avoid(a)) => Ok(Mode::External(Some(a))),
-            Ok(_) => unreachable!("the avoid mode's parameters make an avoid mode"),
-            Err(CoreError::InvalidArgument(why)) => Err(CoreError::InvalidArgument(why.replacen(
-                "mode 'avoid'",
-                "keep_clear",
-                1,
+        let avoid = Mode::from_params("avoid", given).map_err(|e| match e {
+            CoreError::InvalidArgument(why) => {
+                CoreError::InvalidArgument(why.replacen("mode 'avoid'", "keep_clear", 1))
+            }
+            other => other,
+        })?;
+        match avoid {
+            Mode::Avoid(a) => Ok(Mode::External(Some(a))),
+            other => Err(CoreError::InvalidArgument(format!(
+                "the avoid mode's table made a '{}' mode",
+                other.name()
             ))),
-            Err(e) => Err(e),
         }
     }
 
