@@ -6,6 +6,7 @@ They ship in the same wheel as ``pyengine``; their rendering dependencies are op
 
 from __future__ import annotations
 
+import math
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -13,6 +14,28 @@ if TYPE_CHECKING:
     from collections.abc import Callable
 
     from pyengine.records import Telemetry, TickSnapshot
+
+
+GRID_LINES = 24
+"""Most grid lines a view draws across a side: past it the spacing grows (1, 2, 5, 10 m...)."""
+
+
+def grid_lines(side: float) -> list[float]:
+    """Where a floor grid's lines cross a side of ``side`` meters centred at 0: every meter on
+    a stage, coarser on a big one, at most `GRID_LINES` of them (none for a side that is not
+    a positive finite number), so any stage is drawn in bounded time."""
+    if not (math.isfinite(side) and side > 0):
+        return []
+    step = 1.0
+    while side / step > GRID_LINES:
+        step *= 2.5 if str(step).startswith("2") else 2.0
+    half = int(side / 2 // step)
+    return [k * step for k in range(-half, half + 1)]
+
+
+def drawable_stage(stage: tuple[float, float]) -> bool:
+    """Whether a view can place things on ``stage``: both sides positive and finite."""
+    return all(math.isfinite(v) and v > 0 for v in stage)
 
 
 def wait_first(

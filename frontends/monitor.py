@@ -19,7 +19,7 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
-from frontends import until
+from frontends import drawable_stage, grid_lines, until
 
 LOCKED_WITHIN = 0.02
 """Seconds of phase error within which the monitor calls the dancer locked to the music."""
@@ -48,17 +48,19 @@ def stage_map(snap: TickSnapshot, stage: tuple[float, float], cols: int, rows: i
     """A top-down character map: ``D`` the dancer (an ensemble's ``1``, ``2``, ... in
     order), ``P`` the performer, ``X`` the target, ``+`` the one-meter grid, the border the
     stage's edge. +X to the right, +Z down."""
-    w, d = stage
+    w, d = stage if drawable_stage(stage) else (1.0, 1.0)
     grid = [[" "] * cols for _ in range(rows)]
 
     def cell(x: float, z: float) -> tuple[int, int] | None:
-        c = round((x / w + 0.5) * (cols - 1))
-        r = round((z / d + 0.5) * (rows - 1))
+        u, v = (x / w + 0.5) * (cols - 1), (z / d + 0.5) * (rows - 1)
+        if not (math.isfinite(u) and math.isfinite(v)):
+            return None
+        c, r = round(u), round(v)
         return (r, c) if 0 <= c < cols and 0 <= r < rows else None
 
-    for gx in range(-int(w // 2), int(w // 2) + 1):
-        for gz in range(-int(d // 2), int(d // 2) + 1):
-            at = cell(float(gx), float(gz))
+    for gx in grid_lines(w):
+        for gz in grid_lines(d):
+            at = cell(gx, gz)
             if at is not None:
                 grid[at[0]][at[1]] = "+"
     for r in range(rows):

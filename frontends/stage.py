@@ -17,6 +17,7 @@ import os
 import time
 from typing import TYPE_CHECKING, Any
 
+from frontends import drawable_stage, grid_lines
 from frontends.window import NoDisplay, check_display, run_window, settled
 from pyengine.modes import BUILTIN
 from pyengine.records import DANCER_COLOURS
@@ -64,6 +65,14 @@ KEYS = [
 ]
 
 
+_FAR = 100_000
+"""Pixels a point is clamped to off the window (SDL's coordinates are C ints)."""
+
+
+def _pixel(v: float) -> int:
+    return round(min(max(v, -_FAR), _FAR)) if math.isfinite(v) else -_FAR
+
+
 class StageView:
     """Draws snapshots onto a pygame surface of ``size`` pixels."""
 
@@ -75,7 +84,9 @@ class StageView:
         self.size, self.stage = size, stage
         w, h = size
         margin = 40
-        self.scale = min((w - 2 * margin) / stage[0], (h - 2 * margin - 30) / stage[1])
+        # A stage no view could fit (a hostile engine's) is drawn as a square meter's.
+        fit = stage if drawable_stage(stage) else (1.0, 1.0)
+        self.scale = min((w - 2 * margin) / fit[0], (h - 2 * margin - 30) / fit[1])
         self.origin = (w / 2, (h + 30) / 2)
         self.font = pygame.font.Font(None, 22)
         self.big = pygame.font.Font(None, 28)
@@ -89,7 +100,7 @@ class StageView:
 
     def to_screen(self, x: float, z: float) -> tuple[int, int]:
         """Stage meters to pixels: +X to the right, +Z down, the stage centred."""
-        return (round(self.origin[0] + x * self.scale), round(self.origin[1] + z * self.scale))
+        return (_pixel(self.origin[0] + x * self.scale), _pixel(self.origin[1] + z * self.scale))
 
     def to_stage(self, px: int, py: int) -> tuple[float, float]:
         return ((px - self.origin[0]) / self.scale, (py - self.origin[1]) / self.scale)
@@ -153,11 +164,11 @@ class StageView:
 
         surf.fill(FLOOR)
         w, depth = self.stage
-        for gx in range(-int(w // 2), int(w // 2) + 1):
+        for gx in grid_lines(w):
             pygame.draw.line(
                 surf, GRID, self.to_screen(gx, -depth / 2), self.to_screen(gx, depth / 2)
             )
-        for gz in range(-int(depth // 2), int(depth // 2) + 1):
+        for gz in grid_lines(depth):
             pygame.draw.line(surf, GRID, self.to_screen(-w / 2, gz), self.to_screen(w / 2, gz))
         tl, br = self.to_screen(-w / 2, -depth / 2), self.to_screen(w / 2, depth / 2)
         pygame.draw.rect(surf, BOUNDS, pygame.Rect(tl, (br[0] - tl[0], br[1] - tl[1])), 2)

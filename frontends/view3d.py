@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from frontends import drawable_stage, grid_lines
 from frontends.window import run_window, save_png, settled
 
 if TYPE_CHECKING:
@@ -109,7 +110,8 @@ class OrbitCamera:
     def eye(self) -> npt.NDArray[np.float64]:
         cp = math.cos(self.pitch)
         off = np.array([cp * math.sin(self.yaw), math.sin(self.pitch), cp * math.cos(self.yaw)])
-        return self.center + self.distance * off
+        eye: npt.NDArray[np.float64] = self.center + self.distance * off
+        return eye
 
     def matrix(self, aspect: float) -> npt.NDArray[np.float32]:
         view = look_at(self.eye(), self.center, np.array([0.0, 1.0, 0.0]))
@@ -176,10 +178,12 @@ class Scene:
     def _floor(self, stage: tuple[float, float]) -> list[Segment]:
         w, d = stage
         segs: list[Segment] = []
-        for gx in range(-int(w // 2), int(w // 2) + 1):
-            segs.append(((float(gx), 0.0, -d / 2), (float(gx), 0.0, d / 2), GRID))
-        for gz in range(-int(d // 2), int(d // 2) + 1):
-            segs.append(((-w / 2, 0.0, float(gz)), (w / 2, 0.0, float(gz)), GRID))
+        if not drawable_stage(stage):
+            return []
+        for gx in grid_lines(w):
+            segs.append(((gx, 0.0, -d / 2), (gx, 0.0, d / 2), GRID))
+        for gz in grid_lines(d):
+            segs.append(((-w / 2, 0.0, gz), (w / 2, 0.0, gz), GRID))
         c = [(-w / 2, -d / 2), (w / 2, -d / 2), (w / 2, d / 2), (-w / 2, d / 2)]
         for i in range(4):
             (x0, z0), (x1, z1) = c[i], c[(i + 1) % 4]

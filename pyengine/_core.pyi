@@ -267,6 +267,9 @@ def global_to_local(
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
 
 DEFAULT_STAGE: tuple[float, float]
+STAGE_SIDE_RANGE: tuple[float, float]
+START_REACH: float
+MAX_DANCERS: int
 FRAME_TIME_RANGE: tuple[float, float]
 WORK_BUDGET: int
 DEFAULT_COVERAGE: float
@@ -382,6 +385,7 @@ BUILD_STAGES: list[str]
 
 def unit_to_meters(name: str) -> tuple[str, float]: ...
 def carrier_joint(motions: Sequence[Motion]) -> int: ...
+def check_mode(name: str, params: list[tuple[str, float]]) -> None: ...
 def builtin_modes() -> list[dict[str, Any]]: ...
 
 @final

@@ -21,6 +21,10 @@ import numpy as np
 
 T = TypeVar("T")
 
+MAX_DEPTH = 16
+"""How deeply any message may nest: records nest a few levels, a hostile message thousands
+(which would exhaust Python's stack on decoding)."""
+
 
 class CodecError(ValueError):
     """Bytes that are not the record asked for; the message names the field."""
@@ -180,12 +184,33 @@ def encode(record: Any) -> bytes:
     return pack(to_plain(record))
 
 
-def unpack(data: bytes) -> Any:
-    """msgpack bytes as plain data, or CodecError."""
+def unpack(data: bytes, *, max_bytes: int | None = None, max_items: int | None = None) -> Any:
+    """msgpack bytes as plain data, or CodecError: a message over ``max_bytes``, nested
+    deeper than `MAX_DEPTH` or holding more than ``max_items`` values in all is refused
+    before it is decoded any further."""
+    if max_bytes is not None and len(data) > max_bytes:
+        raise CodecError(f"a message of {len(data)} bytes; at most {max_bytes} are read")
     try:
-        return msgpack.unpackb(data, raw=False)
+        plain = msgpack.unpackb(data, raw=False)
     except (msgpack.UnpackException, ValueError, TypeError) as e:
         raise CodecError(f"not msgpack: {e}") from None
+    _check_shape(plain, max_items)
+    return plain
+
+
+def _check_shape(plain: Any, max_items: int | None) -> None:
+    """Depth and size bounds, walked without recursion (so no message can exhaust the stack)."""
+    stack: list[tuple[Any, int]] = [(plain, 1)] if isinstance(plain, (list, dict)) else []
+    items = 0
+    while stack:
+        value, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            raise CodecError(f"nested deeper than {MAX_DEPTH} levels")
+        children = value.values() if isinstance(value, dict) else value
+        items += len(value)
+        if max_items is not None and items > max_items:
+            raise CodecError(f"more than {max_items} values in one message")
+        stack.extend((c, depth + 1) for c in children if isinstance(c, (list, dict)))
 
 
 def decode(cls: type[T], data: bytes) -> T:

@@ -382,6 +382,7 @@ class Engine(Paced):
         self._gesture: GestureEvent | None = None
         self._gesture_actions: dict[str, GestureAction] = {}
         self._gestures_set = False
+        self._gesture_names: frozenset[str] = frozenset()
         self.gesture_actions_on = True
         """Whether recognised gestures apply their actions (they are reported either way)."""
         self._paused_seconds = 0.0
@@ -556,22 +557,47 @@ class Engine(Paced):
         The performer's body must be set (`set_performer_body`) for gestures to be read; a
         recognised gesture is in every later snapshot (`TickSnapshot.gesture`)."""
         templates = None if recordings is None else [r.template() for r in recordings]
-        parsed = {
-            k: v if isinstance(v, GestureAction) else parse_action(v)
-            for k, v in (actions or {}).items()
-        }
+        names = frozenset(() if recordings is None else (r.name for r in recordings))
+        parsed = {k: self._checked_action(k, v, names) for k, v in (actions or {}).items()}
         self._sim.set_gestures(templates, float(refractory))
         self._gesture_actions = parsed
+        self._gesture_names = names
         self._gestures_set = bool(templates)
 
     def map_gesture(self, name: str, action: GestureAction | str | None) -> None:
-        """Make gesture ``name`` do ``action`` (None: only report it)."""
+        """Make gesture ``name`` (one of the recordings') do ``action`` (None: only report
+        it); ValueError, changing nothing, for an unknown gesture or an action that could not
+        be done (an unknown mode, a parameter out of its range)."""
         if action is None:
+            if name not in self._gesture_names:
+                raise ValueError(self._unknown_gesture(name))
             self._gesture_actions.pop(name, None)
         else:
-            self._gesture_actions[name] = (
-                action if isinstance(action, GestureAction) else parse_action(action)
-            )
+            self._gesture_actions[name] = self._checked_action(name, action, self._gesture_names)
+
+    def _unknown_gesture(self, name: str) -> str:
+        known = ", ".join(sorted(self._gesture_names)) or "none: no gestures are set"
+        return f"no gesture is called {name[:40]!r}; the gestures: {known}"
+
+    def _checked_action(
+        self, name: str, action: GestureAction | str, names: frozenset[str]
+    ) -> GestureAction:
+        """``action`` parsed and checked as far as can be before it fires: the gesture is
+        known, a mode exists, its parameters are finite and in their ranges."""
+        if name not in names:
+            raise ValueError(self._unknown_gesture(name))
+        a = action if isinstance(action, GestureAction) else parse_action(action)
+        for key, value in a.params.items():
+            if not math.isfinite(value):
+                raise ValueError(f"gesture {name}: {a}: {key} = {value} is not finite")
+        if a.kind == "mode":
+            assert a.mode is not None
+            if a.mode in _modes.BUILTIN:
+                _core.check_mode(a.mode, _numbers(f"gesture {name}", a.params))
+            elif _modes.plugin(a.mode) is None:
+                known = ", ".join(_modes.available_modes())
+                raise ValueError(f"gesture {name}: unknown mode {a.mode!r}; available: {known}")
+        return a
 
     @property
     def gesture_actions(self) -> Mapping[str, GestureAction]:
@@ -644,8 +670,9 @@ class Engine(Paced):
 
     def set_target(self, target: tuple[float, float] | None) -> None:
         """The choreographer's target on the stage, ``(x, z)`` meters (None to clear)."""
-        self._target = None if target is None else (float(target[0]), float(target[1]))
-        self._sim.set_target(self._target)
+        t = None if target is None else (float(target[0]), float(target[1]))
+        self._sim.set_target(t)  # the core refuses what it cannot use; nothing is kept then
+        self._target = t
 
     def join(self, commitments: _core.Commitments, index: int) -> None:
         """Dance as number ``index`` of an ensemble whose moves are in ``commitments``: keep

@@ -98,8 +98,10 @@ class Ensemble(Paced):
         engines: Sequence[Engine],
         colours: Sequence[tuple[int, int, int] | None] | None = None,
     ) -> None:
-        if not engines:
-            raise ValueError("an ensemble has at least one dancer")
+        if not 1 <= len(engines) <= _core.MAX_DANCERS:
+            raise ValueError(
+                f"an ensemble has 1 to {_core.MAX_DANCERS} dancers, not {len(engines)}"
+            )
         lead = engines[0]
         names = [check_name(e.name) for e in engines]
         skeleton = [int(p) for p in lead.graph.clip_motion(0).parents]
@@ -153,6 +155,9 @@ class Ensemble(Paced):
         """``dancers`` dancers on one ``graph`` (seeds ``seed``, ``seed + 1``, ...), named
         and placed by default as `dancer_names` and `starts` say; ``engine`` goes to every
         `Engine`."""
+        if not 1 <= dancers <= _core.MAX_DANCERS:
+            # Before any engine is made: a million would take minutes and gigabytes to refuse.
+            raise ValueError(f"an ensemble has 1 to {_core.MAX_DANCERS} dancers, not {dancers}")
         size = _core.DEFAULT_STAGE if stage is None else stage
         names = list(names or dancer_names(dancers))
         where = list(start or starts(dancers, size))

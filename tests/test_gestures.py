@@ -210,8 +210,11 @@ def test_the_engine_applies_each_gestures_action() -> None:
     assert snap.gesture is not None
     assert snap.gesture.action == "pause"
     assert snap.gestures_on
-    # An action that fails is reported on the gesture and to the operator, never raised.
-    eng.map_gesture("arms_up", "mode:no_such_mode")
+    # An action that could never work is refused when mapped; one that fails when it fires
+    # (a parameter out of range for the mode danced then) is reported, never raised.
+    with pytest.raises(ValueError, match="unknown mode 'no_such_mode'"):
+        eng.map_gesture("arms_up", "mode:no_such_mode")
+    eng.map_gesture("arms_up", "param:near=1e9")
     eng.gesture_actions_on = True
     for p in gesture_frames(m, 800, "arms_up", 1.2):
         eng.set_performer(pose=p)
@@ -222,7 +225,7 @@ def test_the_engine_applies_each_gestures_action() -> None:
     assert snap.gesture is not None
     assert snap.gesture.number == 4
     assert snap.gesture.error is not None
-    assert "no_such_mode" in snap.gesture.error
+    assert "near" in snap.gesture.error
     assert snap.note is not None
     assert "arms_up" in snap.note
 
@@ -324,6 +327,12 @@ def test_the_control_channel_maps_gestures() -> None:
         assert decode_request(encode_request(req)) == req
     eng = pyengine.Engine(pyengine.data.default_graph())
     with Show(eng) as show:
+        # No gestures are read yet: nothing to map (and nothing stored).
+        none = show.handle(MapGesture("clap", "pause"))
+        assert not none.ok
+        assert "no gesture is called 'clap'" in (none.error or "")
+        assert not eng.gesture_actions
+        eng.set_gestures(recordings(pyengine.load_default_database()["party"].motion, [100]))
         assert show.handle(MapGesture("clap", "target:performer")).ok
         assert str(eng.gesture_actions["clap"]) == "target:performer"
         bad = show.handle(MapGesture("clap", "fly"))

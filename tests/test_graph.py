@@ -413,7 +413,7 @@ def test_bad_graph_files_are_refused(free_graph: pyengine.MotionGraph, tmp_path:
         assert str(path) in str(info.value)
     with pytest.raises(OSError, match="missing"):
         load_graph(tmp_path / "missing.duetgraph")
-    with pytest.raises(OSError, match="Is a directory"):
+    with pytest.raises(OSError, match=r"not a regular file \(a directory\)"):
         load_graph(tmp_path)
 
 

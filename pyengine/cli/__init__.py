@@ -13,7 +13,7 @@ import argparse
 import os
 import sys
 import traceback
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
 
 from pyengine._core import BvhError, GraphFileError
 from pyengine.cli import gesture, library, natnet, show
@@ -23,11 +23,39 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors in one line, a near option suggested for a misspelt one."""
+
+    def parse_args(  # type: ignore[override]
+        self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> argparse.Namespace:
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            # Said by the command's own parser, so its options are the ones suggested.
+            parser: argparse.ArgumentParser = self
+            for a in self._actions:
+                if isinstance(a, argparse._SubParsersAction):
+                    parser = a.choices.get(str(getattr(ns, "command", "")), self)
+            parser.error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns
+
+    def error(self, message: str) -> NoReturn:
+        import difflib
+        import re
+
+        hint = ""
+        m = re.search(r"unrecognized arguments: (\S+)", message)
+        if m is not None and m.group(1).startswith("-"):
+            options = [o for a in self._actions for o in a.option_strings]
+            near = difflib.get_close_matches(m.group(1).split("=")[0], options, n=1)
+            if near:
+                hint = f"; did you mean {near[0]}?"
+        self.exit(2, f"{self.prog}: error: {message}{hint} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``duet``."""
-    p = argparse.ArgumentParser(
-        prog="duet", description="Duet: a virtual dance partner for live performance."
-    )
+    p = _Parser(prog="duet", description="Duet: a virtual dance partner for live performance.")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for part in (library, natnet, show, gesture):
         part.add_commands(sub)

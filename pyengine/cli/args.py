@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
 
 
 def threshold(text: str) -> float | str:
@@ -32,6 +36,21 @@ def positive_int(text: str) -> int:
     if v <= 0:
         raise argparse.ArgumentTypeError(f"expected a whole number above 0, got {text!r}")
     return v
+
+
+def int_in(lo: int, hi: int) -> Callable[[str], int]:
+    """A parser of whole numbers from ``lo`` to ``hi``."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{v} is outside {lo} to {hi}")
+        return v
+
+    return parse
 
 
 def positive(text: str) -> float:

@@ -8,8 +8,14 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES, GESTURE_REFRACTORY, PHASE_LOCK
-from pyengine.cli.args import add_natnet_client, pair, param, positive, size
+from pyengine._core import (
+    DEFAULT_STAGE,
+    FOOT_LOCK_MODES,
+    GESTURE_REFRACTORY,
+    MAX_DANCERS,
+    PHASE_LOCK,
+)
+from pyengine.cli.args import add_natnet_client, int_in, pair, param, positive, size
 from pyengine.data import default_data_dir
 from pyengine.engine import DEFAULT_PLUGIN_BUDGET
 from pyengine.graph import load_graph
@@ -477,10 +483,10 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
     p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument(
         "--dancers",
-        type=int,
-        choices=range(1, 101),
+        type=int_in(1, MAX_DANCERS),
         metavar="N",
-        help="virtual dancers on the stage, 1 to 100 (default: the setup's [[dancers]], or 1)",
+        help=f"virtual dancers on the stage, 1 to {MAX_DANCERS} (default: the setup's "
+        "[[dancers]], or 1)",
     )
     p.add_argument(
         "--plugin-budget",

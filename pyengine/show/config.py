@@ -169,8 +169,14 @@ class Config:
             raise ConfigError(f"{p}: [outputs.vmc_bones] maps joint names to bone names")
         for key, n in (("start", 3), ("target", 2)):
             _numbers(p, "[engine]", key, cfg.engine.get(key), n)
-        if cfg.engine.get("dancers", 1) < 1:
-            raise ConfigError(f"{p}: [engine] dancers = {cfg.engine['dancers']}: at least 1")
+        from pyengine._core import MAX_DANCERS
+
+        if not 1 <= cfg.engine.get("dancers", 1) <= MAX_DANCERS:
+            raise ConfigError(
+                f"{p}: [engine] dancers = {cfg.engine['dancers']}: 1 to {MAX_DANCERS}"
+            )
+        if len(cfg.dancers) > MAX_DANCERS:
+            raise ConfigError(f"{p}: {len(cfg.dancers)} [[dancers]]; at most {MAX_DANCERS}")
         return cfg
 
 

@@ -14,6 +14,12 @@ from typing import Any
 
 from pyengine.codec import CodecError, encode, from_plain, pack, to_plain, unpack
 
+MAX_REQUEST_BYTES = 64 * 1024
+"""The largest request the show reads: a mode with its parameters is a few hundred bytes."""
+
+MAX_REQUEST_ITEMS = 1024
+"""The most values (map entries and list items, all levels together) one request may hold."""
+
 
 @dataclass(frozen=True)
 class SetMode:
@@ -139,7 +145,9 @@ def request_from_plain(data: Any) -> Request:
 def decode_request(data: bytes) -> Request:
     """A request from the wire, or ControlError."""
     try:
-        return request_from_plain(unpack(data))
+        return request_from_plain(
+            unpack(data, max_bytes=MAX_REQUEST_BYTES, max_items=MAX_REQUEST_ITEMS)
+        )
     except CodecError as e:
         raise ControlError(str(e)) from None
 

@@ -57,3 +57,13 @@ pub enum CoreError {
         message: String,
     },
 }
+
+/// A number as a person writes it in a message: `1e300`, not three hundred digits.
+#[must_use]
+pub fn shown(v: f64) -> String {
+    if v.is_finite() && v != 0.0 && !(1e-3..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}

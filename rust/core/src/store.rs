@@ -1,43 +1,65 @@
-//! Arrays that are either owned or views into a shared buffer: a graph file mapped into
-//! memory ([`Buffer::map`]) lends its large arrays (channels, rotations, trajectories,
-//! candidates) to the graph it loads without copying them, so a graph of hundreds of
-//! thousands of frames loads in the time it takes to check it.
+//! Arrays that are either owned or views into a shared buffer: a graph file read into one
+//! aligned buffer ([`Buffer::read`]) lends its large arrays (channels, rotations,
+//! trajectories, candidates) to the graph it loads without copying them again.
 //!
-//! A mapped file must not be changed in place while a graph from it is alive (the pages
-//! are the file's). Duet's own writes never do: they write a new file and rename it over
-//! the old one ([`crate::write_atomic`]), which leaves the mapped inode as it was.
+//! The file is read, not mapped: a running show must not depend on the file staying as it
+//! was (a map dies of SIGBUS when the file is truncated under it, and reads whatever is
+//! written over it in place), so a graph owns its bytes from the moment it is loaded.
 
 use std::fmt;
+use std::fs::File;
+use std::io;
 use std::ops::Deref;
+use std::path::Path;
 use std::sync::Arc;
 
 use bytemuck::Pod;
 use rayon::prelude::*;
 
-/// Bytes shared by the arrays that view them.
-pub struct Buffer(Bytes);
+/// Bytes shared by the arrays that view them, 16-byte aligned so any section can be viewed
+/// in place.
+pub struct Buffer(Vec<u128>, usize);
 
-enum Bytes {
-    Map(memmap2::Mmap),
-    /// Bytes copied onto the heap, 16-byte aligned so any section can be viewed in place.
-    Heap(Vec<u128>, usize),
-}
+/// Bytes read by each worker at a time: large enough to stream, small enough to spread.
+const READ_PIECE: usize = 8 << 20;
 
 impl Buffer {
-    /// The file at `path`, mapped read-only.
+    /// The regular file at `path`, read whole on every core. Anything that is not a regular
+    /// file (a FIFO, a device, a directory) is refused before it is opened, so nothing can
+    /// block on it; a file that shrinks while it is read is an error, not short data.
     ///
     /// # Errors
-    /// The I/O error, if it cannot be opened or mapped.
-    #[allow(
-        unsafe_code,
-        reason = "mapping a file is unsafe only if the file changes under the map; Duet \
-                  replaces graph files by renaming, never in place (see the module's note)"
-    )]
-    pub fn map(path: &std::path::Path) -> std::io::Result<Buffer> {
-        let file = std::fs::File::open(path)?;
-        // SAFETY: see the reason above; the map is read-only.
-        let map = unsafe { memmap2::Mmap::map(&file)? };
-        Ok(Buffer(Bytes::Map(map)))
+    /// The I/O error, naming what the path is when it is not a regular file.
+    pub fn read(path: &Path) -> io::Result<Buffer> {
+        let kind = std::fs::metadata(path)?.file_type();
+        if !kind.is_file() {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                format!("not a regular file ({})", describe(kind)),
+            ));
+        }
+        let file = open_nonblocking(path)?;
+        // Checked again on the open file: the path may have been replaced in between.
+        let meta = file.metadata()?;
+        if !meta.is_file() {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                format!("not a regular file ({})", describe(meta.file_type())),
+            ));
+        }
+        let len = usize::try_from(meta.len())
+            .map_err(|_| io::Error::new(io::ErrorKind::InvalidData, "too large to load"))?;
+        if len == 0 {
+            // Files of /proc say 0 and hold more: read them as a stream.
+            return Ok(Buffer::copy_of(&std::fs::read(path)?));
+        }
+        let mut words = vec![0u128; len.div_ceil(16)];
+        let bytes = &mut bytemuck::cast_slice_mut::<u128, u8>(&mut words)[..len];
+        bytes
+            .par_chunks_mut(READ_PIECE)
+            .enumerate()
+            .try_for_each(|(i, piece)| read_exact_at(&file, piece, (i * READ_PIECE) as u64))?;
+        Ok(Buffer(words, len))
     }
 
     /// A copy of `bytes`, aligned for in-place views.
@@ -45,17 +67,73 @@ impl Buffer {
     pub fn copy_of(bytes: &[u8]) -> Buffer {
         let mut words = vec![0u128; bytes.len().div_ceil(16)];
         bytemuck::cast_slice_mut::<u128, u8>(&mut words)[..bytes.len()].copy_from_slice(bytes);
-        Buffer(Bytes::Heap(words, bytes.len()))
+        Buffer(words, bytes.len())
     }
 
     /// The bytes.
     #[must_use]
     pub fn bytes(&self) -> &[u8] {
-        match &self.0 {
-            Bytes::Map(m) => m,
-            Bytes::Heap(w, n) => &bytemuck::cast_slice::<u128, u8>(w)[..*n],
+        &bytemuck::cast_slice::<u128, u8>(&self.0)[..self.1]
+    }
+}
+
+fn describe(kind: std::fs::FileType) -> &'static str {
+    if kind.is_dir() {
+        return "a directory";
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if kind.is_fifo() {
+            return "a FIFO";
+        }
+        if kind.is_socket() {
+            return "a socket";
+        }
+        if kind.is_char_device() || kind.is_block_device() {
+            return "a device";
         }
     }
+    "not a file"
+}
+
+/// Open for reading without blocking: were the path swapped for a FIFO after the check, the
+/// open would otherwise wait for a writer forever.
+fn open_nonblocking(path: &Path) -> io::Result<File> {
+    let mut options = std::fs::OpenOptions::new();
+    options.read(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        // O_NONBLOCK: 0o4000 on Linux and the BSDs alike.
+        options.custom_flags(0o4000);
+    }
+    options.open(path)
+}
+
+/// `buf.len()` bytes of `file` from `offset`, or an error if the file ends first.
+fn read_exact_at(file: &File, mut buf: &mut [u8], mut offset: u64) -> io::Result<()> {
+    while !buf.is_empty() {
+        #[cfg(unix)]
+        let n = std::os::unix::fs::FileExt::read_at(file, buf, offset);
+        #[cfg(windows)]
+        let n = std::os::windows::fs::FileExt::seek_read(file, buf, offset);
+        match n {
+            Ok(0) => {
+                return Err(io::Error::new(
+                    io::ErrorKind::UnexpectedEof,
+                    "the file shrank while it was being read",
+                ));
+            }
+            Ok(n) => {
+                buf = &mut buf[n..];
+                offset += n as u64;
+            }
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(())
 }
 
 /// An array of `T`: owned, or a view of a [`Buffer`].
@@ -174,7 +252,7 @@ impl<T: Pod + fmt::Debug> fmt::Debug for Shared<T> {
 }
 
 /// The index of the first value that is `bad`, checked on every core in long runs (a
-/// whole mapped section is checked this way on load, so it must go at memory speed).
+/// whole loaded section is checked this way on load, so it must go at memory speed).
 pub fn first_where<T: Sync>(values: &[T], bad: impl Fn(&T) -> bool + Sync) -> Option<usize> {
     const RUN: usize = 1 << 16;
     let (run, values_run) = values
@@ -223,16 +301,21 @@ mod tests {
     }
 
     #[test]
-    fn a_mapped_file_reads_as_its_bytes() {
+    fn a_read_file_is_its_bytes_and_owns_them() {
         let dir = std::env::temp_dir().join(format!("duet-store-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("words");
         let words: Vec<u32> = (0..1000).collect();
         std::fs::write(&path, bytemuck::cast_slice::<u32, u8>(&words)).unwrap();
-        let buffer = Arc::new(Buffer::map(&path).unwrap());
+        let buffer = Arc::new(Buffer::read(&path).unwrap());
         let v = Shared::<u32>::view(&buffer, 400, 10).unwrap();
         assert_eq!(&*v, &words[100..110]);
+        // Truncated and overwritten in place: what was read stays as it was.
+        std::fs::write(&path, b"").unwrap();
+        assert_eq!(&*v, &words[100..110]);
         drop((v, buffer));
+        let err = Buffer::read(&dir).err().unwrap();
+        assert!(err.to_string().contains("a directory"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

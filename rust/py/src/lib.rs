@@ -58,7 +58,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         duet_core::qualities::DEFAULT_WINDOW,
     )?;
     m.add_function(wrap_pyfunction!(sim::builtin_modes, m)?)?;
+    m.add_function(wrap_pyfunction!(sim::check_mode, m)?)?;
     m.add("DEFAULT_STAGE", sim::default_stage())?;
+    m.add("STAGE_SIDE_RANGE", duet_core::sim::Stage::SIDE_RANGE)?;
+    m.add("START_REACH", duet_core::sim::Stage::START_REACH)?;
+    m.add("MAX_DANCERS", duet_core::sim::MAX_DANCERS)?;
     m.add("FRAME_TIME_RANGE", duet_core::motion::FRAME_TIME_RANGE)?;
     m.add("WORK_BUDGET", duet_core::sim::WORK_BUDGET)?;
     m.add(

@@ -16,6 +16,9 @@ use pyo3::types::PyDict;
 use crate::graph::PyMotionGraph;
 
 /// The native simulation: a fixed-timestep, deterministic walk of a motion graph.
+/// Ticks simulated between looks at Ctrl-C in a long `step` (a fraction of a second).
+const SIGNAL_TICKS: usize = 4096;
+
 #[pyclass(name = "Sim", module = "pyengine._core")]
 pub struct PySim {
     inner: Sim,
@@ -57,10 +60,16 @@ impl PyCommitments {
 impl PyCommitments {
     /// Room for `dancers` dancers' commitments, none known yet.
     #[new]
-    fn new(dancers: usize) -> Self {
-        PyCommitments {
-            slots: vec![None; dancers],
+    fn new(dancers: usize) -> PyResult<Self> {
+        if !(1..=duet_core::sim::MAX_DANCERS).contains(&dancers) {
+            return Err(PyValueError::new_err(format!(
+                "an ensemble has 1 to {} dancers, not {dancers}",
+                duet_core::sim::MAX_DANCERS
+            )));
         }
+        Ok(PyCommitments {
+            slots: vec![None; dancers],
+        })
     }
 
     /// Leave dancer `index`'s commitment as `sim` has it now (after a choice from outside).
@@ -83,6 +92,16 @@ impl PyCommitments {
     fn __len__(&self) -> usize {
         self.slots.len()
     }
+}
+
+/// Check built-in mode `name` with `params` against the core's table, changing nothing:
+/// `ValueError` naming the mode and the parameter, as `Sim.set_mode` would raise it.
+#[pyfunction]
+pub fn check_mode(name: &str, params: Vec<(String, f64)>) -> PyResult<()> {
+    let given: Vec<(&str, f64)> = params.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+    Mode::from_params(name, &given)
+        .map(|_| ())
+        .map_err(crate::error::to_py)
 }
 
 /// The built-in modes: `[{name, doc, params: [{name, unit, default, min, max, integer,
@@ -184,10 +203,7 @@ impl PySim {
         let inner = Sim::new(
             graph.inner.clone(),
             seed,
-            Stage {
-                width: stage.0,
-                depth: stage.1,
-            },
+            Stage::new(stage.0, stage.1).map_err(crate::error::to_py)?,
             [start.0, start.1, start.2],
         )
         .map_err(crate::error::to_py)?;
@@ -417,17 +433,31 @@ impl PySim {
     ) -> PyResult<(usize, bool)> {
         let sim = &mut self.inner;
         let Some((board, index)) = among else {
-            return Ok(py.detach(|| {
-                for done in 0..n {
-                    if sim.step() == StepResult::NeedsDecision {
-                        return (done, true);
+            // In pieces, with Ctrl-C looked at between them: a long call stays interruptible.
+            let mut done = 0;
+            while done < n {
+                let piece = (n - done).min(SIGNAL_TICKS);
+                let (ran, pending) = py.detach(|| {
+                    for k in 0..piece {
+                        if sim.step() == StepResult::NeedsDecision {
+                            return (k, true);
+                        }
                     }
+                    (piece, false)
+                });
+                done += ran;
+                if pending {
+                    return Ok((done, true));
                 }
-                (n, false)
-            }));
+                py.check_signals()?;
+            }
+            return Ok((n, false));
         };
         board.borrow().check(index)?;
         for done in 0..n {
+            if done % SIGNAL_TICKS == SIGNAL_TICKS - 1 {
+                py.check_signals()?;
+            }
             if sim.decision_near() {
                 sim.set_neighbours(board.borrow().others(index));
             }

@@ -219,7 +219,7 @@ const SECTIONS: [Section; 9] = [
     Section::Transitions,
     Section::Minima,
 ];
-/// Sections start at multiples of this (from the file's start, so a mapped file's are
+/// Sections start at multiples of this (from the file's start, so a loaded file's are
 /// aligned for any element type, SIMD quaternions included).
 const SECTION_ALIGN: u64 = 64;
 /// No edge index is this: an edge record's "no transition".
@@ -555,20 +555,18 @@ pub fn save(g: &MotionGraph, path: &Path) -> Result<(), CoreError> {
     })
 }
 
-/// Load a graph file: mapped, its large arrays viewed in place (see [`crate::store`]).
+/// Load a graph file: read whole into memory it owns (so the file may be changed or
+/// deleted while the graph lives), its large arrays viewed there in place (see
+/// [`crate::store`]). Anything but a regular file is refused without being opened.
 ///
 /// # Errors
 /// [`CoreError::Io`] if it cannot be read, [`CoreError::GraphFile`] if it is not a graph
 /// file, was written by another format version, is truncated or corrupt.
 pub fn load(path: &Path) -> Result<MotionGraph, CoreError> {
-    // What cannot be mapped (a pipe, a file of /proc) is read; a path that cannot be read
-    // either says why in the reader's words ("Is a directory").
-    let buffer = Buffer::map(path)
-        .or_else(|_| std::fs::read(path).map(|b| Buffer::copy_of(&b)))
-        .map_err(|e| CoreError::Io {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
+    let buffer = Buffer::read(path).map_err(|e| CoreError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })?;
     from_buffer(&Arc::new(buffer), &path.display().to_string())
 }
 

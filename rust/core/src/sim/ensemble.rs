@@ -21,6 +21,10 @@ use super::{Mode, Sim, len2, place, root_pose};
 /// better over 8 dancers on the embedded graph).
 pub const NEIGHBOUR_SPREAD: f64 = 0.1;
 
+/// Most dancers an ensemble may have: the one bound the command line, the setup file and
+/// the API all read.
+pub const MAX_DANCERS: usize = 100;
+
 /// Most neighbours a decision looks at: in a crowd, the nearest (beyond them, the ones
 /// between are in the way first).
 pub const NEAR_MOST: usize = 16;

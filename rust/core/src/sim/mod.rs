@@ -24,7 +24,7 @@ use crate::qualities::Qualities;
 mod answer;
 mod avoid;
 mod ensemble;
-pub use ensemble::{Committed, NEIGHBOUR_SPREAD};
+pub use ensemble::{Committed, MAX_DANCERS, NEIGHBOUR_SPREAD};
 pub mod modes;
 mod music;
 pub use music::{MEMORY_STEP, PERFORMER_MEMORY};
@@ -61,6 +61,31 @@ impl Default for Stage {
 }
 
 impl Stage {
+    /// The sides a stage may have, meters: a rehearsal room's corner to an arena. Outside it
+    /// a number is a typo (or an attack): no view could draw it, no walk could cross it.
+    pub const SIDE_RANGE: (f64, f64) = (0.5, 500.0);
+
+    /// Farthest a dancer may start from the stage's centre along either axis, meters (in
+    /// the wings is fine; a kilometre away is a typo).
+    pub const START_REACH: f64 = 1000.0;
+
+    /// A stage of `width` x `depth` meters, each side within [`Stage::SIDE_RANGE`].
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] naming the side out of range.
+    pub fn new(width: f64, depth: f64) -> Result<Stage, CoreError> {
+        let (lo, hi) = Self::SIDE_RANGE;
+        for (what, v) in [("width", width), ("depth", depth)] {
+            if !(lo..=hi).contains(&v) {
+                return Err(CoreError::InvalidArgument(format!(
+                    "the stage's {what} is {} m; a stage's sides are {lo} to {hi} m",
+                    crate::error::shown(v)
+                )));
+            }
+        }
+        Ok(Stage { width, depth })
+    }
+
     /// How far `(x, z)` is inside the stage from its nearest edge, meters (negative
     /// outside: minus the distance to the stage).
     #[must_use]
@@ -316,10 +341,13 @@ impl Sim {
         if graph.edges.is_empty() {
             return Err(CoreError::InvalidArgument("the graph has no edges".into()));
         }
-        if !(stage.width > 0.0 && stage.depth > 0.0) {
+        let stage = Stage::new(stage.width, stage.depth)?;
+        let reach = Stage::START_REACH;
+        if !(start[0].abs() <= reach && start[1].abs() <= reach && start[2].is_finite()) {
+            let [x, z, h] = start.map(crate::error::shown);
             return Err(CoreError::InvalidArgument(format!(
-                "the stage must have a positive size, got {} x {} m",
-                stage.width, stage.depth
+                "the start ({x}, {z}, heading {h}) must be finite, within {reach} m of the \
+                 stage's centre"
             )));
         }
         let mut rng = Pcg64Mcg::seed_from_u64(seed);

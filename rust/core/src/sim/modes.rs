@@ -5,7 +5,7 @@
 //! Python (the registry, the command line and the docs list it, none repeats it). Every range
 //! is bounded so that a decision's cost is bounded whatever the parameters.
 
-use crate::error::CoreError;
+use crate::error::{CoreError, shown};
 
 /// One parameter of a built-in mode.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -569,15 +569,6 @@ impl Mode {
             Mode::External(a) => a.as_ref(),
             Mode::Random => None,
         }
-    }
-}
-
-/// A number as a person writes it: `1e300`, not three hundred digits.
-fn shown(v: f64) -> String {
-    if v != 0.0 && !(1e-3..1e6).contains(&v.abs()) {
-        format!("{v:e}")
-    } else {
-        format!("{v}")
     }
 }
 

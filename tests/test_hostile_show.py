@@ -1,0 +1,311 @@
+"""The show against hostile input, round two: files changed under it, requests built to hurt,
+numbers no stage has. Each case failed before its fix (a crash, a hang, a value stored though
+refused); each now gets a clear error and the show goes on."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pytest
+
+import pyengine
+from pyengine import _core
+from pyengine.codec import MAX_DEPTH, CodecError, pack, unpack
+from pyengine.ensemble import Ensemble
+from pyengine.show.config import Config, ConfigError
+from pyengine.show.control import (
+    MAX_REQUEST_BYTES,
+    ControlError,
+    SetMode,
+    SetTarget,
+    decode_request,
+)
+from pyengine.show.server import Show
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+
+@pytest.fixture(scope="module")
+def graph() -> pyengine.MotionGraph:
+    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
+
+
+def _nested(depth: int) -> object:
+    v: object = []
+    for _ in range(depth):
+        v = [v]
+    return v
+
+
+# -- S1, S2: graph files ---------------------------------------------------------------------
+
+
+def test_a_graph_file_changed_in_place_does_not_touch_the_show(
+    graph: pyengine.MotionGraph, tmp_path: Path
+) -> None:
+    # Truncated (`: > file`), then overwritten in place with other bytes of its old length
+    # (`cp other file` keeps the inode): a mapped graph died of SIGBUS or read the new bytes.
+    # In a child process, so that a regression kills the child, not the suite.
+    path = tmp_path / "show.duetgraph"
+    pyengine.save_graph(graph, path)
+    script = textwrap.dedent(
+        f"""
+        import os, numpy as np, pyengine
+        path = {str(path)!r}
+        size = os.path.getsize(path)
+        g = pyengine.load_graph(path)
+        e = pyengine.Engine(g, seed=3, foot_lock="everywhere")
+        first = e.step(200).positions.copy()
+        with open(path, "r+b") as f:
+            f.truncate(0)
+        e.step(500)
+        with open(path, "r+b") as f:
+            f.write(np.random.default_rng(0).integers(0, 256, size, dtype=np.uint8).tobytes())
+        snap = e.step(2000)
+        assert np.isfinite(snap.positions).all()
+        again = pyengine.Engine(pyengine.loads_graph(pyengine.dumps_graph(g)), seed=3,
+                                foot_lock="everywhere")
+        assert np.array_equal(again.step(200).positions, first)
+        print("danced", snap.tick)
+        """
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "danced 2700" in out.stdout
+
+
+def test_anything_but_a_regular_file_is_refused_as_a_graph(tmp_path: Path) -> None:
+    fifo = tmp_path / "graph.fifo"
+    os.mkfifo(fifo)
+    # Opening a FIFO waits for a writer: this returned only when one came (never, here).
+    with pytest.raises(OSError, match=r"not a regular file \(a FIFO\)") as info:
+        pyengine.load_graph(fifo)
+    assert str(fifo) in str(info.value)
+    with pytest.raises(OSError, match="a directory"):
+        pyengine.load_graph(tmp_path)
+    with pytest.raises(OSError, match="a device"):
+        pyengine.load_graph("/dev/zero")
+
+
+@pytest.mark.parametrize("argv", [["info"], ["run", "--no-publish", "--seconds", "0.1", "-q"]])
+def test_the_commands_refuse_a_fifo_as_a_graph(tmp_path: Path, argv: list[str]) -> None:
+    fifo = tmp_path / "graph.duetgraph"
+    os.mkfifo(fifo)
+    out = subprocess.run(
+        [sys.executable, "-m", "pyengine", argv[0], str(fifo), *argv[1:]],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 1, out.stderr
+    assert "not a regular file (a FIFO)" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+# -- S3: the codec's bounds ------------------------------------------------------------------
+
+
+def test_a_deeply_nested_request_is_an_error_not_a_recursion() -> None:
+    # 500 nested lists in a 530-byte request reached a RecursionError in the codec.
+    data = pack({"cmd": "mode", "name": "avoid", "params": {"x": _nested(500)}})
+    assert len(data) < 600
+    with pytest.raises(ControlError, match=f"nested deeper than {MAX_DEPTH} levels"):
+        decode_request(data)
+    # Deeper than msgpack's own stack: still a CodecError, not a crash.
+    with pytest.raises(CodecError):
+        unpack(b"\x91" * 5000 + b"\x90")
+    # What a record needs still decodes.
+    ok = decode_request(pack({"cmd": "mode", "name": "avoid", "params": {"x": _nested(3)}}))
+    assert isinstance(ok, SetMode)
+
+
+def test_requests_are_bounded_in_bytes_and_values() -> None:
+    big = pack({"cmd": "gesture", "name": "x" * MAX_REQUEST_BYTES})
+    with pytest.raises(ControlError, match=f"at most {MAX_REQUEST_BYTES}"):
+        decode_request(big)
+    many = pack({"cmd": "mode", "name": "avoid", "params": {str(i): 1 for i in range(5000)}})
+    assert len(many) < MAX_REQUEST_BYTES
+    with pytest.raises(ControlError, match="more than 1024 values"):
+        decode_request(many)
+
+
+# -- S4: nothing refused is stored -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("bad", [(float("inf"), 1.0), (float("nan"), 0.0), (1.0, -float("inf"))])
+def test_a_refused_target_is_never_stored(graph: pyengine.MotionGraph, bad: tuple) -> None:
+    e = pyengine.Engine(graph, seed=1)
+    e.set_target((1.0, 0.5))
+    with pytest.raises(ValueError, match="finite"):
+        e.set_target(bad)
+    assert e.target == (1.0, 0.5)
+    assert e.step(1).target == (1.0, 0.5)
+    ens = Ensemble.create(graph, 3)
+    with pytest.raises(ValueError, match="finite"):
+        ens.set_target(bad)
+    assert all(d.target is None for d in ens.engines)
+    # Through the control channel: an error reply, and the published snapshot keeps no target.
+    with Show(ens) as show:
+        reply = show.handle(SetTarget(bad))
+        assert not reply.ok
+        assert "finite" in (reply.error or "")
+        snap = ens.step(1)
+        assert all(d.target is None for d in snap.dancers)
+
+
+def test_a_refused_gesture_mapping_is_never_stored(graph: pyengine.MotionGraph) -> None:
+    from pyengine.gestures import GestureError, GestureRecording
+
+    db = pyengine.load_default_database()
+    m = db["party"].motion
+    pos = m.global_positions()
+    rec = GestureRecording(
+        name="arms_up",
+        joint_names=tuple(m.joint_names),
+        rest=pos[0],
+        positions=pos[100:160],
+        frame_time=m.frame_time,
+    )
+    e = pyengine.Engine(graph)
+    # Unknown gestures, modes and parameters were stored and failed only when a gesture fired.
+    with pytest.raises(ValueError, match="no gesture is called 'nope'; the gestures: none"):
+        e.map_gesture("nope", "pause")
+    e.set_gestures([rec], {"arms_up": "mode:partner,near=1.5"})
+    for action, said in [
+        ("mode:no_such_mode", "unknown mode 'no_such_mode'"),
+        ("mode:avoid,min_distance=nan", "not finite"),
+        ("mode:avoid,min_distance=1e9", "min_distance"),
+        ("mode:avoid,min_distanc=1", "min_distanc"),
+    ]:
+        with pytest.raises(ValueError, match=said):
+            e.map_gesture("arms_up", action)
+    with pytest.raises(GestureError):
+        e.map_gesture("arms_up", "dance:wildly")
+    with pytest.raises(ValueError, match="no gesture is called"):
+        e.map_gesture("x" * 10_000, "pause")
+    assert {k: str(v) for k, v in e.gesture_actions.items()} == {"arms_up": "mode:partner,near=1.5"}
+    with pytest.raises(ValueError, match="unknown mode"):
+        e.set_gestures([rec], {"arms_up": "mode:nope"})
+
+
+# -- S7: one bound on the dancers ------------------------------------------------------------
+
+
+def test_the_ensemble_has_one_bound_for_api_setup_and_command_line(
+    graph: pyengine.MotionGraph, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pyengine.cli import main
+
+    n = _core.MAX_DANCERS
+    with pytest.raises(ValueError, match=f"1 to {n} dancers, not 1000000"):
+        Ensemble.create(graph, 1_000_000)  # refused before a single engine is made
+    with pytest.raises(ValueError, match=f"1 to {n} dancers, not 0"):
+        Ensemble.create(graph, 0)
+    with pytest.raises(ValueError, match=f"1 to {n}"):
+        _core.Commitments(n + 1)
+    setup = tmp_path / "setup.toml"
+    setup.write_text("[engine]\ndancers = 1000000\n")
+    with pytest.raises(ConfigError, match=f"dancers = 1000000: 1 to {n}"):
+        Config.load(setup)
+    with pytest.raises(SystemExit) as code:
+        main(["run", "--dancers", "0", "--no-publish", "-q", "--seconds", "0.1"])
+    assert code.value.code == 2
+    err = capsys.readouterr().err
+    assert err.splitlines() == [
+        f"duet run: error: argument --dancers: 0 is outside 1 to {n} (see duet run --help)"
+    ]  # one line, not the usage and a list of every choice
+
+
+def test_a_usage_error_is_one_line_with_a_suggestion(capsys: pytest.CaptureFixture[str]) -> None:
+    from pyengine.cli import main
+
+    with pytest.raises(SystemExit) as code:
+        main(["run", "--mdoe", "avoid"])
+    assert code.value.code == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "duet run: error: unrecognized arguments: --mdoe; did you mean --mode? "
+        "(see duet run --help)"
+    ]
+
+
+# -- S8: long native calls stop on Ctrl-C ----------------------------------------------------
+
+
+def test_a_long_step_stops_on_ctrl_c() -> None:
+    script = textwrap.dedent(
+        """
+        import sys, pyengine
+        e = pyengine.Engine(pyengine.build_graph(pyengine.load_default_database(),
+                                                  progress=False))
+        print("stepping", flush=True)
+        try:
+            e.step(10**12)
+        except KeyboardInterrupt:
+            print("interrupted at", e.tick, flush=True)
+            sys.exit(130)
+        """
+    )
+    p = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert p.stdout is not None
+    assert p.stdout.readline().strip() == "stepping"
+    p.send_signal(signal.SIGINT)
+    try:
+        out, err = p.communicate(timeout=60)  # it ran for 628 s, deaf to SIGINT
+    except subprocess.TimeoutExpired:
+        p.kill()
+        pytest.fail("Engine.step(10**12) did not stop on SIGINT")
+    assert p.returncode == 130, err
+    assert "interrupted at" in out
+
+
+# -- S11: stages and starts in range ---------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("stage", "start", "said"),
+    [
+        ((1e308, 1e308), (0.0, 0.0, 0.0), "width is 1e308 m"),
+        ((float("inf"), 6.0), (0.0, 0.0, 0.0), "width is inf m"),
+        ((8.0, float("nan")), (0.0, 0.0, 0.0), "depth is NaN m"),
+        ((0.01, 6.0), (0.0, 0.0, 0.0), "width is 0.01 m"),
+        ((8.0, 6.0), (float("nan"), 0.0, 0.0), "must be finite"),
+        ((8.0, 6.0), (1e308, 0.0, 0.0), "must be finite"),
+        ((8.0, 6.0), (0.0, 0.0, float("inf")), "must be finite"),
+    ],
+)
+def test_stages_and_starts_out_of_range_are_refused_when_the_engine_is_made(
+    graph: pyengine.MotionGraph, stage: tuple, start: tuple, said: str
+) -> None:
+    with pytest.raises(ValueError, match=said):
+        pyengine.Engine(graph, stage=stage, start=start)
+
+
+def test_every_view_draws_any_stage_in_bounded_work(graph: pyengine.MotionGraph) -> None:
+    from frontends import GRID_LINES, grid_lines
+    from frontends.monitor import stage_map
+
+    snap = pyengine.Engine(graph).step(1)
+    lo, hi = _core.STAGE_SIDE_RANGE
+    for side in (lo, 8.0, 37.0, hi, 1e308, float("inf"), float("nan"), -3.0):
+        lines = grid_lines(side)
+        assert len(lines) <= GRID_LINES + 1
+        if np.isfinite(side) and side > 0:
+            assert lines
+            assert max(lines) <= side / 2
+            assert min(lines) >= -side / 2
+        # The monitor looped over every square metre of a 1e308 m stage; NaN crashed it.
+        rows = stage_map(snap, (side, side), 40, 12)
+        assert len(rows) == 12
+    assert grid_lines(8.0) == [-4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0]
+    assert grid_lines(100.0)[:3] == [-50.0, -45.0, -40.0]
