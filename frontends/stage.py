@@ -354,9 +354,12 @@ def run(
     def draw(screen: pygame.Surface) -> None:
         nonlocal view, cur, prev, arrived
         got = source()
-        if got is not None and (cur is None or got[0].tick != cur[0].tick):
-            prev = None if cur is None else cur[0]
-            cur, arrived = got, time.monotonic()
+        if got is not None and got is not cur:
+            # A new tick, or the same tick made again (a paused show's pause, mode, target).
+            if cur is None or got[0].tick != cur[0].tick:
+                prev = None if cur is None else cur[0]
+                arrived = time.monotonic()
+            cur = got
         if cur is None:
             return
         snap, tel = cur

@@ -240,6 +240,12 @@ class Paced:
         """The latest tick."""
         raise NotImplementedError
 
+    def refresh(self) -> TickSnapshot:
+        """The latest tick's snapshot made again with what has changed since (a mode, a
+        target, a note), without stepping or telling subscribers: what a paused show
+        shows."""
+        raise NotImplementedError
+
     def _tick_seconds(self) -> float:
         raise NotImplementedError
 
@@ -687,6 +693,10 @@ class Engine(Paced):
     @property
     def snapshot(self) -> TickSnapshot:
         """The latest tick."""
+        return self._last
+
+    def refresh(self) -> TickSnapshot:
+        self._last = self._snapshot()
         return self._last
 
     def step(self, n: int = 1) -> TickSnapshot:

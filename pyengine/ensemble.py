@@ -330,6 +330,14 @@ class Ensemble(Paced):
             self._notify(self._last)
         return self._last
 
+    def refresh(self) -> TickSnapshot:
+        if self._single:
+            return self.lead.refresh()
+        for e in self.engines:
+            e.refresh()
+        self._last = self._compose()
+        return self._last
+
     def _compose(self) -> TickSnapshot:
         snaps = [e.snapshot for e in self.engines]
         if len(snaps) == 1:

@@ -7,10 +7,13 @@ DEFAULT_PUBLISH = "tcp://127.0.0.1:5570"
 
 
 def control_address(publish: str) -> str:
-    """The control channel next to a publishing address: the port after it."""
+    """The control channel next to a publishing address: the port after it (any free port
+    for a publishing address that asks for any, ``:0``)."""
     head, _, port = publish.rpartition(":")
     if not port.isdigit():
         raise ValueError(f"publishing address {publish!r} needs a port (tcp://HOST:PORT)")
+    if int(port) == 0:
+        return f"{head}:0"  # any free port for both: the show says which it bound
     return f"{head}:{int(port) + 1}"
 
 

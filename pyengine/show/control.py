@@ -106,6 +106,8 @@ class Reply:
     ok: bool
     error: str | None = None
     tick: int | None = None
+    """The engine's tick when the request was applied: what it changed is in the snapshots
+    of every later tick (`RemoteEngine.latest` with ``after=tick``)."""
     mode: str | None = None
     paused: bool | None = None
     target: tuple[float, float] | None = None

@@ -72,8 +72,23 @@ class RemoteEngine:
         self.received = 0
         self.last_received: float | None = None
 
-    def latest(self, wait: float = 0.0) -> tuple[TickSnapshot, Telemetry] | None:
-        """The newest snapshot (waiting up to ``wait`` seconds for one), or the last one seen."""
+    def latest(
+        self, wait: float = 0.0, after: int | None = None
+    ) -> tuple[TickSnapshot, Telemetry] | None:
+        """The newest snapshot (waiting up to ``wait`` seconds for one), or the last one seen.
+        With ``after`` (a reply's ``tick``), wait up to ``wait`` seconds for a snapshot of a
+        later tick, one that shows what the request changed; None if none came in time."""
+        deadline = time.monotonic() + wait
+        while True:
+            self._receive(max(0.0, deadline - time.monotonic()))
+            if after is None:
+                return self._last
+            if self._last is not None and self._last[0].tick > after:
+                return self._last
+            if time.monotonic() >= deadline:
+                return None
+
+    def _receive(self, wait: float) -> None:
         if self._sub.poll(int(wait * 1000)):
             try:
                 raw = self._sub.recv(zmq.NOBLOCK)
@@ -84,7 +99,6 @@ class RemoteEngine:
                 pass
             except WireError:
                 self.errors += 1
-        return self._last
 
     def request(self, request: Request) -> Reply:
         """Send one control request; raises `EngineUnreachable` after ``timeout`` and

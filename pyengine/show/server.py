@@ -4,8 +4,9 @@ channel and recording.
 `Show.run` is the real-time loop of `duet run` and `duet demo`. On every tick the snapshot
 goes to in-process frontends (`latest`) and, when publishing, out on a ZeroMQ PUB socket that
 never blocks (a slow or absent subscriber loses old snapshots; the engine never waits). Control
-commands (mode and parameters, target, pause, resume, status) arrive on a REP socket polled by
-the engine's own loop, so they apply between ticks without locks.
+commands (mode and parameters, target, pause, resume, status) are read and decoded on the
+control channel's own thread (`pyengine.show.channel`) and applied by the engine's own loop
+between ticks, a bounded number at a time, so they need no locks and no request stalls a tick.
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ from pyengine._core import BvhWriter, global_to_local
 from pyengine.outputs import Rate
 from pyengine.records import Telemetry
 from pyengine.show.addresses import control_address
+from pyengine.show.channel import PER_TICK, ControlChannel, harden, raise_fd_limit
 from pyengine.show.control import (
-    ControlError,
     Cue,
     GesturesOn,
     MapGesture,
@@ -38,8 +39,6 @@ from pyengine.show.control import (
     SetTarget,
     Status,
     Tap,
-    decode_request,
-    encode_reply,
 )
 from pyengine.show.keys import authenticator, is_loopback, load_server_keys, secure_server
 from pyengine.show.wire import encode
@@ -100,10 +99,10 @@ class Show:
         self.client, self.server, self.source = client, server, source
         self._ctx: zmq.Context[zmq.Socket[bytes]] | None = None
         self._pub: zmq.Socket[bytes] | None = None
-        self._rep: zmq.Socket[bytes] | None = None
+        self._control: ControlChannel | None = None
         self._auth: ThreadAuthenticator | None = None
         self.publish_address = publish
-        self.control_address = None
+        self.control_address: str | None = None
         self.secure = False
         """Both channels are encrypted and only authorized frontends get in."""
         if publish is not None:
@@ -116,25 +115,26 @@ class Show:
                     "could watch and steer the show. Make keys with `duet keys DIR` and pass "
                     "--keys DIR (or [publish] keys), or pass --insecure on a closed network"
                 )
+            raise_fd_limit()
             self._ctx = zmq.Context()
+            what = publish
             try:
                 if server_keys is not None:
                     self._auth = authenticator(self._ctx, server_keys)
                     self.secure = True
                 self._pub = self._ctx.socket(zmq.PUB)
+                harden(self._pub)
                 self._pub.setsockopt(zmq.SNDHWM, 4)
-                self._pub.setsockopt(zmq.LINGER, 0)
-                self._rep = self._ctx.socket(zmq.REP)
-                self._rep.setsockopt(zmq.LINGER, 0)
                 if server_keys is not None:
                     secure_server(self._pub, server_keys)
-                    secure_server(self._rep, server_keys)
                 self._pub.bind(publish)
-                self.control_address = control
-                self._rep.bind(self.control_address)
+                # The port bound, where the address asked for any (":0").
+                self.publish_address = self._pub.getsockopt_string(zmq.LAST_ENDPOINT)
+                what = control
+                self._control = ControlChannel(self._ctx, control, server_keys)
+                self.control_address = self._control.address
             except zmq.ZMQError as e:
                 self.close()
-                what = self.control_address if self._pub is not None else publish
                 raise OSError(f"cannot publish on {what}: {e} (is another engine running?)") from e
         graph = self.ensemble.graph
         ref = graph.clip_motion(0)
@@ -145,6 +145,12 @@ class Show:
         self._stop = threading.Event()
         self._requests: collections.deque[Request] = collections.deque()
         self._last_paused_send = 0.0
+        self._shown_paused = False
+        self._budget = (-1, PER_TICK)
+        """Requests still to be applied before the next tick: (the tick, how many)."""
+        self._paused_since: float | None = None
+        self.paused_seconds = 0.0
+        """Wall seconds the show has stood paused (they count towards `run`'s seconds)."""
         self.published = 0
         self.dropped = 0
         self.recorders: dict[str, BvhWriter] = {}
@@ -234,35 +240,38 @@ class Show:
         self._requests.append(request)
 
     def _poll(self) -> bool:
-        """Between ticks: answer control requests; True to stop."""
-        while self._requests:
+        """Between ticks: answer control requests, at most `PER_TICK` between two ticks (the
+        rest wait for the next, so no flood stalls the show); True to stop."""
+        tick = self.ensemble.tick
+        if tick != self._budget[0] or self.ensemble.paused:
+            self._budget = (tick, PER_TICK)  # paused, every wake-up is a tick's worth
+        left = self._budget[1]
+        handled = 0
+        for _ in range(min(left, len(self._requests))):
             reply = self.handle(self._requests.popleft())
+            handled += 1
             if not reply.ok:
                 self.ensemble.warn(f"control request failed: {reply.error}")
-        rep = self._rep
-        while rep is not None:
-            try:
-                frames = rep.recv_multipart(zmq.NOBLOCK)
-            except zmq.Again:
-                break
-            # Any framing gets an answer: a REP socket must reply before it reads again.
-            if len(frames) != 1:
-                reply = Reply(ok=False, error=f"a request is one frame, got {len(frames)}")
-            else:
-                try:
-                    reply = self.handle(decode_request(frames[0]))
-                except ControlError as e:
-                    reply = Reply(ok=False, error=str(e))
-            rep.send(encode_reply(reply))
-        if self.ensemble.paused:
-            latest = self.latest()
-            if latest is not None:
-                # Paused: keep frontends up to date (and a reconnecting one informed).
-                snap, _ = latest
-                now = time.monotonic()
-                if now - self._last_paused_send > 0.1:
-                    self._last_paused_send = now
-                    self._send(snap, self.telemetry())
+        if self._control is not None:
+            for route, request in self._control.take(left - handled):
+                self._control.reply(route, self.handle(request))
+                handled += 1
+        self._budget = (tick, left - handled)
+        if self.ensemble.paused or self._shown_paused:
+            now = time.monotonic()
+            if self._paused_since is not None:
+                self.paused_seconds += now - self._paused_since
+            self._paused_since = now if self.ensemble.paused else None
+            if handled or now - self._last_paused_send > 0.1:
+                # No ticks come while paused: what the requests changed (the pause itself, a
+                # mode, a target) is shown by the latest tick made again, in process and on
+                # the wire, and a reconnecting frontend is kept informed.
+                self._last_paused_send = now
+                snap, tel = self.ensemble.refresh(), self.telemetry()
+                with self._lock:
+                    self._latest = (snap, tel)
+                self._send(snap, tel)
+            self._shown_paused = self.ensemble.paused
         return self._stop.is_set()
 
     def handle(self, request: Request) -> Reply:
@@ -312,8 +321,20 @@ class Show:
             return self._latest
 
     def run(self, seconds: float | None = None, realtime: bool = True) -> None:
-        """The real-time loop, until ``seconds`` of show time, `stop` or Ctrl-C."""
-        self.ensemble.run(seconds, realtime=realtime, should_stop=self._poll)
+        """The real-time loop, until ``seconds`` (the show's time danced plus the time it
+        stood paused: a paused show ends too), `stop` or Ctrl-C."""
+        dt = self.ensemble.graph.frame_time
+
+        def stop() -> bool:
+            if self._poll():
+                return True
+            return (
+                seconds is not None
+                and self.paused_seconds > 0
+                and self.ensemble.tick * dt + self.paused_seconds >= seconds
+            )
+
+        self.ensemble.run(seconds, realtime=realtime, should_stop=stop)
 
     def stop(self) -> None:
         self._stop.set()
@@ -329,10 +350,12 @@ class Show:
             recorder.close()
         for out in getattr(self, "outputs", ()):
             out.close()
-        for s in (self._pub, self._rep):
-            if s is not None:
-                s.close(0)
-        self._pub = self._rep = None
+        if self._control is not None:
+            self._control.close()
+            self._control = None
+        if self._pub is not None:
+            self._pub.close(0)
+            self._pub = None
         if getattr(self, "_auth", None) is not None:
             assert self._auth is not None
             self._auth.stop()
