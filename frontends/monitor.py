@@ -253,6 +253,8 @@ def render(
         line = Text.assemble(
             ("out ", "bold"), f"{o.kind} {o.target}  {o.rate:.0f}/s  {o.bundles} ticks", bad
         )
+        if o.failures:
+            line.append(f"  FAILED {o.failures}x", style="bold red")
         if o.last_error:
             line.append(f"  ({o.last_error})", style="red")
         line.truncate(width, overflow="ellipsis")

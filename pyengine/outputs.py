@@ -434,7 +434,10 @@ class NatNetOutput:
     """The dancers as Motive skeletons, one per name in ``name`` (the ensemble's dancers in
     order): a NatNet server (`pyengine.natnet.server.LiveServer`) on ``bind:command_port``
     that every tick's poses are published on, so OptiTrack's plugins for Unreal, Unity and
-    MotionBuilder, or any NatNet client, receive them as from Motive."""
+    MotionBuilder, or any NatNet client, receive them as from Motive. Its multicast
+    ``group`` and ``data_port`` default to Duet's own (`OUTPUT_MULTICAST_GROUP`,
+    `OUTPUT_DATA_PORT`), beside Motive's: point a client at this output's address and it
+    follows what the output announces."""
 
     def __init__(
         self,
@@ -450,7 +453,7 @@ class NatNetOutput:
         data_port: int | None = None,
         group: str | None = None,
     ) -> None:
-        from pyengine.natnet.protocol import DEFAULT_DATA_PORT, DEFAULT_MULTICAST_GROUP
+        from pyengine.natnet.protocol import OUTPUT_DATA_PORT, OUTPUT_MULTICAST_GROUP
         from pyengine.natnet.server import LiveServer
 
         self.server = LiveServer(
@@ -462,8 +465,8 @@ class NatNetOutput:
             multicast=multicast,
             bind=bind,
             command_port=command_port,
-            data_port=DEFAULT_DATA_PORT if data_port is None else data_port,
-            group=DEFAULT_MULTICAST_GROUP if group is None else group,
+            data_port=OUTPUT_DATA_PORT if data_port is None else data_port,
+            group=OUTPUT_MULTICAST_GROUP if group is None else group,
         )
         self.server.start()
         self.last_error: str | None = None
@@ -514,6 +517,8 @@ PSN_RATE = 60.0
 """Data packets a second at most (PosiStageNet's usual rate)."""
 PSN_INFO_PERIOD = 1.0
 """Seconds between info packets (the system and tracker names)."""
+PSN_MAX_PACKET = 1500
+"""Bytes a PosiStageNet packet may have (the specification's bound: one Ethernet frame)."""
 
 
 def _psn_chunk(ident: int, payload: bytes, children: bool = False) -> bytes:
@@ -554,47 +559,73 @@ class PsnOutput:
         self._rate = Rate()
 
     @staticmethod
-    def _header(time_s: float, frame: int) -> bytes:
-        return _psn_chunk(0x0000, struct.pack("<QBBBB", round(time_s * 1e6), 2, 3, frame, 1))
+    def _packets(ident: int, snap: TickSnapshot, frame: int, parts: list[bytes]) -> list[bytes]:
+        """``parts`` (a frame's tracker chunks, and for info the system name first) split
+        into as few packets of at most `PSN_MAX_PACKET` bytes as they fit, each with the
+        frame's id and how many packets it has (so a crowd never makes a chunk PSN cannot
+        say, nor a datagram a network splits)."""
+        stamp = round(snap.time * 1e6)
+        head, trackers = (parts[0], parts[1:]) if ident == 0x6756 else (b"", parts)
+        # Header (4 + 12), the tracker list's chunk (4), the packet's chunk (4), the name.
+        room = PSN_MAX_PACKET - 24 - len(head)
+        groups: list[list[bytes]] = [[]]
+        used = 0
+        for t in trackers:
+            if groups[-1] and used + len(t) > room:
+                groups.append([])
+                used = 0
+            groups[-1].append(t)
+            used += len(t)
+        out = []
+        for g in groups:
+            header = _psn_chunk(0x0000, struct.pack("<QBBBB", stamp, 2, 3, frame, len(groups)))
+            body = (
+                header
+                + head
+                + _psn_chunk(0x0001 if ident == 0x6755 else 0x0002, b"".join(g), children=True)
+            )
+            out.append(_psn_chunk(ident, body, children=True))
+        return out
 
-    def data_packet(self, snap: TickSnapshot) -> bytes:
-        """The PosiStageNet data packet of a tick."""
+    def data_packets(self, snap: TickSnapshot) -> list[bytes]:
+        """The PosiStageNet data packets of a tick (one unless the trackers need more)."""
         dancers = snap.dancers
         trackers = [
             _psn_tracker(i, d.root, d.velocity, d.heading, 1.0) for i, d in enumerate(dancers)
         ]
         p = snap.performer
         if p is not None:
-            pos = (p.position[0], 0.0, p.position[1])
+            # The pelvis, as a dancer's root is, when the pose is known; else on the floor.
+            y = 0.0 if p.pose is None or len(p.pose) == 0 else float(p.pose[0, 1])
+            pos = (p.position[0], y, p.position[1])
             speed = (p.velocity[0], 0.0, p.velocity[1])
-            trackers.append(_psn_tracker(len(dancers), pos, speed, 0.0, 0.0 if p.stale else 1.0))
-        body = self._header(snap.time, self._frame % 256)
-        body += _psn_chunk(0x0001, b"".join(trackers), children=True)
-        return _psn_chunk(0x6755, body, children=True)
+            heading = 0.0 if p.heading is None else p.heading
+            trackers.append(
+                _psn_tracker(len(dancers), pos, speed, heading, 0.0 if p.stale else 1.0)
+            )
+        return self._packets(0x6755, snap, self._frame % 256, trackers)
 
-    def info_packet(self, snap: TickSnapshot) -> bytes:
-        """The PosiStageNet info packet: the system's and the trackers' names."""
+    def info_packets(self, snap: TickSnapshot) -> list[bytes]:
+        """The PosiStageNet info packets: the system's and the trackers' names."""
         dancers = snap.dancers
         names = [(i, d.dancer) for i, d in enumerate(dancers)]
         if snap.performer is not None:
             names.append((len(dancers), "performer"))
-        trackers = b"".join(
+        trackers = [
             _psn_chunk(i, _psn_chunk(0x0000, n.encode("utf-8")), children=True) for i, n in names
-        )
-        body = self._header(snap.time, self._frame % 256)
-        body += _psn_chunk(0x0001, self.name.encode("utf-8"))
-        body += _psn_chunk(0x0002, trackers, children=True)
-        return _psn_chunk(0x6756, body, children=True)
+        ]
+        system = _psn_chunk(0x0001, self.name.encode("utf-8"))
+        return self._packets(0x6756, snap, self._frame % 256, [system, *trackers])
 
     def send(self, snap: TickSnapshot) -> None:
         """Send the tick's packets when due (never raises, never blocks)."""
         packets = []
         if snap.time - self._last_data >= 1.0 / PSN_RATE - 1e-9:
             self._last_data = snap.time
-            packets.append(self.data_packet(snap))
+            packets.extend(self.data_packets(snap))
         if snap.time - self._last_info >= PSN_INFO_PERIOD - 1e-9:
             self._last_info = snap.time
-            packets.append(self.info_packet(snap))
+            packets.extend(self.info_packets(snap))
         if not packets:
             return
         self._frame += 1

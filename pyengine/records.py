@@ -169,6 +169,9 @@ class PerformerState:
     facing: float | None = None
     """Radians (0 to pi) the performer's front turns from facing the dancer, when their pose
     and skeleton tell their front."""
+    heading: float | None = None
+    """Which way the performer's front faces (radians about the vertical, as a dancer's
+    ``heading``), when their pose and skeleton tell it."""
 
 
 @dataclass(frozen=True)
@@ -386,6 +389,8 @@ class NatNetStats:
     """Packets refused for coming from another address than the server's (forged or stray)."""
     non_finite: int = 0
     """Frames skipped for a NaN or infinite value in the performer's bones."""
+    duet_frames: int = 0
+    """Frames dropped for coming from a Duet NatNet output (never taken for the performer)."""
 
 
 @dataclass(frozen=True)
@@ -404,6 +409,8 @@ class OutputState:
     dropped: int
     """Datagrams the network would not take, or that failed."""
     last_error: str | None = None
+    failures: int = 0
+    """Ticks on which the output itself failed (raised); the show went on without it."""
 
 
 @dataclass(frozen=True)

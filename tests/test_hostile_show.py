@@ -309,3 +309,183 @@ def test_every_view_draws_any_stage_in_bounded_work(graph: pyengine.MotionGraph)
         assert len(rows) == 12
     assert grid_lines(8.0) == [-4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0]
     assert grid_lines(100.0)[:3] == [-50.0, -45.0, -40.0]
+
+
+# -- S6: outputs that fail, crowds PosiStageNet must split ------------------------------------
+
+
+def test_posistagenet_splits_a_crowd_into_packets_it_can_say(graph: pyengine.MotionGraph) -> None:
+    # Past about 546 dancers one chunk was over 32767 bytes and the output raised (which
+    # unsubscribed the show's whole tick handler). Now any crowd is split into packets of at
+    # most 1500 bytes, each frame's packets saying how many there are.
+    import dataclasses
+    import socket
+
+    import pypsn
+
+    from pyengine.outputs import PSN_MAX_PACKET, PsnOutput
+
+    base = pyengine.Engine(graph, seed=1)
+    base.set_performer((1.0, 2.0), velocity=(0.1, 0.0))
+    one = base.step(1)
+    crowd = tuple(
+        dataclasses.replace(one, dancer=f"d{i}", root=(i * 0.01, 0.9, -1.0)) for i in range(1, 700)
+    )
+    snap = one.with_others(crowd)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(1.0)
+    with PsnOutput("127.0.0.1", sock.getsockname()[1]) as out:
+        out.send(snap)
+        state = out.state()
+    raw = []
+    while True:
+        try:
+            raw.append(sock.recv(65536))
+        except TimeoutError:
+            break
+    sock.close()
+    assert state.dropped == 0
+    assert raw
+    assert all(len(p) <= PSN_MAX_PACKET for p in raw)
+    parsed = [pypsn.parse_psn_packet(p) for p in raw]
+    data = [p for p in parsed if isinstance(p, pypsn.psn_data_packet)]
+    info = [p for p in parsed if isinstance(p, pypsn.psn_info_packet)]
+    assert {p.info.packet_count for p in data} == {len(data)}
+    assert {p.info.frame_id for p in data + info} == {data[0].info.frame_id}
+    ids = sorted(t.id for p in data for t in p.trackers)
+    assert ids == list(range(701))  # 700 dancers and the performer, each once
+    by_id = {t.id: t for p in data for t in p.trackers}
+    np.testing.assert_allclose(tuple(by_id[350].pos), (3.5, 0.9, -1.0), atol=1e-5)
+    names = {t.tracker_id: t.tracker_name for p in info for t in p.trackers}
+    assert names[0] == b"dancer"
+    assert names[699] == b"d699"
+    assert names[700] == b"performer"
+
+
+def test_a_failing_output_is_counted_and_never_takes_the_show_with_it(
+    graph: pyengine.MotionGraph,
+) -> None:
+    from pyengine.records import OutputState
+
+    class Broken:
+        def send(self, snap: object) -> None:
+            raise RuntimeError("the lighting desk's driver fell over")
+
+        def state(self) -> OutputState:
+            return OutputState("broken", "desk", 0.0, 0, 0, 0)
+
+        def close(self) -> None:
+            pass
+
+    class Counting(Broken):
+        sent = 0
+
+        def send(self, snap: object) -> None:
+            self.sent += 1
+
+    good = Counting()
+    engine = pyengine.Engine(graph, seed=2)
+    with Show(engine, outputs=[Broken(), good]) as show:
+        for _ in range(50):
+            engine.step(1)
+        latest = show.latest()
+    assert latest is not None
+    snap, tel = latest
+    assert snap.tick == 50  # the show's handler saw every tick
+    assert good.sent == 50
+    broken = tel.outputs[0]
+    assert broken.failures == 50
+    assert "fell over" in (broken.last_error or "")
+    assert tel.outputs[1].failures == 0
+
+
+# -- Rehearsal 2: NatNet out never talks to Motive's group, never is heard as the performer --
+
+
+def _output(graph: pyengine.MotionGraph, **kw: object) -> object:
+    from pyengine.outputs import NatNetOutput
+
+    ref = graph.clip_motion(0)
+    parents = [int(p) for p in ref.parents]
+    return NatNetOutput("127.0.0.1", 0, graph.joint_names, parents, ref.offsets, 100.0, **kw)  # type: ignore[arg-type]
+
+
+def test_natnet_out_defaults_are_not_motives(graph: pyengine.MotionGraph) -> None:
+    from pyengine.natnet import protocol as p
+
+    with _output(graph) as out:  # type: ignore[attr-defined]
+        served = (out.server.group, out.server.data_port)
+    assert served == (p.OUTPUT_MULTICAST_GROUP, p.OUTPUT_DATA_PORT)
+    assert p.OUTPUT_MULTICAST_GROUP != p.DEFAULT_MULTICAST_GROUP
+    assert p.OUTPUT_DATA_PORT not in (p.DEFAULT_DATA_PORT, p.DEFAULT_COMMAND_PORT)
+
+
+def test_a_natnet_client_never_takes_a_duet_output_for_its_performer(
+    graph: pyengine.MotionGraph,
+) -> None:
+    # --natnet-out multicast on Motive's group and port, and Duet's own client read its own
+    # output as the performer (240 fps, 220k drops, 890 restarts). Here a replay server (the
+    # stand-in for Motive) and a Duet output share one group and data port on one address:
+    # the client follows the replay's frames only.
+    import time
+
+    from pyengine.natnet import NatNetClient, ReplayServer
+    from tests.ports import free_udp_port
+
+    group, port = "239.255.42.101", free_udp_port()
+    take = pyengine.load_bvh(pyengine.default_data_dir() / "salsa.bvh").scaled(0.01)
+    with (
+        ReplayServer(
+            take, command_port=0, data_port=port, group=group, unit="m", multicast=True, rate=100.0
+        ).start() as motive,
+        _output(graph, group=group, data_port=port, multicast=True) as out,
+    ):
+        eng = pyengine.Engine(graph, seed=1)
+        ref = motive.motion.global_positions()
+        with NatNetClient(command_port=motive.command_port) as client:
+            client.wait_for_pose(3.0)
+            got: list[object] = []
+            with client.subscribe(got.append):
+                for _ in range(150):  # 1.5 s of the virtual dancer on the same stream
+                    out.send(eng.step(1))  # type: ignore[attr-defined]
+                    time.sleep(0.01)
+            stats = client.stats()
+    assert stats.duet_frames > 50  # heard, and dropped
+    assert stats.restarts == 0
+    assert len(got) > 50
+    for pose in got:
+        # Every pose is a frame of the replayed take, none the virtual dancer's.
+        err = np.abs(ref - pose.positions).max(axis=(1, 2))  # type: ignore[attr-defined]
+        assert err.min() < 1e-4
+
+
+def test_a_natnet_client_refuses_a_duet_output_as_its_server(graph: pyengine.MotionGraph) -> None:
+    from pyengine.natnet import NatNetClient
+
+    with _output(graph, multicast=False) as out:  # type: ignore[attr-defined]
+        client = NatNetClient(command_port=out.server.command_port, timeout=3.0)
+        with pytest.raises(OSError, match=r"is a Duet output .* not Motive"):
+            client.connect()
+
+
+def test_natnet_out_on_the_inputs_stream_is_refused_at_start(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from pyengine.cli import main
+    from pyengine.natnet import ReplayServer
+    from tests.ports import free_udp_port
+
+    group, port = "239.255.42.101", free_udp_port()
+    take = pyengine.default_data_dir() / "wander.bvh"
+    with ReplayServer(take, command_port=0, data_port=port, group=group).start() as motive:
+        argv = ["run", "--natnet", "127.0.0.1", "--command-port", str(motive.command_port)]
+        argv += ["--no-publish", "-q", "--seconds", "0.1", "--frontend", "none"]
+        out = ["--natnet-out", f"127.0.0.1:{free_udp_port()}", "--natnet-out-group", group]
+        assert main([*argv, *out, "--natnet-out-data-port", str(port)]) == 1
+        err = capsys.readouterr().err
+        assert f"NatNet out multicast on {group}:{port} collides with the NatNet input" in err
+        same_port = ["--natnet-out", f"127.0.0.1:{motive.command_port}"]
+        assert main([*argv, *same_port]) == 1
+        assert "(the same command port)" in capsys.readouterr().err
+        assert main([*argv, *out, "--natnet-out-data-port", str(free_udp_port())]) == 0

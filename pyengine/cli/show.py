@@ -20,7 +20,13 @@ from pyengine.data import default_data_dir
 from pyengine.engine import DEFAULT_PLUGIN_BUDGET
 from pyengine.graph import load_graph
 from pyengine.modes import BUILTIN
-from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT
+from pyengine.natnet.protocol import (
+    DEFAULT_COMMAND_PORT,
+    DEFAULT_DATA_PORT,
+    DEFAULT_MULTICAST_GROUP,
+    OUTPUT_DATA_PORT,
+    OUTPUT_MULTICAST_GROUP,
+)
 from pyengine.show.addresses import DEFAULT_PUBLISH
 
 if TYPE_CHECKING:
@@ -29,6 +35,7 @@ if TYPE_CHECKING:
 
     from pyengine._core import MotionGraph
     from pyengine.ensemble import Ensemble
+    from pyengine.natnet.client import NatNetClient
     from pyengine.outputs import Output
     from pyengine.records import Telemetry, TickSnapshot
     from pyengine.show.config import Config
@@ -123,7 +130,7 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | Non
         if keys is None and cfg.publish.get("keys"):
             assert cfg.source is not None
             keys = cfg.source.parent / str(cfg.publish["keys"])  # relative to the file
-        outputs = _outputs(ensemble, args, cfg)
+        outputs = _outputs(ensemble, args, cfg, client)
         show = Show(
             ensemble,
             outputs=outputs,
@@ -219,7 +226,12 @@ def _ensemble(
     return ensemble
 
 
-def _outputs(ensemble: Ensemble, args: argparse.Namespace, cfg: Config) -> list[Output]:
+def _outputs(
+    ensemble: Ensemble,
+    args: argparse.Namespace,
+    cfg: Config,
+    client: NatNetClient | None = None,
+) -> list[Output]:
     """The stage outputs of the setup file and the options (``--osc HOST:PORT``,
     ``--vmc HOST[:PORT]``, ``--natnet-out BIND[:PORT]``, ``--psn [GROUP[:PORT]]``). OSC
     carries every dancer under its name; VMC is one avatar a port, so each dancer goes to
@@ -258,18 +270,56 @@ def _outputs(ensemble: Ensemble, args: argparse.Namespace, cfg: Config) -> list[
             "natnet_unicast", False
         )
         ref = graph.clip_motion(0)
+        bind, port = parse_target(str(natnet), NATNET_PORT)
+        group = getattr(args, "natnet_out_group", None) or cfg.outputs.get(
+            "natnet_group", OUTPUT_MULTICAST_GROUP
+        )
+        data_port = getattr(args, "natnet_out_data_port", None) or cfg.outputs.get(
+            "natnet_data_port", OUTPUT_DATA_PORT
+        )
+        if client is not None:
+            _refuse_collision(client, bind, port, not unicast, group, data_port)
         out.append(
             NatNetOutput(
-                *parse_target(str(natnet), NATNET_PORT),
+                bind,
+                port,
                 names,
                 parents,
                 ref.offsets,
                 1 / graph.frame_time,
                 name="Duet" if len(dancers) == 1 else dancers,
                 multicast=not unicast,
+                group=group,
+                data_port=data_port,
             )
         )
     return out
+
+
+def _refuse_collision(
+    client: NatNetClient, bind: str, port: int, multicast: bool, group: str, data_port: int
+) -> None:
+    """A NatNet output on the input's own server address or multicast stream is refused
+    before the show starts (it would talk to Motive's clients as if it were Motive)."""
+    import socket
+
+    source = f"the NatNet input from {client.server}:{client.command_port}"
+    try:
+        same_host = socket.gethostbyname(bind) == socket.gethostbyname(client.server)
+    except OSError:
+        same_host = False
+    if same_host and port == client.command_port:
+        raise ValueError(
+            f"NatNet out on {bind}:{port} collides with {source} (the same command port): "
+            "give --natnet-out another address or port"
+        )
+    theirs = client.stream
+    if multicast and theirs is not None and (group, data_port) == theirs:
+        raise ValueError(
+            f"NatNet out multicast on {group}:{data_port} collides with {source}, which "
+            f"streams on {theirs[0]}:{theirs[1]}: choose another --natnet-out-group or "
+            "--natnet-out-data-port"
+        )
 
 
 def _gestures(engine: Ensemble, args: argparse.Namespace, cfg: Config) -> None:
@@ -553,10 +603,23 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         "--natnet-out",
         metavar="BIND[:PORT]",
         help="serve the dancer as a Motive skeleton over NatNet on this address (command "
-        "port 1510 unless given; multicast as Motive does)",
+        "port 1510 unless given; multicast on Duet's own group and data port, not Motive's)",
     )
     p.add_argument(
         "--natnet-out-unicast", action="store_true", help="NatNet out to each client, unicast"
+    )
+    p.add_argument(
+        "--natnet-out-group",
+        metavar="GROUP",
+        help=f"NatNet out's multicast group (default {OUTPUT_MULTICAST_GROUP}; Motive's is "
+        f"{DEFAULT_MULTICAST_GROUP})",
+    )
+    p.add_argument(
+        "--natnet-out-data-port",
+        type=int_in(1, 65535),
+        metavar="PORT",
+        help=f"NatNet out's data port (default {OUTPUT_DATA_PORT}; Motive's is "
+        f"{DEFAULT_DATA_PORT})",
     )
     p.add_argument(
         "--psn",

@@ -23,6 +23,8 @@ from typing import TYPE_CHECKING
 
 from pyengine.natnet.protocol import (
     DEFAULT_COMMAND_PORT,
+    OUTPUT_APPLICATION,
+    OUTPUT_MARK,
     DecodeError,
     FrameOfData,
     Message,
@@ -147,7 +149,7 @@ class NatNetClient:
         # Counters (the receive thread writes, `stats` reads a consistent copy under the lock).
         self._frames = self._drops = self._ooo = self._dups = 0
         self._errors = self._unknown = self._restarts = self._model_requests = 0
-        self._rejected = self._non_finite = 0
+        self._rejected = self._non_finite = self._duet_frames = 0
         self._server_ip: str | None = None
         # Frames that came while the skeleton may be out of date (after a restart, before the
         # first definitions): posed once the definitions arrive, so none is lost or misread.
@@ -226,6 +228,17 @@ class NatNetClient:
         self._first_models.wait(self.timeout)
         return self
 
+    @property
+    def stream(self) -> tuple[str, int] | None:
+        """The multicast group and data port the frames come on once connected (None by
+        unicast, or before `connect`)."""
+        if not self.multicast or self.info is None:
+            return None
+        return (
+            self._want_group or self.info.multicast_group,
+            self._want_data_port or self.info.data_port,
+        )
+
     def _handshake(self) -> ServerInfo:
         assert self._cmd is not None
         hello = encode_connect(self.name, requested=self._want_version)
@@ -264,6 +277,11 @@ class NatNetClient:
                 msg, payload = split_header(memoryview(buf)[:n])
                 if msg == Message.SERVERINFO:
                     info = decode_server_info(payload)
+                    if info.application == OUTPUT_APPLICATION:
+                        raise OSError(
+                            f"the NatNet server at {self.server}:{self.command_port} is a Duet "
+                            "output (a virtual dancer), not Motive: point the input at Motive"
+                        )
                     if not SUPPORTED[0] <= info.natnet_version <= SUPPORTED[1]:
                         raise OSError(
                             f"server {info.application} {info.version} streams NatNet "
@@ -401,6 +419,7 @@ class NatNetClient:
                 restarts=self._restarts,
                 model_requests=self._model_requests,
                 rejected=self._rejected,
+                duet_frames=self._duet_frames,
                 non_finite=self._non_finite,
                 latency_ms=1000.0 * sum(lat) / len(lat) if lat else None,
                 latency_max_ms=1000.0 * max(lat) if lat else None,
@@ -506,7 +525,15 @@ class NatNetClient:
                 self._restarted(now)
             if msg == Message.FRAMEOFDATA:
                 assert self.version is not None
-                self._on_frame(decode_frame(payload, self.version), now)
+                frame = decode_frame(payload, self.version)
+                if any(name == OUTPUT_MARK for name, _ in frame.marker_sets):
+                    # A Duet output on the same group and port (this engine's own, or
+                    # another's): never a performer, whatever its address.
+                    with self._lock:
+                        self._duet_frames += 1
+                        self._last_error = "dropped frames of a Duet NatNet output"
+                    return
+                self._on_frame(frame, now)
             elif msg == Message.MODELDEF:
                 assert self.version is not None
                 self._on_models(decode_model_definitions(payload, self.version))

@@ -26,6 +26,20 @@ MAX_PAYLOAD = 65503
 DEFAULT_COMMAND_PORT = 1510
 DEFAULT_DATA_PORT = 1511
 DEFAULT_MULTICAST_GROUP = "239.255.42.99"
+"""Motive's defaults: what its clients (and Duet's NatNet input) expect."""
+
+OUTPUT_MULTICAST_GROUP = "239.255.42.100"
+OUTPUT_DATA_PORT = 1512
+"""Duet's NatNet output's defaults: beside Motive's, never on them, so neither Duet's own
+input nor any other client listening to Motive hears the virtual dancer as a performer."""
+
+OUTPUT_MARK = "duet:output"
+"""The marker set (with no markers) every frame of a Duet NatNet output carries and its
+models describe: a NatNet client of Duet's drops such frames whatever the addresses, so an
+engine never takes a Duet output, its own or another's, for its performer."""
+
+OUTPUT_APPLICATION = "Duet output"
+"""The application name a Duet NatNet output announces (the replay server says another)."""
 
 
 class Message(enum.IntEnum):

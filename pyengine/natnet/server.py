@@ -19,6 +19,7 @@ client silent for ``client_timeout`` seconds is dropped.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import select
 import socket
@@ -36,9 +37,12 @@ from pyengine.natnet.protocol import (
     DEFAULT_COMMAND_PORT,
     DEFAULT_DATA_PORT,
     DEFAULT_MULTICAST_GROUP,
+    OUTPUT_APPLICATION,
+    OUTPUT_MARK,
     RIGID_BODY,
     DecodeError,
     FrameOfData,
+    MarkerSetDescription,
     Message,
     ModelDefinitions,
     RigidBodyDescription,
@@ -58,6 +62,9 @@ from pyengine.natnet.protocol import (
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
+
+_OUTPUT_MARKS = ((OUTPUT_MARK, np.zeros((0, 3), dtype=np.float32)),)
+"""The marker set of every frame a live server (Duet's output) sends."""
 
 DEFAULT_VERSION = Version(4, 1)
 CLOCK_FREQUENCY = 1_000_000_000
@@ -273,7 +280,7 @@ class ReplayServer:
         parts = [int(p) for p in __version__.split(".")[:4] if p.isdigit()]
         app = Version(*([*parts, 0, 0, 0, 0])[:4])
         return ServerInfo(
-            "Duet replay",
+            OUTPUT_APPLICATION if self._live else "Duet replay",
             app,
             version or self.version,
             CLOCK_FREQUENCY,
@@ -440,6 +447,8 @@ class ReplayServer:
     def _frame_packet(self, index: int, due_ticks: int, version: Version) -> bytes:
         frame = FrameOfData(
             frame_number=self.frames_sent,
+            # A live server is Duet's output: its frames say so (`OUTPUT_MARK`).
+            marker_sets=_OUTPUT_MARKS if self._live else (),
             skeletons=tuple(
                 SkeletonData(k + 1, self._bones[index, k]) for k in range(self._bones.shape[1])
             ),
@@ -528,6 +537,9 @@ class LiveServer(ReplayServer):
             ttl=ttl,
         )
         self._live = True
+        self.models = dataclasses.replace(
+            self.models, marker_sets=(MarkerSetDescription(OUTPUT_MARK, ()),)
+        )
         self._parents = [int(p) for p in parents]
         self._bones = _bone_records(1, len(joint_names), len(self.names))
         try:

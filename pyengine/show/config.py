@@ -53,6 +53,8 @@ osc = ["192.168.0.30:9000"]  # the virtual dancer as OSC (the numbers-only /duet
 vmc = ["192.168.0.31"]       # as VMC, to an avatar receiver (port 39539 unless given)
 natnet = "192.168.0.20"      # as a Motive skeleton, served on this address (port 1510)
 natnet_unicast = false       # multicast unless true
+natnet_group = "239.255.42.100"  # its multicast group and data port: Duet's own by
+natnet_data_port = 1512          # default, never Motive's (239.255.42.99:1511)
 psn = "236.10.10.10"         # the dancers' positions as PosiStageNet (port 56565)
 
 [outputs.vmc_bones]          # joint = humanoid bone, where the names do not tell ("" leaves out)
@@ -114,6 +116,8 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
         "vmc_bones": dict,
         "natnet": str,
         "natnet_unicast": bool,
+        "natnet_group": str,
+        "natnet_data_port": int,
         "psn": str,
     },
 }

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import threading
 import time
 import warnings
@@ -24,7 +25,7 @@ import zmq
 
 from pyengine._core import BvhWriter, global_to_local
 from pyengine.outputs import Rate
-from pyengine.records import Telemetry
+from pyengine.records import OutputState, Telemetry
 from pyengine.show.addresses import control_address
 from pyengine.show.channel import PER_TICK, ControlChannel, harden, raise_fd_limit
 from pyengine.show.control import (
@@ -153,6 +154,8 @@ class Show:
         """Wall seconds the show has stood paused (they count towards `run`'s seconds)."""
         self.published = 0
         self.dropped = 0
+        self._output_failures: dict[int, int] = {}
+        self._output_errors: dict[int, str] = {}
         self.recorders: dict[str, BvhWriter] = {}
         """Each dancer's take by name, on the database skeleton, one frame per tick."""
         self.record_error: str | None = None
@@ -185,14 +188,17 @@ class Show:
             performer_parents=perf_parents,
             natnet=None if self.client is None else self.client.stats(),
             source=self.source,
-            outputs=tuple(o.state() for o in self.outputs),
+            outputs=tuple(self._output_state(i) for i in range(len(self.outputs))),
             dancers=self.ensemble.dancers,
         )
 
     def _on_tick(self, snap: TickSnapshot) -> None:
         self._rate.tick(time.monotonic())
-        for out in self.outputs:
-            out.send(snap)  # never blocks, never raises: it counts what it could not send
+        for i, out in enumerate(self.outputs):
+            try:
+                out.send(snap)  # never blocks; counts what it could not send
+            except Exception as e:  # an output's own fault must not take the show's handler
+                self._output_failed(i, e)
         tel = self.telemetry()
         with self._lock:
             self._latest = (snap, tel)
@@ -200,6 +206,28 @@ class Show:
             if dancer.dancer in self.recorders:
                 self._record(dancer)
         self._send(snap, tel)
+
+    def _output_failed(self, i: int, e: Exception) -> None:
+        n = self._output_failures.get(i, 0) + 1
+        self._output_failures[i] = n
+        what = f"{type(e).__name__}: {e}"
+        self._output_errors[i] = what
+        if n == 1:  # said once; the count goes on in the telemetry
+            self.ensemble.warn(f"output {i + 1} failed ({what}); the show goes on")
+
+    def _output_state(self, i: int) -> OutputState:
+        out = self.outputs[i]
+        try:
+            state = out.state()
+        except Exception as e:
+            self._output_failed(i, e)
+            state = OutputState(
+                kind=type(out).__name__, target="?", rate=0.0, bundles=0, datagrams=0, dropped=0
+            )
+        n = self._output_failures.get(i, 0)
+        if n == 0:
+            return state
+        return dataclasses.replace(state, failures=n, last_error=self._output_errors[i])
 
     @property
     def recorder(self) -> BvhWriter | None:

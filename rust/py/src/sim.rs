@@ -373,7 +373,8 @@ impl PySim {
         self.inner.facing()
     }
 
-    /// The performer as the simulation knows it: `{position, velocity, age, stale}`, or None.
+    /// The performer as the simulation knows it: `{position, velocity, age, stale, heading}`,
+    /// or None.
     fn performer<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         let (Some(p), Some(age), Some(stale)) = (
             self.inner.performer(),
@@ -387,6 +388,7 @@ impl PySim {
         d.set_item("velocity", (p.velocity[0], p.velocity[1]))?;
         d.set_item("age", age)?;
         d.set_item("stale", stale)?;
+        d.set_item("heading", self.inner.performer_heading())?;
         Ok(Some(d))
     }
 

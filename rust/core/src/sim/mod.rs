@@ -840,6 +840,13 @@ impl Sim {
         self.performer_heading = heading.filter(|h| h.is_finite());
     }
 
+    /// Which way the performer's body faces (radians, as [`Sim::set_performer_heading`]
+    /// keeps it), when their pose has told it.
+    #[must_use]
+    pub fn performer_heading(&self) -> Option<f64> {
+        self.performer_heading
+    }
+
     /// The music the phase lock follows (`None`: the recorded tempo). Only a
     /// measure-synchronous graph is warped; in a free graph the music is only known.
     pub fn set_music(&mut self, music: Option<Music>) {
