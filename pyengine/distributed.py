@@ -31,9 +31,29 @@ from pyengine._core import Candidates, PairSearch
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
-    from distributed import LocalCluster
+    from distributed import Client, LocalCluster
 
     from pyengine._core import Motion
+
+CONNECT_TIMEOUT = 5.0
+"""Seconds to reach a Dask scheduler (a wrong address, or something that is not one, fails
+within them)."""
+
+
+def max_workers() -> int:
+    """The most local workers a build may start: this machine's cores (each worker runs a
+    strip per core it has; more would only compete for them, and cost memory)."""
+    return os.cpu_count() or 1
+
+
+def check_workers(workers: int) -> None:
+    """ValueError unless a local cluster of ``workers`` can be made (1 to `max_workers`)."""
+    most = max_workers()
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= most:
+        raise ValueError(
+            f"a local cluster has 1 to {most} workers (this machine's cores), not {workers!r}"
+        )
+
 
 STRIP = 512
 """Columns of one task: one strip of the core's pass (its widest, where the matrix products
@@ -131,17 +151,21 @@ def search(
         raise ModuleNotFoundError(
             "distributed builds need Dask: pip install 'duet[cluster]'", name="distributed"
         ) from e
-    if cluster is None and (workers is None or workers < 1):
-        raise ValueError(f"a local cluster needs at least one worker, got {workers}")
+    if cluster is None:
+        assert workers is not None
+        check_workers(workers)
     positions = PairSearch.positions_of(list(motions))
     frames = sum(p.shape[0] for p in positions)
     job = Job(uuid.uuid4().hex, positions, list(weights), window, band)
     local = None
+    where: str | LocalCluster
     if cluster is None:
         assert workers is not None
-        local = local_cluster(workers)
+        where = local = local_cluster(workers)
+    else:
+        where = cluster
     try:
-        with Client(local if local is not None else cluster) as client:
+        with _client(Client, where) as client:
             parts = blocks(frames)
             shared = client.scatter(job, broadcast=True)
             futures = [
@@ -162,4 +186,72 @@ def search(
     return Candidates().merged(found).mirrored(window)
 
 
-__all__ = ["STRIP", "Job", "blocks", "local_cluster", "search", "search_block"]
+def _client(make: Callable[..., Client], where: str | LocalCluster) -> Client:
+    """A Dask client of ``where``; a scheduler that does not answer as one (a closed port, a
+    web server, a silent listener, a bad host) is an OSError within `CONNECT_TIMEOUT`."""
+    if not isinstance(where, str):
+        return make(where)
+    try:
+        _probe(where)
+        return make(where, timeout=CONNECT_TIMEOUT)
+    except (OSError, TimeoutError, ValueError) as e:
+        detail = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise OSError(
+            f"no Dask scheduler answered at {where} within {CONNECT_TIMEOUT:g} s ({detail}): "
+            "is `dask scheduler` running there, and is it its address (tcp://HOST:8786)?"
+        ) from None
+
+
+def _probe(address: str) -> None:
+    """Check that ``address`` speaks as a Dask scheduler does when a connection opens: it
+    sends its handshake, a length (eight bytes) and that many bytes. Dask's own client waits
+    forever on a listener that says nothing, and takes the first bytes of a web server's
+    answer for the length of a message of exabytes; this says so within `CONNECT_TIMEOUT`.
+    Addresses other than ``tcp://`` are left to Dask."""
+    import socket
+    import struct
+    import time
+
+    scheme, sep, rest = address.rpartition("://")
+    if sep and scheme != "tcp":
+        return
+    host, _, port = rest.rpartition(":")
+    if not port.isdigit():
+        raise ValueError(f"{address!r} has no port (tcp://HOST:8786)")
+    deadline = time.monotonic() + CONNECT_TIMEOUT
+
+    def left() -> float:
+        return max(0.01, deadline - time.monotonic())
+
+    with socket.create_connection((host.strip("[]"), int(port)), timeout=left()) as sock:
+
+        def read(n: int) -> bytes:
+            got = b""
+            while len(got) < n:
+                sock.settimeout(left())
+                try:
+                    chunk = sock.recv(min(n - len(got), 1 << 16))
+                except TimeoutError:
+                    raise TimeoutError("it accepted the connection and said nothing") from None
+                if not chunk:
+                    raise OSError("it closed the connection without a handshake")
+                got += chunk
+            return got
+
+        (size,) = struct.unpack("<Q", read(8))
+        if not 0 < size <= 1 << 20:
+            raise ValueError("what it sent is not a Dask handshake")
+        read(size)
+
+
+__all__ = [
+    "CONNECT_TIMEOUT",
+    "STRIP",
+    "Job",
+    "blocks",
+    "check_workers",
+    "local_cluster",
+    "max_workers",
+    "search",
+    "search_block",
+]

@@ -328,6 +328,10 @@ def build_graph(
     """
     if len(database) == 0:
         raise DatabaseError("the database is empty: add clips before building a graph")
+    if workers is not None:
+        from pyengine.distributed import check_workers
+
+        check_workers(workers)  # before any work
     ft = database.frame_time
     k = frames_in_window(ft, window)
     spec = _measure_spec(database, measure)

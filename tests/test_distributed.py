@@ -36,6 +36,26 @@ def test_two_workers_build_the_same_graph(default_db: pyengine.Database) -> None
     assert blocks_done[-1][0] == blocks_done[-1][1] > 2
 
 
+def test_a_scheduler_at_a_tcp_address_builds_the_same_graph(
+    default_db: pyengine.Database,
+) -> None:
+    # What `duet build --cluster tcp://HOST:8786` reaches: the address is probed as a Dask
+    # scheduler first (so that a wrong one fails in seconds), then used.
+    from distributed import LocalCluster
+
+    with LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp://",
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        spread = build_graph(default_db, progress=False, cluster=cluster.scheduler_address)
+    assert dumps_graph(spread) == dumps_graph(build_graph(default_db, progress=False))
+
+
 def test_blocks_tile_the_columns_biggest_first() -> None:
     for frames in (30_000, 5_000, 700, 100):
         parts = sorted(blocks(frames))

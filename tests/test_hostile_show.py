@@ -489,3 +489,92 @@ def test_natnet_out_on_the_inputs_stream_is_refused_at_start(
         assert main([*argv, *same_port]) == 1
         assert "(the same command port)" in capsys.readouterr().err
         assert main([*argv, *out, "--natnet-out-data-port", str(free_udp_port())]) == 0
+
+
+# -- S9, S10: distributed builds that cannot reach a scheduler or ask for too many workers --
+
+
+def _listener(kind: str) -> tuple[object, int]:
+    """A loopback TCP server that is not a Dask scheduler: ``silent`` accepts and says
+    nothing, ``http`` answers every connection as a web server."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(16)
+    held: list[socket.socket] = []
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            if kind == "http":
+                conn.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: 2\r\n\r\nhi")
+            held.append(conn)
+
+    threading.Thread(target=serve, daemon=True).start()
+    return srv, int(srv.getsockname()[1])
+
+
+@pytest.mark.parametrize("kind", ["silent", "http", "closed", "bad-host"])
+def test_a_cluster_that_is_not_a_dask_scheduler_fails_within_seconds(
+    kind: str, tmp_path: Path
+) -> None:
+    import socket
+    import time
+
+    pytest.importorskip("distributed")
+    from pyengine.cli import main
+    from pyengine.distributed import CONNECT_TIMEOUT
+
+    srv: object = None
+    if kind in ("silent", "http"):
+        srv, port = _listener(kind)
+        where = f"tcp://127.0.0.1:{port}"
+    elif kind == "closed":
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        where = f"tcp://127.0.0.1:{port}"
+    else:
+        where = "tcp://no-such-host.invalid:8786"
+    start = time.monotonic()
+    try:
+        code = main(["build", "--cluster", where, "-q", "-o", str(tmp_path / "g.duetgraph")])
+    finally:
+        if srv is not None:
+            srv.close()  # type: ignore[attr-defined]
+    assert code == 1
+    # It hung past Ctrl-C (a web server, a silent listener) or took 30 s (a closed port).
+    assert time.monotonic() - start < CONNECT_TIMEOUT + 20
+    assert not (tmp_path / "g.duetgraph").exists()
+
+
+def test_local_workers_are_bounded_by_the_cores(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pyengine.cli import main
+    from pyengine.distributed import max_workers
+
+    # 1000 workers spawned 63 processes and 2.3 GB in 13 s, deaf to Ctrl-C.
+    out = tmp_path / "g.duetgraph"
+    assert main(["build", "--workers", "1000", "-q", "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert f"1 to {max_workers()} workers (this machine's cores), not 1000" in err
+    with pytest.raises(ValueError, match="this machine's cores"):
+        pyengine.build_graph(pyengine.load_default_database(), workers=1000, progress=False)
+
+
+def test_a_build_checks_where_it_writes_before_the_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pyengine.cli import main
+
+    missing = tmp_path / "nonexistent" / "x.duetgraph"
+    assert main(["build", "-q", "-o", str(missing)]) == 1
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["build", "-q", "-o", str(tmp_path)]) == 1
+    assert "it is a folder" in capsys.readouterr().err

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import os
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -69,9 +71,6 @@ def _cmd_database(args: argparse.Namespace) -> int:
 def _write_manifest(db: Database, found: list[ClapBeats], out: Path, beats: int) -> None:
     """A manifest of the database's clips with the music their claps give (a clip without a
     count-in keeps the music it had)."""
-    import os
-    import tempfile
-
     lines = [
         "# Written by duet database --write-manifest: tempo and first downbeat from claps.",
         "[database]",
@@ -107,6 +106,22 @@ def _write_manifest(db: Database, found: list[ClapBeats], out: Path, beats: int)
         raise
 
 
+def writable(path: Path) -> None:
+    """OSError naming ``path`` unless a file can be written there (its folder exists, is a
+    folder, and takes new files), checked before any long work that would end by writing it."""
+    folder = path.resolve().parent
+    if not folder.is_dir():
+        raise OSError(f"cannot write {path}: the folder {folder} does not exist")
+    if path.is_dir():
+        raise OSError(f"cannot write {path}: it is a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.")
+    except OSError as e:
+        raise OSError(f"cannot write {path}: {e.strerror or e}") from None
+    os.close(fd)
+    Path(probe).unlink()
+
+
 def _toml(text: str) -> str:
     """A TOML basic string."""
     escaped = text.replace("\\", "\\\\").replace('"', '\\"')
@@ -116,6 +131,12 @@ def _toml(text: str) -> str:
 def _cmd_build(args: argparse.Namespace) -> int:
     if args.add or args.to:
         return _add_takes(args)
+    output = args.output or Path("motion.duetgraph")
+    writable(output)  # before the work, not after it
+    if args.workers is not None:
+        from pyengine.distributed import check_workers
+
+        check_workers(args.workers)
     sources = args.sources or [default_data_dir() / "manifest.toml"]
     db = Database.load(*sources, unit=args.unit)
     graph = build_graph(
@@ -130,7 +151,6 @@ def _cmd_build(args: argparse.Namespace) -> int:
         workers=args.workers,
         analysis_rate=args.analysis_rate,
     )
-    output = args.output or Path("motion.duetgraph")
     save_graph(graph, output)
     print(f"wrote {output}")
     for line in graph_report(graph):
@@ -160,10 +180,11 @@ def _add_takes(args: argparse.Namespace) -> int:
             f"--add: {', '.join(given)} cannot be given: the takes join the "
             f"graph with its own parameters (see duet info {args.to})"
         )
+    output = args.output or args.to
+    writable(output)
     graph = load_graph(args.to)
     takes = takes_for(graph, *args.add, unit=args.unit)
     extended = extend_graph(graph, takes, progress=not args.quiet)
-    output = args.output or args.to
     save_graph(extended, output)
     added = ", ".join(c.name for c in takes)
     print(f"wrote {output}: {len(takes)} take{'s' * (len(takes) != 1)} added ({added})")
@@ -260,7 +281,8 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         "--workers",
         type=positive_int,
         metavar="N",
-        help="run the all-pairs search on a local Dask cluster of N processes",
+        help="run the all-pairs search on a local Dask cluster of N processes (at most "
+        "this machine's cores)",
     )
     b.add_argument(
         "--window",
