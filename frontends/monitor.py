@@ -144,13 +144,19 @@ def render(
         if c.loudness is not None:
             walk.add_row("music", f"{c.loudness:.0f} dBFS  {c.onset_rate or 0.0:.1f} onsets/s")
     slide = math.hypot(*snap.slide)
+    past, worst, seconds = snap.off_stage
     walk.add_row(
         "dancer",
         Text.assemble(
             f"{_xz(snap.root)}  heading {math.degrees(snap.heading):+5.0f}°",
             (f"  sliding {slide:.2f} m/s", "yellow") if slide >= SLIDING else "",
+            (f"  OFF STAGE {past:.2f} m", "bold red") if past > 0 else "",
         ),
     )
+    if seconds > 0:
+        walk.add_row(
+            "off stage", Text(f"{seconds:.1f} s in all, at most {worst:.2f} m past the edge", "red")
+        )
     if snap.performer is not None:
         p = snap.performer
         dist = math.dist((snap.root[0], snap.root[2]), p.position)

@@ -270,6 +270,8 @@ DEFAULT_STAGE: tuple[float, float]
 STAGE_SIDE_RANGE: tuple[float, float]
 START_REACH: float
 MAX_DANCERS: int
+STAGE_TOLERANCE: float
+STAGE_GUARD_INSET: float
 FRAME_TIME_RANGE: tuple[float, float]
 WORK_BUDGET: int
 DEFAULT_COVERAGE: float
@@ -484,6 +486,8 @@ class Sim:
     def feet_locked(self) -> list[bool]: ...
     @property
     def slide(self) -> tuple[float, float]: ...
+    @property
+    def off_stage(self) -> tuple[float, float, float]: ...
     @property
     def transform(self) -> tuple[float, float, float]: ...
     @property

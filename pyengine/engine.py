@@ -907,6 +907,7 @@ class Engine(Paced):
             phase_error=self._sim.phase_error,
             facing=None if facing is None else facing[0],
             slide=self._sim.slide,
+            off_stage=self._sim.off_stage,
             answer=None if answer is None else Answer(**answer),
             style=None if style is None else RecognisedStyle(*style),
             gesture=self._gesture,

@@ -306,7 +306,10 @@ class TickSnapshot:
     one."""
     slide: tuple[float, float] = (0.0, 0.0)
     """How fast the dancer's path slides now on top of its moves, out of another body's way
-    (the mode's ``steer`` at most): floor ``(x, z)`` m/s."""
+    (the mode's ``steer`` at most) or back from the stage's edge: floor ``(x, z)`` m/s."""
+    off_stage: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """The stage kept: meters the root is past the stage's edge now (0 on the stage), the
+    most it has ever been, and the seconds it has spent past it."""
     answer: Answer | None = None
     """What the `echo` mode is answering, while it is."""
     style: RecognisedStyle | None = None

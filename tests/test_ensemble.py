@@ -49,9 +49,11 @@ def test_eight_dancers_and_a_walking_performer_keep_apart(graph: pyengine.Motion
     assert perf >= 0.95
     assert closest >= 0.3
     assert both >= mb + 0.05
-    # The slide is the exception, and only where asked for.
+    # The slide is the exception, and only where asked for: without `steer` (and in the
+    # random walk) it is the stage guard alone, at the edges (measured 0.016 both, seeds 0/1).
     assert 0.0 < sliding < 0.15
-    assert msliding == rsliding == 0.0
+    assert msliding < 0.05
+    assert rsliding < 0.05
     assert rb <= 0.35
     assert both - rb >= 0.5
 
@@ -468,6 +470,7 @@ def test_the_slide_is_in_the_snapshot_the_wire_and_the_monitor(
 
 def test_a_plugin_that_keeps_clear_slides_out_of_the_way(graph: pyengine.MotionGraph) -> None:
     from pyengine import Candidate, Context, register_mode
+    from pyengine._core import STAGE_GUARD_INSET
     from pyengine.modes import unregister_mode
 
     class Blind:
@@ -483,27 +486,35 @@ def test_a_plugin_that_keeps_clear_slides_out_of_the_way(graph: pyengine.MotionG
     register_mode("kept")(Kept)
     try:
         # Three such dancers and the walking performer, 2 minutes, seeds 0 / 1. Measured:
-        # everyone 0.8 m apart 0.966 / 0.926 of the time when they keep clear (closest 0.58 /
-        # 0.43 m), 0.831 / 0.748 blind (closest 0.27 / 0.07 m).
+        # everyone 0.8 m apart 0.937 / 0.824 of the time when they keep clear, 0.773 / 0.641
+        # blind (closest 0.10 / 0.07 m).
         kept = [apart(graph, "kept", 3, 120.0, seed=s) for s in (0, 1)]
         blind = [apart(graph, "blind", 3, 120.0, seed=s) for s in (0, 1)]
-        assert all(b[4] == 0.0 for b in blind)  # a plugin without keep_clear never slides
+        # A plugin without keep_clear slides only as every mode does, to keep the stage: a
+        # blind one presses on the edges often (sliding faster than 0.1 m/s 0.148 / 0.116 of
+        # the time, measured), which the check below, away from the edges, tells apart.
+        assert all(b[4] < 0.25 for b in blind)
         assert all(k[4] > 0.0 for k in kept)
         for k, b in zip(kept, blind, strict=True):
             assert k[0] >= b[0] + 0.1, (k, b)
             assert k[3] >= b[3] + 0.2, (k, b)
-        assert np.mean([k[0] for k in kept]) >= 0.92
+        # (0.937 / 0.824 kept apart since the stage guard holds them on the stage, where
+        # the blind moves had them leave it; 0.966 / 0.926 before.)
+        assert np.mean([k[0] for k in kept]) >= 0.85
         # The slide changes where a plugin's moves go, never which: the same decisions.
         walks = []
         for mode in ("blind", "kept"):
             eng = pyengine.Engine(graph, seed=4, plugin_budget=None)
             eng.set_mode(mode)
             edges, slid = [], 0.0
+            w, d = eng.stage
+            inner = STAGE_GUARD_INSET + 0.2  # where the stage guard never acts
             for i in range(200):
                 eng.set_performer(walker(i * 0.1))
                 s = eng.step(10)
                 edges.append(s.edge)
-                slid = max(slid, math.hypot(*s.slide))
+                if abs(s.root[0]) < w / 2 - inner and abs(s.root[2]) < d / 2 - inner:
+                    slid = max(slid, math.hypot(*s.slide))
             walks.append(edges)
             assert (slid > 0.1) == (mode == "kept"), (mode, slid)
         assert walks[0] == walks[1]

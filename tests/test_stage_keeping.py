@@ -4,11 +4,16 @@ scores."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pytest
 
 import pyengine
 from pyengine._core import DEFAULT_STAGE, Sim
+
+if TYPE_CHECKING:
+    from pathlib import Path
 
 MINUTES = 10
 
@@ -100,3 +105,77 @@ def test_avoid_keeps_the_stage_with_measure_long_edges(
     d = np.linalg.norm(r, axis=1)
     assert (d < eng.mode_params["min_distance"]).mean() < 0.01
     assert d.min() > 0.5
+
+
+def _outbound(candidates: list, context: object) -> int:
+    """The candidate whose move ends farthest from the stage's centre."""
+    return max(range(len(candidates)), key=lambda i: float(np.hypot(*candidates[i].end)))
+
+
+class Runaway:
+    """A plugin that always heads for the wings: the worst a mode can do to the stage."""
+
+    def choose(self, candidates: list, context: object) -> int:
+        return _outbound(candidates, context)
+
+
+@pytest.mark.parametrize("graph_kind", ["free", "measure"])
+def test_every_mode_stays_on_the_stage_even_one_that_runs_for_the_wings(
+    graph: pyengine.MotionGraph, measure_graph: pyengine.MotionGraph, graph_kind: str
+) -> None:
+    # The guarantee, not a tendency: a plugin that always picks the move ending farthest out
+    # (and the blind random walk) never has the root past the edge by more than the stage's
+    # tolerance, on free and measure-synchronous graphs, phase-locked to a beat clock.
+    from pyengine._core import STAGE_TOLERANCE
+    from pyengine.clock import parse_clock
+    from pyengine.modes import register_mode, unregister_mode
+
+    g = graph if graph_kind == "free" else measure_graph
+    register_mode("runaway")(Runaway)
+    try:
+        for mode in ("runaway", "random"):
+            clock = parse_clock("fixed:120") if graph_kind == "measure" else None
+            eng = pyengine.Engine(g, seed=3, clock=clock, plugin_budget=None)
+            eng.set_mode(mode)
+            width, depth = eng.stage
+            worst, near = 0.0, 0
+            for _ in range(3000):  # 5 minutes, every 0.1 s
+                snap = eng.step(10)
+                x, z = snap.root[0], snap.root[2]
+                past = float(np.hypot(max(abs(x) - width / 2, 0), max(abs(z) - depth / 2, 0)))
+                worst = max(worst, past)
+                near += abs(x) > width / 2 - 1.0 or abs(z) > depth / 2 - 1.0
+            assert worst <= STAGE_TOLERANCE + 1e-6, f"{mode}: {worst:.3f} m past the edge"
+            assert snap.off_stage[1] == pytest.approx(worst, abs=0.05)
+            if mode == "runaway":
+                assert near > 1000  # it did press on the edges: the guard held it
+    finally:
+        unregister_mode("runaway")
+
+
+def test_the_demo_with_a_beat_clock_stays_on_the_stage(tmp_path: Path) -> None:
+    # The first rehearsal's defect, as a user meets it: `duet demo --clock fixed:120` (a
+    # measure-synchronous graph, phase-locked, avoid, the replayed performer walking) had the
+    # root past the stage's edge 44% of the first 20 s, up to 0.90 m. The recording is what
+    # was shown.
+    import subprocess
+    import sys
+
+    from pyengine._core import STAGE_TOLERANCE
+
+    take = tmp_path / "demo.bvh"
+    argv = ["demo", "--clock", "fixed:120", "--seconds", "20", "--frontend", "none", "-q"]
+    out = subprocess.run(
+        [sys.executable, "-m", "pyengine", *argv, "--record", str(take)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    root = pyengine.load_bvh(take).global_positions()[:, 0]
+    width, depth = DEFAULT_STAGE
+    past = np.hypot(
+        np.maximum(np.abs(root[:, 0]) - width / 2, 0), np.maximum(np.abs(root[:, 2]) - depth / 2, 0)
+    )
+    assert len(root) > 1500
+    assert past.max() <= STAGE_TOLERANCE + 1e-4, f"{past.max():.2f} m past the edge"

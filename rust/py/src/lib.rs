@@ -63,6 +63,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("STAGE_SIDE_RANGE", duet_core::sim::Stage::SIDE_RANGE)?;
     m.add("START_REACH", duet_core::sim::Stage::START_REACH)?;
     m.add("MAX_DANCERS", duet_core::sim::MAX_DANCERS)?;
+    m.add("STAGE_TOLERANCE", duet_core::sim::STAGE_TOLERANCE)?;
+    m.add("STAGE_GUARD_INSET", duet_core::sim::GUARD_INSET)?;
     m.add("FRAME_TIME_RANGE", duet_core::motion::FRAME_TIME_RANGE)?;
     m.add("WORK_BUDGET", duet_core::sim::WORK_BUDGET)?;
     m.add(

@@ -626,6 +626,13 @@ impl PySim {
         (s[0], s[1])
     }
 
+    /// How the stage is kept: `(meters past its edge now, the most ever, seconds past it)`,
+    /// read from the root shown at each tick.
+    #[getter]
+    fn off_stage(&self) -> (f64, f64, f64) {
+        self.inner.off_stage()
+    }
+
     /// Per leg of the graph, whether its foot is held now.
     #[getter]
     fn feet_locked(&self) -> Vec<bool> {

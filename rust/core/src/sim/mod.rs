@@ -32,6 +32,7 @@ mod partner;
 mod random;
 mod seek;
 mod steer;
+pub use steer::{GUARD_INSET, STAGE_TOLERANCE};
 mod styles;
 pub use styles::{Recognised, SWITCH_AFTER};
 pub mod warp;
@@ -300,6 +301,12 @@ pub struct Sim {
     path_root: [f64; 2],
     /// How fast the path slides now, m/s on the floor (see `steer.rs`).
     slide: [f64; 2],
+    /// How fast the moves alone carry the path now, m/s on the floor (what the stage guard
+    /// must cancel near an edge).
+    moves_velocity: [f64; 2],
+    /// The stage kept: `[past the edge now, most ever, seconds past it]`, meters and seconds,
+    /// read from the root shown.
+    off_stage: [f64; 3],
     /// The transform's translation when the current edge was committed: what it has slid
     /// since is added to the commitment.
     committed_at: [f64; 2],
@@ -419,6 +426,8 @@ impl Sim {
             near: Vec::new(),
             path_root: [0.0; 2],
             slide: [0.0; 2],
+            moves_velocity: [0.0; 2],
+            off_stage: [0.0; 3],
             committed_at: [0.0; 2],
             crowd: Vec::new(),
         };
@@ -493,8 +502,31 @@ impl Sim {
         let mut local = self.graph.edge_pose(e, f);
         let carrier = self.graph.carrier();
         carrier.transform(&mut local, &self.transform);
-        let (at, _) = carrier.world(&local);
-        self.path_root = [at.x.into(), at.z.into()];
+        let (mut at, _) = carrier.world(&local);
+        let (hw, hd) = (
+            self.stage.width / 2.0 + steer::STAGE_TOLERANCE,
+            self.stage.depth / 2.0 + steer::STAGE_TOLERANCE,
+        );
+        let (x, z) = (f64::from(at.x), f64::from(at.z));
+        if x.abs() > hw || z.abs() > hd {
+            let (cx, cz) = (x.clamp(-hw, hw), z.clamp(-hd, hd));
+            // The last resort of the stage guarantee: the path moved back to the line.
+            self.transform.x0 += cx - x;
+            self.transform.z0 += cz - z;
+            local = self.graph.edge_pose(e, f);
+            carrier.transform(&mut local, &self.transform);
+            at = carrier.world(&local).0;
+        }
+        let root = [f64::from(at.x), f64::from(at.z)];
+        let dt = self.graph.frame_time / self.lock.rate.max(1e-3);
+        // The moves' own floor velocity: the path's step less what the slide added (none
+        // across a jump: the start, a placement, an edge that begins elsewhere).
+        let v = [
+            (root[0] - self.path_root[0]) / dt - self.slide[0],
+            (root[1] - self.path_root[1]) / dt - self.slide[1],
+        ];
+        self.moves_velocity = if len2(v[0], v[1]) < 10.0 { v } else { [0.0; 2] };
+        self.path_root = root;
         if self.turn != 0.0 {
             carrier.transform(
                 &mut local,
@@ -510,6 +542,13 @@ impl Sim {
             positions,
             rotations,
         };
+    }
+
+    /// How the stage is kept: `(meters past its edge now, the most ever, seconds spent past
+    /// it)`, from the root shown at each tick.
+    #[must_use]
+    pub fn off_stage(&self) -> (f64, f64, f64) {
+        (self.off_stage[0], self.off_stage[1], self.off_stage[2])
     }
 
     /// The graph.
@@ -1030,6 +1069,12 @@ impl Sim {
     fn finish_tick(&mut self) {
         self.tick += 1;
         self.in_tick = false;
+        let past = self.stage.excess(self.head.root.x, self.head.root.z);
+        self.off_stage[0] = past;
+        self.off_stage[1] = self.off_stage[1].max(past);
+        if past > 0.0 {
+            self.off_stage[2] += self.graph.frame_time;
+        }
         self.update_arrival();
         self.between = (self.lag > 0.0).then(|| interpolate(&self.prev, &self.head, self.lag));
     }

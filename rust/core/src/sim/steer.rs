@@ -48,6 +48,20 @@ const BAND_RAMP: f64 = 0.5;
 /// Faster than any dancer's root moves, m/s, its moves and slide together: others farther
 /// than this can reach are not sensed.
 const FASTEST: f64 = 4.0;
+/// Meters inside each stage edge from which every mode's path is held in (see
+/// [`Sim::guarded`]): the stage guard, which keeps a dancer on the stage whatever its moves.
+pub const GUARD_INSET: f64 = 0.4;
+/// The guard's pull back in, m/s, at [`GUARD_INSET`] past its line (twice at the edge).
+const GUARD_PULL: f64 = 0.4;
+/// The fastest the guard slides, m/s: faster than any captured root travels out.
+const GUARD_SPEED: f64 = 3.0;
+/// How fast the guard's slide may change, m/s²: it must stop a dancer running out within the
+/// inset (3 m/s² stops 1.5 m/s in 0.38 m).
+const GUARD_ACCEL: f64 = 6.0;
+/// How far past the edge the root may ever be, meters: the last resort, should the slide
+/// not have stopped it (the path is moved back on the frame it would cross).
+pub const STAGE_TOLERANCE: f64 = 0.05;
+
 /// Seconds the others' slides are extrapolated when they plan against a commitment: about
 /// how long a slide lasts before the threat has passed (8 dancers kept apart 99.1-99.8% of
 /// 10 minutes; 97.8-98.7% with the slide so far alone).
@@ -202,13 +216,39 @@ impl Sim {
         goal
     }
 
+    /// The slide's goal with the stage's edges kept, for every mode: within [`GUARD_INSET`]
+    /// of an edge, the part of the moves (and of the goal) that heads out is cancelled and the
+    /// path pulled back in, harder the nearer the edge (`true` while it acts).
+    fn guarded(&self, mut goal: [f64; 2]) -> ([f64; 2], bool) {
+        let me = self.path_root;
+        let half = [self.stage.width / 2.0, self.stage.depth / 2.0];
+        let mut acting = false;
+        for axis in 0..2 {
+            let side = me[axis].signum();
+            let into = me[axis].abs() - (half[axis] - GUARD_INSET);
+            if into <= 0.0 {
+                continue;
+            }
+            // Outward speed of the moves and of the goal on this axis, and the pull back in.
+            let moves_out = (self.moves_velocity[axis] * side).max(0.0);
+            let pull = GUARD_PULL * (into / GUARD_INSET).min(2.0);
+            let want = -(moves_out + pull).min(GUARD_SPEED);
+            if goal[axis] * side > want {
+                goal[axis] = want * side;
+                acting = true;
+            }
+        }
+        (goal, acting)
+    }
+
     /// Advance the slide by one frame of `seconds` and move the path by it.
     pub(super) fn slide_frame(&mut self, seconds: f64) {
-        let goal = self.slide_goal();
+        let (goal, guarding) = self.guarded(self.slide_goal());
         let d = [goal[0] - self.slide[0], goal[1] - self.slide[1]];
         let l = len2(d[0], d[1]);
-        let k = if l > ACCEL * seconds {
-            ACCEL * seconds / l
+        let accel = if guarding { GUARD_ACCEL } else { ACCEL };
+        let k = if l > accel * seconds {
+            accel * seconds / l
         } else {
             1.0
         };
