@@ -105,6 +105,8 @@ def render(
         (f"{state}  ", "bold red" if tel.paused else "bold green"),
         f"tick {snap.tick}  t {snap.time:7.2f} s  ",
         (f"{tel.actual_rate:5.1f}/{tel.target_rate:g} Hz", "cyan"),
+        # First where nobody can miss it: the map only loses the dancer.
+        (f"  OFF STAGE {snap.off_stage[0]:.2f} m", "bold red") if snap.off_stage[0] > 0 else "",
         f"  {connection}" if connection else "",
     )
     head.truncate(width, overflow="ellipsis")
@@ -144,19 +146,16 @@ def render(
         if c.loudness is not None:
             walk.add_row("music", f"{c.loudness:.0f} dBFS  {c.onset_rate or 0.0:.1f} onsets/s")
     slide = math.hypot(*snap.slide)
-    past, worst, seconds = snap.off_stage
+    _, worst, seconds = snap.off_stage
     walk.add_row(
         "dancer",
         Text.assemble(
             f"{_xz(snap.root)}  heading {math.degrees(snap.heading):+5.0f}°",
             (f"  sliding {slide:.2f} m/s", "yellow") if slide >= SLIDING else "",
-            (f"  OFF STAGE {past:.2f} m", "bold red") if past > 0 else "",
         ),
     )
     if seconds > 0:
-        walk.add_row(
-            "off stage", Text(f"{seconds:.1f} s in all, at most {worst:.2f} m past the edge", "red")
-        )
+        walk.add_row("off stage", Text(f"{seconds:.1f} s, at most {worst:.2f} m past", "red"))
     if snap.performer is not None:
         p = snap.performer
         dist = math.dist((snap.root[0], snap.root[2]), p.position)

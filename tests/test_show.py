@@ -127,6 +127,26 @@ def test_the_monitor_shows_the_walk_in_80_by_24(graph: pyengine.MotionGraph) -> 
     assert (where["X"][0] < where["P"][0]) == (s.performer.position[1] > -2.0)
 
 
+def test_the_monitor_warns_while_the_dancer_is_off_the_stage(
+    graph: pyengine.MotionGraph,
+) -> None:
+    # The map just lost the D and nothing warned. (The core keeps the root within 0.05 m of
+    # the stage: here a snapshot says more, as a remote engine might.)
+    import dataclasses
+
+    s = walked(graph).snapshot
+    assert s.off_stage == (0.0, 0.0, 0.0)
+    calm = screen(s, telemetry(), 80, 30)
+    assert "OFF STAGE" not in calm
+    assert "off stage" not in calm
+    off = dataclasses.replace(s, root=(4.3, 0.9, 0.0), off_stage=(0.3, 0.45, 2.5))
+    text = screen(off, telemetry(), 80, 30)
+    assert "OFF STAGE 0.30 m" in text
+    assert "2.5 s, at most 0.45 m past" in text
+    back, _ = decode(encode(off, telemetry()))
+    assert back.off_stage == (0.3, 0.45, 2.5)  # on the wire by the derived codec
+
+
 def test_the_monitor_degrades_in_a_small_terminal(graph: pyengine.MotionGraph) -> None:
     s = walked(graph).snapshot
     text = screen(s, telemetry(paused=True), 40, 12)
