@@ -358,6 +358,10 @@ class Engine(Paced):
         self.paused = False
         """While True, `run` does not advance (and no debt builds up); `step` still does."""
         size = _core.DEFAULT_STAGE if stage is None else stage
+        whole = not isinstance(seed, bool) and isinstance(seed, numbers.Integral)
+        if not whole or not 0 <= int(seed) < 2**64:
+            raise ValueError(f"the seed is a whole number from 0 to 2**64 - 1, not {seed!r}")
+        seed = self.seed = int(seed)
         self._sim = Sim(graph, seed, (float(size[0]), float(size[1])), start)
         self._sim.foot_lock = foot_lock
         self._sim.warp_band = warp_band

@@ -182,10 +182,21 @@ def osc_name(name: str) -> str:
 
 
 def parse_target(text: str, default_port: int | None = None) -> tuple[str, int]:
-    """``HOST:PORT`` (or ``HOST`` with a default port) as ``(host, port)``, or ValueError."""
-    host, sep, port = text.rpartition(":")
-    if not sep:
-        host, port = text, ""
+    """``HOST:PORT`` (or ``HOST`` with a default port) as ``(host, port)``, or ValueError;
+    an IPv6 host is written in brackets with a port (``[::1]:9000``) or bare without
+    (``::1``)."""
+    t = text.strip()
+    if t.startswith("["):
+        host, close, rest = t[1:].partition("]")
+        if not close or (rest and not rest.startswith(":")):
+            raise ValueError(f"{text!r}: expected [IPv6]:PORT")
+        port = rest[1:]
+    elif t.count(":") > 1:
+        host, port = t, ""  # a bare IPv6 address: no port in it
+    else:
+        host, sep, port = t.rpartition(":")
+        if not sep:
+            host, port = t, ""
     if not port and default_port is not None:
         port = str(default_port)
     try:

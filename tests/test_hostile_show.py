@@ -578,3 +578,111 @@ def test_a_build_checks_where_it_writes_before_the_work(
     assert "does not exist" in capsys.readouterr().err
     assert main(["build", "-q", "-o", str(tmp_path)]) == 1
     assert "it is a folder" in capsys.readouterr().err
+
+
+# -- Smaller defects -------------------------------------------------------------------------
+
+
+def test_ipv6_hosts_are_split_right() -> None:
+    from pyengine.outputs import parse_target
+
+    assert parse_target("[::1]:9000") == ("::1", 9000)
+    assert parse_target("::1", 39539) == ("::1", 39539)
+    assert parse_target("fe80::1%eth0", 7) == ("fe80::1%eth0", 7)
+    assert parse_target("10.0.0.5:9000") == ("10.0.0.5", 9000)
+    for bad in ("[::1", "[::1]9000", "[::1]:0", "host:99999"):
+        with pytest.raises(ValueError, match="expected"):
+            parse_target(bad, 9000)
+
+
+def test_vmc_ports_counted_up_never_pass_65535(capsys: pytest.CaptureFixture[str]) -> None:
+    from pyengine.cli import main
+
+    argv = ["run", "--no-publish", "-q", "--seconds", "0.1", "--frontend", "none"]
+    assert main([*argv, "--dancers", "3", "--vmc", "127.0.0.1:65534"]) == 1
+    assert "3 dancers take ports 65534 to 65536, past 65535" in capsys.readouterr().err
+
+
+def test_keys_stay_in_their_folder_and_clients_can_be_added(tmp_path: Path) -> None:
+    from pyengine.show.keys import KeysError, load_client_keys, load_server_keys, make_keys
+
+    keys = tmp_path / "keys"
+    for name in ("../../x", "../server", "a/b", "", "x" * 65):
+        with pytest.raises(KeysError, match="client name"):
+            make_keys(keys, (name,))
+    assert not (tmp_path / "x.key").exists()
+    make_keys(keys, ("client",))
+    server = load_server_keys(keys)
+    # A frontend added later: the engine's keys stay, the new client is authorized.
+    written = make_keys(keys, ("lights",))
+    assert sorted(p.name for p in written) == ["lights.key", "lights.key", "lights.key_secret"]
+    assert load_server_keys(keys).public == server.public
+    assert load_client_keys(keys, "lights").server == server.public
+    with pytest.raises(KeysError, match="never overwritten"):
+        make_keys(keys, ("lights",))
+
+
+@pytest.mark.parametrize(
+    ("setup", "said"),
+    [
+        ("[natnet]\ncommand_port = 70000\n", "command_port = 70000: 1 to 65535"),
+        ("[natnet]\ndata_port = 0\n", "data_port = 0: 1 to 65535"),
+        ("[engine]\nseed = -1\n", "seed = -1: 0 to"),
+        ("[engine]\nseed = 9223372036854775807\n[stage]\nwidth = 1e308\n", "width is 1e308"),
+        ("[modes.avoidd]\nmin_distance = 1.0\n", "[modes.avoidd] is no mode"),
+        ("[engine]\nstart = [nan, 0, 0]\n", "must be finite"),
+        ("[engine]\nstart = [0, 0, inf]\n", "must be finite"),
+    ],
+)
+def test_setup_files_out_of_range_are_one_line(
+    setup: str, said: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pyengine.cli import main
+
+    f = tmp_path / "setup.toml"
+    f.write_text(setup)
+    argv = ["run", "--config", str(f), "--no-publish", "-q", "--seconds", "0.1"]
+    assert main([*argv, "--frontend", "none"]) == 1
+    err = capsys.readouterr().err
+    assert said in err
+    assert "internal error" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_seeds_out_of_range_are_refused(graph: pyengine.MotionGraph) -> None:
+    for bad in (-1, 2**64, 1.5, True):
+        with pytest.raises(ValueError, match="the seed is a whole number"):
+            pyengine.Engine(graph, seed=bad)  # type: ignore[arg-type]
+    assert pyengine.Engine(graph, seed=np.int64(5)).seed == 5
+
+
+def test_a_show_with_a_performer_keeps_clear_by_default(capsys: pytest.CaptureFixture[str]) -> None:
+    from pyengine.cli import build_parser
+
+    helps = build_parser().format_help()
+    assert "COMMAND" in helps
+    p = build_parser()
+    run = next(a for a in p._actions if a.dest == "command").choices["run"]  # type: ignore[union-attr]
+    mode = next(a for a in run._actions if a.dest == "mode")
+    assert "avoid with a performer" in (mode.help or "")
+
+
+def test_ctrl_c_ends_a_show_with_exit_code_130(tmp_path: Path) -> None:
+    import time
+
+    argv = ["run", "--no-publish", "-q", "--frontend", "none", "--record", str(tmp_path / "t.bvh")]
+    p = subprocess.Popen(
+        [sys.executable, "-m", "pyengine", *argv], stderr=subprocess.PIPE, text=True
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (tmp_path / "t.bvh").exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.0)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, err  # it said 0
+    assert "recorded" in err

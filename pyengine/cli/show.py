@@ -3,7 +3,6 @@ the frontends that watch it."""
 
 from __future__ import annotations
 
-import contextlib
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -163,6 +162,14 @@ def _ensemble(
     ``[engine]`` settings for what a dancer does not say)."""
     from pyengine.engine import Engine
     from pyengine.ensemble import Ensemble, dancer_names, starts
+    from pyengine.modes import available_modes
+
+    performer = bool(getattr(args, "replay", None) or args.natnet or cfg.natnet)
+    unknown = sorted(set(cfg.modes) - set(available_modes()))
+    if unknown:
+        # A misspelt [modes.avoidd] was silently ignored: its parameters never applied.
+        known = ", ".join(available_modes())
+        raise ValueError(f"{cfg.source}: [modes.{unknown[0]}] is no mode; the modes: {known}")
     from pyengine.show.config import parse_colour
 
     n = args.dancers or len(cfg.dancers) or int(cfg.engine.get("dancers", 1))
@@ -214,7 +221,10 @@ def _ensemble(
         ensemble.clock = parse_clock(str(clock_spec))
     for engine, spec in zip(engines, specs, strict=True):
         mode = (
-            args.mode or spec.get("mode") or cfg.engine.get("mode", "avoid" if demo else "random")
+            args.mode
+            or spec.get("mode")
+            # A show with a performer keeps clear of them unless told otherwise.
+            or cfg.engine.get("mode", "avoid" if demo or performer else "random")
         )
         params = dict(cfg.modes.get(mode, {}))
         params.update(spec.get("params", {}))
@@ -257,6 +267,11 @@ def _outputs(
     out: list[Output] = [OscOutput(*parse_target(t), names) for t in osc]
     for t in vmc:
         host, port = parse_target(t, VMC_PORT)
+        if port + len(dancers) - 1 > 65535:
+            raise ValueError(
+                f"--vmc {t}: {len(dancers)} dancers take ports {port} to "
+                f"{port + len(dancers) - 1}, past 65535: give a lower port"
+            )
         out += [
             OscOutput(host, port + i, names, dancer=d, scheme="vmc", parents=parents, bones=bones)
             for i, d in enumerate(dancers)
@@ -358,6 +373,7 @@ def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
             show.run(seconds)
         except KeyboardInterrupt:
             print("duet: stopped", file=sys.stderr)
+            return 130  # as the README says of Ctrl-C
         return 0
     from frontends import monitor
 
@@ -375,6 +391,7 @@ def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
 
     worker = threading.Thread(target=engine, name="duet-engine", daemon=True)
     worker.start()
+    code = 0
     try:
         if args.frontend == "monitor":
             monitor.run(
@@ -400,13 +417,13 @@ def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
                 while worker.is_alive():
                     worker.join(timeout=0.2)
     except KeyboardInterrupt:
-        pass
+        code = 130
     finally:
         show.stop()
         worker.join(timeout=5.0)
     if failure:
         raise failure[0]
-    return 0
+    return code
 
 
 def _graphical(
@@ -442,9 +459,12 @@ def _cmd_view(args: argparse.Namespace) -> int:
         from frontends.window import check_display
 
         check_display()
-    with _attach(args) as remote, contextlib.suppress(KeyboardInterrupt):
-        # The stage comes with every snapshot: the view draws the engine's own.
-        _graphical(args.command, lambda: remote.latest(wait=0.0), remote.request, args)
+    with _attach(args) as remote:
+        try:
+            # The stage comes with every snapshot: the view draws the engine's own.
+            _graphical(args.command, lambda: remote.latest(wait=0.0), remote.request, args)
+        except KeyboardInterrupt:
+            return 130
     return 0
 
 
@@ -501,20 +521,26 @@ def _link(remote: RemoteEngine) -> str:
 def _cmd_monitor(args: argparse.Namespace) -> int:
     from frontends import monitor
 
-    with _attach(args) as remote, contextlib.suppress(KeyboardInterrupt):
-        monitor.run(
-            lambda: remote.latest(wait=0.0),
-            seconds=args.seconds,
-            refresh=args.refresh,
-            connection=lambda: _link(remote),
-        )
+    with _attach(args) as remote:
+        try:
+            monitor.run(
+                lambda: remote.latest(wait=0.0),
+                seconds=args.seconds,
+                refresh=args.refresh,
+                connection=lambda: _link(remote),
+            )
+        except KeyboardInterrupt:
+            return 130
     return 0
 
 
 def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
     p.add_argument("--config", type=Path, help="stage setup file (TOML); options override it")
     p.add_argument(
-        "--mode", help=f"behaviour mode (built in: {', '.join(BUILTIN)}; or a plugin's name)"
+        "--mode",
+        help=f"behaviour mode (built in: {', '.join(BUILTIN)}; or a plugin's name; default: "
+        "the setup file's, else avoid with a performer (--natnet, --replay, duet demo), "
+        "random without)",
     )
     p.add_argument(
         "--param",
@@ -530,7 +556,7 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         metavar="W,D",
         help=f"stage width and depth, meters (default {DEFAULT_STAGE[0]:g},{DEFAULT_STAGE[1]:g})",
     )
-    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--seed", type=int_in(0, 2**63 - 1), help="random seed (default 0)")
     p.add_argument(
         "--dancers",
         type=int_in(1, MAX_DANCERS),

@@ -123,6 +123,15 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
 }
 
 
+_RANGES: dict[str, tuple[int, int]] = {
+    "command_port": (1, 65535),
+    "data_port": (1, 65535),
+    "natnet_data_port": (1, 65535),
+    "seed": (0, 2**63 - 1),
+}
+"""Whole-number keys (in any table) and the values they may take."""
+
+
 class ConfigError(ValueError):
     """A setup file that cannot be used: names the file and the key."""
 
@@ -194,6 +203,9 @@ def _check(
             raise ConfigError(f"{p}: unknown key {key!r} in {where} (known: {', '.join(schema)})")
         if not isinstance(value, want) or (want is int and isinstance(value, bool)):
             raise ConfigError(f"{p}: {where} {key} = {value!r} has the wrong type")
+        lo, hi = _RANGES.get(key, (0, -1))
+        if isinstance(value, int) and lo <= hi and not lo <= value <= hi:
+            raise ConfigError(f"{p}: {where} {key} = {value}: {lo} to {hi}")
 
 
 def _numbers(p: Path, where: str, key: str, v: Any, n: int) -> None:

@@ -16,6 +16,7 @@ The engine loads the first and the last (`load_server_keys`); a frontend the two
 from __future__ import annotations
 
 import ipaddress
+import re
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,16 +54,23 @@ class ClientKeys:
 
 
 def make_keys(folder: str | Path, clients: tuple[str, ...] = (CLIENT,)) -> list[Path]:
-    """Write a server key pair and one key pair per client name into ``folder``, authorizing
-    each client; refuses to overwrite existing keys. Returns the files written."""
+    """Write a server key pair (unless ``folder`` has one) and one key pair per client name
+    into ``folder``, authorizing each client; refuses to overwrite existing keys and names
+    that are not plain file names. Returns the files written."""
     d = Path(folder)
-    names = (SERVER, *clients)
+    for name in clients:
+        # A name is a file name in the folder, never a path out of it.
+        if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", name):
+            raise KeysError(f"client name {name[:80]!r}: use 1 to 64 letters, digits, '_' or '-'")
+    if len(set(clients)) != len(clients) or SERVER in clients or not clients:
+        raise KeysError(f"client names must be distinct and not {SERVER!r}: {clients}")
+    # A folder that has the engine's keys already gets the new clients only.
+    have_server = all((d / f"{SERVER}{x}").exists() for x in (".key", ".key_secret"))
+    names = clients if have_server else (SERVER, *clients)
     for name in names:
         for suffix in (".key", ".key_secret"):
             if (d / f"{name}{suffix}").exists():
                 raise KeysError(f"{d / (name + suffix)} exists: keys are never overwritten")
-    if len(set(clients)) != len(clients) or SERVER in clients or not clients:
-        raise KeysError(f"client names must be distinct and not {SERVER!r}: {clients}")
     (d / AUTHORIZED).mkdir(parents=True, exist_ok=True)
     written = []
     for name in names:
