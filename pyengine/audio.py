@@ -80,9 +80,16 @@ def _aubio() -> Any:
     return aubio
 
 
+MIN_CLOCK_SECONDS = 2.0
+"""The shortest WAV file a clock plays: a beat or two at the slowest tempo it hears."""
+
+
 def read_wav(path: str | Path) -> tuple[npt.NDArray[np.float32], int]:
     """The samples of a PCM WAV file, mixed to mono, as float32 in -1..1, and its rate."""
     p = Path(path)
+    if p.exists() and not p.is_file():
+        # A FIFO or a device would block the show's start waiting for a writer.
+        raise ClockError(f"{p}: not a regular file")
     try:
         with wave.open(str(p), "rb") as w:
             channels, width, rate = w.getnchannels(), w.getsampwidth(), w.getframerate()
@@ -399,6 +406,12 @@ class AudioFileClock(BeatClock):
     def __init__(self, path: str | Path, beats_per_measure: int = 4, loop: bool = True) -> None:
         self.path = Path(path)
         self.samples, self.samplerate = read_wav(self.path)
+        if len(self.samples) < MIN_CLOCK_SECONDS * self.samplerate:
+            # No tempo is heard in less (and a loop of a few samples costs a Python loop each).
+            raise ClockError(
+                f"{self.path}: {len(self.samples) / self.samplerate:.3g} s of audio; a clock "
+                f"needs at least {MIN_CLOCK_SECONDS:g} s"
+            )
         self.loop = loop
         self.tracker = BeatTracker(self.samplerate, beats_per_measure)
         self.start: float | None = None

@@ -686,3 +686,18 @@ def test_ctrl_c_ends_a_show_with_exit_code_130(tmp_path: Path) -> None:
             p.kill()
     assert p.returncode == 130, err  # it said 0
     assert "recorded" in err
+
+
+def test_a_wav_clock_refuses_a_fifo_and_a_file_too_short_to_hear(tmp_path: Path) -> None:
+    from pyengine.audio import MIN_CLOCK_SECONDS, AudioFileClock, write_wav
+    from pyengine.clock import ClockError, parse_clock
+
+    fifo = tmp_path / "music.wav"
+    os.mkfifo(fifo)
+    # Opening the FIFO blocked the show's start.
+    with pytest.raises(ClockError, match="not a regular file"):
+        parse_clock(f"audio:{fifo}")
+    one = tmp_path / "one.wav"
+    write_wav(one, np.zeros(1), 44100)  # one sample slowed the show to 11 ticks a second
+    with pytest.raises(ClockError, match=f"needs at least {MIN_CLOCK_SECONDS:g} s"):
+        AudioFileClock(one)
