@@ -15,7 +15,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pyengine._core import (
     FRAME_TIME_RANGE,
@@ -42,6 +42,48 @@ def parse_unit(unit: str) -> tuple[str, float]:
         return unit_to_meters(unit)
     except ValueError as e:
         raise DatabaseError(str(e)) from None
+
+
+_MANIFEST: dict[str, dict[str, tuple[type, ...]]] = {
+    "database": {"frame_rate": (int, float), "rename": (dict,), "root": (str,)},
+    "clip": {
+        "file": (str,),
+        "name": (str,),
+        "unit": (str, int, float),
+        "bpm": (int, float),
+        "beats_per_measure": (int,),
+        "first_downbeat": (int, float),
+        "style": (object,),  # checked with its own message below
+    },
+}
+"""A manifest's tables and the keys each may hold, with their types."""
+
+
+def _check_manifest(p: Path, doc: dict[str, Any]) -> None:
+    """DatabaseError naming the file, the table and the key for an unknown table or key (a
+    misspelt ``bmp`` was ignored) or a value of the wrong type."""
+    for section, body in doc.items():
+        keys = _MANIFEST.get(section)
+        if keys is None:
+            raise DatabaseError(
+                f"{p}: unknown table [{section}] (a manifest has [database] and [[clip]])"
+            )
+        tables = body if section == "clip" else [body]
+        if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
+            raise DatabaseError(f"{p}: [{section}] is not a table")
+        for k, table in enumerate(tables):
+            where = f"[[clip]] number {k + 1}" if section == "clip" else f"[{section}]"
+            for key, value in table.items():
+                want = keys.get(key)
+                if want is None:
+                    raise DatabaseError(
+                        f"{p}: {where}: unknown key {key!r} (known: {', '.join(keys)})"
+                    )
+                if isinstance(value, bool) or not isinstance(value, want):
+                    raise DatabaseError(f"{p}: {where}: {key} = {value!r} has the wrong type")
+            renames = table.get("rename", {}) if section == "database" else {}
+            if not all(isinstance(v, str) for v in renames.values()):
+                raise DatabaseError(f"{p}: [database] rename maps joint names to joint names")
 
 
 @dataclass(frozen=True, slots=True)
@@ -230,7 +272,14 @@ class Database:
         converted = m.scaled(factor) if factor != 1.0 else m
         if self._reference is None:
             self._reference = converted
-        elif not converted.same_skeleton_layout(self._reference):
+        missing = sorted(set(self._rename.values()) - set(self._reference.joint_names))
+        if missing:
+            # A rename to a joint the skeleton does not have maps nothing: a typo.
+            raise DatabaseError(
+                f"rename to {missing[0]!r}: the reference skeleton ({self._reference.source}) "
+                "has no such joint"
+            )
+        if not converted.same_skeleton_layout(self._reference):
             try:
                 converted = converted.conformed(self._reference, self._rename)
             except SkeletonError as e:
@@ -291,6 +340,7 @@ class Database:
             doc = tomllib.loads(p.read_text(encoding="utf-8"))
         except tomllib.TOMLDecodeError as e:
             raise DatabaseError(f"{p}: not a valid TOML manifest: {e}") from e
+        _check_manifest(p, doc)
         head = doc.get("database", {})
         rate = head.get("frame_rate")
         lo, hi = FRAME_TIME_RANGE

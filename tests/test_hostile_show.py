@@ -701,3 +701,27 @@ def test_a_wav_clock_refuses_a_fifo_and_a_file_too_short_to_hear(tmp_path: Path)
     write_wav(one, np.zeros(1), 44100)  # one sample slowed the show to 11 ticks a second
     with pytest.raises(ClockError, match=f"needs at least {MIN_CLOCK_SECONDS:g} s"):
         AudioFileClock(one)
+
+
+@pytest.mark.parametrize(
+    ("manifest", "said"),
+    [
+        ('[[clip]]\nfile = "F"\nbmp = 120\n', "[[clip]] number 1: unknown key 'bmp'"),
+        ('[databse]\nframe_rate = 60\n[[clip]]\nfile = "F"\n', "unknown table [databse]"),
+        ('[[clip]]\nfile = "F"\nbpm = "fast"\n', "bpm = 'fast' has the wrong type"),
+        ('[[clip]]\nfile = "F"\nbpm = 120\nbeats_per_measure = 3.7\n', "beats_per_measure = 3.7"),
+        ("[[clip]]\nfile = 3\n", "file = 3 has the wrong type"),
+        ('[database]\nrename = { Hip = "Nowhere" }\n[[clip]]\nfile = "F"\n', "'Nowhere'"),
+    ],
+)
+def test_manifests_with_a_wrong_key_or_value_name_it(
+    manifest: str, said: str, tmp_path: Path
+) -> None:
+    from pyengine.database import DatabaseError
+
+    take = pyengine.default_data_dir() / "wander.bvh"
+    f = tmp_path / "manifest.toml"
+    f.write_text(manifest.replace('"F"', repr(str(take)).replace("'", '"')))
+    with pytest.raises(DatabaseError, match=r"manifest\.toml|Nowhere") as info:
+        pyengine.Database.load(f)
+    assert said in str(info.value)
