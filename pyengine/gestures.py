@@ -193,7 +193,10 @@ def record_from_motion(
 ) -> GestureRecording:
     """The recording of seconds ``start`` to ``end`` of a take."""
     ft = motion.frame_time
-    a, b = round(start / ft), round(end / ft) + 1
+    if not (math.isfinite(start) and math.isfinite(end)):
+        raise GestureError(f"{source or name}: seconds {start:g} to {end:g} are not finite")
+    inside = 0.0 <= start <= end <= motion.num_frames * ft
+    a, b = (round(start / ft), round(end / ft) + 1) if inside else (0, 0)
     if not (0 <= a < b <= motion.num_frames):
         raise GestureError(
             f"{source or name}: seconds {start:g} to {end:g} are not within the take's "

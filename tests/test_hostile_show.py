@@ -725,3 +725,26 @@ def test_manifests_with_a_wrong_key_or_value_name_it(
     with pytest.raises(DatabaseError, match=r"manifest\.toml|Nowhere") as info:
         pyengine.Database.load(f)
     assert said in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("extra", "said"),
+    [
+        (["--start", "1", "--end", "2", "--threshold", "-1"], "threshold"),
+        (["--start", "1", "--end", "1e308"], "not within the take"),
+        (["--start", "nan", "--end", "2"], "not finite"),
+    ],
+)
+def test_a_gesture_that_cannot_be_recorded_writes_nothing(
+    extra: list[str], said: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pyengine.cli import main
+
+    take = pyengine.default_data_dir() / "party.bvh"
+    out = tmp_path / "gestures"
+    argv = ["gesture", "record", "wave", "--bvh", str(take), "--out", str(out), *extra]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert said in err
+    assert "internal error" not in err
+    assert not out.exists() or not any(out.iterdir())  # it said so and wrote the file anyway

@@ -79,9 +79,9 @@ def _cmd_record(args: argparse.Namespace) -> int:
             rec = replace(rec, threshold=args.threshold)
     else:
         rec = _from_natnet(args)
+    t = rec.template()  # a threshold the core refuses is refused before anything is written
     args.out.mkdir(parents=True, exist_ok=True)
     path = rec.save(free_path(args.out, args.name))
-    t = rec.template()
     print(
         f"{path}: gesture {rec.name!r}, {t.duration:.2f} s of {len(rec.joint_names)} joints, "
         f"threshold {t.threshold:.3f} ({rec.source})"
