@@ -457,8 +457,11 @@ impl Sim {
             x0: at[0] - p.x,
             z0: at[1] - p.z,
         };
-        // A jump: no foot stays where it was.
+        // A jump: no foot stays where it was, and the path is where it was put (the stage
+        // guard brings a dancer placed in the wings on at its pace, not at once).
         self.feet.reset();
+        self.path_root = [at[0], at[1]];
+        self.moves_velocity = [0.0; 2];
         self.replay_frame();
         self.commit();
     }
@@ -508,7 +511,10 @@ impl Sim {
             self.stage.depth / 2.0 + steer::STAGE_TOLERANCE,
         );
         let (x, z) = (f64::from(at.x), f64::from(at.z));
-        if x.abs() > hw || z.abs() > hd {
+        let was_on = self.path_root[0].abs() <= hw && self.path_root[1].abs() <= hd;
+        if was_on && (x.abs() > hw || z.abs() > hd) {
+            // (A dancer that starts in the wings is brought on by the guard's slide, not
+            // moved there at once.)
             let (cx, cz) = (x.clamp(-hw, hw), z.clamp(-hd, hd));
             // The last resort of the stage guarantee: the path moved back to the line.
             self.transform.x0 += cx - x;

@@ -115,10 +115,11 @@ fn root(sim: &Sim) -> [f64; 2] {
 fn edges_compose_on_the_stage_without_a_jump() {
     // Start facing +X (heading pi/2): "forward" (+Z in the clip) walks along +X on stage.
     let g = graph(None);
+    // A stage big enough that its guard never acts: this is about edges composing.
     let mut sim = Sim::new(
         g,
         1,
-        Stage::default(),
+        Stage::new(20.0, 20.0).unwrap(),
         [-3.0, 1.0, std::f64::consts::FRAC_PI_2],
     )
     .unwrap();
@@ -146,7 +147,7 @@ fn edges_compose_on_the_stage_without_a_jump() {
             let step = ((now[0] - prev[0]).powi(2) + (now[1] - prev[1]).powi(2)).sqrt();
             assert!(
                 step < 1.5 * STEP,
-                "a jump of {step} m at tick {}",
+                "a jump of {step} m at tick {} from {prev:?} to {now:?}",
                 sim.tick()
             );
             prev = now;
