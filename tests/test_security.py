@@ -155,5 +155,9 @@ def test_duet_keys_makes_a_folder_the_engine_and_frontends_load(
     assert str(folder / "authorized" / "lights.key") in out
     load_server_keys(folder)
     assert load_client_keys(folder / "monitor.key_secret") == load_client_keys(folder, "monitor")
-    assert main(["keys", str(folder)]) == 1
+    assert main(["keys", str(folder), "--client", "monitor"]) == 1
     assert "never overwritten" in capsys.readouterr().err
+    # Another frontend joins the folder; the engine's keys stay as they were.
+    server = load_server_keys(folder).public
+    assert main(["keys", str(folder), "--client", "desk"]) == 0
+    assert load_client_keys(folder, "desk").server == server
