@@ -26,9 +26,10 @@ def grid_lines(side: float) -> list[float]:
     a positive finite number), so any stage is drawn in bounded time."""
     if not (math.isfinite(side) and side > 0):
         return []
-    step = 1.0
+    step, k = 1.0, 0
     while side / step > GRID_LINES:
-        step *= 2.5 if str(step).startswith("2") else 2.0
+        step *= (2.0, 2.5, 2.0)[k % 3]  # 1, 2, 5, 10, 20, 50 ... m
+        k += 1
     half = int(side / 2 // step)
     return [k * step for k in range(-half, half + 1)]
 

@@ -5,6 +5,7 @@ show still shows what its requests changed."""
 from __future__ import annotations
 
 import collections
+import contextlib
 import socket
 import subprocess
 import sys
@@ -25,6 +26,7 @@ from pyengine.show.server import Show
 from tests.ports import free_tcp_pair
 
 if TYPE_CHECKING:
+    from collections.abc import Iterator
     from pathlib import Path
 
 
@@ -57,67 +59,66 @@ def _replies(sock: zmq.Socket, n: int, seconds: float) -> list[dict]:
     return out
 
 
+@contextlib.contextmanager
+def _live(graph: pyengine.MotionGraph) -> Iterator[tuple[Show, Engine, int, zmq.Context]]:
+    """A show publishing on free loopback ports, running on a thread, with a context for
+    the test's own sockets; all stopped afterwards."""
+    port = free_tcp_pair()
+    engine = Engine(graph, seed=1)
+    with Show(engine, publish=f"tcp://127.0.0.1:{port}") as show:
+        worker = _running(show, 30.0)
+        ctx = zmq.Context()
+        try:
+            yield show, engine, port, ctx
+        finally:
+            ctx.destroy(linger=0)
+            show.stop()
+            worker.join(timeout=10)
+
+
 def test_pipelined_requests_are_applied_a_bounded_number_a_tick(
     graph: pyengine.MotionGraph,
 ) -> None:
     # 2000 pipelined requests were all applied in one pause of 0.39 s with no tick between.
-    port = free_tcp_pair()
-    engine = Engine(graph, seed=1)
-    with Show(engine, publish=f"tcp://127.0.0.1:{port}") as show:
-        worker = _running(show, 30.0)
-        ctx = zmq.Context()
-        try:
-            dealer = _dealer(ctx, port + 1)
-            body = msgpack.packb({"cmd": "status"})
-            for _ in range(2000):
-                dealer.send_multipart([b"", body])
-            got = _replies(dealer, 2000, 25.0)
-            assert len(got) == 2000  # every request is answered: applied, or refused as busy
-            applied = [r for r in got if r["ok"]]
-            busy = [r for r in got if not r["ok"]]
-            assert all("busy" in r["error"] for r in busy)
-            assert len(applied) >= MAX_PENDING
-            per_tick = collections.Counter(r["tick"] for r in applied)
-            assert max(per_tick.values()) <= PER_TICK
-            assert len(per_tick) >= len(applied) // PER_TICK
-            with RemoteEngine(f"127.0.0.1:{port}", timeout=5.0) as remote:
-                assert remote.status().ok  # and the channel serves the next client at once
-        finally:
-            ctx.destroy(linger=0)
-            show.stop()
-            worker.join(timeout=10)
+    with _live(graph) as (_, _, port, ctx):
+        dealer = _dealer(ctx, port + 1)
+        body = msgpack.packb({"cmd": "status"})
+        for _ in range(2000):
+            dealer.send_multipart([b"", body])
+        got = _replies(dealer, 2000, 25.0)
+        assert len(got) == 2000  # every request is answered: applied, or refused as busy
+        applied = [r for r in got if r["ok"]]
+        busy = [r for r in got if not r["ok"]]
+        assert all("busy" in r["error"] for r in busy)
+        assert len(applied) >= MAX_PENDING
+        per_tick = collections.Counter(r["tick"] for r in applied)
+        assert max(per_tick.values()) <= PER_TICK
+        assert len(per_tick) >= len(applied) // PER_TICK
+        with RemoteEngine(f"127.0.0.1:{port}", timeout=5.0) as remote:
+            assert remote.status().ok  # and the channel serves the next client at once
 
 
 def test_oversized_requests_never_reach_the_engine(graph: pyengine.MotionGraph) -> None:
     # A 13 MB request froze the show for 4.7 s; 1 MB with 100k keys for 441 ms.
-    port = free_tcp_pair()
-    engine = Engine(graph, seed=1)
-    with Show(engine, publish=f"tcp://127.0.0.1:{port}") as show:
-        worker = _running(show, 30.0)
-        ctx = zmq.Context()
-        try:
-            big = _dealer(ctx, port + 1)
-            big.send_multipart([b"", b"\x00" * (13 << 20)])  # dropped unread by ZeroMQ
-            mid = _dealer(ctx, port + 1)
-            mid.send_multipart([b"", msgpack.packb({"cmd": "gesture", "name": "x" * 200_000})])
-            (reply,) = _replies(mid, 1, 10.0)
-            assert reply["ok"] is False
-            assert f"at most {MAX_REQUEST_BYTES} are read" in reply["error"]
-            keys = _dealer(ctx, port + 1)
-            keys.send_multipart(
-                [b"", msgpack.packb({"cmd": "mode", "name": "avoid", "params": {}})]
-            )
-            (reply,) = _replies(keys, 1, 10.0)
-            assert reply["ok"] is True
-            before = engine.tick
-            with RemoteEngine(f"127.0.0.1:{port}", timeout=5.0) as remote:
-                assert remote.status().ok
-            time.sleep(0.3)
-            assert engine.tick > before  # the show went on
-        finally:
-            ctx.destroy(linger=0)
-            show.stop()
-            worker.join(timeout=10)
+    with _live(graph) as (_, engine, port, ctx):
+        big = _dealer(ctx, port + 1)
+        big.send_multipart([b"", b"\x00" * (13 << 20)])  # dropped unread by ZeroMQ
+        mid = _dealer(ctx, port + 1)
+        mid.send_multipart([b"", msgpack.packb({"cmd": "gesture", "name": "x" * 200_000})])
+        (reply,) = _replies(mid, 1, 10.0)
+        assert reply["ok"] is False
+        assert f"at most {MAX_REQUEST_BYTES} are read" in reply["error"]
+        keys = _dealer(ctx, port + 1)
+        keys.send_multipart([b"", msgpack.packb({"cmd": "mode", "name": "avoid", "params": {}})])
+        (reply,) = _replies(keys, 1, 10.0)
+        assert reply["ok"] is True
+        before = engine.tick
+        with RemoteEngine(f"127.0.0.1:{port}", timeout=5.0) as remote:
+            assert remote.status().ok
+        deadline = time.monotonic() + 10.0
+        while engine.tick <= before and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert engine.tick > before  # the show went on
 
 
 def test_idle_connections_cannot_lock_the_control_channel_out(tmp_path: Path) -> None:

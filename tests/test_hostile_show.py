@@ -656,15 +656,17 @@ def test_seeds_out_of_range_are_refused(graph: pyengine.MotionGraph) -> None:
     assert pyengine.Engine(graph, seed=np.int64(5)).seed == 5
 
 
-def test_a_show_with_a_performer_keeps_clear_by_default(capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_show_with_a_performer_keeps_clear_by_default() -> None:
+    # `duet run` defaulted to random, which ignores the performer.
     from pyengine.cli import build_parser
+    from pyengine.cli.show import _show
 
-    helps = build_parser().format_help()
-    assert "COMMAND" in helps
-    p = build_parser()
-    run = next(a for a in p._actions if a.dest == "command").choices["run"]  # type: ignore[union-attr]
-    mode = next(a for a in run._actions if a.dest == "mode")
-    assert "avoid with a performer" in (mode.help or "")
+    take = str(pyengine.default_data_dir() / "wander.bvh")
+    for extra, mode in ((["--replay", take], "avoid"), ([], "random")):
+        args = build_parser().parse_args(["run", "--no-publish", "-q", *extra])
+        show, _ = _show(args)
+        with show:
+            assert show.engine.mode == mode, extra
 
 
 def test_ctrl_c_ends_a_show_with_exit_code_130(tmp_path: Path) -> None:
