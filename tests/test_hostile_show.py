@@ -4,6 +4,7 @@ refused); each now gets a clear error and the show goes on."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -29,6 +30,7 @@ from pyengine.show.control import (
 from pyengine.show.server import Show
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
     from pathlib import Path
 
 
@@ -494,9 +496,11 @@ def test_natnet_out_on_the_inputs_stream_is_refused_at_start(
 # -- S9, S10: distributed builds that cannot reach a scheduler or ask for too many workers --
 
 
-def _listener(kind: str) -> tuple[object, int]:
+def _listener(kind: str) -> tuple[Callable[[], None], int]:
     """A loopback TCP server that is not a Dask scheduler: ``silent`` accepts and says
-    nothing, ``http`` answers every connection as a web server."""
+    nothing, ``http`` answers every connection as a web server. Returns a function that
+    closes it and every connection it accepted (one left to the collector is a warning
+    that fails whichever test happens to be running then)."""
     import socket
     import threading
 
@@ -515,8 +519,15 @@ def _listener(kind: str) -> tuple[object, int]:
                 conn.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: 2\r\n\r\nhi")
             held.append(conn)
 
+    def close() -> None:
+        with contextlib.suppress(OSError):
+            srv.shutdown(socket.SHUT_RDWR)  # wakes the accept (a bare close does not)
+        srv.close()
+        for conn in held:
+            conn.close()
+
     threading.Thread(target=serve, daemon=True).start()
-    return srv, int(srv.getsockname()[1])
+    return close, int(srv.getsockname()[1])
 
 
 @pytest.mark.parametrize("kind", ["silent", "http", "closed", "bad-host"])
@@ -530,9 +541,9 @@ def test_a_cluster_that_is_not_a_dask_scheduler_fails_within_seconds(
     from pyengine.cli import main
     from pyengine.distributed import CONNECT_TIMEOUT
 
-    srv: object = None
+    close: Callable[[], None] | None = None
     if kind in ("silent", "http"):
-        srv, port = _listener(kind)
+        close, port = _listener(kind)
         where = f"tcp://127.0.0.1:{port}"
     elif kind == "closed":
         with socket.socket() as s:
@@ -545,8 +556,8 @@ def test_a_cluster_that_is_not_a_dask_scheduler_fails_within_seconds(
     try:
         code = main(["build", "--cluster", where, "-q", "-o", str(tmp_path / "g.duetgraph")])
     finally:
-        if srv is not None:
-            srv.close()  # type: ignore[attr-defined]
+        if close is not None:
+            close()
     assert code == 1
     # It hung past Ctrl-C (a web server, a silent listener) or took 30 s (a closed port).
     assert time.monotonic() - start < CONNECT_TIMEOUT + 20
