@@ -12,7 +12,6 @@ assume meters, a single frame time and identical joint layouts:
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,6 +26,7 @@ from pyengine._core import (
     unit_to_meters,
 )
 from pyengine.audio import TrackedBeats, track_file
+from pyengine.tomlfile import TomlFileError, read_toml
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator, Mapping
@@ -337,9 +337,9 @@ class Database:
         """
         p = Path(path)
         try:
-            doc = tomllib.loads(p.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as e:
-            raise DatabaseError(f"{p}: not a valid TOML manifest: {e}") from e
+            doc = read_toml(p)
+        except TomlFileError as e:
+            raise DatabaseError(str(e)) from e
         _check_manifest(p, doc)
         head = doc.get("database", {})
         rate = head.get("frame_rate")

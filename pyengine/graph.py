@@ -91,7 +91,10 @@ def frames_in_window(frame_time: float, seconds: float = DEFAULT_WINDOW_SECONDS)
     """The window length in frames for ``seconds`` at ``frame_time`` (at least 2)."""
     if not (math.isfinite(seconds) and seconds > 0):
         raise ValueError(f"the window must be a positive number of seconds, got {seconds}")
-    return max(2, round(seconds / frame_time))
+    frames = seconds / frame_time
+    if not math.isfinite(frames):
+        raise ValueError(f"a window of {seconds:g} s is not a number of frames")
+    return max(2, round(frames))
 
 
 def joint_weights(
@@ -334,6 +337,13 @@ def build_graph(
         check_workers(workers)  # before any work
     ft = database.frame_time
     k = frames_in_window(ft, window)
+    longest = max(database.clips, key=lambda c: c.num_frames)
+    if k > longest.num_frames:
+        # Every pair would be refused window by window after minutes of work; say it now.
+        raise ValueError(
+            f"a window of {window:g} s ({k} frames) is longer than every clip (the longest, "
+            f"{longest.name!r}, is {longest.duration:.3g} s): use a shorter window"
+        )
     spec = _measure_spec(database, measure)
     rule = _threshold_rule(
         threshold

@@ -225,6 +225,34 @@ def test_duet_run_with_a_misbehaving_plugin(mode: str, code: int, said: str) -> 
     assert proc.returncode == code, proc.stderr
     assert said in proc.stderr
     assert "Traceback" not in proc.stderr
+    # One line each, never Python's two-line form (file:line: RuntimeWarning, then source)
+    # printed over a live monitor; a kind that repeats is printed once and counted.
+    assert "RuntimeWarning" not in proc.stderr
+    assert "warnings.warn" not in proc.stderr
+    said_lines = [ln for ln in proc.stderr.splitlines() if said in ln and " more like " not in ln]
+    assert said_lines[0].startswith(("duet: warning: ", "duet: error: "))
+    assert len(said_lines) == 1, proc.stderr
+
+
+def test_warnings_are_one_line_and_counted_by_kind() -> None:
+    import io
+    import warnings
+
+    from pyengine.cli import one_line_warnings
+
+    out = io.StringIO()
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        with one_line_warnings(out) as seen:
+            for ms in (41, 52, 52, 7.5):
+                warnings.warn(f"mode 'x' late by {ms} ms", RuntimeWarning, stacklevel=1)
+            warnings.warn("subscriber dropped", RuntimeWarning, stacklevel=1)
+    assert out.getvalue().splitlines() == [
+        "duet: warning: mode 'x' late by 41 ms",
+        "duet: warning: subscriber dropped",
+        "duet: warning: 3 more like \"mode 'x' late by 41 ms\"",
+    ]
+    assert sorted(seen.values()) == [1, 4]
 
 
 def test_a_plugin_that_kept_clear_fails_over_to_a_mode_that_keeps_clear(

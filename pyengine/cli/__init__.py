@@ -2,25 +2,30 @@
 record) and `show` (run, demo, monitor, stage, view3d) each register their commands; value
 parsers and shared options are in `args`.
 
-Errors are one line on stderr and a non-zero exit code: 1 for a runtime failure (whatever
-raised it, a panic in the core included), 2 for usage (argparse), 130 for Ctrl-C. Set
-``DUET_TRACEBACK=1`` to see the traceback of an unexpected one.
+Warnings (a plugin late or failing, a subscriber dropped) are one line each, printed once per
+kind and counted when they repeat, so a live monitor is not buried under them (it shows the
+latest itself). Errors are one line on stderr and a non-zero exit code: 1 for a runtime
+failure (whatever raised it, a panic in the core included), 2 for usage (argparse), 130 for
+Ctrl-C. Set ``DUET_TRACEBACK=1`` to see the traceback of an unexpected one.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import re
 import sys
 import traceback
-from typing import TYPE_CHECKING, NoReturn
+import warnings
+from typing import TYPE_CHECKING, NoReturn, TextIO
 
 from pyengine._core import BvhError, GraphFileError
 from pyengine.cli import gesture, library, natnet, show
 from pyengine.database import DatabaseError
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Iterator, Sequence
 
 
 class _Parser(argparse.ArgumentParser):
@@ -92,11 +97,44 @@ def missing_module_hint(module: str, wanted: str | None = None) -> str:
     return f"pip install 'duet[{extra}]'"
 
 
+@contextlib.contextmanager
+def one_line_warnings(stream: TextIO | None = None) -> Iterator[dict[str, int]]:
+    """Print each warning as ``duet: warning: ...``, the first of each kind only (a kind is
+    the text with its numbers taken out: "late by 41 ms" and "late by 52 ms" are one), and
+    at the end how many of each kind were not printed. Yields the counts by kind."""
+    seen: dict[str, int] = {}
+    first: dict[str, str] = {}
+    previous = warnings.showwarning
+
+    def out() -> TextIO:
+        return stream or sys.stderr  # read when printing: a live monitor redirects it
+
+    def show(message: Warning | str, *_: object, **__: object) -> None:
+        text = str(message)
+        kind = re.sub(r"\d+(\.\d+)?(e[-+]?\d+)?", "#", text)
+        seen[kind] = seen.get(kind, 0) + 1
+        if seen[kind] == 1:
+            first[kind] = text
+            print(f"duet: warning: {text}", file=out(), flush=True)
+
+    # Only how a warning is shown changes: which are shown (and which are errors, in tests)
+    # stays the interpreter's filters.
+    warnings.showwarning = show
+    try:
+        yield seen
+    finally:
+        warnings.showwarning = previous
+        for kind, n in seen.items():
+            if n > 1:
+                print(f"duet: warning: {n - 1} more like {first[kind]!r}", file=out())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``duet``."""
     args = build_parser().parse_args(argv)
     try:
-        code: int = args.func(args)
+        with one_line_warnings():
+            code: int = args.func(args)
     except (BvhError, DatabaseError, GraphFileError, ValueError, OSError) as e:
         print(f"duet: error: {e}", file=sys.stderr)
         return 1

@@ -69,10 +69,11 @@ keys = "keys"                      # from `duet keys keys`: required beyond loop
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from pyengine.tomlfile import TomlFileError, read_toml
 
 _DANCER: dict[str, type | tuple[type, ...]] = {
     "name": str,
@@ -152,11 +153,9 @@ class Config:
     def load(cls, path: str | Path) -> Config:
         p = Path(path)
         try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except OSError as e:
-            raise ConfigError(f"{p}: {e.strerror or e}") from e
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-            raise ConfigError(f"{p}: not valid TOML: {e}") from e
+            data = read_toml(p)
+        except TomlFileError as e:
+            raise ConfigError(str(e)) from e
         cfg = cls(source=p)
         for section, body in data.items():
             if section == "dancers":
