@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from pyengine._core import (
     FRAME_TIME_RANGE,
+    UNITS,
     Motion,
     SkeletonError,
     carrier_joint,
@@ -33,7 +34,13 @@ if TYPE_CHECKING:
 
 
 class DatabaseError(ValueError):
-    """A clip cannot join the database; the message names the clip and the reason."""
+    """A clip cannot join the database; the message names the clip and the reason. Where the
+    fix is something to pass, ``command`` says it as the ``duet`` command line passes it
+    (``--unit mm``); ``str()`` says it as Python does (``unit='mm'``)."""
+
+    def __init__(self, message: str, *, python: str = "", command: str | None = None) -> None:
+        super().__init__(message + python)
+        self.command_line = message + (python if command is None else command)
 
 
 def parse_unit(unit: str) -> tuple[str, float]:
@@ -265,7 +272,12 @@ class Database:
             if unit is None:
                 raise DatabaseError(
                     f"clip {clip_name!r} ({m.source}): cannot tell its units: "
-                    f"{guess['reasoning']}; give unit='m', 'cm', 'mm' or 'in'"
+                    f"{guess['reasoning']}; ",
+                    python="give unit="
+                    + ", ".join(repr(u) for u in UNITS[:-1])
+                    + f" or {UNITS[-1]!r}",
+                    command=f"give --unit {', '.join(UNITS[:-1])} or {UNITS[-1]} (or `unit` "
+                    "for the clip in the manifest)",
                 )
             notes.append(f"units detected as {unit}: {guess['reasoning']}")
         name, factor = parse_unit(unit)

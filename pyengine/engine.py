@@ -657,7 +657,7 @@ class Engine(Paced):
                 if action.target == "clear":
                     self.set_target(None)
                 elif action.target == "performer":
-                    self.set_target((float(pose[0, 0]), float(pose[0, 2])))
+                    self.set_target(self._on_stage(float(pose[0, 0]), float(pose[0, 2])))
                 else:
                     marks = self._sim.performer_landmarks
                     if marks is None:
@@ -665,14 +665,17 @@ class Engine(Paced):
                     at = pointed_at(pose, marks[1], (marks[2], marks[3]), marks[0])
                     if at is None:
                         raise ValueError("the performer points at no place on the floor")
-                    w, d = self.stage
-                    self.set_target(
-                        (min(max(at[0], -w / 2), w / 2), min(max(at[1], -d / 2), d / 2))
-                    )
+                    self.set_target(self._on_stage(*at))
             case "pause":
                 self.paused = True
             case "resume":
                 self.paused = False
+
+    def _on_stage(self, x: float, z: float) -> tuple[float, float]:
+        """The nearest point of the stage (a performer in the wings, pointing past the edge:
+        a target there could not be reached, and the core refuses it)."""
+        w, d = self.stage
+        return (min(max(x, -w / 2), w / 2), min(max(z, -d / 2), d / 2))
 
     def warn(self, note: str) -> None:
         """Show ``note`` to the operator in the next snapshots (a failed request, a plugin)."""

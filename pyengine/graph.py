@@ -226,7 +226,10 @@ def _measure_spec(
             raise DatabaseError(
                 "measure-synchronous graphs need every clip's tempo; no music for "
                 + ", ".join(missing)
-                + " (give bpm in the manifest, or pass measure=Music(...))"
+                + " (give bpm in the manifest",
+                python=", or pass measure=Music(...))",
+                command=": `duet database TAKES --write-manifest OUT.toml` writes one with the "
+                "tempo the takes' count-in claps give)",
             )
         musics = [c.music for c in database if c.music is not None]
     elif isinstance(measure, Music):

@@ -643,6 +643,9 @@ def test_keys_stay_in_their_folder_and_clients_can_be_added(tmp_path: Path) -> N
         ("[modes.avoidd]\nmin_distance = 1.0\n", "[modes.avoidd] is no mode"),
         ("[engine]\nstart = [nan, 0, 0]\n", "must be finite"),
         ("[engine]\nstart = [0, 0, inf]\n", "must be finite"),
+        # tomllib recurses once a level: a RecursionError (an internal error) before.
+        ("[engine]\nstart = " + "[" * 3000 + "]" * 3000 + "\n", "nested too deeply"),
+        ("[engine]\nx = " + "{a = " * 3000 + "1" + "}" * 3000 + "\n", "nested too deeply"),
     ],
 )
 def test_setup_files_out_of_range_are_one_line(
@@ -725,6 +728,7 @@ def test_a_wav_clock_refuses_a_fifo_and_a_file_too_short_to_hear(tmp_path: Path)
         ('[[clip]]\nfile = "F"\nbpm = 120\nbeats_per_measure = 3.7\n', "beats_per_measure = 3.7"),
         ("[[clip]]\nfile = 3\n", "file = 3 has the wrong type"),
         ('[database]\nrename = { Hip = "Nowhere" }\n[[clip]]\nfile = "F"\n', "'Nowhere'"),
+        ("[[clip]]\nfile = " + "[" * 3000 + "]" * 3000 + "\n", "nested too deeply"),
     ],
 )
 def test_manifests_with_a_wrong_key_or_value_name_it(
@@ -761,3 +765,51 @@ def test_a_gesture_that_cannot_be_recorded_writes_nothing(
     assert said in err
     assert "internal error" not in err
     assert not out.exists() or not any(out.iterdir())  # it said so and wrote the file anyway
+
+
+@pytest.mark.parametrize(
+    ("argv", "code", "said"),
+    [
+        # Silently ignored before: the dancer never got there, the run gave no picture.
+        (["run", "--target", "20,20"], 1, "the target (20, 20) is off the 8 x 6 m stage"),
+        (["run", "--target", "0,3.5", "--stage", "8,6"], 1, "z from -3 to 3"),
+        (["run", "--screenshot", "{tmp}/x.png"], 2, "--screenshot needs --frontend stage"),
+        # An OverflowError after the database loaded; minutes of refused pairs.
+        (["build", "--window", "1e308", "-o", "{tmp}/g.duetgraph"], 1, "not a number of"),
+        (["build", "--window", "100", "-o", "{tmp}/g.duetgraph"], 1, "longer than every clip"),
+    ],
+)
+def test_hostile_command_lines_are_one_line(
+    argv: list[str],
+    code: int,
+    said: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from pyengine.cli import main
+
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    if argv[0] == "run":
+        argv += ["--no-publish", "-q", "--seconds", "0.1"]
+    if code == 2:
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        got = info.value.code
+    else:
+        got = main(argv)
+    err = capsys.readouterr().err
+    assert got == code, err
+    assert said in err
+    assert "internal error" not in err
+    assert len(err.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_a_target_off_the_stage_is_refused_and_the_old_one_kept(
+    graph: pyengine.MotionGraph,
+) -> None:
+    eng = pyengine.Engine(graph, stage=(8.0, 6.0))
+    eng.set_target((3.9, -2.9))  # inside, near a corner: reachable
+    with pytest.raises(ValueError, match=r"off the 8 x 6 m stage"):
+        eng.set_target((4.01, 0.0))
+    assert eng.step(1).target == pytest.approx((3.9, -2.9))

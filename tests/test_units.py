@@ -98,3 +98,46 @@ def test_a_height_two_units_explain_is_refused_naming_both(
     with pytest.raises(pyengine.DatabaseError, match="cm and in all give a human size"):
         pyengine.Database().add(out)
     assert pyengine.Database().add(out, unit="cm").unit == "cm"
+
+
+def test_millimetres_are_detected(take: pyengine.Motion, tmp_path: Path) -> None:
+    # `--unit mm` existed, but detection never tried it: a Motive export in millimetres (a
+    # 1.6 m dancer standing 1600 units tall) was "no unit gives a human size".
+    cm = take.unit_guess()["height"]
+    out = tmp_path / "mm.bvh"
+    pyengine.save_bvh(take.scaled(10.0), out)
+    guess = pyengine.load_bvh(out).unit_guess()
+    assert guess["unit"] == "mm"
+    assert guess["height"] == pytest.approx(10 * cm, rel=1e-3)
+    clip = pyengine.Database().add(out)
+    head = clip.motion.joint_names.index("Head")
+    top = float(clip.motion.global_positions()[:, head, 1].max())
+    assert top == pytest.approx(float(take.global_positions()[:, head, 1].max()) / 100, rel=1e-3)
+
+
+def test_the_command_line_names_the_option_to_pass(
+    take: pyengine.Motion, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pyengine.cli import main
+
+    small = take.scaled(90 / take.unit_guess()["height"])
+    out = tmp_path / "small.bvh"
+    pyengine.save_bvh(small, out)
+    with pytest.raises(pyengine.DatabaseError, match=r"give unit='m', 'cm', 'mm' or 'in'"):
+        pyengine.Database().add(out)  # Python is told the argument
+    assert main(["database", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "give --unit m, cm, mm or in" in err
+    assert "unit=" not in err
+    assert main(["database", str(out), "--unit", "cm"]) == 0
+    capsys.readouterr()
+    # A measure-synchronous build of takes without a tempo: the command that writes one.
+    plain = tmp_path / "plain.bvh"
+    pyengine.save_bvh(take, plain)
+    graph = tmp_path / "g.duetgraph"
+    assert main(["build", str(plain), "--measure", "-q", "-o", str(graph)]) == 1
+    err = capsys.readouterr().err
+    assert "duet database TAKES --write-manifest OUT.toml" in err
+    assert "Music(" not in err
+    with pytest.raises(pyengine.DatabaseError, match=r"measure=Music\(\.\.\.\)"):
+        pyengine.build_graph(pyengine.Database.load(plain), measure=True, progress=False)

@@ -135,7 +135,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with one_line_warnings():
             code: int = args.func(args)
-    except (BvhError, DatabaseError, GraphFileError, ValueError, OSError) as e:
+    except DatabaseError as e:
+        print(f"duet: error: {e.command_line}", file=sys.stderr)
+        return 1
+    except (BvhError, GraphFileError, ValueError, OSError) as e:
         print(f"duet: error: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

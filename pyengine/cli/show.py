@@ -469,6 +469,11 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace, demo: bool = False) -> int:
+    if args.screenshot is not None and args.frontend not in ("stage", "view3d"):
+        # It was silently ignored: the run went on and no picture came.
+        args.parser.error(
+            f"--screenshot needs --frontend stage or view3d (the frontend is {args.frontend})"
+        )
     show, publish = _show(args, demo=demo)
     with show:
         if publish is not None:
@@ -701,7 +706,7 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     add_natnet_client(run, defaults=False)
     run.add_argument("--replay", type=Path, help="a BVH take to replay as the performer")
     _add_show_options(run, demo=False)
-    run.set_defaults(func=_cmd_run)
+    run.set_defaults(func=_cmd_run, parser=run)
     demo = sub.add_parser(
         "demo",
         help="the whole chain on the embedded data, with the terminal monitor",
@@ -712,7 +717,12 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     demo.add_argument("--replay", type=Path, help="performer take (default: embedded wander)")
     _add_show_options(demo, demo=True)
     demo.set_defaults(
-        func=_cmd_demo, natnet=None, command_port=None, data_port=None, multicast=None
+        func=_cmd_demo,
+        parser=demo,
+        natnet=None,
+        command_port=None,
+        data_port=None,
+        multicast=None,
     )
     mon = sub.add_parser(
         "monitor",

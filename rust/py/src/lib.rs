@@ -77,6 +77,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("PHASE_LOCK", sim::phase_lock(py)?)?;
     m.add("BUILD_STAGES", duet_core::graph::Stage::NAMES.to_vec())?;
     m.add_function(wrap_pyfunction!(motion::unit_to_meters, m)?)?;
+    let units: Vec<&str> = duet_core::units::Unit::ALL
+        .iter()
+        .map(|u| u.name())
+        .collect();
+    m.add("UNITS", units)?;
     m.add_function(wrap_pyfunction!(motion::carrier_joint, m)?)?;
     m.add_class::<writer::PyBvhWriter>()?;
     m.add_function(wrap_pyfunction!(writer::repair_bvh, m)?)?;

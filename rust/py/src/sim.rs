@@ -395,13 +395,9 @@ impl PySim {
     /// Set or clear the target.
     #[pyo3(signature = (target = None))]
     fn set_target(&mut self, target: Option<(f64, f64)>) -> PyResult<()> {
-        if let Some((x, z)) = target {
-            if !(x.is_finite() && z.is_finite()) {
-                return Err(PyValueError::new_err("the target must be finite"));
-            }
-        }
-        self.inner.set_target(target.map(|(x, z)| [x, z]));
-        Ok(())
+        self.inner
+            .set_target(target.map(|(x, z)| [x, z]))
+            .map_err(crate::error::to_py)
     }
 
     /// Decisions taken since the start (edges begun): what changes when `last_decision`

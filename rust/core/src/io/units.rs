@@ -13,7 +13,7 @@ pub enum Unit {
     Centimeters,
     /// Inches (factor 0.0254).
     Inches,
-    /// Millimeters (factor 0.001); never guessed, only given.
+    /// Millimeters (factor 0.001).
     Millimeters,
 }
 
@@ -195,12 +195,13 @@ pub fn standing_heights(motion: &crate::Motion) -> Vec<(f64, String)> {
 }
 
 /// The unit of `motion`, decided from its standing height ([`standing_height`]): the units
-/// that make it a plausible human height ([`PLAUSIBLE_HEIGHT`]; millimeters are never guessed);
-/// exactly one is the answer, none or two is no answer (the reasoning says which).
+/// that make it a plausible human height ([`PLAUSIBLE_HEIGHT`]; every unit is tried: the
+/// metre, centimetre and millimetre ranges never overlap, inches overlap centimetres from 80
+/// to 98 in the file's units); exactly one is the answer, none or two is no answer (the reasoning says which).
 #[must_use]
 pub fn guess_units(motion: &crate::Motion) -> UnitGuess {
     let (lo, hi) = PLAUSIBLE_HEIGHT;
-    let guessable = [Unit::Meters, Unit::Centimeters, Unit::Inches];
+    let guessable = Unit::ALL;
     let mut reasons = Vec::new();
     let mut answer: Option<UnitGuess> = None;
     for (height, how) in standing_heights(motion) {

@@ -16,7 +16,7 @@ use glam::{DVec3, Quat, Vec3};
 use rand_core::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
-use crate::error::CoreError;
+use crate::error::{CoreError, shown};
 use crate::feet::{FootLock, FootLocker};
 use crate::graph::{Carrier, Floor, LocalPose, MotionGraph, wrap_angle};
 use crate::qualities::Qualities;
@@ -963,9 +963,36 @@ impl Sim {
     }
 
     /// The choreographer's target on the stage (`None` to clear it).
-    pub fn set_target(&mut self, target: Option<[f64; 2]>) {
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] for a target not finite or off the stage (the guard
+    /// keeps the dancer on it, so one there could never be reached); the target is kept.
+    pub fn set_target(&mut self, target: Option<[f64; 2]>) -> Result<(), CoreError> {
+        if let Some([x, z]) = target {
+            if !(x.is_finite() && z.is_finite()) {
+                return Err(CoreError::InvalidArgument(
+                    "the target must be finite".to_string(),
+                ));
+            }
+            if self.stage.excess(x, z) > 0.0 {
+                let (w, d) = (self.stage.width / 2.0, self.stage.depth / 2.0);
+                return Err(CoreError::InvalidArgument(format!(
+                    "the target ({}, {}) is off the {} x {} m stage (x from {} to {}, z from {} \
+                     to {})",
+                    shown(x),
+                    shown(z),
+                    shown(self.stage.width),
+                    shown(self.stage.depth),
+                    shown(-w),
+                    shown(w),
+                    shown(-d),
+                    shown(d)
+                )));
+            }
+        }
         self.target = target;
         self.arrived = false;
+        Ok(())
     }
 
     /// The target.

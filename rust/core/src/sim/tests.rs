@@ -206,7 +206,7 @@ fn seek_takes_the_edge_towards_the_target() {
     ] {
         let mut sim = Sim::new(g.clone(), 5, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
         let _ = to_decision(&mut sim);
-        sim.set_target(Some(target));
+        sim.set_target(Some(target)).unwrap();
         sim.set_mode(Mode::Seek(SeekParams::default()));
         sim.step();
         let d = sim.last_decision().unwrap();
@@ -471,11 +471,11 @@ fn every_search_stays_within_its_work_budget_whatever_the_parameters() {
             // searches early but their budgets.
             sim.observe_performer([here[0] + 0.5, here[1] + 0.5], Some([0.3, 0.0]))
                 .unwrap();
-            sim.set_target(Some([49.0, 49.0]));
             sim.stage = Stage {
                 width: 100.0,
                 depth: 100.0,
             };
+            sim.set_target(Some([49.0, 49.0])).unwrap();
             sim.set_mode(Mode::from_params(mode, params).unwrap());
             sim.step();
             let used = sim.last_work();
@@ -665,7 +665,7 @@ fn seek_goes_round_another_dancer_and_random_ignores_them() {
     let here = root(&sim);
     let other = standing_dancer(&g, [here[0], here[1] + 0.8]);
     sim.set_neighbours(vec![other.committed()]);
-    sim.set_target(Some([here[0], here[1] + 3.0]));
+    sim.set_target(Some([here[0], here[1] + 3.0])).unwrap();
     sim.set_mode(Mode::Seek(SeekParams::default()));
     sim.step();
     let d = sim.last_decision().unwrap().clone();
