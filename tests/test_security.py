@@ -146,6 +146,61 @@ def test_with_keys_only_authorized_frontends_see_and_steer(
                 r.close()
 
 
+def _told(remote: RemoteEngine, engine: pyengine.Engine | None, said: str) -> str:
+    """What ``remote`` says of its silence once the connection has shown ``said`` (within
+    seconds; the handshakes retry every 100 ms), ``engine`` ticking meanwhile."""
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        if engine is not None:
+            engine.step(2)
+        remote.latest(wait=0.02)
+        if said in remote.silence():
+            break
+    return remote.silence()
+
+
+@pytest.mark.parametrize(
+    ("engine_keys", "frontend_keys", "said"),
+    [
+        ("keys", None, "the engine there wants keys: pass --keys"),
+        ("keys", "other", "does not know these keys: is server.key"),
+        ("keys", "late", "the engine refused this frontend's key"),
+        (None, "keys", "the engine there takes no keys: leave out --keys"),
+        (None, None, "an engine let this frontend in and has sent no snapshot"),
+    ],
+)
+def test_a_refused_frontend_is_told_why_not_that_no_engine_publishes(
+    graph: pyengine.MotionGraph,
+    tmp_path: Path,
+    engine_keys: str | None,
+    frontend_keys: str | None,
+    said: str,
+) -> None:
+    keys, other = tmp_path / "keys", tmp_path / "other"
+    make_keys(keys, clients=("client", "late"))
+    (keys / "authorized" / "late.key").unlink()  # a frontend the engine no longer lets in
+    make_keys(other)
+    port = free_tcp_pair()
+    address = f"tcp://127.0.0.1:{port}"
+    engine = pyengine.Engine(graph, seed=1)
+    folder = {"keys": keys, "other": other, "late": keys, None: None}
+    name = "late" if frontend_keys == "late" else "client"
+    with (
+        Show(engine, publish=address, keys=folder[engine_keys]),
+        RemoteEngine(address, keys=folder[frontend_keys], name=name) as remote,
+    ):
+        if frontend_keys is None and engine_keys is None:
+            # Let in, and the engine has not ticked: nothing is published yet.
+            assert said in _told(remote, None, said)
+            engine.step(2)
+            assert remote.latest(wait=5.0) is not None
+            return
+        assert said in _told(remote, engine, said)
+        assert remote.received == 0
+    with RemoteEngine(address) as gone:
+        assert _told(gone, engine, "nothing").startswith("nothing listens there")
+
+
 def test_duet_keys_makes_a_folder_the_engine_and_frontends_load(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -317,7 +317,7 @@ def test_duet_demo_runs_and_ends(tmp_path: Path) -> None:
         (["run", "missing.duetgraph", "--no-publish"], "missing.duetgraph"),
         (
             ["monitor", "--connect", "127.0.0.1:{port}", "--timeout", "0.3"],
-            "no engine is publishing",
+            "nothing listens there: start an engine with duet run",
         ),
         (
             ["run", "--natnet", "127.0.0.1", "--command-port", "{port}", "--no-publish"],

@@ -505,11 +505,9 @@ def _attach(args: argparse.Namespace) -> RemoteEngine:
 
     remote = RemoteEngine(args.connect, keys=args.keys)
     if remote.latest(wait=args.timeout) is None:
+        why = remote.silence()
         remote.close()
-        raise OSError(
-            f"no engine is publishing on {remote.address} (waited {args.timeout:g} s): "
-            "start one with duet run"
-        )
+        raise OSError(f"no snapshot from {remote.address} in {args.timeout:g} s: {why}")
     return remote
 
 

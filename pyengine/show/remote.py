@@ -30,7 +30,7 @@ from pyengine.show.control import (
     decode_reply,
     encode_request,
 )
-from pyengine.show.keys import CLIENT, load_client_keys, secure_client
+from pyengine.show.keys import AUTHORIZED, CLIENT, load_client_keys, secure_client
 from pyengine.show.wire import WireError, decode
 
 if TYPE_CHECKING:
@@ -65,6 +65,16 @@ class RemoteEngine:
         self._sub.setsockopt(zmq.CONFLATE, 1)
         self._sub.setsockopt(zmq.LINGER, 0)
         self._sub.setsockopt(zmq.SUBSCRIBE, b"")
+        # What the connection went through, for `silence`: a frontend the engine's keys
+        # refuse sees the same silence as one with no engine to talk to.
+        self._monitor: zmq.Socket[bytes] | None = self._sub.get_monitor_socket(
+            zmq.EVENT_CONNECTED
+            | zmq.EVENT_HANDSHAKE_SUCCEEDED
+            | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
+            | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
+            | zmq.EVENT_HANDSHAKE_FAILED_AUTH
+        )
+        self._link: dict[str, int] = {}
         self._sub.connect(self.address)
         self._req: zmq.Socket[bytes] | None = None
         self._last: tuple[TickSnapshot, Telemetry] | None = None
@@ -99,6 +109,37 @@ class RemoteEngine:
                 pass
             except WireError:
                 self.errors += 1
+
+    def silence(self) -> str:
+        """Why no snapshot has come, as far as the connection tells: nothing listens there,
+        the engine wants keys (or none), it refused this frontend's keys, or it let this
+        frontend in and has sent nothing."""
+        from zmq.utils.monitor import recv_monitor_message
+
+        while self._monitor is not None and self._monitor.poll(0):
+            name = zmq.Event(recv_monitor_message(self._monitor)["event"]).name or "?"
+            self._link[name] = self._link.get(name, 0) + 1
+        seen = self._link
+        keys = self._keys is not None
+        if "HANDSHAKE_SUCCEEDED" in seen:
+            return "an engine let this frontend in and has sent no snapshot"
+        if "HANDSHAKE_FAILED_AUTH" in seen:
+            return (
+                "the engine refused this frontend's key: its public key is not in the "
+                f"engine's keys folder's {AUTHORIZED}/ (add it with duet keys DIR --client NAME)"
+            )
+        if "HANDSHAKE_FAILED_PROTOCOL" in seen or "HANDSHAKE_FAILED_NO_DETAIL" in seen:
+            if not keys:
+                return "the engine there wants keys: pass --keys with its folder"
+            if "HANDSHAKE_FAILED_PROTOCOL" in seen:
+                return "the engine there takes no keys: leave out --keys"
+            return (
+                "the engine there does not know these keys: is server.key in the --keys "
+                "folder that engine's?"
+            )
+        if "CONNECTED" in seen:
+            return "something listens there that is not a Duet engine"
+        return "nothing listens there: start an engine with duet run"
 
     def request(self, request: Request) -> Reply:
         """Send one control request; raises `EngineUnreachable` after ``timeout`` and
@@ -152,6 +193,10 @@ class RemoteEngine:
         return self.request(Status(dancer))
 
     def close(self) -> None:
+        if self._monitor is not None:
+            self._sub.disable_monitor()
+            self._monitor.close(0)
+            self._monitor = None
         self._sub.close(0)
         if self._req is not None:
             self._req.close(0)

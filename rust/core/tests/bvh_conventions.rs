@@ -187,7 +187,9 @@ fn units_from_the_rest_height_of_a_take_without_frames() {
     assert_eq!(unit(170.0), Some(Unit::Centimeters));
     assert_eq!(unit(67.0), Some(Unit::Inches));
     assert_eq!(unit(10.0), None);
-    assert_eq!(unit(1700.0), None);
+    // Millimetres are tried too: no other unit makes 1700 a person.
+    assert_eq!(unit(1700.0), Some(Unit::Millimeters));
+    assert_eq!(unit(5000.0), None);
     // 90 is a child in centimeters or a tall adult in inches: no guess, and it says why.
     let g = guess(90.0);
     assert_eq!(g.unit, None);
