@@ -28,7 +28,7 @@ import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -41,6 +41,10 @@ if TYPE_CHECKING:
 
 SUFFIX = ".npz"
 """A recording's file suffix."""
+
+MAX_RECORDING_BYTES = 64 << 20
+"""Most bytes a recording may unpack to: minutes of a 100-joint skeleton at 120 fps, where a
+gesture is seconds (a small compressed file could otherwise unpack to gigabytes)."""
 
 
 class GestureError(ValueError):
@@ -84,6 +88,10 @@ class GestureRecording:
             raise GestureError(
                 f"gesture {self.name!r}: {j} joints, rest {self.rest.shape}, positions "
                 f"{self.positions.shape} do not agree"
+            )
+        if not 0 <= self.root < j:
+            raise GestureError(
+                f"gesture {self.name!r}: root {self.root} is not one of its {j} joints"
             )
 
     @property
@@ -133,22 +141,80 @@ class GestureRecording:
         """A recording from its file, or GestureError naming the file and what is wrong."""
         p = Path(path)
         try:
-            with np.load(p, allow_pickle=False) as z:
-                threshold = float(z["threshold"])
-                return cls(
-                    name=str(z["name"]),
-                    joint_names=tuple(str(n) for n in z["joint_names"]),
-                    rest=np.asarray(z["rest"], dtype=np.float32),
-                    positions=np.asarray(z["positions"], dtype=np.float32),
-                    frame_time=float(z["frame_time"]),
-                    source=str(z["source"]),
-                    threshold=None if math.isnan(threshold) else threshold,
-                    root=int(z["root"]),
-                )
+            z = _read_npz(p)
+            threshold = _scalar(z, "threshold", "f")
+            return cls(
+                name=_scalar(z, "name", "U"),
+                joint_names=tuple(str(n) for n in _array(z, "joint_names", "U", 1)),
+                rest=_array(z, "rest", "f", 2).astype(np.float32),
+                positions=_array(z, "positions", "f", 3).astype(np.float32),
+                frame_time=_scalar(z, "frame_time", "f"),
+                source=_scalar(z, "source", "U"),
+                threshold=None if math.isnan(threshold) else threshold,
+                root=_scalar(z, "root", "i"),
+            )
         except GestureError as e:
             raise GestureError(f"{p}: {e}") from None
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
             raise GestureError(f"{p}: not a gesture recording ({e})") from None
+
+
+def _read_npz(path: Path) -> dict[str, npt.NDArray[Any]]:
+    """The arrays of a ``.npz`` file, each header checked against the bytes it holds before
+    anything is allocated (numpy's own reader allocates what a header claims: a 4 TB shape,
+    a 2 GB zip bomb), the whole bounded by `MAX_RECORDING_BYTES`."""
+    out: dict[str, npt.NDArray[Any]] = {}
+    with zipfile.ZipFile(path) as zf:
+        members = zf.infolist()
+        unpacked = sum(m.file_size for m in members)
+        if unpacked > MAX_RECORDING_BYTES:
+            raise GestureError(
+                f"unpacks to {unpacked} bytes; a recording is at most {MAX_RECORDING_BYTES}"
+            )
+        for m in members:
+            with zf.open(m) as f:
+                version = np.lib.format.read_magic(f)
+                if version == (1, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
+                else:
+                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
+                if dtype.hasobject:
+                    raise GestureError(f"{m.filename} holds Python objects, not numbers or text")
+                size = math.prod(shape) * dtype.itemsize
+                if f.tell() + size != m.file_size:
+                    raise GestureError(
+                        f"{m.filename} says {shape} of {dtype} ({size} bytes) but holds "
+                        f"{m.file_size - f.tell()}"
+                    )
+                data = np.frombuffer(f.read(size), dtype=dtype)
+            out[m.filename.removesuffix(".npy")] = data.reshape(
+                shape, order="F" if fortran else "C"
+            )
+    return out
+
+
+def _array(z: Mapping[str, npt.NDArray[Any]], key: str, kind: str, ndim: int) -> npt.NDArray[Any]:
+    """``z[key]`` if it has ``ndim`` dimensions of numbers (``kind`` "f", "i") or text ("U")."""
+    if key not in z:
+        raise GestureError(f"no {key!r} in it")
+    a = z[key]
+    kinds = {"f": "fiu", "i": "iu", "U": "U"}[kind]
+    if a.ndim != ndim or a.dtype.kind not in kinds:
+        what = {"f": "numbers", "i": "whole numbers", "U": "text"}[kind]
+        raise GestureError(f"{key!r} is {a.dtype} of shape {a.shape}, not {ndim}-d {what}")
+    return a
+
+
+@overload
+def _scalar(z: Mapping[str, npt.NDArray[Any]], key: str, kind: Literal["f"]) -> float: ...
+@overload
+def _scalar(z: Mapping[str, npt.NDArray[Any]], key: str, kind: Literal["i"]) -> int: ...
+@overload
+def _scalar(z: Mapping[str, npt.NDArray[Any]], key: str, kind: Literal["U"]) -> str: ...
+def _scalar(z: Mapping[str, npt.NDArray[Any]], key: str, kind: str) -> float | int | str:
+    """``z[key]`` as one number or one text (an array of them is refused)."""
+    v = _array(z, key, kind, 0)[()]
+    return str(v) if kind == "U" else int(v) if kind == "i" else float(v)
 
 
 def load_recordings(*sources: str | Path) -> list[GestureRecording]:

@@ -38,6 +38,7 @@ from tests.gestures import (
 from tests.reference import rest_of
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
     from pathlib import Path
 
 
@@ -383,3 +384,122 @@ def test_duet_gesture_records_lists_and_tests(tmp_path: Path) -> None:
     )
     assert bad.returncode != 0
     assert "--bvh needs --start and --end" in bad.stderr
+
+
+def _recording() -> GestureRecording:
+    m = pyengine.load_default_database()["travel"].motion.slice(0, 60)
+    return record_from_motion(m, "wave", 0.0, 0.5, "travel")
+
+
+def _npz(path: Path, **arrays: object) -> None:
+    np.savez(path, **arrays)  # type: ignore[arg-type]
+
+
+def _fields(rec: GestureRecording) -> dict[str, object]:
+    return {
+        "name": np.array(rec.name),
+        "joint_names": np.array(rec.joint_names),
+        "rest": rec.rest,
+        "positions": rec.positions,
+        "frame_time": np.array(rec.frame_time),
+        "source": np.array(rec.source),
+        "threshold": np.array(np.nan),
+        "root": np.array(rec.root),
+    }
+
+
+def _huge_header(path: Path, rec: GestureRecording) -> None:
+    """A well-formed archive whose ``positions`` header claims 4 TB (numpy's reader would
+    allocate it before finding the data short)."""
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(path, "w") as zf:
+        for key, value in _fields(rec).items():
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.asarray(value))
+            raw = buf.getvalue()
+            if key == "positions":
+                header = {"descr": "<f4", "fortran_order": False, "shape": (10**12, 21, 3)}
+                buf = io.BytesIO()
+                np.lib.format.write_array_header_1_0(buf, header)
+                raw = buf.getvalue() + raw[-64:]
+            zf.writestr(f"{key}.npy", raw)
+
+
+def _bomb(path: Path, rec: GestureRecording) -> None:
+    """A tenth of a megabyte compressed, 105 MB unpacked (the file that cost 2 GB was this,
+    larger)."""
+    import zipfile
+
+    fields = _fields(rec)
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for key, value in fields.items():
+            if key == "positions":
+                with zf.open("positions.npy", "w", force_zip64=True) as f:
+                    header = {"descr": "<f4", "fortran_order": False, "shape": (1_250_000, 7, 3)}
+                    np.lib.format.write_array_header_1_0(f, header)
+                    left = 1_250_000 * 7 * 3 * 4
+                    while left:
+                        chunk = min(left, 1 << 24)
+                        f.write(bytes(chunk))
+                        left -= chunk
+            else:
+                import io
+
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, np.asarray(value))
+                zf.writestr(f"{key}.npy", buf.getvalue())
+
+
+@pytest.mark.parametrize(
+    ("make", "said"),
+    [
+        (lambda p, r: np.save(p.with_suffix(".npy"), r.positions), "not a gesture recording"),
+        (lambda p, r: _npz(p, **{**_fields(r), "threshold": np.ones(3)}), "'threshold' is"),
+        (lambda p, r: _npz(p, **{**_fields(r), "joint_names": np.array("Hips")}), "joint_names"),
+        (lambda p, r: _npz(p, **{**_fields(r), "name": np.array(["a", "b"])}), "'name' is"),
+        (lambda p, r: _npz(p, **{**_fields(r), "root": np.array(-1)}), "root -1 is not one of"),
+        (lambda p, r: _npz(p, **{**_fields(r), "root": np.array(1.5)}), "'root' is float64"),
+        (lambda p, r: _npz(p, **{**_fields(r), "positions": np.ones((3, 2))}), "'positions' is"),
+        (lambda p, r: _npz(p, **{k: v for k, v in _fields(r).items() if k != "rest"}), "'rest'"),
+        (_huge_header, "says (1000000000000, 21, 3)"),
+        (_bomb, "unpacks to 1050"),
+    ],
+    ids=[
+        "npy",
+        "threshold",
+        "names-0d",
+        "name-array",
+        "root",
+        "root-float",
+        "positions",
+        "missing",
+        "4TB-header",
+        "zip-bomb",
+    ],
+)
+def test_a_malformed_recording_is_named_not_an_internal_error(
+    make: Callable[[Path, GestureRecording], None], said: str, tmp_path: Path
+) -> None:
+    import tracemalloc
+
+    rec = _recording()
+    path = tmp_path / "bad.npz"
+    make(path, rec)
+    if not path.exists():  # np.save added .npy: rename it, as a user would have
+        path.with_suffix(".npy").rename(path)
+    tracemalloc.start()
+    try:
+        with pytest.raises(GestureError, match=r"bad\.npz: ") as info:
+            GestureRecording.load(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert said in str(info.value)
+    assert peak < 16 << 20  # the 981 KB file that cost 2 GB
+    assert GestureRecording.load(_saved(rec, tmp_path)).root == rec.root
+
+
+def _saved(rec: GestureRecording, folder: Path) -> Path:
+    return rec.save(folder / "good.npz")
