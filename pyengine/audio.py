@@ -18,6 +18,7 @@ modes (`ClockState.loudness`, `ClockState.onset_rate`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import math
@@ -84,37 +85,82 @@ MIN_CLOCK_SECONDS = 2.0
 """The shortest WAV file a clock plays: a beat or two at the slowest tempo it hears."""
 
 
+class WavStream:
+    """A PCM WAV file read a block at a time, mixed to mono float32 in -1..1: a clock plays
+    an hour of music in the memory of a block (reading it whole took 3.2 GB and 21 s). The
+    file is opened for each block and closed again, so a clock holds no open file."""
+
+    BLOCK = 1 << 16
+    """Frames read from the file at once (a second or so)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = p = Path(path)
+        if p.exists() and not p.is_file():
+            # A FIFO or a device would block the show's start waiting for a writer.
+            raise ClockError(f"{p}: not a regular file")
+        with self._open() as w:
+            self.channels, self.width = w.getnchannels(), w.getsampwidth()
+            self.rate = w.getframerate()
+            self.frames = w.getnframes()
+            """Frames the header promises (a truncated file holds fewer: `read` ends early)."""
+        if self.width not in (1, 2, 3, 4):
+            raise ClockError(f"{p}: {8 * self.width}-bit samples are not supported")
+        if self.rate <= 0 or self.channels <= 0:
+            raise ClockError(f"{p}: {self.channels} channels at {self.rate} Hz")
+        self._at = 0  # the file's next frame to read
+        self._buf = np.zeros(0, np.float32)
+
+    def _open(self) -> wave.Wave_read:
+        try:
+            return wave.open(str(self.path), "rb")
+        except FileNotFoundError:
+            raise ClockError(f"{self.path}: no such file") from None
+        except (wave.Error, EOFError, OSError) as e:
+            raise ClockError(f"{self.path}: not a PCM WAV file ({e})") from None
+
+    def read(self, n: int) -> npt.NDArray[np.float32]:
+        """Up to ``n`` more frames (fewer at the end of the file)."""
+        if len(self._buf) == 0 and n > 0:
+            try:
+                with self._open() as w:
+                    if self._at < w.getnframes():
+                        w.setpos(self._at)
+                        self._buf = self._mono(w.readframes(max(n, self.BLOCK)))
+            except (wave.Error, EOFError, OSError) as e:
+                raise ClockError(f"{self.path}: cannot read its samples ({e})") from None
+            self._at += len(self._buf)
+        out, self._buf = self._buf[:n], self._buf[n:]
+        return out
+
+    def rewind(self) -> None:
+        self._at = 0
+        self._buf = np.zeros(0, np.float32)
+
+    def _mono(self, raw: bytes) -> npt.NDArray[np.float32]:
+        width, channels = self.width, self.channels
+        raw = raw[: len(raw) - len(raw) % (width * channels)]
+        if width == 1:
+            data = (np.frombuffer(raw, np.uint8).astype(np.float32) - 128.0) / 128.0
+        elif width == 2:
+            data = np.frombuffer(raw, "<i2").astype(np.float32) / 32768.0
+        elif width == 3:
+            b = np.frombuffer(raw, np.uint8).reshape(-1, 3).astype(np.int32)
+            v = b[:, 0] | (b[:, 1] << 8) | (b[:, 2] << 16)
+            data = (np.where(v >= 1 << 23, v - (1 << 24), v) / float(1 << 23)).astype(np.float32)
+        else:
+            data = np.frombuffer(raw, "<i4").astype(np.float32) / float(1 << 31)
+        if channels > 1:
+            data = data.reshape(-1, channels).mean(axis=1, dtype=np.float32)
+        return np.ascontiguousarray(data, dtype=np.float32)
+
+
 def read_wav(path: str | Path) -> tuple[npt.NDArray[np.float32], int]:
     """The samples of a PCM WAV file, mixed to mono, as float32 in -1..1, and its rate."""
-    p = Path(path)
-    if p.exists() and not p.is_file():
-        # A FIFO or a device would block the show's start waiting for a writer.
-        raise ClockError(f"{p}: not a regular file")
-    try:
-        with wave.open(str(p), "rb") as w:
-            channels, width, rate = w.getnchannels(), w.getsampwidth(), w.getframerate()
-            raw = w.readframes(w.getnframes())
-    except FileNotFoundError:
-        raise ClockError(f"{p}: no such file") from None
-    except (wave.Error, EOFError, OSError) as e:
-        raise ClockError(f"{p}: not a PCM WAV file ({e})") from None
-    if width == 1:
-        data = (np.frombuffer(raw, np.uint8).astype(np.float32) - 128.0) / 128.0
-    elif width == 2:
-        data = np.frombuffer(raw, "<i2").astype(np.float32) / 32768.0
-    elif width == 3:
-        b = np.frombuffer(raw, np.uint8).reshape(-1, 3).astype(np.int32)
-        v = b[:, 0] | (b[:, 1] << 8) | (b[:, 2] << 16)
-        data = (np.where(v >= 1 << 23, v - (1 << 24), v) / float(1 << 23)).astype(np.float32)
-    elif width == 4:
-        data = np.frombuffer(raw, "<i4").astype(np.float32) / float(1 << 31)
-    else:
-        raise ClockError(f"{p}: {8 * width}-bit samples are not supported")
-    frames = len(data) // channels
-    if frames == 0:
-        raise ClockError(f"{p}: the file holds no samples")
-    mono = data[: frames * channels].reshape(frames, channels).mean(axis=1)
-    return np.ascontiguousarray(mono, dtype=np.float32), rate
+    stream = WavStream(path)
+    mono = stream.read(stream.frames)
+    if len(mono) == 0:
+        raise ClockError(f"{stream.path}: the file holds no samples")
+    return mono, stream.rate
 
 
 def write_wav(path: str | Path, samples: npt.ArrayLike, rate: int) -> None:
@@ -405,14 +451,19 @@ class AudioFileClock(BeatClock):
 
     def __init__(self, path: str | Path, beats_per_measure: int = 4, loop: bool = True) -> None:
         self.path = Path(path)
-        self.samples, self.samplerate = read_wav(self.path)
-        if len(self.samples) < MIN_CLOCK_SECONDS * self.samplerate:
+        self._stream = WavStream(self.path)
+        self.samplerate = self._stream.rate
+        # The header's length, checked against what is there (a truncated file holds less).
+        first = self._stream.read(math.ceil(MIN_CLOCK_SECONDS * self.samplerate))
+        if len(first) < MIN_CLOCK_SECONDS * self.samplerate:
             # No tempo is heard in less (and a loop of a few samples costs a Python loop each).
             raise ClockError(
-                f"{self.path}: {len(self.samples) / self.samplerate:.3g} s of audio; a clock "
+                f"{self.path}: {len(first) / self.samplerate:.3g} s of audio; a clock "
                 f"needs at least {MIN_CLOCK_SECONDS:g} s"
             )
+        self._stream.rewind()
         self.loop = loop
+        self._ended = False
         self.tracker = BeatTracker(self.samplerate, beats_per_measure)
         self.start: float | None = None
         """Engine seconds at which the file began playing."""
@@ -420,22 +471,32 @@ class AudioFileClock(BeatClock):
     def cue(self, t: float) -> None:
         """Start the file afresh at ``t``."""
         self.tracker = BeatTracker(self.samplerate, self.tracker.beats_per_measure)
+        self._stream.rewind()
+        self._ended = False
         self.start = float(t)
 
     def _catch_up(self, t: float) -> None:
         if self.start is None:
             self.start = float(t)
         due = round((t - self.start) * self.samplerate) - self.tracker.heard
-        n = len(self.samples)
+        rewound = False
         while due > 0:
-            at = self.tracker.heard
-            if not self.loop and at >= n:
-                self.tracker.feed(np.zeros(due, dtype=np.float32))
+            chunk = np.zeros(0, np.float32)
+            if not self._ended:
+                # The file changed under the show: the music stops, the show goes on.
+                with contextlib.suppress(ClockError):
+                    chunk = self._stream.read(min(due, 1 << 16))
+            if len(chunk) == 0:
+                if self.loop and not rewound:
+                    self._stream.rewind()
+                    rewound = True  # twice with nothing to read: the file was cut
+                    continue
+                self._ended = True
+                self.tracker.feed(np.zeros(due, dtype=np.float32))  # silence after the end
                 return
-            at %= n
-            chunk = self.samples[at : at + min(due, n - at)]
             self.tracker.feed(chunk)
             due -= len(chunk)
+            rewound = False
 
     def read(self, t: float) -> ClockState | None:
         self._catch_up(t)

@@ -274,3 +274,43 @@ def test_a_link_clock_follows_a_second_peer() -> None:
     finally:
         clock.close()
         loop.close()
+
+
+def test_an_hour_of_music_is_streamed_not_loaded(tmp_path: Path) -> None:
+    import tracemalloc
+
+    # An hour of 44.1 kHz stereo (635 MB): the header, then a sparse file of silence with a
+    # measure of drums at its start, so nothing is written to disk but the drums.
+    path = tmp_path / "hour.wav"
+    rate, frames = 44100, 44100 * 3600
+    drums_at_start, _, _ = music.drum_track(120.0, 8.0, rate)
+    pcm = np.round(np.clip(drums_at_start, -1, 1) * 32767).astype("<i2")
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(2)
+        w.setsampwidth(2)
+        w.setframerate(rate)
+        w.setnframes(frames)
+        w.writeframes(np.repeat(pcm, 2).tobytes())
+        w._datawritten = frames * 4  # type: ignore[attr-defined]  # the header says an hour
+    with path.open("r+b") as f:
+        f.truncate(44 + frames * 4)
+    tracemalloc.start()
+    try:
+        clock = AudioFileClock(path)
+        states = readings(clock, 8.0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 32 << 20  # it read the whole file: 3.2 GB
+    heard = [s for s in states if s is not None]
+    assert heard, "no tempo from the drums at the start"
+    assert heard[-1].bpm == pytest.approx(120.0, abs=1.0)
+
+
+def test_a_file_cut_under_a_playing_clock_stops_the_music_not_the_show(tmp_path: Path) -> None:
+    path, _, _ = drums(tmp_path, 120.0, 6.0)
+    clock = AudioFileClock(path)
+    readings(clock, 3.0)
+    path.write_bytes(path.read_bytes()[:40])  # truncated in place, header and all
+    later = [clock.read(3.0 + i * 0.01) for i in range(500)]  # raises nothing
+    assert len(later) == 500
