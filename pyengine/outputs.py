@@ -244,17 +244,25 @@ class OscOutput:
         scheme: str = "duet",
         parents: Sequence[int] | None = None,
         bones: Mapping[str, str] | None = None,
+        share: OscOutput | None = None,
     ) -> None:
+        if share is not None and (share.scheme, share.dancer, share._joint_names) != (
+            scheme,
+            dancer,
+            list(joint_names),
+        ):
+            raise ValueError("an OSC output shares the encoding of one that sends the same")
         if scheme not in SCHEMES:
             raise ValueError(f"OSC scheme {scheme!r}: one of {', '.join(SCHEMES)}")
-        self.host, self.port, self.scheme = host, int(port), scheme
+        self.host, self.port = host, int(port)
+        self.scheme: str = scheme
         if scheme == "vmc":
             if parents is None:
                 raise ValueError("a VMC output needs the skeleton's parents")
             self._vmc_setup(joint_names, parents, bones)
-        self.dancer = dancer
+        self.dancer: str | None = dancer
         """The one dancer sent, or None for every dancer (the first, in VMC)."""
-        self._joint_names = list(joint_names)
+        self._joint_names: list[str] = list(joint_names)
         self._templates: dict[str, _DancerTemplates] = {}
         try:
             info = socket.getaddrinfo(host, self.port, type=socket.SOCK_DGRAM)
@@ -274,6 +282,10 @@ class OscOutput:
         """Seconds spent building and sending, over all ticks."""
         self._rate = Rate()
         self._last: dict[str, TickSnapshot] = {}
+        # Outputs that send the same to other places encode each tick once (``share``): a
+        # hundred of them cost a hundred sends, not a hundred encodings.
+        self._encoder: OscOutput = self if share is None else share._encoder
+        self._encoded: tuple[tuple[int, int], list[bytes]] | None = None
 
     def _sent(self, snap: TickSnapshot) -> tuple[TickSnapshot, ...]:
         """The dancers of a tick this output sends."""
@@ -358,21 +370,14 @@ class OscOutput:
     def send(self, snap: TickSnapshot) -> None:
         """Send one tick (never raises, never blocks: failures are counted)."""
         start = time.perf_counter()
-        dancers = self._sent(snap)
         try:
-            elements = [
-                e
-                for d in dancers
-                for e in (self._vmc_elements(d) if self.scheme == "vmc" else self._elements(d))
-            ]
+            datagrams = self._encoder._encode(snap)
         except Exception as e:  # a snapshot it cannot encode must not stop the show
             self.dropped += 1
             self.last_error = f"{type(e).__name__}: {e}"
             return
-        for d in dancers:
-            self._last[d.dancer] = d
         ok = True
-        for dgram in _bundles(elements):
+        for dgram in datagrams:
             try:
                 self._sock.sendto(dgram, self._address)
                 self.datagrams += 1
@@ -389,6 +394,21 @@ class OscOutput:
         now = time.perf_counter()
         self.send_seconds += now - start
         self._rate.tick(now)
+
+    def _encode(self, snap: TickSnapshot) -> list[bytes]:
+        """The datagrams of a tick, encoded once however many outputs send them."""
+        key = (id(snap), snap.tick)  # the snapshot lives while the tick is sent
+        if self._encoded is None or self._encoded[0] != key:
+            dancers = self._sent(snap)
+            elements = [
+                e
+                for d in dancers
+                for e in (self._vmc_elements(d) if self.scheme == "vmc" else self._elements(d))
+            ]
+            for d in dancers:
+                self._last[d.dancer] = d
+            self._encoded = (key, _bundles(elements))
+        return self._encoded[1]
 
     def state(self) -> OutputState:
         """The output's counters now."""

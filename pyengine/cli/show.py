@@ -264,7 +264,11 @@ def _outputs(
     bones = dict(cfg.outputs.get("vmc_bones", {}))
     osc = [*cfg.outputs.get("osc", []), *(args.osc or [])]
     vmc = [*cfg.outputs.get("vmc", []), *(args.vmc or [])]
-    out: list[Output] = [OscOutput(*parse_target(t), names) for t in osc]
+    out: list[Output] = []
+    for t in osc:
+        first = out[0] if out else None
+        assert first is None or isinstance(first, OscOutput)
+        out.append(OscOutput(*parse_target(t), names, share=first))
     for t in vmc:
         host, port = parse_target(t, VMC_PORT)
         if port + len(dancers) - 1 > 65535:
