@@ -54,16 +54,104 @@ def _array_dtype(hint: Any) -> np.dtype[Any]:
     return np.dtype(dtype_args[0] if dtype_args else np.float64)
 
 
+Encoder = typing.Callable[[Any], Any]
+
+_ENCODERS: dict[Any, Encoder] = {}
+
+
+def _scalar(value: Any) -> Any:
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def _encoder(hint: Any) -> Encoder:
+    """The function that makes a value of type ``hint`` plain, made once per type from its
+    hints (walking the hints for every value cost 17 ms a tick of 100 dancers). It gives
+    what `_walk` gives; a value not of its type goes to `_walk`."""
+    try:
+        return _ENCODERS[hint]
+    except KeyError:
+        pass
+    except TypeError:  # an unhashable hint
+        return lambda v: _walk(v, hint)
+    enc: Encoder
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        fields: list[tuple[str, Encoder]] = []
+        record = hint
+
+        def enc(v: Any) -> Any:
+            if type(v) is not record:
+                return _walk(v, record)
+            return {name: f(getattr(v, name)) for name, f in fields}
+
+        _ENCODERS[hint] = enc  # first: a record may hold records of its own type
+        fields += [(name, _encoder(h)) for name, h in _hints(hint)]
+        return enc
+    if origin is typing.Union or origin is types.UnionType:
+        arms = [a for a in args if a is not type(None)]
+        arm = _encoder(arms[0]) if len(arms) == 1 else (lambda v: _walk(v, Any))
+
+        def enc(v: Any) -> Any:
+            return None if v is None else arm(v)
+    elif hint is np.ndarray or origin is np.ndarray:
+        dtype = _array_dtype(hint).newbyteorder("<") if origin is np.ndarray else None
+
+        def enc(v: Any) -> Any:
+            if v is None:
+                return None
+            a = np.ascontiguousarray(v, dtype=dtype or np.asarray(v).dtype.newbyteorder("<"))
+            return [list(a.shape), a.tobytes()]
+    elif origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+        item = _encoder(args[0])
+
+        def enc(v: Any) -> Any:
+            if not isinstance(v, (tuple, list)):
+                return _walk(v, hint)
+            return [item(x) for x in v]
+    elif origin is tuple and args and args[-1] is not Ellipsis:
+        items = [_encoder(a) for a in args]
+        n = len(items)
+
+        def enc(v: Any) -> Any:
+            if not isinstance(v, (tuple, list)) or len(v) != n:
+                return _walk(v, hint)
+            return [f(x) for f, x in zip(items, v, strict=True)]
+    elif origin in (Mapping, dict) and len(args) == 2:
+        value = _encoder(args[1])
+
+        def enc(v: Any) -> Any:
+            if not isinstance(v, Mapping):
+                return _walk(v, hint)
+            return {str(k): value(x) for k, x in v.items()}
+    elif hint in (int, float, bool, str):
+        enc = _scalar
+    else:
+
+        def enc(v: Any) -> Any:
+            return _walk(v, hint)
+
+    _ENCODERS[hint] = enc
+    return enc
+
+
 def to_plain(value: Any, hint: Any = Any) -> Any:
     """``value`` as msgpack-ready data, following ``hint``."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return _encoder(type(value))(value)
+    return _walk(value, hint)
+
+
+def _walk(value: Any, hint: Any = Any) -> Any:
+    """`to_plain` reading the hints at every value: the definition the encoders follow."""
     if value is None:
         return None
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {name: to_plain(getattr(value, name), h) for name, h in _hints(type(value))}
+        return {name: _walk(getattr(value, name), h) for name, h in _hints(type(value))}
     origin = typing.get_origin(hint)
     if origin is typing.Union or origin is types.UnionType:
         arms = [a for a in typing.get_args(hint) if a is not type(None)]
-        return to_plain(value, arms[0] if len(arms) == 1 else Any)
+        return _walk(value, arms[0] if len(arms) == 1 else Any)
     if hint is np.ndarray or origin is np.ndarray or isinstance(value, np.ndarray):
         dtype = _array_dtype(hint) if origin is np.ndarray else np.asarray(value).dtype
         a = np.ascontiguousarray(value, dtype=dtype.newbyteorder("<"))
@@ -71,14 +159,14 @@ def to_plain(value: Any, hint: Any = Any) -> Any:
     if isinstance(value, Mapping):
         args = typing.get_args(hint)
         vh = args[1] if len(args) == 2 else Any
-        return {str(k): to_plain(v, vh) for k, v in value.items()}
+        return {str(k): _walk(v, vh) for k, v in value.items()}
     if isinstance(value, (tuple, list)):
         args = typing.get_args(hint)
         if len(args) == 2 and args[1] is Ellipsis:
-            return [to_plain(v, args[0]) for v in value]
+            return [_walk(v, args[0]) for v in value]
         if args and len(args) == len(value):
-            return [to_plain(v, h) for v, h in zip(value, args, strict=True)]
-        return [to_plain(v) for v in value]
+            return [_walk(v, h) for v, h in zip(value, args, strict=True)]
+        return [_walk(v) for v in value]
     if isinstance(value, (np.floating, np.integer, np.bool_)):
         return value.item()
     return value

@@ -104,6 +104,23 @@ def test_every_field_of_every_record_round_trips(cls: type, none: bool) -> None:
         same(value, back, cls.__name__)
 
 
+@pytest.mark.parametrize("cls", RECORDS, ids=lambda c: c.__name__)
+def test_the_compiled_encoders_give_what_walking_the_hints_gives(cls: type) -> None:
+    # The encoders made once per type (for speed: 100 dancers) against the walk that reads
+    # the hints at every value, on random records and on numpy scalars in plain fields.
+    rng = random.Random(hash(cls.__name__) & 0xFFFF)
+    for none in (False, True):
+        for _ in range(20):
+            value = generate(cls, rng, none)
+            assert codec.to_plain(value) == codec._walk(value)
+    snap = generate(records.TickSnapshot, rng, False)
+    odd = dataclasses.replace(snap, time=np.float32(1.5), tick=np.int64(7))
+    plain = codec.to_plain(odd)
+    assert plain == codec._walk(odd)
+    assert type(plain["time"]) is float
+    assert type(plain["tick"]) is int
+
+
 def test_a_snapshot_message_round_trips_whole() -> None:
     rng = random.Random(7)
     snap = generate(records.TickSnapshot, rng, False)
