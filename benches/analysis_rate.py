@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pyengine
-from pyengine.graph import analysis_report
+from pyengine.library.graph import analysis_report
 
 SALSA = Path(__file__).resolve().parents[2] / "shared" / "data" / "bvh" / "cmu-salsa"
 

@@ -3,8 +3,8 @@
 Run by hand (not a test): ``pip install -e '.[cluster]' && python benches/dask_build.py``.
 
 In the same run, best of ``--repeat``: the single-process search (`PairSearch` over the whole
-upper half, all cores) and `pyengine.distributed.search` on local clusters of 1, 2, ...
-``--workers`` processes sharing this machine's cores (`pyengine.distributed.local_cluster`,
+upper half, all cores) and `pyengine.library.distributed.search` on local clusters of 1, 2, ...
+``--workers`` processes sharing this machine's cores (`pyengine.library.distributed.local_cluster`,
 each started beforehand; the time includes connecting, sending the positions, the strips and
 merging). Prints the
 throughput in strips (512 columns) per second, the ratio to one process (target: two workers
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pyengine
 from pyengine import _core, distributed
-from pyengine.graph import frames_in_window, joint_weights
+from pyengine.library.graph import frames_in_window, joint_weights
 
 SALSA = Path(__file__).resolve().parents[2] / "shared" / "data" / "bvh" / "cmu-salsa"
 

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 
 import pyengine
 from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES, WORK_BUDGET, Sim
-from pyengine.engine import DEFAULT_PLUGIN_BUDGET, Engine
+from pyengine.engine.engine import DEFAULT_PLUGIN_BUDGET, Engine
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -133,7 +133,7 @@ def main() -> None:
 
     from duet_mode_orbit import Orbit
 
-    pyengine.modes.register_mode("orbit")(Orbit)
+    pyengine.engine.modes.register_mode("orbit")(Orbit)
     eng = Engine(graph, seed=3)
     eng.set_mode("orbit")
     plugin = timed_decisions(lambda: eng._sim.position, lambda: eng.step(1), graph, 300)
@@ -143,7 +143,7 @@ def main() -> None:
     plugin = timed_decisions(lambda: inline._sim.position, lambda: inline.step(1), graph, 300)
     print(f"  ... called inline (no budget) {statistics.median(plugin) * 1e6:6.1f} us median")
 
-    @pyengine.modes.register_mode("sleepy")
+    @pyengine.engine.modes.register_mode("sleepy")
     class Sleepy:
         """50 ms per decision: far over any budget."""
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 import pyengine
-from pyengine.ensemble import Ensemble
+from pyengine.engine.ensemble import Ensemble
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 

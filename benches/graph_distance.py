@@ -32,7 +32,7 @@ import numpy as np
 
 import pyengine
 from pyengine import _core
-from pyengine.graph import frames_in_window, joint_weights
+from pyengine.library.graph import frames_in_window, joint_weights
 
 SALSA = Path(__file__).resolve().parents[2] / "shared" / "data" / "bvh" / "cmu-salsa"
 TILE = 2048

@@ -26,7 +26,7 @@ from takes import time_warped
 
 import pyengine
 from pyengine import Database, build_graph, extend_graph
-from pyengine.graph import dumps_graph, load_graph, save_graph
+from pyengine.library.graph import dumps_graph, load_graph, save_graph
 
 SALSA = Path(__file__).resolve().parents[2] / "shared" / "data" / "bvh" / "cmu-salsa"
 SECONDS = 20.0

@@ -31,7 +31,7 @@ import numpy as np
 from takes import time_warped
 
 import pyengine
-from pyengine.graph import joint_weights
+from pyengine.library.graph import joint_weights
 
 SALSA = Path(__file__).resolve().parents[2] / "shared" / "data" / "bvh" / "cmu-salsa"
 SPEEDS = (0.85, 0.9, 0.95, 1.05, 1.1, 1.15, 1.2, 1.25, 1.3, 1.35)

@@ -31,9 +31,9 @@ import numpy as np
 
 import pyengine
 from pyengine import _core
-from pyengine.audio import AudioFileClock, write_wav
-from pyengine.clock import PerformerClock
-from pyengine.data import default_data_dir
+from pyengine.music.audio import AudioFileClock, write_wav
+from pyengine.music.clock import PerformerClock
+from pyengine.paths import default_data_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -141,7 +141,7 @@ def librosa_beats(samples: np.ndarray, beats: np.ndarray) -> dict[str, Any] | No
 
 def ours_offline(clock_track: Path, beats: np.ndarray) -> float:
     """Median error of the tracker's own beats (as heard, from 8 s on)."""
-    from pyengine.audio import BeatTracker, read_wav
+    from pyengine.music.audio import BeatTracker, read_wav
 
     samples, rate = read_wav(clock_track)
     tracker = BeatTracker(rate, keep_beats=True)

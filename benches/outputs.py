@@ -16,8 +16,8 @@ import time
 from typing import Any
 
 import pyengine
-import pyengine.data
-from pyengine.outputs import OscOutput
+import pyengine.library.data
+from pyengine.show.outputs import OscOutput
 
 
 def receive(port: Any, counts: Any, stop: Any) -> None:
@@ -52,7 +52,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=60.0)
     args = ap.parse_args()
-    graph = pyengine.data.default_graph()
+    graph = pyengine.library.data.default_graph()
     port, counts, stop = mp.Value("i", 0), mp.Array("i", 2), mp.Event()
     child = mp.Process(target=receive, args=(port, counts, stop), daemon=True)
     child.start()

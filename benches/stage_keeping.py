@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 import pyengine
-from pyengine.clock import parse_clock
-from pyengine.database import Music
-from pyengine.modes import register_mode
+from pyengine.engine.modes import register_mode
+from pyengine.library.database import Music
+from pyengine.music.clock import parse_clock
 
 SALSA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "bvh" / "cmu-salsa"
 LIMIT = 0.1
@@ -86,10 +86,10 @@ def main() -> None:
     args = ap.parse_args()
     db = pyengine.load_default_database()
     graphs = [
-        ("embedded free", pyengine.data.default_graph(progress=False), None),
+        ("embedded free", pyengine.library.data.default_graph(progress=False), None),
         (
             "embedded measure",
-            pyengine.data.default_graph(progress=False, measure=True),
+            pyengine.library.data.default_graph(progress=False, measure=True),
             "fixed:120",
         ),
     ]
@@ -99,7 +99,11 @@ def main() -> None:
         g = pyengine.build_graph(salsa, measure=Music(120.0), progress=False)
         graphs.append(("salsa measure", g, "fixed:120"))
     wander = db["wander"].motion.global_positions()
-    modes = ["random", "avoid"] if args.quick else [m.name for m in pyengine.modes.BUILTIN.values()]
+    modes = (
+        ["random", "avoid"]
+        if args.quick
+        else [m.name for m in pyengine.engine.modes.BUILTIN.values()]
+    )
     modes = [*modes, "runaway"]
     print(f"{args.minutes:g}-minute runs, seeds 0-{args.seeds - 1}, the default stage")
     print(

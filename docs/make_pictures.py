@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 
 import pyengine  # noqa: E402
 from frontends import stage, view3d  # noqa: E402
-from pyengine.data import default_graph  # noqa: E402
+from pyengine.library.data import default_graph  # noqa: E402
 from pyengine.records import Telemetry, TickSnapshot  # noqa: E402
 
 PERFORMER_AT = (1.5, 1.0)
@@ -84,7 +84,7 @@ class EnsembleScene:
     tick a call."""
 
     def __init__(self) -> None:
-        from pyengine.ensemble import Ensemble
+        from pyengine.engine.ensemble import Ensemble
         from pyengine.records import DancerInfo
 
         graph = default_graph()

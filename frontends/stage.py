@@ -19,7 +19,6 @@ from typing import TYPE_CHECKING, Any
 
 from frontends import drawable_stage, grid_lines
 from frontends.window import NoDisplay, check_display, run_window, settled
-from pyengine.modes import BUILTIN
 from pyengine.records import DANCER_COLOURS
 from pyengine.show.control import GesturesOn, Pause, Resume, SetMode, SetTarget
 
@@ -50,19 +49,29 @@ PULSE = (167, 243, 208)
 """The beat pulse around the dancer (brightest on the downbeat)."""
 _PERFORMER_TRAIL = " performer"
 """The performer's trail among the dancers' (no dancer's name holds a space)."""
-MODE_KEYS = list(BUILTIN)[:9]
-"""The built-in modes on the number keys 1 to 9, in the registry's order."""
+MODE_KEY_COUNT = 9
+"""The number keys 1 to 9: the first modes the engine offers (`Telemetry.modes`: its
+built-ins in its registry's order, then its plugins), so a view on another machine steers
+the modes that engine has."""
 
-KEYS = [
-    ("click", "set the target"),
-    ("tab", "steer the next dancer (or all)"),
-    *((str(i + 1), f"mode {name}") for i, name in enumerate(MODE_KEYS)),
-    ("space", "pause / resume"),
-    ("c", "clear the target"),
-    ("g", "gesture actions on / off"),
-    ("h", "this help"),
-    ("q, esc", "quit (the engine goes on)"),
-]
+
+def mode_keys(tel: Telemetry | None) -> list[str]:
+    """The modes on the number keys, in key order."""
+    return [] if tel is None else list(tel.modes[:MODE_KEY_COUNT])
+
+
+def keys_help(tel: Telemetry | None) -> list[tuple[str, str]]:
+    """The help overlay's lines: each key and what it does."""
+    return [
+        ("click", "set the target"),
+        ("tab", "steer the next dancer (or all)"),
+        *((str(i + 1), f"mode {name}") for i, name in enumerate(mode_keys(tel))),
+        ("space", "pause / resume"),
+        ("c", "clear the target"),
+        ("g", "gesture actions on / off"),
+        ("h", "this help"),
+        ("q, esc", "quit (the engine goes on)"),
+    ]
 
 
 _FAR = 100_000
@@ -271,10 +280,11 @@ class StageView:
         if snap.note:
             surf.blit(self.font.render(snap.note, True, (248, 113, 113)), (12, self.size[1] - 24))
         if self.show_help:
-            box = pygame.Surface((360, 34 + 24 * len(KEYS)), pygame.SRCALPHA)
+            keys = keys_help(tel)
+            box = pygame.Surface((360, 34 + 24 * len(keys)), pygame.SRCALPHA)
             box.fill((0, 0, 0, 200))
             box.blit(self.big.render("Keys", True, TEXT), (14, 8))
-            for i, (k, what) in enumerate(KEYS):
+            for i, (k, what) in enumerate(keys):
                 box.blit(self.font.render(k, True, TARGET), (14, 36 + 24 * i))
                 box.blit(self.font.render(what, True, TEXT), (120, 36 + 24 * i))
             surf.blit(box, (self.size[0] // 2 - 180, self.size[1] // 2 - box.get_height() // 2))
@@ -335,7 +345,8 @@ def run(
         elif ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1 and view is not None:
             _send(control, SetTarget(view.to_stage(*ev.pos), view.selected))
         elif ev.type == pygame.KEYDOWN:
-            modes = {pygame.K_1 + i: name for i, name in enumerate(MODE_KEYS)}
+            keyed = mode_keys(None if cur is None else cur[1])
+            modes = {pygame.K_1 + i: name for i, name in enumerate(keyed)}
             who = None if view is None else view.selected
             if ev.key in modes:
                 _send(control, SetMode(modes[ev.key], dancer=who))

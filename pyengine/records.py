@@ -5,7 +5,7 @@ describes (`ParamSpec`, `ModeSpec`).
 
 The native module returns records as dicts keyed by the core's field names and they are
 built here with ``Record(**fields)``, so a field added on one side only fails at once; the
-msgpack form of every record is derived from these definitions by `pyengine.codec`. This
+msgpack form of every record is derived from these definitions by `pyengine.show.codec`. This
 module imports nothing but numpy: a frontend on another machine needs only it and the codec.
 """
 
@@ -221,7 +221,7 @@ class GestureEvent:
     seconds: float
     """How long the matched movement lasted."""
     action: str | None
-    """What it did (an action's text, `pyengine.gestures`), or None if it is not mapped or
+    """What it did (an action's text, `pyengine.engine.gestures`), or None if it is not mapped or
     gesture actions are off."""
     error: str | None = None
     """Why its action failed, if it did."""
@@ -229,7 +229,7 @@ class GestureEvent:
 
 @dataclass(frozen=True)
 class ClockState:
-    """The beat clock at one tick (`pyengine.clock`): the live music's tempo, meter and phase,
+    """The beat clock at one tick (`pyengine.music.clock`): the live music's tempo, meter and phase,
     with times on the engine's clock."""
 
     source: str
@@ -398,7 +398,7 @@ class NatNetStats:
 
 @dataclass(frozen=True)
 class OutputState:
-    """One stage output's counters (`pyengine.outputs`)."""
+    """One stage output's counters (`pyengine.show.outputs`)."""
 
     kind: str
     """What it sends: ``osc/duet``."""
@@ -440,6 +440,9 @@ class Telemetry:
     """The stage outputs the show sends to."""
     dancers: tuple[DancerInfo, ...] = ()
     """The virtual dancers, in the order they decide (their snapshots' order)."""
+    modes: tuple[str, ...] = ()
+    """The modes the engine can switch to: its built-ins in the registry's order, then its
+    plugins (a view on another machine offers these, not its own)."""
 
     def colour(self, name: str) -> tuple[int, int, int]:
         """The colour dancer ``name`` is drawn in (the first dancer's default without one)."""

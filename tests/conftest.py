@@ -1,14 +1,27 @@
-"""Shared fixtures: paths to the shared real data (tests skip cleanly when it is absent)."""
+"""Shared fixtures: the embedded data's graphs built once, a plain telemetry record, and the
+shared real data (tests that need it skip cleanly when it is absent)."""
 
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
 
 import pyengine
+from pyengine.records import Telemetry
 
 ROOT = Path(__file__).resolve().parents[1]
+
+# Graphs the tests build and cache go to a folder of the session's (the commands they start
+# inherit it), never into the user's own cache.
+if "DUET_CACHE_DIR" not in os.environ:
+    _cache = tempfile.mkdtemp(prefix="duet-test-cache-")
+    os.environ["DUET_CACHE_DIR"] = _cache
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 SALSA = ROOT.parent / "shared" / "data" / "bvh" / "cmu-salsa"
 
 
@@ -44,6 +57,30 @@ music = _load_music()
 
 
 @pytest.fixture(scope="session")
+def graph() -> pyengine.MotionGraph:
+    """The embedded data's free graph, built once for the session (a test module that needs
+    another graph defines its own ``graph``)."""
+    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
+
+
+@pytest.fixture(scope="session")
 def measure_graph() -> pyengine.MotionGraph:
     """The embedded data's measure-synchronous graph (120 BPM, 200 frames a measure)."""
     return pyengine.build_graph(pyengine.load_default_database(), measure=True, progress=False)
+
+
+def telemetry(**kw: object) -> Telemetry:
+    """A telemetry record with plain values, ``kw`` replacing any of them."""
+    base: dict[str, object] = {
+        "target_rate": 100.0,
+        "actual_rate": 99.0,
+        "paused": False,
+        "stage": (8.0, 6.0),
+        "beats_per_measure": None,
+        "parents": (-1, 0),
+        "performer_parents": None,
+        "natnet": None,
+        "source": "none",
+    }
+    base.update(kw)
+    return Telemetry(**base)  # type: ignore[arg-type]

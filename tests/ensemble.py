@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pyengine.ensemble import Ensemble
+from pyengine.engine.ensemble import Ensemble
 
 if TYPE_CHECKING:
     import pyengine

@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from collections.abc import Iterable
     from pathlib import Path
 
-    from pyengine.database import Clip
+    from pyengine.library.database import Clip
 
 GESTURES = {"arms_up": 1.2, "right_up": 1.0, "clap": 1.2}
 """Each gesture's duration at its own speed, seconds."""

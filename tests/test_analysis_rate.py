@@ -12,7 +12,7 @@ import pytest
 import pyengine
 from pyengine import build_graph
 from pyengine.cli import main
-from pyengine.graph import analysis_report, analysis_stride, graph_report
+from pyengine.library.graph import analysis_report, analysis_stride, graph_report
 
 if TYPE_CHECKING:
     from pathlib import Path

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 import pyengine
-from pyengine.audio import (
+from pyengine.cli import main
+from pyengine.music.audio import (
     AudioFileClock,
     BeatTracker,
     LiveAudioClock,
@@ -24,8 +25,7 @@ from pyengine.audio import (
     track_file,
     write_wav,
 )
-from pyengine.cli import main
-from pyengine.clock import ClockError, LinkClock, parse_clock
+from pyengine.music.clock import ClockError, LinkClock, parse_clock
 from tests.conftest import music
 
 if TYPE_CHECKING:

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import pytest
 
 from pyengine.cli import main
-from pyengine.data import default_data_dir
+from pyengine.paths import default_data_dir
 from tests.ports import free_tcp_pair, free_udp_port
 
 if TYPE_CHECKING:

@@ -12,16 +12,11 @@ from rich.console import Console
 
 import pyengine
 from frontends import monitor
-from pyengine.clock import ClockError, FixedClock, TapClock, parse_clock
-from pyengine.records import Telemetry
+from pyengine.music.clock import ClockError, FixedClock, TapClock, parse_clock
 from pyengine.show import wire
 from pyengine.show.control import Cue, Status, Tap
 from pyengine.show.server import Show
-
-
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
+from tests.conftest import telemetry
 
 
 def test_a_fixed_clock_follows_the_beat_grid() -> None:
@@ -94,7 +89,7 @@ def test_snapshots_carry_the_clock_on_the_engine_time(graph: pyengine.MotionGrap
     e.cue()
     assert e.step(1).clock.phase == pytest.approx(graph.frame_time / measure)  # type: ignore[union-attr]
     # Through the wire, as a remote frontend sees it.
-    tel = Telemetry(100.0, 100.0, False, e.stage, None, (), None, None, "test")
+    tel = telemetry(actual_rate=100.0, stage=e.stage, parents=(), source="test")
     back, _ = wire.decode(wire.encode(snap, tel))
     assert back.clock == snap.clock
     # Without a clock, none; tapping then is an error that says what to do.
@@ -141,7 +136,7 @@ def test_the_command_line_takes_a_clock(capsys: pytest.CaptureFixture[str]) -> N
 )
 def test_the_performer_clock_hears_the_dance(graph: pyengine.MotionGraph, take: str) -> None:
     # The embedded takes are danced at 120 BPM; a performer replaying one sets the tempo.
-    from pyengine.clock import PerformerClock
+    from pyengine.music.clock import PerformerClock
 
     e = pyengine.Engine(graph, seed=1, clock=parse_clock("performer"))
     assert isinstance(e.clock, PerformerClock)
@@ -158,7 +153,7 @@ def test_the_performer_clock_hears_the_dance(graph: pyengine.MotionGraph, take: 
 
 
 def test_the_performer_clock_hears_claps() -> None:
-    from pyengine.clock import PerformerClock
+    from pyengine.music.clock import PerformerClock
     from tests.test_claps import clapping_take
 
     take = pyengine.loads_bvh(clapping_take(104.0, 0.5, 40, 100.0, 12.0), "claps")

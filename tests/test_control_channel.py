@@ -17,8 +17,7 @@ import msgpack
 import pytest
 import zmq
 
-import pyengine
-from pyengine.engine import Engine
+from pyengine.engine.engine import Engine
 from pyengine.show.channel import MAX_PENDING, PER_TICK
 from pyengine.show.control import MAX_REQUEST_BYTES, Pause, Resume, SetMode, SetTarget, Status
 from pyengine.show.remote import RemoteEngine
@@ -29,10 +28,7 @@ if TYPE_CHECKING:
     from collections.abc import Iterator
     from pathlib import Path
 
-
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
+    import pyengine
 
 
 def _running(show: Show, seconds: float) -> threading.Thread:

@@ -12,7 +12,7 @@ import pytest
 
 import pyengine
 from pyengine._core import DEFAULT_COVERAGE
-from pyengine.graph import graph_report, longest_without_choice, playable_share
+from pyengine.library.graph import graph_report, longest_without_choice, playable_share
 
 if TYPE_CHECKING:
     from pathlib import Path

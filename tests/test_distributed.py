@@ -13,8 +13,8 @@ import pytest
 import pyengine
 from pyengine import _core, build_graph
 from pyengine.cli import main
-from pyengine.distributed import STRIP, blocks
-from pyengine.graph import dumps_graph, frames_in_window, joint_weights
+from pyengine.library.distributed import STRIP, blocks
+from pyengine.library.graph import dumps_graph, frames_in_window, joint_weights
 
 if TYPE_CHECKING:
     from pathlib import Path

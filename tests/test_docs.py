@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from pyengine.modes import unregister_mode
+from pyengine.engine.modes import unregister_mode
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -132,12 +132,17 @@ def test_the_foot_lock_picture_shows_the_slide_and_the_lock(tmp_path: Path) -> N
 
 
 def test_the_readme_lists_every_built_in_mode_in_the_stage_views_key_order() -> None:
-    from frontends.stage import MODE_KEYS
-    from pyengine.modes import BUILTIN
+    import dataclasses
+
+    from frontends.stage import MODE_KEY_COUNT, mode_keys
+    from pyengine.engine.modes import BUILTIN, available_modes
+    from tests.conftest import telemetry
 
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     section = text.split("## Modes", 1)[1].split("\n## ", 1)[0]
     listed = re.findall(r"^- `([a-z]+)`:", section, re.MULTILINE)
     assert listed == list(BUILTIN), listed
-    assert listed[:9] == MODE_KEYS
-    assert f"number keys (1 to {len(MODE_KEYS)}, in this order)" in section
+    # The keys are the engine's first modes: its built-ins come first.
+    keyed = mode_keys(dataclasses.replace(telemetry(), modes=tuple(available_modes())))
+    assert listed[:MODE_KEY_COUNT] == keyed
+    assert f"number keys (1 to {MODE_KEY_COUNT}, in this order)" in section

@@ -13,6 +13,7 @@ import pytest
 
 import pyengine
 from pyengine import _core
+from tests.conftest import telemetry
 from tests.reference import girdle_pairs, rest_of
 
 
@@ -205,7 +206,7 @@ def test_the_monitor_shows_the_answer() -> None:
     from rich.console import Console
 
     from frontends import monitor
-    from pyengine.records import Answer, PerformerState, Telemetry
+    from pyengine.records import Answer, PerformerState
 
     graph = pyengine.build_graph(pyengine.load_default_database(), progress=False)
     eng = pyengine.Engine(graph, seed=0)
@@ -213,7 +214,7 @@ def test_the_monitor_shows_the_answer() -> None:
     snap = eng.step(1)
     perf = snap.performer
     assert isinstance(perf, PerformerState)
-    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), 4, (), None, None, "test")
+    tel = telemetry(actual_rate=100.0, beats_per_measure=4, parents=(), source="test")
     for joined, state in ((None, "on the way to"), (452, "answering with")):
         answer = Answer("party", 450, 650, 0.0123, 3.0, joined)
         console = Console(width=120, height=30, record=True, file=io.StringIO(), color_system=None)

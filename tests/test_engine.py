@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import pyengine
-from pyengine.engine import Engine, TickSnapshot
-from pyengine.modes import (
+from pyengine.engine.engine import Engine, TickSnapshot
+from pyengine.engine.modes import (
     Candidate,
     Context,
     load_entry_points,
@@ -26,11 +26,6 @@ from pyengine.modes import (
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
-
-
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
 
 
 def record(engine: Engine, ticks: int, inputs: object = None) -> list[TickSnapshot]:
@@ -230,7 +225,7 @@ def test_a_plugin_mode_decides(graph: pyengine.MotionGraph) -> None:
         assert s.decision is not None
         assert s.decision.mode == "towards-corner"
         assert s.decision.chosen == int(np.argmax(s.decision.scores))
-        assert "towards-corner" in pyengine.modes.available_modes()
+        assert "towards-corner" in pyengine.engine.modes.available_modes()
     finally:
         unregister_mode("towards-corner")
 
@@ -350,7 +345,7 @@ def test_run_paces_real_time(graph: pyengine.MotionGraph, monkeypatch: pytest.Mo
     """On a clock with jittered steps and stalls, ``run`` keeps real time (the clock's
     elapsed time matches the ticks, less the debt dropped after stalls), sleeps when ahead,
     and produces exactly the ticks of as many ``step`` calls."""
-    from pyengine import engine as engine_module
+    from pyengine.engine import engine as engine_module
 
     clock = FakeClock(seed=3, mean_ns=4_000_000)
     monkeypatch.setattr(engine_module.time, "perf_counter_ns", clock.perf_counter_ns)
@@ -424,7 +419,7 @@ def test_the_example_plugin_installs_and_runs_through_its_entry_point(
     importlib.invalidate_caches()
     try:
         load_entry_points(force=True)
-        assert "orbit" in pyengine.modes.available_modes()
+        assert "orbit" in pyengine.engine.modes.available_modes()
         e = Engine(graph, seed=6, start=(2.0, 0.0, 0.0), plugin_budget=None)
         e.set_mode("orbit", radius=2.0)
         s = e.step(1500)
@@ -446,4 +441,4 @@ def test_a_plugin_that_fails_to_import_warns(
     importlib.invalidate_caches()
     with pytest.warns(RuntimeWarning, match="'ghost'.*failed to import"):
         load_entry_points(force=True)
-    assert "ghost" not in pyengine.modes.available_modes()
+    assert "ghost" not in pyengine.engine.modes.available_modes()

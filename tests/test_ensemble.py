@@ -14,17 +14,13 @@ import numpy as np
 import pytest
 
 import pyengine
-from pyengine.ensemble import Ensemble, dancer_names, starts
+from pyengine.engine.ensemble import Ensemble, dancer_names, starts
 from pyengine.show.control import SetMode, SetTarget, Status
+from tests.conftest import telemetry
 from tests.ensemble import apart, walker
 
 if TYPE_CHECKING:
     from pathlib import Path
-
-
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
 
 
 def test_eight_dancers_and_a_walking_performer_keep_apart(graph: pyengine.MotionGraph) -> None:
@@ -177,7 +173,7 @@ def test_osc_and_posistagenet_carry_every_dancer(graph: pyengine.MotionGraph) ->
 
     import pypsn
 
-    from pyengine.outputs import OscOutput, PsnOutput
+    from pyengine.show.outputs import OscOutput, PsnOutput
     from tests.test_outputs import Receiver
 
     ens = Ensemble.create(graph, 3, seed=5)
@@ -236,7 +232,7 @@ def test_the_monitor_lists_every_dancer(graph: pyengine.MotionGraph) -> None:
     from rich.console import Console
 
     from frontends import monitor
-    from pyengine.records import DANCER_COLOURS, DancerInfo, Telemetry
+    from pyengine.records import DANCER_COLOURS, DancerInfo
 
     ens = Ensemble.create(graph, 4, seed=0)
     ens.set_mode("seek", dancer="dancer3")
@@ -244,7 +240,7 @@ def test_the_monitor_lists_every_dancer(graph: pyengine.MotionGraph) -> None:
     s = ens.step(30)
     parents = tuple(int(p) for p in graph.clip_motion(0).parents)
     dancers = tuple(DancerInfo(d.dancer, DANCER_COLOURS[i]) for i, d in enumerate(s.dancers))
-    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), None, parents, None, None, "test", (), dancers)
+    tel = telemetry(actual_rate=100.0, parents=parents, source="test", dancers=dancers)
     out = io.StringIO()
     Console(file=out, width=100, height=40).print(monitor.render(s, tel, 100, 40))
     text = out.getvalue()
@@ -286,7 +282,7 @@ def test_duet_demo_shows_three_named_dancers(tmp_path: Path) -> None:
 
 def test_a_plugin_sees_where_the_other_dancers_will_be(graph: pyengine.MotionGraph) -> None:
     from pyengine import Candidate, Context, register_mode
-    from pyengine.modes import unregister_mode
+    from pyengine.engine.modes import unregister_mode
 
     asked: list[tuple[float, tuple[tuple[float, float, float], ...]]] = []
 
@@ -390,13 +386,13 @@ def test_the_3d_view_draws_every_dancer_in_its_colour(
     pygame = pytest.importorskip("pygame")
     pytest.importorskip("moderngl")
     from frontends import view3d
-    from pyengine.records import DANCER_COLOURS, DancerInfo, Telemetry
+    from pyengine.records import DANCER_COLOURS, DancerInfo
 
     ens = Ensemble.create(graph, 3, seed=8)
     snap = ens.step(20)
     parents = tuple(int(p) for p in graph.clip_motion(0).parents)
     dancers = tuple(DancerInfo(d.dancer, DANCER_COLOURS[i]) for i, d in enumerate(snap.dancers))
-    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), None, parents, None, None, "test", (), dancers)
+    tel = telemetry(actual_rate=100.0, parents=parents, source="test", dancers=dancers)
     out = tmp_path / "three.png"
     size = (960, 720)
     mvp, drawn = view3d.screenshot(lambda: (snap, tel), str(out), size=size)
@@ -445,8 +441,8 @@ def test_the_slide_is_in_the_snapshot_the_wire_and_the_monitor(
     from rich.console import Console
 
     from frontends import monitor
-    from pyengine import codec
-    from pyengine.records import Telemetry, TickSnapshot
+    from pyengine.records import TickSnapshot
+    from pyengine.show import codec
 
     # A performer standing half a meter off, inside min_distance: the dancer slides away.
     eng = pyengine.Engine(graph, seed=3)
@@ -459,7 +455,7 @@ def test_the_slide_is_in_the_snapshot_the_wire_and_the_monitor(
     assert 0.1 < math.hypot(sx, sz) <= 0.8 + 1e-9
     assert sx < 0.0, snap.slide  # away from the performer, at +x
     assert codec.decode(TickSnapshot, codec.encode(snap)).slide == snap.slide
-    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), 4, (), None, None, "test")
+    tel = telemetry(actual_rate=100.0, beats_per_measure=4, parents=(), source="test")
     console = Console(width=120, height=30, record=True, file=io.StringIO(), color_system=None)
     console.print(monitor.render(snap, tel, 120, 30))
     assert f"sliding {math.hypot(sx, sz):.2f} m/s" in console.export_text()
@@ -471,7 +467,7 @@ def test_the_slide_is_in_the_snapshot_the_wire_and_the_monitor(
 def test_a_plugin_that_keeps_clear_slides_out_of_the_way(graph: pyengine.MotionGraph) -> None:
     from pyengine import Candidate, Context, register_mode
     from pyengine._core import STAGE_GUARD_INSET
-    from pyengine.modes import unregister_mode
+    from pyengine.engine.modes import unregister_mode
 
     class Blind:
         """Any move, blind to every body."""
@@ -532,7 +528,7 @@ def test_a_plugin_that_keeps_clear_slides_out_of_the_way(graph: pyengine.MotionG
             assert eng.mode == "random"
         Kept.keep_clear = True
         eng.set_mode("kept")
-        table = {p.name: p.default for p in pyengine.modes.BUILTIN["avoid"].params}
+        table = {p.name: p.default for p in pyengine.engine.modes.BUILTIN["avoid"].params}
         assert dict(eng._sim.mode_params()) == table  # the avoid mode's defaults
 
         # Set by __init__ from the mode's own parameters; one that fails to read fails to start.

@@ -19,11 +19,6 @@ if TYPE_CHECKING:
 SECONDS = 120.0
 
 
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
-
-
 def reference_contacts(pos: np.ndarray, ankles: list[int], dt: float) -> np.ndarray:
     """The rule as the docs state it, written again with numpy."""
     r = FOOT_RULE

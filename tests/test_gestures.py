@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import pyengine
-import pyengine.data
+import pyengine.library.data
 from pyengine import _core
-from pyengine.gestures import (
+from pyengine.engine.gestures import (
     GestureError,
     GestureRecording,
     free_path,
@@ -27,6 +27,7 @@ from pyengine.gestures import (
     pointed_at,
     record_from_motion,
 )
+from tests.conftest import telemetry
 from tests.gestures import (
     GESTURES,
     gesture_frames,
@@ -187,7 +188,7 @@ def test_the_engine_applies_each_gestures_action() -> None:
     db = pyengine.load_default_database()
     recs = recordings(db["party"].motion, [100, 400, 700])
     m, stream, _ = _performer_with_gestures([(200, "arms_up"), (450, "right_up"), (700, "clap")])
-    eng = pyengine.Engine(pyengine.data.default_graph(), seed=0, start=(2.0, 1.0, 0.0))
+    eng = pyengine.Engine(pyengine.library.data.default_graph(), seed=0, start=(2.0, 1.0, 0.0))
     eng.set_mode("avoid")
     eng.set_performer_body(m.joint_names, rest_of(m))
     eng.set_gestures(
@@ -235,7 +236,7 @@ def test_a_gesture_resumes_a_paused_show() -> None:
     db = pyengine.load_default_database()
     recs = recordings(db["party"].motion, [100, 400, 700])
     m = db["travel"].motion
-    eng = pyengine.Engine(pyengine.data.default_graph(), seed=0)
+    eng = pyengine.Engine(pyengine.library.data.default_graph(), seed=0)
     eng.set_performer_body(m.joint_names, rest_of(m))
     eng.set_gestures(recs, {"arms_up": "resume"})
     g = gesture_frames(m, 300, "arms_up", 1.2)
@@ -276,13 +277,13 @@ def test_the_monitor_shows_the_gesture() -> None:
     from rich.console import Console
 
     from frontends import monitor
-    from pyengine.records import GestureEvent, Telemetry
+    from pyengine.records import GestureEvent
 
-    eng = pyengine.Engine(pyengine.data.default_graph(), seed=0)
+    eng = pyengine.Engine(pyengine.library.data.default_graph(), seed=0)
     eng.set_performer((-2.0, -1.0))
     snap = eng.step(200)
     g = GestureEvent("arms_up", 0.5, snap.time - 1.25, 3, 1.1, "mode:echo", None)
-    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), 4, (), None, None, "test")
+    tel = telemetry(actual_rate=100.0, beats_per_measure=4, parents=(), source="test")
     console = Console(width=120, height=30, record=True, file=io.StringIO(), color_system=None)
     console.print(monitor.render(dataclasses.replace(snap, gesture=g), tel, 120, 30))
     assert "#3 arms_up (0.50) 1.2 s ago: mode:echo" in console.export_text()
@@ -305,7 +306,7 @@ def test_the_setup_file_and_the_command_line_map_gestures(tmp_path: Path) -> Non
         '[gestures.actions]\narms_up = "mode:echo"\nclap = "pause"\n'
     )
     cfg = Config.load(setup)
-    eng = pyengine.Engine(pyengine.data.default_graph())
+    eng = pyengine.Engine(pyengine.library.data.default_graph())
     args = argparse.Namespace(gestures=None, gesture=["clap=resume"], gesture_refractory=None)
     _gestures(eng, args, cfg)
     assert {k: str(v) for k, v in eng.gesture_actions.items()} == {
@@ -326,7 +327,7 @@ def test_the_control_channel_maps_gestures() -> None:
 
     for req in (MapGesture("clap", "pause"), MapGesture("clap"), GesturesOn(False)):
         assert decode_request(encode_request(req)) == req
-    eng = pyengine.Engine(pyengine.data.default_graph())
+    eng = pyengine.Engine(pyengine.library.data.default_graph())
     with Show(eng) as show:
         # No gestures are read yet: nothing to map (and nothing stored).
         none = show.handle(MapGesture("clap", "pause"))

@@ -31,7 +31,7 @@ from pyengine import (
     load_graph,
     loads_bvh,
 )
-from pyengine.graph import frames_in_window
+from pyengine.library.graph import frames_in_window
 
 if TYPE_CHECKING:
     from pathlib import Path

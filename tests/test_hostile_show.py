@@ -17,8 +17,8 @@ import pytest
 
 import pyengine
 from pyengine import _core
-from pyengine.codec import MAX_DEPTH, CodecError, pack, unpack
-from pyengine.ensemble import Ensemble
+from pyengine.engine.ensemble import Ensemble
+from pyengine.show.codec import MAX_DEPTH, CodecError, pack, unpack
 from pyengine.show.config import Config, ConfigError
 from pyengine.show.control import (
     MAX_REQUEST_BYTES,
@@ -32,11 +32,6 @@ from pyengine.show.server import Show
 if TYPE_CHECKING:
     from collections.abc import Callable
     from pathlib import Path
-
-
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
 
 
 def _nested(depth: int) -> object:
@@ -165,7 +160,7 @@ def test_a_refused_target_is_never_stored(graph: pyengine.MotionGraph, bad: tupl
 
 
 def test_a_refused_gesture_mapping_is_never_stored(graph: pyengine.MotionGraph) -> None:
-    from pyengine.gestures import GestureError, GestureRecording
+    from pyengine.engine.gestures import GestureError, GestureRecording
 
     db = pyengine.load_default_database()
     m = db["party"].motion
@@ -325,7 +320,7 @@ def test_posistagenet_splits_a_crowd_into_packets_it_can_say(graph: pyengine.Mot
 
     import pypsn
 
-    from pyengine.outputs import PSN_MAX_PACKET, PsnOutput
+    from pyengine.show.outputs import PSN_MAX_PACKET, PsnOutput
 
     base = pyengine.Engine(graph, seed=1)
     base.set_performer((1.0, 2.0), velocity=(0.1, 0.0))
@@ -406,7 +401,7 @@ def test_a_failing_output_is_counted_and_never_takes_the_show_with_it(
 
 
 def _output(graph: pyengine.MotionGraph, **kw: object) -> object:
-    from pyengine.outputs import NatNetOutput
+    from pyengine.show.outputs import NatNetOutput
 
     ref = graph.clip_motion(0)
     parents = [int(p) for p in ref.parents]
@@ -539,7 +534,7 @@ def test_a_cluster_that_is_not_a_dask_scheduler_fails_within_seconds(
 
     pytest.importorskip("distributed")
     from pyengine.cli import main
-    from pyengine.distributed import CONNECT_TIMEOUT
+    from pyengine.library.distributed import CONNECT_TIMEOUT
 
     close: Callable[[], None] | None = None
     if kind in ("silent", "http"):
@@ -568,7 +563,7 @@ def test_local_workers_are_bounded_by_the_cores(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from pyengine.cli import main
-    from pyengine.distributed import max_workers
+    from pyengine.library.distributed import max_workers
 
     # 1000 workers spawned 63 processes and 2.3 GB in 13 s, deaf to Ctrl-C.
     out = tmp_path / "g.duetgraph"
@@ -595,7 +590,7 @@ def test_a_build_checks_where_it_writes_before_the_work(
 
 
 def test_ipv6_hosts_are_split_right() -> None:
-    from pyengine.outputs import parse_target
+    from pyengine.show.outputs import parse_target
 
     assert parse_target("[::1]:9000") == ("::1", 9000)
     assert parse_target("::1", 39539) == ("::1", 39539)
@@ -705,8 +700,8 @@ def test_ctrl_c_ends_a_show_with_exit_code_130(tmp_path: Path) -> None:
 
 
 def test_a_wav_clock_refuses_a_fifo_and_a_file_too_short_to_hear(tmp_path: Path) -> None:
-    from pyengine.audio import MIN_CLOCK_SECONDS, AudioFileClock, write_wav
-    from pyengine.clock import ClockError, parse_clock
+    from pyengine.music.audio import MIN_CLOCK_SECONDS, AudioFileClock, write_wav
+    from pyengine.music.clock import ClockError, parse_clock
 
     fifo = tmp_path / "music.wav"
     os.mkfifo(fifo)
@@ -734,7 +729,7 @@ def test_a_wav_clock_refuses_a_fifo_and_a_file_too_short_to_hear(tmp_path: Path)
 def test_manifests_with_a_wrong_key_or_value_name_it(
     manifest: str, said: str, tmp_path: Path
 ) -> None:
-    from pyengine.database import DatabaseError
+    from pyengine.library.database import DatabaseError
 
     take = pyengine.default_data_dir() / "wander.bvh"
     f = tmp_path / "manifest.toml"

@@ -12,8 +12,8 @@ import pytest
 import pyengine
 from pyengine import Database, MotionGraph, build_graph, extend_graph, takes_for
 from pyengine.cli import main
-from pyengine.data import default_data_dir
-from pyengine.graph import STAGES, dumps_graph, load_graph, save_graph
+from pyengine.library.graph import STAGES, dumps_graph, load_graph, save_graph
+from pyengine.paths import default_data_dir
 
 if TYPE_CHECKING:
     from pathlib import Path

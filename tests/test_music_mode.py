@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 import pyengine
-from pyengine.audio import AudioFileClock, write_wav
-from pyengine.clock import FixedClock
-from pyengine.modes import BUILTIN
+from pyengine.engine.modes import BUILTIN
+from pyengine.music.audio import AudioFileClock, write_wav
+from pyengine.music.clock import FixedClock
 from tests.conftest import music
 
 if TYPE_CHECKING:

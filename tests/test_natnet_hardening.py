@@ -217,7 +217,7 @@ def nan_frame(take: pyengine.Motion, n: int, v: Version) -> bytes:
 def test_non_finite_frames_are_counted_and_skipped_and_following_goes_on(
     take: pyengine.Motion,
 ) -> None:
-    from pyengine.engine import Engine
+    from pyengine.engine.engine import Engine
     from pyengine.natnet import follow
 
     graph = pyengine.build_graph(pyengine.load_default_database(), progress=False)

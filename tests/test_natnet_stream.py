@@ -442,7 +442,7 @@ def test_duet_natnet_serve_streams_a_take_and_ends(take: pyengine.Motion, tmp_pa
 
 
 def test_the_engine_follows_the_streamed_performer(take: pyengine.Motion) -> None:
-    from pyengine.engine import Engine
+    from pyengine.engine.engine import Engine
     from pyengine.natnet import follow
 
     graph = pyengine.build_graph(pyengine.load_default_database(), progress=False)

@@ -19,9 +19,9 @@ from pythonosc.dispatcher import Dispatcher
 from pythonosc.osc_server import ThreadingOSCUDPServer
 
 import pyengine
-import pyengine.data
-from pyengine.ensemble import Ensemble
-from pyengine.outputs import MAX_DATAGRAM, OscOutput, _bundles, osc_name, parse_target
+import pyengine.library.data
+from pyengine.engine.ensemble import Ensemble
+from pyengine.show.outputs import MAX_DATAGRAM, OscOutput, _bundles, osc_name, parse_target
 from tests.reference import qmul
 
 if TYPE_CHECKING:
@@ -68,7 +68,7 @@ def receiver() -> collections.abc.Iterator[Receiver]:
 
 
 def test_a_receiver_rebuilds_every_tick_from_the_duet_scheme(receiver: Receiver) -> None:
-    graph = pyengine.data.default_graph()
+    graph = pyengine.library.data.default_graph()
     eng = pyengine.Engine(graph, seed=3, name="ada")
     eng.set_mode("avoid")
     eng.set_performer((-2.0, -1.0))
@@ -118,7 +118,7 @@ def test_events_cue_beats_mode_changes_and_gestures(receiver: Receiver) -> None:
 
     from pyengine.records import GestureEvent
 
-    graph = pyengine.data.default_graph(measure=True)
+    graph = pyengine.library.data.default_graph(measure=True)
     eng = pyengine.Engine(graph, seed=0)
     out = OscOutput("127.0.0.1", receiver.port, graph.joint_names)
     snaps = []
@@ -144,7 +144,7 @@ def test_events_cue_beats_mode_changes_and_gestures(receiver: Receiver) -> None:
 def test_bundles_are_split_under_the_udp_limit() -> None:
     from pythonosc.osc_bundle import OscBundle
 
-    from pyengine.outputs import _message
+    from pyengine.show.outputs import _message
 
     msgs = [_message(f"/duet/d/joint{k}", *[float(k)] * 7) for k in range(400)]
     dgrams = _bundles([struct.pack(">i", m.size) + m.dgram for m in msgs])
@@ -162,7 +162,7 @@ def test_bad_targets_and_a_dead_receiver_are_reported_not_raised() -> None:
             parse_target(bad)
     with pytest.raises(ValueError, match=r"OSC output no-such-host\.invalid"):
         OscOutput("no-such-host.invalid", 9000, ["Hips"])
-    graph = pyengine.data.default_graph()
+    graph = pyengine.library.data.default_graph()
     eng = pyengine.Engine(graph)
     # Nothing listens there: UDP does not care, and the engine must not either.
     out = OscOutput("127.0.0.1", 9, graph.joint_names)
@@ -180,7 +180,7 @@ def test_the_show_sends_and_the_monitor_reports(receiver: Receiver) -> None:
     from frontends import monitor
     from pyengine.show.server import Show
 
-    graph = pyengine.data.default_graph()
+    graph = pyengine.library.data.default_graph()
     eng = pyengine.Engine(graph)
     out = OscOutput("127.0.0.1", receiver.port, graph.joint_names)
     with Show(eng, outputs=[out]) as show:
@@ -256,7 +256,7 @@ def test_a_vmc_receiver_rebuilds_the_pose(receiver: Receiver, which: str, reques
     if which == "salsa":
         graph = request.getfixturevalue("salsa_graph")
     else:
-        graph = pyengine.data.default_graph()
+        graph = pyengine.library.data.default_graph()
     names = graph.joint_names
     parents = [int(p) for p in graph.clip_motion(0).parents]
     eng = pyengine.Engine(graph, seed=1, start=(1.0, -0.5, 2.0))
@@ -288,7 +288,7 @@ def test_a_vmc_receiver_rebuilds_the_pose(receiver: Receiver, which: str, reques
 
 
 def test_the_bone_map_reads_common_names_and_takes_overrides() -> None:
-    from pyengine.outputs import humanoid_bones
+    from pyengine.show.outputs import humanoid_bones
 
     cmu = ["hip", "abdomen", "chest", "neck", "head", "rCollar", "rShldr", "rForeArm", "rHand"]
     assert humanoid_bones(cmu) == {
@@ -333,7 +333,7 @@ def test_the_setup_file_and_the_command_line_choose_outputs(tmp_path) -> None:  
         '[outputs.vmc_bones]\nSpine1 = "Chest"\n'
     )
     # Two dancers: OSC carries both; VMC is one avatar a port, from the port given up.
-    ens = Ensemble.create(pyengine.data.default_graph(), 2)
+    ens = Ensemble.create(pyengine.library.data.default_graph(), 2)
     args = argparse.Namespace(osc=["127.0.0.1:9001"], vmc=["127.0.0.1:40000"])
     outs = _outputs(ens, args, Config.load(setup))
     got = [(o.state().kind, o.state().target, getattr(o, "dancer", None)) for o in outs]
@@ -382,10 +382,10 @@ def test_natnet_out_reaches_the_independent_client(multicast: bool, dancers: int
     # 1e-5 m.
     from natnet import NatNetClient as TheirClient
 
-    from pyengine.outputs import NatNetOutput
+    from pyengine.show.outputs import NatNetOutput
     from tests.ports import free_udp_port
 
-    graph = pyengine.data.default_graph()
+    graph = pyengine.library.data.default_graph()
     eng = Ensemble.create(graph, dancers, seed=2)
     skeletons = [d.name for d in eng.dancers]
     ref = graph.clip_motion(0)
@@ -454,9 +454,9 @@ def test_posistagenet_trackers_read_back_with_pypsn() -> None:
     # pypsn (the maintained Python parser) reads what Duet packs from the specification.
     import pypsn
 
-    from pyengine.outputs import PSN_RATE, PsnOutput
+    from pyengine.show.outputs import PSN_RATE, PsnOutput
 
-    graph = pyengine.data.default_graph()
+    graph = pyengine.library.data.default_graph()
     eng = pyengine.Engine(graph, seed=4)
     eng.set_performer((-2.0, -1.0), velocity=(0.5, 0.0))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

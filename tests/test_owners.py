@@ -15,20 +15,15 @@ import pyengine
 import pyengine.natnet
 from frontends import monitor
 from pyengine import _core
-from pyengine.database import Database, DatabaseError, Music
-from pyengine.engine import Engine
-from pyengine.modes import BUILTIN
+from pyengine.engine.engine import Engine
+from pyengine.engine.modes import BUILTIN
+from pyengine.library.database import Database, DatabaseError, Music
 from pyengine.show.remote import RemoteEngine
 from pyengine.show.server import Show
 from tests.ports import free_tcp_pair
 
 if TYPE_CHECKING:
     from pyengine.records import Telemetry, TickSnapshot
-
-
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
 
 
 def text(snap: TickSnapshot, tel: Telemetry, w: int = 80, h: int = 24) -> str:
@@ -158,7 +153,7 @@ def test_build_stages_are_reported_by_name_in_order() -> None:
     assert all(s in _core.BUILD_STAGES for s in seen)
     order = [_core.BUILD_STAGES.index(s) for s in seen]
     assert order == sorted(order)
-    assert tuple(_core.BUILD_STAGES) == pyengine.graph.STAGES
+    assert tuple(_core.BUILD_STAGES) == pyengine.library.graph.STAGES
 
 
 def test_candidate_annotations_are_a_full_mapping(graph: pyengine.MotionGraph) -> None:
@@ -176,7 +171,7 @@ def test_candidate_annotations_are_a_full_mapping(graph: pyengine.MotionGraph) -
         e.set_mode("probe-annotations")
         e.step(300)
     finally:
-        pyengine.modes.unregister_mode("probe-annotations")
+        pyengine.engine.modes.unregister_mode("probe-annotations")
     assert got
     n, has_energy, frames = got[0]
     assert n > 10

@@ -13,7 +13,7 @@ from rich.console import Console
 
 import pyengine
 from frontends import monitor
-from pyengine.records import Telemetry
+from tests.conftest import telemetry
 from tests.reference import front, girdle_pairs
 
 
@@ -49,11 +49,6 @@ def partner_run(
         assert s.facing is not None
         agree.append(abs((off - s.facing + math.pi) % (2 * math.pi) - math.pi))
     return band / n, face / n, close / n, float(np.percentile(agree, 95))
-
-
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
 
 
 def test_partner_keeps_the_band_and_faces_the_performer(graph: pyengine.MotionGraph) -> None:
@@ -145,7 +140,7 @@ def test_the_performers_facing_is_read_from_their_pose(graph: pyengine.MotionGra
         assert snap.performer.facing == pytest.approx(yaw, abs=0.05)
         # The monitor shows both.
         assert snap.facing is not None
-        tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), 4, (), None, None, "test")
+        tel = telemetry(actual_rate=100.0, beats_per_measure=4, parents=(), source="test")
         console = Console(width=120, height=30, record=True, file=io.StringIO(), color_system=None)
         console.print(monitor.render(snap, tel, 120, 30))
         text = console.export_text()

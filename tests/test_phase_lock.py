@@ -17,11 +17,10 @@ from rich.console import Console
 import pyengine
 from frontends import monitor
 from pyengine import _core
-from pyengine.audio import AudioFileClock, default_track, write_wav
 from pyengine.cli import main
-from pyengine.clock import FixedClock, TapClock
-from pyengine.records import Telemetry
-from tests.conftest import music
+from pyengine.music.audio import AudioFileClock, default_track, write_wav
+from pyengine.music.clock import FixedClock, TapClock
+from tests.conftest import music, telemetry
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -91,7 +90,7 @@ def test_measures_land_on_a_fixed_clocks_downbeats(
     assert abs(last.phase_error) < 0.005
     assert last.phase_error == pytest.approx(err[-1], abs=0.01)
     # The monitor says so, with the rate and the error.
-    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), 4, (), None, None, "test")
+    tel = telemetry(actual_rate=100.0, beats_per_measure=4, parents=(), source="test")
     console = Console(width=100, height=30, record=True, file=io.StringIO(), color_system=None)
     console.print(monitor.render(last, tel, 100, 30))
     text = console.export_text()
@@ -139,7 +138,7 @@ def test_an_unsure_clock_or_a_free_graph_keeps_the_recorded_tempo(
 
 def test_a_plugin_mode_decides_under_the_warp(measure_graph: pyengine.MotionGraph) -> None:
     # Plugin decisions come between the frames a warped tick plays.
-    from pyengine.modes import register_mode, unregister_mode
+    from pyengine.engine.modes import register_mode, unregister_mode
 
     calls = []
 

@@ -13,17 +13,12 @@ import pytest
 
 import pyengine
 from pyengine import Engine, register_mode
-from pyengine.modes import unregister_mode
+from pyengine.engine.modes import unregister_mode
 
 if TYPE_CHECKING:
     from collections.abc import Iterator, Sequence
 
     from pyengine import Candidate, Context
-
-
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
 
 
 class Gate:

@@ -15,8 +15,8 @@ import msgpack
 import numpy as np
 import pytest
 
-from pyengine import codec, records
-from pyengine.show import control, wire
+from pyengine import records
+from pyengine.show import codec, control, wire
 
 RECORDS = [
     records.Decision,

@@ -26,11 +26,6 @@ if TYPE_CHECKING:
     from pathlib import Path
 
 
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
-
-
 def test_keys_are_made_once_with_private_secrets(tmp_path: Path) -> None:
     keys = tmp_path / "keys"
     written = make_keys(keys, ("client", "lights"))

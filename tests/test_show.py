@@ -21,37 +21,18 @@ from rich.console import Console
 
 import pyengine
 from frontends import monitor
-from pyengine.engine import Engine
-from pyengine.records import Telemetry
+from pyengine.engine.engine import Engine
 from pyengine.show.config import Config, ConfigError
 from pyengine.show.remote import EngineUnreachable, RemoteEngine
 from pyengine.show.server import Show
 from pyengine.show.wire import decode, encode
+from tests.conftest import telemetry
 from tests.ports import free_tcp_pair
 
 if TYPE_CHECKING:
     from pathlib import Path
 
-
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
-
-
-def telemetry(**kw: object) -> Telemetry:
-    base: dict[str, object] = {
-        "target_rate": 100.0,
-        "actual_rate": 99.0,
-        "paused": False,
-        "stage": (8.0, 6.0),
-        "beats_per_measure": None,
-        "parents": (-1, 0),
-        "performer_parents": None,
-        "natnet": None,
-        "source": "none",
-    }
-    base.update(kw)
-    return Telemetry(**base)  # type: ignore[arg-type]
+    from pyengine.records import Telemetry, TickSnapshot
 
 
 def walked(graph: pyengine.MotionGraph) -> Engine:
@@ -84,7 +65,7 @@ def test_snapshots_survive_the_wire(graph: pyengine.MotionGraph) -> None:
     assert tel.parents == (-1, 0, 1)
 
 
-def screen(snap: pyengine.engine.TickSnapshot, tel: Telemetry, w: int, h: int) -> str:
+def screen(snap: TickSnapshot, tel: Telemetry, w: int, h: int) -> str:
     console = Console(width=w, height=h, record=True, file=io.StringIO(), color_system=None)
     console.print(monitor.render(snap, tel, w, h))
     return console.export_text()

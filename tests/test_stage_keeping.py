@@ -18,11 +18,6 @@ if TYPE_CHECKING:
 MINUTES = 10
 
 
-@pytest.fixture(scope="module")
-def graph() -> pyengine.MotionGraph:
-    return pyengine.build_graph(pyengine.load_default_database(), progress=False)
-
-
 def walk(graph: pyengine.MotionGraph, seed: int) -> tuple[np.ndarray, list[int]]:
     """Each tick's distance past the stage's edge (meters, 0 on it) and the edges started."""
     sim = Sim(graph, seed, DEFAULT_STAGE, (0.0, 0.0, 0.0))
@@ -127,8 +122,8 @@ def test_every_mode_stays_on_the_stage_even_one_that_runs_for_the_wings(
     # (and the blind random walk) never has the root past the edge by more than the stage's
     # tolerance, on free and measure-synchronous graphs, phase-locked to a beat clock.
     from pyengine._core import STAGE_TOLERANCE
-    from pyengine.clock import parse_clock
-    from pyengine.modes import register_mode, unregister_mode
+    from pyengine.engine.modes import register_mode, unregister_mode
+    from pyengine.music.clock import parse_clock
 
     g = graph if graph_kind == "free" else measure_graph
     register_mode("runaway")(Runaway)

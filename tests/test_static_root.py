@@ -154,7 +154,7 @@ def test_walks_move_the_hips_like_the_original_root(
 
 
 def test_the_quality_report_sees_no_jumps(turned: pyengine.MotionGraph) -> None:
-    from pyengine.quality import quality_report
+    from pyengine.library.quality import quality_report
 
     report = quality_report(turned, seconds=60.0)
     assert report.rotation_jumps == 0

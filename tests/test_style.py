@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 import pyengine
-import pyengine.data
+import pyengine.library.data
 from pyengine import _core
+from tests.conftest import telemetry
 from tests.reference import rest_of
 
 if TYPE_CHECKING:
@@ -82,7 +83,7 @@ def dance_styles(mode: str, seed: int, minutes: float = 3.0) -> tuple[float, flo
     Returns the share of ticks the style was recognised right and the share the dancer
     played a move of the performer's style, from 6 s into each passage (a 4 s window and a
     second to switch)."""
-    graph = pyengine.data.default_graph()
+    graph = pyengine.library.data.default_graph()
     music = pyengine.Database.load(pyengine.default_data_dir() / "music")
     takes = {"steps": music["clap_and_walk"].motion, "arms": music["clap_and_bounce"].motion}
     eng = pyengine.Engine(graph, seed=seed, start=(2.0, 1.0, 0.0))
@@ -176,12 +177,12 @@ def test_the_monitor_shows_the_style() -> None:
     from rich.console import Console
 
     from frontends import monitor
-    from pyengine.records import RecognisedStyle, Telemetry
+    from pyengine.records import RecognisedStyle
 
-    eng = pyengine.Engine(pyengine.data.default_graph(), seed=0)
+    eng = pyengine.Engine(pyengine.library.data.default_graph(), seed=0)
     eng.set_performer((-2.0, -1.0))
     snap = dataclasses.replace(eng.step(1), style=RecognisedStyle("arms", 0.125))
-    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), 4, (), None, None, "test")
+    tel = telemetry(actual_rate=100.0, beats_per_measure=4, parents=(), source="test")
     console = Console(width=120, height=30, record=True, file=io.StringIO(), color_system=None)
     console.print(monitor.render(snap, tel, 120, 30))
     assert "arms  (confidence 0.12)" in console.export_text()

@@ -12,7 +12,7 @@ import pytest
 
 import pyengine
 from frontends import stage, view3d
-from pyengine.engine import Engine, TickSnapshot
+from pyengine.engine.engine import Engine, TickSnapshot
 from pyengine.records import Telemetry
 from pyengine.show.control import Pause, Request, SetMode, SetTarget
 from tests.ports import free_tcp_pair

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, NoReturn, TextIO
 
 from pyengine._core import BvhError, GraphFileError
 from pyengine.cli import gesture, library, natnet, show
-from pyengine.database import DatabaseError
+from pyengine.library.database import DatabaseError
 
 if TYPE_CHECKING:
     from collections.abc import Iterator, Sequence

@@ -12,14 +12,14 @@ from pyengine.cli.args import add_natnet_client
 if TYPE_CHECKING:
     import argparse
 
-    from pyengine.gestures import GestureRecording
+    from pyengine.engine.gestures import GestureRecording
 
 
 def _from_natnet(args: argparse.Namespace) -> GestureRecording:
     """Count down, record the stream for ``--seconds``, keep what lies between the first and
     the last movement."""
     from pyengine._core import carrier_joint, load_bvh
-    from pyengine.gestures import GestureError, GestureRecording, rest_positions, trim_still
+    from pyengine.engine.gestures import GestureError, GestureRecording, rest_positions, trim_still
     from pyengine.natnet import NatNetClient
     from pyengine.natnet.record import record
 
@@ -64,7 +64,7 @@ def _from_natnet(args: argparse.Namespace) -> GestureRecording:
 
 def _cmd_record(args: argparse.Namespace) -> int:
     from pyengine._core import load_bvh
-    from pyengine.gestures import GestureError, free_path, record_from_motion
+    from pyengine.engine.gestures import GestureError, free_path, record_from_motion
 
     if (args.bvh is None) == (args.natnet is None):
         raise GestureError("record from one source: --bvh FILE --start S --end E, or --natnet HOST")
@@ -90,7 +90,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from pyengine.gestures import load_recordings, recordings_info
+    from pyengine.engine.gestures import load_recordings, recordings_info
 
     for row in recordings_info(load_recordings(args.recordings)):
         print(
@@ -103,7 +103,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
 def _cmd_test(args: argparse.Namespace) -> int:
     """Run the spotter over a take: what it would recognise, and how near each gesture came."""
     from pyengine._core import GestureSpotter, carrier_joint, load_bvh
-    from pyengine.gestures import load_recordings, rest_positions
+    from pyengine.engine.gestures import load_recordings, rest_positions
 
     recs = load_recordings(args.recordings)
     m = load_bvh(args.take)

@@ -10,9 +10,8 @@ from typing import TYPE_CHECKING
 
 from pyengine._core import FOOT_LOCK_MODES, TRANSITION_METHODS
 from pyengine.cli.args import add_sources, positive, positive_int, threshold, weight
-from pyengine.data import default_data_dir
-from pyengine.database import ClapBeats, Database
-from pyengine.graph import (
+from pyengine.library.database import ClapBeats, Database
+from pyengine.library.graph import (
     DEFAULT_WINDOW_SECONDS,
     build_graph,
     extend_graph,
@@ -21,6 +20,7 @@ from pyengine.graph import (
     save_graph,
     takes_for,
 )
+from pyengine.paths import default_data_dir
 
 if TYPE_CHECKING:
     import argparse
@@ -134,7 +134,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     output = args.output or Path("motion.duetgraph")
     writable(output)  # before the work, not after it
     if args.workers is not None:
-        from pyengine.distributed import check_workers
+        from pyengine.library.distributed import check_workers
 
         check_workers(args.workers)
     sources = args.sources or [default_data_dir() / "manifest.toml"]
@@ -200,7 +200,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
         print(f"  {line}")
     if not args.quality:
         return 0
-    from pyengine.quality import quality_report
+    from pyengine.library.quality import quality_report
 
     report = quality_report(
         graph, seconds=args.minutes * 60, seed=args.seed, foot_lock=args.foot_lock

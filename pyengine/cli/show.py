@@ -15,10 +15,9 @@ from pyengine._core import (
     PHASE_LOCK,
 )
 from pyengine.cli.args import add_natnet_client, int_in, pair, param, positive, size
-from pyengine.data import default_data_dir
-from pyengine.engine import DEFAULT_PLUGIN_BUDGET
-from pyengine.graph import load_graph
-from pyengine.modes import BUILTIN
+from pyengine.engine.engine import DEFAULT_PLUGIN_BUDGET
+from pyengine.engine.modes import BUILTIN
+from pyengine.library.graph import load_graph
 from pyengine.natnet.protocol import (
     DEFAULT_COMMAND_PORT,
     DEFAULT_DATA_PORT,
@@ -26,6 +25,7 @@ from pyengine.natnet.protocol import (
     OUTPUT_DATA_PORT,
     OUTPUT_MULTICAST_GROUP,
 )
+from pyengine.paths import default_data_dir
 from pyengine.show.addresses import DEFAULT_PUBLISH
 
 if TYPE_CHECKING:
@@ -33,12 +33,12 @@ if TYPE_CHECKING:
     from collections.abc import Callable
 
     from pyengine._core import MotionGraph
-    from pyengine.ensemble import Ensemble
+    from pyengine.engine.ensemble import Ensemble
     from pyengine.natnet.client import NatNetClient
-    from pyengine.outputs import Output
     from pyengine.records import Telemetry, TickSnapshot
     from pyengine.show.config import Config
     from pyengine.show.control import Request
+    from pyengine.show.outputs import Output
     from pyengine.show.remote import RemoteEngine
     from pyengine.show.server import Show
 
@@ -66,7 +66,7 @@ def _cmd_keys(args: argparse.Namespace) -> int:
 
 def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | None]:
     """The show `duet run` (or `duet demo`) asks for: the config file first, options over it."""
-    from pyengine.data import default_graph
+    from pyengine.library.data import default_graph
     from pyengine.natnet import NatNetClient, ReplayServer
     from pyengine.show.addresses import DEFAULT_PUBLISH, tcp_address
     from pyengine.show.config import Config
@@ -160,9 +160,9 @@ def _ensemble(
 ) -> Ensemble:
     """The dancers of the setup file's ``[[dancers]]`` and ``--dancers N`` (the file's
     ``[engine]`` settings for what a dancer does not say)."""
-    from pyengine.engine import Engine
-    from pyengine.ensemble import Ensemble, dancer_names, starts
-    from pyengine.modes import available_modes
+    from pyengine.engine.engine import Engine
+    from pyengine.engine.ensemble import Ensemble, dancer_names, starts
+    from pyengine.engine.modes import available_modes
 
     performer = bool(getattr(args, "replay", None) or args.natnet or cfg.natnet)
     unknown = sorted(set(cfg.modes) - set(available_modes()))
@@ -216,7 +216,7 @@ def _ensemble(
     ensemble = Ensemble(engines, colours)
     clock_spec = args.clock or cfg.engine.get("clock")
     if clock_spec:
-        from pyengine.clock import parse_clock
+        from pyengine.music.clock import parse_clock
 
         ensemble.clock = parse_clock(str(clock_spec))
     for engine, spec in zip(engines, specs, strict=True):
@@ -248,7 +248,7 @@ def _outputs(
     its own port from the one given up; NatNet serves a skeleton per dancer; PosiStageNet a
     tracker per dancer, then the performer."""
     from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT as NATNET_PORT
-    from pyengine.outputs import (
+    from pyengine.show.outputs import (
         PSN_PORT,
         VMC_PORT,
         NatNetOutput,
@@ -343,7 +343,7 @@ def _refuse_collision(
 
 def _gestures(engine: Ensemble, args: argparse.Namespace, cfg: Config) -> None:
     """The gestures of the setup file and the options (``--gestures``, ``--gesture``)."""
-    from pyengine.gestures import GestureError, load_recordings, parse_actions
+    from pyengine.engine.gestures import GestureError, load_recordings, parse_actions
 
     g = cfg.gestures
     where = args.gestures

@@ -56,9 +56,9 @@ from pyengine.records import NatNetStats
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from pyengine.engine import Engine
-    from pyengine.engine import Subscription as EngineSubscription
-    from pyengine.ensemble import Ensemble
+    from pyengine.engine.engine import Engine
+    from pyengine.engine.engine import Subscription as EngineSubscription
+    from pyengine.engine.ensemble import Ensemble
 
 RECV_BUFFER = 1 << 16
 RESTART_GAP = 1000

@@ -4,7 +4,7 @@ applied by the engine's loop between ticks, a bounded number each time.
 A ROUTER socket (REQ clients see a REP) lives on the channel's thread. There, every message
 is checked before anything else is done with it: larger than `MAX_WIRE_BYTES` and ZeroMQ
 drops the connection without buffering it; larger than `MAX_REQUEST_BYTES`, nested too
-deeply or holding too many values and it gets an error reply (`pyengine.codec`); a request
+deeply or holding too many values and it gets an error reply (`pyengine.show.codec`); a request
 that decodes waits in a queue of at most `MAX_PENDING`, past which the show answers that it
 is busy. The engine's loop takes at most `PER_TICK` requests a tick (`take`), so no flood
 of requests, however pipelined, stalls a tick; its replies go back to the thread over an

@@ -43,7 +43,7 @@ graph = "follow.duetgraph"   # default: [engine] graph (one rate and skeleton fo
 recordings = "gestures"      # a folder of recordings (duet gesture record), or one file
 refractory = 1.5             # seconds after a gesture in which no other fires
 
-[gestures.actions]           # what each gesture does (pyengine.gestures: the action texts)
+[gestures.actions]           # what each gesture does (pyengine.engine.gestures: the action texts)
 arms_up = "mode:echo"
 right_up = "target:pointed"
 clap = "pause"

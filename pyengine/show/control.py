@@ -3,7 +3,7 @@
 A request is a record; on the wire it is the map of its fields plus ``"cmd"``, the name in
 `COMMANDS` (fields with a default may be left out). The show answers every request with a
 `Reply`, an error one for anything it cannot parse or apply. Both sides encode and decode
-through here, with `pyengine.codec`.
+through here, with `pyengine.show.codec`.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from pyengine.codec import CodecError, encode, from_plain, pack, to_plain, unpack
+from pyengine.show.codec import CodecError, encode, from_plain, pack, to_plain, unpack
 
 MAX_REQUEST_BYTES = 64 * 1024
 """The largest request the show reads: a mode with its parameters is a few hundred bytes."""
@@ -62,7 +62,7 @@ class Cue:
 
 @dataclass(frozen=True)
 class MapGesture:
-    """Make gesture ``name`` do ``action`` (an action's text, `pyengine.gestures`), or only
+    """Make gesture ``name`` do ``action`` (an action's text, `pyengine.engine.gestures`), or only
     report it with None."""
 
     name: str

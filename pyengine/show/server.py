@@ -24,7 +24,6 @@ import numpy as np
 import zmq
 
 from pyengine._core import BvhWriter, global_to_local
-from pyengine.outputs import Rate
 from pyengine.records import OutputState, Telemetry
 from pyengine.show.addresses import control_address
 from pyengine.show.channel import PER_TICK, ControlChannel, harden, raise_fd_limit
@@ -42,6 +41,7 @@ from pyengine.show.control import (
     Tap,
 )
 from pyengine.show.keys import authenticator, is_loopback, load_server_keys, secure_server
+from pyengine.show.outputs import Rate
 from pyengine.show.wire import encode
 
 if TYPE_CHECKING:
@@ -49,12 +49,12 @@ if TYPE_CHECKING:
 
     from zmq.auth.thread import ThreadAuthenticator
 
-    from pyengine.engine import Engine
-    from pyengine.ensemble import Ensemble
+    from pyengine.engine.engine import Engine
+    from pyengine.engine.ensemble import Ensemble
     from pyengine.natnet.client import NatNetClient
     from pyengine.natnet.server import ReplayServer
-    from pyengine.outputs import Output
     from pyengine.records import TickSnapshot
+    from pyengine.show.outputs import Output
 
 
 def dancer_take(record: str | Path, name: str) -> Path:
@@ -88,11 +88,11 @@ class Show:
         insecure: bool = False,
         outputs: Sequence[Output] = (),
     ) -> None:
-        from pyengine.ensemble import Ensemble
+        from pyengine.engine.ensemble import Ensemble
         from pyengine.natnet.client import follow
 
         self.outputs = list(outputs)
-        """The stage outputs every tick is sent to (`pyengine.outputs`)."""
+        """The stage outputs every tick is sent to (`pyengine.show.outputs`)."""
         self.ensemble = engine if isinstance(engine, Ensemble) else Ensemble([engine])
         """Every dancer of the show (one, for a single engine)."""
         self.engine = self.ensemble.lead
@@ -140,6 +140,10 @@ class Show:
         graph = self.ensemble.graph
         ref = graph.clip_motion(0)
         self.parents = tuple(int(p) for p in ref.parents)
+        from pyengine.engine.modes import available_modes
+
+        # Plugins register when imported, before a show starts: the list is read once.
+        self._modes = tuple(available_modes())
         self._rate = Rate()
         self._lock = threading.Lock()
         self._latest: tuple[TickSnapshot, Telemetry] | None = None
@@ -190,6 +194,7 @@ class Show:
             source=self.source,
             outputs=tuple(self._output_state(i) for i in range(len(self.outputs))),
             dancers=self.ensemble.dancers,
+            modes=self._modes,
         )
 
     def _on_tick(self, snap: TickSnapshot) -> None:

@@ -1,5 +1,5 @@
 """Snapshots on the network: one msgpack map per tick, ``{"v", "snapshot", "telemetry"}``,
-whose two records are encoded by `pyengine.codec` from their definitions in
+whose two records are encoded by `pyengine.show.codec` from their definitions in
 `pyengine.records`. Decoding rebuilds the same immutable types the engine hands to
 in-process subscribers, so a frontend does not care where it runs.
 """
@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from pyengine.codec import CodecError, from_plain, pack, to_plain, unpack
 from pyengine.records import Telemetry, TickSnapshot
+from pyengine.show.codec import CodecError, from_plain, pack, to_plain, unpack
 
 WIRE_VERSION = 2
 """Bumped whenever a record's fields change meaning (new fields need no bump)."""

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from pyengine.modes import Candidate, Context
+    from pyengine.engine.modes import Candidate, Context
 
 
 class Orbit:

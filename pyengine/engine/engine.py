@@ -31,10 +31,10 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from pyengine import _core
-from pyengine import modes as _modes
 from pyengine._core import MotionGraph, Sim
-from pyengine.clock import BeatClock, ClockError
-from pyengine.gestures import GestureAction, GestureRecording, parse_action, pointed_at
+from pyengine.engine import modes as _modes
+from pyengine.engine.gestures import GestureAction, GestureRecording, parse_action, pointed_at
+from pyengine.music.clock import BeatClock, ClockError
 from pyengine.records import (
     Answer,
     Decision,
@@ -417,7 +417,7 @@ class Engine(Paced):
 
     @property
     def clock(self) -> BeatClock | None:
-        """The beat clock read at every tick (`pyengine.clock`), or None."""
+        """The beat clock read at every tick (`pyengine.music.clock`), or None."""
         return self._clock
 
     @clock.setter
@@ -458,7 +458,7 @@ class Engine(Paced):
         finishes and the new mode takes the next decision, so the motion never jumps.
 
         Built-in parameters are checked by the core against their ranges
-        (`pyengine.modes.BUILTIN`); a bad one raises ValueError and changes nothing. A plugin
+        (`pyengine.engine.modes.BUILTIN`); a bad one raises ValueError and changes nothing. A plugin
         with a ``keep_clear`` attribute (``True``, or a mapping of the ``avoid`` mode's
         parameters; on its class or set by its ``__init__``) slides out of other bodies' way
         as the built-in modes do."""
@@ -563,7 +563,7 @@ class Engine(Paced):
     ) -> None:
         """Read the performer's poses for the gestures of ``recordings`` (None for none),
         none within ``refractory`` seconds of another, each applying its action from
-        ``actions`` (by gesture name; texts as `pyengine.gestures.parse_action` reads them).
+        ``actions`` (by gesture name; texts as `pyengine.engine.gestures.parse_action` reads them).
         The performer's body must be set (`set_performer_body`) for gestures to be read; a
         recognised gesture is in every later snapshot (`TickSnapshot.gesture`)."""
         templates = None if recordings is None else [r.template() for r in recordings]

@@ -26,7 +26,7 @@ from pyengine._core import (
     load_bvh_many,
     unit_to_meters,
 )
-from pyengine.audio import TrackedBeats, track_file
+from pyengine.music.audio import TrackedBeats, track_file
 from pyengine.tomlfile import TomlFileError, read_toml
 
 if TYPE_CHECKING:
@@ -484,7 +484,7 @@ class Database:
     def detect_beats(self, audio: bool = True) -> list[ClapBeats]:
         """Per clip, the tempo and first downbeat its claps give (hands meeting at speed at a
         steady interval; see the core's `claps` rule) and, with ``audio``, what beat tracking
-        the WAV file beside its take finds (`pyengine.audio.track_file`)."""
+        the WAV file beside its take finds (`pyengine.music.audio.track_file`)."""
         out = []
         for c in self._clips:
             found = c.motion.claps()

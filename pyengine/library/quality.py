@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES, FOOT_RULE, Sim
-from pyengine.graph import longest_without_choice, playable_share
+from pyengine.library.graph import longest_without_choice, playable_share
 
 if TYPE_CHECKING:
     import numpy.typing as npt

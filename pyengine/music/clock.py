@@ -9,7 +9,7 @@ Sources, chosen with ``--clock SPEC`` or ``[engine] clock = "SPEC"`` (`parse_clo
   is the median of the last taps' intervals, the phase runs from the last tap, and the
   confidence says how steady the taps were.
 - ``audio[:FILE.wav]``, ``live[:DEVICE]``: the music heard, from a file or a sound card
-  (`pyengine.audio`).
+  (`pyengine.music.audio`).
 - ``link[:BEATS]``: an Ableton Link session's tempo and phase (`LinkClock`).
 - ``performer[:BEATS]``: beats from the performer's live skeleton, so a dancer sets the tempo
   by dancing or clapping: the summed joint speed over the last `MOTION_WINDOW` seconds, its
@@ -329,12 +329,12 @@ def parse_clock(spec: str) -> BeatClock:
         if kind == "link":
             return LinkClock(int(rest) if rest else 4)
         if kind == "audio":
-            from pyengine.audio import AudioFileClock, default_track
+            from pyengine.music.audio import AudioFileClock, default_track
 
             path, meter = _meter_suffix(rest) if rest else ("", 4)
             return AudioFileClock(path or default_track(), meter)
         if kind == "live":
-            from pyengine.audio import LiveAudioClock
+            from pyengine.music.audio import LiveAudioClock
 
             device, meter = _meter_suffix(rest) if rest else ("", 4)
             which: str | int | None = int(device) if device.isdigit() else (device or None)

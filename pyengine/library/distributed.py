@@ -7,7 +7,7 @@ a time, and the driver merges what they found: the graph is identical to a
 single-machine build. The rest of the build (thresholds, blends, pruning, annotations) is
 cheap and stays on the driver.
 
-`search` is what `pyengine.graph.build_graph` calls with ``cluster=`` or ``workers=``. Each
+`search` is what `pyengine.library.graph.build_graph` calls with ``cluster=`` or ``workers=``. Each
 worker holds the joint positions (sent once) and the prepared search (made once, cached by
 job); what it sends back is a strip's candidates. Memory per worker is the positions and the
 prepared features (about 0.5 KB a frame for a 31-joint skeleton) plus a few megabytes per

@@ -20,7 +20,7 @@ import re
 from typing import TYPE_CHECKING, Any
 
 from pyengine import _core
-from pyengine.engine import Engine, Paced, Subscription
+from pyengine.engine.engine import Engine, Paced, Subscription
 from pyengine.records import DANCER_COLOURS, DancerInfo, TickSnapshot
 
 if TYPE_CHECKING:
@@ -30,8 +30,8 @@ if TYPE_CHECKING:
     import numpy.typing as npt
 
     from pyengine._core import MotionGraph
-    from pyengine.clock import BeatClock
-    from pyengine.gestures import GestureAction, GestureRecording
+    from pyengine.engine.gestures import GestureAction, GestureRecording
+    from pyengine.music.clock import BeatClock
 
 __all__ = ["Ensemble", "dancer_names", "starts"]
 

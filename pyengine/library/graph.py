@@ -56,7 +56,7 @@ from pyengine._core import (
     loads_graph,
     save_graph,
 )
-from pyengine.database import Database, DatabaseError, Music
+from pyengine.library.database import Database, DatabaseError, Music
 from pyengine.records import Placement
 
 if TYPE_CHECKING:
@@ -323,7 +323,7 @@ def build_graph(
     - ``cluster``: the address of a Dask scheduler (``tcp://host:8786``) whose workers run
       the all-pairs search of a free graph; ``workers``: run it on a local cluster of that
       many processes instead. The graph is identical to a build without them
-      (`pyengine.distributed`).
+      (`pyengine.library.distributed`).
     - ``analysis_rate``: frames per second to search distances at (a free graph of a
       high-rate database: 30 for 120 fps takes searches every 4th frame, about 1/16 of the
       pairs); the minima found are refined at the full rate, where the threshold, the
@@ -335,7 +335,7 @@ def build_graph(
     if len(database) == 0:
         raise DatabaseError("the database is empty: add clips before building a graph")
     if workers is not None:
-        from pyengine.distributed import check_workers
+        from pyengine.library.distributed import check_workers
 
         check_workers(workers)  # before any work
     ft = database.frame_time
@@ -383,7 +383,7 @@ def build_graph(
                     "an analysis rate searches 1/stride² of the pairs on this machine; give "
                     "it or a cluster, not both"
                 )
-            from pyengine import distributed
+            from pyengine.library import distributed
 
             motions = [m for _, m in clips]
             found = distributed.search(
