@@ -21,7 +21,7 @@ import warnings
 from typing import TYPE_CHECKING, NoReturn, TextIO
 
 from pyengine._core import BvhError, GraphFileError
-from pyengine.cli import gesture, library, natnet, show
+from pyengine.cli import gesture, library, modes, natnet, show
 from pyengine.library.database import DatabaseError
 
 if TYPE_CHECKING:
@@ -60,9 +60,12 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``duet``."""
+    from pyengine._core import __version__
+
     p = _Parser(prog="duet", description="Duet: a virtual dance partner for live performance.")
+    p.add_argument("--version", action="version", version=f"duet {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for part in (library, natnet, show, gesture):
+    for part in (library, natnet, show, gesture, modes):
         part.add_commands(sub)
     return p
 
@@ -135,6 +138,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with one_line_warnings():
             code: int = args.func(args)
+    except BrokenPipeError:
+        # The reader went away (`duet modes | head`): stop quietly, as Unix tools do.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except DatabaseError as e:
         print(f"duet: error: {e.command_line}", file=sys.stderr)
         return 1

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import sys
 import tempfile
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pyengine._core import FOOT_LOCK_MODES, TRANSITION_METHODS
 from pyengine.cli.args import add_sources, positive, positive_int, threshold, weight
@@ -16,6 +18,7 @@ from pyengine.library.graph import (
     build_graph,
     extend_graph,
     graph_report,
+    graph_summary,
     load_graph,
     save_graph,
     takes_for,
@@ -29,6 +32,13 @@ if TYPE_CHECKING:
 def _cmd_database(args: argparse.Namespace) -> int:
     sources = args.sources or [default_data_dir() / "manifest.toml"]
     db = Database.load(*sources, unit=args.unit)
+    if args.json:
+        if args.detect_beats or args.write_manifest:
+            args.parser.error(
+                "--json lists the database; --detect-beats and --write-manifest report as text"
+            )
+        _print_json(_database_summary(db, list(sources)))
+        return 0
     where = ", ".join(str(s) for s in sources)
     print(f"motion database from {where}")
     print(
@@ -195,23 +205,68 @@ def _add_takes(args: argparse.Namespace) -> int:
 
 def _cmd_info(args: argparse.Namespace) -> int:
     graph = load_graph(args.graph)
-    print(f"{args.graph}")
-    for line in graph_report(graph):
-        print(f"  {line}")
-    if not args.quality:
-        return 0
-    from pyengine.library.quality import quality_report
+    summary: dict[str, Any] = {"graph": str(args.graph), **graph_summary(graph)}
+    if not args.json:
+        print(f"{args.graph}")
+        for line in graph_report(graph):
+            print(f"  {line}")
+    missed: list[str] = []
+    if args.quality:
+        from pyengine.library.quality import quality_report
+        from pyengine.show.codec import to_plain
 
-    report = quality_report(
-        graph, seconds=args.minutes * 60, seed=args.seed, foot_lock=args.foot_lock
-    )
-    print("quality")
-    for line in report.lines():
-        print(f"  {line}")
-    missed = report.failures()
-    for line in missed:
-        print(f"  missed: {line}")
+        report = quality_report(
+            graph, seconds=args.minutes * 60, seed=args.seed, foot_lock=args.foot_lock
+        )
+        missed = report.failures()
+        summary["quality"] = {**to_plain(report), "missed": missed}
+        if not args.json:
+            print("quality")
+            for line in report.lines():
+                print(f"  {line}")
+            for line in missed:
+                print(f"  missed: {line}")
+    if args.json:
+        _print_json(summary)
     return 1 if missed and args.strict else 0
+
+
+def _print_json(data: Any) -> None:
+    json.dump(data, sys.stdout, indent=2, allow_nan=False)
+    print()
+
+
+def _database_summary(db: Database, sources: list[Path]) -> dict[str, Any]:
+    """The database as plain data (``duet database --json``; `Database.report` says it)."""
+    return {
+        "sources": [str(s) for s in sources],
+        "frames": db.total_frames,
+        "seconds": db.total_frames * db.frame_time,
+        "frame_rate": db.frame_rate,
+        "joints": list(db.joint_names),
+        "carrier": db.carrier,
+        "clips": [
+            {
+                "name": c.name,
+                "frames": c.num_frames,
+                "seconds": c.duration,
+                "source_frame_rate": 1 / c.source_frame_time,
+                "unit": c.unit,
+                "unit_detected": c.unit_detected,
+                "music": None
+                if c.music is None
+                else {
+                    "bpm": c.music.bpm,
+                    "beats_per_measure": c.music.beats_per_measure,
+                    "first_downbeat": c.music.first_downbeat,
+                },
+                "style": c.style,
+                "glitches": len(c.glitches),
+                "notes": list(c.notes),
+            }
+            for c in db
+        ],
+    }
 
 
 def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -240,7 +295,8 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         default=4,
         help="the meter written with detected tempos (default 4)",
     )
-    d.set_defaults(func=_cmd_database)
+    d.add_argument("--json", action="store_true", help="print the database as JSON")
+    d.set_defaults(func=_cmd_database, parser=d)
     b = sub.add_parser(
         "build",
         help="build a motion graph file from BVH files, folders or a manifest",
@@ -334,4 +390,5 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         help="where the walk holds planted feet (default %(default)s)",
     )
     i.add_argument("--strict", action="store_true", help="exit 1 when a quality target is missed")
+    i.add_argument("--json", action="store_true", help="print the figures as JSON")
     i.set_defaults(func=_cmd_info)

@@ -17,6 +17,8 @@ from pyengine.natnet.server import DEFAULT_VERSION
 if TYPE_CHECKING:
     import argparse
 
+    Commands = argparse._SubParsersAction[argparse.ArgumentParser]
+
 
 def _cmd_natnet_serve(args: argparse.Namespace) -> int:
     from pyengine.natnet import ReplayServer, Version
@@ -108,10 +110,31 @@ def _cmd_record(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Register the NatNet commands."""
+    """Register ``duet natnet serve|record`` (and the older ``natnet-serve`` and ``record``,
+    the same commands)."""
+    n = sub.add_parser(
+        "natnet",
+        help="NatNet (Motive): serve a take as a skeleton stream, or record a stream",
+        description="NatNet, OptiTrack Motive's protocol: `serve` replays a BVH take as a "
+        "Motive skeleton stream, `record` writes a stream to a BVH take.",
+    )
+    nsub = n.add_subparsers(dest="natnet_command", required=True, metavar="SUBCOMMAND")
+    _serve_parser(nsub, "serve", SERVE_HELP)
+    _record_parser(nsub, "record", RECORD_HELP)
+    _serve_parser(sub, "natnet-serve", "the same as duet natnet serve")
+    _record_parser(sub, "record", "the same as duet natnet record")
+
+
+SERVE_HELP = "stream a BVH take as a NatNet (Motive) skeleton"
+RECORD_HELP = "record the performer from a NatNet stream to a BVH take"
+
+
+def _serve_parser(
+    sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str, what: str
+) -> None:
     s = sub.add_parser(
-        "natnet-serve",
-        help="stream a BVH take as a NatNet (Motive) skeleton",
+        name,
+        help=what,
         description="Replay a BVH take as a NatNet server, paced by an absolute clock: one "
         "skeleton named after the file, one bone per joint (id = index + 1), local "
         "coordinates, meters. Serves several clients; Ctrl-C stops it.",
@@ -144,10 +167,15 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     s.add_argument("--unit", help="the take's unit (m, cm, mm, in); detected if omitted")
     s.add_argument("--name", help="skeleton name (default: the file name)")
     s.set_defaults(func=_cmd_natnet_serve)
+
+
+def _record_parser(
+    sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str, what: str
+) -> None:
     r = sub.add_parser(
-        "record",
-        help="record the performer from a NatNet stream to a BVH take",
-        description="Connect to Motive (or duet natnet-serve) and write the skeleton stream "
+        name,
+        help=what,
+        description="Connect to Motive (or duet natnet serve) and write the skeleton stream "
         "to a BVH take, flushed frame by frame: Ctrl-C or a crash keeps what was recorded.",
     )
     r.add_argument("output", type=Path, help="BVH file to write")

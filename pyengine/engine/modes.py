@@ -1,7 +1,7 @@
 """The registry of improvisation modes: built-in (native) ones and Python plugins alike.
 
 A plugin is a small class with a ``choose(candidates, context)`` method; register it with
-`register_mode` or through the entry-point group ``pyengine.engine.modes`` of an installed package
+`register_mode` or through the entry-point group ``pyengine.modes`` of an installed package
 (see docs/writing-a-mode.md). The engine calls it at every decision point.
 """
 
@@ -145,7 +145,7 @@ def unregister_mode(name: str) -> None:
 
 
 def load_entry_points(force: bool = False) -> None:
-    """Import the modes installed packages declare under ``pyengine.engine.modes``.
+    """Import the modes installed packages declare under ``pyengine.modes``.
 
     A plugin that fails to import is reported with a warning and skipped.
     """

@@ -29,7 +29,7 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from rich.console import Console
@@ -578,48 +578,90 @@ def _ordinal(x: float) -> str:
     return text + suffix
 
 
-def graph_report(graph: MotionGraph) -> list[str]:
-    """Human-readable lines: size, threshold (also as an RMS distance), pruning."""
+def graph_summary(graph: MotionGraph) -> dict[str, Any]:
+    """The graph's figures as plain data (``duet info --json``; `graph_report` says them)."""
     k = graph.window_frames
     rms = math.sqrt(graph.threshold / (k * sum(graph.weights))) if graph.threshold > 0 else 0.0
     rule, value = graph.threshold_rule
-    how = {
-        "quantile": f"{_ordinal(value * 100)} percentile",
-        "coverage": f"the lowest playing {value:.0%} of the frames",
-    }.get(rule, "absolute")
     pruned = graph.pruned
-    frames = graph.database_frames
-    playable = playable_share(graph)
-    meter = f", {graph.measure_beats} beats" if graph.measure_beats else ""
-    stride = graph.analysis_stride
+    styles: dict[str, int] = {}
+    for st in graph.clip_styles:
+        if st is not None:
+            styles[st] = styles.get(st, 0) + 1
+    return {
+        "nodes": graph.num_nodes,
+        "edges": graph.num_edges,
+        "transitions": graph.num_transitions,
+        "measure_frames": graph.measure_frames or None,
+        "beats_per_measure": graph.measure_beats or None,
+        "clips": list(graph.clip_names),
+        "database_frames": graph.database_frames,
+        "frame_rate": 1 / graph.frame_time,
+        "window_frames": k,
+        "window_seconds": k * graph.frame_time,
+        "band_frames": graph.band,
+        "transition_method": graph.transition_method,
+        "threshold": graph.threshold,
+        "threshold_rule": {"rule": rule, "value": value},
+        "rms_point_distance_m": rms,
+        "candidates": graph.candidates,
+        "pairs": graph.pairs,
+        "transitions_before_pruning": graph.transitions_before_pruning,
+        "analysis_stride": graph.analysis_stride,
+        "pruned": {
+            "nodes": pruned.nodes,
+            "edges": pruned.edges,
+            "transitions": pruned.transitions,
+            "frames": pruned.frames,
+        },
+        "playable_share": playable_share(graph),
+        "longest_without_choice_s": longest_without_choice(graph),
+        "styles": styles,
+    }
+
+
+def graph_report(graph: MotionGraph) -> list[str]:
+    """Human-readable lines of `graph_summary`: size, threshold (also as an RMS distance),
+    pruning."""
+    g = graph_summary(graph)
+    k = g["window_frames"]
+    rule = g["threshold_rule"]
+    how = {
+        "quantile": f"{_ordinal(rule['value'] * 100)} percentile",
+        "coverage": f"the lowest playing {rule['value']:.0%} of the frames",
+    }.get(rule["rule"], "absolute")
+    pruned = g["pruned"]
+    frames = g["database_frames"]
+    playable = g["playable_share"]
+    meter = f", {g['beats_per_measure']} beats" if g["beats_per_measure"] else ""
+    stride = g["analysis_stride"]
     kind = (
-        f"measure-synchronous, {graph.measure_frames} frames per measure{meter}"
-        if graph.measure_frames
+        f"measure-synchronous, {g['measure_frames']} frames per measure{meter}"
+        if g["measure_frames"]
         else "free"
     )
     return [
-        f"{graph.num_nodes} nodes, {graph.num_edges} edges, {graph.num_transitions} "
-        f"transitions ({kind})",
-        f"database: {len(graph.clip_names)} clips, {frames} frames at "
-        f"{1 / graph.frame_time:.6g} fps",
-        f"window {k} frames ({k * graph.frame_time:.3f} s), trivial band {graph.band} frames, "
-        f"transitions {graph.transition_method}",
-        f"threshold D <= {graph.threshold:.6g} ({how}; RMS point distance {rms * 100:.2f} cm)",
-        f"candidates {graph.candidates} from {graph.pairs} frame pairs, "
-        f"{graph.transitions_before_pruning} under the threshold",
+        f"{g['nodes']} nodes, {g['edges']} edges, {g['transitions']} transitions ({kind})",
+        f"database: {len(g['clips'])} clips, {frames} frames at {g['frame_rate']:.6g} fps",
+        f"window {k} frames ({g['window_seconds']:.3f} s), trivial band {g['band_frames']} "
+        f"frames, transitions {g['transition_method']}",
+        f"threshold D <= {g['threshold']:.6g} ({how}; RMS point distance "
+        f"{g['rms_point_distance_m'] * 100:.2f} cm)",
+        f"candidates {g['candidates']} from {g['pairs']} frame pairs, "
+        f"{g['transitions_before_pruning']} under the threshold",
         *(
             [
-                f"searched at {1 / (graph.frame_time * stride):.3g} fps (every "
+                f"searched at {g['frame_rate'] / stride:.3g} fps (every "
                 f"{_ordinal(stride)} frame), minima refined at the full rate"
             ]
             if stride > 1
             else []
         ),
-        f"pruned to the largest strongly connected component: {pruned.nodes} nodes, "
-        f"{pruned.edges} edges, {pruned.transitions} transitions, {pruned.frames} "
-        f"of {frames} database frames ({100 * pruned.frames / max(frames, 1):.1f}%)",
+        f"pruned to the largest strongly connected component: {pruned['nodes']} nodes, "
+        f"{pruned['edges']} edges, {pruned['transitions']} transitions, {pruned['frames']} "
+        f"of {frames} database frames ({100 * pruned['frames'] / max(frames, 1):.1f}%)",
         f"frames playable {playable:.1%}; longest stretch without a choice "
-        f"{longest_without_choice(graph):.2f} s",
+        f"{g['longest_without_choice_s']:.2f} s",
         *_styles_line(graph),
         *(
             [

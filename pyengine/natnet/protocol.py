@@ -448,21 +448,6 @@ def decode_model_definitions(
     )
 
 
-def _channels(
-    r: _Reader, n: int, what: str
-) -> tuple[tuple[int, tuple[npt.NDArray[np.float32], ...]], ...]:
-    out = []
-    for _ in range(n):
-        did = r.i32(f"{what} id")
-        chans = []
-        for _ in range(r.count(f"{what} channel count", 4)):
-            k = r.count(f"{what} sample count", 4)
-            p = r.need(4 * k, f"{what} samples")
-            chans.append(np.frombuffer(r.buf, "<f4", k, p))
-        out.append((did, tuple(chans)))
-    return tuple(out)
-
-
 _II = struct.Struct("<ii")
 _V30, _V41, _V43 = Version(3, 0), Version(4, 1), Version(4, 3)
 

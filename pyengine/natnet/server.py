@@ -202,7 +202,6 @@ class ReplayServer:
         self._clients: dict[tuple[str, int], _Client] = {}
         self._lock = threading.Lock()
         self.frames_sent = 0
-        self.clock_restarts = 0
         self.refused = 0
         """Commands ignored: from an address that never connected, or over `MAX_CLIENTS`."""
         self.send_errors = 0
@@ -323,7 +322,6 @@ class ReplayServer:
                 continue
             if (now - due) / 1e9 > MAX_LATE:
                 # Stalled (a suspended laptop, a debugger): restart the clock, no burst.
-                self.clock_restarts += 1
                 t0, n = now, 0
                 due = now
             self._send_frame(due)
