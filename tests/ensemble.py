@@ -32,7 +32,8 @@ def apart(
     performer) are 0.8 m apart, every two dancers are, and every dancer is from the
     performer; the closest approach; and the share of the dancers' samples sliding faster
     than 0.1 m/s. ``params`` go to the mode."""
-    ens = Ensemble.create(graph, dancers, seed=seed)
+    # Plugins take the time they take: a late decision would make the run depend on load.
+    ens = Ensemble.create(graph, dancers, seed=seed, plugin_budget=None)
     ens.set_mode(mode, **params)
     per = round(0.1 / graph.frame_time)
     n = round(seconds * 10)

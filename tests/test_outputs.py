@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pytest
 from pythonosc.dispatcher import Dispatcher
-from pythonosc.osc_server import ThreadingOSCUDPServer
+from pythonosc.osc_server import BlockingOSCUDPServer
 
 import pyengine
 import pyengine.library.data
@@ -36,7 +36,9 @@ class Receiver:
         self.lock = threading.Lock()
         d = Dispatcher()
         d.set_default_handler(self._on)
-        self.server = ThreadingOSCUDPServer(("127.0.0.1", 0), d)
+        # One thread handles the datagrams in the order they came (a threading server's
+        # handlers race, and a test of order failed on a busy machine).
+        self.server = BlockingOSCUDPServer(("127.0.0.1", 0), d)
         # Room for a burst while the machine is busy (the kernel drops what does not fit).
         self.server.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
         self.port = self.server.server_address[1]

@@ -10,7 +10,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from typing import TYPE_CHECKING
 
 import msgpack
@@ -189,18 +188,24 @@ def test_the_control_channel_steers_the_dancer(graph: pyengine.MotionGraph) -> N
 def test_a_frontend_joining_late_sees_the_present(graph: pyengine.MotionGraph) -> None:
     port = free_tcp_pair()
     engine = Engine(graph, seed=1)
-    with Show(engine, publish=f"tcp://127.0.0.1:{port}") as show:
-        worker = show_thread(show, 4.0, realtime=True)
-        time.sleep(0.5)
-        with RemoteEngine(f"127.0.0.1:{port}") as remote:
-            assert remote.latest(wait=2.0) is not None
-            time.sleep(1.0)  # a frontend that falls behind: a second of ticks it did not read
-            got = remote.latest(wait=1.0)
-            now = engine.tick
-            assert got is not None
-            # It gets the newest snapshot, not the oldest unread one (100 ticks back).
-            assert now - got[0].tick < 50
-        worker.join(timeout=10)
+    with (
+        Show(engine, publish=f"tcp://127.0.0.1:{port}"),
+        RemoteEngine(f"127.0.0.1:{port}") as remote,
+    ):
+        for _ in range(2000):  # until the subscription is up (no clock: ticks, then a look)
+            engine.step(1)
+            if remote.latest(wait=0.01) is not None:
+                break
+        assert remote.latest() is not None
+        before = remote.received
+        for _ in range(100):  # a frontend that falls behind: a second of ticks it did not read
+            engine.step(1)
+        last = engine.tick
+        got = remote.latest(wait=10.0, after=last - 1)
+        assert got is not None
+        # It gets the newest snapshot, not the oldest unread one: fewer reads than ticks.
+        assert got[0].tick == last
+        assert remote.received - before < 100
 
 
 def test_an_absent_engine_is_a_clear_error() -> None:

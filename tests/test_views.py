@@ -13,12 +13,14 @@ import pytest
 import pyengine
 from frontends import stage, view3d
 from pyengine.engine.engine import Engine, TickSnapshot
-from pyengine.records import Telemetry
 from pyengine.show.control import Pause, Request, SetMode, SetTarget
+from tests.conftest import telemetry
 from tests.ports import free_tcp_pair
 
 if TYPE_CHECKING:
     from pathlib import Path
+
+    from pyengine.records import Telemetry
 
 pygame = pytest.importorskip("pygame")
 pytest.importorskip("moderngl")
@@ -38,7 +40,15 @@ def scene() -> tuple[TickSnapshot, Telemetry]:
         e.set_performer(pose=pose)
         e.step(1)
     parents = tuple(int(p) for p in motion.parents)
-    tel = Telemetry(100.0, 100.0, False, (8.0, 6.0), None, parents, parents, None, "test")
+    from pyengine.engine.modes import available_modes
+
+    tel = telemetry(
+        actual_rate=100.0,
+        parents=parents,
+        performer_parents=parents,
+        source="test",
+        modes=tuple(available_modes()),  # what a show's telemetry offers the views
+    )
     return e.snapshot, tel
 
 
@@ -223,8 +233,10 @@ def test_the_stage_view_turns_clicks_and_keys_into_requests(
                 pygame.event.post(ev)
         return scene
 
-    frames = stage.run(source, sent.append, size=size, seconds=0.6)
-    assert frames >= 10
+    # Ten frames, however long a busy machine takes to draw them (the events are queued at
+    # the second and handled at the third).
+    frames = stage.run(source, sent.append, size=size, should_stop=lambda: calls[0] >= 10)
+    assert frames >= 3
     target = next(r for r in sent if isinstance(r, SetTarget) and r.target is not None)
     assert target.target == pytest.approx((1.25, -0.75), abs=8.0 / 800)
     assert SetMode("seek") in sent
