@@ -290,10 +290,8 @@ def test_the_monitor_shows_the_gesture() -> None:
 
 
 def test_the_setup_file_and_the_command_line_map_gestures(tmp_path: Path) -> None:
-    import argparse
-
-    from pyengine.cli.show import _gestures
     from pyengine.show.config import Config, ConfigError
+    from pyengine.show.settings import apply_gestures, resolve
 
     db = pyengine.load_default_database()
     folder = tmp_path / "gestures"
@@ -307,15 +305,18 @@ def test_the_setup_file_and_the_command_line_map_gestures(tmp_path: Path) -> Non
     )
     cfg = Config.load(setup)
     eng = pyengine.Engine(pyengine.library.data.default_graph())
-    args = argparse.Namespace(gestures=None, gesture=["clap=resume"], gesture_refractory=None)
-    _gestures(eng, args, cfg)
+    settings = resolve(cfg, {"gesture": ["clap=resume"]}).gestures
+    assert settings is not None
+    assert settings.refractory == 2.0
+    apply_gestures(eng, settings)
     assert {k: str(v) for k, v in eng.gesture_actions.items()} == {
         "arms_up": "mode:echo",
         "clap": "resume",
     }
-    args = argparse.Namespace(gestures=None, gesture=["wave=pause"], gesture_refractory=None)
+    settings = resolve(cfg, {"gesture": ["wave=pause"]}).gestures
+    assert settings is not None
     with pytest.raises(GestureError, match="no recording of the gesture wave"):
-        _gestures(eng, args, cfg)
+        apply_gestures(eng, settings)
     setup.write_text("[gestures]\nrecordings = 3\n")
     with pytest.raises(ConfigError, match="recordings = 3 has the wrong type"):
         Config.load(setup)

@@ -324,10 +324,8 @@ def test_the_bone_map_reads_common_names_and_takes_overrides() -> None:
 
 
 def test_the_setup_file_and_the_command_line_choose_outputs(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    import argparse
-
-    from pyengine.cli.show import _outputs
     from pyengine.show.config import Config, ConfigError
+    from pyengine.show.settings import open_outputs, resolve
 
     setup = tmp_path / "stage.toml"
     setup.write_text(
@@ -336,8 +334,8 @@ def test_the_setup_file_and_the_command_line_choose_outputs(tmp_path) -> None:  
     )
     # Two dancers: OSC carries both; VMC is one avatar a port, from the port given up.
     ens = Ensemble.create(pyengine.library.data.default_graph(), 2)
-    args = argparse.Namespace(osc=["127.0.0.1:9001"], vmc=["127.0.0.1:40000"])
-    outs = _outputs(ens, args, Config.load(setup))
+    options = {"osc": ["127.0.0.1:9001"], "vmc": ["127.0.0.1:40000"]}
+    outs = open_outputs(ens, resolve(Config.load(setup), options).outputs)
     got = [(o.state().kind, o.state().target, getattr(o, "dancer", None)) for o in outs]
     assert got == [
         ("osc/duet", "127.0.0.1:9000", None),

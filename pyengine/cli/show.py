@@ -17,30 +17,23 @@ from pyengine._core import (
 from pyengine.cli.args import add_natnet_client, int_in, pair, param, positive, size
 from pyengine.engine.engine import DEFAULT_PLUGIN_BUDGET
 from pyengine.engine.modes import BUILTIN
-from pyengine.library.graph import load_graph
 from pyengine.natnet.protocol import (
-    DEFAULT_COMMAND_PORT,
     DEFAULT_DATA_PORT,
     DEFAULT_MULTICAST_GROUP,
     OUTPUT_DATA_PORT,
     OUTPUT_MULTICAST_GROUP,
 )
-from pyengine.paths import default_data_dir
 from pyengine.show.addresses import DEFAULT_PUBLISH
 
 if TYPE_CHECKING:
     import argparse
     from collections.abc import Callable
 
-    from pyengine._core import MotionGraph
-    from pyengine.engine.ensemble import Ensemble
-    from pyengine.natnet.client import NatNetClient
     from pyengine.records import Telemetry, TickSnapshot
-    from pyengine.show.config import Config
     from pyengine.show.control import Request
-    from pyengine.show.outputs import Output
     from pyengine.show.remote import RemoteEngine
     from pyengine.show.server import Show
+    from pyengine.show.settings import ShowSettings
 
 CONNECT = DEFAULT_PUBLISH.removeprefix("tcp://")
 """Where frontends look for an engine unless told: where `duet run` publishes."""
@@ -64,307 +57,58 @@ def _cmd_keys(args: argparse.Namespace) -> int:
     return 0
 
 
-def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | None]:
-    """The show `duet run` (or `duet demo`) asks for: the config file first, options over it."""
-    from pyengine.library.data import default_graph
-    from pyengine.natnet import NatNetClient, ReplayServer
-    from pyengine.show.addresses import DEFAULT_PUBLISH, tcp_address
+OPTIONS = [
+    "graph",
+    "natnet",
+    "command_port",
+    "data_port",
+    "multicast",
+    "replay",
+    "stage",
+    "clock",
+    "publish",
+    "no_publish",
+    "keys",
+    "insecure",
+    "record",
+    "plugin_budget",
+    "foot_lock",
+    "warp_band",
+    "dancers",
+    "seed",
+    "mode",
+    "param",
+    "target",
+    "osc",
+    "vmc",
+    "psn",
+    "natnet_out",
+    "natnet_out_unicast",
+    "natnet_out_group",
+    "natnet_out_data_port",
+    "gestures",
+    "gesture",
+    "gesture_refractory",
+]
+"""The options of ``duet run`` that are settings (`pyengine.show.settings.resolve` reads
+them by these names)."""
+
+
+def _settings(args: argparse.Namespace, demo: bool = False) -> ShowSettings:
+    """The show ``duet run`` (or ``duet demo``) asks for: the setup file first, options
+    over it, resolved once."""
     from pyengine.show.config import Config
-    from pyengine.show.server import Show
+    from pyengine.show.settings import resolve
 
     cfg = Config.load(args.config) if getattr(args, "config", None) else Config()
-    graph_path = getattr(args, "graph", None)
-    if graph_path is None and cfg.engine.get("graph"):
-        # A path in the setup file is relative to the file, wherever duet runs from.
-        assert cfg.source is not None
-        graph_path = cfg.source.parent / str(cfg.engine["graph"])
-    clock_spec = args.clock or cfg.engine.get("clock")
-    # With a beat clock the embedded data plays measure-synchronously: phase-locked.
-    graph = (
-        load_graph(graph_path)
-        if graph_path
-        else default_graph(progress=not args.quiet, measure=bool(clock_spec))
-    )
-    # The core owns the default stage; the file may set either side.
-    width, depth = DEFAULT_STAGE
-    stage = args.stage or (
-        float(cfg.stage.get("width", width)),
-        float(cfg.stage.get("depth", depth)),
-    )
-    ensemble = _ensemble(args, cfg, graph, stage, demo)
-    _gestures(ensemble, args, cfg)
-    server = client = None
-    source = "none"
-    replay = args.replay
-    if demo and replay is None:
-        replay = default_data_dir() / "wander.bvh"
-    try:
-        if replay is not None:
-            # A take replayed on loopback and ingested exactly like a Motive stream.
-            server = ReplayServer(replay, loop=True, multicast=False, command_port=0).start()
-            client = NatNetClient(command_port=server.command_port).connect()
-            client.wait_for_pose(5.0)  # the show starts with the performer known
-            v = server.version
-            source = f"replay {Path(replay).name}, NatNet {v.major}.{v.minor} on loopback"
-        elif args.natnet or cfg.natnet:
-            n = cfg.natnet
-            multicast = n.get("multicast")
-            if args.multicast is not None:
-                multicast = args.multicast == "multicast"
-            host = args.natnet or n.get("server", "127.0.0.1")
-            port = args.command_port or n.get("command_port", DEFAULT_COMMAND_PORT)
-            client = NatNetClient(
-                host,
-                command_port=port,
-                data_port=args.data_port or n.get("data_port"),
-                multicast=multicast,
-                interface=n.get("interface"),
-                skeleton=n.get("skeleton"),
-            ).connect()
-            source = f"natnet {host}:{port}"
-        publish = None
-        if not args.no_publish and (args.publish or not demo):
-            publish = tcp_address(args.publish or cfg.publish.get("address", DEFAULT_PUBLISH))
-        keys = args.keys
-        if keys is None and cfg.publish.get("keys"):
-            assert cfg.source is not None
-            keys = cfg.source.parent / str(cfg.publish["keys"])  # relative to the file
-        outputs = _outputs(ensemble, args, cfg, client)
-        show = Show(
-            ensemble,
-            outputs=outputs,
-            client=client,
-            server=server,
-            source=source,
-            publish=publish,
-            control=cfg.publish.get("control"),
-            record=args.record,
-            keys=keys,
-            insecure=args.insecure,
-        )
-    except BaseException:
-        if client is not None:
-            client.close()
-        if server is not None:
-            server.stop()
-        raise
-    return show, publish
+    return resolve(cfg, {k: getattr(args, k, None) for k in OPTIONS}, demo=demo)
 
 
-def _ensemble(
-    args: argparse.Namespace,
-    cfg: Config,
-    graph: MotionGraph,
-    stage: tuple[float, float],
-    demo: bool,
-) -> Ensemble:
-    """The dancers of the setup file's ``[[dancers]]`` and ``--dancers N`` (the file's
-    ``[engine]`` settings for what a dancer does not say)."""
-    from pyengine.engine.engine import Engine
-    from pyengine.engine.ensemble import Ensemble, dancer_names, starts
-    from pyengine.engine.modes import available_modes
+def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | None]:
+    from pyengine.show.settings import open_show
 
-    performer = bool(getattr(args, "replay", None) or args.natnet or cfg.natnet)
-    unknown = sorted(set(cfg.modes) - set(available_modes()))
-    if unknown:
-        # A misspelt [modes.avoidd] was silently ignored: its parameters never applied.
-        known = ", ".join(available_modes())
-        raise ValueError(f"{cfg.source}: [modes.{unknown[0]}] is no mode; the modes: {known}")
-    from pyengine.show.config import parse_colour
-
-    n = args.dancers or len(cfg.dancers) or int(cfg.engine.get("dancers", 1))
-    specs = [*cfg.dancers[:n], *({} for _ in range(n - len(cfg.dancers)))]
-    names = dancer_names(n)
-    if n == 1:
-        # The demo's dancer starts clear of the replayed performer.
-        default = cfg.engine.get("start", (2.0, 1.0, 0.0) if demo else (0.0, 0.0, 0.0))
-        places = [tuple(float(v) for v in default)]
-    else:
-        places = list(starts(n, stage))
-    seed = args.seed if args.seed is not None else int(cfg.engine.get("seed", 0))
-    budget_ms = args.plugin_budget or cfg.engine.get("plugin_budget_ms")
-    settings = {
-        "stage": stage,
-        "plugin_budget": DEFAULT_PLUGIN_BUDGET if budget_ms is None else float(budget_ms) / 1000,
-        "foot_lock": args.foot_lock or cfg.engine.get("foot_lock", FOOT_LOCK_MODES[0]),
-        "warp_band": float(
-            args.warp_band
-            if args.warp_band is not None
-            else cfg.engine.get("warp_band", PHASE_LOCK["band"])
-        ),
-    }
-    graphs: dict[str, MotionGraph] = {}
-    engines = []
-    for i, spec in enumerate(specs):
-        g = graph
-        if spec.get("graph"):
-            # One graph each: a path in the setup file is relative to the file.
-            assert cfg.source is not None
-            path = str(cfg.source.parent / str(spec["graph"]))
-            g = graphs.get(path) or graphs.setdefault(path, load_graph(path))
-        start = spec.get("start", places[i])
-        engines.append(
-            Engine(
-                g,
-                seed=int(spec.get("seed", seed + i)),
-                start=(float(start[0]), float(start[1]), float(start[2])),
-                name=str(spec.get("name", names[i])),
-                **settings,
-            )
-        )
-    colours = [parse_colour(s["colour"]) if "colour" in s else None for s in specs]
-    ensemble = Ensemble(engines, colours)
-    clock_spec = args.clock or cfg.engine.get("clock")
-    if clock_spec:
-        from pyengine.music.clock import parse_clock
-
-        ensemble.clock = parse_clock(str(clock_spec))
-    for engine, spec in zip(engines, specs, strict=True):
-        mode = (
-            args.mode
-            or spec.get("mode")
-            # A show with a performer keeps clear of them unless told otherwise.
-            or cfg.engine.get("mode", "avoid" if demo or performer else "random")
-        )
-        params = dict(cfg.modes.get(mode, {}))
-        params.update(spec.get("params", {}))
-        params.update(dict(args.param or []))
-        engine.set_mode(mode, **params)
-        target = args.target or spec.get("target") or cfg.engine.get("target")
-        if target is not None:
-            engine.set_target((float(target[0]), float(target[1])))
-    return ensemble
-
-
-def _outputs(
-    ensemble: Ensemble,
-    args: argparse.Namespace,
-    cfg: Config,
-    client: NatNetClient | None = None,
-) -> list[Output]:
-    """The stage outputs of the setup file and the options (``--osc HOST:PORT``,
-    ``--vmc HOST[:PORT]``, ``--natnet-out BIND[:PORT]``, ``--psn [GROUP[:PORT]]``). OSC
-    carries every dancer under its name; VMC is one avatar a port, so each dancer goes to
-    its own port from the one given up; NatNet serves a skeleton per dancer; PosiStageNet a
-    tracker per dancer, then the performer."""
-    from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT as NATNET_PORT
-    from pyengine.show.outputs import (
-        PSN_PORT,
-        VMC_PORT,
-        NatNetOutput,
-        OscOutput,
-        PsnOutput,
-        parse_target,
-    )
-
-    graph = ensemble.graph
-    names = graph.joint_names
-    parents = [int(p) for p in graph.clip_motion(0).parents]
-    dancers = [d.name for d in ensemble.dancers]
-    bones = dict(cfg.outputs.get("vmc_bones", {}))
-    osc = [*cfg.outputs.get("osc", []), *(args.osc or [])]
-    vmc = [*cfg.outputs.get("vmc", []), *(args.vmc or [])]
-    out: list[Output] = []
-    for t in osc:
-        first = out[0] if out else None
-        assert first is None or isinstance(first, OscOutput)
-        out.append(OscOutput(*parse_target(t), names, share=first))
-    for t in vmc:
-        host, port = parse_target(t, VMC_PORT)
-        if port + len(dancers) - 1 > 65535:
-            raise ValueError(
-                f"--vmc {t}: {len(dancers)} dancers take ports {port} to "
-                f"{port + len(dancers) - 1}, past 65535: give a lower port"
-            )
-        out += [
-            OscOutput(host, port + i, names, dancer=d, scheme="vmc", parents=parents, bones=bones)
-            for i, d in enumerate(dancers)
-        ]
-    psn = getattr(args, "psn", None) or cfg.outputs.get("psn")
-    if psn:
-        out.append(PsnOutput(*parse_target(str(psn), PSN_PORT)))
-    natnet = getattr(args, "natnet_out", None) or cfg.outputs.get("natnet")
-    if natnet:
-        unicast = getattr(args, "natnet_out_unicast", False) or cfg.outputs.get(
-            "natnet_unicast", False
-        )
-        ref = graph.clip_motion(0)
-        bind, port = parse_target(str(natnet), NATNET_PORT)
-        group = getattr(args, "natnet_out_group", None) or cfg.outputs.get(
-            "natnet_group", OUTPUT_MULTICAST_GROUP
-        )
-        data_port = getattr(args, "natnet_out_data_port", None) or cfg.outputs.get(
-            "natnet_data_port", OUTPUT_DATA_PORT
-        )
-        if client is not None:
-            _refuse_collision(client, bind, port, not unicast, group, data_port)
-        out.append(
-            NatNetOutput(
-                bind,
-                port,
-                names,
-                parents,
-                ref.offsets,
-                1 / graph.frame_time,
-                name="Duet" if len(dancers) == 1 else dancers,
-                multicast=not unicast,
-                group=group,
-                data_port=data_port,
-            )
-        )
-    return out
-
-
-def _refuse_collision(
-    client: NatNetClient, bind: str, port: int, multicast: bool, group: str, data_port: int
-) -> None:
-    """A NatNet output on the input's own server address or multicast stream is refused
-    before the show starts (it would talk to Motive's clients as if it were Motive)."""
-    import socket
-
-    source = f"the NatNet input from {client.server}:{client.command_port}"
-    try:
-        same_host = socket.gethostbyname(bind) == socket.gethostbyname(client.server)
-    except OSError:
-        same_host = False
-    if same_host and port == client.command_port:
-        raise ValueError(
-            f"NatNet out on {bind}:{port} collides with {source} (the same command port): "
-            "give --natnet-out another address or port"
-        )
-    theirs = client.stream
-    if multicast and theirs is not None and (group, data_port) == theirs:
-        raise ValueError(
-            f"NatNet out multicast on {group}:{data_port} collides with {source}, which "
-            f"streams on {theirs[0]}:{theirs[1]}: choose another --natnet-out-group or "
-            "--natnet-out-data-port"
-        )
-
-
-def _gestures(engine: Ensemble, args: argparse.Namespace, cfg: Config) -> None:
-    """The gestures of the setup file and the options (``--gestures``, ``--gesture``)."""
-    from pyengine.engine.gestures import GestureError, load_recordings, parse_actions
-
-    g = cfg.gestures
-    where = args.gestures
-    if where is None and g.get("recordings"):
-        assert cfg.source is not None
-        where = cfg.source.parent / str(g["recordings"])  # relative to the file
-    actions = parse_actions(dict(g.get("actions", {})))
-    actions.update(parse_actions(args.gesture or []))
-    if where is None:
-        if actions:
-            raise GestureError("gesture actions are given but no recordings (--gestures DIR)")
-        return
-    recordings = load_recordings(where)
-    unknown = sorted(set(actions) - {r.name for r in recordings})
-    if unknown:
-        raise GestureError(f"{where}: no recording of the gesture {', '.join(unknown)}")
-    engine.set_gestures(
-        recordings,
-        actions,
-        args.gesture_refractory or float(g.get("refractory", GESTURE_REFRACTORY)),
-    )
+    settings = _settings(args, demo)
+    return open_show(settings, progress=not args.quiet), settings.publish
 
 
 def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
@@ -478,6 +222,15 @@ def _cmd_run(args: argparse.Namespace, demo: bool = False) -> int:
         args.parser.error(
             f"--screenshot needs --frontend stage or view3d (the frontend is {args.frontend})"
         )
+    if args.settings:
+        import json
+
+        from pyengine.show.codec import to_plain
+
+        # What this run would be, resolved: defaults, the setup file, then the options.
+        json.dump(to_plain(_settings(args, demo)), sys.stdout, indent=2)
+        print()
+        return 0
     show, publish = _show(args, demo=demo)
     with show:
         if publish is not None:
@@ -672,6 +425,12 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
     )
     p.add_argument(
         "--screenshot", type=Path, help="with --frontend stage|view3d: one picture, then stop"
+    )
+    p.add_argument(
+        "--settings",
+        action="store_true",
+        help="print the settings this run would use (defaults, the setup file, then these "
+        "options) as JSON, and stop",
     )
     p.add_argument("--size", type=size, help="window or picture size, e.g. 1280x860")
     p.add_argument("--publish", help="publish snapshots on this ZeroMQ address")

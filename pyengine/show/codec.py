@@ -14,6 +14,7 @@ import functools
 import types
 import typing
 from collections.abc import Mapping
+from pathlib import Path, PurePath
 from typing import Any, TypeVar
 
 import msgpack
@@ -57,6 +58,10 @@ def _array_dtype(hint: Any) -> np.dtype[Any]:
 Encoder = typing.Callable[[Any], Any]
 
 _ENCODERS: dict[Any, Encoder] = {}
+
+
+def _path(value: Any) -> Any:
+    return None if value is None else str(value)
 
 
 def _scalar(value: Any) -> Any:
@@ -124,6 +129,8 @@ def _encoder(hint: Any) -> Encoder:
             if not isinstance(v, Mapping):
                 return _walk(v, hint)
             return {str(k): value(x) for k, x in v.items()}
+    elif hint is Path:
+        enc = _path
     elif hint in (int, float, bool, str):
         enc = _scalar
     else:
@@ -169,6 +176,8 @@ def _walk(value: Any, hint: Any = Any) -> Any:
         return [_walk(v) for v in value]
     if isinstance(value, (np.floating, np.integer, np.bool_)):
         return value.item()
+    if isinstance(value, PurePath):
+        return str(value)
     return value
 
 
@@ -248,6 +257,10 @@ def from_plain(data: Any, hint: Any, path: str = "value") -> Any:
         if not isinstance(data, str):
             raise _fail(path, "a string", data)
         return data
+    if hint is Path:
+        if not isinstance(data, str):
+            raise _fail(path, "a path", data)
+        return Path(data)
     raise CodecError(f"{path}: no codec for {hint!r}")
 
 
