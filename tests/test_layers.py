@@ -20,8 +20,9 @@ ROOMS: dict[str, tuple[str, ...]] = {
     "pyengine.records": ("pyengine._core",),
     "pyengine.paths": (),
     "pyengine.tomlfile": (),
+    "pyengine.net": (),
     "pyengine.music": ("pyengine._core", "pyengine.records", "pyengine.paths"),
-    "pyengine.natnet": ("pyengine._core", "pyengine.records"),
+    "pyengine.natnet": ("pyengine._core", "pyengine.records", "pyengine.net"),
     "pyengine.library": (
         "pyengine._core",
         "pyengine.records",
@@ -38,6 +39,7 @@ ROOMS: dict[str, tuple[str, ...]] = {
     ),
     "pyengine.show": (
         "pyengine._core",
+        "pyengine.net",
         "pyengine.records",
         "pyengine.paths",
         "pyengine.tomlfile",
@@ -61,6 +63,7 @@ ROOMS: dict[str, tuple[str, ...]] = {
 
 CLIENT_SIDE = {
     "pyengine",
+    "pyengine.net",
     "pyengine.records",
     "pyengine.show",
     "pyengine.show.remote",

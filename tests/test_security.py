@@ -211,3 +211,24 @@ def test_duet_keys_makes_a_folder_the_engine_and_frontends_load(
     server = load_server_keys(folder).public
     assert main(["keys", str(folder), "--client", "desk"]) == 0
     assert load_client_keys(folder, "desk").server == server
+
+
+def test_one_loopback_rule_for_the_show_and_natnet() -> None:
+    from pyengine.natnet import NatNetClient
+    from pyengine.net import is_loopback_host
+
+    for host, local in (
+        ("localhost", True),
+        ("127.0.0.1", True),
+        ("127.3.2.1", True),
+        ("::1", True),
+        ("[::1]", True),
+        ("10.0.0.5", False),
+        ("eth0", False),
+        ("*", False),
+    ):
+        assert is_loopback_host(host) is local, host
+        assert is_loopback(f"tcp://{host}:5570") is local, host
+    # NatNet's receiving interface follows the same rule (it missed ::1 and localhost forms).
+    assert NatNetClient("127.0.0.2").interface == "127.0.0.1"
+    assert NatNetClient("10.0.0.5").interface == "0.0.0.0"

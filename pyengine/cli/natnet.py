@@ -13,6 +13,7 @@ from pyengine.natnet.protocol import (
     DEFAULT_MULTICAST_GROUP,
 )
 from pyengine.natnet.server import DEFAULT_VERSION
+from pyengine.net import LOOPBACK
 
 if TYPE_CHECKING:
     import argparse
@@ -151,7 +152,7 @@ def _serve_parser(
         "--unicast", action="store_true", help="send frames to each client (default: multicast)"
     )
     s.add_argument("--group", default=DEFAULT_MULTICAST_GROUP, help="multicast group")
-    s.add_argument("--bind", default="127.0.0.1", help="address to serve on (default loopback)")
+    s.add_argument("--bind", default=LOOPBACK, help=f"address to serve on (default {LOOPBACK})")
     s.add_argument(
         "--command-port",
         type=int,
@@ -179,7 +180,7 @@ def _record_parser(
         "to a BVH take, flushed frame by frame: Ctrl-C or a crash keeps what was recorded.",
     )
     r.add_argument("output", type=Path, help="BVH file to write")
-    r.add_argument("--server", default="127.0.0.1", help="NatNet server address")
+    r.add_argument("--server", default=LOOPBACK, help=f"NatNet server address ({LOOPBACK})")
     add_natnet_client(r, defaults=True)
     r.add_argument("--group", default=None, help="multicast group (default: as announced)")
     r.add_argument("--interface", help="local address to receive multicast on")

@@ -51,6 +51,7 @@ from pyengine.natnet.skeleton import (
     VelocityEstimator,
     make_pose,
 )
+from pyengine.net import LOOPBACK, is_loopback_host
 from pyengine.records import NatNetStats
 
 if TYPE_CHECKING:
@@ -107,7 +108,7 @@ class NatNetClient:
 
     def __init__(
         self,
-        server: str = "127.0.0.1",
+        server: str = LOOPBACK,
         *,
         command_port: int = DEFAULT_COMMAND_PORT,
         data_port: int | None = None,
@@ -124,8 +125,7 @@ class NatNetClient:
     ) -> None:
         self.server, self.command_port = server, command_port
         self._want_data_port, self._want_multicast, self._want_group = data_port, multicast, group
-        loopback = server.startswith("127.") or server == "localhost"
-        self.interface = interface or ("127.0.0.1" if loopback else "0.0.0.0")
+        self.interface = interface or (LOOPBACK if is_loopback_host(server) else "0.0.0.0")
         self.skeleton_name, self.coordinates = skeleton, coordinates
         self._want_version = None if version is None else check_version(version)
         self.timeout, self.keepalive, self.silence, self.name = timeout, keepalive, silence, name

@@ -59,6 +59,7 @@ from pyengine.natnet.protocol import (
     requested_version,
     split_header,
 )
+from pyengine.net import LOOPBACK
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -109,7 +110,7 @@ class ReplayServer:
         version: Version = DEFAULT_VERSION,
         multicast: bool = True,
         group: str = DEFAULT_MULTICAST_GROUP,
-        bind: str = "127.0.0.1",
+        bind: str = LOOPBACK,
         command_port: int = DEFAULT_COMMAND_PORT,
         data_port: int = DEFAULT_DATA_PORT,
         unit: str | None = None,
@@ -513,7 +514,7 @@ class LiveServer(ReplayServer):
         version: Version = DEFAULT_VERSION,
         multicast: bool = True,
         group: str = DEFAULT_MULTICAST_GROUP,
-        bind: str = "127.0.0.1",
+        bind: str = LOOPBACK,
         command_port: int = DEFAULT_COMMAND_PORT,
         data_port: int = DEFAULT_DATA_PORT,
         client_timeout: float = 5.0,

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-DEFAULT_PUBLISH = "tcp://127.0.0.1:5570"
+from pyengine.net import LOOPBACK
+
+DEFAULT_PUBLISH = f"tcp://{LOOPBACK}:5570"
 """Snapshots are published here unless told otherwise; control is on the next port."""
 
 

@@ -15,7 +15,6 @@ The engine loads the first and the last (`load_server_keys`); a frontend the two
 
 from __future__ import annotations
 
-import ipaddress
 import re
 import shutil
 from dataclasses import dataclass
@@ -24,6 +23,8 @@ from typing import TYPE_CHECKING
 
 import zmq
 import zmq.auth
+
+from pyengine.net import is_loopback_host
 
 if TYPE_CHECKING:
     from zmq.auth.thread import ThreadAuthenticator
@@ -123,13 +124,7 @@ def is_loopback(address: str) -> bool:
     scheme, _, rest = address.partition("://")
     if scheme in ("ipc", "inproc"):
         return True
-    host = rest.rpartition(":")[0].strip("[]")
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False  # a name or an interface ("eth0", "*"): assume it is reachable
+    return is_loopback_host(rest.rpartition(":")[0])
 
 
 def secure_server(sock: zmq.Socket[bytes], keys: ServerKeys) -> None:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES, GESTURE_REFRACTORY, PHASE_LOCK
+from pyengine.net import LOOPBACK
 
 if TYPE_CHECKING:
     from pyengine._core import MotionGraph
@@ -156,7 +157,7 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
         if opt("multicast") is not None:
             multicast = opt("multicast") == "multicast"
         natnet = NatNetSettings(
-            server=_first(opt("natnet"), n.get("server"), "127.0.0.1"),
+            server=_first(opt("natnet"), n.get("server"), LOOPBACK),
             command_port=int(
                 _first(opt("command_port"), n.get("command_port"), DEFAULT_COMMAND_PORT)
             ),
