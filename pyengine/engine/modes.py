@@ -74,7 +74,7 @@ class Context:
     when the engine knows the performer's skeleton; a candidate's own are in
     ``candidate.annotations["qualities"]``, defined the same way."""
     performer_history: tuple[tuple[float, Qualities], ...] = ()
-    """``(time, qualities)`` of the performer every `HISTORY_STEP` s over the last
+    """``(time, qualities)`` of the performer every `PERFORMER_HISTORY_STEP` s over the last
     `HISTORY` s, oldest first."""
     facing: float | None = None
     """Radians (0 to pi) the dancer's front turns from facing the performer."""
@@ -95,7 +95,7 @@ class Context:
 
 HISTORY = 10.0
 """Seconds of the performer's qualities a `Context` holds."""
-HISTORY_STEP = _core.PERFORMER_HISTORY_STEP
+PERFORMER_HISTORY_STEP = _core.PERFORMER_HISTORY_STEP
 """Seconds between them (the core remembers them so)."""
 
 

@@ -40,9 +40,7 @@ pub fn hands(skeleton: &crate::Skeleton) -> Option<(usize, usize)> {
         .joints
         .iter()
         .enumerate()
-        .filter(|(_, j)| {
-            crate::joints::is_effector(&j.name) && j.name.to_ascii_lowercase().contains("hand")
-        })
+        .filter(|(_, j)| crate::joints::is_hand(&j.name))
         .map(|(i, _)| i)
         .collect();
     match found[..] {

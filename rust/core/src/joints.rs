@@ -57,6 +57,13 @@ pub fn is_foot(name: &str) -> bool {
     !is_fine(name) && has(name, FOOT)
 }
 
+/// Any joint of a foot, its toes included: the joints a foot's lowest point is among (the
+/// figure's standing height is measured down to it).
+#[must_use]
+pub fn is_sole(name: &str) -> bool {
+    has(name, &["foot", "toe", "ankle"])
+}
+
 /// A hip or shoulder joint (and not a fine one).
 #[must_use]
 pub fn is_girdle(name: &str) -> bool {

@@ -46,7 +46,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<style::PyStyleModel>()?;
     m.add_function(wrap_pyfunction!(style::style_features, m)?)?;
     m.add("PHRASE_FEATURE", duet_core::echo::FEATURE)?;
-    m.add("PERFORMER_HISTORY_STEP", duet_core::sim::MEMORY_STEP)?;
+    m.add(
+        "PERFORMER_HISTORY_STEP",
+        duet_core::sim::PERFORMER_HISTORY_STEP,
+    )?;
     m.add("GRAPH_FILE_VERSION", duet_core::io::graph_file::VERSION)?;
     m.add_function(wrap_pyfunction!(qualities::movement_qualities, m)?)?;
     m.add(

@@ -136,10 +136,7 @@ pub fn standing_heights(motion: &crate::Motion) -> Vec<(f64, String)> {
         .iter()
         .position(|j| crate::joints::is_head(&j.name));
     let head_end = head.and_then(|h| sk.end_sites.iter().position(|e| e.parent == h));
-    let is_foot = |j: usize| {
-        let n = sk.joints[j].name.to_ascii_lowercase();
-        n.contains("foot") || n.contains("toe") || n.contains("ankle")
-    };
+    let is_foot = |j: usize| crate::joints::is_sole(&sk.joints[j].name);
     let feet: Vec<usize> = (0..jn).filter(|&j| is_foot(j)).collect();
     let median = |mut v: Vec<f64>| {
         v.retain(|h| h.is_finite());
@@ -197,7 +194,8 @@ pub fn standing_heights(motion: &crate::Motion) -> Vec<(f64, String)> {
 /// The unit of `motion`, decided from its standing height ([`standing_height`]): the units
 /// that make it a plausible human height ([`PLAUSIBLE_HEIGHT`]; every unit is tried: the
 /// metre, centimetre and millimetre ranges never overlap, inches overlap centimetres from 80
-/// to 98 in the file's units); exactly one is the answer, none or two is no answer (the reasoning says which).
+/// to 98 in the file's units); exactly one is the answer, none or two is no answer (the
+/// reasoning says which).
 #[must_use]
 pub fn guess_units(motion: &crate::Motion) -> UnitGuess {
     let (lo, hi) = PLAUSIBLE_HEIGHT;

@@ -27,7 +27,7 @@ mod ensemble;
 pub use ensemble::{Committed, MAX_DANCERS, NEIGHBOUR_SPREAD};
 pub mod modes;
 mod music;
-pub use music::{MEMORY_STEP, PERFORMER_MEMORY};
+pub use music::{PERFORMER_HISTORY_STEP, PERFORMER_MEMORY};
 mod partner;
 mod random;
 mod seek;
@@ -258,7 +258,7 @@ pub struct Sim {
     /// How the performer moves, as the engine last measured it.
     performer_qualities: Option<Qualities>,
     /// The performer's qualities over the last [`PERFORMER_MEMORY`] seconds (every
-    /// [`MEMORY_STEP`]): the ranges `mirror` and `contrast` read them against, and the
+    /// [`PERFORMER_HISTORY_STEP`]): the ranges `mirror` and `contrast` read them against, and the
     /// history plugins are given.
     performer_memory: std::collections::VecDeque<(f64, Qualities)>,
     /// Every edge's qualities and the graph's ranges of them: made when `mirror` or
@@ -711,7 +711,7 @@ impl Sim {
             if self
                 .performer_memory
                 .back()
-                .is_none_or(|b| now - b.0 >= MEMORY_STEP - 1e-9)
+                .is_none_or(|b| now - b.0 >= PERFORMER_HISTORY_STEP - 1e-9)
             {
                 self.performer_memory.push_back((now, q));
                 self.recognise_style();

@@ -431,34 +431,43 @@ impl Mode {
             };
             values[i] = check(spec.name, &spec.params[i], value)?;
         }
-        let get = |key: &str| {
+        // A key the construction reads that the table lacks is the core's own mistake: an
+        // error naming it, never a NaN parameter.
+        let get = |key: &str| -> Result<f64, CoreError> {
             spec.params
                 .iter()
                 .position(|p| p.name == key)
-                .map_or(f64::NAN, |i| values[i])
+                .map(|i| values[i])
+                .ok_or_else(|| {
+                    CoreError::InvalidArgument(format!(
+                        "mode '{name}': its table has no parameter '{key}'"
+                    ))
+                })
         };
-        let avoid = || AvoidParams {
-            min_distance: get("min_distance"),
-            horizon: get("horizon"),
-            stale_after: get("stale_after"),
-            steer: get("steer"),
+        let avoid = || -> Result<AvoidParams, CoreError> {
+            Ok(AvoidParams {
+                min_distance: get("min_distance")?,
+                horizon: get("horizon")?,
+                stale_after: get("stale_after")?,
+                steer: get("steer")?,
+            })
         };
         Ok(match spec.name {
-            "avoid" => Mode::Avoid(avoid()),
+            "avoid" => Mode::Avoid(avoid()?),
             "seek" => Mode::Seek(SeekParams {
-                radius: get("radius"),
-                lookahead: get("lookahead"),
-                max_expansions: get("max_expansions") as usize,
-                avoid: avoid(),
+                radius: get("radius")?,
+                lookahead: get("lookahead")?,
+                max_expansions: get("max_expansions")? as usize,
+                avoid: avoid()?,
             }),
             "music" => Mode::Music(MusicParams {
-                smoothing: get("smoothing"),
-                avoid: avoid(),
+                smoothing: get("smoothing")?,
+                avoid: avoid()?,
             }),
-            "mirror" => Mode::Mirror(avoid()),
-            "contrast" => Mode::Contrast(avoid()),
+            "mirror" => Mode::Mirror(avoid()?),
+            "contrast" => Mode::Contrast(avoid()?),
             "partner" => {
-                let (near, far) = (get("near"), get("far"));
+                let (near, far) = (get("near")?, get("far")?);
                 if near >= far {
                     return Err(CoreError::InvalidArgument(format!(
                         "mode 'partner': near = {near} m must be less than far = {far} m"
@@ -467,20 +476,25 @@ impl Mode {
                 Mode::Partner(PartnerParams {
                     near,
                     far,
-                    turn: get("turn"),
-                    avoid: avoid(),
+                    turn: get("turn")?,
+                    avoid: avoid()?,
                 })
             }
             "echo" => Mode::Echo(EchoParams {
-                window: get("window"),
-                pause: get("pause"),
-                avoid: avoid(),
+                window: get("window")?,
+                pause: get("pause")?,
+                avoid: avoid()?,
             }),
             "style" => Mode::Style(StyleParams {
-                window: get("window"),
-                avoid: avoid(),
+                window: get("window")?,
+                avoid: avoid()?,
             }),
-            _ => Mode::Random,
+            "random" => Mode::Random,
+            other => {
+                return Err(CoreError::InvalidArgument(format!(
+                    "mode '{other}' is in the table but not built (a core bug)"
+                )));
+            }
         })
     }
 
@@ -616,6 +630,20 @@ mod tests {
         let table: Vec<&str> = MODES[2].params.iter().map(|p| p.name).collect();
         assert_eq!(names, table);
         assert_eq!(s.params()[0], ("radius", 0.25));
+    }
+
+    #[test]
+    fn every_mode_of_the_table_is_built_with_its_defaults() {
+        // The construction once read a key the table lacked as NaN, and built an unmatched
+        // mode as random: now either is an error, and this walks the whole table.
+        for spec in MODES {
+            let mode = Mode::from_params(spec.name, &[]).unwrap();
+            assert_eq!(mode.name(), spec.name);
+            let got: Vec<(&str, f64)> = mode.params();
+            let want: Vec<(&str, f64)> = spec.params.iter().map(|p| (p.name, p.default)).collect();
+            assert_eq!(got, want, "{}", spec.name);
+            assert!(got.iter().all(|(_, v)| v.is_finite()), "{}", spec.name);
+        }
     }
 
     #[test]

@@ -19,7 +19,7 @@ use crate::qualities::Qualities;
 /// Seconds of the performer's qualities `mirror` and `contrast` remember for their ranges.
 pub const PERFORMER_MEMORY: f64 = 60.0;
 /// Seconds between the qualities remembered.
-pub const MEMORY_STEP: f64 = 0.1;
+pub const PERFORMER_HISTORY_STEP: f64 = 0.1;
 
 /// The qualities `mirror` and `contrast` match, as indices into [`Qualities::NAMES`]:
 /// energy (first: it leads), expansion and level.

@@ -11,7 +11,7 @@ use std::collections::BinaryHeap;
 use std::sync::Arc;
 
 use super::modes::StyleParams;
-use super::{Candidate, Decision, MEMORY_STEP, Ordered, Sim};
+use super::{Candidate, Decision, Ordered, PERFORMER_HISTORY_STEP, Sim};
 use crate::graph::MotionGraph;
 use crate::qualities::Qualities;
 use crate::style::{FEATURE, StyleModel};
@@ -171,7 +171,7 @@ impl Sim {
             return;
         };
         let window: Vec<Qualities> = self.performer_history(p.window).map(|m| m.1).collect();
-        if (window.len() as f64) < COVERED * p.window / MEMORY_STEP {
+        if (window.len() as f64) < COVERED * p.window / PERFORMER_HISTORY_STEP {
             return;
         }
         let v = model.classify(&crate::style::window_feature(&window));
