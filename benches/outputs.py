@@ -5,7 +5,8 @@ real time on the embedded graph (100 Hz) with an OSC output (the ``/duet`` schem
 python-osc receiver in another process on loopback, for the issue's 60 s. Prints, with the
 targets: ticks sent and received (no bundle lost), the largest datagram (under 9,216 bytes),
 and the send cost per tick (under 0.3 ms for one dancer), against python-osc's own
-`SimpleUDPClient` sending the same messages one datagram each, in the same run.
+`SimpleUDPClient` sending the same messages one datagram each, in the same run; then 100
+outputs, sharing one encoding against each encoding its own.
 """
 
 from __future__ import annotations
@@ -93,6 +94,31 @@ def main() -> None:
     print(
         f"  send cost {cost * 1e3:.3f} ms a tick (target under 0.3); python-osc's client, one "
         f"datagram a message: {peer * 1e3:.3f} ms ({peer / cost:.1f}x)"
+    )
+    fan_out(eng)
+
+
+def fan_out(eng: pyengine.Engine, outputs: int = 100, ticks: int = 300) -> None:
+    """``outputs`` OSC outputs sending every tick: each encoding its own, against sharing one
+    encoding (as ``duet run`` makes them), in the same run."""
+    snaps = [eng.step(1) for _ in range(ticks)]
+    names = eng.graph.joint_names
+    costs = {}
+    for shared in (False, True):
+        outs: list[OscOutput] = []
+        for i in range(outputs):
+            first = outs[0] if shared and outs else None
+            outs.append(OscOutput("127.0.0.1", 40000 + i, names, share=first))
+        t = time.perf_counter()
+        for snap in snaps:
+            for o in outs:
+                o.send(snap)
+        costs[shared] = (time.perf_counter() - t) / ticks
+        for o in outs:
+            o.close()
+    print(
+        f"{outputs} OSC outputs: {costs[True] * 1e3:.2f} ms a tick sharing one encoding, "
+        f"{costs[False] * 1e3:.2f} ms each encoding its own ({costs[False] / costs[True]:.1f}x)"
     )
 
 
