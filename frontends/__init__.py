@@ -16,6 +16,11 @@ if TYPE_CHECKING:
     from pyengine.records import Telemetry, TickSnapshot
 
 
+WINDOW_SIZE = (1280, 860)
+"""A graphical view's window unless told (``--size``)."""
+PICTURE_SIZE = (960, 720)
+"""A graphical view's picture (``--screenshot``) unless told."""
+
 GRID_LINES = 24
 """Most grid lines a view draws across a side: past it the spacing grows (1, 2, 5, 10 m...)."""
 

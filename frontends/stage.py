@@ -17,7 +17,7 @@ import os
 import time
 from typing import TYPE_CHECKING, Any
 
-from frontends import drawable_stage, grid_lines
+from frontends import PICTURE_SIZE, WINDOW_SIZE, drawable_stage, grid_lines
 from frontends.window import NoDisplay, check_display, run_window, settled
 from pyengine.records import DANCER_COLOURS
 from pyengine.show.control import GesturesOn, Pause, Resume, SetMode, SetTarget
@@ -294,7 +294,7 @@ def screenshot(
     source: Source,
     path: str,
     *,
-    size: tuple[int, int] = (960, 720),
+    size: tuple[int, int] = PICTURE_SIZE,
     timeout: float = 10.0,
     settle: float = 0.0,
 ) -> StageView:
@@ -323,7 +323,7 @@ def run(
     source: Source,
     control: Control,
     *,
-    size: tuple[int, int] = (1280, 860),
+    size: tuple[int, int] = WINDOW_SIZE,
     seconds: float | None = None,
     should_stop: Callable[[], bool] | None = None,
     title: str = "Duet: stage",

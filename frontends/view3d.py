@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from frontends import drawable_stage, grid_lines
+from frontends import PICTURE_SIZE, WINDOW_SIZE, drawable_stage, grid_lines
 from frontends.window import run_window, save_png, settled
 
 if TYPE_CHECKING:
@@ -266,7 +266,7 @@ def screenshot(
     source: Source,
     path: str,
     *,
-    size: tuple[int, int] = (960, 720),
+    size: tuple[int, int] = PICTURE_SIZE,
     timeout: float = 10.0,
     settle: float = 0.0,
 ) -> tuple[npt.NDArray[np.float32], TickSnapshot]:
@@ -302,7 +302,7 @@ def screenshot(
 def run(
     source: Source,
     *,
-    size: tuple[int, int] = (1280, 860),
+    size: tuple[int, int] = WINDOW_SIZE,
     seconds: float | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> int:

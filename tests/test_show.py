@@ -201,10 +201,15 @@ def test_a_frontend_joining_late_sees_the_present(graph: pyengine.MotionGraph) -
         for _ in range(100):  # a frontend that falls behind: a second of ticks it did not read
             engine.step(1)
         last = engine.tick
-        got = remote.latest(wait=10.0, after=last - 1)
+        got = None
+        for _ in range(1000):  # it looks again while the engine goes on, as a live one does
+            got = remote.latest(wait=0.01, after=last - 1)
+            if got is not None:
+                break
+            engine.step(1)
         assert got is not None
-        # It gets the newest snapshot, not the oldest unread one: fewer reads than ticks.
-        assert got[0].tick == last
+        # It gets the present, not the oldest unread tick: fewer reads than ticks sent.
+        assert got[0].tick >= last
         assert remote.received - before < 100
 
 

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from frontends import PICTURE_SIZE, WINDOW_SIZE
 from pyengine._core import (
     DEFAULT_STAGE,
     FOOT_LOCK_MODES,
@@ -35,6 +36,10 @@ if TYPE_CHECKING:
     from pyengine.show.server import Show
     from pyengine.show.settings import ShowSettings
 
+SIZE_HELP = (
+    f"window or picture size (default {WINDOW_SIZE[0]}x{WINDOW_SIZE[1]}, a picture "
+    f"{PICTURE_SIZE[0]}x{PICTURE_SIZE[1]})"
+)
 CONNECT = DEFAULT_PUBLISH.removeprefix("tcp://")
 """Where frontends look for an engine unless told: where `duet run` publishes."""
 KEYS_HELP = (
@@ -188,16 +193,16 @@ def _graphical(
         from frontends import stage as flat
 
         if shot is not None:
-            flat.screenshot(source, str(shot), size=size or (960, 720), settle=1.0)
+            flat.screenshot(source, str(shot), size=size or PICTURE_SIZE, settle=1.0)
         else:
-            flat.run(source, control, size=size or (1280, 860), should_stop=should_stop)
+            flat.run(source, control, size=size or WINDOW_SIZE, should_stop=should_stop)
     else:
         from frontends import view3d
 
         if shot is not None:
-            view3d.screenshot(source, str(shot), size=size or (960, 720), settle=1.0)
+            view3d.screenshot(source, str(shot), size=size or PICTURE_SIZE, settle=1.0)
         else:
-            view3d.run(source, size=size or (1280, 860), should_stop=should_stop)
+            view3d.run(source, size=size or WINDOW_SIZE, should_stop=should_stop)
     if shot is not None:
         print(f"wrote {shot}", file=sys.stderr)
 
@@ -432,7 +437,7 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         help="print the settings this run would use (defaults, the setup file, then these "
         "options) as JSON, and stop",
     )
-    p.add_argument("--size", type=size, help="window or picture size, e.g. 1280x860")
+    p.add_argument("--size", type=size, help=SIZE_HELP)
     p.add_argument("--publish", help="publish snapshots on this ZeroMQ address")
     p.add_argument("--no-publish", action="store_true", help="do not publish")
     p.add_argument(
@@ -503,7 +508,7 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         v = sub.add_parser(kind, help=what, description=f"Attach {what}.")
         v.add_argument("--connect", default=CONNECT, metavar="HOST:PORT", help="engine to watch")
         v.add_argument("--screenshot", type=Path, help="render one frame offscreen to this PNG")
-        v.add_argument("--size", type=size, help="window or picture size, e.g. 1280x860")
+        v.add_argument("--size", type=size, help=SIZE_HELP)
         v.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the engine")
         v.add_argument("--keys", type=Path, metavar="DIR", help=KEYS_HELP)
         v.set_defaults(func=_cmd_view)

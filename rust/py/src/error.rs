@@ -25,6 +25,39 @@ create_exception!(
     "A graph file is not one, is truncated or corrupt, or was written by another format version."
 );
 
+/// A binding call's failure: the core's (mapped by [`to_py`]) or Python's own. Methods return
+/// [`Result`], so `?` works on both and no call site maps an error by hand.
+pub enum Error {
+    /// The core refused or failed.
+    Core(CoreError),
+    /// Python itself raised (a conversion, a callback).
+    Py(PyErr),
+}
+
+/// The result of a binding call.
+pub type Result<T> = std::result::Result<T, Error>;
+
+impl From<CoreError> for Error {
+    fn from(e: CoreError) -> Self {
+        Error::Core(e)
+    }
+}
+
+impl From<PyErr> for Error {
+    fn from(e: PyErr) -> Self {
+        Error::Py(e)
+    }
+}
+
+impl From<Error> for PyErr {
+    fn from(e: Error) -> Self {
+        match e {
+            Error::Core(c) => to_py(c),
+            Error::Py(p) => p,
+        }
+    }
+}
+
 /// Map a core error to its Python exception.
 pub fn to_py(e: CoreError) -> PyErr {
     match e {

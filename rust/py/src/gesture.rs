@@ -34,12 +34,11 @@ impl PyGestureTemplate {
         frame_time: f64,
         threshold: Option<f64>,
         root: usize,
-    ) -> PyResult<Self> {
+    ) -> crate::error::Result<Self> {
         let rest = crate::qualities::points(&rest, "the rest positions")?;
         let body = crate::qualities::body(&names, &rest, root)?;
         let poses = frames(&positions, names.len())?;
-        let inner = GestureTemplate::new(name, &body, &poses, frame_time, threshold)
-            .map_err(crate::error::to_py)?;
+        let inner = GestureTemplate::new(name, &body, &poses, frame_time, threshold)?;
         Ok(PyGestureTemplate { inner })
     }
 
@@ -115,11 +114,10 @@ impl PyGestureSpotter {
         templates: Vec<PyRef<'_, PyGestureTemplate>>,
         refractory: f64,
         root: usize,
-    ) -> PyResult<Self> {
+    ) -> crate::error::Result<Self> {
         let rest = crate::qualities::points(&rest, "the rest positions")?;
         let body = crate::qualities::body(&names, &rest, root)?;
-        let inner = GestureSpotter::new(body, self::templates(&templates), refractory)
-            .map_err(crate::error::to_py)?;
+        let inner = GestureSpotter::new(body, self::templates(&templates), refractory)?;
         Ok(PyGestureSpotter {
             inner,
             joints: names.len(),

@@ -732,7 +732,7 @@ fn with_progress(
         let graph = worker
             .join()
             .map_err(|_| PyValueError::new_err("internal error: the graph build panicked"))?
-            .map_err(crate::error::to_py)?;
+            .map_err(crate::error::to_py)?; // in a scope that returns PyResult
         // The last word is the finished state, however short the build (a bar ends at 100%).
         if let Some(cb) = progress {
             report(cb)?;

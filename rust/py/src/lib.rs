@@ -3,7 +3,8 @@
 //! Conventions at the numpy boundary: positions float32 `(F, J, 3)` in the motion's units,
 //! quaternions float32 `(F, J, 4)` in **xyzw** order, channel values float64 `(F, C)` in degrees
 //! and file units. Heavy calls release the GIL through [`gil::EnterCore`]; core errors become
-//! Python exceptions in one place, [`error::to_py`].
+//! Python exceptions in one place, [`error::to_py`], which methods reach through
+//! [`error::Result`]: `?` works on the core's errors and Python's alike.
 #![allow(
     clippy::needless_pass_by_value,
     reason = "PyO3 extracts Python arguments as owned values"

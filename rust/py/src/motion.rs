@@ -238,8 +238,8 @@ impl PyMotion {
     }
 
     /// Frames `start` to `stop` (exclusive) as a new motion.
-    fn slice(&self, start: usize, stop: usize) -> PyResult<PyMotion> {
-        Ok(self.derived(self.inner.slice(start, stop).map_err(crate::error::to_py)?))
+    fn slice(&self, start: usize, stop: usize) -> crate::error::Result<PyMotion> {
+        Ok(self.derived(self.inner.slice(start, stop)?))
     }
 
     /// This motion on `reference`'s skeleton: joints reordered (and renamed by `rename`, a

@@ -97,11 +97,10 @@ impl PyCommitments {
 /// Check built-in mode `name` with `params` against the core's table, changing nothing:
 /// `ValueError` naming the mode and the parameter, as `Sim.set_mode` would raise it.
 #[pyfunction]
-pub fn check_mode(name: &str, params: Vec<(String, f64)>) -> PyResult<()> {
+pub fn check_mode(name: &str, params: Vec<(String, f64)>) -> crate::error::Result<()> {
     let given: Vec<(&str, f64)> = params.iter().map(|(k, v)| (k.as_str(), *v)).collect();
-    Mode::from_params(name, &given)
-        .map(|_| ())
-        .map_err(crate::error::to_py)
+    Mode::from_params(name, &given)?;
+    Ok(())
 }
 
 /// The built-in modes: `[{name, doc, params: [{name, unit, default, min, max, integer,
@@ -199,14 +198,14 @@ impl PySim {
         seed: u64,
         stage: (f64, f64),
         start: (f64, f64, f64),
-    ) -> PyResult<Self> {
+    ) -> crate::error::Result<Self> {
+        let stage = Stage::new(stage.0, stage.1)?;
         let inner = Sim::new(
             graph.inner.clone(),
             seed,
-            Stage::new(stage.0, stage.1).map_err(crate::error::to_py)?,
+            stage,
             [start.0, start.1, start.2],
-        )
-        .map_err(crate::error::to_py)?;
+        )?;
         Ok(PySim { inner })
     }
 
@@ -215,7 +214,11 @@ impl PySim {
     /// with `params` (the `avoid` mode's; an empty list for its defaults) slides out of other
     /// bodies' way as the built-in modes do, and without them does not.
     #[pyo3(signature = (name, params = None))]
-    fn set_mode(&mut self, name: &str, params: Option<Vec<(String, f64)>>) -> PyResult<()> {
+    fn set_mode(
+        &mut self,
+        name: &str,
+        params: Option<Vec<(String, f64)>>,
+    ) -> crate::error::Result<()> {
         let given: Option<Vec<(&str, f64)>> = params
             .as_ref()
             .map(|p| p.iter().map(|(k, v)| (k.as_str(), *v)).collect());
@@ -223,8 +226,7 @@ impl PySim {
             Mode::external(given.as_deref())
         } else {
             Mode::from_params(name, &given.unwrap_or_default())
-        }
-        .map_err(crate::error::to_py)?;
+        }?;
         self.inner.set_mode(mode);
         Ok(())
     }
@@ -236,10 +238,15 @@ impl PySim {
 
     /// The performer measured now at `(x, z)`, with its velocity (estimated when None).
     #[pyo3(signature = (x, z, velocity = None))]
-    fn observe_performer(&mut self, x: f64, z: f64, velocity: Option<(f64, f64)>) -> PyResult<()> {
-        self.inner
-            .observe_performer([x, z], velocity.map(|(vx, vz)| [vx, vz]))
-            .map_err(crate::error::to_py)
+    fn observe_performer(
+        &mut self,
+        x: f64,
+        z: f64,
+        velocity: Option<(f64, f64)>,
+    ) -> crate::error::Result<()> {
+        Ok(self
+            .inner
+            .observe_performer([x, z], velocity.map(|(vx, vz)| [vx, vz]))?)
     }
 
     /// Forget the performer.
@@ -283,12 +290,9 @@ impl PySim {
     fn observe_performer_pose(
         &mut self,
         pose: numpy::PyReadonlyArray2<'_, f32>,
-    ) -> PyResult<Option<[f64; Qualities::COUNT]>> {
+    ) -> crate::error::Result<Option<[f64; Qualities::COUNT]>> {
         let p = crate::qualities::points(&pose, "the pose")?;
-        self.inner
-            .observe_performer_pose(&p)
-            .map(|q| q.map(|q| q.to_array()))
-            .map_err(crate::error::to_py)
+        Ok(self.inner.observe_performer_pose(&p)?.map(|q| q.to_array()))
     }
 
     /// The performer's qualities over the last `seconds` (one every `PERFORMER_HISTORY_STEP`
@@ -323,9 +327,9 @@ impl PySim {
         &mut self,
         templates: Option<Vec<PyRef<'_, crate::gesture::PyGestureTemplate>>>,
         refractory: f64,
-    ) -> PyResult<()> {
+    ) -> crate::error::Result<()> {
         let set = templates.map(|t| (crate::gesture::templates(&t), refractory));
-        self.inner.set_gestures(set).map_err(crate::error::to_py)
+        Ok(self.inner.set_gestures(set)?)
     }
 
     /// The performer's pose (J, 3) at `t` seconds on the gesture clock (it goes on while the
@@ -335,13 +339,10 @@ impl PySim {
         py: Python<'py>,
         t: f64,
         pose: numpy::PyReadonlyArray2<'_, f32>,
-    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+    ) -> crate::error::Result<Option<Bound<'py, PyDict>>> {
         let pose = crate::qualities::points(&pose, "the pose")?;
-        let d = self
-            .inner
-            .observe_gesture(t, &pose)
-            .map_err(crate::error::to_py)?;
-        d.map(|d| crate::gesture::detection(py, &d)).transpose()
+        let d = self.inner.observe_gesture(t, &pose)?;
+        Ok(d.map(|d| crate::gesture::detection(py, &d)).transpose()?)
     }
 
     /// The performer body's (pelvis, head, left hand, right hand, left foot, right foot)
@@ -394,10 +395,8 @@ impl PySim {
 
     /// Set or clear the target.
     #[pyo3(signature = (target = None))]
-    fn set_target(&mut self, target: Option<(f64, f64)>) -> PyResult<()> {
-        self.inner
-            .set_target(target.map(|(x, z)| [x, z]))
-            .map_err(crate::error::to_py)
+    fn set_target(&mut self, target: Option<(f64, f64)>) -> crate::error::Result<()> {
+        Ok(self.inner.set_target(target.map(|(x, z)| [x, z]))?)
     }
 
     /// Decisions taken since the start (edges begun): what changes when `last_decision`
@@ -496,10 +495,8 @@ impl PySim {
         scores: Vec<f64>,
         mode: &str,
         reason: String,
-    ) -> PyResult<()> {
-        self.inner
-            .choose(chosen, scores, mode, reason)
-            .map_err(crate::error::to_py)
+    ) -> crate::error::Result<()> {
+        Ok(self.inner.choose(chosen, scores, mode, reason)?)
     }
 
     /// Path samples the last decision's lookahead evaluated (of `WORK_BUDGET`).
@@ -508,10 +505,8 @@ impl PySim {
     }
 
     /// Decide the pending decision with the built-in random walk, under `mode`, saying `why`.
-    fn choose_fallback(&mut self, mode: &str, why: &str) -> PyResult<()> {
-        self.inner
-            .choose_fallback(mode, why)
-            .map_err(crate::error::to_py)
+    fn choose_fallback(&mut self, mode: &str, why: &str) -> crate::error::Result<()> {
+        Ok(self.inner.choose_fallback(mode, why)?)
     }
 
     /// `(positions (J, 3) f32, rotations (J, 4) f32 xyzw, root (3,) f64, heading)` on stage.
@@ -561,11 +556,10 @@ impl PySim {
         music: Option<(f64, f64, f64, f64)>,
         loudness: Option<f64>,
         onset_rate: Option<f64>,
-    ) -> PyResult<()> {
+    ) -> crate::error::Result<()> {
         let music = music
             .map(|(period, phase, time, conf)| Music::new(period, phase, time, conf))
-            .transpose()
-            .map_err(crate::error::to_py)?
+            .transpose()?
             .map(|m| m.with_audio(loudness, onset_rate));
         self.inner.set_music(music);
         Ok(())
@@ -598,8 +592,8 @@ impl PySim {
     }
 
     #[setter]
-    fn set_warp_band(&mut self, band: f64) -> PyResult<()> {
-        self.inner.set_warp_band(band).map_err(crate::error::to_py)
+    fn set_warp_band(&mut self, band: f64) -> crate::error::Result<()> {
+        Ok(self.inner.set_warp_band(band)?)
     }
 
     /// Whether the phase lock follows the music (a measure graph, a confident clock).

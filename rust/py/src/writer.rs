@@ -47,9 +47,8 @@ pub struct PyBvhWriter {
 }
 
 impl PyBvhWriter {
-    fn open(path: PathBuf, skeleton: Skeleton, frame_time: f64) -> PyResult<Self> {
-        let inner =
-            StreamWriter::create(&path, skeleton, frame_time).map_err(crate::error::to_py)?;
+    fn open(path: PathBuf, skeleton: Skeleton, frame_time: f64) -> crate::error::Result<Self> {
+        let inner = StreamWriter::create(&path, skeleton, frame_time)?;
         Ok(PyBvhWriter {
             inner: Some(inner),
             path,
@@ -70,7 +69,11 @@ impl PyBvhWriter {
     /// `like`'s).
     #[new]
     #[pyo3(signature = (path, like, frame_time = None))]
-    fn new(path: PathBuf, like: PyRef<'_, PyMotion>, frame_time: Option<f64>) -> PyResult<Self> {
+    fn new(
+        path: PathBuf,
+        like: PyRef<'_, PyMotion>,
+        frame_time: Option<f64>,
+    ) -> crate::error::Result<Self> {
         let m = &like.inner;
         Self::open(path, m.skeleton.clone(), frame_time.unwrap_or(m.frame_time))
     }
@@ -87,7 +90,7 @@ impl PyBvhWriter {
         offsets: PyReadonlyArray2<'_, f64>,
         frame_time: f64,
         end_sites: Option<Vec<EndSiteArg>>,
-    ) -> PyResult<Self> {
+    ) -> crate::error::Result<Self> {
         let par = parent_list(&parents)?;
         let off: Vec<DVec3> = rows::<3>("offsets", &offsets, names.len())?
             .into_iter()
@@ -98,7 +101,7 @@ impl PyBvhWriter {
             .into_iter()
             .map(|(j, (x, y, z))| (j, DVec3::new(x, y, z)))
             .collect();
-        let sk = Skeleton::from_bones(&names, &par, &off, &ends).map_err(crate::error::to_py)?;
+        let sk = Skeleton::from_bones(&names, &par, &off, &ends)?;
         Self::open(path, sk, frame_time)
     }
 
@@ -107,18 +110,18 @@ impl PyBvhWriter {
         &mut self,
         py: Python<'_>,
         values: PyReadonlyArray2<'_, f64>,
-    ) -> PyResult<()> {
+    ) -> crate::error::Result<()> {
         let w = self.writer()?;
         let c = w.skeleton().num_channels();
         if values.shape()[1] != c {
             return Err(PyValueError::new_err(format!(
                 "frames of this skeleton have {c} channels, got {:?}",
                 values.shape()
-            )));
+            ))
+            .into());
         }
         let flat: Vec<f64> = values.as_array().iter().copied().collect();
-        py.detach(|| w.append_channels(&flat))
-            .map_err(crate::error::to_py)
+        Ok(py.detach(|| w.append_channels(&flat))?)
     }
 
     /// Append one frame from local rotations (J, 4) xyzw and translations (J, 3) (they fill
@@ -129,7 +132,7 @@ impl PyBvhWriter {
         rotations: PyReadonlyArray2<'_, f64>,
         translations: PyReadonlyArray2<'_, f64>,
         repeat_last: usize,
-    ) -> PyResult<()> {
+    ) -> crate::error::Result<()> {
         let w = self.writer()?;
         let n = w.skeleton().num_joints();
         let rot: Vec<DQuat> = rows::<4>("rotations", &rotations, n)?
@@ -140,8 +143,7 @@ impl PyBvhWriter {
             .into_iter()
             .map(DVec3::from_array)
             .collect();
-        w.append_local(&rot, &tr, repeat_last)
-            .map_err(crate::error::to_py)
+        Ok(w.append_local(&rot, &tr, repeat_last)?)
     }
 
     /// Frames in the file.
@@ -167,9 +169,9 @@ impl PyBvhWriter {
     }
 
     /// Sync the file to disk and close it (idempotent); later appends raise.
-    fn close(&mut self) -> PyResult<()> {
+    fn close(&mut self) -> crate::error::Result<()> {
         if let Some(mut w) = self.inner.take() {
-            self.closed_frames = w.finish().map_err(crate::error::to_py)?;
+            self.closed_frames = w.finish()?;
         }
         Ok(())
     }
@@ -179,16 +181,15 @@ impl PyBvhWriter {
     }
 
     #[pyo3(signature = (*_exc))]
-    fn __exit__(&mut self, _exc: &Bound<'_, pyo3::types::PyTuple>) -> PyResult<()> {
+    fn __exit__(&mut self, _exc: &Bound<'_, pyo3::types::PyTuple>) -> crate::error::Result<()> {
         self.close()
     }
 }
 
 /// Make a recording cut short by a hard kill load again; returns its frame count.
 #[pyfunction]
-pub fn repair_bvh(py: Python<'_>, path: PathBuf) -> PyResult<usize> {
-    py.detach(|| bvh::repair(&path))
-        .map_err(crate::error::to_py)
+pub fn repair_bvh(py: Python<'_>, path: PathBuf) -> crate::error::Result<usize> {
+    Ok(py.detach(|| bvh::repair(&path))?)
 }
 
 /// Local rotations (J, 4) xyzw and translations (J, 3) of one frame from global positions

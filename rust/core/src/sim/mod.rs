@@ -21,8 +21,8 @@ use crate::feet::{FootLock, FootLocker};
 use crate::graph::{Carrier, Floor, LocalPose, MotionGraph, wrap_angle};
 use crate::qualities::Qualities;
 
-mod answer;
 mod avoid;
+mod echo;
 mod ensemble;
 pub use ensemble::{Committed, MAX_DANCERS, NEIGHBOUR_SPREAD};
 pub mod modes;
@@ -33,8 +33,8 @@ mod random;
 mod seek;
 mod steer;
 pub use steer::{GUARD_INSET, STAGE_TOLERANCE};
-mod styles;
-pub use styles::{Recognised, SWITCH_AFTER};
+mod style;
+pub use style::{Recognised, SWITCH_AFTER};
 pub mod warp;
 
 pub use modes::{
@@ -280,11 +280,11 @@ pub struct Sim {
     /// The performer's recent landmarks, read for their phrases (`echo`).
     phrases: Option<crate::echo::PhraseRecorder>,
     /// What `echo` answers and how far it has got.
-    echo: answer::EchoState,
+    echo: echo::EchoState,
     /// The `style` mode's model and plan, made when the mode is set.
-    style_plan: Option<Arc<styles::StylePlan>>,
+    style_plan: Option<Arc<style::StylePlan>>,
     /// The performer's style as last recognised.
-    recognised: Option<styles::Reading>,
+    recognised: Option<style::Reading>,
     /// The gestures the performer's poses are read for, and their refractory seconds.
     gesture_set: Option<(Vec<crate::gesture::GestureTemplate>, f64)>,
     /// Their spotter, on the performer's body (when both are known).
@@ -416,7 +416,7 @@ impl Sim {
             body,
             performer_tracker: None,
             phrases: None,
-            echo: answer::EchoState::default(),
+            echo: echo::EchoState::default(),
             style_plan: None,
             recognised: None,
             gesture_set: None,
@@ -832,7 +832,7 @@ impl Sim {
     pub fn set_performer_body(&mut self, body: Option<crate::qualities::Body>, window: f64) {
         self.phrases = body
             .clone()
-            .and_then(|b| crate::echo::PhraseRecorder::new(b, answer::PHRASE_MEMORY));
+            .and_then(|b| crate::echo::PhraseRecorder::new(b, echo::PHRASE_MEMORY));
         self.performer_tracker = body.map(|b| crate::qualities::QualityTracker::new(b, window));
         self.spotter = self.make_spotter();
         // Another skeleton's qualities do not compare with these.
