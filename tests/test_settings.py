@@ -96,3 +96,15 @@ def test_duet_run_prints_its_settings(capsys: pytest.CaptureFixture[str]) -> Non
     assert got["dancers"][0]["mode"] == "seek"
     assert got["dancers"][0]["target"] == [1.0, 1.0]
     assert got["stage"] == list(_core.DEFAULT_STAGE)
+
+
+def test_the_command_line_and_the_resolver_name_the_same_settings() -> None:
+    from pyengine.cli import build_parser
+    from pyengine.show.settings import OPTIONS
+
+    for command, lacks in (("run", []), ("demo", ["graph"])):  # the demo plays its own
+        args = build_parser().parse_args([command])
+        missing = [name for name in OPTIONS if not hasattr(args, name)]
+        assert missing == lacks, command
+    with pytest.raises(ValueError, match="no setting 'mdoe'"):
+        resolve(Config(), {"mdoe": "seek"})

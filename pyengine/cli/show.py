@@ -62,48 +62,11 @@ def _cmd_keys(args: argparse.Namespace) -> int:
     return 0
 
 
-OPTIONS = [
-    "graph",
-    "natnet",
-    "command_port",
-    "data_port",
-    "multicast",
-    "replay",
-    "stage",
-    "clock",
-    "publish",
-    "no_publish",
-    "keys",
-    "insecure",
-    "record",
-    "plugin_budget",
-    "foot_lock",
-    "warp_band",
-    "dancers",
-    "seed",
-    "mode",
-    "param",
-    "target",
-    "osc",
-    "vmc",
-    "psn",
-    "natnet_out",
-    "natnet_out_unicast",
-    "natnet_out_group",
-    "natnet_out_data_port",
-    "gestures",
-    "gesture",
-    "gesture_refractory",
-]
-"""The options of ``duet run`` that are settings (`pyengine.show.settings.resolve` reads
-them by these names)."""
-
-
 def _settings(args: argparse.Namespace, demo: bool = False) -> ShowSettings:
     """The show ``duet run`` (or ``duet demo``) asks for: the setup file first, options
     over it, resolved once."""
     from pyengine.show.config import Config
-    from pyengine.show.settings import resolve
+    from pyengine.show.settings import OPTIONS, resolve
 
     cfg = Config.load(args.config) if getattr(args, "config", None) else Config()
     return resolve(cfg, {k: getattr(args, k, None) for k in OPTIONS}, demo=demo)

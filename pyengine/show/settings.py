@@ -25,6 +25,42 @@ if TYPE_CHECKING:
     from pyengine.show.outputs import Output
     from pyengine.show.server import Show
 
+OPTIONS = (
+    "graph",
+    "natnet",
+    "command_port",
+    "data_port",
+    "multicast",
+    "replay",
+    "stage",
+    "clock",
+    "publish",
+    "no_publish",
+    "keys",
+    "insecure",
+    "record",
+    "plugin_budget",
+    "foot_lock",
+    "warp_band",
+    "dancers",
+    "seed",
+    "mode",
+    "param",
+    "target",
+    "osc",
+    "vmc",
+    "psn",
+    "natnet_out",
+    "natnet_out_unicast",
+    "natnet_out_group",
+    "natnet_out_data_port",
+    "gestures",
+    "gesture",
+    "gesture_refractory",
+)
+"""The options `resolve` reads, named as ``duet run``'s (``--natnet-out`` is ``natnet_out``;
+``plugin_budget`` in milliseconds, as on the command line)."""
+
 DEMO_START = (2.0, 1.0, 0.0)
 """Where the demo's one dancer starts: clear of the replayed performer."""
 
@@ -132,6 +168,10 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
     from pyengine.paths import default_data_dir
     from pyengine.show.addresses import DEFAULT_PUBLISH, tcp_address
     from pyengine.show.config import parse_colour
+
+    unknown_options = sorted(set(options) - set(OPTIONS))
+    if unknown_options:
+        raise ValueError(f"no setting {unknown_options[0]!r}; the settings: {', '.join(OPTIONS)}")
 
     def opt(name: str) -> Any:
         return options.get(name)
