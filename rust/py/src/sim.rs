@@ -6,7 +6,7 @@
 
 use duet_core::feet::FootLock;
 use duet_core::qualities::Qualities;
-use duet_core::sim::{Committed, MODES, Mode, Music, Sim, Stage, StepResult};
+use duet_core::sim::{Commitments, MODES, Mode, Music, Sim, Stage, StepResult};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
@@ -29,68 +29,39 @@ fn to_array2(rows: usize, cols: usize, flat: Vec<f32>) -> PyResult<Array2<f32>> 
 }
 
 /// Every dancer's committed move in an ensemble, by index: what each dancer keeps clear of
-/// when it decides (see `Sim.step`'s `among`).
+/// when it decides (see `Sim.step`'s `among`), the core's [`Commitments`].
 #[pyclass(name = "Commitments", module = "pyengine._core")]
 pub struct PyCommitments {
-    slots: Vec<Option<Committed>>,
-}
-
-impl PyCommitments {
-    fn check(&self, index: usize) -> PyResult<()> {
-        if index >= self.slots.len() {
-            return Err(PyValueError::new_err(format!(
-                "dancer {index} is not one of the ensemble's {}",
-                self.slots.len()
-            )));
-        }
-        Ok(())
-    }
-
-    fn others(&self, index: usize) -> Vec<Committed> {
-        self.slots
-            .iter()
-            .enumerate()
-            .filter(|&(i, _)| i != index)
-            .filter_map(|(_, c)| c.clone())
-            .collect()
-    }
+    inner: Commitments,
 }
 
 #[pymethods]
 impl PyCommitments {
     /// Room for `dancers` dancers' commitments, none known yet.
     #[new]
-    fn new(dancers: usize) -> PyResult<Self> {
-        if !(1..=duet_core::sim::MAX_DANCERS).contains(&dancers) {
-            return Err(PyValueError::new_err(format!(
-                "an ensemble has 1 to {} dancers, not {dancers}",
-                duet_core::sim::MAX_DANCERS
-            )));
-        }
+    fn new(dancers: usize) -> crate::error::Result<Self> {
         Ok(PyCommitments {
-            slots: vec![None; dancers],
+            inner: Commitments::new(dancers)?,
         })
     }
 
     /// Leave dancer `index`'s commitment as `sim` has it now (after a choice from outside).
-    fn update(&mut self, index: usize, sim: PyRef<'_, PySim>) -> PyResult<()> {
-        self.check(index)?;
-        self.slots[index] = Some(sim.inner.committed());
-        Ok(())
+    fn update(&mut self, index: usize, sim: PyRef<'_, PySim>) -> crate::error::Result<()> {
+        Ok(self.inner.update(index, &sim.inner)?)
     }
 
     /// Where dancer `index` is committed to be at simulation time `at`, `(x, z, slack)`
     /// meters, or None before it has stepped.
-    fn at(&self, index: usize, at: f64) -> PyResult<Option<(f64, f64, f64)>> {
-        self.check(index)?;
-        Ok(self.slots[index].as_ref().map(|c| {
+    fn at(&self, index: usize, at: f64) -> crate::error::Result<Option<(f64, f64, f64)>> {
+        self.inner.check(index)?;
+        Ok(self.inner.get(index).map(|c| {
             let w = c.at(at);
             (w[0], w[1], w[2])
         }))
     }
 
     fn __len__(&self) -> usize {
-        self.slots.len()
+        self.inner.len()
     }
 }
 
@@ -427,7 +398,7 @@ impl PySim {
         py: Python<'_>,
         n: usize,
         among: Option<(Bound<'_, PyCommitments>, usize)>,
-    ) -> PyResult<(usize, bool)> {
+    ) -> crate::error::Result<(usize, bool)> {
         let sim = &mut self.inner;
         let Some((board, index)) = among else {
             // In pieces, with Ctrl-C looked at between them: a long call stays interruptible.
@@ -450,22 +421,12 @@ impl PySim {
             }
             return Ok((n, false));
         };
-        board.borrow().check(index)?;
+        board.borrow().inner.check(index)?;
         for done in 0..n {
             if done % SIGNAL_TICKS == SIGNAL_TICKS - 1 {
                 py.check_signals()?;
             }
-            if sim.decision_near() {
-                sim.set_neighbours(board.borrow().others(index));
-            }
-            {
-                let b = board.borrow();
-                let others = b.slots.iter().enumerate().filter(|&(i, _)| i != index);
-                sim.sense_crowd(others.filter_map(|(_, c)| c.as_ref()));
-            }
-            let pending = sim.step() == StepResult::NeedsDecision;
-            board.borrow_mut().slots[index] = Some(sim.committed());
-            if pending {
+            if sim.step_among(&mut board.borrow_mut().inner, index) == StepResult::NeedsDecision {
                 return Ok((done, true));
             }
         }

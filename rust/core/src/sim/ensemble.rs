@@ -14,7 +14,8 @@ use std::sync::Arc;
 
 use super::random::STAGE_HORIZON;
 use super::steer::SLIDE_AHEAD;
-use super::{Mode, Sim, len2, place, root_pose};
+use super::{Mode, Sim, StepResult, len2, place, root_pose};
+use crate::error::CoreError;
 
 /// How fast (m/s) the region another dancer may be in grows past the end of its commitment:
 /// slow, since it keeps clear too (0.25 or a straight-line extrapolation beyond the end did no
@@ -187,7 +188,93 @@ impl Committed {
     }
 }
 
+/// Every dancer's committed move in an ensemble, by index: what each dancer keeps clear of
+/// when it decides ([`Sim::step_among`]).
+#[derive(Debug, Clone)]
+pub struct Commitments {
+    slots: Vec<Option<Committed>>,
+}
+
+impl Commitments {
+    /// Room for `dancers` dancers' commitments, none known yet.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] outside 1 to [`MAX_DANCERS`].
+    pub fn new(dancers: usize) -> Result<Commitments, CoreError> {
+        if !(1..=MAX_DANCERS).contains(&dancers) {
+            return Err(CoreError::InvalidArgument(format!(
+                "an ensemble has 1 to {MAX_DANCERS} dancers, not {dancers}"
+            )));
+        }
+        Ok(Commitments {
+            slots: vec![None; dancers],
+        })
+    }
+
+    /// The dancers there is room for.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Never: an ensemble has at least one dancer.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    /// # Errors
+    /// [`CoreError::InvalidArgument`] for an index that is not one of the dancers.
+    pub fn check(&self, index: usize) -> Result<(), CoreError> {
+        if index >= self.slots.len() {
+            return Err(CoreError::InvalidArgument(format!(
+                "dancer {index} is not one of the ensemble's {}",
+                self.slots.len()
+            )));
+        }
+        Ok(())
+    }
+
+    /// Dancer `index`'s commitment, once it has stepped.
+    #[must_use]
+    pub fn get(&self, index: usize) -> Option<&Committed> {
+        self.slots.get(index).and_then(Option::as_ref)
+    }
+
+    /// Leave dancer `index`'s commitment as `sim` has it now (after a choice from outside).
+    ///
+    /// # Errors
+    /// As [`Commitments::check`].
+    pub fn update(&mut self, index: usize, sim: &Sim) -> Result<(), CoreError> {
+        self.check(index)?;
+        self.slots[index] = Some(sim.committed());
+        Ok(())
+    }
+
+    fn others(&self, index: usize) -> impl Iterator<Item = &Committed> {
+        self.slots
+            .iter()
+            .enumerate()
+            .filter(move |&(i, _)| i != index)
+            .filter_map(|(_, c)| c.as_ref())
+    }
+}
+
 impl Sim {
+    /// One tick as dancer `index` of the ensemble whose moves are in `board`: the others'
+    /// commitments handed over when a decision is near, the slide sensing them, and this
+    /// dancer's commitment left on the board for those after it. The caller steps the
+    /// dancers in a fixed order (so runs stay deterministic) and checks `index` once.
+    pub fn step_among(&mut self, board: &mut Commitments, index: usize) -> StepResult {
+        if self.decision_near() {
+            self.set_neighbours(board.others(index).cloned().collect());
+        }
+        self.sense_crowd(board.others(index));
+        let result = self.step();
+        board.slots[index] = Some(self.committed());
+        result
+    }
+
     /// This dancer's committed move, for the others of an ensemble to keep clear of.
     #[must_use]
     pub fn committed(&self) -> Committed {

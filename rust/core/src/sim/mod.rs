@@ -24,7 +24,7 @@ use crate::qualities::Qualities;
 mod avoid;
 mod echo;
 mod ensemble;
-pub use ensemble::{Committed, MAX_DANCERS, NEIGHBOUR_SPREAD};
+pub use ensemble::{Commitments, Committed, MAX_DANCERS, NEIGHBOUR_SPREAD};
 pub mod modes;
 mod music;
 pub use music::{PERFORMER_HISTORY_STEP, PERFORMER_MEMORY};

@@ -880,3 +880,30 @@ fn the_crowd_sensed_is_the_others_near_enough() {
         "{goal:?}"
     );
 }
+
+#[test]
+fn an_ensemble_steps_in_the_core_with_every_commitment_on_its_board() {
+    use super::Commitments;
+    assert!(Commitments::new(0).is_err());
+    assert!(Commitments::new(super::MAX_DANCERS + 1).is_err());
+    let g = graph(None);
+    let mut board = Commitments::new(2).unwrap();
+    assert!(board.check(2).is_err());
+    let mut a = Sim::new(g.clone(), 1, Stage::default(), [-1.5, 0.0, 0.0]).unwrap();
+    let mut b = Sim::new(g.clone(), 2, Stage::default(), [1.5, 0.0, 0.0]).unwrap();
+    assert!(board.get(0).is_none());
+    for _ in 0..300 {
+        assert_eq!(a.step_among(&mut board, 0), StepResult::Advanced);
+        assert_eq!(b.step_among(&mut board, 1), StepResult::Advanced);
+    }
+    // Each left its move where the other reads it: where it is committed to be now is where
+    // it is.
+    for (k, sim) in [(0, &a), (1, &b)] {
+        let at = board.get(k).unwrap().at(sim.time());
+        let here = root(sim);
+        assert!(len2(at[0] - here[0], at[1] - here[1]) < 1e-6, "{k}");
+    }
+    // And each was told of the other when it decided.
+    assert_eq!(a.neighbours().len(), 1);
+    assert_eq!(b.neighbours().len(), 1);
+}
