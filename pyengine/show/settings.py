@@ -162,12 +162,10 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
     missing or None value not given), every default read from its owner. ValueError names
     a setting that cannot be used."""
     from pyengine.engine.engine import DEFAULT_PLUGIN_BUDGET
-    from pyengine.engine.ensemble import dancer_names, starts
     from pyengine.engine.modes import available_modes
     from pyengine.natnet.protocol import DEFAULT_COMMAND_PORT
     from pyengine.paths import default_data_dir
     from pyengine.show.addresses import DEFAULT_PUBLISH, tcp_address
-    from pyengine.show.config import parse_colour
 
     unknown_options = sorted(set(options) - set(OPTIONS))
     if unknown_options:
@@ -211,11 +209,14 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
         publish = tcp_address(_first(opt("publish"), cfg.publish.get("address"), DEFAULT_PUBLISH))
     keys = opt("keys") or (_beside(cfg, cfg.publish["keys"]) if cfg.publish.get("keys") else None)
     budget_ms = _first(opt("plugin_budget"), e.get("plugin_budget_ms"))
-    settings = ShowSettings(
+    stage = (float(stage[0]), float(stage[1]))
+    # A show with a performer keeps clear of them unless told otherwise.
+    performer = replay is not None or natnet is not None
+    return ShowSettings(
         graph=None if graph is None else Path(graph),
         clock=_first(opt("clock"), e.get("clock")),
-        stage=(float(stage[0]), float(stage[1])),
-        dancers=(),
+        stage=stage,
+        dancers=_dancers(cfg, options, stage, performer=performer, demo=demo),
         plugin_budget=DEFAULT_PLUGIN_BUDGET if budget_ms is None else float(budget_ms) / 1000,
         foot_lock=str(_first(opt("foot_lock"), e.get("foot_lock"), FOOT_LOCK_MODES[0])),
         warp_band=float(_first(opt("warp_band"), e.get("warp_band"), PHASE_LOCK["band"])),
@@ -240,8 +241,25 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
         ),
         gestures=_gestures(cfg, options),
     )
-    # The dancers: the file's [[dancers]], then as many more as --dancers asks; what a dancer
-    # does not say comes from [engine].
+
+
+def _dancers(
+    cfg: Config,
+    options: Mapping[str, Any],
+    stage: tuple[float, float],
+    *,
+    performer: bool,
+    demo: bool,
+) -> tuple[DancerSettings, ...]:
+    """The file's ``[[dancers]]``, then as many more as ``dancers`` asks; what a dancer does
+    not say comes from ``[engine]``, then the options over both."""
+    from pyengine.engine.ensemble import dancer_names, starts
+    from pyengine.show.config import parse_colour
+
+    def opt(name: str) -> Any:
+        return options.get(name)
+
+    e = cfg.engine
     count = opt("dancers") or len(cfg.dancers) or int(e.get("dancers", 1))
     specs = [*cfg.dancers[:count], *({} for _ in range(count - len(cfg.dancers)))]
     names = dancer_names(count)
@@ -249,10 +267,8 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
         default = e.get("start", DEMO_START if demo else (0.0, 0.0, 0.0))
         places = [tuple(float(v) for v in default)]
     else:
-        places = list(starts(count, settings.stage))
+        places = list(starts(count, stage))
     seed = int(_first(opt("seed"), e.get("seed"), 0))
-    # A show with a performer keeps clear of them unless told otherwise.
-    performer = replay is not None or natnet is not None
     fallback_mode = e.get("mode", "avoid" if performer else "random")
     dancers = []
     for i, spec in enumerate(specs):
@@ -272,9 +288,7 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
                 graph=_beside(cfg, spec["graph"]) if spec.get("graph") else None,
             )
         )
-    from dataclasses import replace
-
-    return replace(settings, dancers=tuple(dancers))
+    return tuple(dancers)
 
 
 def _gestures(cfg: Config, options: Mapping[str, Any]) -> GestureSettings | None:
