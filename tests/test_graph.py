@@ -12,7 +12,6 @@ import _thread
 import dataclasses
 import math
 import random
-import threading
 from collections import deque
 from typing import TYPE_CHECKING
 
@@ -466,13 +465,18 @@ def test_ctrl_c_interrupts_a_build(default_db: Database) -> None:
     for _ in range(6):
         for c in default_db:
             big.add(c.motion, name=f"{c.name}{len(big)}")
-    timer = threading.Timer(0.3, _thread.interrupt_main)
-    timer.start()
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            build_graph(big, progress=False)
-    finally:
-        timer.cancel()
+    # Ctrl-C once the build reports progress, so it lands while the build runs however
+    # loaded the machine (a timer fired before or after it there).
+    pressed: list[str] = []
+
+    def progress(done: int, total: int, stage: str) -> None:
+        if not pressed:
+            pressed.append(stage)
+            _thread.interrupt_main()
+
+    with pytest.raises(KeyboardInterrupt):
+        build_graph(big, progress=progress)
+    assert pressed
 
 
 # -- the shared salsa database --------------------------------------------------------------
