@@ -32,8 +32,8 @@ class Placement(NamedTuple):
 
 @dataclass(frozen=True)
 class Qualities:
-    """Qualities of movement (`rust/core/src/qualities.rs`), one definition for both dancers,
-    each normalised by the body's standing height."""
+    """Qualities of movement (`rust/core/src/analysis/qualities.rs`), one definition for both
+    dancers, each normalised by the body's standing height."""
 
     energy: float
     """Mean joint speed over the body's size, 1/s."""

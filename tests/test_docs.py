@@ -146,3 +146,33 @@ def test_the_readme_lists_every_built_in_mode_in_the_stage_views_key_order() -> 
     keyed = mode_keys(dataclasses.replace(telemetry(), modes=tuple(available_modes())))
     assert listed[:MODE_KEY_COUNT] == keyed
     assert f"number keys (1 to {MODE_KEY_COUNT}, in this order)" in section
+
+
+def test_the_architecture_page_s_tree_is_the_tree() -> None:
+    # Every source file is named in ARCHITECTURE.md's tree, and every file it names exists:
+    # the page a newcomer reads first cannot drift from the rooms.
+    text = (ROOT / "ARCHITECTURE.md").read_text()
+    start = text.index("The tree is the same picture")
+    block = text[text.index("```", start) + 3 :]
+    block = block[: block.index("```")]
+    named = set(re.findall(r"[\w.]+\.(?:rs|py|pyi)\b", block))
+    sources = [
+        p
+        for base in ("rust/core/src", "rust/py/src", "pyengine", "frontends")
+        for p in (ROOT / base).rglob("*")
+        if p.suffix in (".rs", ".py") and "default_data" not in p.parts
+    ]
+    quiet = {"mod.rs", "__init__.py", "__main__.py", "build.rs"}
+    missing = sorted(
+        str(p.relative_to(ROOT)) for p in sources if p.name not in named and p.name not in quiet
+    )
+    assert missing == [], f"not in ARCHITECTURE.md's tree: {missing}"
+    have = {p.name for p in sources} | {
+        p.name for p in ROOT.glob("*/*.py*") if p.parts[-2] in ("docs", "data", "pyengine")
+    }
+    assert named <= have, f"named in the tree, not in the repository: {sorted(named - have)}"
+    for folder in re.findall(r"^\s*(\w+)/", block, flags=re.M):
+        assert (
+            any(p.parent.name == folder or folder in p.parts for p in sources)
+            or (ROOT / folder).exists()
+        ), folder

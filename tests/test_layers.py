@@ -252,3 +252,26 @@ def test_the_tests_cache_is_not_the_users() -> None:
         cache_dir().name.startswith("duet-test-cache-")
         or "DUET_CACHE_DIR" in __import__("os").environ
     )
+
+
+def test_the_binding_never_imports_the_python_package() -> None:
+    # The binding is below every Python room: it hands records over as plain values and the
+    # package makes them records. It once imported `pyengine.records` from Rust to build them.
+    calls = []
+    for src in sorted((ROOT / "rust" / "py" / "src").glob("*.rs")):
+        text = src.read_text()
+        calls += [f"{src.name}: {m}" for m in ("py.import(", "PyModule::import(") if m in text]
+    assert calls == []
+    code = (
+        "import sys\n"
+        "from pyengine import _core\n"
+        "from pyengine.paths import default_data_dir\n"
+        "m = _core.load_bvh(default_data_dir() / 'waves.bvh').scaled(0.01)\n"
+        "g = _core.build_graph([('a', m)], 10, [1.0] * m.num_joints, ('quantile', 0.05), 10)\n"
+        "d = g.edge_fields(0)\n"
+        "assert isinstance(d['align'], tuple) and isinstance(d['qualities'], dict), d\n"
+        "assert 'pyengine.records' not in sys.modules\n"
+        "print('ok')\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert run.stdout.strip() == "ok", run.stderr

@@ -1,6 +1,6 @@
-"""The ``duet`` command line: `library` (database, build, info), `natnet` (natnet-serve,
-record) and `show` (run, demo, monitor, stage, view3d) each register their commands; value
-parsers and shared options are in `args`.
+"""The ``duet`` command line: `library` (database, build, info), `natnet` (natnet serve,
+natnet record), `show` (run, demo, monitor, stage, view3d, keys), `gesture` and `modes` each
+register their commands; value parsers and shared options are in `args`.
 
 Warnings (a plugin late or failing, a subscriber dropped) are one line each, printed once per
 kind and counted when they repeat, so a live monitor is not buried under them (it shows the

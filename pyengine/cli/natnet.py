@@ -1,4 +1,5 @@
-"""``duet natnet-serve`` and ``duet record``: NatNet out of a take, and a take out of NatNet."""
+"""``duet natnet serve`` and ``duet natnet record`` (and their old names ``natnet-serve`` and
+``record``): NatNet out of a take, and a take out of NatNet."""
 
 from __future__ import annotations
 

@@ -31,9 +31,10 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from pyengine import _core
-from pyengine._core import MotionGraph, Sim
+from pyengine._core import Sim
 from pyengine.engine import modes as _modes
 from pyengine.engine.gestures import GestureAction, GestureRecording, parse_action, pointed_at
+from pyengine.library.graph import MotionGraph, as_graph
 from pyengine.music.clock import BeatClock, ClockError
 from pyengine.records import (
     Answer,
@@ -323,7 +324,7 @@ class Engine(Paced):
 
     def __init__(
         self,
-        graph: MotionGraph,
+        graph: _core.MotionGraph,
         seed: int = 0,
         stage: tuple[float, float] | None = None,
         start: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -344,7 +345,7 @@ class Engine(Paced):
         """Decisions a plugin did not make in time (the random walk made them)."""
         self._worker: _Worker | None = None
         self._late_call: concurrent.futures.Future[object] | None = None
-        self.graph = graph
+        self.graph: MotionGraph = as_graph(graph)
         self.seed = seed
         self.name = name
         """The dancer's name (`TickSnapshot.dancer`)."""
@@ -371,7 +372,7 @@ class Engine(Paced):
         """The stage ``(width, depth)``, meters."""
         self._rng = random.Random(seed)
         super().__init__()
-        self._mode = "random"
+        self._mode: str = self._sim.mode  # the core's starting mode
         self._params: dict[str, Any] = {}
         self._plugin: _modes.Mode | None = None
         # The avoid mode's parameters the plugin keeps clear with (None: it does not).

@@ -29,8 +29,8 @@ if TYPE_CHECKING:
     import numpy as np
     import numpy.typing as npt
 
-    from pyengine._core import MotionGraph
     from pyengine.engine.gestures import GestureAction, GestureRecording
+    from pyengine.library.graph import MotionGraph
     from pyengine.music.clock import BeatClock
 
 __all__ = ["Ensemble", "dancer_names", "starts"]

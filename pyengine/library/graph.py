@@ -50,19 +50,60 @@ from pyengine._core import (
     TRANSITION_METHODS,
     GraphFileError,
     Motion,
-    MotionGraph,
     default_joint_weight,
     dumps_graph,
-    loads_graph,
     save_graph,
 )
 from pyengine.library.database import Database, DatabaseError, Music
-from pyengine.records import Placement
+from pyengine.records import Edge, Placement, Pruned, Qualities, ThresholdRule, Transition
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping, Sequence
 
     import numpy.typing as npt
+
+
+class MotionGraph(_core.MotionGraph):
+    """A motion graph (the core's, shared, not copied), its records read as the
+    `pyengine.records` types: the binding hands their fields over as plain values and they
+    become records here, so each record is defined once, on this side."""
+
+    def edge(self, index: int) -> Edge:
+        """One edge and its annotations."""
+        d = self.edge_fields(index)
+        d["align"] = Placement(*d["align"])
+        d["tail"] = tuple(d["tail"])
+        d["displacement"] = tuple(d["displacement"])
+        d["head_end"] = tuple(d["head_end"])
+        d["qualities"] = Qualities(**d["qualities"])
+        return Edge(**d)
+
+    def transition(self, index: int) -> Transition:
+        """One kept transition."""
+        d = self.transition_fields(index)
+        d["align"] = Placement(*d["align"])
+        return Transition(**d)
+
+    @property
+    def threshold_rule(self) -> ThresholdRule:
+        """The threshold rule asked for."""
+        return ThresholdRule(*self.threshold_fields)
+
+    @property
+    def pruned(self) -> Pruned:
+        """What pruning to the largest strongly connected component removed."""
+        return Pruned(**self.pruned_fields)
+
+
+def as_graph(graph: _core.MotionGraph) -> MotionGraph:
+    """``graph`` as a `MotionGraph` (itself when it is one; else a view sharing its data)."""
+    return graph if isinstance(graph, MotionGraph) else MotionGraph(graph)
+
+
+def loads_graph(data: bytes, name: str = "<bytes>") -> MotionGraph:
+    """A graph from a graph file's bytes (`dumps_graph`); ``name`` appears in errors."""
+    return MotionGraph(_core.loads_graph(data, name))
+
 
 DEFAULT_WINDOW_SECONDS = 1.0 / 3.0
 """Kovar's window, about a third of a second."""
@@ -143,14 +184,14 @@ def frame_distance(
 ) -> FrameDistance:
     """``D(a_i, b_j)``: the ``window_frames`` frames starting at frame ``i`` of ``a`` against
     the ``window_frames`` frames ending at frame ``j`` of ``b``, with the aligning
-    ``(theta, x0, z0)``.
+    placement of ``b``.
 
     The window defaults to a third of a second at ``a``'s rate. Units are the motions' own.
     """
     k = window_frames if window_frames is not None else frames_in_window(a.frame_time)
     w = joint_weights(a.joint_names, weights)
-    d, theta, x0, z0 = _core.frame_distance(a, i, b, j, k, w)
-    return FrameDistance(d, Placement(x0, z0, theta))
+    d, placement = _core.frame_distance(a, i, b, j, k, w)
+    return FrameDistance(d, Placement(*placement))
 
 
 _MATRIX_LIMIT = 1 << 27
@@ -404,7 +445,7 @@ def build_graph(
             stride,
         )
         ok = True
-        return graph
+        return MotionGraph(graph)
     finally:
         if bar is not None:
             bar.close(ok)
@@ -557,7 +598,7 @@ def extend_graph(
     try:
         extended = _core.extend_graph(graph, clips, styles, callback)
         ok = True
-        return extended
+        return MotionGraph(extended)
     finally:
         if bar is not None:
             bar.close(ok)
@@ -565,7 +606,7 @@ def extend_graph(
 
 def load_graph(path: str | Path) -> MotionGraph:
     """Read a graph file written by `save_graph` (raises `GraphFileError` if bad)."""
-    return _core.load_graph(Path(path))
+    return MotionGraph(_core.load_graph(Path(path)))
 
 
 def _ordinal(x: float) -> str:

@@ -29,12 +29,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES, FOOT_RULE, Sim
-from pyengine.library.graph import longest_without_choice, playable_share
+from pyengine.library.graph import as_graph, longest_without_choice, playable_share
 
 if TYPE_CHECKING:
     import numpy.typing as npt
 
-    from pyengine._core import MotionGraph
+    from pyengine import _core
 
 JUMP_DEGREES = 30.0
 """A blend frame turning a joint this much beyond both source motions is a rotation jump."""
@@ -230,7 +230,7 @@ def _repeat_share(started: list[int], seconds: npt.NDArray[np.float64]) -> float
 
 
 def quality_report(
-    graph: MotionGraph,
+    graph: _core.MotionGraph,
     *,
     seconds: float = 600.0,
     seed: int = 0,
@@ -239,6 +239,7 @@ def quality_report(
 ) -> QualityReport:
     """Walk ``graph`` for ``seconds`` in random mode (seeded) on ``stage`` and measure it
     against its own clips (see the module's docstring for each figure)."""
+    graph = as_graph(graph)
     dt = graph.frame_time
     ankles = [graph.joint_names.index(leg[2]) for leg in graph.legs]
     speed_on = FOOT_RULE["speed_on"]

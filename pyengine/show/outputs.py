@@ -52,7 +52,7 @@ import numpy as np
 from pythonosc.osc_bundle_builder import IMMEDIATELY
 from pythonosc.osc_message_builder import OscMessageBuilder
 
-from pyengine._core import global_to_local
+from pyengine._core import global_to_local, joint_side
 from pyengine.records import OutputState
 
 if TYPE_CHECKING:
@@ -102,19 +102,13 @@ _BONE_WORDS = {
 
 
 def _side(name: str) -> tuple[str, str]:
-    """``("Left" | "Right" | "", the rest of the name in lower case)``."""
-    low = name.lower()
-    for word, side in (("left", "Left"), ("right", "Right")):
-        if low.startswith(word):
-            return side, low[len(word) :].lstrip("_ -")
-    if len(name) > 1 and name[0] in "lLrR" and (name[1].isupper() or name[1] == "_"):
-        return ("Left" if name[0] in "lL" else "Right"), low[1:].lstrip("_")
-    if len(name) > 1 and name[0] in "lr" and name.islower():
-        # CMU's lower-case names: lhumerus, rfoot.
-        rest = low[1:]
-        if any(rest == w for words in _BONE_WORDS.values() for w in words):
-            return ("Left" if name[0] == "l" else "Right"), rest
-    return "", low
+    """``("Left" | "Right" | "", the rest of the name in lower case)``, by the core's one
+    side rule (the qualities' left/right twins read the same)."""
+    sided = joint_side(name)
+    if sided is None:
+        return "", name.lower()
+    left, rest = sided
+    return ("Left" if left else "Right"), rest
 
 
 def humanoid_bones(

@@ -17,9 +17,9 @@ from pyengine._core import DEFAULT_STAGE, FOOT_LOCK_MODES, GESTURE_REFRACTORY, P
 from pyengine.net import LOOPBACK
 
 if TYPE_CHECKING:
-    from pyengine._core import MotionGraph
     from pyengine.engine.engine import Engine
     from pyengine.engine.ensemble import Ensemble
+    from pyengine.library.graph import MotionGraph
     from pyengine.natnet.client import NatNetClient
     from pyengine.show.config import Config
     from pyengine.show.outputs import Output

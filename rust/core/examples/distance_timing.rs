@@ -24,7 +24,7 @@ fn main() {
         .collect();
     let poses: Vec<_> = motions
         .iter()
-        .map(|m| duet_core::fk::forward_kinematics(m, false).positions)
+        .map(|m| duet_core::body::fk::forward_kinematics(m, false).positions)
         .collect();
     let clips: Vec<&[glam::Vec3]> = poses.iter().map(Vec::as_slice).collect();
     let frames: usize = motions.iter().map(duet_core::Motion::num_frames).sum();

@@ -28,7 +28,7 @@ fn main() {
         std::hint::black_box(m.local_rotations());
     });
     let fk = best(&mut || {
-        std::hint::black_box(duet_core::fk::forward_kinematics(&m, false));
+        std::hint::black_box(duet_core::body::fk::forward_kinematics(&m, false));
     });
     let j = joints as f64;
     println!(

@@ -23,29 +23,19 @@
 //! - **Arrays**: frame-major. Positions are `(frames, joints, 3)`, rotations
 //!   `(frames, joints, 4)`, channel values `(frames, channels)` in file order.
 
-pub mod claps;
+pub mod analysis;
+pub mod body;
 pub mod distance;
-pub mod echo;
 pub mod error;
-pub mod feet;
-pub mod fk;
 mod gemm;
-pub mod gesture;
-pub mod glitch;
 pub mod graph;
 pub mod io;
-pub mod joints;
-pub mod motion;
-pub mod qualities;
-pub mod rotation;
 pub mod sim;
-pub mod skeleton;
 pub mod store;
-pub mod style;
 
 // The file formats keep their short paths (`duet_core::bvh`, ...).
 pub use io::{bvh, graph_file, units, write_atomic};
 
+pub use body::motion::Motion;
+pub use body::skeleton::{Axis, Channel, EndSite, Joint, Skeleton};
 pub use error::{BvhError, CoreError};
-pub use motion::Motion;
-pub use skeleton::{Axis, Channel, EndSite, Joint, Skeleton};

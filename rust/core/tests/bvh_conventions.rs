@@ -4,8 +4,8 @@
 mod common;
 
 use common::{add, apply, assert_close, mul, rot};
+use duet_core::body::fk::forward_kinematics;
 use duet_core::bvh::parse;
-use duet_core::fk::forward_kinematics;
 use duet_core::units::{Unit, guess_units};
 
 const ORDERS: [&str; 6] = ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"];

@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
+use duet_core::body::fk::forward_kinematics;
 use duet_core::bvh::{parse, write};
-use duet_core::fk::forward_kinematics;
 use duet_core::{Axis, Channel, EndSite, Joint, Motion, Skeleton};
 use glam::DVec3;
 use proptest::prelude::*;

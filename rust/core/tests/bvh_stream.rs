@@ -3,9 +3,9 @@
 
 use std::io::Write as _;
 
+use duet_core::body::fk::{forward_kinematics_frame, global_to_local};
+use duet_core::body::skeleton::Skeleton;
 use duet_core::bvh::{StreamWriter, read_file, repair};
-use duet_core::fk::{forward_kinematics_frame, global_to_local};
-use duet_core::skeleton::Skeleton;
 use glam::{DQuat, DVec3, EulerRot, Quat, Vec3};
 
 fn arm() -> Skeleton {

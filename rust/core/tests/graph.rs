@@ -5,10 +5,9 @@
 use std::collections::VecDeque;
 use std::path::PathBuf;
 
+use duet_core::body::floor::Floor;
 use duet_core::distance::{Progress, default_joint_weight};
-use duet_core::graph::{
-    Floor, GraphClip, GraphParams, MeasureSpec, MotionGraph, Threshold, blend_weight,
-};
+use duet_core::graph::{GraphClip, GraphParams, MeasureSpec, MotionGraph, Threshold, blend_weight};
 use duet_core::{CoreError, bvh, graph_file};
 use glam::DVec3;
 

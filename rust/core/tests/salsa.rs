@@ -4,8 +4,8 @@
 
 use std::path::PathBuf;
 
+use duet_core::body::fk::forward_kinematics;
 use duet_core::bvh::{parse_with, read_file, write};
-use duet_core::fk::forward_kinematics;
 use duet_core::units::{Unit, guess_units};
 
 fn salsa_dir() -> PathBuf {

@@ -1,7 +1,7 @@
-//! Phrase retrieval (`duet_core::echo`): the index the `echo` mode answers from, for tests,
+//! Phrase retrieval (`duet_core::analysis::phrases`): the index the `echo` mode answers from, for tests,
 //! benchmarks and tools.
 
-use duet_core::echo::{FEATURE, PhraseIndex, motion_phrase};
+use duet_core::analysis::phrases::{FEATURE, PhraseIndex, motion_phrase};
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -18,14 +18,14 @@ pub struct PyPhraseIndex {
 #[pymethods]
 impl PyPhraseIndex {
     #[new]
-    #[pyo3(signature = (motions, window = duet_core::echo::DEFAULT_WINDOW))]
+    #[pyo3(signature = (motions, window = duet_core::analysis::phrases::DEFAULT_WINDOW))]
     fn new(py: Python<'_>, motions: Vec<PyRef<'_, PyMotion>>, window: f64) -> PyResult<Self> {
         if !(window.is_finite() && window > 0.0) {
             return Err(PyValueError::new_err(format!(
                 "the phrase window {window} s is not a duration"
             )));
         }
-        let clips: Vec<&duet_core::motion::Motion> =
+        let clips: Vec<&duet_core::body::motion::Motion> =
             motions.iter().map(|m| m.inner.as_ref()).collect();
         let inner = py.detach(|| PhraseIndex::new(&clips, window));
         Ok(PyPhraseIndex { inner })

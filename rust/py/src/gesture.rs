@@ -1,7 +1,7 @@
-//! Gestures (`duet_core::gesture`): templates recorded from a pose stream or a take, and a
+//! Gestures (`duet_core::analysis::gesture`): templates recorded from a pose stream or a take, and a
 //! spotter that finds them in a stream.
 
-use duet_core::gesture::{Detection, GestureSpotter, GestureTemplate};
+use duet_core::analysis::gesture::{Detection, GestureSpotter, GestureTemplate};
 use glam::Vec3;
 use numpy::PyReadonlyArray3;
 use pyo3::exceptions::PyValueError;
@@ -107,7 +107,7 @@ pub struct PyGestureSpotter {
 #[pymethods]
 impl PyGestureSpotter {
     #[new]
-    #[pyo3(signature = (names, rest, templates, refractory = duet_core::gesture::DEFAULT_REFRACTORY, root = 0))]
+    #[pyo3(signature = (names, rest, templates, refractory = duet_core::analysis::gesture::DEFAULT_REFRACTORY, root = 0))]
     fn new(
         names: Vec<String>,
         rest: numpy::PyReadonlyArray2<'_, f32>,

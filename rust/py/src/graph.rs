@@ -5,11 +5,14 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
+use duet_core::body::fk;
+use duet_core::body::floor::Floor;
 use duet_core::distance::{self, Progress};
+use duet_core::graph::locker::FootLock;
 use duet_core::graph::{
-    Edge, Floor, GraphClip, GraphParams, MeasureSpec, MotionGraph, Threshold, TransitionMethod,
+    Edge, GraphClip, GraphParams, MeasureSpec, MotionGraph, Threshold, TransitionMethod,
 };
-use duet_core::{CoreError, Motion, fk, graph_file};
+use duet_core::{CoreError, Motion, graph_file};
 use glam::Vec3;
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
@@ -51,7 +54,8 @@ fn check_frame(what: &str, f: isize, frames: usize) -> PyResult<usize> {
         })
 }
 
-/// `(D, theta, x0, z0)` for the window starting at frame `i` of `a` and the window ending at
+/// `(D, (x0, z0, theta))`, the distance and the placement of `b` (in the one placement order)
+/// that aligns it, for the window starting at frame `i` of `a` and the window ending at
 /// frame `j` of `b`, `window` frames long, with one weight per joint.
 #[pyfunction]
 pub fn frame_distance(
@@ -62,7 +66,7 @@ pub fn frame_distance(
     j: isize,
     window: usize,
     weights: Vec<f64>,
-) -> PyResult<(f64, f64, f64, f64)> {
+) -> PyResult<(f64, (f64, f64, f64))> {
     let (ma, mb) = (a.inner.clone(), b.inner.clone());
     let i = check_frame("frame i", i, ma.num_frames())?;
     let j = check_frame("frame j", j, mb.num_frames())?;
@@ -87,7 +91,8 @@ pub fn frame_distance(
         let pb = positions(&mb, j + 1 - window, j + 1)?;
         distance::frame_distance(&pa, 0, &pb, window - 1, p, &weights, window)
     })?;
-    Ok((al.distance, al.theta, al.x0, al.z0))
+    let f = al.floor;
+    Ok((al.distance, (f.x0, f.z0, f.theta)))
 }
 
 /// The distance matrix of `a` against `b` (float64): element `(i, c)` is `D(a_i, b_{c+k-1})`.
@@ -160,8 +165,9 @@ pub fn default_joint_weight(name: &str, is_root: bool) -> f64 {
 }
 
 /// A motion graph built from a database: nodes, edges with their annotations, transitions.
-/// Immutable.
-#[pyclass(name = "MotionGraph", module = "pyengine._core", frozen)]
+/// Immutable. Its records cross as plain values (dicts of the record's fields, tuples in the
+/// record's order); `pyengine.library.graph.MotionGraph`, a subclass, makes them records.
+#[pyclass(name = "MotionGraph", module = "pyengine._core", frozen, subclass)]
 pub struct PyMotionGraph {
     pub(crate) inner: Arc<MotionGraph>,
 }
@@ -240,16 +246,15 @@ impl PyMotionGraph {
         self.inner.info.threshold
     }
 
-    /// The threshold rule asked for, a `pyengine.records.ThresholdRule`:
-    /// `("absolute", value)` or `("quantile", fraction)`.
+    /// The threshold rule asked for: `("absolute", value)`, `("quantile", fraction)` or
+    /// `("coverage", share)`.
     #[getter]
-    fn threshold_rule<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let (kind, value) = match self.inner.info.threshold_rule {
+    fn threshold_fields(&self) -> (&'static str, f64) {
+        match self.inner.info.threshold_rule {
             Threshold::Absolute(v) => ("absolute", v),
             Threshold::Quantile(q) => ("quantile", q),
             Threshold::Coverage(c) => ("coverage", c),
-        };
-        records(py)?.getattr("ThresholdRule")?.call1((kind, value))
+        }
     }
 
     /// Frames per measure in a measure-synchronous graph, else None.
@@ -285,14 +290,14 @@ impl PyMotionGraph {
     /// What pruning to the largest strongly connected component removed:
     /// nodes, edges, transitions and database frames no kept edge plays.
     #[getter]
-    fn pruned<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+    fn pruned_fields<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let p = self.inner.info.pruned;
         let d = PyDict::new(py);
         d.set_item("nodes", p.nodes)?;
         d.set_item("edges", p.edges)?;
         d.set_item("transitions", p.transitions)?;
         d.set_item("frames", p.frames)?;
-        record(py, "Pruned", &d)
+        Ok(d)
     }
 
     /// Per-joint weights of the distance.
@@ -444,8 +449,8 @@ impl PyMotionGraph {
         Ok(self.inner.out_edges(node as u32).collect())
     }
 
-    /// One edge and its annotations, as a `pyengine.records.Edge`.
-    fn edge<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyAny>> {
+    /// One edge and its annotations: the fields of a `pyengine.records.Edge`.
+    fn edge_fields<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
         let e = self.inner.edges.get(index).ok_or_else(|| {
             PyValueError::new_err(format!(
                 "edge {index} does not exist; the graph has {} edges",
@@ -461,7 +466,7 @@ impl PyMotionGraph {
         d.set_item("transition", e.transition)?;
         d.set_item("clip", e.clip)?;
         d.set_item("tail", (e.tail.start, e.tail.end))?;
-        d.set_item("align", placement(py, e.align)?)?;
+        d.set_item("align", placement(e.align))?;
         d.set_item("frames", e.frames)?;
         d.set_item("duration", a.duration)?;
         d.set_item(
@@ -485,18 +490,22 @@ impl PyMotionGraph {
         d.set_item("extension", a.extension)?;
         let q = self.inner.edge_qualities(index);
         let qd = PyDict::new(py);
-        for (k, v) in duet_core::qualities::Qualities::NAMES
+        for (k, v) in duet_core::analysis::qualities::Qualities::NAMES
             .iter()
             .zip(q.to_array())
         {
             qd.set_item(k, v)?;
         }
-        d.set_item("qualities", record(py, "Qualities", &qd)?)?;
-        record(py, "Edge", &d)
+        d.set_item("qualities", qd)?;
+        Ok(d)
     }
 
-    /// One transition, as a `pyengine.records.Transition`.
-    fn transition<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyAny>> {
+    /// One transition: the fields of a `pyengine.records.Transition`.
+    fn transition_fields<'py>(
+        &self,
+        py: Python<'py>,
+        index: usize,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let t = self.inner.transitions.get(index).ok_or_else(|| {
             PyValueError::new_err(format!(
                 "transition {index} does not exist; the graph has {}",
@@ -510,27 +519,35 @@ impl PyMotionGraph {
         d.set_item("to_clip", t.to_clip)?;
         d.set_item("to_frame", t.to_frame)?;
         d.set_item("distance", t.distance)?;
-        d.set_item("align", placement(py, t.align)?)?;
-        record(py, "Transition", &d)
+        d.set_item("align", placement(t.align))?;
+        Ok(d)
     }
 
     /// The motion of a walk: the edges played in order (each starting where the previous one
     /// ends), placed on the stage by the floor transform `start = (x0, z0, theta)` (default:
-    /// as recorded), feet held as `foot_lock` says (as the engine plays it).
-    #[pyo3(signature = (edges, start = None, foot_lock = "blends"))]
+    /// as recorded), feet held as `foot_lock` says (default: the core's, as the engine plays it).
+    #[pyo3(signature = (edges, start = None, foot_lock = None))]
     fn synthesize(
         &self,
         py: Python<'_>,
         edges: Vec<u32>,
         start: Option<(f64, f64, f64)>,
-        foot_lock: &str,
+        foot_lock: Option<&str>,
     ) -> PyResult<PyMotion> {
         let (x0, z0, theta) = start.unwrap_or((0.0, 0.0, 0.0));
         let g = self.inner.clone();
         let floor = Floor { theta, x0, z0 };
-        let feet = crate::sim::foot_lock(foot_lock)?;
+        let feet = foot_lock.map_or(Ok(FootLock::default()), crate::sim::foot_lock)?;
         let m = py.enter(move || g.synthesize(&edges, floor, feet))?;
         Ok(PyMotion::new(m, "<walk>".to_string()))
+    }
+
+    /// A view of `graph`: the same graph, shared (what a subclass is made from).
+    #[new]
+    fn new(graph: PyRef<'_, PyMotionGraph>) -> Self {
+        PyMotionGraph {
+            inner: graph.inner.clone(),
+        }
     }
 
     fn __repr__(&self) -> String {
@@ -543,25 +560,9 @@ impl PyMotionGraph {
     }
 }
 
-/// A floor placement as `pyengine.records.Placement(x, z, heading)`: the one order.
-fn placement(py: Python<'_>, f: Floor) -> PyResult<Bound<'_, PyAny>> {
-    records(py)?
-        .getattr("Placement")?
-        .call1((f.x0, f.z0, f.theta))
-}
-
-fn records(py: Python<'_>) -> PyResult<Bound<'_, PyModule>> {
-    py.import("pyengine.records")
-}
-
-/// The Python record `name` of `pyengine.records`, built from the core's fields: a field on
-/// one side only fails here at once.
-fn record<'py>(
-    py: Python<'py>,
-    name: &str,
-    fields: &Bound<'py, PyDict>,
-) -> PyResult<Bound<'py, PyAny>> {
-    records(py)?.getattr(name)?.call((), Some(fields))
+/// A floor placement as `(x, z, heading)`: the one order (`pyengine.records.Placement`).
+fn placement(f: Floor) -> (f64, f64, f64) {
+    (f.x0, f.z0, f.theta)
 }
 
 /// Write a graph file atomically (temporary file, then rename).
@@ -716,7 +717,7 @@ fn with_progress(
             let done = state.done.load(Ordering::Relaxed);
             let total = state.total.load(Ordering::Relaxed);
             let stage = state.stage.load(Ordering::Relaxed);
-            let name = duet_core::graph::Stage::NAMES
+            let name = duet_core::graph::BuildStage::NAMES
                 .get(usize::from(stage))
                 .copied()
                 .unwrap_or("building");

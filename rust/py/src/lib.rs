@@ -40,13 +40,19 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<qualities::PyQualityTracker>()?;
     m.add_class::<gesture::PyGestureTemplate>()?;
     m.add_class::<gesture::PyGestureSpotter>()?;
-    m.add("GESTURE_THRESHOLD", duet_core::gesture::DEFAULT_THRESHOLD)?;
-    m.add("GESTURE_REFRACTORY", duet_core::gesture::DEFAULT_REFRACTORY)?;
-    m.add("STILL_SPEED", duet_core::echo::STILL)?;
+    m.add(
+        "GESTURE_THRESHOLD",
+        duet_core::analysis::gesture::DEFAULT_THRESHOLD,
+    )?;
+    m.add(
+        "GESTURE_REFRACTORY",
+        duet_core::analysis::gesture::DEFAULT_REFRACTORY,
+    )?;
+    m.add("STILL_SPEED", duet_core::analysis::phrases::STILL)?;
     m.add_class::<echo::PyPhraseIndex>()?;
     m.add_class::<style::PyStyleModel>()?;
     m.add_function(wrap_pyfunction!(style::style_features, m)?)?;
-    m.add("PHRASE_FEATURE", duet_core::echo::FEATURE)?;
+    m.add("PHRASE_FEATURE", duet_core::analysis::phrases::FEATURE)?;
     m.add(
         "PERFORMER_HISTORY_STEP",
         duet_core::sim::PERFORMER_HISTORY_STEP,
@@ -55,11 +61,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(qualities::movement_qualities, m)?)?;
     m.add(
         "QUALITY_NAMES",
-        duet_core::qualities::Qualities::NAMES.to_vec(),
+        duet_core::analysis::qualities::Qualities::NAMES.to_vec(),
     )?;
     m.add(
         "DEFAULT_QUALITY_WINDOW",
-        duet_core::qualities::DEFAULT_WINDOW,
+        duet_core::analysis::qualities::DEFAULT_WINDOW,
     )?;
     m.add_function(wrap_pyfunction!(sim::builtin_modes, m)?)?;
     m.add_function(wrap_pyfunction!(sim::check_mode, m)?)?;
@@ -69,17 +75,23 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MAX_DANCERS", duet_core::sim::MAX_DANCERS)?;
     m.add("STAGE_TOLERANCE", duet_core::sim::STAGE_TOLERANCE)?;
     m.add("STAGE_GUARD_INSET", duet_core::sim::GUARD_INSET)?;
-    m.add("FRAME_TIME_RANGE", duet_core::motion::FRAME_TIME_RANGE)?;
+    m.add(
+        "FRAME_TIME_RANGE",
+        duet_core::body::motion::FRAME_TIME_RANGE,
+    )?;
     m.add("WORK_BUDGET", duet_core::sim::WORK_BUDGET)?;
     m.add(
         "TRANSITION_METHODS",
         duet_core::graph::TransitionMethod::NAMES.to_vec(),
     )?;
     m.add("DEFAULT_COVERAGE", duet_core::graph::DEFAULT_COVERAGE)?;
-    m.add("FOOT_LOCK_MODES", duet_core::feet::FootLock::NAMES.to_vec())?;
+    m.add(
+        "FOOT_LOCK_MODES",
+        duet_core::graph::locker::FootLock::NAMES.to_vec(),
+    )?;
     m.add("FOOT_RULE", sim::foot_rule(py)?)?;
     m.add("PHASE_LOCK", sim::phase_lock(py)?)?;
-    m.add("BUILD_STAGES", duet_core::graph::Stage::NAMES.to_vec())?;
+    m.add("BUILD_STAGES", duet_core::graph::BuildStage::NAMES.to_vec())?;
     m.add_function(wrap_pyfunction!(motion::unit_to_meters, m)?)?;
     let units: Vec<&str> = duet_core::units::Unit::ALL
         .iter()
@@ -87,6 +99,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         .collect();
     m.add("UNITS", units)?;
     m.add_function(wrap_pyfunction!(motion::carrier_joint, m)?)?;
+    m.add_function(wrap_pyfunction!(motion::joint_side, m)?)?;
     m.add_class::<writer::PyBvhWriter>()?;
     m.add_function(wrap_pyfunction!(writer::repair_bvh, m)?)?;
     m.add_function(wrap_pyfunction!(writer::global_to_local, m)?)?;

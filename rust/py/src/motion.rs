@@ -4,8 +4,9 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use duet_core::body::fk;
 use duet_core::units::{guess_units, rest_height};
-use duet_core::{CoreError, Motion, bvh, fk};
+use duet_core::{CoreError, Motion, bvh};
 use glam::{Quat, Vec3};
 use numpy::ndarray::{Array, Array2, Array3, ArrayView2};
 use numpy::{
@@ -273,7 +274,7 @@ impl PyMotion {
         reason = "the tuple is the Python return value"
     )]
     fn glitches(&self, py: Python<'_>) -> (f64, Vec<(usize, usize, String, f64)>) {
-        let (limit, found) = py.detach(|| duet_core::glitch::find_glitches(&self.inner));
+        let (limit, found) = py.detach(|| duet_core::analysis::glitch::find_glitches(&self.inner));
         let names = &self.inner.skeleton.joints;
         let list = found
             .into_iter()
@@ -302,13 +303,8 @@ impl PyMotion {
         Vec<(String, String, String)>,
         Bound<'py, numpy::PyArray2<bool>>,
     )> {
-        let (legs, mask) = py.detach(|| {
-            let legs = duet_core::feet::legs(&self.inner.skeleton);
-            let pos = duet_core::fk::forward_kinematics(&self.inner, false).positions;
-            let jn = self.inner.skeleton.num_joints();
-            let mask = duet_core::feet::detect_contacts(&pos, jn, self.inner.frame_time, &legs);
-            (legs, mask)
-        });
+        let (legs, mask) =
+            py.detach(|| duet_core::analysis::contacts::motion_contacts(&self.inner));
         let names = &self.inner.skeleton.joints;
         let name = |j: usize| names[j].name.clone();
         Ok((
@@ -322,7 +318,7 @@ impl PyMotion {
     /// Claps of this motion (in meters: a database clip), the core's rule: `{times (seconds),
     /// count_in ((first, end) indices into times, or None), bpm, first_downbeat}`.
     fn claps<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
-        let c = py.detach(|| duet_core::claps::find_claps(&self.inner));
+        let c = py.detach(|| duet_core::analysis::claps::find_claps(&self.inner));
         let d = pyo3::types::PyDict::new(py);
         d.set_item("times", c.times)?;
         d.set_item("count_in", c.count_in.map(|r| (r.start, r.end)))?;
@@ -340,17 +336,17 @@ impl PyMotion {
     /// size its rest height, its pelvis the carrier joint (no smoothing).
     fn qualities<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let m = &self.inner;
-        let root = duet_core::motion::carrier_joint(&[m]);
-        let body = duet_core::qualities::Body::of_skeleton(&m.skeleton, root);
+        let root = duet_core::body::motion::carrier_joint(&[m]);
+        let body = duet_core::analysis::qualities::Body::of_skeleton(&m.skeleton, root);
         let j = m.skeleton.num_joints();
         let out: Vec<f64> = py.detach(|| {
-            let pos = duet_core::fk::forward_kinematics(m, false).positions;
-            duet_core::qualities::take_qualities(&body, &pos, j, m.frame_time)
+            let pos = duet_core::body::fk::forward_kinematics(m, false).positions;
+            duet_core::analysis::qualities::take_qualities(&body, &pos, j, m.frame_time)
                 .iter()
-                .flat_map(duet_core::qualities::Qualities::to_array)
+                .flat_map(duet_core::analysis::qualities::Qualities::to_array)
                 .collect()
         });
-        let n = duet_core::qualities::Qualities::COUNT;
+        let n = duet_core::analysis::qualities::Qualities::COUNT;
         numpy::ndarray::Array2::from_shape_vec((out.len() / n, n), out)
             .map(|a| a.into_pyarray(py))
             .map_err(|e| PyValueError::new_err(e.to_string()))
@@ -420,7 +416,7 @@ pub fn carrier_joint(motions: Vec<PyRef<'_, PyMotion>>) -> PyResult<usize> {
         )));
     }
     let refs: Vec<&duet_core::Motion> = motions.iter().map(|m| &*m.inner).collect();
-    Ok(duet_core::motion::carrier_joint(&refs))
+    Ok(duet_core::body::motion::carrier_joint(&refs))
 }
 
 /// A length unit by name (`m`, `cm`, `mm`, `in` or a long name such as `centimetres`):
@@ -549,4 +545,11 @@ pub fn forward_kinematics<'py>(
         vec3s_to_array(pos, frames, jn)?.into_pyarray(py),
         quats_to_array(rot, frames, jn)?.into_pyarray(py),
     ))
+}
+
+/// The side a joint is on from its name, the core's one rule: `(left, the rest in lower case)`,
+/// or None.
+#[pyfunction]
+pub fn joint_side(name: &str) -> Option<(bool, String)> {
+    duet_core::body::joints::side(name)
 }

@@ -1,7 +1,9 @@
-//! Qualities of movement (`duet_core::qualities`): a live tracker for the performer and the
+//! Qualities of movement (`duet_core::analysis::qualities`): a live tracker for the performer and the
 //! qualities of a take, frame by frame.
 
-use duet_core::qualities::{Body, DEFAULT_WINDOW, Qualities, QualityTracker, take_qualities};
+use duet_core::analysis::qualities::{
+    Body, DEFAULT_WINDOW, Qualities, QualityTracker, take_qualities,
+};
 use glam::Vec3;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArray2, PyReadonlyArray3};
@@ -162,7 +164,7 @@ pub fn movement_qualities<'py>(
     let q = take_qualities(&b, &flat, joints, frame_time);
     let out: Vec<f64> = q
         .iter()
-        .flat_map(duet_core::qualities::Qualities::to_array)
+        .flat_map(duet_core::analysis::qualities::Qualities::to_array)
         .collect();
     Array2::from_shape_vec((frames, Qualities::COUNT), out)
         .map(|a| a.into_pyarray(py))

@@ -3,8 +3,9 @@
 
 use std::sync::Arc;
 
+use duet_core::CoreError;
+use duet_core::body::fk;
 use duet_core::distance::{Candidates, PairSearch, Progress};
-use duet_core::{CoreError, fk};
 use glam::Vec3;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArray3, PyUntypedArrayMethods};

@@ -4,9 +4,9 @@
 //! Records go to Python as dicts keyed by the core's field names, and the Python records are
 //! built with `Record(**dict)`: a field added on one side and not the other fails at once.
 
-use duet_core::feet::FootLock;
-use duet_core::qualities::Qualities;
-use duet_core::sim::{Commitments, MODES, Mode, Music, Sim, Stage, StepResult};
+use duet_core::analysis::qualities::Qualities;
+use duet_core::graph::locker::FootLock;
+use duet_core::sim::{Commitments, MODES, Mode, MusicReading, Sim, Stage, StepResult};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
@@ -118,16 +118,17 @@ pub fn foot_lock(name: &str) -> PyResult<FootLock> {
 /// The foot contact rule and the foot lock's constants, by name (the docs and the quality
 /// report read them here).
 pub fn foot_rule(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
-    use duet_core::feet as f;
+    use duet_core::analysis::contacts as c;
+    use duet_core::graph::locker as f;
     let d = PyDict::new(py);
     for (k, v) in [
-        ("height_on", f64::from(f::HEIGHT_ON)),
-        ("height_off", f64::from(f::HEIGHT_OFF)),
-        ("speed_on", f64::from(f::SPEED_ON)),
-        ("speed_off", f64::from(f::SPEED_OFF)),
-        ("floor_quantile", f::FLOOR_QUANTILE),
-        ("min_gap", f::MIN_GAP),
-        ("min_contact", f::MIN_CONTACT),
+        ("height_on", f64::from(c::HEIGHT_ON)),
+        ("height_off", f64::from(c::HEIGHT_OFF)),
+        ("speed_on", f64::from(c::SPEED_ON)),
+        ("speed_off", f64::from(c::SPEED_OFF)),
+        ("floor_quantile", c::FLOOR_QUANTILE),
+        ("min_gap", c::MIN_GAP),
+        ("min_contact", c::MIN_CONTACT),
         ("release", f::RELEASE),
         ("soft", f64::from(f::SOFT)),
         ("max_drift", f64::from(f::MAX_DRIFT)),
@@ -228,7 +229,7 @@ impl PySim {
 
     /// The performer's skeleton: joint `names` and `rest` positions (J, 3), the pelvis
     /// `root`, qualities smoothed over `window` seconds; None for `names` forgets it.
-    #[pyo3(signature = (names, rest = None, root = 0, window = duet_core::qualities::DEFAULT_WINDOW))]
+    #[pyo3(signature = (names, rest = None, root = 0, window = duet_core::analysis::qualities::DEFAULT_WINDOW))]
     fn set_performer_body(
         &mut self,
         names: Option<Vec<String>>,
@@ -293,7 +294,7 @@ impl PySim {
 
     /// The gestures to spot in the performer's poses (None for none), none firing within
     /// `refractory` seconds of another; read once the performer's body is set.
-    #[pyo3(signature = (templates, refractory = duet_core::gesture::DEFAULT_REFRACTORY))]
+    #[pyo3(signature = (templates, refractory = duet_core::analysis::gesture::DEFAULT_REFRACTORY))]
     fn set_gestures(
         &mut self,
         templates: Option<Vec<PyRef<'_, crate::gesture::PyGestureTemplate>>>,
@@ -519,7 +520,7 @@ impl PySim {
         onset_rate: Option<f64>,
     ) -> crate::error::Result<()> {
         let music = music
-            .map(|(period, phase, time, conf)| Music::new(period, phase, time, conf))
+            .map(|(period, phase, time, conf)| MusicReading::new(period, phase, time, conf))
             .transpose()?
             .map(|m| m.with_audio(loudness, onset_rate));
         self.inner.set_music(music);

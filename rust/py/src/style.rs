@@ -1,7 +1,7 @@
-//! Dance styles from the qualities of movement (`duet_core::style`).
+//! Dance styles from the qualities of movement (`duet_core::analysis::style`).
 
-use duet_core::qualities::Qualities;
-use duet_core::style::{FEATURE, StyleModel, take_features};
+use duet_core::analysis::qualities::Qualities;
+use duet_core::analysis::style::{FEATURE, StyleModel, take_features};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
@@ -31,7 +31,7 @@ fn rows<const N: usize>(a: &PyReadonlyArray2<'_, f64>, what: &str) -> PyResult<V
 /// The style features (W, 8) of a take's per-frame qualities (F, 4) `frame_time` seconds
 /// apart: the mean and spread of each quality over windows of `window` seconds every `hop`.
 #[pyfunction]
-#[pyo3(signature = (qualities, frame_time, window = duet_core::style::DEFAULT_WINDOW, hop = None))]
+#[pyo3(signature = (qualities, frame_time, window = duet_core::analysis::style::DEFAULT_WINDOW, hop = None))]
 pub fn style_features<'py>(
     py: Python<'py>,
     qualities: PyReadonlyArray2<'py, f64>,

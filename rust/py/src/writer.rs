@@ -4,9 +4,9 @@
 
 use std::path::PathBuf;
 
+use duet_core::body::fk;
+use duet_core::body::skeleton::Skeleton;
 use duet_core::bvh::{self, StreamWriter};
-use duet_core::fk;
-use duet_core::skeleton::Skeleton;
 use glam::{DQuat, DVec3, Quat, Vec3};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArray2, PyUntypedArrayMethods};

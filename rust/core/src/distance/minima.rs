@@ -329,8 +329,9 @@ impl MinimaSink {
         }
     }
 
-    /// Test the middle row against its neighbours (`above`/`below` absent at the edges).
-    fn test(&mut self, c_lo: usize, above: Option<usize>, below: Option<usize>) {
+    /// Keep the middle row's local minima: the 3 × 3 test against the rows above and below
+    /// (`above`/`below` absent at the edges).
+    fn keep_row_minima(&mut self, c_lo: usize, above: Option<usize>, below: Option<usize>) {
         let (row, band) = (self.ring[1].0, self.ring[1].2.clone());
         if !self.own_rows.contains(&row) {
             return;
@@ -425,7 +426,7 @@ impl RowSink<f32> for MinimaSink {
         self.filled += 1;
         if self.filled >= 2 {
             let above = (self.filled >= 3).then_some(0);
-            self.test(c_lo, above, Some(2));
+            self.keep_row_minima(c_lo, above, Some(2));
         }
     }
 
@@ -433,7 +434,7 @@ impl RowSink<f32> for MinimaSink {
         if self.filled >= 1 {
             self.ring.rotate_left(1);
             let above = (self.filled >= 2).then_some(0);
-            self.test(c_lo, above, None);
+            self.keep_row_minima(c_lo, above, None);
         }
     }
 }

@@ -21,6 +21,7 @@ use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
 
 use glam::Vec3;
 
+use crate::body::floor::Floor;
 use crate::error::CoreError;
 
 /// The aligning transform and the distance it leaves, for one pair of windows.
@@ -28,12 +29,8 @@ use crate::error::CoreError;
 pub struct Alignment {
     /// The minimised weighted sum of squared point distances (units²).
     pub distance: f64,
-    /// Rotation of the B window about the vertical axis, radians.
-    pub theta: f64,
-    /// Floor translation applied after the rotation, x.
-    pub x0: f64,
-    /// Floor translation applied after the rotation, z.
-    pub z0: f64,
+    /// The placement of the B window that aligns it with the A window.
+    pub floor: Floor,
 }
 
 /// The default weight of a joint, from its name: the root and the legs carry a dance's
@@ -43,9 +40,9 @@ pub fn default_joint_weight(name: &str, is_root: bool) -> f64 {
     if is_root {
         return 2.0;
     }
-    if crate::joints::is_fine(name) {
+    if crate::body::joints::is_fine(name) {
         0.1
-    } else if crate::joints::is_leg(name) {
+    } else if crate::body::joints::is_leg(name) {
         1.5
     } else {
         1.0
@@ -194,9 +191,11 @@ pub fn frame_distance(
     let (sin, cos) = theta.sin_cos();
     Ok(Alignment {
         distance: (dy + q1 + q2 - 2.0 * ca.hypot(cb)).max(0.0),
-        theta,
-        x0: (sx - sx2 * cos - sz2 * sin) / w_sum,
-        z0: (sz + sx2 * sin - sz2 * cos) / w_sum,
+        floor: Floor {
+            theta,
+            x0: (sx - sx2 * cos - sz2 * sin) / w_sum,
+            z0: (sz + sx2 * sin - sz2 * cos) / w_sum,
+        },
     })
 }
 

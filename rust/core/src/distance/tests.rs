@@ -108,9 +108,9 @@ fn recovers_a_known_alignment() {
         .collect();
     let al = frame_distance(&a, 10, &b, 19, p, &w, 10).unwrap();
     assert!(al.distance < 1e-8, "{al:?}");
-    assert!((al.theta - theta).abs() < 1e-5, "{al:?}");
+    assert!((al.floor.theta - theta).abs() < 1e-5, "{al:?}");
     assert!(
-        (al.x0 - x0).abs() < 1e-5 && (al.z0 - z0).abs() < 1e-5,
+        (al.floor.x0 - x0).abs() < 1e-5 && (al.floor.z0 - z0).abs() < 1e-5,
         "{al:?}"
     );
 }

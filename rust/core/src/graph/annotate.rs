@@ -5,18 +5,19 @@ use glam::{DVec3, Quat, Vec3, Vec3A};
 use rayon::prelude::*;
 
 use super::play::EdgeFrames;
-use super::{Annotations, MotionGraph, wrap_angle};
+use super::{Annotations, MotionGraph};
+use crate::body::fk::fk_local_into;
+use crate::body::floor::wrap_angle;
+use crate::body::skeleton::Skeleton;
 use crate::distance::Progress;
 use crate::error::CoreError;
-use crate::fk::fk_local_into;
-use crate::skeleton::Skeleton;
 
 pub(super) fn head_and_effectors(sk: &Skeleton) -> (usize, Vec<usize>) {
-    use crate::joints::{is_effector, is_head};
+    use crate::body::joints::{is_effector, is_head};
     let names: Vec<&str> = sk.joints.iter().map(|j| j.name.as_str()).collect();
     let head = names.iter().position(|n| is_head(n)).unwrap_or_else(|| {
         // No joint named head: the highest joint of the rest pose.
-        let (rest, _) = crate::fk::rest_positions(sk);
+        let (rest, _) = crate::body::fk::rest_positions(sk);
         rest.iter()
             .enumerate()
             .max_by(|a, b| a.1.y.total_cmp(&b.1.y))

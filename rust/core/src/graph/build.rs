@@ -8,13 +8,13 @@ use petgraph::graph::{DiGraph, NodeIndex};
 use rayon::prelude::*;
 
 use super::{
-    Annotations, BuildInfo, Edge, Floor, GraphClip, GraphParams, MeasureSpec, MotionGraph, Node,
-    Pruned, Stage, Threshold, Transition,
+    Annotations, BuildInfo, BuildStage, Edge, Floor, GraphClip, GraphParams, MeasureSpec,
+    MotionGraph, Node, Pruned, Threshold, Transition,
 };
+use crate::body::fk::forward_kinematics;
+use crate::body::skeleton::Skeleton;
 use crate::distance::{Candidates, PairSearch, Progress, frame_distance, transition_candidates};
 use crate::error::CoreError;
-use crate::fk::forward_kinematics;
-use crate::skeleton::Skeleton;
 
 impl MotionGraph {
     /// Build a graph from clips that share one skeleton and frame time (meters).
@@ -47,7 +47,7 @@ impl MotionGraph {
         let poses = positions(&clips);
         let views: Vec<&[Vec3]> = poses.iter().map(Vec::as_slice).collect();
         let p = clips[0].motion.skeleton.num_joints();
-        progress.begin(Stage::DISTANCES, 0);
+        progress.begin(BuildStage::DISTANCES, 0);
         let (found, candidates) = match (&params.measure, candidates) {
             (None, given) => {
                 let cand = match given {
@@ -164,7 +164,7 @@ impl MotionGraph {
         let search = PairSearch::new(&views, p, &params.weights, params.window, params.band)?;
         let old_frames = search.clip_starts()[before];
         let (rows, cols) = (0..search.frames(), old_frames..search.frames());
-        progress.begin(Stage::DISTANCES, search.work(&rows, &cols));
+        progress.begin(BuildStage::DISTANCES, search.work(&rows, &cols));
         // The new columns' upper half holds every new pair or its mirror image.
         let mut cand = search
             .candidates(rows, cols, progress)?
@@ -194,11 +194,11 @@ fn finish(
     progress: &Progress,
 ) -> Result<MotionGraph, CoreError> {
     progress.check()?;
-    progress.begin(Stage::TRANSITIONS, 1);
+    progress.begin(BuildStage::TRANSITIONS, 1);
     let skeleton = clips[0].motion.skeleton.clone();
     let frame_time = clips[0].motion.frame_time;
     let mut graph = assemble(skeleton, frame_time, clips, params, found)?;
-    progress.begin(Stage::ANNOTATIONS, graph.edges.len() as u64);
+    progress.begin(BuildStage::ANNOTATIONS, graph.edges.len() as u64);
     graph.annotate(progress, reuse)?;
     graph.candidates = candidates.map(std::sync::Arc::new);
     Ok(graph)
@@ -254,7 +254,7 @@ fn check_clips(clips: &[GraphClip], params: &GraphParams) -> Result<(), CoreErro
         )));
     }
     if let Some(j) = params.carrier {
-        crate::motion::check_carrier(&clips.iter().map(|c| &c.motion).collect::<Vec<_>>(), j)
+        crate::body::motion::check_carrier(&clips.iter().map(|c| &c.motion).collect::<Vec<_>>(), j)
             .map_err(CoreError::InvalidArgument)?;
     }
     match params.threshold {
@@ -342,7 +342,7 @@ fn free_transitions(
                 to_clip: cb as u32,
                 to_frame: j as u32,
                 distance: al.distance,
-                align: al.into(),
+                align: al.floor,
             })
         })
         .collect::<Result<Vec<_>, CoreError>>()?;
@@ -434,7 +434,7 @@ fn measure_transitions(
             to_clip: cb as u32,
             to_frame: (bb + k - 1) as u32,
             distance: al.distance,
-            align: al.into(),
+            align: al.floor,
         })
         .collect();
     Ok(Found {

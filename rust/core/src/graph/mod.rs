@@ -9,103 +9,26 @@
 
 use std::ops::Range;
 
-use glam::{DVec3, Quat, Vec3};
+use glam::{Quat, Vec3};
 
-use crate::distance::Alignment;
-use crate::motion::Motion;
-use crate::qualities::Qualities;
-use crate::skeleton::Skeleton;
+use crate::analysis::qualities::Qualities;
+use crate::body::motion::Motion;
+use crate::body::skeleton::Skeleton;
 use crate::store::Shared;
 
 mod annotate;
 mod build;
 pub mod coarse;
+pub mod locker;
 mod play;
 
+use crate::body::floor::Floor;
 use annotate::head_and_effectors;
 
-/// A rigid motion of the floor: rotation `theta` about +Y, then translation `(x0, z0)`;
-/// `T(x, y, z) = (x cosθ + z sinθ + x0, y, −x sinθ + z cosθ + z0)`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Floor {
-    /// Rotation about +Y, radians.
-    pub theta: f64,
-    /// Translation along x.
-    pub x0: f64,
-    /// Translation along z.
-    pub z0: f64,
-}
-
-impl Floor {
-    /// The identity.
-    pub const IDENTITY: Floor = Floor {
-        theta: 0.0,
-        x0: 0.0,
-        z0: 0.0,
-    };
-
-    /// The rotation by `theta` about the floor point `(x, z)` (which it leaves in place).
-    #[must_use]
-    pub fn about(theta: f64, x: f64, z: f64) -> Floor {
-        let (s, c) = theta.sin_cos();
-        Floor {
-            theta,
-            x0: x - (x * c + z * s),
-            z0: z - (-x * s + z * c),
-        }
-    }
-
-    /// Apply to a point.
-    #[must_use]
-    pub fn apply(&self, p: DVec3) -> DVec3 {
-        let (s, c) = self.theta.sin_cos();
-        DVec3::new(
-            p.x * c + p.z * s + self.x0,
-            p.y,
-            -p.x * s + p.z * c + self.z0,
-        )
-    }
-
-    /// The rotation as a quaternion.
-    #[must_use]
-    pub fn rotation(&self) -> Quat {
-        Quat::from_rotation_y(self.theta as f32)
-    }
-
-    /// `self ∘ other`: apply `other` first.
-    #[must_use]
-    pub fn then_after(&self, other: &Floor) -> Floor {
-        let t = self.apply(DVec3::new(other.x0, 0.0, other.z0));
-        Floor {
-            theta: wrap_angle(self.theta + other.theta),
-            x0: t.x,
-            z0: t.z,
-        }
-    }
-}
-
-impl From<Alignment> for Floor {
-    fn from(a: Alignment) -> Self {
-        Floor {
-            theta: a.theta,
-            x0: a.x0,
-            z0: a.z0,
-        }
-    }
-}
-
-/// An angle wrapped to `(-π, π]`.
-#[must_use]
-pub fn wrap_angle(a: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    let r = a.rem_euclid(TAU);
-    if r > PI { r - TAU } else { r }
-}
-
 /// Stages of a build, as reported through [`Progress::stage`].
-pub struct Stage;
+pub struct BuildStage;
 
-impl Stage {
+impl BuildStage {
     /// Frame distances over all pairs (the long one).
     pub const DISTANCES: u8 = 0;
     /// Aligning the transitions kept and assembling the graph.
@@ -212,7 +135,7 @@ pub struct GraphParams {
     /// How transitions play.
     pub transition: TransitionMethod,
     /// The joint that carries the translation and facing, when the database names it (the
-    /// joints above it must never move); `None` detects it ([`crate::motion::carrier_joint`]).
+    /// joints above it must never move); `None` detects it ([`crate::body::motion::carrier_joint`]).
     pub carrier: Option<usize>,
     /// Free graphs: search distances on every `analysis`-th frame (1: every frame), then
     /// refine the minima found at the full rate ([`crate::graph::coarse`]).
@@ -250,17 +173,17 @@ pub(crate) struct StoredClip {
 /// A clip's foot contacts and glitch frames, from one pass of FK (derived from the motion,
 /// so a graph file older than version 6, which does not store them, gets them too).
 fn clip_features(motion: &Motion) -> (Vec<u8>, Vec<Range<usize>>) {
-    let legs = crate::feet::legs(&motion.skeleton);
+    let legs = crate::analysis::contacts::legs(&motion.skeleton);
     let jn = motion.skeleton.num_joints();
-    let pos = crate::fk::forward_kinematics(motion, false).positions;
-    let contacts = crate::feet::detect_contacts(&pos, jn, motion.frame_time, &legs);
-    let (_, glitches) = crate::glitch::glitches_in(&pos, jn, motion.frame_time);
+    let pos = crate::body::fk::forward_kinematics(motion, false).positions;
+    let contacts = crate::analysis::contacts::detect_contacts(&pos, jn, motion.frame_time, &legs);
+    let (_, glitches) = crate::analysis::glitch::glitches_in(&pos, jn, motion.frame_time);
     (contacts, glitches.into_iter().map(|g| g.frames).collect())
 }
 
 impl GraphClip {
     /// A clip, with its local rotations and translations cached for playback, its foot
-    /// contacts ([`crate::feet`]) and its capture glitches ([`crate::glitch`]) found.
+    /// contacts ([`crate::graph::locker`]) and its capture glitches ([`crate::analysis::glitch`]) found.
     #[must_use]
     pub fn new(name: String, motion: Motion) -> Self {
         let (contacts, glitches) = clip_features(&motion);
@@ -338,20 +261,25 @@ impl GraphClip {
         self
     }
 
-    /// Per frame, the qualities of movement ([`crate::qualities`]), the body's pelvis the
+    /// Per frame, the qualities of movement ([`crate::analysis::qualities`]), the body's pelvis the
     /// carrier (made the first time they are asked for).
     #[must_use]
     pub fn qualities(&self) -> &[Qualities] {
         self.qualities.get_or_init(|| {
             let m = &self.motion;
-            let root = crate::motion::carrier_joint(&[m]);
-            let body = crate::qualities::Body::of_skeleton(&m.skeleton, root);
-            let pos = crate::fk::forward_kinematics(m, false).positions;
-            crate::qualities::take_qualities(&body, &pos, m.skeleton.num_joints(), m.frame_time)
+            let root = crate::body::motion::carrier_joint(&[m]);
+            let body = crate::analysis::qualities::Body::of_skeleton(&m.skeleton, root);
+            let pos = crate::body::fk::forward_kinematics(m, false).positions;
+            crate::analysis::qualities::take_qualities(
+                &body,
+                &pos,
+                m.skeleton.num_joints(),
+                m.frame_time,
+            )
         })
     }
 
-    /// Frames of capture glitches ([`crate::glitch`]), which no edge plays.
+    /// Frames of capture glitches ([`crate::analysis::glitch`]), which no edge plays.
     #[must_use]
     pub fn glitches(&self) -> &[Range<usize>] {
         &self.glitches
@@ -511,7 +439,7 @@ pub struct MotionGraph {
     parents: Vec<Option<usize>>,
     head: usize,
     effectors: Vec<usize>,
-    legs: Vec<crate::feet::Leg>,
+    legs: Vec<crate::analysis::contacts::Leg>,
     carrier: Carrier,
     /// How far a walk can carry the root, by frames (see [`MotionGraph::walk_reach`]).
     walk_reach: std::sync::OnceLock<Vec<f32>>,
@@ -535,7 +463,7 @@ pub struct LocalPose {
 
 /// The joint a walk places on the stage, blends with the alignment's turn and reads the
 /// dancer's position and heading from: the one that carries the body's translation and
-/// facing ([`crate::motion::carrier_joint`]), usually the root. Above it sits a chain of
+/// facing ([`crate::body::motion::carrier_joint`]), usually the root. Above it sits a chain of
 /// joints that never move, so its parent's world transform is one constant: a floor motion
 /// in the world is the same motion conjugated into the carrier's parent frame, and blending
 /// its local transform is blending its world transform.
@@ -694,7 +622,7 @@ fn find_carrier(skeleton: &Skeleton, clips: &[GraphClip], named: Option<usize>) 
     let motions: Vec<&Motion> = clips.iter().map(|c| &c.motion).collect();
     let joint = named
         .filter(|&j| j < skeleton.num_joints())
-        .unwrap_or_else(|| crate::motion::carrier_joint(&motions));
+        .unwrap_or_else(|| crate::body::motion::carrier_joint(&motions));
     let (Some(parent), Some(first)) = (
         skeleton.joints.get(joint).and_then(|j| j.parent),
         clips.first(),
@@ -705,7 +633,7 @@ fn find_carrier(skeleton: &Skeleton, clips: &[GraphClip], named: Option<usize>) 
     if first.num_frames() == 0 {
         return Carrier::ROOT;
     }
-    let (pos, rot) = crate::fk::forward_kinematics_frame(
+    let (pos, rot) = crate::body::fk::forward_kinematics_frame(
         skeleton,
         &first.rotations[..jn],
         &first.translations[..jn],
@@ -729,7 +657,7 @@ impl MotionGraph {
         info: BuildInfo,
     ) -> MotionGraph {
         let (head, effectors) = head_and_effectors(&skeleton);
-        let legs = crate::feet::legs(&skeleton);
+        let legs = crate::analysis::contacts::legs(&skeleton);
         let carrier = find_carrier(&skeleton, &clips, info.carrier);
         let parents = skeleton.joints.iter().map(|j| j.parent).collect();
         let mut out_start = vec![0u32; nodes.len() + 1];
@@ -820,7 +748,7 @@ impl MotionGraph {
         &self.carrier
     }
 
-    /// How far the body's front ([`crate::qualities::Body::heading`]) turns from the
+    /// How far the body's front ([`crate::analysis::qualities::Body::heading`]) turns from the
     /// carrier's +Z (the heading the simulation tracks), radians: the circular mean over up
     /// to 64 frames of the first clip (a skeleton's front is fixed to its pelvis, whatever
     /// the clip). 0 without twin joints to read a front from.
@@ -835,17 +763,17 @@ impl MotionGraph {
         if jn == 0 || frames == 0 {
             return 0.0;
         }
-        let body = crate::qualities::Body::of_skeleton(&m.skeleton, self.carrier.joint);
+        let body = crate::analysis::qualities::Body::of_skeleton(&m.skeleton, self.carrier.joint);
         // FK of the sampled frames only: this runs at every simulation's start.
         let picked: Vec<f64> = (0..frames)
             .step_by(frames.div_ceil(64))
             .flat_map(|f| m.frame(f).iter().copied())
             .collect();
-        let Ok(sample) = crate::motion::Motion::new(m.skeleton.clone(), m.frame_time, picked)
+        let Ok(sample) = crate::body::motion::Motion::new(m.skeleton.clone(), m.frame_time, picked)
         else {
             return 0.0;
         };
-        let fk = crate::fk::forward_kinematics(&sample, true);
+        let fk = crate::body::fk::forward_kinematics(&sample, true);
         let (mut s, mut c) = (0.0, 0.0);
         for f in 0..sample.num_frames() {
             let pose = &fk.positions[f * jn..(f + 1) * jn];
@@ -877,7 +805,7 @@ impl MotionGraph {
 
     /// The legs foot locking holds (bit `i` of every contact mask is leg `i`).
     #[must_use]
-    pub fn legs(&self) -> &[crate::feet::Leg] {
+    pub fn legs(&self) -> &[crate::analysis::contacts::Leg] {
         &self.legs
     }
 

@@ -6,9 +6,9 @@ use super::{
     Floor, LocalPose, MotionGraph, TransitionMethod, blend_hemisphere_refs, blend_hemispheres,
     blend_rotation, blend_weight, inertial_offset,
 };
+use crate::body::motion::Motion;
 use crate::error::CoreError;
-use crate::feet::{FootLock, FootLocker};
-use crate::motion::Motion;
+use crate::graph::locker::{FootLock, FootLocker};
 
 /// Buffers an edge's frames are written into (see [`MotionGraph::edge_frames_into`]).
 #[derive(Debug, Default)]

@@ -12,9 +12,9 @@ use std::path::Path;
 use glam::DVec3;
 use rayon::prelude::*;
 
+use crate::body::motion::Motion;
+use crate::body::skeleton::{Channel, EndSite, Joint, Skeleton};
 use crate::error::{BvhError, CoreError};
-use crate::motion::Motion;
-use crate::skeleton::{Channel, EndSite, Joint, Skeleton};
 
 /// Below this many bytes of MOTION data, parsing on one thread is faster than splitting.
 const PARALLEL_MIN_BYTES: usize = 512 * 1024;
@@ -509,7 +509,7 @@ pub fn parse_with(src: &[u8], source_name: &str, allow_parallel: bool) -> Result
     p.expect_label("Time", "after 'Frame'")?;
     let ft_at = p.pos;
     let frame_time = p.number("'Frame Time:'")?;
-    crate::motion::check_frame_time(frame_time)
+    crate::body::motion::check_frame_time(frame_time)
         .map_err(|e| p.err(ft_at, format!("Frame Time: {e}")))?;
     let c = sk.num_channels();
     let total = frames.checked_mul(c).ok_or_else(|| {
@@ -703,7 +703,7 @@ pub struct StreamWriter {
     file: std::fs::File,
     path: String,
     skeleton: Skeleton,
-    layout: crate::motion::ChannelLayout,
+    layout: crate::body::motion::ChannelLayout,
     value_order: Vec<usize>,
     count_at: u64,
     frames: usize,
@@ -723,7 +723,7 @@ impl StreamWriter {
     /// frame time that is not positive.
     pub fn create(path: &Path, skeleton: Skeleton, frame_time: f64) -> Result<Self, CoreError> {
         use std::io::Write as _;
-        crate::motion::check_frame_time(frame_time).map_err(CoreError::InvalidArgument)?;
+        crate::body::motion::check_frame_time(frame_time).map_err(CoreError::InvalidArgument)?;
         let name = path.display().to_string();
         let io = |e: std::io::Error| CoreError::Io {
             path: name.clone(),
@@ -738,7 +738,7 @@ impl StreamWriter {
         Ok(StreamWriter {
             file,
             path: name,
-            layout: crate::motion::ChannelLayout::new(&skeleton),
+            layout: crate::body::motion::ChannelLayout::new(&skeleton),
             last: vec![0.0; skeleton.num_channels()],
             skeleton,
             value_order,

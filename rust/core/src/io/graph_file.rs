@@ -17,7 +17,7 @@
 //! or one from another format version, is an error and never a half-loaded graph. A file that
 //! passes the checksum is still checked for sense (every node has an exit, every index and
 //! size in range without truncation, every value finite, a frame time in
-//! [`crate::motion::FRAME_TIME_RANGE`]), since a graph that plays must never panic the engine.
+//! [`crate::body::motion::FRAME_TIME_RANGE`]), since a graph that plays must never panic the engine.
 
 use std::io::{Seek, SeekFrom, Write};
 use std::path::Path;
@@ -26,14 +26,15 @@ use std::sync::Arc;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::body::floor::Floor;
+use crate::body::motion::Motion;
+use crate::body::skeleton::Skeleton;
 use crate::distance::{Candidates, Histogram, Minimum, check_minima};
 use crate::error::CoreError;
 use crate::graph::{
-    Annotations, BuildInfo, Edge, Floor, GraphClip, MotionGraph, Node, Pruned, StoredClip,
-    Threshold, Transition, TransitionMethod,
+    Annotations, BuildInfo, Edge, GraphClip, MotionGraph, Node, Pruned, StoredClip, Threshold,
+    Transition, TransitionMethod,
 };
-use crate::motion::Motion;
-use crate::skeleton::Skeleton;
 use crate::store::{Buffer, Shared, first_where};
 
 // Sections are written and viewed as the machine holds them: little-endian, as the layout
@@ -678,7 +679,7 @@ struct DecodedClip {
 }
 
 fn parse_skeleton(bvh: &str, frame_time: f64) -> Result<Skeleton, String> {
-    crate::motion::check_frame_time(frame_time)?;
+    crate::body::motion::check_frame_time(frame_time)?;
     let motion =
         crate::bvh::parse(bvh.as_bytes(), "skeleton").map_err(|e| format!("bad skeleton: {e}"))?;
     Ok(motion.skeleton)
@@ -941,7 +942,9 @@ fn decode_v6(buffer: &Arc<Buffer>) -> Result<Decoded, String> {
             "corrupt contents: translation value {k} is not finite"
         ));
     }
-    let legs = crate::feet::legs(&skeleton).len().min(8);
+    let legs = crate::analysis::contacts::legs(&skeleton)
+        .len()
+        .min(crate::analysis::contacts::MAX_LEGS);
     let all_contacts: Shared<u8> = sub(buffer, contacts, 0, contacts.1)?;
     if let Some(f) = first_where(&all_contacts, |&c| u32::from(c) >> legs != 0) {
         return Err(format!(

@@ -1,8 +1,8 @@
 //! Length units of a BVH file, guessed from the figure's standing height over the whole take
 //! (or, for a file with no frames, from its rest pose) against plausible human sizes.
 
-use crate::fk::rest_positions;
-use crate::skeleton::Skeleton;
+use crate::body::fk::rest_positions;
+use crate::body::skeleton::Skeleton;
 
 /// A length unit with its factor to meters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -129,14 +129,14 @@ pub fn standing_heights(motion: &crate::Motion) -> Vec<(f64, String)> {
     let Ok(sample) = crate::Motion::new(sk.clone(), motion.frame_time, channels) else {
         return rest();
     };
-    let pose = crate::fk::forward_kinematics(&sample, false);
+    let pose = crate::body::fk::forward_kinematics(&sample, false);
     let (jn, en) = (sk.num_joints(), sk.end_sites.len());
     let head = sk
         .joints
         .iter()
-        .position(|j| crate::joints::is_head(&j.name));
+        .position(|j| crate::body::joints::is_head(&j.name));
     let head_end = head.and_then(|h| sk.end_sites.iter().position(|e| e.parent == h));
-    let is_foot = |j: usize| crate::joints::is_sole(&sk.joints[j].name);
+    let is_foot = |j: usize| crate::body::joints::is_sole(&sk.joints[j].name);
     let feet: Vec<usize> = (0..jn).filter(|&j| is_foot(j)).collect();
     let median = |mut v: Vec<f64>| {
         v.retain(|h| h.is_finite());

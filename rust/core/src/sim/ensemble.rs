@@ -12,9 +12,8 @@
 
 use std::sync::Arc;
 
-use super::random::STAGE_HORIZON;
-use super::steer::SLIDE_AHEAD;
-use super::{Mode, Sim, StepResult, len2, place, root_pose};
+use super::tuning::{SAFE_MARGIN, SLIDE_AHEAD, STAGE_HORIZON};
+use super::{Mode, Sim, StepResult, floor_length, place, root_pose};
 use crate::error::CoreError;
 
 /// How fast (m/s) the region another dancer may be in grows past the end of its commitment:
@@ -129,7 +128,7 @@ impl Committed {
             ];
         }
         // Slid so far, and by as much as the slide to come may add.
-        let pad = SLIDE_AHEAD * len2(self.slide[0], self.slide[1]);
+        let pad = SLIDE_AHEAD * floor_length(self.slide[0], self.slide[1]);
         [
             b[0] + self.slid[0] - pad,
             b[1] + self.slid[0] + pad,
@@ -164,10 +163,10 @@ impl Committed {
         let until = now + horizon;
         // On the edge's path as placed: this dancer moved back by its slide, the reach grown
         // by the slide to come.
-        let reach = reach + REACH_PAD + SLIDE_AHEAD * len2(self.slide[0], self.slide[1]);
+        let reach = reach + REACH_PAD + SLIDE_AHEAD * floor_length(self.slide[0], self.slide[1]);
         let here = [here[0] - self.slid[0], here[1] - self.slid[1]];
         let near = |q: [f64; 3], t: f64| {
-            len2(q[0] - here[0], q[1] - here[1]) - q[2] - walk((t - now).max(0.0)) < reach
+            floor_length(q[0] - here[0], q[1] - here[1]) - q[2] - walk((t - now).max(0.0)) < reach
         };
         if near(self.on_edge(now), now) {
             return true;
@@ -352,7 +351,7 @@ impl Sim {
         }
         .max(STAGE_HORIZON);
         let here = [self.head.root.x, self.head.root.z];
-        let reach = avoid.min_distance * super::avoid::SAFE_MARGIN;
+        let reach = avoid.min_distance * SAFE_MARGIN;
         let now = self.time();
         let graph = Arc::clone(&self.graph);
         let walk = |t: f64| graph.walk_reach(t);
@@ -366,7 +365,7 @@ impl Sim {
             // A crowd: the nearest now, so a decision's cost stays bounded.
             let gap = |n: &Committed| {
                 let w = n.at(now);
-                len2(w[0] - here[0], w[1] - here[1])
+                floor_length(w[0] - here[0], w[1] - here[1])
             };
             near.sort_by(|a, b| gap(a).total_cmp(&gap(b)));
             near.truncate(NEAR_MOST);
@@ -389,11 +388,11 @@ impl Sim {
         for (n, b) in &self.near {
             let dx = (b[0] - q[0]).max(q[0] - b[1]).max(0.0);
             let dz = (b[2] - q[1]).max(q[1] - b[3]).max(0.0);
-            if len2(dx, dz) - n.slack(at) >= best {
+            if floor_length(dx, dz) - n.slack(at) >= best {
                 continue;
             }
             let w = n.at(at);
-            best = best.min(len2(q[0] - w[0], q[1] - w[1]) - w[2]);
+            best = best.min(floor_length(q[0] - w[0], q[1] - w[1]) - w[2]);
         }
         best
     }

@@ -16,31 +16,28 @@ use glam::{DVec3, Quat, Vec3};
 use rand_core::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
+use crate::analysis::qualities::Qualities;
+use crate::body::floor::{Floor, wrap_angle};
 use crate::error::{CoreError, shown};
-use crate::feet::{FootLock, FootLocker};
-use crate::graph::{Carrier, Floor, LocalPose, MotionGraph, wrap_angle};
-use crate::qualities::Qualities;
+use crate::graph::locker::{FootLock, FootLocker};
+use crate::graph::{Carrier, LocalPose, MotionGraph};
 
-mod avoid;
-mod echo;
 mod ensemble;
 pub use ensemble::{Commitments, Committed, MAX_DANCERS, NEIGHBOUR_SPREAD};
 pub mod modes;
-mod music;
-pub use music::{PERFORMER_HISTORY_STEP, PERFORMER_MEMORY};
-mod partner;
-mod random;
-mod seek;
+
 mod steer;
-pub use steer::{GUARD_INSET, STAGE_TOLERANCE};
-mod style;
-pub use style::{Recognised, SWITCH_AFTER};
+pub use steer::GUARD_INSET;
+pub mod tuning;
+use modes::Memories;
+pub use modes::{Recognised, SWITCH_AFTER};
+pub use tuning::{PERFORMER_HISTORY_STEP, PERFORMER_MEMORY, STAGE_TOLERANCE};
 pub mod warp;
 
 pub use modes::{
     AvoidParams, MODES, Mode, ModeSpec, MusicParams, ParamSpec, SeekParams, StyleParams,
 };
-pub use warp::Music;
+pub use warp::MusicReading;
 use warp::PhaseLock;
 
 /// The stage: a rectangle of the floor centred at the origin, in meters.
@@ -104,7 +101,7 @@ impl Stage {
     pub fn excess(&self, x: f64, z: f64) -> f64 {
         let dx = (x.abs() - self.width / 2.0).max(0.0);
         let dz = (z.abs() - self.depth / 2.0).max(0.0);
-        len2(dx, dz)
+        floor_length(dx, dz)
     }
 }
 
@@ -227,7 +224,7 @@ pub struct Sim {
     /// Path samples the current decision's search has evaluated (see [`WORK_BUDGET`]).
     work: Work,
     work_budget: usize,
-    /// Edges started in the last `random::RECENT` seconds, with their start times.
+    /// Edges started in the last `tuning::RECENT` seconds, with their start times.
     recent: std::collections::VecDeque<(u32, f64)>,
     /// Foot locking along the walk, advanced once per frame played.
     feet: FootLocker,
@@ -247,23 +244,14 @@ pub struct Sim {
     played_in_tick: u32,
     /// Edges begun since the start (measures, in a measure-synchronous graph).
     started: u64,
-    /// The music's energy as the `music` mode follows it (smoothed, 0 to 1).
-    energy: Option<f64>,
-    /// The graph's move energies that quiet and loud music ask for, m/s.
-    energy_range: (f64, f64),
     /// The median edge's seconds (how far lookaheads must see to pass a typical edge).
     edge_seconds: f64,
-    /// The `music` mode's plan: per node and music level, the least mismatch ahead.
-    energy_plan: Option<Arc<Vec<[f64; music::LEVELS]>>>,
     /// How the performer moves, as the engine last measured it.
     performer_qualities: Option<Qualities>,
     /// The performer's qualities over the last [`PERFORMER_MEMORY`] seconds (every
     /// [`PERFORMER_HISTORY_STEP`]): the ranges `mirror` and `contrast` read them against, and the
     /// history plugins are given.
     performer_memory: std::collections::VecDeque<(f64, Qualities)>,
-    /// Every edge's qualities and the graph's ranges of them: made when `mirror` or
-    /// `contrast` is set (it reads every clip's qualities).
-    quality_match: Option<Arc<music::QualityMatch>>,
     /// Which way the performer's body faces, as their pose last told it (radians).
     performer_heading: Option<f64>,
     /// How far the database skeleton's front turns from its root's +Z (radians): what the
@@ -274,21 +262,17 @@ pub struct Sim {
     /// mode back to 0. The root's path is the move's, so what the searches plan holds.
     turn: f64,
     /// The database skeleton's body, which reads the shown pose's front.
-    body: crate::qualities::Body,
+    body: crate::analysis::qualities::Body,
     /// The performer's skeleton, when the engine told it: their poses' qualities and front.
-    performer_tracker: Option<crate::qualities::QualityTracker>,
+    performer_tracker: Option<crate::analysis::qualities::QualityTracker>,
     /// The performer's recent landmarks, read for their phrases (`echo`).
-    phrases: Option<crate::echo::PhraseRecorder>,
-    /// What `echo` answers and how far it has got.
-    echo: echo::EchoState,
-    /// The `style` mode's model and plan, made when the mode is set.
-    style_plan: Option<Arc<style::StylePlan>>,
-    /// The performer's style as last recognised.
-    recognised: Option<style::Reading>,
+    phrases: Option<crate::analysis::phrases::PhraseRecorder>,
+    /// What the built-in modes remember, each mode's in its own type (`modes/`).
+    memory: Memories,
     /// The gestures the performer's poses are read for, and their refractory seconds.
-    gesture_set: Option<(Vec<crate::gesture::GestureTemplate>, f64)>,
+    gesture_set: Option<(Vec<crate::analysis::gesture::GestureTemplate>, f64)>,
     /// Their spotter, on the performer's body (when both are known).
-    spotter: Option<crate::gesture::GestureSpotter>,
+    spotter: Option<crate::analysis::gesture::GestureSpotter>,
     /// The current edge's root path on the stage, sampled (see [`Sim::committed`]).
     committed_points: Arc<Vec<[f64; 2]>>,
     /// The other dancers of an ensemble, as last told.
@@ -365,16 +349,17 @@ impl Sim {
             .iter()
             .map(|e| {
                 let a = &e.annotations;
-                len2(a.displacement[0], a.displacement[1]) / a.duration.max(1e-9)
+                floor_length(a.displacement[0], a.displacement[1]) / a.duration.max(1e-9)
             })
             .fold(0.05, f64::max);
         let lookahead_stride = ((0.1 / graph.frame_time).round() as usize).max(1);
         let feet = FootLocker::new(FootLock::default(), &graph);
-        let energy_range = music::energy_range(graph.edges.iter().map(|e| e.annotations.energy));
         let mut seconds: Vec<f64> = graph.edges.iter().map(|e| e.annotations.duration).collect();
         seconds.sort_by(f64::total_cmp);
         let edge_seconds = seconds[seconds.len() / 2];
-        let body = crate::qualities::Body::of_skeleton(&graph.skeleton, graph.carrier().joint);
+        let body =
+            crate::analysis::qualities::Body::of_skeleton(&graph.skeleton, graph.carrier().joint);
+        let memory = Memories::new(&graph);
         let mut sim = Sim {
             graph,
             stage,
@@ -403,22 +388,16 @@ impl Sim {
             in_tick: false,
             played_in_tick: 0,
             started: 0,
-            energy: None,
-            energy_range,
             edge_seconds,
-            energy_plan: None,
             performer_qualities: None,
             performer_memory: std::collections::VecDeque::new(),
-            quality_match: None,
             performer_heading: None,
             front: 0.0,
             turn: 0.0,
             body,
             performer_tracker: None,
             phrases: None,
-            echo: echo::EchoState::default(),
-            style_plan: None,
-            recognised: None,
+            memory,
             gesture_set: None,
             spotter: None,
             committed_points: Arc::new(Vec::new()),
@@ -466,7 +445,7 @@ impl Sim {
         self.commit();
     }
 
-    /// Where feet are held (see [`crate::feet`]); changing it lets go of every lock.
+    /// Where feet are held (see [`crate::graph::locker`]); changing it lets go of every lock.
     pub fn set_foot_lock(&mut self, mode: FootLock) {
         self.feet = FootLocker::new(mode, &self.graph);
         self.replay_frame();
@@ -507,8 +486,8 @@ impl Sim {
         carrier.transform(&mut local, &self.transform);
         let (mut at, _) = carrier.world(&local);
         let (hw, hd) = (
-            self.stage.width / 2.0 + steer::STAGE_TOLERANCE,
-            self.stage.depth / 2.0 + steer::STAGE_TOLERANCE,
+            self.stage.width / 2.0 + STAGE_TOLERANCE,
+            self.stage.depth / 2.0 + STAGE_TOLERANCE,
         );
         let (x, z) = (f64::from(at.x), f64::from(at.z));
         let was_on = self.path_root[0].abs() <= hw && self.path_root[1].abs() <= hd;
@@ -531,7 +510,11 @@ impl Sim {
             (root[0] - self.path_root[0]) / dt - self.slide[0],
             (root[1] - self.path_root[1]) / dt - self.slide[1],
         ];
-        self.moves_velocity = if len2(v[0], v[1]) < 10.0 { v } else { [0.0; 2] };
+        self.moves_velocity = if floor_length(v[0], v[1]) < 10.0 {
+            v
+        } else {
+            [0.0; 2]
+        };
         self.path_root = root;
         if self.turn != 0.0 {
             carrier.transform(
@@ -606,8 +589,8 @@ impl Sim {
         if matches!(mode, Mode::Music(_) | Mode::Mirror(_) | Mode::Contrast(_)) {
             self.energy_plan();
         }
-        if matches!(mode, Mode::Mirror(_) | Mode::Contrast(_)) && self.quality_match.is_none() {
-            self.quality_match = Some(Arc::new(music::QualityMatch::of(&self.graph)));
+        if matches!(mode, Mode::Mirror(_) | Mode::Contrast(_)) {
+            self.quality_match();
         }
         if let Mode::Echo(p) = mode {
             self.echo_index(p.window);
@@ -734,7 +717,7 @@ impl Sim {
     /// or a performer body that does not name a head, hands and feet (nothing is changed).
     pub fn set_gestures(
         &mut self,
-        gestures: Option<(Vec<crate::gesture::GestureTemplate>, f64)>,
+        gestures: Option<(Vec<crate::analysis::gesture::GestureTemplate>, f64)>,
     ) -> Result<(), CoreError> {
         let before = std::mem::replace(&mut self.gesture_set, gestures);
         match self.make_spotter_checked() {
@@ -749,7 +732,9 @@ impl Sim {
         }
     }
 
-    fn make_spotter_checked(&self) -> Result<Option<crate::gesture::GestureSpotter>, CoreError> {
+    fn make_spotter_checked(
+        &self,
+    ) -> Result<Option<crate::analysis::gesture::GestureSpotter>, CoreError> {
         let (Some((templates, refractory)), Some(tracker)) =
             (&self.gesture_set, &self.performer_tracker)
         else {
@@ -762,13 +747,17 @@ impl Sim {
             }
             return Ok(None);
         };
-        crate::gesture::GestureSpotter::new(tracker.body().clone(), templates.clone(), *refractory)
-            .map(Some)
+        crate::analysis::gesture::GestureSpotter::new(
+            tracker.body().clone(),
+            templates.clone(),
+            *refractory,
+        )
+        .map(Some)
     }
 
     /// The spotter for a new performer body: none when that body cannot be read for
     /// gestures (its qualities still can).
-    fn make_spotter(&self) -> Option<crate::gesture::GestureSpotter> {
+    fn make_spotter(&self) -> Option<crate::analysis::gesture::GestureSpotter> {
         self.make_spotter_checked().ok().flatten()
     }
 
@@ -796,7 +785,7 @@ impl Sim {
         &mut self,
         t: f64,
         pose: &[Vec3],
-    ) -> Result<Option<crate::gesture::Detection>, CoreError> {
+    ) -> Result<Option<crate::analysis::gesture::Detection>, CoreError> {
         let Some(spotter) = self.spotter.as_mut() else {
             return Ok(None);
         };
@@ -829,15 +818,20 @@ impl Sim {
     /// The performer's skeleton (`None` to forget it), their qualities smoothed over
     /// `window` seconds: from then on [`Sim::observe_performer_pose`] reads each pose's
     /// qualities, front and phrase.
-    pub fn set_performer_body(&mut self, body: Option<crate::qualities::Body>, window: f64) {
+    pub fn set_performer_body(
+        &mut self,
+        body: Option<crate::analysis::qualities::Body>,
+        window: f64,
+    ) {
         self.phrases = body
             .clone()
-            .and_then(|b| crate::echo::PhraseRecorder::new(b, echo::PHRASE_MEMORY));
-        self.performer_tracker = body.map(|b| crate::qualities::QualityTracker::new(b, window));
+            .and_then(|b| crate::analysis::phrases::PhraseRecorder::new(b, tuning::PHRASE_MEMORY));
+        self.performer_tracker =
+            body.map(|b| crate::analysis::qualities::QualityTracker::new(b, window));
         self.spotter = self.make_spotter();
         // Another skeleton's qualities do not compare with these.
         self.performer_memory.clear();
-        self.recognised = None;
+        self.memory.style.recognised = None;
         self.set_performer_qualities(None);
         self.set_performer_heading(None);
     }
@@ -879,7 +873,7 @@ impl Sim {
         Ok(self.performer_qualities)
     }
 
-    /// Which way the performer's body faces (radians, [`crate::qualities::Body::heading`];
+    /// Which way the performer's body faces (radians, [`crate::analysis::qualities::Body::heading`];
     /// `None` to forget it): what the facing relation reads.
     pub fn set_performer_heading(&mut self, heading: Option<f64>) {
         self.performer_heading = heading.filter(|h| h.is_finite());
@@ -894,13 +888,13 @@ impl Sim {
 
     /// The music the phase lock follows (`None`: the recorded tempo). Only a
     /// measure-synchronous graph is warped; in a free graph the music is only known.
-    pub fn set_music(&mut self, music: Option<Music>) {
+    pub fn set_music(&mut self, music: Option<MusicReading>) {
         self.lock.music = music;
     }
 
     /// The music as last set.
     #[must_use]
-    pub fn music(&self) -> Option<Music> {
+    pub fn music(&self) -> Option<MusicReading> {
         self.lock.music
     }
 
@@ -1064,8 +1058,8 @@ impl Sim {
                     Mode::Avoid(p) => self.decide_avoid(&cands, &p),
                     Mode::Seek(p) => self.decide_seek(&cands, &p),
                     Mode::Music(p) => self.decide_music(&cands, &p),
-                    Mode::Mirror(p) => self.decide_partner_qualities(&cands, &p, false),
-                    Mode::Contrast(p) => self.decide_partner_qualities(&cands, &p, true),
+                    Mode::Mirror(p) => self.decide_mirror(&cands, &p, false),
+                    Mode::Contrast(p) => self.decide_mirror(&cands, &p, true),
                     Mode::Partner(p) => self.decide_partner(&cands, &p),
                     Mode::Echo(p) => self.decide_echo(&cands, &p),
                     Mode::Style(p) => self.decide_style(&cands, &p),
@@ -1214,7 +1208,7 @@ impl Sim {
         while self
             .recent
             .front()
-            .is_some_and(|&(_, t)| now - t > random::RECENT)
+            .is_some_and(|&(_, t)| now - t > tuning::RECENT)
         {
             self.recent.pop_front();
         }
@@ -1229,7 +1223,7 @@ impl Sim {
                 .graph
                 .edge_pose(self.edge as usize, self.frame as usize);
             let r = root_pose(&local, self.graph.carrier(), &self.transform);
-            if len2(r[0] - t[0], r[1] - t[1]) <= p.radius {
+            if floor_length(r[0] - t[0], r[1] - t[1]) <= p.radius {
                 self.arrived = true;
             }
         }
@@ -1327,7 +1321,7 @@ impl Ord for Ordered {
 
 /// Length of a floor vector. `sqrt` is correctly rounded on every platform (libm's `hypot` is
 /// not), so runs stay bit-identical across machines; stage distances never overflow.
-fn len2(x: f64, z: f64) -> f64 {
+fn floor_length(x: f64, z: f64) -> f64 {
     (x * x + z * z).sqrt()
 }
 

@@ -26,9 +26,9 @@
 //! of the time (88-92% without the slide), a dancer sliding faster than 0.1 m/s 4-5% of it;
 //! planted ankles still (at most 0.015 m/s either way), ankles near the floor no faster.
 
-use super::avoid::SAFE_MARGIN;
 use super::ensemble::NEAR_MOST;
-use super::{Committed, Mode, Performer, Sim, len2};
+use super::tuning::SAFE_MARGIN;
+use super::{Committed, Mode, Performer, Sim, floor_length};
 
 /// Seconds ahead a closest approach is looked for: a move and the start of the next (2.5 s
 /// slid as much and kept apart no better).
@@ -58,14 +58,6 @@ const GUARD_SPEED: f64 = 3.0;
 /// How fast the guard's slide may change, m/s²: it must stop a dancer running out within the
 /// inset (3 m/s² stops 1.5 m/s in 0.38 m).
 const GUARD_ACCEL: f64 = 6.0;
-/// How far past the edge the root may ever be, meters: the last resort, should the slide
-/// not have stopped it (the path is moved back on the frame it would cross).
-pub const STAGE_TOLERANCE: f64 = 0.05;
-
-/// Seconds the others' slides are extrapolated when they plan against a commitment: about
-/// how long a slide lasts before the threat has passed (8 dancers kept apart 99.1-99.8% of
-/// 10 minutes; 97.8-98.7% with the slide so far alone).
-pub const SLIDE_AHEAD: f64 = 0.5;
 
 impl Sim {
     /// The ensemble's other dancers as they are now, from their commitments: each one's floor
@@ -87,7 +79,7 @@ impl Sim {
         let mut near: Vec<(f64, &Committed, [f64; 3])> = others
             .filter_map(|c| {
                 let w = c.at(now);
-                let gap = len2(w[0] - here[0], w[1] - here[1]);
+                let gap = floor_length(w[0] - here[0], w[1] - here[1]);
                 (gap < reach).then_some((gap, c, w))
             })
             .collect();
@@ -151,7 +143,7 @@ impl Sim {
                 avoid.min_distance
             };
             let c = [p[0] + v[0] * t, p[1] + v[1] * t];
-            let gap = len2(c[0], c[1]);
+            let gap = floor_length(c[0], c[1]);
             if gap >= r {
                 return;
             }
@@ -159,7 +151,7 @@ impl Sim {
             let (dir, l) = if gap > 1e-6 {
                 (c, gap)
             } else {
-                (p, len2(p[0], p[1]))
+                (p, floor_length(p[0], p[1]))
             };
             let (ux, uz) = if l > 1e-6 {
                 (dir[0] / l, dir[1] / l)
@@ -179,7 +171,7 @@ impl Sim {
         if let (Mode::Partner(band), Some(p)) = (self.mode, &self.performer) {
             let p = self.performer_now(p, avoid.stale_after);
             let (ax, az) = (p[0] - me[0], p[1] - me[1]);
-            let d = len2(ax, az).max(1e-9);
+            let d = floor_length(ax, az).max(1e-9);
             let inset = BAND_EDGE * (band.far - band.near);
             let pull = if d > band.far - inset {
                 ((d - band.far + inset) / BAND_RAMP).min(1.0)
@@ -191,7 +183,7 @@ impl Sim {
             push[0] += ax / d * pull;
             push[1] += az / d * pull;
         }
-        let l = len2(push[0], push[1]);
+        let l = floor_length(push[0], push[1]);
         if l < 1e-12 {
             return [0.0; 2];
         }
@@ -245,7 +237,7 @@ impl Sim {
     pub(super) fn slide_frame(&mut self, seconds: f64) {
         let (goal, guarding) = self.guarded(self.slide_goal());
         let d = [goal[0] - self.slide[0], goal[1] - self.slide[1]];
-        let l = len2(d[0], d[1]);
+        let l = floor_length(d[0], d[1]);
         let accel = if guarding { GUARD_ACCEL } else { ACCEL };
         let k = if l > accel * seconds {
             accel * seconds / l

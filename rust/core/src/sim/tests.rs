@@ -7,9 +7,9 @@ use std::sync::Arc;
 use glam::DVec3;
 
 use super::*;
+use crate::body::skeleton::Skeleton;
 use crate::distance::Progress;
 use crate::graph::{BuildInfo, Edge, GraphClip, Node, Pruned, Threshold, Transition};
-use crate::skeleton::Skeleton;
 
 const FRAMES: u32 = 101;
 const K: u32 = 2;
@@ -337,7 +337,11 @@ fn the_meter_counts_measures_and_beats() {
 
 /// Seconds from each of the dancer's measure boundaries (interpolated between ticks) to the
 /// music's nearest downbeat, over `ticks` ticks; with the rates played.
-fn boundary_errors(sim: &mut Sim, music: Music, ticks: usize) -> (Vec<(f64, f64)>, Vec<f64>) {
+fn boundary_errors(
+    sim: &mut Sim,
+    music: MusicReading,
+    ticks: usize,
+) -> (Vec<(f64, f64)>, Vec<f64>) {
     let dt = sim.graph().frame_time;
     let (mut errors, mut rates) = (Vec::new(), Vec::new());
     let mut before = sim.meter().unwrap();
@@ -362,7 +366,7 @@ fn the_phase_lock_puts_measure_boundaries_on_the_downbeats() {
     // Measures of 98 frames at 100 fps (0.98 s) against music 6% slower, its downbeat
     // 0.3 measure away from the dancer's at the start.
     let g = graph(Some((98, 2)));
-    let music = Music::new(0.98 * 1.06, 0.3, 0.0, 1.0).unwrap();
+    let music = MusicReading::new(0.98 * 1.06, 0.3, 0.0, 1.0).unwrap();
     let mut sim = Sim::new(g, 3, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
     sim.set_music(Some(music));
     let (errors, rates) = boundary_errors(&mut sim, music, 3000);
@@ -395,7 +399,7 @@ fn a_warped_walk_moves_at_the_rate_and_shows_poses_between_frames() {
     let mut sim = Sim::new(g, 0, Stage::default(), [0.0, 0.0, 0.0]).unwrap();
     // Music far faster than the band: the rate goes to its edge and stays there.
     sim.set_warp_band(0.1).unwrap();
-    sim.set_music(Some(Music::new(0.25, 0.0, 0.0, 1.0).unwrap()));
+    sim.set_music(Some(MusicReading::new(0.25, 0.0, 0.0, 1.0).unwrap()));
     for _ in 0..400 {
         sim.step();
     }
@@ -427,8 +431,11 @@ fn a_warped_walk_moves_at_the_rate_and_shows_poses_between_frames() {
 )]
 fn without_a_confident_clock_or_in_a_free_graph_the_recorded_tempo_plays() {
     for (measure, music) in [
-        (Some((98, 2)), Music::new(0.9, 0.4, 0.0, 0.3).unwrap()),
-        (None, Music::new(0.9, 0.4, 0.0, 1.0).unwrap()),
+        (
+            Some((98, 2)),
+            MusicReading::new(0.9, 0.4, 0.0, 0.3).unwrap(),
+        ),
+        (None, MusicReading::new(0.9, 0.4, 0.0, 1.0).unwrap()),
     ] {
         let g = graph(measure);
         let mut plain = Sim::new(g.clone(), 5, Stage::default(), [0.0; 3]).unwrap();
@@ -530,7 +537,7 @@ fn the_music_mode_walks_to_loud_music_and_stands_to_quiet() {
     assert!(walk > stand + 0.1, "{stand} {walk}");
     for (loudness, onsets, want_walk) in [(-12.0, 6.0, true), (-70.0, 0.0, false)] {
         let mut sim = Sim::new(g.clone(), 2, stage, [0.0; 3]).unwrap();
-        let music = Music::new(1.0, 0.0, 0.0, 1.0)
+        let music = MusicReading::new(1.0, 0.0, 0.0, 1.0)
             .unwrap()
             .with_audio(Some(loudness), Some(onsets));
         sim.set_music(Some(music));
@@ -562,7 +569,7 @@ fn the_music_mode_walks_to_loud_music_and_stands_to_quiet() {
 
 #[test]
 fn music_energy_is_loudness_and_onsets_or_confidence() {
-    let m = Music::new(2.0, 0.0, 0.0, 0.7).unwrap();
+    let m = MusicReading::new(2.0, 0.0, 0.0, 0.7).unwrap();
     assert!((m.energy() - 0.7).abs() < 1e-12, "no audio: the confidence");
     let (quiet, full) = warp::LOUDNESS_RANGE;
     let mid = m.with_audio(Some(0.5 * (quiet + full)), Some(warp::ONSETS_FULL));
@@ -598,7 +605,7 @@ fn a_commitment_is_where_the_dancer_will_be() {
         let w = c.at(sim.time());
         let here = root(&sim);
         assert!(
-            len2(w[0] - here[0], w[1] - here[1]) < 1e-4 && w[2] == 0.0,
+            floor_length(w[0] - here[0], w[1] - here[1]) < 1e-4 && w[2] == 0.0,
             "at {:.2} s: committed {w:?}, the dancer at {here:?}",
             sim.time()
         );
@@ -609,7 +616,7 @@ fn a_commitment_is_where_the_dancer_will_be() {
     let after = c.at(ends + 2.0);
     let end = c.at(ends);
     assert!(
-        len2(after[0] - end[0], after[1] - end[1]) < 1e-12,
+        floor_length(after[0] - end[0], after[1] - end[1]) < 1e-12,
         "{after:?} {end:?}"
     );
     assert!(
@@ -737,7 +744,7 @@ fn still(v: [f64; 2]) -> bool {
 }
 
 fn unit(v: [f64; 2]) -> [f64; 2] {
-    let l = len2(v[0], v[1]);
+    let l = floor_length(v[0], v[1]);
     [v[0] / l, v[1] / l]
 }
 
@@ -751,13 +758,19 @@ fn the_slide_steps_round_a_performer_coming_head_on() {
     // At the look's end (1.5 s) the gap is (-0.2, -0.075): the push lies along it.
     let want = unit([-0.2, 1.5 * 0.75 - 1.2]);
     let got = unit(goal);
-    assert!(len2(got[0] - want[0], got[1] - want[1]) < 1e-9, "{goal:?}");
+    assert!(
+        floor_length(got[0] - want[0], got[1] - want[1]) < 1e-9,
+        "{goal:?}"
+    );
     assert!(
         goal[0] < 0.0 && goal[0].abs() > 2.0 * goal[1].abs(),
         "{goal:?}"
     );
     // Weight (1.5 - 0.214) / 1.5 / 2.5, times 3: 1.03, so the whole 0.8 m/s.
-    assert!((len2(goal[0], goal[1]) - 0.8).abs() < 1e-9, "{goal:?}");
+    assert!(
+        (floor_length(goal[0], goal[1]) - 0.8).abs() < 1e-9,
+        "{goal:?}"
+    );
     // Walking away, or standing beyond min_distance: nothing to slide from.
     for (at, v) in [([0.2, 1.2], [0.0, 0.75]), ([0.0, 1.2], [0.0, 0.0])] {
         let goal = facing_performer(&g, 0.8, at, v).slide_goal();
@@ -821,7 +834,7 @@ fn the_partner_slides_back_into_its_band() {
     sim.observe_performer([2.1, 2.8], Some([0.0, 0.0])).unwrap();
     let goal = sim.slide_goal();
     assert!(
-        len2(goal[0] - 0.8 * 0.6, goal[1] - 0.8 * 0.8) < 1e-9,
+        floor_length(goal[0] - 0.8 * 0.6, goal[1] - 0.8 * 0.8) < 1e-9,
         "{goal:?}"
     );
     // In the band's middle, nothing.
@@ -843,16 +856,16 @@ fn the_slide_is_bounded_and_its_path_is_committed() {
             .unwrap();
         sim.step();
         let s = sim.slide();
-        let change = len2(s[0] - before[0], s[1] - before[1]);
-        assert!(len2(s[0], s[1]) <= 0.8 + 1e-9, "tick {i}: {s:?}");
+        let change = floor_length(s[0] - before[0], s[1] - before[1]);
+        assert!(floor_length(s[0], s[1]) <= 0.8 + 1e-9, "tick {i}: {s:?}");
         assert!(change <= steer::ACCEL * dt + 1e-9, "tick {i}: {change}");
         before = s;
-        slid = slid.max(len2(s[0], s[1]));
+        slid = slid.max(floor_length(s[0], s[1]));
         // What the others plan against is where the dancer is, slide and all.
         let w = sim.committed().at(sim.time());
         let here = root(&sim);
         assert!(
-            len2(w[0] - here[0], w[1] - here[1]) < 1e-4,
+            floor_length(w[0] - here[0], w[1] - here[1]) < 1e-4,
             "tick {i}: committed {w:?}, the dancer at {here:?}"
         );
     }
@@ -901,7 +914,7 @@ fn an_ensemble_steps_in_the_core_with_every_commitment_on_its_board() {
     for (k, sim) in [(0, &a), (1, &b)] {
         let at = board.get(k).unwrap().at(sim.time());
         let here = root(sim);
-        assert!(len2(at[0] - here[0], at[1] - here[1]) < 1e-6, "{k}");
+        assert!(floor_length(at[0] - here[0], at[1] - here[1]) < 1e-6, "{k}");
     }
     // And each was told of the other when it decided.
     assert_eq!(a.neighbours().len(), 1);

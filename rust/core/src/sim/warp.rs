@@ -2,7 +2,7 @@
 //! measure boundaries land on the live music's downbeats.
 //!
 //! Every edge of such a graph is one recorded measure. Each tick the lock compares where the
-//! dancer is in its measure with where the music is in its own (the [`Music`] the engine
+//! dancer is in its measure with where the music is in its own (the [`MusicReading`] the engine
 //! last read from its beat clock, run forward at its tempo) and sets the playback rate: the
 //! tempo ratio plus a correction that closes the phase error over [`LOCK_TIME`], held within
 //! the band (default [`WARP_BAND`]) and smoothed over [`WARP_SMOOTHING`] so the rate never
@@ -28,7 +28,7 @@ pub const WARP_SMOOTHING: f64 = 0.25;
 
 /// The live music as the beat clock last read it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Music {
+pub struct MusicReading {
     /// Seconds per measure.
     pub period: f64,
     /// Position within the measure at `time`, 0 (the downbeat) to 1.
@@ -48,12 +48,17 @@ pub const LOUDNESS_RANGE: (f64, f64) = (-50.0, -15.0);
 /// Onsets per second heard as full energy.
 pub const ONSETS_FULL: f64 = 5.0;
 
-impl Music {
+impl MusicReading {
     /// A reading, checked.
     ///
     /// # Errors
     /// [`CoreError::InvalidArgument`] naming the value that is not finite or out of range.
-    pub fn new(period: f64, phase: f64, time: f64, confidence: f64) -> Result<Music, CoreError> {
+    pub fn new(
+        period: f64,
+        phase: f64,
+        time: f64,
+        confidence: f64,
+    ) -> Result<MusicReading, CoreError> {
         let bad = |what: &str, v: f64, range: &str| {
             Err(CoreError::InvalidArgument(format!(
                 "music {what} = {v} is not {range}"
@@ -71,7 +76,7 @@ impl Music {
         if !(0.0..=1.0).contains(&confidence) {
             return bad("confidence", confidence, "within 0 to 1");
         }
-        Ok(Music {
+        Ok(MusicReading {
             period,
             phase,
             time,
@@ -84,7 +89,7 @@ impl Music {
     /// The reading with what the clock hears of the audio: loudness (dBFS) and onsets per
     /// second (each finite, onsets not negative; a value that is not is dropped).
     #[must_use]
-    pub fn with_audio(mut self, loudness: Option<f64>, onset_rate: Option<f64>) -> Music {
+    pub fn with_audio(mut self, loudness: Option<f64>, onset_rate: Option<f64>) -> MusicReading {
         self.loudness = loudness.filter(|v| v.is_finite());
         self.onset_rate = onset_rate.filter(|v| v.is_finite() && *v >= 0.0);
         self
@@ -129,7 +134,7 @@ const SETTLED: f64 = 0.1;
 pub(super) struct PhaseLock {
     pub band: f64,
     pub rate: f64,
-    pub music: Option<Music>,
+    pub music: Option<MusicReading>,
     chasing: Option<bool>,
 }
 
@@ -237,20 +242,20 @@ mod tests {
 
     #[test]
     fn music_runs_at_its_tempo() {
-        let m = Music::new(2.0, 0.25, 10.0, 1.0).unwrap();
+        let m = MusicReading::new(2.0, 0.25, 10.0, 1.0).unwrap();
         assert!((m.phase_at(10.5) - 0.5).abs() < 1e-12);
         assert!((m.phase_at(11.5) - 0.0).abs() < 1e-12);
         assert!((m.phase_at(9.5) - 0.0).abs() < 1e-12);
-        assert!(Music::new(0.0, 0.0, 0.0, 1.0).is_err());
-        assert!(Music::new(1.0, 1.5, 0.0, 1.0).is_err());
-        assert!(Music::new(1.0, 0.5, f64::NAN, 1.0).is_err());
-        assert!(Music::new(1.0, 0.5, 0.0, -0.1).is_err());
+        assert!(MusicReading::new(0.0, 0.0, 0.0, 1.0).is_err());
+        assert!(MusicReading::new(1.0, 1.5, 0.0, 1.0).is_err());
+        assert!(MusicReading::new(1.0, 0.5, f64::NAN, 1.0).is_err());
+        assert!(MusicReading::new(1.0, 0.5, 0.0, -0.1).is_err());
     }
 
     #[test]
     fn the_rate_is_the_tempo_ratio_when_in_phase_and_bounded_and_smooth() {
         let mut lock = PhaseLock {
-            music: Some(Music::new(1.9, 0.0, 0.0, 1.0).unwrap()),
+            music: Some(MusicReading::new(1.9, 0.0, 0.0, 1.0).unwrap()),
             ..PhaseLock::default()
         };
         // In phase: a 2 s recorded measure against 1.9 s of music plays 2 / 1.9 faster.
@@ -270,7 +275,7 @@ mod tests {
         let share = (r - 1.0) / (want - 1.0);
         assert!((share - 0.632).abs() < 0.01, "{share}");
         // An unsure clock or a free graph: the recorded tempo.
-        lock.music = Some(Music::new(1.9, 0.0, 0.0, 0.2).unwrap());
+        lock.music = Some(MusicReading::new(1.9, 0.0, 0.0, 0.2).unwrap());
         assert!(lock.wanted(0.0, Some((0.0, 2.0))).0.is_none());
         assert!(lock.wanted(0.0, None).0.is_none());
     }

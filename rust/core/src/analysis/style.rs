@@ -1,11 +1,11 @@
 //! Telling dance styles apart from the qualities of movement: a window's feature is the mean
-//! and the spread of each quality over it ([`crate::qualities`], so it reads any skeleton
+//! and the spread of each quality over it ([`crate::analysis::qualities`], so it reads any skeleton
 //! the same way), and a nearest-centroid classifier over features scaled to unit spread
 //! names the style (Rocchio's classifier: a few numbers per style, fit in one pass, and as
 //! good as anything on styles this far apart; a small well-known model the choreographer can
 //! retrain from tagged takes in milliseconds).
 
-use crate::qualities::Qualities;
+use crate::analysis::qualities::Qualities;
 
 /// Numbers in a window's feature: the mean, then the standard deviation, of each quality.
 pub const FEATURE: usize = 2 * Qualities::NAMES.len();

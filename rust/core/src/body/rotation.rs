@@ -5,7 +5,7 @@
 
 use glam::{DQuat, Quat};
 
-use crate::skeleton::Axis;
+use crate::body::skeleton::Axis;
 
 /// 1.5 * 2^52: adding and subtracting it rounds an `f64` below 2^51 to the nearest integer,
 /// which then sits in the low mantissa bits (branch-free, vectorisable).

@@ -24,8 +24,8 @@
 
 use glam::Vec3;
 
-use crate::joints;
-use crate::skeleton::Skeleton;
+use crate::body::joints;
+use crate::body::skeleton::Skeleton;
 
 /// Seconds over which live qualities are smoothed when nothing else is asked: long enough to
 /// smooth a step's peaks, short enough that `mirror` and `contrast` answer within a beat
@@ -50,34 +50,10 @@ pub struct Body {
     /// Standing height, in the positions' unit.
     pub size: f32,
     /// The pelvis, head, left and right hand, left and right foot (what a phrase is read
-    /// from, [`crate::echo`]), when the names tell them all.
+    /// from, [`crate::analysis::phrases`]), when the names tell them all.
     pub landmarks: Option<[usize; 6]>,
     /// Joints in the skeleton.
     pub joints: usize,
-}
-
-/// The side a name is on and the rest of it: `Left…`, `L…` (before a capital or `_`), `l…`.
-fn side(name: &str) -> Option<(bool, String)> {
-    let lower = name.to_ascii_lowercase();
-    for (prefix, left) in [("left", true), ("right", false)] {
-        if let Some(rest) = lower.strip_prefix(prefix) {
-            return Some((left, rest.trim_start_matches(['_', ' ', '-']).to_string()));
-        }
-    }
-    let mut chars = name.chars();
-    let first = chars.next()?;
-    let rest: String = chars.collect();
-    let second = rest.chars().next()?;
-    let left = match first {
-        'L' | 'l' => true,
-        'R' | 'r' => false,
-        _ => return None,
-    };
-    // `LHand`, `L_Hand`, `lhand` (CMU's lower case); not `Ribs` or `Look`.
-    let marked = second.is_ascii_uppercase()
-        || second == '_'
-        || (first.is_ascii_lowercase() && rest.chars().all(|c| c.is_ascii_lowercase()));
-    marked.then(|| (left, rest.trim_start_matches('_').to_ascii_lowercase()))
 }
 
 impl Body {
@@ -88,7 +64,7 @@ impl Body {
     #[must_use]
     pub fn of_skeleton(skeleton: &Skeleton, root: usize) -> Body {
         let names = skeleton.joint_names();
-        let (rest, _) = crate::fk::rest_positions(skeleton);
+        let (rest, _) = crate::body::fk::rest_positions(skeleton);
         let rest: Vec<Vec3> = rest.iter().map(glam::DVec3::as_vec3).collect();
         Body::new(&names, &rest, root)
     }
@@ -113,7 +89,8 @@ impl Body {
         let extremities = (0..names.len())
             .filter(|&i| joints::is_effector(name(i)))
             .collect();
-        let sides: Vec<Option<(bool, String)>> = (0..names.len()).map(|i| side(name(i))).collect();
+        let sides: Vec<Option<(bool, String)>> =
+            (0..names.len()).map(|i| joints::side(name(i))).collect();
         let mut pairs = Vec::new();
         for (l, s) in sides.iter().enumerate() {
             let Some((true, key)) = s else { continue };
@@ -501,23 +478,6 @@ pub(crate) mod tests {
         // Faster than an accent can come (every 0.2 s at most): counted at most 5 a second.
         let buzz = rate(&|t| 0.5 + 0.4 * (std::f64::consts::TAU * 9.0 * t).sin());
         assert!(buzz <= 5.0 + 1e-9, "{buzz}");
-    }
-
-    #[test]
-    fn sides_are_read_from_the_common_names() {
-        for (name, want) in [
-            ("LeftUpLeg", Some((true, "upleg"))),
-            ("RightHand", Some((false, "hand"))),
-            ("LHand", Some((true, "hand"))),
-            ("RFArm", Some((false, "farm"))),
-            ("lfemur", Some((true, "femur"))),
-            ("Ribs", None),
-            ("Look", None),
-            ("Hips", None),
-        ] {
-            let got = side(name);
-            assert_eq!(got.as_ref().map(|(l, k)| (*l, k.as_str())), want, "{name}");
-        }
     }
 
     #[test]

@@ -22,6 +22,43 @@ pub const GIRDLE: &[&str] = &[
 /// The body's extremities: hands, feet and the head.
 pub const EFFECTOR: &[&str] = &["hand", "foot", "head"];
 
+/// Limb words: what a lower-case `l` or `r` must be followed by to mark a side (CMU's
+/// `lhumerus`, `rfoot`; not `lowerback` or `root`).
+pub const LIMB: &[&str] = &[
+    "clavicle", "collar", "shoulder", "shldr", "humerus", "upperarm", "arm", "forearm", "radius",
+    "elbow", "wrist", "hand", "finger", "thumb", "hip", "femur", "thigh", "upleg", "leg", "tibia",
+    "shin", "knee", "foot", "ankle", "toe",
+];
+
+/// The side a joint is on (`true`: left) and the rest of its name in lower case, the one rule
+/// both dancers' qualities and the outputs' humanoid bones read: `Left…`/`Right…` (any case,
+/// then `_`, ` ` or `-`), `L…`/`R…` before a capital or `_` (`LHand`, `R_Foot`), and CMU's
+/// lower case `l…`/`r…` before a limb word ([`LIMB`]). Not `Ribs`, `Look` or `lowerback`.
+#[must_use]
+pub fn side(name: &str) -> Option<(bool, String)> {
+    let lower = name.to_ascii_lowercase();
+    for (prefix, left) in [("left", true), ("right", false)] {
+        if let Some(rest) = lower.strip_prefix(prefix) {
+            return Some((left, rest.trim_start_matches(['_', ' ', '-']).to_string()));
+        }
+    }
+    let mut chars = name.chars();
+    let first = chars.next()?;
+    let second = chars.next()?;
+    let left = match first {
+        'L' | 'l' => true,
+        'R' | 'r' => false,
+        _ => return None,
+    };
+    let rest = lower[first.len_utf8()..].trim_start_matches('_');
+    let marked = second.is_ascii_uppercase()
+        || second == '_'
+        || (first.is_ascii_lowercase()
+            && name == lower
+            && LIMB.iter().any(|w| rest.starts_with(w)));
+    marked.then(|| (left, rest.to_string()))
+}
+
 fn has(name: &str, keys: &[&str]) -> bool {
     let n = name.to_ascii_lowercase();
     keys.iter().any(|k| n.contains(k))
@@ -104,5 +141,30 @@ mod tests {
         assert!(is_head("Head") && !is_head("HeadTop_End") && !is_head("LeftHand"));
         assert!(is_foot("rFoot") && is_foot("LeftAnkle") && !is_foot("LeftToeBase"));
         assert!(!is_foot("LeftFootIndex1") && !is_foot("LeftLeg"));
+    }
+
+    #[test]
+    fn sides_are_read_from_the_common_names() {
+        for (name, want) in [
+            ("LeftUpLeg", Some((true, "upleg"))),
+            ("Right_Hand", Some((false, "hand"))),
+            ("right hand", Some((false, "hand"))),
+            ("LHand", Some((true, "hand"))),
+            ("R_Foot", Some((false, "foot"))),
+            ("RFArm", Some((false, "farm"))),
+            ("lfemur", Some((true, "femur"))),
+            ("rhipjoint", Some((false, "hipjoint"))),
+            ("lfingers", Some((true, "fingers"))),
+            ("lowerback", None),
+            ("lowerneck", None),
+            ("root", None),
+            ("Ribs", None),
+            ("Look", None),
+            ("Hips", None),
+            ("L", None),
+        ] {
+            let got = side(name);
+            assert_eq!(got.as_ref().map(|(l, k)| (*l, k.as_str())), want, "{name}");
+        }
     }
 }

@@ -6,9 +6,12 @@
 //! walk keeps clear only if it keeps both, and leaving the stage is as bad as coming close.
 //! (Penalising the stage apart let the dancer flee over the edge where long moves are few.)
 
-use super::modes::AvoidParams;
-use super::random::{STAGE_HORIZON, STAGE_LOOKAHEAD};
-use super::{Candidate, Decision, Ordered, Performer, Sim, argmax, len2, place, samples_indexed};
+use super::AvoidParams;
+use super::random::STAGE_LOOKAHEAD;
+use crate::sim::tuning::{SAFE_MARGIN, STAGE_HORIZON};
+use crate::sim::{
+    Candidate, Decision, Ordered, Performer, Sim, argmax, floor_length, place, samples_indexed,
+};
 
 /// Branching walks the avoid lookahead may expand per decision, shared by the candidates
 /// (each gets an equal part of what is left; one that finds a safe walk early leaves its part
@@ -19,8 +22,6 @@ const AVOID_MIN_SHARE: usize = 8;
 /// Fraction of the performer's extrapolated travel counted as uncertainty (a performer walking
 /// a 1.5 m circle leaves a 2 s straight-line prediction by about a quarter of the way).
 const SPREAD: f64 = 0.25;
-/// Clearance, in minimum distances, beyond which the avoid lookahead stops telling walks apart.
-pub(super) const SAFE_MARGIN: f64 = 1.5;
 
 /// Typical edges a walk must see past to know where it leads: a candidate and the forced
 /// moves after it (a measure-synchronous graph's edges are two seconds each).
@@ -30,7 +31,7 @@ impl Sim {
     /// Seconds the avoid lookahead walks: the performer's horizon, or [`WALK_EDGES`] typical
     /// edges if that is farther (at most the random walk's stage horizon): the performer's
     /// prediction stops at its horizon, the stage's edges do not move.
-    pub(super) fn walk_horizon(&self, params: &AvoidParams) -> f64 {
+    pub(in crate::sim) fn walk_horizon(&self, params: &AvoidParams) -> f64 {
         params
             .horizon
             .max((WALK_EDGES * self.edge_seconds).min(STAGE_HORIZON))
@@ -39,7 +40,12 @@ impl Sim {
     /// Where the performer is predicted `t` seconds from now, as `[x, z, slack]`: the slack
     /// grows with the distance extrapolated (`SPREAD` of it), since a performer who turns
     /// leaves a straight-line prediction; clearances subtract it.
-    pub(super) fn performer_at(&self, p: &Performer, params: &AvoidParams, t: f64) -> [f64; 3] {
+    pub(in crate::sim) fn performer_at(
+        &self,
+        p: &Performer,
+        params: &AvoidParams,
+        t: f64,
+    ) -> [f64; 3] {
         let age = (self.time() - p.time).max(0.0);
         if age > params.stale_after {
             return [p.position[0], p.position[1], 0.0];
@@ -49,7 +55,7 @@ impl Sim {
         [
             p.position[0] + dx,
             p.position[1] + dz,
-            SPREAD * len2(dx, dz),
+            SPREAD * floor_length(dx, dz),
         ]
     }
 
@@ -60,7 +66,7 @@ impl Sim {
         let stage = params.min_distance + self.stage.inside(q[0], q[1]);
         let performer = p.map_or(f64::INFINITY, |p| {
             let w = self.performer_at(p, params, t);
-            len2(q[0] - w[0], q[1] - w[1]) - w[2]
+            floor_length(q[0] - w[0], q[1] - w[1]) - w[2]
         });
         // Past the margin every clearance is as good (see `best_clearance`).
         let limit = params.min_distance * SAFE_MARGIN;
@@ -207,14 +213,18 @@ impl Sim {
         v
     }
 
-    pub(super) fn decide_avoid(&mut self, cands: &[Candidate], params: &AvoidParams) -> Decision {
+    pub(in crate::sim) fn decide_avoid(
+        &mut self,
+        cands: &[Candidate],
+        params: &AvoidParams,
+    ) -> Decision {
         self.decide_clear(cands, params, None)
     }
 
     /// Keep clear of the performer (and the stage's edges): among the candidates that do,
     /// with the whole margin when some have it, the one `prefer` scores highest (ties at
     /// random), or one at random without it.
-    pub(super) fn decide_clear(
+    pub(in crate::sim) fn decide_clear(
         &mut self,
         cands: &[Candidate],
         params: &AvoidParams,
@@ -226,7 +236,7 @@ impl Sim {
     /// [`Sim::decide_clear`]; with `margin` false, `prefer` chooses among every candidate
     /// that keeps `min_distance`, those with the whole margin or not (a mode headed for a
     /// particular move must not be turned from it by a margin it does not need).
-    pub(super) fn decide_keeping(
+    pub(in crate::sim) fn decide_keeping(
         &mut self,
         cands: &[Candidate],
         params: &AvoidParams,

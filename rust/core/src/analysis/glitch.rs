@@ -10,7 +10,7 @@
 
 use std::ops::Range;
 
-use crate::motion::Motion;
+use crate::body::motion::Motion;
 
 /// Meters per second no joint of a dancer reaches (a boxer's fist peaks near 10 m/s).
 pub const SPEED_LIMIT: f64 = 15.0;
@@ -36,7 +36,7 @@ pub struct Glitch {
 /// The speed limit of `motion` (in meters) and its glitches, in frame order.
 #[must_use]
 pub fn find_glitches(motion: &Motion) -> (f64, Vec<Glitch>) {
-    let pos = crate::fk::forward_kinematics(motion, false).positions;
+    let pos = crate::body::fk::forward_kinematics(motion, false).positions;
     glitches_in(&pos, motion.skeleton.num_joints(), motion.frame_time)
 }
 

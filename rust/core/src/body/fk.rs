@@ -5,9 +5,9 @@
 use glam::{Quat, Vec3, Vec3A};
 use rayon::prelude::*;
 
-use crate::motion::{FRAMES_PER_TASK, Motion};
-use crate::rotation::{half_angle_sin_cos, quat_from_half_sin_cos};
-use crate::skeleton::{Axis, Skeleton};
+use crate::body::motion::{FRAMES_PER_TASK, Motion};
+use crate::body::rotation::{half_angle_sin_cos, quat_from_half_sin_cos};
+use crate::body::skeleton::{Axis, Skeleton};
 
 /// Global joint positions and rotations of every frame.
 #[derive(Debug, Clone, Default)]

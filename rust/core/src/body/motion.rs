@@ -8,11 +8,11 @@ use std::collections::HashMap;
 use glam::{DQuat, DVec3, Quat};
 use rayon::prelude::*;
 
-use crate::error::CoreError;
-use crate::rotation::{
+use crate::body::rotation::{
     channels_from_dquat, dquat_from_channels, half_angle_sin_cos, quat_from_half_sin_cos,
 };
-use crate::skeleton::{Axis, Channel, Skeleton};
+use crate::body::skeleton::{Axis, Channel, Skeleton};
+use crate::error::CoreError;
 
 /// A joint's rotation channels: axis and channel index, in channel order.
 type RotationChannels = Vec<(Axis, usize)>;
@@ -134,8 +134,8 @@ fn joint_moves_less(motions: &[&Motion], j: usize, degrees: f64, units: f64) -> 
     joint.channels.is_empty()
         || joint.channels.iter().enumerate().all(|(k, kind)| {
             let limit = match kind {
-                crate::skeleton::Channel::Rotation(_) => degrees,
-                crate::skeleton::Channel::Position(_) => units,
+                crate::body::skeleton::Channel::Rotation(_) => degrees,
+                crate::body::skeleton::Channel::Position(_) => units,
             };
             let ch = joint.first_channel + k;
             let mut range = (f64::INFINITY, f64::NEG_INFINITY);

@@ -12,10 +12,10 @@
 
 use std::f64::consts::PI;
 
-use super::modes::PartnerParams;
+use super::PartnerParams;
 use super::random::Lookahead;
-use super::{Candidate, Decision, Mode, Performer, Sim, len2};
-use crate::graph::wrap_angle;
+use crate::body::floor::wrap_angle;
+use crate::sim::{Candidate, Decision, Mode, Performer, Sim, floor_length};
 
 /// Cost a second of each meter outside the preferred part of the band, against 1 outside
 /// the band itself.
@@ -50,7 +50,7 @@ impl Sim {
     fn partner_zone(&self, p: &Performer, params: &PartnerParams) -> ((f64, f64), &'static str) {
         let here = self.head.root;
         let (ax, az) = (here.x - p.position[0], here.z - p.position[1]);
-        let d = len2(ax, az).max(1e-9);
+        let d = floor_length(ax, az).max(1e-9);
         let closing = (p.velocity[0] * ax + p.velocity[1] * az) / d;
         let width = params.far - params.near;
         let (near, far) = (params.near, params.far);
@@ -58,7 +58,7 @@ impl Sim {
         // partner standing on one before a move can end.
         if closing > GIVE_WAY {
             ((far - 0.4 * width, far - 0.05 * width), "giving way")
-        } else if len2(p.velocity[0], p.velocity[1]) < STILL {
+        } else if floor_length(p.velocity[0], p.velocity[1]) < STILL {
             (
                 (near + 0.15 * width, near + 0.5 * width),
                 "approaching the still performer",
@@ -80,7 +80,7 @@ impl Sim {
     ) -> f64 {
         let w = self.performer_at(p, &params.avoid, t);
         let (dx, dz) = (w[0] - q[0], w[1] - q[1]);
-        let d = len2(dx, dz);
+        let d = floor_length(dx, dz);
         let band = (params.near - d).max(0.0) + (d - params.far).max(0.0);
         let zone = ZONE * ((zone.0 - d).max(0.0) + (d - zone.1).max(0.0));
         let collide = COLLIDE * (params.avoid.min_distance - (d - w[2])).max(0.0);
@@ -89,7 +89,7 @@ impl Sim {
         band + zone + collide + face + self.stage_cost(q[0], q[1])
     }
 
-    pub(super) fn decide_partner(
+    pub(in crate::sim) fn decide_partner(
         &mut self,
         cands: &[Candidate],
         params: &PartnerParams,
@@ -106,7 +106,7 @@ impl Sim {
         let prefer: Vec<f64> = costs.iter().map(|c| -c).collect();
         let mut d = self.decide_clear(cands, &params.avoid, Some(&prefer));
         let here = self.head.root;
-        let dist = len2(here.x - perf.position[0], here.z - perf.position[1]);
+        let dist = floor_length(here.x - perf.position[0], here.z - perf.position[1]);
         d.reason = format!(
             "{why}: {dist:.2} m away (band {} to {} m, preferring {:.2} to {:.2}); walk cost \
              {:.2}; {}",
@@ -121,7 +121,7 @@ impl Sim {
     /// heading otherwise, at the default rate. The lookahead plans the moves' own headings:
     /// counting the turn there made it trade the band for facing the turn already gave
     /// (embedded graph, seeds 0-2: band 0.85 to 0.68).
-    pub(super) fn next_turn(&self) -> f64 {
+    pub(in crate::sim) fn next_turn(&self) -> f64 {
         let toward = |target: f64, rate: f64| {
             let step = rate.to_radians() * self.graph.frame_time;
             self.turn + (target - self.turn).clamp(-step, step)
@@ -153,7 +153,7 @@ impl Sim {
         let pose = self.pose();
         let here = pose.root;
         let (dx, dz) = (p.position[0] - here.x, p.position[1] - here.z);
-        if len2(dx, dz) < 1e-9 {
+        if floor_length(dx, dz) < 1e-9 {
             return None;
         }
         let front = self

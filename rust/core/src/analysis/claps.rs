@@ -7,7 +7,7 @@
 //! [`STEADY`] of their median is the count-in: a straight line fitted through its times gives
 //! the beat period (the tempo) and the first clap is taken as the first downbeat.
 
-use crate::motion::Motion;
+use crate::body::motion::Motion;
 
 /// Meters between the hand joints under which a minimum can be a clap.
 pub const CLAP_DISTANCE: f64 = 0.15;
@@ -40,7 +40,7 @@ pub fn hands(skeleton: &crate::Skeleton) -> Option<(usize, usize)> {
         .joints
         .iter()
         .enumerate()
-        .filter(|(_, j)| crate::joints::is_hand(&j.name))
+        .filter(|(_, j)| crate::body::joints::is_hand(&j.name))
         .map(|(i, _)| i)
         .collect();
     match found[..] {
@@ -66,7 +66,7 @@ pub fn find_claps(motion: &Motion) -> Claps {
         return none;
     }
     let jn = motion.skeleton.num_joints();
-    let pos = crate::fk::forward_kinematics(motion, false).positions;
+    let pos = crate::body::fk::forward_kinematics(motion, false).positions;
     let d: Vec<f64> = (0..n)
         .map(|f| f64::from(pos[f * jn + l].distance(pos[f * jn + r])))
         .collect();

@@ -7,7 +7,7 @@
 //! head and hands are. Rates more than places, because a gesture is made from whatever
 //! stance the dance left the performer in; the feet's places are left out for that reason.
 //! So a gesture reads the same wherever on the stage and facing wherever it is made, by any
-//! skeleton that names the six landmarks ([`crate::qualities::Body::landmarks`]), while a
+//! skeleton that names the six landmarks ([`crate::analysis::qualities::Body::landmarks`]), while a
 //! turn or a stamp still shows in the rates.
 //!
 //! Spotting is open-begin dynamic time warping on the stream (SPRING: Sakurai, Faloutsos and
@@ -20,8 +20,8 @@
 
 use glam::{Quat, Vec3};
 
+use crate::analysis::qualities::Body;
 use crate::error::CoreError;
-use crate::qualities::Body;
 
 /// Seconds between the samples a gesture is read at.
 pub const STEP: f64 = 0.05;

@@ -1,6 +1,6 @@
 //! `style`: the dancer recognises the dance style the performer is dancing and prefers moves
 //! of that style. The graph's clips carry style tags (from the database's manifest); a
-//! nearest-centroid model ([`crate::style`]) is fit on the qualities of the tagged clips,
+//! nearest-centroid model ([`crate::analysis::style`]) is fit on the qualities of the tagged clips,
 //! windows of `window` seconds every second, and reads the performer's qualities of the last
 //! `window` seconds. Among the moves that keep clear of the performer and on the stage, the
 //! dancer takes one whose walk spends the fewest seconds outside the style (a move of
@@ -10,11 +10,12 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::sync::Arc;
 
-use super::modes::StyleParams;
-use super::{Candidate, Decision, Ordered, PERFORMER_HISTORY_STEP, Sim};
+use super::StyleParams;
+use crate::analysis::qualities::Qualities;
+use crate::analysis::style::{FEATURE, StyleModel};
 use crate::graph::MotionGraph;
-use crate::qualities::Qualities;
-use crate::style::{FEATURE, StyleModel};
+use crate::sim::tuning::PERFORMER_HISTORY_STEP;
+use crate::sim::{Candidate, Decision, Ordered, Sim};
 
 /// Seconds between the database windows the model is fit on.
 const FIT_HOP: f64 = 1.0;
@@ -35,9 +36,17 @@ pub struct Recognised {
     pub confidence: f64,
 }
 
+/// What `style` keeps: its model and plan (made when the mode is set), and the performer's
+/// style as last recognised.
+#[derive(Debug, Clone, Default)]
+pub(in crate::sim) struct Memory {
+    pub plan: Option<Arc<StylePlan>>,
+    pub recognised: Option<Reading>,
+}
+
 /// The recognition as the simulation keeps it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) struct Reading {
+pub(in crate::sim) struct Reading {
     /// Index into the plan's names.
     style: usize,
     confidence: f64,
@@ -48,7 +57,7 @@ pub(super) struct Reading {
 /// What `style` reads on the graph: the model of its tagged clips, each edge's style, and
 /// per style the seconds of walk from each node to a move of that style.
 #[derive(Debug)]
-pub(super) struct StylePlan {
+pub(in crate::sim) struct StylePlan {
     window: f64,
     model: Option<StyleModel>,
     edge_style: Vec<Option<usize>>,
@@ -56,13 +65,13 @@ pub(super) struct StylePlan {
 }
 
 impl StylePlan {
-    pub(super) fn of(graph: &MotionGraph, window: f64) -> StylePlan {
+    pub(in crate::sim) fn of(graph: &MotionGraph, window: f64) -> StylePlan {
         let dt = graph.frame_time;
         let mut labels: Vec<&str> = Vec::new();
         let mut features: Vec<[f64; FEATURE]> = Vec::new();
         for c in &graph.clips {
             if let Some(s) = &c.style {
-                let f = crate::style::take_features(c.qualities(), dt, window, FIT_HOP);
+                let f = crate::analysis::style::take_features(c.qualities(), dt, window, FIT_HOP);
                 labels.extend(std::iter::repeat_n(s.as_str(), f.len()));
                 features.extend(f);
             }
@@ -95,7 +104,7 @@ impl StylePlan {
     }
 
     /// The style names the model knows (empty when no clip is tagged).
-    pub(super) fn names(&self) -> &[String] {
+    pub(in crate::sim) fn names(&self) -> &[String] {
         self.model.as_ref().map_or(&[], StyleModel::names)
     }
 }
@@ -134,13 +143,13 @@ fn seconds_to_style(graph: &MotionGraph, edge_style: &[Option<usize>], s: usize)
 impl Sim {
     /// The `style` plan for `window` seconds, made the first time it is asked for (when the
     /// mode is set: it reads every tagged clip's qualities).
-    pub(super) fn style_plan(&mut self, window: f64) -> Arc<StylePlan> {
-        match &self.style_plan {
+    pub(in crate::sim) fn style_plan(&mut self, window: f64) -> Arc<StylePlan> {
+        match &self.memory.style.plan {
             Some(p) if (p.window - window).abs() < 1e-12 => p.clone(),
             _ => {
                 let plan = Arc::new(StylePlan::of(&self.graph, window));
-                self.style_plan = Some(plan.clone());
-                self.recognised = None;
+                self.memory.style.plan = Some(plan.clone());
+                self.memory.style.recognised = None;
                 plan
             }
         }
@@ -150,8 +159,8 @@ impl Sim {
     /// a window of their movement).
     #[must_use]
     pub fn recognised_style(&self) -> Option<Recognised> {
-        let plan = self.style_plan.as_ref()?;
-        let r = self.recognised?;
+        let plan = self.memory.style.plan.as_ref()?;
+        let r = self.memory.style.recognised?;
         Some(Recognised {
             style: plan.names()[r.style].clone(),
             confidence: r.confidence,
@@ -160,11 +169,11 @@ impl Sim {
 
     /// Read the performer's style again from their remembered qualities (each time the
     /// memory takes a sample, in the `style` mode).
-    pub(super) fn recognise_style(&mut self) {
+    pub(in crate::sim) fn recognise_style(&mut self) {
         let super::Mode::Style(p) = self.mode else {
             return;
         };
-        let Some(plan) = self.style_plan.clone() else {
+        let Some(plan) = self.memory.style.plan.clone() else {
             return;
         };
         let Some(model) = plan.model.as_ref() else {
@@ -174,14 +183,14 @@ impl Sim {
         if (window.len() as f64) < COVERED * p.window / PERFORMER_HISTORY_STEP {
             return;
         }
-        let v = model.classify(&crate::style::window_feature(&window));
+        let v = model.classify(&crate::analysis::style::window_feature(&window));
         let now = self.time();
         let agreed = Reading {
             style: v.style,
             confidence: v.confidence,
             other: None,
         };
-        self.recognised = Some(match self.recognised {
+        self.memory.style.recognised = Some(match self.memory.style.recognised {
             Some(r) if r.style == v.style => agreed,
             // Another style: it must be the verdict for SWITCH_AFTER seconds on end.
             Some(r) => match r.other {
@@ -200,7 +209,11 @@ impl Sim {
         });
     }
 
-    pub(super) fn decide_style(&mut self, cands: &[Candidate], params: &StyleParams) -> Decision {
+    pub(in crate::sim) fn decide_style(
+        &mut self,
+        cands: &[Candidate],
+        params: &StyleParams,
+    ) -> Decision {
         let plan = self.style_plan(params.window);
         if plan.model.is_none() {
             let mut d = self.decide_clear(cands, &params.avoid, None);
@@ -211,7 +224,7 @@ impl Sim {
             style: s,
             confidence,
             ..
-        }) = self.recognised
+        }) = self.memory.style.recognised
         else {
             let mut d = self.decide_clear(cands, &params.avoid, None);
             d.reason = format!(

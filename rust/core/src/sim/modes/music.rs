@@ -1,5 +1,5 @@
 //! `music`: moves whose energy annotation matches the music's energy (its loudness and onset
-//! density, or the clock's confidence without audio, [`super::Music::energy`]), smoothed
+//! density, or the clock's confidence without audio, [`crate::sim::MusicReading::energy`]), smoothed
 //! over the mode's `smoothing` seconds, keeping clear of the performer and on the stage as
 //! `avoid` does: among the candidates that keep clear, the one starting the walk nearest in
 //! energy, its mismatch discounted by half every three seconds ahead (value iteration over
@@ -11,54 +11,15 @@
 
 use std::sync::Arc;
 
-use super::modes::{AvoidParams, MusicParams};
-use super::{Candidate, Decision, Mode, Sim};
+use super::{AvoidParams, MusicParams};
 use crate::graph::MotionGraph;
-use crate::qualities::Qualities;
-
-/// Seconds of the performer's qualities `mirror` and `contrast` remember for their ranges.
-pub const PERFORMER_MEMORY: f64 = 60.0;
-/// Seconds between the qualities remembered.
-pub const PERFORMER_HISTORY_STEP: f64 = 0.1;
-
-/// The qualities `mirror` and `contrast` match, as indices into [`Qualities::NAMES`]:
-/// energy (first: it leads), expansion and level.
-const MATCHED: [usize; 3] = [0, 1, 2];
-
-/// The weight of each shape quality's mismatch against energy's (1): a tilt. At 0.5 the
-/// embedded graph's mirror lost energy correlation and gained no expansion correlation (its
-/// calm moves barely differ in shape; a database that does will show it more).
-const SHAPE_WEIGHT: f64 = 0.2;
-/// Seconds over which a candidate's shape mismatch is counted, the same for every candidate.
-/// Not the edge's own seconds: the plan carries energy alone, so a shape cost by length fell
-/// on long edges (transitions) and never on the short clip continuations after them, and
-/// walks stayed on a clip (on the embedded graph, a 20 s loop of calm moves under an
-/// energetic performer: seed 0's mirror correlation 0.15, 0.60 once counted this way).
-const SHAPE_SECONDS: f64 = 0.5;
-
-/// What `mirror` and `contrast` read on the graph: every edge's qualities (the mean over the
-/// frames it plays) and the graph's range of each quality (its [`ENERGY_QUANTILES`]).
-#[derive(Debug)]
-pub(super) struct QualityMatch {
-    edges: Vec<Qualities>,
-    ranges: [(f64, f64); Qualities::COUNT],
-}
-
-impl QualityMatch {
-    pub(super) fn of(graph: &MotionGraph) -> QualityMatch {
-        let edges: Vec<Qualities> = (0..graph.edges.len())
-            .map(|e| graph.edge_qualities(e))
-            .collect();
-        let ranges = std::array::from_fn(|i| energy_range(edges.iter().map(|q| q.to_array()[i])));
-        QualityMatch { edges, ranges }
-    }
-}
+use crate::sim::{Candidate, Decision, Mode, Sim};
 
 /// The quantiles of the graph's edge energies that quiet and loud music ask for.
-pub(super) const ENERGY_QUANTILES: (f64, f64) = (0.1, 0.9);
+pub(in crate::sim) const ENERGY_QUANTILES: (f64, f64) = (0.1, 0.9);
 
 /// The energies of the graph's moves at [`ENERGY_QUANTILES`], m/s.
-pub(super) fn energy_range(energies: impl Iterator<Item = f64>) -> (f64, f64) {
+pub(in crate::sim) fn energy_range(energies: impl Iterator<Item = f64>) -> (f64, f64) {
     let mut e: Vec<f64> = energies.filter(|v| v.is_finite()).collect();
     if e.is_empty() {
         return (0.0, 1.0);
@@ -68,16 +29,37 @@ pub(super) fn energy_range(energies: impl Iterator<Item = f64>) -> (f64, f64) {
     (at(ENERGY_QUANTILES.0), at(ENERGY_QUANTILES.1))
 }
 
+/// What `music` remembers: the music's energy as it follows it and its plan.
+#[derive(Debug, Clone)]
+pub(in crate::sim) struct Memory {
+    /// The music's energy as the mode follows it (smoothed, 0 to 1).
+    pub energy: Option<f64>,
+    /// The graph's move energies that quiet and loud music ask for, m/s.
+    pub range: (f64, f64),
+    /// Per node and music level, the least mismatch ahead (made when first needed).
+    pub plan: Option<Arc<Vec<[f64; LEVELS]>>>,
+}
+
+impl Memory {
+    pub(in crate::sim) fn new(graph: &MotionGraph) -> Memory {
+        Memory {
+            energy: None,
+            range: energy_range(graph.edges.iter().map(|e| e.annotations.energy)),
+            plan: None,
+        }
+    }
+}
+
 impl Sim {
     /// Follow the music's energy by one tick (in the `music` mode; the first reading is
     /// taken as it is).
-    pub(super) fn follow_energy(&mut self) {
+    pub(in crate::sim) fn follow_energy(&mut self) {
         let (Mode::Music(p), Some(m)) = (self.mode, self.lock.music) else {
             return;
         };
         let x = m.energy();
         let dt = self.graph.frame_time;
-        self.energy = Some(match self.energy {
+        self.memory.music.energy = Some(match self.memory.music.energy {
             // Backward Euler of de/dt = (x - e) / smoothing: exact at 0, stable at any dt.
             Some(e) => e + (x - e) * dt / (p.smoothing + dt),
             None => x,
@@ -86,10 +68,12 @@ impl Sim {
 
     /// The plan of the `music` mode, made the first time it is asked for (when the mode is
     /// set: tens of milliseconds on a large graph, at the operator's switch, not mid-walk).
-    pub(super) fn energy_plan(&mut self) -> Arc<Vec<[f64; LEVELS]>> {
-        let range = self.energy_range;
+    pub(in crate::sim) fn energy_plan(&mut self) -> Arc<Vec<[f64; LEVELS]>> {
+        let range = self.memory.music.range;
         let graph = self.graph.clone();
-        self.energy_plan
+        self.memory
+            .music
+            .plan
             .get_or_insert_with(|| Arc::new(plan(&graph, range)))
             .clone()
     }
@@ -97,11 +81,15 @@ impl Sim {
     /// The music's energy as the `music` mode follows it (smoothed), once it has heard any.
     #[must_use]
     pub fn music_energy(&self) -> Option<f64> {
-        self.energy
+        self.memory.music.energy
     }
 
-    pub(super) fn decide_music(&mut self, cands: &[Candidate], params: &MusicParams) -> Decision {
-        let Some(level) = self.energy else {
+    pub(in crate::sim) fn decide_music(
+        &mut self,
+        cands: &[Candidate],
+        params: &MusicParams,
+    ) -> Decision {
+        let Some(level) = self.memory.music.energy else {
             let mut d = self.decide_clear(cands, &params.avoid, None);
             d.reason = format!("no music heard: {}", d.reason);
             return d;
@@ -115,81 +103,10 @@ impl Sim {
         )
     }
 
-    /// Where the performer stands now in each quality the partner modes match
-    /// ([`MATCHED`]), 0 to 1: between their own low and high (the [`ENERGY_QUANTILES`] of
-    /// that quality over the last [`PERFORMER_MEMORY`] seconds), so a partner answers how
-    /// the performer changes, whatever their style's absolute level. While a quality spans
-    /// less than a quarter of the graph's own range of it (a performer who has not changed),
-    /// it is read on the graph's range instead, so stillness reads as calm and constant
-    /// dancing as energetic.
-    fn performer_levels(&self, matched: &QualityMatch) -> Option<[f64; MATCHED.len()]> {
-        let q = self.performer_qualities?.to_array();
-        Some(std::array::from_fn(|k| {
-            let i = MATCHED[k];
-            let (glo, ghi) = matched.ranges[i];
-            let (mut lo, mut hi) =
-                energy_range(self.performer_memory.iter().map(|m| m.1.to_array()[i]));
-            if hi - lo < 0.25 * (ghi - glo) {
-                (lo, hi) = (glo, ghi);
-            }
-            ((q[i] - lo) / (hi - lo).max(1e-9)).clamp(0.0, 1.0)
-        }))
-    }
-
-    /// `mirror` (`contrast` false) or `contrast`: the performer's levels of energy,
-    /// expansion and height, or their opposites, as the levels the moves are matched to.
-    pub(super) fn decide_partner_qualities(
-        &mut self,
-        cands: &[Candidate],
-        params: &AvoidParams,
-        contrast: bool,
-    ) -> Decision {
-        let matched = self
-            .quality_match
-            .get_or_insert_with(|| Arc::new(QualityMatch::of(&self.graph)))
-            .clone();
-        let Some(levels) = self.performer_levels(&matched) else {
-            let mut d = self.decide_clear(cands, params, None);
-            d.reason = format!("the performer's qualities are not known: {}", d.reason);
-            return d;
-        };
-        let targets = if contrast {
-            levels.map(|l| 1.0 - l)
-        } else {
-            levels
-        };
-        // Energy leads (the plan looks ahead for it); the shape of the body (expansion and
-        // height) tilts the choice among moves of like energy.
-        let shape: Vec<f64> = cands
-            .iter()
-            .map(|c| {
-                let q = matched.edges[c.edge as usize].to_array();
-                (1..MATCHED.len())
-                    .map(|k| {
-                        let i = MATCHED[k];
-                        let (lo, hi) = matched.ranges[i];
-                        let span = (hi - lo).max(1e-9);
-                        SHAPE_WEIGHT * (q[i] - (lo + targets[k] * span)).abs() / span
-                            * SHAPE_SECONDS
-                    })
-                    .sum()
-            })
-            .collect();
-        let what = if contrast { "opposite" } else { "with" };
-        let [e, x, l] = levels;
-        self.decide_energy(
-            cands,
-            params,
-            targets[0],
-            Some(&shape),
-            &format!("{what} the performer (energy {e:.2}, expansion {x:.2}, height {l:.2})"),
-        )
-    }
-
     /// Among the candidates that keep clear, the one whose walk best matches `level` (0 to
     /// 1 of the graph's move energies), each candidate's `extra` cost added (mismatch
     /// seconds, in the candidates' order); `note` opens the reason.
-    fn decide_energy(
+    pub(in crate::sim) fn decide_energy(
         &mut self,
         cands: &[Candidate],
         params: &AvoidParams,
@@ -197,7 +114,7 @@ impl Sim {
         extra: Option<&[f64]>,
         note: &str,
     ) -> Decision {
-        let (lo, hi) = self.energy_range;
+        let (lo, hi) = self.memory.music.range;
         let span = (hi - lo).max(1e-9);
         let target = lo + level * span;
         let plan = self.energy_plan();
@@ -233,7 +150,7 @@ impl Sim {
 }
 
 /// Music energies the plan is computed for, evenly from quiet to loud.
-pub(super) const LEVELS: usize = 5;
+pub(in crate::sim) const LEVELS: usize = 5;
 /// Seconds ahead at which a walk's energy mismatch counts half.
 const HALF_LIFE: f64 = 3.0;
 /// Sweeps of value iteration at most (each updates in place, so values spread fast).

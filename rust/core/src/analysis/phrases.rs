@@ -13,8 +13,8 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::motion::Motion;
-use crate::qualities::Body;
+use crate::analysis::qualities::Body;
+use crate::body::motion::Motion;
 
 /// Instants a phrase is sampled at, evenly over its window (both ends included).
 pub const SAMPLES: usize = 10;
@@ -49,13 +49,13 @@ type Phrases = (Vec<f32>, Vec<(u32, u32)>);
 /// The phrases of `window` seconds of a take ending at each of its frames (at `only`, just
 /// that one): none if its skeleton does not name the six landmarks.
 fn phrases(m: &Motion, window: f64, only: Option<usize>) -> Phrases {
-    let root = crate::motion::carrier_joint(&[m]);
+    let root = crate::body::motion::carrier_joint(&[m]);
     let body = Body::of_skeleton(&m.skeleton, root);
     let (Some(marks), true) = (body.landmarks, m.frame_time > 0.0) else {
         return (Vec::new(), Vec::new());
     };
     let jn = m.skeleton.num_joints();
-    let pos = crate::fk::forward_kinematics(m, false).positions;
+    let pos = crate::body::fk::forward_kinematics(m, false).positions;
     let frame = |f: usize| &pos[f * jn..(f + 1) * jn];
     let off = offsets(window, m.frame_time);
     let mut rows = Vec::new();
@@ -362,7 +362,7 @@ impl PhraseRecorder {
 mod tests {
     use super::*;
 
-    use crate::qualities::tests::body;
+    use crate::analysis::qualities::tests::body;
 
     /// A pose waving the left hand at phase `s`, placed at `(x, z)` turned by `yaw`.
     fn pose(rest: &[Vec3], s: f32, x: f32, z: f32, yaw: f32) -> Vec<Vec3> {

@@ -1,11 +1,17 @@
 //! `seek`: reach the choreographer's target, looking ahead with best-first branch and bound
 //! (Kovar's path synthesis), keeping clear of the performer and the other dancers.
 
-use super::modes::SeekParams;
-use super::{Candidate, Decision, Ordered, PENALTY, Sim, len2, place, samples_indexed};
+use super::SeekParams;
+use crate::sim::{
+    Candidate, Decision, Ordered, PENALTY, Sim, floor_length, place, samples_indexed,
+};
 
 impl Sim {
-    pub(super) fn decide_seek(&mut self, cands: &[Candidate], params: &SeekParams) -> Decision {
+    pub(in crate::sim) fn decide_seek(
+        &mut self,
+        cands: &[Candidate],
+        params: &SeekParams,
+    ) -> Decision {
         let Some(target) = self.target else {
             return self.decide_random(cands, "no target: random walk");
         };
@@ -70,7 +76,7 @@ impl<'a> Search<'a> {
     }
 
     fn dist(&self, p: &[f64; 3]) -> f64 {
-        len2(p[0] - self.target[0], p[1] - self.target[1])
+        floor_length(p[0] - self.target[0], p[1] - self.target[1])
     }
 
     fn bound(&self, w: &Partial) -> f64 {
@@ -122,7 +128,7 @@ impl<'a> Search<'a> {
                 let q = self.sim.performer_at(pf, a, t);
                 next.penalty = next
                     .penalty
-                    .max(a.min_distance + q[2] - len2(p[0] - q[0], p[1] - q[1]));
+                    .max(a.min_distance + q[2] - floor_length(p[0] - q[0], p[1] - q[1]));
             }
             // The other dancers of an ensemble, as the performer.
             next.penalty = next

@@ -10,18 +10,17 @@
 
 use std::collections::BinaryHeap;
 
-use super::{Candidate, Decision, Ordered, Sim, samples_indexed};
+use crate::sim::tuning::{RECENT, STAGE_HORIZON};
+use crate::sim::{Candidate, Decision, Ordered, Sim, samples_indexed};
 use rand_core::Rng;
 
-/// Seconds a random walk looks ahead for the stage.
-pub(super) const STAGE_HORIZON: f64 = 6.0;
 /// Branching walks the stage lookahead may expand per decision, shared by the candidates.
 const STAGE_BUDGET: usize = 192;
 
 /// How far a least-cost lookahead walks and how many branching walks it may expand per
 /// decision (shared by the candidates).
 #[derive(Debug, Clone, Copy)]
-pub(super) struct Lookahead {
+pub(in crate::sim) struct Lookahead {
     /// Seconds.
     pub horizon: f64,
     /// Expansions.
@@ -29,7 +28,7 @@ pub(super) struct Lookahead {
 }
 
 /// The random walk's lookahead for the stage.
-pub(super) const STAGE_LOOKAHEAD: Lookahead = Lookahead {
+pub(in crate::sim) const STAGE_LOOKAHEAD: Lookahead = Lookahead {
     horizon: STAGE_HORIZON,
     budget: STAGE_BUDGET,
 };
@@ -43,8 +42,6 @@ const TERMINAL: f64 = 2.0;
 /// How far below the best preference score a candidate still counts as as good (a mode's
 /// preference, normalised to about 0 to 1, is never exact enough to break every tie).
 const PREFER_TIE: f64 = 0.05;
-/// Seconds of walk within which playing an edge again counts as a repeat.
-pub(super) const RECENT: f64 = 8.0;
 
 /// Meters inside the stage's edge a walk is asked to keep: a dancer with room to turn is never
 /// trapped against the edge by a long move that only leads out.
@@ -53,7 +50,7 @@ const MARGIN: f64 = 0.75;
 const OUTSIDE: f64 = 10.0;
 
 /// A cost per second of playing an edge at a stage point `(x, z, heading)` a time ahead.
-pub(super) type Cost<'a> = &'a dyn Fn(u32, [f64; 3], f64) -> f64;
+pub(in crate::sim) type Cost<'a> = &'a dyn Fn(u32, [f64; 3], f64) -> f64;
 
 /// The candidates of `among` within [`PREFER_TIE`] of the best by `prefer` (all of them
 /// without one).
@@ -75,21 +72,25 @@ fn preferred(among: &[usize], prefer: Option<&[f64]>) -> Vec<usize> {
 impl Sim {
     /// What being at `(x, z)` costs per second: meters into the margin, and far more per meter
     /// off the stage.
-    pub(super) fn stage_cost(&self, x: f64, z: f64) -> f64 {
-        let inner = super::Stage {
+    pub(in crate::sim) fn stage_cost(&self, x: f64, z: f64) -> f64 {
+        let inner = crate::sim::Stage {
             width: (self.stage.width - 2.0 * MARGIN).max(0.0),
             depth: (self.stage.depth - 2.0 * MARGIN).max(0.0),
         };
         inner.excess(x, z) + OUTSIDE * self.stage.excess(x, z)
     }
 
-    pub(super) fn pick(&mut self, among: &[usize]) -> usize {
+    pub(in crate::sim) fn pick(&mut self, among: &[usize]) -> usize {
         among[(self.rng.next_u64() % among.len() as u64) as usize]
     }
 
     /// One of `among`: at random, or with `prefer` (a score per candidate, higher better) at
     /// random among those within [`PREFER_TIE`] of the best.
-    pub(super) fn pick_preferred(&mut self, among: &[usize], prefer: Option<&[f64]>) -> usize {
+    pub(in crate::sim) fn pick_preferred(
+        &mut self,
+        among: &[usize],
+        prefer: Option<&[f64]>,
+    ) -> usize {
         let near = preferred(among, prefer);
         self.pick(&near)
     }
@@ -119,11 +120,11 @@ impl Sim {
         let mut sum = 0.0;
         let mut prev = 0;
         for f in (stride..=last).filter(|f| f % stride == 0 || *f == last) {
-            let q = super::place(at, traj[f]);
+            let q = crate::sim::place(at, traj[f]);
             sum += cost(e, q, t + f as f64 * dt) * (f - prev) as f64 * dt;
             prev = f;
         }
-        (sum, super::place(at, traj[last]), last as f64 * dt)
+        (sum, crate::sim::place(at, traj[last]), last as f64 * dt)
     }
 
     /// The least integral of `cost` of any walk from `node` (at `at`, `t` seconds ahead,
@@ -230,7 +231,7 @@ impl Sim {
 
     /// Per candidate, the least integral of `cost` (per second, at a stage point and a time
     /// ahead) of any walk starting with it over the lookahead's horizon.
-    pub(super) fn least_costs(
+    pub(in crate::sim) fn least_costs(
         &self,
         cands: &[Candidate],
         look: Lookahead,
@@ -254,12 +255,12 @@ impl Sim {
             .collect()
     }
 
-    pub(super) fn decide_random(&mut self, cands: &[Candidate], why: &str) -> Decision {
+    pub(in crate::sim) fn decide_random(&mut self, cands: &[Candidate], why: &str) -> Decision {
         self.decide_random_preferring(cands, why, None)
     }
 
     /// The random walk, picking by `prefer` (see [`Sim::pick_preferred`]) when given.
-    pub(super) fn decide_random_preferring(
+    pub(in crate::sim) fn decide_random_preferring(
         &mut self,
         cands: &[Candidate],
         why: &str,
@@ -301,7 +302,7 @@ impl Sim {
                 ),
             )
         } else {
-            let best = super::argmax(&scores);
+            let best = crate::sim::argmax(&scores);
             (
                 best,
                 format!(

@@ -1,6 +1,6 @@
 //! `echo`, call and response: when the performer has danced a phrase and stands still for
 //! `pause` seconds, the dancer answers with the nearest phrase in its database (the last
-//! `window` seconds of what they danced, [`crate::echo`]): it walks the graph the soonest way
+//! `window` seconds of what they danced, [`crate::analysis::phrases`]): it walks the graph the soonest way
 //! to that phrase's start, plays it, and goes on from where it ends. All the while it keeps
 //! clear of the performer and on the stage as `avoid` does; the answer only chooses among
 //! the moves that do.
@@ -9,13 +9,11 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::sync::Arc;
 
-use super::modes::EchoParams;
-use super::{Candidate, Decision, Ordered, Sim};
-use crate::echo::{Match, PhraseIndex};
+use super::EchoParams;
+use crate::analysis::phrases::{Match, PhraseIndex};
 use crate::graph::MotionGraph;
+use crate::sim::{Candidate, Decision, Ordered, Sim};
 
-/// Seconds of the performer's landmarks kept: the longest window, its pause and a margin.
-pub(super) const PHRASE_MEMORY: f64 = 25.0;
 /// Phrases retrieved per query; the nearest one the dancer can reach soon is answered.
 const RETRIEVED: usize = 8;
 /// Seconds of walk within which an answer must be reachable to be taken.
@@ -61,25 +59,25 @@ pub struct EchoState {
 impl Sim {
     /// The phrase index for `window` seconds, made the first time it is asked for (when the
     /// mode is set: tens of milliseconds on a large graph).
-    pub(super) fn echo_index(&mut self, window: f64) -> Arc<PhraseIndex> {
-        match &self.echo.index {
+    pub(in crate::sim) fn echo_index(&mut self, window: f64) -> Arc<PhraseIndex> {
+        match &self.memory.echo.index {
             Some(i) if (i.window() - window).abs() < 1e-12 => i.clone(),
             _ => {
-                let clips: Vec<&crate::motion::Motion> =
+                let clips: Vec<&crate::body::motion::Motion> =
                     self.graph.clips.iter().map(|c| &c.motion).collect();
                 // Only phrases the graph plays through: the frames of its clip edges.
                 let played = Arc::new(played_frames(&self.graph));
-                self.echo.played = played.clone();
+                self.memory.echo.played = played.clone();
                 let mut into = vec![Vec::new(); self.graph.nodes.len()];
                 for e in &self.graph.edges {
                     into[e.to as usize].push((e.from, e.annotations.duration));
                 }
-                self.echo.into = Arc::new(into);
+                self.memory.echo.into = Arc::new(into);
                 let index = Arc::new(PhraseIndex::keeping(&clips, window, |c, a, b| {
                     let p = &played[c as usize];
                     (b as usize) < p.len() && p[b as usize] - p[a as usize] == b - a
                 }));
-                self.echo.index = Some(index.clone());
+                self.memory.echo.index = Some(index.clone());
                 index
             }
         }
@@ -88,7 +86,7 @@ impl Sim {
     /// What `echo` answers now, if anything.
     #[must_use]
     pub fn echo_answer(&self) -> Option<&Answer> {
-        self.echo.answer.as_ref()
+        self.memory.echo.answer.as_ref()
     }
 
     /// A phrase of the performer's that ended `pause` seconds ago and is not yet answered:
@@ -97,11 +95,11 @@ impl Sim {
         let rec = self.phrases.as_ref()?;
         let (last, now) = (rec.last_move()?, rec.now()?);
         // Every decision asks: the phrase is only read back once it has ended, unanswered.
-        if last <= self.echo.answered + 1e-9 || now - last < params.pause {
+        if last <= self.memory.echo.answered + 1e-9 || now - last < params.pause {
             return None;
         }
         let (start, end) = rec.latest_phrase(params.pause)?;
-        self.echo.answered = end;
+        self.memory.echo.answered = end;
         if end - start < 0.5 * params.window {
             return Some(format!(
                 "the performer's phrase was {:.1} s, too short to answer",
@@ -113,9 +111,9 @@ impl Sim {
         let apart = (params.window / self.graph.frame_time / 2.0) as u32;
         let here = self.graph.edges[self.edge as usize].to;
         for phrase in index.nearest(&feature, RETRIEVED, apart.max(1)) {
-            let to_go = Arc::new(walk_to(&self.graph, &self.echo, &phrase));
+            let to_go = Arc::new(walk_to(&self.graph, &self.memory.echo, &phrase));
             if to_go[here as usize] <= REACH {
-                self.echo.answer = Some(Answer {
+                self.memory.echo.answer = Some(Answer {
                     phrase,
                     asked: end,
                     joined: None,
@@ -129,12 +127,16 @@ impl Sim {
         Some("no phrase near the performer's is within reach".into())
     }
 
-    pub(super) fn decide_echo(&mut self, cands: &[Candidate], params: &EchoParams) -> Decision {
+    pub(in crate::sim) fn decide_echo(
+        &mut self,
+        cands: &[Candidate],
+        params: &EchoParams,
+    ) -> Decision {
         let note = self.listen(params);
         let here = self.graph.nodes[self.graph.edges[self.edge as usize].to as usize];
         let now = self.time();
         let mut done = false;
-        let prefer: Option<Vec<f64>> = self.echo.answer.as_mut().map(|a| {
+        let prefer: Option<Vec<f64>> = self.memory.echo.answer.as_mut().map(|a| {
             let p = a.phrase;
             let inside = here.clip == p.clip
                 && here.frame + frames(LEAD, self.graph.frame_time) >= p.start
@@ -170,11 +172,11 @@ impl Sim {
                 .collect()
         });
         if done {
-            self.echo.answer = None;
+            self.memory.echo.answer = None;
         }
         let prefer = if done { None } else { prefer };
         let mut d = self.decide_keeping(cands, &params.avoid, prefer.as_deref(), false);
-        let lead = match (&self.echo.answer, note) {
+        let lead = match (&self.memory.echo.answer, note) {
             (Some(a), _) => {
                 let clip = &self.graph.clips[a.phrase.clip as usize].name;
                 let what = if a.joined.is_some() {
