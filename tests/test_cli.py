@@ -78,7 +78,10 @@ def test_quality_report_and_new_build_options(
         main(["info", str(out), "--quality", "--minutes", "-1"])
     with pytest.raises(SystemExit):
         main(["build", "--transition", "crossfade"])
-    assert main(["build", "-q", "-o", str(out), "--threshold", "coverage:150%"]) == 1
+    # The one threshold grammar refuses it as the options are read (a usage error).
+    with pytest.raises(SystemExit) as bad:
+        main(["build", "-q", "-o", str(out), "--threshold", "coverage:150%"])
+    assert bad.value.code == 2
     assert "coverage must be a share" in capsys.readouterr().err
 
 

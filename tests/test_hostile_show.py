@@ -518,10 +518,14 @@ def _listener(kind: str) -> tuple[Callable[[], None], int]:
         with contextlib.suppress(OSError):
             srv.shutdown(socket.SHUT_RDWR)  # wakes the accept (a bare close does not)
         srv.close()
+        # The thread may be between an accept and keeping what it accepted: close only once
+        # it has stopped, or a connection escapes to the collector (it did, on a loaded run).
+        thread.join(timeout=10)
         for conn in held:
             conn.close()
 
-    threading.Thread(target=serve, daemon=True).start()
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
     return close, int(srv.getsockname()[1])
 
 

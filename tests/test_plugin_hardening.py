@@ -110,11 +110,11 @@ def test_without_a_budget_a_plugin_is_called_inline(graph: pyengine.MotionGraph)
         (0.9, "0.9 as its choice"),
         (True, "True as its choice"),
         (None, "None as its choice"),
-        ((0, [float("nan")]), "score 0 is nan"),
+        ((0, [float("nan")]), "score 0 is NaN, not a finite number"),
         ((0, ["1"]), "score 0 is '1'"),
         ((0, "12"), "as its scores"),
         ((0, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0] * 30), "scores for"),
-        (10_000, "candidate 10000 of"),
+        (10_000, "choice 10000 is not one of the"),
     ],
     ids=["str", "float", "bool", "none", "nan", "str-score", "str-scores", "too-many", "range"],
 )

@@ -14,17 +14,15 @@ if TYPE_CHECKING:
 
 
 def threshold(text: str) -> float | str:
-    """A threshold on the command line: ``0.8`` (absolute), ``0.5%`` (percentile) or
-    ``coverage[:90%]`` (the lowest playing that share of the frames)."""
-    if text.strip().endswith("%") or text.strip().lower().startswith("coverage"):
-        return text.strip()
+    """A threshold on the command line, in the library's one grammar (`parse_threshold`):
+    ``0.8`` (absolute), ``0.5%`` (percentile) or ``coverage[:90%]``."""
+    from pyengine.library.graph import parse_threshold
+
     try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is neither a distance, a percentile like 0.5% nor a coverage like "
-            "coverage:90%"
-        ) from None
+        rule = parse_threshold(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return rule.value if rule.kind == "absolute" else text.strip()
 
 
 def positive_int(text: str) -> int:

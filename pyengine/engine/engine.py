@@ -89,27 +89,25 @@ class _Worker:
 
 
 def _checked_choice(out: object, n: int) -> tuple[int, list[float]]:
-    """A plugin's answer as ``(index, scores)``, or ValueError saying what is wrong with it:
-    nothing is coerced (``"0"``, ``0.9``, ``True`` and NaN are errors, not choices)."""
+    """A plugin's answer as ``(index, scores)`` of the types the core takes, or ValueError
+    saying what is wrong with it: nothing is coerced (``"0"``, ``0.9`` and ``True`` are errors,
+    not choices). The index's range and the scores' count and finiteness are the core's to
+    check (`Sim.choose`), once."""
     raw: object = None
     idx = out
     if isinstance(out, tuple) and len(out) == 2:
         idx, raw = out
     if isinstance(idx, bool) or not isinstance(idx, numbers.Integral):
         raise ValueError(f"returned {idx!r} as its choice; a candidate index (int) is needed")
-    if not 0 <= int(idx) < n:
-        raise ValueError(f"returned candidate {idx} of {n}")
     if raw is None:
         return int(idx), [0.0] * n
     if isinstance(raw, (str, bytes)) or not hasattr(raw, "__iter__"):
         raise ValueError(f"returned {raw!r} as its scores; one number per candidate is needed")
     scores = []
     for k, v in enumerate(raw):
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-            raise ValueError(f"score {k} is {v!r}; scores are finite numbers")
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
+            raise ValueError(f"score {k} is {v!r}; scores are numbers")
         scores.append(float(v))
-    if len(scores) != n:
-        raise ValueError(f"returned {len(scores)} scores for {n} candidates")
     return int(idx), scores
 
 

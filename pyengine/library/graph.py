@@ -220,13 +220,16 @@ def distance_matrix(
     return _core.distance_matrix(a, other, k, joint_weights(a.joint_names, weights))
 
 
-def _threshold_rule(threshold: float | str) -> tuple[str, float]:
+def parse_threshold(threshold: float | str) -> ThresholdRule:
+    """The one threshold grammar (the API and the command line read it): a
+    number (an absolute distance), a percentile like ``"0.5%"``, or ``"coverage"`` with an
+    optional share like ``"coverage:90%"``. A bad one is a `ValueError` saying the forms."""
     if isinstance(threshold, str):
         text = threshold.strip()
         if text.lower().startswith("coverage"):
             share = text[len("coverage") :].strip().lstrip(":").strip()
             if not share:
-                return ("coverage", DEFAULT_COVERAGE)
+                return ThresholdRule("coverage", DEFAULT_COVERAGE)
             try:
                 c = float(share[:-1]) / 100.0 if share.endswith("%") else float(share)
             except ValueError:
@@ -236,7 +239,7 @@ def _threshold_rule(threshold: float | str) -> tuple[str, float]:
                     f"threshold {threshold!r}: the coverage must be a share of the frames in "
                     "(0, 100%], like 'coverage:90%'"
                 )
-            return ("coverage", c)
+            return ThresholdRule("coverage", c)
         if not text.endswith("%"):
             raise ValueError(
                 f"threshold {threshold!r}: give a number (absolute), a percentile like '1%' "
@@ -248,11 +251,17 @@ def _threshold_rule(threshold: float | str) -> tuple[str, float]:
             raise ValueError(f"threshold {threshold!r} is not a percentage") from None
         if not 0 < q <= 1:
             raise ValueError(f"threshold {threshold!r}: the percentile must be in (0, 100]")
-        return ("quantile", q)
-    value = float(threshold)
+        return ThresholdRule("quantile", q)
+    try:
+        value = float(threshold)
+    except ValueError:
+        raise ValueError(
+            f"threshold {threshold!r}: give a number (absolute), a percentile like '1%' "
+            "or a coverage like 'coverage:90%'"
+        ) from None
     if not (math.isfinite(value) and value >= 0):
         raise ValueError(f"an absolute threshold must be a finite distance >= 0, got {threshold}")
-    return ("absolute", value)
+    return ThresholdRule("absolute", value)
 
 
 def _measure_spec(
@@ -389,7 +398,7 @@ def build_graph(
             f"{longest.name!r}, is {longest.duration:.3g} s): use a shorter window"
         )
     spec = _measure_spec(database, measure)
-    rule = _threshold_rule(
+    rule = parse_threshold(
         threshold
         if threshold is not None
         else (DEFAULT_MEASURE_THRESHOLD if spec else DEFAULT_THRESHOLD)
