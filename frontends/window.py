@@ -9,6 +9,7 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from frontends import is_quit, until, wait_first
+from pyengine.system import has_display
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -35,7 +36,7 @@ def check_display() -> None:
     """Raise `NoDisplay` when a window cannot open (and no SDL driver is forced)."""
     if os.environ.get("SDL_VIDEODRIVER"):
         return
-    if os.name == "posix" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if not has_display():
         raise NoDisplay(
             "no display for the stage view (DISPLAY is not set): run it where a screen is, "
             "or make a picture with --screenshot FILE"

@@ -1,11 +1,13 @@
 """Where Duet's files are: the embedded default data and the cache of graphs built from it.
 
-The bottom of the package: it imports nothing of Duet's, so every room may ask it."""
+The bottom of the package (it imports only `pyengine.system`), so every room may ask it."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+
+from pyengine.system import cache_home
 
 DATA_ENV = "DUET_DATA_DIR"
 """The variable that points at another folder of default takes."""
@@ -34,8 +36,8 @@ def default_data_dir() -> Path:
 
 
 def cache_dir() -> Path:
-    """Where built graphs are cached: ``$DUET_CACHE_DIR``, else ``$XDG_CACHE_HOME/duet``
-    (``~/.cache/duet``)."""
+    """Where built graphs are cached: ``$DUET_CACHE_DIR``, else the platform's cache folder
+    for Duet (`pyengine.system.cache_home`: ``~/.cache/duet`` on Linux)."""
     if os.environ.get(CACHE_ENV):
         return Path(os.environ[CACHE_ENV])
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "duet"
+    return cache_home()

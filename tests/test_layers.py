@@ -17,14 +17,16 @@ ROOMS: dict[str, tuple[str, ...]] = {
     # Each room and the rooms it may import (itself always), bottom to top: the tree is the
     # layering. A module's room is the longest prefix of its name listed here.
     "pyengine._core": (),
+    "pyengine.system": (),
     "pyengine.records": ("pyengine._core",),
-    "pyengine.paths": (),
+    "pyengine.paths": ("pyengine.system",),
     "pyengine.tomlfile": (),
     "pyengine.net": (),
     "pyengine.music": ("pyengine._core", "pyengine.records", "pyengine.paths"),
-    "pyengine.natnet": ("pyengine._core", "pyengine.records", "pyengine.net"),
+    "pyengine.natnet": ("pyengine._core", "pyengine.records", "pyengine.net", "pyengine.system"),
     "pyengine.library": (
         "pyengine._core",
+        "pyengine.system",
         "pyengine.records",
         "pyengine.paths",
         "pyengine.tomlfile",
@@ -39,6 +41,7 @@ ROOMS: dict[str, tuple[str, ...]] = {
     ),
     "pyengine.show": (
         "pyengine._core",
+        "pyengine.system",
         "pyengine.net",
         "pyengine.records",
         "pyengine.paths",
@@ -50,6 +53,7 @@ ROOMS: dict[str, tuple[str, ...]] = {
     ),
     "frontends": (
         "pyengine.records",
+        "pyengine.system",
         *(
             f"pyengine.show.{m}"
             for m in ("remote", "wire", "control", "codec", "addresses", "keys")
@@ -64,6 +68,7 @@ ROOMS: dict[str, tuple[str, ...]] = {
 CLIENT_SIDE = {
     "pyengine",
     "pyengine.net",
+    "pyengine.system",
     "pyengine.records",
     "pyengine.show",
     "pyengine.show.remote",

@@ -108,3 +108,21 @@ def test_the_command_line_and_the_resolver_name_the_same_settings() -> None:
         assert missing == lacks, command
     with pytest.raises(ValueError, match="no setting 'mdoe'"):
         resolve(Config(), {"mdoe": "seek"})
+
+
+def test_one_interface_option_names_the_capture_card(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # NatNet in is received on it and PosiStageNet sent from it, unless the setup file names
+    # another card for PosiStageNet.
+    args = ["run", "--settings", "--natnet", "10.0.0.9", "--interface", "10.0.0.20", "--psn"]
+    assert main([*args, "--no-publish"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["natnet"]["interface"] == "10.0.0.20"
+    assert got["outputs"]["psn_interface"] == "10.0.0.20"
+    setup = tmp_path / "stage.toml"
+    setup.write_text('[natnet]\ninterface = "10.0.0.21"\n[outputs]\npsn_interface = "10.1.0.5"\n')
+    assert main(["run", "--settings", "--config", str(setup), "--natnet", "10.0.0.9"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["natnet"]["interface"] == "10.0.0.21"
+    assert got["outputs"]["psn_interface"] == "10.1.0.5"

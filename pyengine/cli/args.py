@@ -136,3 +136,9 @@ def add_natnet_client(p: argparse.ArgumentParser, defaults: bool) -> None:
     p.add_argument(
         "--unicast", dest="multicast", action="store_const", const="unicast", help="by unicast"
     )
+    p.add_argument(
+        "--interface",
+        metavar="ADDRESS",
+        help="this machine's address on the capture network, to receive NatNet on (and send "
+        "PosiStageNet from); default: loopback for a loopback server, else the system's choice",
+    )

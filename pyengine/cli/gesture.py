@@ -152,7 +152,6 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     r.add_argument("--end", type=float, help="its last second in the take")
     r.add_argument("--natnet", metavar="HOST", help="record from this NatNet (Motive) server")
     add_natnet_client(r, defaults=True)
-    r.add_argument("--interface", help="local address to receive multicast on")
     r.add_argument("--skeleton", help="skeleton to record (default: the first)")
     r.add_argument("--seconds", type=float, default=3.0, help="seconds recorded (default 3)")
     r.add_argument("--countdown", type=float, default=3.0, help="seconds counted down first")

@@ -184,7 +184,6 @@ def _record_parser(
     r.add_argument("--server", default=LOOPBACK, help=f"NatNet server address ({LOOPBACK})")
     add_natnet_client(r, defaults=True)
     r.add_argument("--group", default=None, help="multicast group (default: as announced)")
-    r.add_argument("--interface", help="local address to receive multicast on")
     r.add_argument("--skeleton", help="skeleton to record (default: the first)")
     r.add_argument("--seconds", type=float, help="stop after this long (default: Ctrl-C)")
     r.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the server")

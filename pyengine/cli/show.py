@@ -445,6 +445,9 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     )
     demo.add_argument("--replay", type=Path, help="performer take (default: embedded wander)")
     _add_show_options(demo, demo=True)
+    demo.add_argument(
+        "--interface", metavar="ADDRESS", help="the card to send PosiStageNet from (--psn)"
+    )
     demo.set_defaults(
         func=_cmd_demo,
         parser=demo,

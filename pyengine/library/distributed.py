@@ -16,9 +16,7 @@ strip in progress, whatever the database's size.
 
 from __future__ import annotations
 
-import ctypes
 import os
-import sys
 import uuid
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -27,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pyengine._core import Candidates, PairSearch
+from pyengine.system import keep_heap
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -79,17 +78,9 @@ def _keep_heap() -> None:
     """Let this process reuse freed memory. Dask's nanny starts workers with
     ``MALLOC_TRIM_THRESHOLD_`` set, which in glibc also fixes the threshold above which every
     allocation is a fresh ``mmap``; the matrix products allocate their packing buffers on
-    every call, so each then costs page faults (measured: the search ran 1.5x slower). Raising
-    both thresholds keeps those buffers on the heap."""
-    if sys.platform != "linux":
-        return
-    try:
-        libc = ctypes.CDLL("libc.so.6")
-    except OSError:
-        return
-    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's mallopt parameters
-    libc.mallopt(m_mmap_threshold, 32 << 20)
-    libc.mallopt(m_trim_threshold, 256 << 20)
+    every call, so each then costs page faults (the search ran 1.5x slower). Raising both
+    thresholds keeps those buffers on the heap (`pyengine.system.keep_heap`, glibc only)."""
+    keep_heap()
 
 
 def _search_of(job: Job) -> PairSearch:

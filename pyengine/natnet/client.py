@@ -53,6 +53,7 @@ from pyengine.natnet.skeleton import (
 )
 from pyengine.net import LOOPBACK, is_loopback_host
 from pyengine.records import NatNetStats
+from pyengine.system import multicast_receiver
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -293,17 +294,8 @@ class NatNetClient:
                 continue
 
     def _join(self, group: str, port: int) -> socket.socket:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        if hasattr(socket, "SO_REUSEPORT"):
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        # Linux: bind the port on any address (binding the interface's address gets nothing).
-        s.bind(("", port))
-        mreq = socket.inet_aton(group) + socket.inet_aton(self.interface)
-        s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
-        s.setblocking(False)
-        return s
+        # Bound and joined as each OS needs it, on the interface named (`pyengine.system`).
+        return multicast_receiver(group, port, self.interface)
 
     def _switch_bitstream(self, v: Version) -> None:
         assert self.version is not None

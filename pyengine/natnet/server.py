@@ -60,6 +60,7 @@ from pyengine.natnet.protocol import (
     split_header,
 )
 from pyengine.net import LOOPBACK
+from pyengine.system import send_multicast_from
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -232,10 +233,7 @@ class ReplayServer:
             data = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             data.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, self.ttl)
             data.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
-            if self.bind not in ("", "0.0.0.0"):
-                data.setsockopt(
-                    socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(self.bind)
-                )
+            send_multicast_from(data, self.bind)  # the card it serves on
             data.bind((self.bind, 0))
             self._data = data
             if self._want_ports[1] == 0:

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 import zmq
 
+from pyengine import system
 from pyengine.show.control import ControlError, Reply, Request, decode_request, encode_reply
 
 if TYPE_CHECKING:
@@ -48,18 +49,9 @@ _POLL_MS = 100
 
 
 def raise_fd_limit(want: int = FD_LIMIT) -> int:
-    """Raise this process's soft limit on open files towards ``want`` (never above the hard
-    limit, never lowering it); returns the limit in force (-1 where the OS has none to set)."""
-    try:
-        import resource
-    except ImportError:  # Windows: no such limit to raise
-        return -1
-    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-    target = want if hard == resource.RLIM_INFINITY else min(want, hard)
-    if soft != resource.RLIM_INFINITY and soft < target:
-        with contextlib.suppress(ValueError, OSError):
-            resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
-    return int(resource.getrlimit(resource.RLIMIT_NOFILE)[0])
+    """Raise this process's soft limit on open files towards ``want`` (`pyengine.system`);
+    the limit in force (-1 where the OS has none to set)."""
+    return system.raise_fd_limit(want)
 
 
 def harden(sock: zmq.Socket[bytes]) -> None:

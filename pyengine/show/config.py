@@ -56,6 +56,7 @@ natnet_unicast = false       # multicast unless true
 natnet_group = "239.255.42.100"  # its multicast group and data port: Duet's own by
 natnet_data_port = 1512          # default, never Motive's (239.255.42.99:1511)
 psn = "236.10.10.10"         # the dancers' positions as PosiStageNet (port 56565)
+psn_interface = "10.0.0.20"   # the card it is sent from (default: --interface, [natnet] interface)
 
 [outputs.vmc_bones]          # joint = humanoid bone, where the names do not tell ("" leaves out)
 Pelvis = "Hips"
@@ -120,6 +121,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
         "natnet_group": str,
         "natnet_data_port": int,
         "psn": str,
+        "psn_interface": str,
     },
 }
 

@@ -54,6 +54,7 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 
 from pyengine._core import global_to_local, joint_side
 from pyengine.records import OutputState
+from pyengine.system import send_multicast_from
 
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
@@ -563,7 +564,14 @@ class PsnOutput:
     XZ). Data packets at most `PSN_RATE` a second, an info packet (the system and tracker
     names) every `PSN_INFO_PERIOD`; written from the public PosiStageNet specification."""
 
-    def __init__(self, host: str = PSN_GROUP, port: int = PSN_PORT, name: str = "Duet") -> None:
+    def __init__(
+        self,
+        host: str = PSN_GROUP,
+        port: int = PSN_PORT,
+        name: str = "Duet",
+        *,
+        interface: str | None = None,
+    ) -> None:
         try:
             info = socket.getaddrinfo(host, int(port), type=socket.SOCK_DGRAM)
         except OSError as e:
@@ -575,6 +583,11 @@ class PsnOutput:
         self._sock.setblocking(False)
         if family == socket.AF_INET:
             self._sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+            try:
+                send_multicast_from(self._sock, interface)
+            except OSError as e:
+                self._sock.close()
+                raise ValueError(f"PosiStageNet output: {e.strerror}") from None
         self._frame = 0
         self._last_data = -math.inf
         self._last_info = -math.inf

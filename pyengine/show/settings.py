@@ -31,6 +31,7 @@ OPTIONS = (
     "command_port",
     "data_port",
     "multicast",
+    "interface",
     "replay",
     "stage",
     "clock",
@@ -103,6 +104,8 @@ class OutputSettings:
     vmc: tuple[str, ...] = ()
     vmc_bones: Mapping[str, str] = field(default_factory=dict)
     psn: str | None = None
+    psn_interface: str | None = None
+    """The card PosiStageNet is sent from (None: the system's choice)."""
     natnet: str | None = None
     natnet_unicast: bool = False
     natnet_group: str | None = None
@@ -201,7 +204,7 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
             ),
             data_port=_first(opt("data_port"), n.get("data_port")),
             multicast=multicast,
-            interface=n.get("interface"),
+            interface=_first(opt("interface"), n.get("interface")),
             skeleton=n.get("skeleton"),
         )
     publish = None
@@ -232,6 +235,9 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
             vmc=(*cfg.outputs.get("vmc", []), *(opt("vmc") or [])),
             vmc_bones=dict(cfg.outputs.get("vmc_bones", {})),
             psn=_first(opt("psn"), cfg.outputs.get("psn")),
+            psn_interface=_first(
+                cfg.outputs.get("psn_interface"), opt("interface"), n.get("interface")
+            ),
             natnet=_first(opt("natnet_out"), cfg.outputs.get("natnet")),
             natnet_unicast=bool(opt("natnet_out_unicast") or cfg.outputs.get("natnet_unicast")),
             natnet_group=_first(opt("natnet_out_group"), cfg.outputs.get("natnet_group")),
@@ -462,7 +468,7 @@ def open_outputs(
             for i, d in enumerate(dancers)
         ]
     if o.psn:
-        out.append(PsnOutput(*parse_target(str(o.psn), PSN_PORT)))
+        out.append(PsnOutput(*parse_target(str(o.psn), PSN_PORT), interface=o.psn_interface))
     if o.natnet:
         bind, port = parse_target(str(o.natnet), NATNET_PORT)
         group = o.natnet_group or OUTPUT_MULTICAST_GROUP
