@@ -13,6 +13,7 @@ import numpy.typing as npt
 from typing_extensions import disjoint_base
 
 __version__: str
+DEBUG_BUILD: bool
 
 class BvhError(ValueError):
     """A BVH file is malformed; the message names the file, the line and what was expected."""

@@ -54,14 +54,14 @@ def test_a_group_is_received_on_the_interface_named() -> None:
 
 
 def test_a_wrong_interface_is_named_with_the_fix() -> None:
-    # 192.0.2.1 (TEST-NET-1) is nobody's address here: the join is refused, and the error
+    # 198.51.100.77 (TEST-NET-2) is nobody's address here: the join is refused, and the error
     # says which interface and what to do.
-    with pytest.raises(OSError, match=r"on interface 192\.0\.2\.1.*--interface"):
-        system.multicast_receiver("239.255.42.99", _free_udp_port(), "192.0.2.1")
+    with pytest.raises(OSError, match=r"on interface 198\.51\.100\.77.*--interface"):
+        system.multicast_receiver("239.255.42.99", _free_udp_port(), "198.51.100.77")
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        with pytest.raises(OSError, match=r"from interface 192\.0\.2\.1.*--interface"):
-            system.send_multicast_from(tx, "192.0.2.1")
+        with pytest.raises(OSError, match=r"from interface 198\.51\.100\.77.*--interface"):
+            system.send_multicast_from(tx, "198.51.100.77")
         system.send_multicast_from(tx, None)  # the system's choice: nothing to set
         system.send_multicast_from(tx, "0.0.0.0")
     finally:

@@ -62,7 +62,7 @@ def _cmd_keys(args: argparse.Namespace) -> int:
     return 0
 
 
-def _settings(args: argparse.Namespace, demo: bool = False) -> ShowSettings:
+def resolve_settings(args: argparse.Namespace, demo: bool = False) -> ShowSettings:
     """The show ``duet run`` (or ``duet demo``) asks for: the setup file first, options
     over it, resolved once."""
     from pyengine.show.config import Config
@@ -75,7 +75,7 @@ def _settings(args: argparse.Namespace, demo: bool = False) -> ShowSettings:
 def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | None]:
     from pyengine.show.settings import open_show
 
-    settings = _settings(args, demo)
+    settings = resolve_settings(args, demo)
     return open_show(settings, progress=not args.quiet), settings.publish
 
 
@@ -196,7 +196,7 @@ def _cmd_run(args: argparse.Namespace, demo: bool = False) -> int:
         from pyengine.show.codec import to_plain
 
         # What this run would be, resolved: defaults, the setup file, then the options.
-        json.dump(to_plain(_settings(args, demo)), sys.stdout, indent=2)
+        json.dump(to_plain(resolve_settings(args, demo)), sys.stdout, indent=2)
         print()
         return 0
     show, publish = _show(args, demo=demo)

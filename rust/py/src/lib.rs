@@ -120,5 +120,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(motion::dumps_bvh, m)?)?;
     m.add_function(wrap_pyfunction!(motion::forward_kinematics, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // Whether this core was built without optimisations (`duet doctor` warns of it).
+    m.add("DEBUG_BUILD", cfg!(debug_assertions))?;
     Ok(())
 }
