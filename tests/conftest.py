@@ -6,6 +6,7 @@ from __future__ import annotations
 import atexit
 import os
 import shutil
+import signal
 import tempfile
 from pathlib import Path
 
@@ -23,6 +24,13 @@ if "DUET_CACHE_DIR" not in os.environ:
     os.environ["DUET_CACHE_DIR"] = _cache
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 SALSA = ROOT.parent / "shared" / "data" / "bvh" / "cmu-salsa"
+
+# A suite started as a background job of a shell without job control inherits SIGINT
+# ignored, and so would every command it starts (Python keeps an ignored SIGINT ignored):
+# the tests of Ctrl-C need it delivered as at a terminal. A handler (unlike SIG_IGN) is
+# reset to the default in every command started, which then installs its own.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture

@@ -261,6 +261,7 @@ def test_a_long_step_stops_on_ctrl_c() -> None:
         out, err = p.communicate(timeout=60)  # it ran for 628 s, deaf to SIGINT
     except subprocess.TimeoutExpired:
         p.kill()
+        p.communicate()  # reaped and its pipes closed: nothing left to a later test
         pytest.fail("Engine.step(10**12) did not stop on SIGINT")
     assert p.returncode == 130, err
     assert "interrupted at" in out
@@ -699,6 +700,7 @@ def test_ctrl_c_ends_a_show_with_exit_code_130(tmp_path: Path) -> None:
     finally:
         if p.poll() is None:
             p.kill()
+            p.communicate()  # reaped and its pipe closed: nothing left to a later test
     assert p.returncode == 130, err  # it said 0
     assert "recorded" in err
 

@@ -394,9 +394,11 @@ def test_an_interrupted_recording_keeps_what_it_had(
         try:
             wait_for_frames(out, 20)
             os.kill(proc.pid, sig)
-            _, err = proc.communicate(timeout=10)
+            _, err = proc.communicate(timeout=60)  # a loaded machine took over 10 s
         finally:
-            proc.kill()
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()  # reaped and its pipes closed
     if sig == signal.SIGINT:
         assert proc.returncode == 0, err
     try:
