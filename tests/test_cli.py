@@ -123,3 +123,28 @@ def test_ctrl_c_during_build_writes_nothing(salsa_dir: Path, tmp_path: Path) -> 
     assert proc.returncode == 130, err
     assert "interrupted" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_one_threshold_grammar_for_the_api_and_the_command_line() -> None:
+    from pyengine.cli import build_parser
+    from pyengine.library.graph import parse_threshold
+    from pyengine.records import ThresholdRule
+
+    table = {
+        "0.8": ThresholdRule("absolute", 0.8),
+        " 2 ": ThresholdRule("absolute", 2.0),
+        "0.5%": ThresholdRule("quantile", 0.005),
+        "coverage": ThresholdRule("coverage", pyengine._core.DEFAULT_COVERAGE),
+        "coverage:85%": ThresholdRule("coverage", 0.85),
+        "Coverage:0.7": ThresholdRule("coverage", 0.7),
+    }
+    for text, rule in table.items():
+        assert parse_threshold(text) == pytest.approx(rule), text
+    assert parse_threshold(1.5) == ThresholdRule("absolute", 1.5)
+    for bad in ("abc", "-1", "nan", "150%", "0%", "coverage:0", "coverage:2"):
+        with pytest.raises(ValueError, match=r"threshold|absolute"):
+            parse_threshold(bad)
+    # The command line reads the same grammar: a distance stays a number, the rest its text.
+    parse = build_parser().parse_args
+    assert parse(["build", "--threshold", "0.8"]).threshold == 0.8
+    assert parse(["build", "--threshold", "coverage:85%"]).threshold == "coverage:85%"

@@ -241,10 +241,7 @@ def parse_threshold(threshold: float | str) -> ThresholdRule:
                 )
             return ThresholdRule("coverage", c)
         if not text.endswith("%"):
-            raise ValueError(
-                f"threshold {threshold!r}: give a number (absolute), a percentile like '1%' "
-                "or a coverage like 'coverage:90%'"
-            )
+            return parse_threshold(_absolute(threshold, text))
         try:
             q = float(text[:-1]) / 100.0
         except ValueError:
@@ -252,16 +249,21 @@ def parse_threshold(threshold: float | str) -> ThresholdRule:
         if not 0 < q <= 1:
             raise ValueError(f"threshold {threshold!r}: the percentile must be in (0, 100]")
         return ThresholdRule("quantile", q)
+    value = float(threshold)
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"an absolute threshold must be a finite distance >= 0, got {threshold}")
+    return ThresholdRule("absolute", value)
+
+
+def _absolute(threshold: str, text: str) -> float:
+    """A threshold's text that is neither a percentile nor a coverage, as a distance."""
     try:
-        value = float(threshold)
+        return float(text)
     except ValueError:
         raise ValueError(
             f"threshold {threshold!r}: give a number (absolute), a percentile like '1%' "
             "or a coverage like 'coverage:90%'"
         ) from None
-    if not (math.isfinite(value) and value >= 0):
-        raise ValueError(f"an absolute threshold must be a finite distance >= 0, got {threshold}")
-    return ThresholdRule("absolute", value)
 
 
 def _measure_spec(
