@@ -11,7 +11,7 @@ import time
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
+    from collections.abc import Callable, Sequence
 
     from pyengine.records import Telemetry, TickSnapshot
 
@@ -37,6 +37,18 @@ def grid_lines(side: float) -> list[float]:
         k += 1
     half = int(side / 2 // step)
     return [k * step for k in range(-half, half + 1)]
+
+
+def bones(parents: Sequence[int], carrier: int = 0) -> list[tuple[int, int]]:
+    """The bones a view draws, ``(parent, joint)``: every joint's link to its parent but those
+    of a dummy root above the ``carrier`` joint (it never moves, so drawn it is a line from the
+    stage's origin to the hips, metres long)."""
+    above = set()
+    j = parents[carrier] if 0 <= carrier < len(parents) else -1
+    while j >= 0 and j not in above:
+        above.add(j)
+        j = parents[j]
+    return [(p, j) for j, p in enumerate(parents) if p >= 0 and p not in above]
 
 
 def drawable_stage(stage: tuple[float, float]) -> bool:

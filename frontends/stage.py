@@ -17,7 +17,7 @@ import os
 import time
 from typing import TYPE_CHECKING, Any
 
-from frontends import PICTURE_SIZE, WINDOW_SIZE, drawable_stage, grid_lines
+from frontends import PICTURE_SIZE, WINDOW_SIZE, bones, drawable_stage, grid_lines
 from frontends.window import NoDisplay, check_display, run_window, settled
 from pyengine.records import DANCER_COLOURS
 from pyengine.show.control import GesturesOn, Pause, Resume, SetMode, SetTarget
@@ -120,14 +120,14 @@ class StageView:
         pos: npt.NDArray[np.floating],
         parents: tuple[int, ...] | None,
         color: tuple[int, int, int],
+        carrier: int = 0,
     ) -> None:
         import pygame
 
         pts = [self.to_screen(float(p[0]), float(p[2])) for p in pos]
         if parents is not None and len(parents) == len(pts):
-            for j, p in enumerate(parents):
-                if p >= 0:
-                    pygame.draw.line(surf, color, pts[p], pts[j], 3)
+            for p, j in bones(parents, carrier):
+                pygame.draw.line(surf, color, pts[p], pts[j], 3)
         for q in pts:
             pygame.draw.circle(surf, color, q, 3)
 
@@ -238,7 +238,7 @@ class StageView:
             if math.hypot(vx, vz) > 0.05:
                 self._heading(surf, px, pz, math.atan2(vx, vz), PERFORMER)
         for d, pos, root, color in dancers:
-            self._skeleton(surf, pos, tel.parents, color)
+            self._skeleton(surf, pos, tel.parents, color, tel.carrier)
             self._heading(surf, root[0], root[1], d.heading, color)
             if len(dancers) > 1:
                 label = self.font.render(d.dancer, True, color)

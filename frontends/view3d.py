@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from frontends import PICTURE_SIZE, WINDOW_SIZE, drawable_stage, grid_lines
+from frontends import PICTURE_SIZE, WINDOW_SIZE, bones, drawable_stage, grid_lines
 from frontends.window import run_window, save_png, settled
 
 if TYPE_CHECKING:
@@ -199,13 +199,13 @@ class Scene:
         self.last_mvp = mvp
         segs = self._floor(tel.stage)  # the engine's stage, from its telemetry
         bodies: list[
-            tuple[npt.NDArray[np.floating], tuple[int, ...] | None, tuple[float, ...]]
+            tuple[npt.NDArray[np.floating], tuple[int, ...] | None, tuple[float, ...], int]
         ] = []
         for d in snap.dancers:
             color: tuple[float, ...] = (
                 DANCER if len(snap.dancers) == 1 else _unit(tel.colour(d.dancer))
             )
-            bodies.append((d.positions, tel.parents, color))
+            bodies.append((d.positions, tel.parents, color, tel.carrier))
             if d.target is None:
                 continue
             mark = TARGET if len(snap.dancers) == 1 else color
@@ -223,15 +223,14 @@ class Scene:
                 )
         perf = snap.performer
         if perf is not None and perf.pose is not None:
-            bodies.append((perf.pose, tel.performer_parents, PERFORMER))
+            bodies.append((perf.pose, tel.performer_parents, PERFORMER, 0))
         elif perf is not None:
             px, pz = perf.position
-            bodies.append((np.array([[px, 0.9, pz]]), None, PERFORMER))
-        for pos, parents, color in bodies:
+            bodies.append((np.array([[px, 0.9, pz]]), None, PERFORMER, 0))
+        for pos, parents, color, carrier in bodies:
             if parents is not None and len(parents) == len(pos):
-                for j, p in enumerate(parents):
-                    if p >= 0:
-                        segs.append((tuple(pos[p]), tuple(pos[j]), color))
+                for p, j in bones(parents, carrier):
+                    segs.append((tuple(pos[p]), tuple(pos[j]), color))
         data = np.array([[*a, *c, *b, *c] for a, b, c in segs], np.float32).reshape(-1, 6)
         vbo = ctx.buffer(data.tobytes())
         vao = ctx.vertex_array(self.lines, [(vbo, "3f 3f", "in_pos", "in_color")])
@@ -242,7 +241,7 @@ class Scene:
                 np.hstack(
                     [np.asarray(p, np.float32), np.tile(np.array(c, np.float32), (len(p), 1))]
                 )
-                for p, _, c in bodies
+                for p, _, c, _ in bodies
             ]
         )
         inst = ctx.buffer(centers.astype("f4").tobytes())

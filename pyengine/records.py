@@ -443,6 +443,9 @@ class Telemetry:
     modes: tuple[str, ...] = ()
     """The modes the engine can switch to: its built-ins in the registry's order, then its
     plugins (a view on another machine offers these, not its own)."""
+    carrier: int = 0
+    """The dancer's joint placed on the stage (the core's carrier): the joints above it are a
+    dummy root that never moves, which no view draws as a bone."""
 
     def colour(self, name: str) -> tuple[int, int, int]:
         """The colour dancer ``name`` is drawn in (the first dancer's default without one)."""

@@ -199,3 +199,24 @@ def test_a_named_root_must_have_still_joints_above(tmp_path: Path) -> None:
     db.root = "Nose"
     with pytest.raises(pyengine.DatabaseError, match="'Nose' as its root"):
         pyengine.build_graph(db, progress=False)
+
+
+def test_no_view_draws_the_dummy_root_as_a_bone(still: pyengine.MotionGraph) -> None:
+    # The dummy root never moves: drawn, it would be a line from the stage's origin to the
+    # hips, metres long once the dancer walks. The views draw the bones below the carrier.
+    from frontends import bones
+    from pyengine.engine.engine import Engine
+    from pyengine.show.server import Show
+
+    parents = [int(p) for p in still.clip_motion(0).parents]
+    assert still.joint_names[:2] == ["Root", "Hips"]
+    with Show(Engine(still, seed=1)) as show:
+        tel = show.telemetry()
+    assert tel.carrier == 1
+    drawn = bones(tel.parents, tel.carrier)
+    assert (0, 1) not in drawn
+    # Every other bone is drawn: all the joints' links but the root's own.
+    assert sorted(drawn) == sorted((p, j) for j, p in enumerate(parents) if p > 0)
+    # A chain of two dummies above the carrier, and a skeleton without one.
+    assert bones([-1, 0, 1, 2, 3], carrier=2) == [(2, 3), (3, 4)]
+    assert bones([-1, 0, 1, 1], carrier=0) == [(0, 1), (1, 2), (1, 3)]

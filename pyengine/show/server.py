@@ -140,6 +140,7 @@ class Show:
         graph = self.ensemble.graph
         ref = graph.clip_motion(0)
         self.parents = tuple(int(p) for p in ref.parents)
+        self.carrier = list(graph.joint_names).index(graph.carrier)
         from pyengine.engine.modes import available_modes
 
         # Plugins register when imported, before a show starts: the list is read once.
@@ -190,6 +191,7 @@ class Show:
             beats_per_measure=self.ensemble.graph.measure_beats,
             parents=self.parents,
             performer_parents=perf_parents,
+            carrier=self.carrier,
             natnet=None if self.client is None else self.client.stats(),
             source=self.source,
             outputs=tuple(self._output_state(i) for i in range(len(self.outputs))),
