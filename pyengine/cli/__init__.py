@@ -75,25 +75,33 @@ OPTIONAL_EXTRAS = ("monitor", "stage", "view3d", "cluster")
 holds; the installed metadata is read, so the two cannot disagree)."""
 
 
-def missing_module_hint(module: str, wanted: str | None = None) -> str:
-    """What to install for ``module``: the extra of this package that requires it (``wanted``
-    first, e.g. the frontend asked for), else the module itself."""
+def extra_requirements() -> list[tuple[str, str]]:
+    """``(extra, distribution)`` for every optional install, from the installed metadata
+    (pyproject.toml's lists)."""
     import importlib.metadata
     import re
 
-    top = module.split(".")[0].lower()
-    extras = []
     try:
         requires = importlib.metadata.requires("duet") or []
     except importlib.metadata.PackageNotFoundError:
         requires = []
+    out = []
     for req in requires:
         m = re.match(r"\s*([A-Za-z0-9_.-]+).*extra\s*==\s*['\"]([^'\"]+)['\"]", req)
-        if m is None or m.group(2) not in OPTIONAL_EXTRAS:
-            continue
-        dist = m.group(1).lower().replace("_", "-")
-        if dist == top or dist.startswith(top + "-"):
-            extras.append(m.group(2))
+        if m is not None:
+            out.append((m.group(2), m.group(1)))
+    return out
+
+
+def missing_module_hint(module: str, wanted: str | None = None) -> str:
+    """What to install for ``module``: the extra of this package that requires it (``wanted``
+    first, e.g. the frontend asked for), else the module itself."""
+    top = module.split(".")[0].lower()
+    extras = []
+    for extra, dist in extra_requirements():
+        dist = dist.lower().replace("_", "-")
+        if extra in OPTIONAL_EXTRAS and (dist == top or dist.startswith(top + "-")):
+            extras.append(extra)
     if not extras:
         return f"pip install {top}"
     extra = wanted if wanted in extras else extras[0]

@@ -77,18 +77,13 @@ def installed(dist: str) -> str | None:
 
 
 def _extra_requirements() -> dict[str, list[str]]:
-    """Each extra's distributions, from the installed metadata (pyproject.toml's lists)."""
-    import re
+    """Each extra's distributions (`pyengine.cli.extra_requirements`, the one reader)."""
+    from pyengine.cli import extra_requirements
 
     out: dict[str, list[str]] = {extra: [] for extra in EXTRA_USES}
-    try:
-        requires = importlib.metadata.requires("duet") or []
-    except importlib.metadata.PackageNotFoundError:
-        requires = []
-    for req in requires:
-        m = re.match(r"\s*([A-Za-z0-9_.-]+).*extra\s*==\s*['\"]([^'\"]+)['\"]", req)
-        if m is not None and m.group(2) in out:
-            out[m.group(2)].append(m.group(1))
+    for extra, dist in extra_requirements():
+        if extra in out:
+            out[extra].append(dist)
     return out
 
 
