@@ -243,8 +243,9 @@ def test_a_long_step_stops_on_ctrl_c() -> None:
         import sys, pyengine
         e = pyengine.Engine(pyengine.build_graph(pyengine.load_default_database(),
                                                   progress=False))
-        print("stepping", flush=True)
         try:
+            # Inside the try: under load the Ctrl-C once landed between the print and the step.
+            print("stepping", flush=True)
             e.step(10**12)
         except KeyboardInterrupt:
             print("interrupted at", e.tick, flush=True)
