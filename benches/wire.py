@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 
+from pyengine._core import DOWNSTAGE
 from pyengine.engine.ensemble import Ensemble
 from pyengine.library.data import default_graph
 from pyengine.records import Telemetry
@@ -28,7 +29,7 @@ def main() -> None:
     ens = Ensemble.create(default_graph(), 100)
     for _ in range(50):
         snap = ens.step(1)
-    tel = Telemetry(100.0, 100.0, False, ens.stage, None, (), None, None, "bench")
+    tel = Telemetry(100.0, 100.0, False, ens.stage, None, (), None, None, "bench", tuple(DOWNSTAGE))
     reps = 50
     made = timed(lambda: codec.to_plain(snap), reps)
     walked = timed(lambda: codec._walk(snap), reps)

@@ -23,8 +23,10 @@ import numpy as np  # noqa: E402
 
 import pyengine  # noqa: E402
 from frontends import stage, view3d  # noqa: E402
+from pyengine import _core  # noqa: E402
 from pyengine.library.data import default_graph  # noqa: E402
 from pyengine.records import Telemetry, TickSnapshot  # noqa: E402
+from pyengine.show.control import Reply  # noqa: E402
 
 PERFORMER_AT = (1.5, 1.0)
 TARGET = (2.5, 1.8)
@@ -43,6 +45,13 @@ FOOT_LOCK_CAPTION = (
     "(green)"
 )
 """The caption of the foot-locking picture in docs/motion-quality.md."""
+WEB_PICTURE = "web.png"
+WEB_CAPTION = (
+    "The tablet page on a tablet in landscape (1180 x 820): the stage from above, downstage "
+    "marked, with the dancer (pink), the performer (blue) and the target (yellow); the "
+    "transport, the modes and the mode's parameters beside it"
+)
+"""The README's caption of the tablet page's picture (drawn by a real browser)."""
 OFF_COLOUR, ON_COLOUR = (230, 60, 60), (60, 200, 90)
 
 
@@ -70,6 +79,7 @@ class Scene:
             performer_parents=parents,
             natnet=None,
             source="docs/make_pictures.py",
+            downstage=tuple(_core.DOWNSTAGE),
         )
         for _ in range(60):
             self()
@@ -189,6 +199,49 @@ def foot_lock_picture(path: Path, size: tuple[int, int] = (960, 480)) -> dict[st
     return travel
 
 
+class SceneSource:
+    """The scene as the tablet page's source: one tick, standing still (so the picture is
+    the same every time); it takes no commands."""
+
+    def __init__(self, scene: Scene) -> None:
+        from pyengine.engine.modes import BUILTIN
+
+        snap, tel = scene()
+        self.frame = (snap, dataclasses.replace(tel, modes=tuple(BUILTIN)))
+
+    def latest(self) -> tuple[TickSnapshot, Telemetry]:
+        return self.frame
+
+    def request(self, request: object) -> Reply:
+        from pyengine.engine.modes import BUILTIN
+        from pyengine.show.control import Modes
+
+        if isinstance(request, Modes):
+            return Reply(ok=True, modes=tuple(BUILTIN.values()))
+        return Reply(ok=False, error="a picture takes no commands")
+
+
+def web_picture(path: Path) -> Path:
+    """The tablet page in headless Chromium at a tablet's size, showing `Scene`."""
+    import time
+
+    from frontends.web import WebServer
+    from tests import browser
+
+    driver = browser.chrome()
+    try:
+        with WebServer(SceneSource(Scene()), 0) as server:
+            browser.viewport(driver, browser.TABLET)
+            driver.get(f"http://127.0.0.1:{server.port}/")
+            browser.wait(lambda: browser.js(driver, "window.duet && window.duet.frames > 0"))
+            time.sleep(0.3)  # a few animation frames: everything drawn
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(driver.get_screenshot_as_png())
+    finally:
+        driver.quit()
+    return path
+
+
 def make(out: Path) -> list[Path]:
     """Write every picture into ``out``; returns their paths."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -200,10 +253,15 @@ def make(out: Path) -> list[Path]:
     return [out / name for name in CAPTIONS]
 
 
+def make_all(out: Path) -> list[Path]:
+    """`make`, and the tablet page's picture (which needs Chromium)."""
+    return [*make(out), web_picture(out / WEB_PICTURE)]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "img", help="folder to write")
-    for path in make(p.parse_args().out):
+    for path in make_all(p.parse_args().out):
         print(f"wrote {path}")
 
 

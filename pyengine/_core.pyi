@@ -269,6 +269,8 @@ def global_to_local(
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
 
 DEFAULT_STAGE: tuple[float, float]
+DOWNSTAGE: list[float]
+"""Where the audience is, ``(x, z)``: +Z (stage left is +X)."""
 STAGE_SIDE_RANGE: tuple[float, float]
 START_REACH: float
 MAX_DANCERS: int

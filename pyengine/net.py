@@ -19,3 +19,15 @@ def is_loopback_host(host: str) -> bool:
         return ipaddress.ip_address(h).is_loopback
     except ValueError:
         return False
+
+
+def local_addresses() -> list[str]:
+    """This machine's IPv4 addresses, loopback first."""
+    import ifaddr
+
+    out = []
+    for adapter in ifaddr.get_adapters():
+        for ip in adapter.ips:
+            if isinstance(ip.ip, str):
+                out.append(ip.ip)
+    return sorted(set(out), key=lambda a: (not a.startswith("127."), a))

@@ -318,6 +318,9 @@ class TickSnapshot:
     """The latest gesture recognised, if any (it stays until the next one)."""
     gestures_on: bool = False
     """Gestures are read and their actions applied (`Engine.set_gestures`)."""
+    gestures_read: bool = False
+    """Gestures are read (their actions on or off): there are recordings, and the
+    performer's skeleton names a head, hands and feet."""
     dancer: str = "dancer"
     """The dancer's name: its OSC addresses, its recording, the control channel's."""
     others: tuple[TickSnapshot, ...] = ()
@@ -436,6 +439,9 @@ class Telemetry:
     natnet: NatNetStats | None
     source: str
     """Where the performer comes from: "none", "natnet HOST:PORT", "replay TAKE"."""
+    downstage: tuple[float, float]
+    """Where the audience is, a unit direction ``(x, z)`` on the floor (the core's
+    ``DOWNSTAGE``: +Z; stage left is then +X)."""
     outputs: tuple[OutputState, ...] = ()
     """The stage outputs the show sends to."""
     dancers: tuple[DancerInfo, ...] = ()

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 import pyengine
+from pyengine import _core
 from pyengine.records import Telemetry
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,6 +90,7 @@ def telemetry(**kw: object) -> Telemetry:
         "performer_parents": None,
         "natnet": None,
         "source": "none",
+        "downstage": tuple(_core.DOWNSTAGE),
     }
     base.update(kw)
     return Telemetry(**base)  # type: ignore[arg-type]

@@ -103,6 +103,28 @@ def test_the_readme_pictures_show_what_their_captions_say(tmp_path: Path) -> Non
         _shows_what_its_caption_says(path)
 
 
+def test_the_tablet_pages_picture_shows_what_its_caption_says(tmp_path: Path) -> None:
+    """Drawn by the tests' browser (skipped without one): the committed picture and a new one
+    show the dancer, the performer and the target at a tablet's size."""
+    pytest.importorskip("pygame")
+    pytest.importorskip("websockets")
+    import pygame
+
+    from tests import browser
+
+    pictures = _pictures()
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert f"![{pictures.WEB_CAPTION}](docs/img/{pictures.WEB_PICTURE})" in readme
+    committed = ROOT / "docs" / "img" / pictures.WEB_PICTURE
+    assert pygame.image.load(str(committed)).get_size() == browser.TABLET
+    _shows_what_its_caption_says(committed)
+    if browser.available() is not None:
+        pytest.skip(browser.available())
+    drawn = pictures.web_picture(tmp_path / pictures.WEB_PICTURE)
+    assert pygame.image.load(str(drawn)).get_size() == browser.TABLET
+    _shows_what_its_caption_says(drawn)
+
+
 def test_the_foot_lock_picture_shows_the_slide_and_the_lock(tmp_path: Path) -> None:
     pytest.importorskip("pygame")
     import numpy as np
@@ -155,12 +177,12 @@ def test_the_architecture_page_s_tree_is_the_tree() -> None:
     start = text.index("The tree is the same picture")
     block = text[text.index("```", start) + 3 :]
     block = block[: block.index("```")]
-    named = set(re.findall(r"[\w.]+\.(?:rs|py|pyi)\b", block))
+    named = set(re.findall(r"[\w.]+\.(?:rs|pyi|py|js|html|css)\b", block))
     sources = [
         p
         for base in ("rust/core/src", "rust/py/src", "pyengine", "frontends")
         for p in (ROOT / base).rglob("*")
-        if p.suffix in (".rs", ".py") and "default_data" not in p.parts
+        if p.suffix in (".rs", ".py", ".js", ".html", ".css") and "default_data" not in p.parts
     ]
     quiet = {"mod.rs", "__init__.py", "__main__.py", "build.rs"}
     missing = sorted(

@@ -212,6 +212,7 @@ def test_the_engine_applies_each_gestures_action() -> None:
     assert snap.gesture is not None
     assert snap.gesture.action == "pause"
     assert snap.gestures_on
+    assert snap.gestures_read
     # An action that could never work is refused when mapped; one that fails when it fires
     # (a parameter out of range for the mode danced then) is reported, never raised.
     with pytest.raises(ValueError, match="unknown mode 'no_such_mode'"):

@@ -54,6 +54,7 @@ ROOMS: dict[str, tuple[str, ...]] = {
     "frontends": (
         "pyengine.records",
         "pyengine.system",
+        "pyengine.net",
         *(
             f"pyengine.show.{m}"
             for m in ("remote", "wire", "control", "codec", "addresses", "keys")

@@ -70,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-OPTIONAL_EXTRAS = ("monitor", "stage", "view3d", "cluster")
+OPTIONAL_EXTRAS = ("monitor", "stage", "view3d", "cluster", "web")
 """The optional installs a missing module may come from (pyproject.toml lists what each
 holds; the installed metadata is read, so the two cannot disagree)."""
 

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
+from pyengine.net import local_addresses
+
 if TYPE_CHECKING:
     import argparse
     from collections.abc import Iterator
@@ -64,6 +66,7 @@ EXTRA_USES = {
     "audio": "beat tracking of a WAV file or a sound card (--clock audio, --clock live)",
     "link": "an Ableton Link session as the beat clock (--clock link)",
     "cluster": "builds on a Dask cluster (duet build --cluster, --workers)",
+    "web": "the choreographer's tablet page (duet web, duet run --web)",
 }
 """What each optional install enables (pyproject.toml says what each holds)."""
 
@@ -123,18 +126,6 @@ def check_install() -> Iterator[Check]:
         else:
             have = ", ".join(f"{d} {installed(d)}" for d in dists)
             yield Check("extras", "OK", f"{extra}: {have}: {uses}")
-
-
-def local_addresses() -> list[str]:
-    """This machine's IPv4 addresses, loopback first."""
-    import ifaddr
-
-    out = []
-    for adapter in ifaddr.get_adapters():
-        for ip in adapter.ips:
-            if isinstance(ip.ip, str):
-                out.append(ip.ip)
-    return sorted(set(out), key=lambda a: (not a.startswith("127."), a))
 
 
 def route_to(host: str, port: int) -> str | None:

@@ -3,11 +3,14 @@ the frontends that watch it."""
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from frontends import PICTURE_SIZE, WINDOW_SIZE
+from frontends.web import DEFAULT_RATE as DEFAULT_WEB_RATE
+from frontends.web import MAX_RATE as MAX_WEB_RATE
 from pyengine._core import (
     DEFAULT_STAGE,
     FOOT_LOCK_MODES,
@@ -24,17 +27,18 @@ from pyengine.natnet.protocol import (
     OUTPUT_DATA_PORT,
     OUTPUT_MULTICAST_GROUP,
 )
-from pyengine.show.addresses import DEFAULT_PUBLISH
+from pyengine.show.addresses import DEFAULT_PUBLISH, DEFAULT_WEB_PORT
 
 if TYPE_CHECKING:
     import argparse
     from collections.abc import Callable
 
+    from frontends.web import Source, WebServer
     from pyengine.records import Telemetry, TickSnapshot
     from pyengine.show.control import Request
     from pyengine.show.remote import RemoteEngine
     from pyengine.show.server import Show
-    from pyengine.show.settings import ShowSettings
+    from pyengine.show.settings import ShowSettings, WebSettings
 
 SIZE_HELP = (
     f"window or picture size (default {WINDOW_SIZE[0]}x{WINDOW_SIZE[1]}, a picture "
@@ -72,11 +76,30 @@ def resolve_settings(args: argparse.Namespace, demo: bool = False) -> ShowSettin
     return resolve(cfg, {k: getattr(args, k, None) for k in OPTIONS}, demo=demo)
 
 
-def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, str | None]:
+def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, ShowSettings]:
     from pyengine.show.settings import open_show
 
     settings = resolve_settings(args, demo)
-    return open_show(settings, progress=not args.quiet), settings.publish
+    return open_show(settings, progress=not args.quiet), settings
+
+
+def _web_server(source: Source, web: WebSettings) -> WebServer:
+    """The tablet page over ``source``, listening (its links printed); beyond loopback with
+    the setup's token or the one kept in the cache folder."""
+    import websockets  # noqa: F401  (missing, the command says to install duet[web])
+
+    from frontends.web import DEFAULT_RATE, WebServer, keep_token, print_links
+    from pyengine.net import is_loopback_host
+    from pyengine.paths import cache_dir
+
+    token = web.token
+    if token is None and not is_loopback_host(web.host):
+        token = keep_token(cache_dir())
+    server = WebServer(
+        source, f"[{web.host}]:{web.port}", rate=web.rate or DEFAULT_RATE, token=token
+    ).start()
+    print_links(server, sys.stderr)
+    return server
 
 
 def _serve(show: Show, args: argparse.Namespace, connection: str | None) -> int:
@@ -199,18 +222,24 @@ def _cmd_run(args: argparse.Namespace, demo: bool = False) -> int:
         json.dump(to_plain(resolve_settings(args, demo)), sys.stdout, indent=2)
         print()
         return 0
-    show, publish = _show(args, demo=demo)
-    with show:
+    show, settings = _show(args, demo=demo)
+    publish = settings.publish
+    with show, contextlib.ExitStack() as stack:
+        where = []  # what the monitor's header says the show is reached by
         if publish is not None:
             print(
                 f"publishing on {publish}, control on {show.control_address}",
                 file=sys.stderr,
                 flush=True,
             )
+            where.append("-> " + publish.removeprefix("tcp://"))
+        if settings.web is not None:
+            from frontends.web import ShowSource
+
+            page = stack.enter_context(_web_server(ShowSource(show), settings.web))
+            where.append("page " + page.links()[0])
         recorders = dict(show.recorders)
-        code = _serve(
-            show, args, None if publish is None else "-> " + publish.removeprefix("tcp://")
-        )
+        code = _serve(show, args, "  ".join(where) or None)
         for name, rec in recorders.items():
             print(f"recorded {rec.frames} frames of {name} to {rec.path}", file=sys.stderr)
         if show.record_error is not None:
@@ -244,6 +273,28 @@ def _link(remote: RemoteEngine) -> str:
     if remote.last_received is not None and time.monotonic() - remote.last_received > 1.0:
         label += f" (no data for {time.monotonic() - remote.last_received:.0f} s)"
     return label
+
+
+def _cmd_web(args: argparse.Namespace) -> int:
+    """The tablet page for a show already running elsewhere (or in another process)."""
+    import time
+
+    from frontends.web import RemoteSource
+    from pyengine.show.addresses import web_address
+    from pyengine.show.settings import WebSettings
+
+    host, port = web_address(args.listen)
+    with (
+        _attach(args) as remote,
+        _web_server(RemoteSource(remote), WebSettings(host, port, args.rate)),
+    ):
+        end = None if args.seconds is None else time.monotonic() + args.seconds
+        try:
+            while end is None or time.monotonic() < end:
+                time.sleep(0.1)
+        except KeyboardInterrupt:
+            return 130
+    return 0
 
 
 def _cmd_monitor(args: argparse.Namespace) -> int:
@@ -401,6 +452,18 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         "options) as JSON, and stop",
     )
     p.add_argument("--size", type=size, help=SIZE_HELP)
+    p.add_argument(
+        "--web",
+        metavar="[HOST:]PORT",
+        help=f"serve the tablet page on this port (loopback unless a host is given, e.g. "
+        f"0.0.0.0:{DEFAULT_WEB_PORT}; beyond loopback the page needs the link it prints)",
+    )
+    p.add_argument(
+        "--web-rate",
+        type=int_in(1, MAX_WEB_RATE),
+        metavar="HZ",
+        help=f"frames a second a page gets unless it asks (default {DEFAULT_WEB_RATE})",
+    )
     p.add_argument("--publish", help="publish snapshots on this ZeroMQ address")
     p.add_argument("--no-publish", action="store_true", help="do not publish")
     p.add_argument(
@@ -478,6 +541,30 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         v.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the engine")
         v.add_argument("--keys", type=Path, metavar="DIR", help=KEYS_HELP)
         v.set_defaults(func=_cmd_view)
+    web = sub.add_parser(
+        "web",
+        help="the choreographer's tablet page for a running engine",
+        description="Serve the tablet page (the stage from above, steered by touch) for an "
+        "engine published by duet run, speaking to it as any remote frontend does.",
+    )
+    web.add_argument("--connect", default=CONNECT, metavar="HOST:PORT", help="engine to steer")
+    web.add_argument(
+        "--listen",
+        default=str(DEFAULT_WEB_PORT),
+        metavar="[HOST:]PORT",
+        help="where the page is served (default %(default)s on loopback; beyond loopback "
+        "the page needs the link it prints)",
+    )
+    web.add_argument(
+        "--rate",
+        type=int_in(1, MAX_WEB_RATE),
+        metavar="HZ",
+        help=f"frames a second a page gets unless it asks (default {DEFAULT_WEB_RATE})",
+    )
+    web.add_argument("--seconds", type=float, help="stop after this long")
+    web.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the engine")
+    web.add_argument("--keys", type=Path, metavar="DIR", help=KEYS_HELP)
+    web.set_defaults(func=_cmd_web)
     keys = sub.add_parser(
         "keys",
         help="make CURVE keys for an engine reachable beyond loopback",

@@ -184,6 +184,17 @@ class Paced:
     def __init__(self) -> None:
         self._subscribers: list[Subscription] = []
         self._idle: list[Subscription] = []
+        self.waker: threading.Event | None = None
+        """Set, it ends `run`'s wait for the next tick at once (a request came in: it is
+        answered now, not at the next tick); None, `run` just sleeps."""
+
+    def _nap(self, seconds: float) -> None:
+        """Wait up to ``seconds`` for the next tick, or until the waker is set."""
+        if self.waker is None:
+            time.sleep(seconds)
+        else:
+            self.waker.wait(seconds)
+            self.waker.clear()
 
     def subscribe(self, callback: Callable[[TickSnapshot], object]) -> Subscription:
         """Call ``callback(snapshot)`` after every tick; returns a handle to unsubscribe.
@@ -279,7 +290,7 @@ class Paced:
             if self._is_paused():
                 # Time stands still: no debt builds up, the loop keeps polling (and the
                 # performer's gestures keep being read, on a clock that goes on).
-                time.sleep(0.005)
+                self._nap(0.005)
                 now = time.perf_counter_ns()
                 self.paused_for((now - last) / 1e9)
                 last = now
@@ -305,7 +316,7 @@ class Paced:
             acc -= due * dt_ns
             self.alpha = acc / dt_ns
             if due == 0:
-                time.sleep(max(0.0, (dt_ns - acc) / 1e9 * 0.9))
+                self._nap(max(0.0, (dt_ns - acc) / 1e9 * 0.9))
         return self.snapshot
 
 
@@ -918,6 +929,7 @@ class Engine(Paced):
             style=None if style is None else RecognisedStyle(*style),
             gesture=self._gesture,
             gestures_on=self._sim.reads_gestures and self.gesture_actions_on,
+            gestures_read=self._sim.reads_gestures,
             dancer=self.name,
         )
 

@@ -22,3 +22,20 @@ def control_address(publish: str) -> str:
 def tcp_address(text: str) -> str:
     """``HOST:PORT`` or a ZeroMQ address, as a ZeroMQ address."""
     return text if "://" in text else f"tcp://{text}"
+
+
+DEFAULT_WEB_PORT = 8765
+"""The tablet page's port unless told (``--web``, ``[web] address``)."""
+
+
+def web_address(text: str | int) -> tuple[str, int]:
+    """``[HOST:]PORT`` (IPv6 in brackets) as ``(host, port)``; the host is loopback unless
+    given. ValueError says what is wrong."""
+    raw = str(text).strip()
+    host, sep, port = raw.rpartition(":")
+    if not sep:
+        host, port = LOOPBACK, raw
+    host = host.strip("[]") or LOOPBACK
+    if not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ValueError(f"web address {raw!r}: expected [HOST:]PORT with a port 0 to 65535")
+    return host, int(port)

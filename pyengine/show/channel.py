@@ -27,6 +27,8 @@ from pyengine import system
 from pyengine.show.control import ControlError, Reply, Request, decode_request, encode_reply
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from pyengine.show.keys import ServerKeys
 
 MAX_WIRE_BYTES = 1 << 20
@@ -74,10 +76,14 @@ class ControlChannel:
         ctx: zmq.Context[zmq.Socket[bytes]],
         address: str,
         keys: ServerKeys | None = None,
+        wake: Callable[[], object] | None = None,
     ) -> None:
+        """``wake()`` is called on the channel's thread when a request is queued (the show's
+        loop then answers it at once)."""
         from pyengine.show.keys import secure_server
 
         self.address = address
+        self._wake = wake
         self.refused = 0
         """Requests answered with an error before reaching the engine (bad, too big, busy)."""
         self._pending: collections.deque[tuple[list[bytes], Request]] = collections.deque()
@@ -151,6 +157,8 @@ class ControlChannel:
             self._refuse(route, f"the show is busy: {MAX_PENDING} requests are waiting")
             return
         self._pending.append((route, request))
+        if self._wake is not None:
+            self._wake()
 
     def _refuse(self, route: list[bytes], error: str) -> None:
         self.refused += 1

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import types
 import typing
 from collections.abc import Mapping
@@ -295,6 +296,19 @@ def unpack(data: bytes, *, max_bytes: int | None = None, max_items: int | None =
         plain = msgpack.unpackb(data, raw=False)
     except (msgpack.UnpackException, ValueError, TypeError) as e:
         raise CodecError(f"not msgpack: {e}") from None
+    _check_shape(plain, max_items)
+    return plain
+
+
+def unpack_json(text: str, *, max_bytes: int, max_items: int) -> Any:
+    """JSON text (a web page's message) as plain data, bounded as `unpack` bounds msgpack."""
+    size = len(text.encode("utf-8", "surrogatepass"))
+    if size > max_bytes:
+        raise CodecError(f"a message of {size} bytes; at most {max_bytes} are read")
+    try:
+        plain = json.loads(text)
+    except (ValueError, RecursionError) as e:  # the parser recurses on nesting
+        raise CodecError(f"not JSON: {str(e)[:80]}") from None
     _check_shape(plain, max_items)
     return plain
 

@@ -61,6 +61,11 @@ psn_interface = "10.0.0.20"   # the card it is sent from (default: --interface, 
 [outputs.vmc_bones]          # joint = humanoid bone, where the names do not tell ("" leaves out)
 Pelvis = "Hips"
 
+[web]                        # the choreographer's tablet page (duet[web])
+address = "0.0.0.0:8765"     # [HOST:]PORT; beyond loopback the page needs the show's token
+rate = 30                    # frames a second a page gets unless it asks (?rate=60)
+token = "..."                # default: one kept in the cache folder (web.token)
+
 [publish]
 address = "tcp://127.0.0.1:5570"
 control = "tcp://127.0.0.1:5571"   # default: the next port
@@ -111,6 +116,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
         "dancers": int,
     },
     "publish": {"address": str, "control": str, "keys": str},
+    "web": {"address": (str, int), "rate": int, "token": str},
     "gestures": {"recordings": str, "refractory": (int, float), "actions": dict},
     "outputs": {
         "osc": list,
@@ -146,6 +152,7 @@ class Config:
     engine: dict[str, Any] = field(default_factory=dict)
     modes: dict[str, dict[str, Any]] = field(default_factory=dict)
     publish: dict[str, Any] = field(default_factory=dict)
+    web: dict[str, Any] = field(default_factory=dict)
     gestures: dict[str, Any] = field(default_factory=dict)
     outputs: dict[str, Any] = field(default_factory=dict)
     dancers: list[dict[str, Any]] = field(default_factory=list)

@@ -12,7 +12,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from pyengine.show.codec import CodecError, encode, from_plain, pack, to_plain, unpack
+from pyengine.records import ModeSpec
+from pyengine.show.codec import (
+    CodecError,
+    encode,
+    from_plain,
+    pack,
+    to_plain,
+    unpack,
+    unpack_json,
+)
 
 MAX_REQUEST_BYTES = 64 * 1024
 """The largest request the show reads: a mode with its parameters is a few hundred bytes."""
@@ -77,13 +86,21 @@ class GesturesOn:
 
 
 @dataclass(frozen=True)
+class Modes:
+    """Ask for every mode the engine can switch to, with its parameters (the core's table
+    for the built-ins; a plugin's come without); changes nothing."""
+
+
+@dataclass(frozen=True)
 class Status:
     """Ask for the state of ``dancer`` (the first for None); changes nothing."""
 
     dancer: str | None = None
 
 
-Request = SetMode | SetTarget | Pause | Resume | Tap | Cue | MapGesture | GesturesOn | Status
+Request = (
+    SetMode | SetTarget | Pause | Resume | Tap | Cue | MapGesture | GesturesOn | Status | Modes
+)
 
 COMMANDS: dict[str, type[Request]] = {
     "mode": SetMode,
@@ -95,6 +112,7 @@ COMMANDS: dict[str, type[Request]] = {
     "gesture": MapGesture,
     "gestures": GesturesOn,
     "status": Status,
+    "modes": Modes,
 }
 _NAMES = {cls: name for name, cls in COMMANDS.items()}
 
@@ -115,6 +133,8 @@ class Reply:
     """The dancer the reply's mode and target are of."""
     dancers: tuple[str, ...] = ()
     """Every dancer's name, in order."""
+    modes: tuple[ModeSpec, ...] = ()
+    """Every mode with its parameters, in answer to `Modes`."""
 
 
 class ControlError(ValueError):
@@ -152,6 +172,21 @@ def decode_request(data: bytes) -> Request:
         )
     except CodecError as e:
         raise ControlError(str(e)) from None
+
+
+def decode_request_json(text: str) -> tuple[Any, Request | ControlError]:
+    """A request from a web page (JSON: the same map as on the wire, with an optional
+    ``"id"`` that its reply echoes): the id, and the request or the error that names what is
+    wrong with it (an unreadable message has no id)."""
+    try:
+        data = unpack_json(text, max_bytes=MAX_REQUEST_BYTES, max_items=MAX_REQUEST_ITEMS)
+    except CodecError as e:
+        return None, ControlError(str(e))
+    ident = data.pop("id", None) if isinstance(data, dict) else None
+    try:
+        return ident, request_from_plain(data)
+    except ControlError as e:
+        return ident, e
 
 
 def encode_reply(reply: Reply) -> bytes:

@@ -23,14 +23,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 import zmq
 
-from pyengine._core import BvhWriter, global_to_local
-from pyengine.records import OutputState, Telemetry
+from pyengine._core import DOWNSTAGE, BvhWriter, global_to_local
+from pyengine.records import ModeSpec, OutputState, Telemetry
 from pyengine.show.addresses import control_address
 from pyengine.show.channel import PER_TICK, ControlChannel, harden, raise_fd_limit
 from pyengine.show.control import (
     Cue,
     GesturesOn,
     MapGesture,
+    Modes,
     Pause,
     Reply,
     Request,
@@ -45,7 +46,7 @@ from pyengine.show.outputs import Rate
 from pyengine.show.wire import encode
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Callable, Sequence
 
     from zmq.auth.thread import ThreadAuthenticator
 
@@ -95,6 +96,9 @@ class Show:
         """The stage outputs every tick is sent to (`pyengine.show.outputs`)."""
         self.ensemble = engine if isinstance(engine, Ensemble) else Ensemble([engine])
         """Every dancer of the show (one, for a single engine)."""
+        # A request wakes the loop: it is answered between ticks at once, not a tick later.
+        self._waker = threading.Event()
+        self.ensemble.waker = self._waker
         self.engine = self.ensemble.lead
         """The first dancer."""
         self.client, self.server, self.source = client, server, source
@@ -132,7 +136,9 @@ class Show:
                 # The port bound, where the address asked for any (":0").
                 self.publish_address = self._pub.getsockopt_string(zmq.LAST_ENDPOINT)
                 what = control
-                self._control = ControlChannel(self._ctx, control, server_keys)
+                self._control = ControlChannel(
+                    self._ctx, control, server_keys, wake=self._waker.set
+                )
                 self.control_address = self._control.address
             except zmq.ZMQError as e:
                 self.close()
@@ -141,15 +147,20 @@ class Show:
         ref = graph.clip_motion(0)
         self.parents = tuple(int(p) for p in ref.parents)
         self.carrier = list(graph.joint_names).index(graph.carrier)
-        from pyengine.engine.modes import available_modes
+        from pyengine.engine.modes import BUILTIN, available_modes
 
         # Plugins register when imported, before a show starts: the list is read once.
         self._modes = tuple(available_modes())
+        self._mode_specs = tuple(
+            BUILTIN.get(name) or ModeSpec(name, doc, ()) for name, doc in available_modes().items()
+        )
         self._rate = Rate()
         self._lock = threading.Lock()
         self._latest: tuple[TickSnapshot, Telemetry] | None = None
         self._stop = threading.Event()
-        self._requests: collections.deque[Request] = collections.deque()
+        self._requests: collections.deque[tuple[Request, Callable[[Reply], object] | None]] = (
+            collections.deque()
+        )
         self._last_paused_send = 0.0
         self._shown_paused = False
         self._budget = (-1, PER_TICK)
@@ -192,6 +203,7 @@ class Show:
             parents=self.parents,
             performer_parents=perf_parents,
             carrier=self.carrier,
+            downstage=(DOWNSTAGE[0], DOWNSTAGE[1]),
             natnet=None if self.client is None else self.client.stats(),
             source=self.source,
             outputs=tuple(self._output_state(i) for i in range(len(self.outputs))),
@@ -269,10 +281,12 @@ class Show:
         except zmq.Again:
             self.dropped += 1  # a subscriber fell behind: it loses this one, we go on
 
-    def submit(self, request: Request) -> None:
+    def submit(self, request: Request, answer: Callable[[Reply], object] | None = None) -> None:
         """Queue a control request from another thread (an in-process frontend); the engine's
-        loop applies it between ticks, exactly as one from the network."""
-        self._requests.append(request)
+        loop applies it between ticks, exactly as one from the network, and calls
+        ``answer(reply)`` on its own thread (so ``answer`` must not block)."""
+        self._requests.append((request, answer))
+        self._waker.set()
 
     def _poll(self) -> bool:
         """Between ticks: answer control requests, at most `PER_TICK` between two ticks (the
@@ -283,9 +297,15 @@ class Show:
         left = self._budget[1]
         handled = 0
         for _ in range(min(left, len(self._requests))):
-            reply = self.handle(self._requests.popleft())
+            request, answer = self._requests.popleft()
+            reply = self.handle(request)
             handled += 1
-            if not reply.ok:
+            if answer is not None:
+                try:
+                    answer(reply)
+                except Exception as e:  # a frontend's callback must not take the show
+                    self.ensemble.warn(f"a frontend's answer failed: {e!r}")
+            elif not reply.ok:
                 self.ensemble.warn(f"control request failed: {reply.error}")
         if self._control is not None:
             for route, request in self._control.take(left - handled):
@@ -336,6 +356,8 @@ class Show:
                     e.gesture_actions_on = on
                 case Status(dancer):
                     about = e.addressed(dancer)[0]
+                case Modes():
+                    pass
         except (ValueError, TypeError) as err:
             return Reply(ok=False, error=f"{type(err).__name__}: {err}")
         return Reply(
@@ -346,6 +368,7 @@ class Show:
             target=about.target,
             dancer=about.name,
             dancers=tuple(d.name for d in e.dancers),
+            modes=self._mode_specs if isinstance(request, Modes) else (),
         )
 
     # -- running ----------------------------------------------------------------------------

@@ -58,6 +58,8 @@ OPTIONS = (
     "gestures",
     "gesture",
     "gesture_refractory",
+    "web",
+    "web_rate",
 )
 """The options `resolve` reads, named as ``duet run``'s (``--natnet-out`` is ``natnet_out``;
 ``plugin_budget`` in milliseconds, as on the command line)."""
@@ -123,6 +125,18 @@ class GestureSettings:
 
 
 @dataclass(frozen=True)
+class WebSettings:
+    """The choreographer's tablet page (`frontends.web`)."""
+
+    host: str
+    port: int
+    rate: int | None = None
+    """Frames a second a page gets unless it asks (None: the page server's default)."""
+    token: str | None = None
+    """The access token beyond loopback (None: the one kept in the cache folder)."""
+
+
+@dataclass(frozen=True)
 class ShowSettings:
     """Everything a show is made from."""
 
@@ -147,6 +161,8 @@ class ShowSettings:
     record: Path | None = None
     outputs: OutputSettings = field(default_factory=OutputSettings)
     gestures: GestureSettings | None = None
+    web: WebSettings | None = None
+    """The tablet page, when asked for."""
 
 
 def _beside(cfg: Config, value: object) -> Path:
@@ -246,7 +262,19 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
             ),
         ),
         gestures=_gestures(cfg, options),
+        web=_web(cfg, options),
     )
+
+
+def _web(cfg: Config, options: Mapping[str, Any]) -> WebSettings | None:
+    from pyengine.show.addresses import web_address
+
+    address = _first(options.get("web"), cfg.web.get("address"))
+    if address is None:
+        return None
+    host, port = web_address(address)
+    rate = _first(options.get("web_rate"), cfg.web.get("rate"))
+    return WebSettings(host, port, None if rate is None else int(rate), cfg.web.get("token"))
 
 
 def _dancers(

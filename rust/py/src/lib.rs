@@ -70,6 +70,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::builtin_modes, m)?)?;
     m.add_function(wrap_pyfunction!(sim::check_mode, m)?)?;
     m.add("DEFAULT_STAGE", sim::default_stage())?;
+    m.add("DOWNSTAGE", duet_core::sim::Stage::DOWNSTAGE)?;
     m.add("STAGE_SIDE_RANGE", duet_core::sim::Stage::SIDE_RANGE)?;
     m.add("START_REACH", duet_core::sim::Stage::START_REACH)?;
     m.add("MAX_DANCERS", duet_core::sim::MAX_DANCERS)?;

@@ -59,6 +59,11 @@ impl Default for Stage {
 }
 
 impl Stage {
+    /// Where the audience is, a unit direction `(x, z)` on the floor: downstage is +Z. Facing
+    /// the house (+Z, Y up, right-handed), a dancer's left is +X: stage left is +X, stage
+    /// right -X. Every view marks the stage from this one fact.
+    pub const DOWNSTAGE: [f64; 2] = [0.0, 1.0];
+
     /// The sides a stage may have, meters: a rehearsal room's corner to an arena. Outside it
     /// a number is a typo (or an attack): no view could draw it, no walk could cross it.
     pub const SIDE_RANGE: (f64, f64) = (0.5, 500.0);
