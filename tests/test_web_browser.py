@@ -313,3 +313,47 @@ def test_every_control_is_a_finger_wide_and_the_page_fits(
     canvas = js(driver, "document.getElementById('stage').getBoundingClientRect().height")
     assert canvas > 0.35 * size[1]  # the stage keeps a good part of the screen
     assert js(driver, "window.duet.frames") > 0
+
+
+def test_in_an_ensemble_commands_go_to_the_dancer_chosen_or_all(
+    driver: Any, graph: pyengine.MotionGraph
+) -> None:
+    from pyengine.engine.ensemble import Ensemble
+
+    ens = Ensemble.create(graph, 3, seed=1, stage=STAGE)
+    ens.set_mode("avoid")
+    show = Show(ens)
+    runner = threading.Thread(target=show.run, daemon=True)
+    runner.start()
+    web = WebServer(ShowSource(show), 0).start()
+    try:
+        opened(driver, f"http://127.0.0.1:{web.port}/")
+        names = [d.name for d in ens.dancers]
+        row = driver.find_element("id", "dancers")
+        assert row.is_displayed()
+        assert [b.text for b in row.find_elements("tag name", "button")] == ["All", *names]
+        modes = {d.name: d for d in ens.engines}
+
+        def mode_of(name: str) -> str:
+            return modes[name].mode
+
+        driver.find_element("css selector", f'button[data-dancer="{names[1]}"]').click()
+        driver.find_element("css selector", 'button[data-mode="seek"]').click()
+        wait(lambda: mode_of(names[1]) == "seek", message="the second dancer in seek")
+        assert [mode_of(n) for n in names] == ["avoid", "seek", "avoid"]
+        # A finger's target goes to that dancer only.
+        plan = Plan(picture(driver))
+        tap(driver, *plan.screen(3.0, 1.5))
+        wait(lambda: modes[names[1]].target is not None, message="its target")
+        assert modes[names[1]].target == pytest.approx((3.0, 1.5), abs=0.08)
+        assert modes[names[0]].target is None
+        assert modes[names[2]].target is None
+        # All: every dancer.
+        driver.find_element("css selector", 'button[data-dancer=""]').click()
+        driver.find_element("css selector", 'button[data-mode="random"]').click()
+        wait(lambda: all(mode_of(n) == "random" for n in names), message="all in random")
+    finally:
+        web.stop()
+        show.stop()
+        runner.join(10)
+        show.close()
