@@ -21,7 +21,7 @@ import warnings
 from typing import TYPE_CHECKING, NoReturn, TextIO
 
 from pyengine._core import BvhError, GraphFileError
-from pyengine.cli import doctor, gesture, library, modes, natnet, show
+from pyengine.cli import doctor, gesture, library, modes, natnet, replay, show
 from pyengine.library.database import DatabaseError
 
 if TYPE_CHECKING:
@@ -65,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="duet", description="Duet: a virtual dance partner for live performance.")
     p.add_argument("--version", action="version", version=f"duet {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for part in (library, natnet, show, gesture, modes, doctor):
+    for part in (library, natnet, show, replay, gesture, modes, doctor):
         part.add_commands(sub)
     return p
 

@@ -242,6 +242,15 @@ def _cmd_run(args: argparse.Namespace, demo: bool = False) -> int:
         code = _serve(show, args, "  ".join(where) or None)
         for name, rec in recorders.items():
             print(f"recorded {rec.frames} frames of {name} to {rec.path}", file=sys.stderr)
+        if show.log is not None:
+            show.log.close()  # whole on disk before it is reported (closing again is nothing)
+            print(
+                f"logged {show.log.tick} ticks to {show.log.path} ({show.log.size} bytes)",
+                file=sys.stderr,
+            )
+        if show.log_error is not None:
+            print(f"duet: error: {show.log_error}", file=sys.stderr)
+            code = code or 1
         if show.record_error is not None:
             # The show went on; the exit code still says the recording is short.
             print(f"duet: error: {show.record_error}", file=sys.stderr)
@@ -436,6 +445,12 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
     )
     p.add_argument("--seconds", type=float, help="stop after this many seconds of show")
     p.add_argument("--record", type=Path, help="record the virtual dancer to this BVH file")
+    p.add_argument(
+        "--log",
+        type=Path,
+        metavar="FILE",
+        help="log every input and tick of the show to this new file, for duet replay",
+    )
     p.add_argument(
         "--frontend",
         choices=["monitor", "stage", "view3d", "none"],

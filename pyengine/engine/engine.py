@@ -184,6 +184,7 @@ class Paced:
     def __init__(self) -> None:
         self._subscribers: list[Subscription] = []
         self._idle: list[Subscription] = []
+        self._pauses: list[Callable[[float], object]] = []
         self.waker: threading.Event | None = None
         """Set, it ends `run`'s wait for the next tick at once (a request came in: it is
         answered now, not at the next tick); None, `run` just sleeps."""
@@ -211,6 +212,12 @@ class Paced:
         sub = Subscription(self, callback)
         self._idle.append(sub)
         return sub
+
+    def observe_pauses(self, callback: Callable[[float], object]) -> None:
+        """Call ``callback(seconds)`` whenever `run` lets ``seconds`` go by paused, before
+        the paused sources are (a show log: the time paused is an input of the gestures'
+        clock)."""
+        self._pauses.append(callback)
 
     def _drop(self, sub: Subscription) -> None:
         self._subscribers = [s for s in self._subscribers if s is not sub]
@@ -292,7 +299,10 @@ class Paced:
                 # performer's gestures keep being read, on a clock that goes on).
                 self._nap(0.005)
                 now = time.perf_counter_ns()
-                self.paused_for((now - last) / 1e9)
+                seconds = (now - last) / 1e9
+                for observe in self._pauses:
+                    observe(seconds)
+                self.paused_for(seconds)
                 last = now
                 acc = 0
                 continue

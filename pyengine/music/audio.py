@@ -510,6 +510,8 @@ class LiveAudioClock(BeatClock):
     time maps to the engine's by the least delay seen between a block's end and its
     reading (the sound card's and the computer's clocks drift apart slowly)."""
 
+    replayable = False  # it listens to the world: a show log keeps its readings
+
     name = "live"
 
     def __init__(

@@ -62,6 +62,10 @@ class BeatClock(ABC):
     """A source of tempo and phase on the engine's clock."""
 
     name: str
+    replayable = True
+    """Its readings follow from the engine's calls alone (fixed, taps, the performer, a
+    file): a replay of the show's inputs reads the same. A clock that listens to the world
+    (a sound card, a Link session) is not, and a show log keeps its readings."""
 
     @abstractmethod
     def read(self, t: float) -> ClockState | None:
@@ -258,6 +262,8 @@ class LinkClock(BeatClock):
     """Ableton Link (the ``aalink`` package): the tempo and phase of a Link session on the
     network (DJ software, a DAW), the measure as Link's quantum. Alone in its session the
     clock is not confident (the dancer keeps the recorded tempo) until a peer joins."""
+
+    replayable = False  # it listens to the world: a show log keeps its readings
 
     name = "link"
 

@@ -19,7 +19,7 @@ import threading
 import time
 import warnings
 from concurrent.futures import Future
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from pyengine.natnet.protocol import (
     DEFAULT_COMMAND_PORT,
@@ -57,6 +57,9 @@ from pyengine.system import multicast_receiver
 
 if TYPE_CHECKING:
     from collections.abc import Callable
+
+    import numpy as np
+    import numpy.typing as npt
 
     from pyengine.engine.engine import Engine
     from pyengine.engine.engine import Subscription as EngineSubscription
@@ -700,13 +703,35 @@ def _kept(f: FrameOfData) -> FrameOfData:
     return f._replace(skeletons=tuple(SkeletonData(s.id, s.bones.copy()) for s in f.skeletons))
 
 
-def follow(engine: Engine | Ensemble, client: NatNetClient) -> EngineSubscription:
+def skipped_note(frame_number: int, error: Exception) -> str:
+    """The note of a performer frame the engine refused (a replay gives the same)."""
+    return f"performer frame {frame_number} skipped: {error}"
+
+
+class FollowObserver(Protocol):
+    """Told each input `follow` gives the engine, just before it does (a show log)."""
+
+    def body(self, names: tuple[str, ...], rest: npt.NDArray[np.float32]) -> None: ...
+
+    def frame(
+        self,
+        frame_number: int,
+        position: tuple[float, float],
+        velocity: tuple[float, float],
+        pose: npt.NDArray[np.float32],
+    ) -> None: ...
+
+
+def follow(
+    engine: Engine | Ensemble, client: NatNetClient, observer: FollowObserver | None = None
+) -> EngineSubscription:
     """Make ``client``'s performer the ``engine``'s: after each engine tick a newer pose, if
     one came, becomes the performer (position, velocity from the stream's timestamps, whole
     pose). No new frame means no update, so the engine's stale-performer rule sees a stream
     that stopped. While the engine is paused its poses still come (so a gesture can resume
     it). A frame the engine refuses is skipped with a note, never unsubscribing.
-    Returns the engine subscription (unsubscribe to stop following)."""
+    ``observer`` is told each input first. Returns the engine subscription (unsubscribe to
+    stop following)."""
     last: list[int | None] = [None]
     body: list[object] = [None]
 
@@ -719,14 +744,18 @@ def follow(engine: Engine | Ensemble, client: NatNetClient) -> EngineSubscriptio
         if sk is not None and sk is not body[0] and sk.names == pose.names:
             # A new skeleton (the first, or after a Motive restart): its qualities' body.
             body[0] = sk
-            engine.set_performer_body(sk.names, sk.rest_positions())
+            rest = sk.rest_positions()
+            if observer is not None:
+                observer.body(sk.names, rest)
+            engine.set_performer_body(sk.names, rest)
+        position = (pose.root[0], pose.root[2])
+        if observer is not None:
+            observer.frame(pose.frame_number, position, pose.velocity, pose.positions)
         try:
-            engine.set_performer(
-                position=(pose.root[0], pose.root[2]), velocity=pose.velocity, pose=pose.positions
-            )
+            engine.set_performer(position=position, velocity=pose.velocity, pose=pose.positions)
         except ValueError as e:
             # The client refuses non-finite frames; whatever else the engine refuses skips
             # this frame only: following must outlive any one frame.
-            engine.warn(f"performer frame {pose.frame_number} skipped: {e}")
+            engine.warn(skipped_note(pose.frame_number, e))
 
     return engine.subscribe(feed).link(engine.while_paused(lambda: feed(None)))

@@ -202,7 +202,7 @@ def from_plain(data: Any, hint: Any, path: str = "value") -> Any:
     if hint is Any:
         return _any(data)
     if isinstance(hint, type) and dataclasses.is_dataclass(hint):
-        if not isinstance(data, dict):
+        if not isinstance(data, Mapping):
             raise _fail(path, f"a {hint.__name__} map", data)
         fields = {}
         for name, h in _hints(hint):
@@ -212,7 +212,7 @@ def from_plain(data: Any, hint: Any, path: str = "value") -> Any:
                 raise CodecError(f"{path}.{name}: missing")
         return hint(**fields)
     if hint is np.ndarray or origin is np.ndarray:
-        if not (isinstance(data, list) and len(data) == 2 and isinstance(data[1], bytes)):
+        if not (isinstance(data, (list, tuple)) and len(data) == 2 and isinstance(data[1], bytes)):
             raise _fail(path, "[shape, bytes]", data)
         dtype = _array_dtype(hint).newbyteorder("<")
         try:
@@ -224,7 +224,7 @@ def from_plain(data: Any, hint: Any, path: str = "value") -> Any:
         return out
     if origin is tuple:
         args = typing.get_args(hint)
-        if not isinstance(data, list):
+        if not isinstance(data, (list, tuple)):  # a tuple: free-form data read back
             raise _fail(path, "an array", data)
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(from_plain(v, args[0], f"{path}[{i}]") for i, v in enumerate(data))
@@ -237,7 +237,7 @@ def from_plain(data: Any, hint: Any, path: str = "value") -> Any:
     if origin in (Mapping, dict) or hint in (Mapping, dict):
         args = typing.get_args(hint)
         vh = args[1] if len(args) == 2 else Any
-        if not isinstance(data, dict):
+        if not isinstance(data, Mapping):
             raise _fail(path, "a map", data)
         return types.MappingProxyType(
             {str(k): from_plain(v, vh, f"{path}[{k!r}]") for k, v in data.items()}
@@ -262,6 +262,10 @@ def from_plain(data: Any, hint: Any, path: str = "value") -> Any:
         if not isinstance(data, str):
             raise _fail(path, "a path", data)
         return Path(data)
+    if hint is bytes:
+        if not isinstance(data, bytes):
+            raise _fail(path, "bytes", data)
+        return data
     raise CodecError(f"{path}: no codec for {hint!r}")
 
 

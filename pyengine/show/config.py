@@ -66,6 +66,9 @@ address = "0.0.0.0:8765"     # [HOST:]PORT; beyond loopback the page needs the s
 rate = 30                    # frames a second a page gets unless it asks (?rate=60)
 token = "..."                # default: one kept in the cache folder (web.token)
 
+[log]
+file = "rehearsal.duetlog"   # the show log: every input, for duet replay (never overwritten)
+
 [publish]
 address = "tcp://127.0.0.1:5570"
 control = "tcp://127.0.0.1:5571"   # default: the next port
@@ -117,6 +120,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     },
     "publish": {"address": str, "control": str, "keys": str},
     "web": {"address": (str, int), "rate": int, "token": str},
+    "log": {"file": str},
     "gestures": {"recordings": str, "refractory": (int, float), "actions": dict},
     "outputs": {
         "osc": list,
@@ -153,6 +157,7 @@ class Config:
     modes: dict[str, dict[str, Any]] = field(default_factory=dict)
     publish: dict[str, Any] = field(default_factory=dict)
     web: dict[str, Any] = field(default_factory=dict)
+    log: dict[str, Any] = field(default_factory=dict)
     gestures: dict[str, Any] = field(default_factory=dict)
     outputs: dict[str, Any] = field(default_factory=dict)
     dancers: list[dict[str, Any]] = field(default_factory=list)

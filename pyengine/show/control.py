@@ -141,8 +141,13 @@ class ControlError(ValueError):
     """A request that cannot be read; the message says why."""
 
 
+def request_map(request: Request) -> dict[str, Any]:
+    """The request as the wire carries it: its fields and ``cmd``."""
+    return {"cmd": _NAMES[type(request)], **to_plain(request)}
+
+
 def encode_request(request: Request) -> bytes:
-    return pack({"cmd": _NAMES[type(request)], **to_plain(request)})
+    return pack(request_map(request))
 
 
 def request_from_plain(data: Any) -> Request:

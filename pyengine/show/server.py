@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 import zmq
 
 from pyengine._core import DOWNSTAGE, BvhWriter, global_to_local
@@ -43,7 +44,7 @@ from pyengine.show.control import (
 )
 from pyengine.show.keys import authenticator, is_loopback, load_server_keys, secure_server
 from pyengine.show.outputs import Rate
-from pyengine.show.wire import encode
+from pyengine.show.wire import assemble, pack_dancers
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -55,6 +56,7 @@ if TYPE_CHECKING:
     from pyengine.natnet.client import NatNetClient
     from pyengine.natnet.server import ReplayServer
     from pyengine.records import TickSnapshot
+    from pyengine.show.log import LogWriter
     from pyengine.show.outputs import Output
 
 
@@ -63,6 +65,82 @@ def dancer_take(record: str | Path, name: str) -> Path:
     the dancer's name after the stem (``take.bvh`` gives ``take-dancer1.bvh``)."""
     p = Path(record)
     return p.with_name(f"{p.stem}-{name}{p.suffix or '.bvh'}")
+
+
+def apply_request(e: Ensemble, request: Request, modes: tuple[ModeSpec, ...] = ()) -> Reply:
+    """Apply one control request to ``e``: the show's and a replay's one rule. The reply says
+    the addressed dancer's state (the first dancer's when the request names none), or what
+    failed; ``modes`` answers `Modes`."""
+    about = e.lead
+    try:
+        match request:
+            case SetMode(name, params, dancer):
+                e.set_mode(name, dancer, **params)
+                about = e.addressed(dancer)[0]
+            case SetTarget(target, dancer):
+                e.set_target(target, dancer)
+                about = e.addressed(dancer)[0]
+            case Pause():
+                e.paused = True
+            case Resume():
+                e.paused = False
+            case Tap():
+                e.tap()
+            case Cue():
+                e.cue()
+            case MapGesture(name, action):
+                e.map_gesture(name, action)
+            case GesturesOn(on):
+                e.gesture_actions_on = on
+            case Status(dancer):
+                about = e.addressed(dancer)[0]
+            case Modes():
+                pass
+    except (ValueError, TypeError) as err:
+        return Reply(ok=False, error=f"{type(err).__name__}: {err}")
+    return Reply(
+        ok=True,
+        tick=e.tick,
+        mode=about.mode,
+        paused=e.paused,
+        target=about.target,
+        dancer=about.name,
+        dancers=tuple(d.name for d in e.dancers),
+        modes=modes if isinstance(request, Modes) else (),
+    )
+
+
+class _LoggedPerformer:
+    """What `follow` hands the engine, logged first (the show log's performer inputs)."""
+
+    def __init__(self, log: LogWriter, ensemble: Ensemble) -> None:
+        self.log, self.ensemble = log, ensemble
+
+    def body(self, names: tuple[str, ...], rest: npt.NDArray[np.float32]) -> None:
+        from pyengine.show.log import PerformerBody
+
+        rest32 = np.asarray(rest, dtype=np.float32)
+        self.log.write(PerformerBody(self.ensemble.tick, tuple(names), rest32))
+
+    def frame(
+        self,
+        frame_number: int,
+        position: tuple[float, float],
+        velocity: tuple[float, float],
+        pose: npt.NDArray[np.float32],
+    ) -> None:
+        from pyengine.show.log import PerformerFrame
+
+        self.log.write(
+            PerformerFrame(
+                self.ensemble.tick,
+                self.log.now(),
+                frame_number,
+                (float(position[0]), float(position[1])),
+                (float(velocity[0]), float(velocity[1])),
+                np.asarray(pose, dtype=np.float32),
+            )
+        )
 
 
 class Show:
@@ -88,6 +166,7 @@ class Show:
         keys: str | Path | None = None,
         insecure: bool = False,
         outputs: Sequence[Output] = (),
+        log: LogWriter | None = None,
     ) -> None:
         from pyengine.engine.ensemble import Ensemble
         from pyengine.natnet.client import follow
@@ -175,6 +254,8 @@ class Show:
         self.recorders: dict[str, BvhWriter] = {}
         """Each dancer's take by name, on the database skeleton, one frame per tick."""
         self.record_error: str | None = None
+        self.log_error: str | None = None
+        """Why the show log stopped early (a failed write), or None."""
         """Why a recording stopped early (a failed write), or None."""
         if record is not None:
             names = [d.name for d in self.ensemble.dancers]
@@ -185,7 +266,22 @@ class Show:
             except (OSError, ValueError):
                 self.close()
                 raise
-        self._follow = follow(self.ensemble, client) if client is not None else None
+        self.log = log
+        """The show log every input and tick goes to (`pyengine.show.log`), or None."""
+        self._packed: tuple[TickSnapshot, bytes, list[bytes]] | None = None
+        observer = None
+        if log is not None:
+            # First of the tick's subscribers: a tick's snapshot is logged before the inputs
+            # that come after it (the performer's next frame), as the engine saw them.
+            self._log_sub = self.ensemble.subscribe(self._log_tick)
+            self.ensemble.observe_pauses(self._log_paused)
+            observer = _LoggedPerformer(log, self.ensemble)
+            clock = self.ensemble.clock
+            if clock is not None and not clock.replayable:
+                from pyengine.show.log import LoggingClock
+
+                self.ensemble.clock = LoggingClock(clock, log, lambda: self.ensemble.tick)  # type: ignore[assignment]
+        self._follow = follow(self.ensemble, client, observer) if client is not None else None
         self._sub = self.ensemble.subscribe(self._on_tick)
 
     # -- the engine thread ----------------------------------------------------------------
@@ -232,7 +328,7 @@ class Show:
         what = f"{type(e).__name__}: {e}"
         self._output_errors[i] = what
         if n == 1:  # said once; the count goes on in the telemetry
-            self.ensemble.warn(f"output {i + 1} failed ({what}); the show goes on")
+            self._warn(f"output {i + 1} failed ({what}); the show goes on")
 
     def _output_state(self, i: int) -> OutputState:
         out = self.outputs[i]
@@ -266,17 +362,52 @@ class Show:
             # This recorder stops, loudly; the show (ticks, publishing, control, the other
             # dancers' takes) goes on.
             self.record_error = f"recording {recorder.path} stopped: {e}"
-            self.ensemble.warn(self.record_error)
+            self._warn(self.record_error)
             warnings.warn(self.record_error, RuntimeWarning, stacklevel=2)
             with contextlib.suppress(OSError):
                 recorder.close()
             del self.recorders[snap.dancer]
 
+    def _warn(self, note: str) -> None:
+        """Show ``note`` in the next snapshots, logged: a note is an input of the snapshot."""
+        if self.log is not None:
+            from pyengine.show.log import Note
+
+            self.log.write(Note(self.ensemble.tick, note))
+        self.ensemble.warn(note)
+
+    def _pack(self, snap: TickSnapshot) -> tuple[bytes, list[bytes]]:
+        """``snap`` packed whole and a dancer at a time, once for the log and the wire."""
+        if self._packed is None or self._packed[0] is not snap:
+            self._packed = (snap, *pack_dancers(snap))
+        return self._packed[1], self._packed[2]
+
+    def _log_tick(self, snap: TickSnapshot) -> None:
+        assert self.log is not None
+        from pyengine.show.log import KEYFRAME_SECONDS, Tick, motion_digest
+
+        every = max(1, round(KEYFRAME_SECONDS / self.ensemble.graph.frame_time))
+        key = self.log.tick == 0 or snap.tick % every == 0
+        self.log.tick = snap.tick
+        digests = tuple(motion_digest(d) for d in snap.dancers)
+        whole = self._pack(snap)[0] if key else None
+        self.log.write(Tick(snap.tick, self.log.now(), time.time(), digests, whole))
+        if self.log.error is not None and self.log_error is None:
+            self.log_error = self.log.error
+            self._warn(self.log.error)
+            warnings.warn(self.log.error, RuntimeWarning, stacklevel=2)
+
+    def _log_paused(self, seconds: float) -> None:
+        assert self.log is not None
+        from pyengine.show.log import Paused
+
+        self.log.write(Paused(self.ensemble.tick, seconds))
+
     def _send(self, snap: TickSnapshot, tel: Telemetry) -> None:
         if self._pub is None:
             return
         try:
-            self._pub.send(encode(snap, tel), zmq.NOBLOCK)
+            self._pub.send(assemble(self._pack(snap)[0], tel), zmq.NOBLOCK)
             self.published += 1
         except zmq.Again:
             self.dropped += 1  # a subscriber fell behind: it loses this one, we go on
@@ -304,9 +435,9 @@ class Show:
                 try:
                     answer(reply)
                 except Exception as e:  # a frontend's callback must not take the show
-                    self.ensemble.warn(f"a frontend's answer failed: {e!r}")
+                    self._warn(f"a frontend's answer failed: {e!r}")
             elif not reply.ok:
-                self.ensemble.warn(f"control request failed: {reply.error}")
+                self._warn(f"control request failed: {reply.error}")
         if self._control is not None:
             for route, request in self._control.take(left - handled):
                 self._control.reply(route, self.handle(request))
@@ -331,45 +462,14 @@ class Show:
 
     def handle(self, request: Request) -> Reply:
         """Apply one control request; the reply says the addressed dancer's state (the first
-        dancer's when the request names none), or what failed."""
-        e = self.ensemble
-        about = e.lead
-        try:
-            match request:
-                case SetMode(name, params, dancer):
-                    e.set_mode(name, dancer, **params)
-                    about = e.addressed(dancer)[0]
-                case SetTarget(target, dancer):
-                    e.set_target(target, dancer)
-                    about = e.addressed(dancer)[0]
-                case Pause():
-                    e.paused = True
-                case Resume():
-                    e.paused = False
-                case Tap():
-                    e.tap()
-                case Cue():
-                    e.cue()
-                case MapGesture(name, action):
-                    e.map_gesture(name, action)
-                case GesturesOn(on):
-                    e.gesture_actions_on = on
-                case Status(dancer):
-                    about = e.addressed(dancer)[0]
-                case Modes():
-                    pass
-        except (ValueError, TypeError) as err:
-            return Reply(ok=False, error=f"{type(err).__name__}: {err}")
-        return Reply(
-            ok=True,
-            tick=e.tick,
-            mode=about.mode,
-            paused=e.paused,
-            target=about.target,
-            dancer=about.name,
-            dancers=tuple(d.name for d in e.dancers),
-            modes=self._mode_specs if isinstance(request, Modes) else (),
-        )
+        dancer's when the request names none), or what failed. Logged, with its reply."""
+        reply = apply_request(self.ensemble, request, self._mode_specs)
+        if self.log is not None:
+            from pyengine.show.control import request_map
+            from pyengine.show.log import Command
+
+            self.log.write(Command(self.ensemble.tick, self.log.now(), request_map(request), reply))
+        return reply
 
     # -- running ----------------------------------------------------------------------------
 
@@ -406,6 +506,9 @@ class Show:
             self._follow.unsubscribe()
         for recorder in getattr(self, "recorders", {}).values():
             recorder.close()
+        if getattr(self, "log", None) is not None:
+            assert self.log is not None
+            self.log.close()
         for out in getattr(self, "outputs", ()):
             out.close()
         if self._control is not None:

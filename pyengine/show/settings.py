@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     from pyengine.library.graph import MotionGraph
     from pyengine.natnet.client import NatNetClient
     from pyengine.show.config import Config
+    from pyengine.show.log import LogWriter
     from pyengine.show.outputs import Output
     from pyengine.show.server import Show
 
@@ -60,6 +61,7 @@ OPTIONS = (
     "gesture_refractory",
     "web",
     "web_rate",
+    "log",
 )
 """The options `resolve` reads, named as ``duet run``'s (``--natnet-out`` is ``natnet_out``;
 ``plugin_budget`` in milliseconds, as on the command line)."""
@@ -163,6 +165,8 @@ class ShowSettings:
     gestures: GestureSettings | None = None
     web: WebSettings | None = None
     """The tablet page, when asked for."""
+    log: Path | None = None
+    """The show log's file (`pyengine.show.log`), when asked for."""
 
 
 def _beside(cfg: Config, value: object) -> Path:
@@ -263,7 +267,14 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
         ),
         gestures=_gestures(cfg, options),
         web=_web(cfg, options),
+        log=_log_file(cfg, options),
     )
+
+
+def _log_file(cfg: Config, options: Mapping[str, Any]) -> Path | None:
+    if options.get("log") is not None:
+        return Path(options["log"])
+    return _beside(cfg, cfg.log["file"]) if cfg.log.get("file") else None
 
 
 def _web(cfg: Config, options: Mapping[str, Any]) -> WebSettings | None:
@@ -354,11 +365,12 @@ def open_show(settings: ShowSettings, *, progress: bool = False) -> Show:
     from pyengine.natnet import NatNetClient, ReplayServer
     from pyengine.show.server import Show
 
-    graph = _graph(settings, progress)
-    ensemble = _ensemble(settings, graph)
+    graph = graph_of(settings, progress)
+    ensemble = ensemble_of(settings, graph)
     if settings.gestures is not None:
         apply_gestures(ensemble, settings.gestures)
     server = client = None
+    log: LogWriter | None = None
     source = "none"
     try:
         if settings.replay is not None:
@@ -380,8 +392,11 @@ def open_show(settings: ShowSettings, *, progress: bool = False) -> Show:
                 skeleton=n.skeleton,
             ).connect()
             source = f"natnet {n.server}:{n.command_port}"
+        if settings.log is not None:
+            log = open_log(settings, graph, ensemble)
         return Show(
             ensemble,
+            log=log,
             outputs=open_outputs(ensemble, settings.outputs, client),
             client=client,
             server=server,
@@ -393,6 +408,8 @@ def open_show(settings: ShowSettings, *, progress: bool = False) -> Show:
             insecure=settings.insecure,
         )
     except BaseException:
+        if log is not None:
+            log.close()
         if client is not None:
             client.close()
         if server is not None:
@@ -400,7 +417,31 @@ def open_show(settings: ShowSettings, *, progress: bool = False) -> Show:
         raise
 
 
-def _graph(settings: ShowSettings, progress: bool) -> MotionGraph:
+def open_log(settings: ShowSettings, graph: MotionGraph, ensemble: Ensemble) -> LogWriter:
+    """The show log ``settings.log`` names, its header written: what the show is made of."""
+    import time
+
+    from pyengine._core import __version__
+    from pyengine.show.codec import to_plain
+    from pyengine.show.log import LOG_VERSION, LogHeader, LogWriter
+
+    assert settings.log is not None
+    clock = ensemble.clock
+    header = LogHeader(
+        version=LOG_VERSION,
+        duet=__version__,
+        started=time.time(),
+        settings=to_plain(settings),
+        graph=graph.identity(),
+        frame_time=graph.frame_time,
+        dancers=tuple(d.name for d in ensemble.dancers),
+        clock_logged=clock is not None and not clock.replayable,
+    )
+    return LogWriter(settings.log, header)
+
+
+def graph_of(settings: ShowSettings, progress: bool = False) -> MotionGraph:
+    """The graph ``settings`` dance on (its file, or the embedded data's)."""
     from pyengine.library.data import default_graph
     from pyengine.library.graph import load_graph
 
@@ -410,7 +451,9 @@ def _graph(settings: ShowSettings, progress: bool) -> MotionGraph:
     return default_graph(progress=progress, measure=settings.clock is not None)
 
 
-def _ensemble(settings: ShowSettings, graph: MotionGraph) -> Ensemble:
+def ensemble_of(settings: ShowSettings, graph: MotionGraph) -> Ensemble:
+    """The dancers ``settings`` describe on ``graph``, in their modes, with the clock (the
+    show's, and a replay's, one way to make them)."""
     from pyengine.engine.engine import Engine
     from pyengine.engine.ensemble import Ensemble
     from pyengine.library.graph import load_graph

@@ -6,8 +6,6 @@ in-process subscribers, so a frontend does not care where it runs.
 
 from __future__ import annotations
 
-from typing import Any
-
 from pyengine.records import Telemetry, TickSnapshot
 from pyengine.show.codec import CodecError, from_plain, pack, to_plain, unpack
 
@@ -21,12 +19,40 @@ class WireError(ValueError):
 
 def encode(snapshot: TickSnapshot, telemetry: Telemetry) -> bytes:
     """One tick as a message."""
-    msg: dict[str, Any] = {
-        "v": WIRE_VERSION,
-        "snapshot": to_plain(snapshot),
-        "telemetry": to_plain(telemetry),
-    }
-    return pack(msg)
+    return assemble(pack_snapshot(snapshot), telemetry)
+
+
+def pack_snapshot(snapshot: TickSnapshot) -> bytes:
+    """A snapshot packed alone: the show packs each tick once, for the wire and the log."""
+    return pack_dancers(snapshot)[0]
+
+
+_EMPTY_OTHERS = pack("others") + pack([])
+
+
+def pack_dancers(snapshot: TickSnapshot) -> tuple[bytes, list[bytes]]:
+    """``snapshot`` packed whole, and each of its dancers packed alone (the whole's bytes
+    made from theirs: ``others`` is a snapshot's last field, so the first dancer's map ends
+    with its empty list, which the others' maps, packed, replace)."""
+    alone = [pack(to_plain(d if not d.others else d.with_others(()))) for d in snapshot.dancers]
+    if len(alone) == 1:
+        return alone[0], alone
+    lead = alone[0]
+    if not lead.endswith(_EMPTY_OTHERS):  # never, while others is the last field
+        return pack(to_plain(snapshot)), alone
+    n = len(alone) - 1
+    head = bytes([0x90 | n]) if n < 16 else b"\xdc" + n.to_bytes(2, "big")
+    return lead[:-1] + head + b"".join(alone[1:]), alone
+
+
+_HEAD = b"\x83" + pack("v") + pack(WIRE_VERSION) + pack("snapshot")
+"""A map of three entries, the version, then the snapshot's key (msgpack concatenates)."""
+
+
+def assemble(snapshot: bytes, telemetry: Telemetry) -> bytes:
+    """The message of a snapshot already packed (`pack_snapshot`) and ``telemetry``: the same
+    bytes as packing the map ``{"v", "snapshot", "telemetry"}`` whole."""
+    return _HEAD + snapshot + pack("telemetry") + pack(to_plain(telemetry))
 
 
 def decode(data: bytes) -> tuple[TickSnapshot, Telemetry]:

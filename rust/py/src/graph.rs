@@ -228,6 +228,13 @@ impl PyMotionGraph {
         self.inner.frame_time
     }
 
+    /// The graph's identity: the CRC-32 of its graph file's payload (the same for the same
+    /// graph however it was made), which a show log stamps and a replay checks.
+    fn identity(&self, py: Python<'_>) -> u32 {
+        let g = self.inner.clone();
+        py.detach(move || graph_file::identity(&g))
+    }
+
     /// Window and blend length, frames.
     #[getter]
     fn window_frames(&self) -> usize {

@@ -541,6 +541,18 @@ pub fn to_bytes(g: &MotionGraph) -> Vec<u8> {
     out.into_inner()
 }
 
+/// The graph's identity: the CRC-32 of its file's payload (what its graph file's header
+/// holds), so a graph built again from the same takes and settings, or loaded from its file,
+/// has the same one. A show log stamps it, and a replay checks it.
+#[must_use]
+pub fn identity(g: &MotionGraph) -> u32 {
+    let bytes = to_bytes(g);
+    bytes
+        .get(HEADER - 4..HEADER)
+        .and_then(|b| b.try_into().ok())
+        .map_or(0, u32::from_le_bytes)
+}
+
 /// Save a graph file atomically (temporary file, then rename), streamed to the disk.
 ///
 /// # Errors

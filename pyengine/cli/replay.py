@@ -1,0 +1,94 @@
+"""``duet replay``: a show run again from its log, checked tick by tick, or asked "what if"."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from pyengine.cli.args import int_in, param
+
+if TYPE_CHECKING:
+    import argparse
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from pyengine.show.log import open_log
+    from pyengine.show.replay import Replayer, settings_of, what_if
+
+    log = open_log(args.log)
+    settings = None
+    if args.mode or args.param or args.seed is not None or args.graph:
+        settings = what_if(
+            settings_of(log),
+            mode=args.mode,
+            params=dict(args.param or []),
+            seed=args.seed,
+            graph=args.graph,
+        )
+    started = time.perf_counter()
+    replayer = Replayer(log, settings)
+    report = replayer.run()
+    took = time.perf_counter() - started
+    seconds = report.ticks * log.header.frame_time
+    out: dict[str, Any] = {
+        "log": str(args.log),
+        "ticks": report.ticks,
+        "seconds": round(seconds, 3),
+        "performer_frames": report.frames,
+        "commands": report.commands,
+        "replies_differ": report.replies_differ,
+        "checked": not replayer.what_if,
+        "identical": report.mismatch is None and not replayer.what_if,
+        "mismatch": None if report.mismatch is None else str(report.mismatch),
+        "cut": report.cut,
+        "replay_seconds": round(took, 3),
+    }
+    if args.json:
+        json.dump(out, sys.stdout, indent=2)
+        print()
+    else:
+        speed = seconds / took if took > 0 else float("inf")
+        print(
+            f"{args.log}: {report.ticks} ticks ({seconds:.1f} s of show), "
+            f"{report.frames} performer frames, {report.commands} commands; "
+            f"replayed in {took:.2f} s ({speed:.0f}x)"
+        )
+        if report.cut:
+            print(f"  the log was cut short: {report.cut}")
+        if replayer.what_if:
+            print("  what if: the same inputs with the change asked; nothing to check against")
+        elif report.mismatch is not None:
+            print(f"  MISMATCH at {report.mismatch}")
+        else:
+            print("  every tick bit-identical to the show's")
+        if report.replies_differ:
+            print(f"  {report.replies_differ} commands were answered otherwise than in the show")
+    return 1 if report.mismatch is not None else 0
+
+
+def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``duet replay``."""
+    r = sub.add_parser(
+        "replay",
+        help="run a show again from its log (duet run --log), checked tick by tick",
+        description="Re-run the engine from a show log's inputs on the same graph and check "
+        "that every tick is the one the show made, bit for bit (exit 1 at the first "
+        "mismatch, naming the tick, the dancer and the field). With --mode, --param, --seed "
+        "or --graph: what the same performer, music and commands would have made instead.",
+    )
+    r.add_argument("log", type=Path, help="the show log")
+    r.add_argument("--mode", help="what if every dancer had danced this mode")
+    r.add_argument(
+        "--param",
+        type=param,
+        action="append",
+        metavar="NAME=VALUE",
+        help="what if the mode had this parameter (repeatable)",
+    )
+    r.add_argument("--seed", type=int_in(0, 2**63 - 1), help="what if the seed had been this")
+    r.add_argument("--graph", type=Path, help="what if the show had danced on this graph")
+    r.add_argument("--json", action="store_true", help="the report as JSON")
+    r.set_defaults(func=_cmd_replay)
