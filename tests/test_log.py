@@ -99,7 +99,9 @@ def test_a_logged_show_replays_bit_for_bit(tmp_path: Path) -> None:
     assert report.replies_differ == 0
     # Every keyframe the replay made is the logged one, field by field.
     made: dict[int, Any] = {}
-    Replayer(log).run(on_tick=lambda snap, logged: made.__setitem__(snap.tick, (snap, logged)))
+    Replayer(log).run(
+        on_tick=lambda snap, logged: made.__setitem__(snap.tick, (snap, logged.decoded()))
+    )
     frames = [(s, k) for s, k in made.values() if k is not None]
     assert len(frames) >= 5
     for snap, kept in frames:
@@ -378,3 +380,101 @@ def test_a_graphs_identity_is_its_files_checksum(graph: Any, tmp_path: Path) -> 
     assert graph.identity() == int.from_bytes(data[24:28], "little")
     assert graph.identity() == zlib.crc32(data[28:])  # the payload's CRC-32, computed here
     assert pyengine.load_graph(path).identity() == graph.identity()
+
+
+def test_an_exported_rehearsal_loads_back_and_builds_into_a_graph(tmp_path: Path) -> None:
+    import csv
+
+    import pyengine
+    from pyengine.show.export import export, parse_when
+
+    path = tmp_path / "rehearsal.duetlog"
+    logged_show(path, 4.0, clock="fixed:120/4")
+    log = plog.open(path)
+    out = tmp_path / "export"
+    done = export(log, out, 1.0, 3.0)
+    assert done.mismatch is None
+    assert done.ticks == 201  # ticks 100 to 300 at 100 ticks/s
+    dancer = pyengine.load_bvh(out / "dancer.bvh")
+    assert dancer.num_frames == 201
+    # The take is what the replay showed: its FK gives the snapshots' joints.
+    seen: dict[int, Any] = {}
+    Replayer(log).run(on_tick=lambda snap, _t: seen.__setitem__(snap.tick, snap.positions))
+    fk = dancer.global_positions()
+    for i, tick in enumerate((100, 200, 300)):
+        np.testing.assert_allclose(fk[tick - 100], seen[tick], atol=2e-4, err_msg=str(i))
+    # The performer as Motive sent them: the take's FK is the logged frames' bones, posed on
+    # their skeleton here (quaternions composed down the tree, rest offsets, root translated).
+    performer = pyengine.load_bvh(out / "performer.bvh")
+    assert performer.num_frames == done.performer_frames > 150
+    body = next(r for r in log.records() if isinstance(r, show_log.PerformerBody))
+    frames = {}
+    for r in log.records():
+        if isinstance(r, PerformerFrame):
+            frames[r.tick] = r
+    # A frame logged after tick t is the engine's from tick t + 1: the last tick's is before.
+    last = frames[max(t for t in frames if t < 300)]
+    assert last.rotations is not None
+    assert last.translations is not None
+    assert body.offsets is not None
+    expected = _posed(body.parents, body.offsets, last.rotations, last.translations[0])
+    np.testing.assert_allclose(performer.global_positions()[-1], expected, atol=2e-4)
+    # Beats: the fixed clock's, every half second, the downbeat every fourth.
+    with (out / "beats.csv").open() as f:
+        beats = list(csv.DictReader(f))
+    times = [float(b["time"]) for b in beats]
+    assert times[0] >= 1.0
+    assert np.allclose(np.diff(times), 0.5, atol=1e-3)
+    assert all((float(b["time"]) % 2.0 < 1e-3) == (b["downbeat"] == "1") for b in beats)
+    with (out / "ticks.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 201
+    assert float(rows[0]["x"]) == pytest.approx(float(dancer.global_positions()[0][0, 0]), abs=1e-3)
+    # It feeds the database: the exported take builds into a graph.
+    db = pyengine.Database()
+    db.add(dancer, name="rehearsal")
+    graph = pyengine.build_graph(db, progress=False)
+    assert graph.num_edges > 0
+    # Times by the show's clock or since its start.
+    assert parse_when("+1:30", log.header.started) == 90.0
+    assert parse_when("12.5", log.header.started) == 12.5
+    import datetime
+
+    at = datetime.datetime.fromtimestamp(log.header.started + 2).strftime("%H:%M:%S")
+    assert abs(parse_when(at, log.header.started) - 2.0) < 1.0
+    with pytest.raises(ValueError, match="seconds"):
+        parse_when("soon", log.header.started)
+
+
+def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v`` rotated by the unit quaternion ``q`` (x, y, z, w)."""
+    u, w = q[:3], q[3]
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The quaternion product a * b (x, y, z, w)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
+
+
+def _posed(parents: Any, offsets: Any, rotations: Any, root: Any) -> np.ndarray:
+    """Global joint positions of local ``rotations`` on a skeleton of rest ``offsets``."""
+    n = len(parents)
+    pos, rot = np.zeros((n, 3)), np.zeros((n, 4))
+    for j, p in enumerate(parents):
+        q = np.asarray(rotations[j], dtype=np.float64)
+        if p < 0:
+            pos[j], rot[j] = np.asarray(root, dtype=np.float64), q
+        else:
+            pos[j] = pos[p] + _rotate(rot[p], np.asarray(offsets[j], dtype=np.float64))
+            rot[j] = _compose(rot[p], q)
+    return pos

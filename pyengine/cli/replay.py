@@ -92,3 +92,46 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     r.add_argument("--graph", type=Path, help="what if the show had danced on this graph")
     r.add_argument("--json", action="store_true", help="the report as JSON")
     r.set_defaults(func=_cmd_replay)
+    add_export(sub)
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from pyengine.show.export import export, parse_when
+    from pyengine.show.log import open_log
+
+    log = open_log(args.log)
+    started = log.header.started
+    start = None if args.start is None else parse_when(args.start, started)
+    end = None if args.end is None else parse_when(args.end, started)
+    out = args.out or args.log.with_name(args.log.stem + "-export")
+    done = export(log, out, start, end)
+    seconds = done.ticks * log.header.frame_time
+    print(
+        f"exported {done.ticks} ticks ({seconds:.1f} s), {done.performer_frames} performer "
+        f"frames and {done.beats} beats to {out}:"
+    )
+    for path in done.paths:
+        print(f"  {path}")
+    if done.mismatch is not None:
+        print(
+            f"duet: warning: the replay differs from the show at {done.mismatch}", file=sys.stderr
+        )
+    return 0
+
+
+def add_export(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    e = sub.add_parser(
+        "export",
+        help="a show log's takes (BVH) and tables (beats, ticks as CSV)",
+        description="Run a show log again and write, between --from and --to, each dancer "
+        "and the performer as BVH takes (they load back and build into a graph), the beats "
+        "of its clock and a row a tick and dancer, as CSV. Times: seconds or +[H:]MM:SS "
+        "since the start, or HH:MM[:SS] on the show's clock (local time).",
+    )
+    e.add_argument("log", type=Path, help="the show log")
+    e.add_argument(
+        "--from", dest="start", metavar="WHEN", help="from this time (default: the start)"
+    )
+    e.add_argument("--to", dest="end", metavar="WHEN", help="to this time (default: the end)")
+    e.add_argument("--out", type=Path, help="the folder to write (default: LOG-export beside it)")
+    e.set_defaults(func=_cmd_export)

@@ -711,14 +711,10 @@ def skipped_note(frame_number: int, error: Exception) -> str:
 class FollowObserver(Protocol):
     """Told each input `follow` gives the engine, just before it does (a show log)."""
 
-    def body(self, names: tuple[str, ...], rest: npt.NDArray[np.float32]) -> None: ...
+    def body(self, skeleton: PerformerSkeleton, rest: npt.NDArray[np.float32]) -> None: ...
 
     def frame(
-        self,
-        frame_number: int,
-        position: tuple[float, float],
-        velocity: tuple[float, float],
-        pose: npt.NDArray[np.float32],
+        self, pose: PerformerPose, position: tuple[float, float], velocity: tuple[float, float]
     ) -> None: ...
 
 
@@ -746,11 +742,11 @@ def follow(
             body[0] = sk
             rest = sk.rest_positions()
             if observer is not None:
-                observer.body(sk.names, rest)
+                observer.body(sk, rest)
             engine.set_performer_body(sk.names, rest)
         position = (pose.root[0], pose.root[2])
         if observer is not None:
-            observer.frame(pose.frame_number, position, pose.velocity, pose.positions)
+            observer.frame(pose, position, pose.velocity)
         try:
             engine.set_performer(position=position, velocity=pose.velocity, pose=pose.positions)
         except ValueError as e:

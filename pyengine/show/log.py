@@ -84,6 +84,11 @@ class PerformerBody:
     tick: int
     names: tuple[str, ...]
     rest: npt.NDArray[np.float32]
+    """Global rest positions (J, 3), as the engine was given them."""
+    parents: tuple[int, ...] = ()
+    """Parent index per bone (-1 for the root): with `offsets`, a BVH of the performer."""
+    offsets: npt.NDArray[np.float64] | None = None
+    """Rest offsets from the parent (J, 3), metres."""
 
 
 @dataclass(frozen=True)
@@ -98,6 +103,11 @@ class PerformerFrame:
     position: tuple[float, float]
     velocity: tuple[float, float]
     pose: npt.NDArray[np.float32]
+    """Global joint positions (J, 3), metres: what the engine was given."""
+    rotations: npt.NDArray[np.float32] | None = None
+    """Local bone rotations (J, 4) xyzw, as Motive sent them (for the performer's take)."""
+    translations: npt.NDArray[np.float32] | None = None
+    """Local bone translations (J, 3), metres."""
 
 
 @dataclass(frozen=True)

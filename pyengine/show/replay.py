@@ -37,6 +37,7 @@ if TYPE_CHECKING:
 
     from pyengine.engine.ensemble import Ensemble
     from pyengine.records import ClockState, TickSnapshot
+    from pyengine.show.log import Record
     from pyengine.show.settings import ShowSettings
 
 
@@ -172,13 +173,14 @@ class Replayer:
 
     def run(
         self,
-        on_tick: Callable[[TickSnapshot, TickSnapshot | None], object] | None = None,
+        on_tick: Callable[[TickSnapshot, Tick], object] | None = None,
         check: bool = True,
+        on_input: Callable[[Record], object] | None = None,
     ) -> ReplayReport:
         """Hand the engine every input of the log in order, stepping a tick at each logged
-        tick; ``on_tick(replayed, logged)`` after each (the logged snapshot decoded only when
-        asked for: a what-if's views show both). Stops at the first mismatch when
-        checking."""
+        tick; ``on_tick(replayed, logged)`` after each (``logged`` the tick's record: its wall
+        time, its whole snapshot at a keyframe), ``on_input(record)`` before each input is
+        applied. Stops at the first mismatch when checking."""
         from pyengine.natnet.client import skipped_note
         from pyengine.show.control import ControlError, request_from_plain
         from pyengine.show.server import apply_request
@@ -187,6 +189,8 @@ class Replayer:
         check = check and not self.what_if
         e = self.ensemble
         for record in self.log.records():
+            if on_input is not None and not isinstance(record, Tick):
+                on_input(record)
             match record:
                 case PerformerBody(_, names, rest):
                     e.set_performer_body(names, rest)
@@ -220,7 +224,7 @@ class Replayer:
                         if report.mismatch is not None:
                             break
                     if on_tick is not None:
-                        on_tick(snap, record.decoded())
+                        on_tick(snap, record)
                 case End():
                     break
         report.cut = self.log.cut

@@ -55,6 +55,7 @@ if TYPE_CHECKING:
     from pyengine.engine.ensemble import Ensemble
     from pyengine.natnet.client import NatNetClient
     from pyengine.natnet.server import ReplayServer
+    from pyengine.natnet.skeleton import PerformerPose, PerformerSkeleton
     from pyengine.records import TickSnapshot
     from pyengine.show.log import LogWriter
     from pyengine.show.outputs import Output
@@ -116,18 +117,21 @@ class _LoggedPerformer:
     def __init__(self, log: LogWriter, ensemble: Ensemble) -> None:
         self.log, self.ensemble = log, ensemble
 
-    def body(self, names: tuple[str, ...], rest: npt.NDArray[np.float32]) -> None:
+    def body(self, skeleton: PerformerSkeleton, rest: npt.NDArray[np.float32]) -> None:
         from pyengine.show.log import PerformerBody
 
-        rest32 = np.asarray(rest, dtype=np.float32)
-        self.log.write(PerformerBody(self.ensemble.tick, tuple(names), rest32))
+        self.log.write(
+            PerformerBody(
+                self.ensemble.tick,
+                tuple(skeleton.names),
+                np.asarray(rest, dtype=np.float32),
+                tuple(skeleton.parents),
+                np.asarray(skeleton.offsets, dtype=np.float64),
+            )
+        )
 
     def frame(
-        self,
-        frame_number: int,
-        position: tuple[float, float],
-        velocity: tuple[float, float],
-        pose: npt.NDArray[np.float32],
+        self, pose: PerformerPose, position: tuple[float, float], velocity: tuple[float, float]
     ) -> None:
         from pyengine.show.log import PerformerFrame
 
@@ -135,10 +139,12 @@ class _LoggedPerformer:
             PerformerFrame(
                 self.ensemble.tick,
                 self.log.now(),
-                frame_number,
+                pose.frame_number,
                 (float(position[0]), float(position[1])),
                 (float(velocity[0]), float(velocity[1])),
-                np.asarray(pose, dtype=np.float32),
+                np.asarray(pose.positions, dtype=np.float32),
+                np.asarray(pose.local_rotations, dtype=np.float32),
+                np.asarray(pose.local_translations, dtype=np.float32),
             )
         )
 
