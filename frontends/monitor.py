@@ -100,6 +100,10 @@ def render(
     """The dashboard for one snapshot, fitted to ``width`` x ``height`` characters; the stage
     and the meter are the engine's, from the telemetry."""
     state = "PAUSED" if tel.paused else "live"
+    pb = tel.playback
+    if pb is not None:
+        what = "what if" if pb.what_if else "replay"
+        state = f"{what} {pb.tick}/{pb.ticks}" + (" paused" if pb.paused else f" x{pb.speed:g}")
     head = Text.assemble(
         ("Duet ", "bold magenta"),
         (f"{state}  ", "bold red" if tel.paused else "bold green"),

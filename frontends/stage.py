@@ -20,7 +20,17 @@ from typing import TYPE_CHECKING, Any
 from frontends import PICTURE_SIZE, WINDOW_SIZE, bones, drawable_stage, grid_lines
 from frontends.window import NoDisplay, check_display, run_window, settled
 from pyengine.records import DANCER_COLOURS
-from pyengine.show.control import GesturesOn, Pause, Resume, SetMode, SetTarget
+from pyengine.show.control import (
+    PLAYBACK_SPEEDS,
+    GesturesOn,
+    Pause,
+    Resume,
+    Seek,
+    SetMode,
+    SetTarget,
+    Speed,
+    Step,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -60,13 +70,50 @@ def mode_keys(tel: Telemetry | None) -> list[str]:
     return [] if tel is None else list(tel.modes[:MODE_KEY_COUNT])
 
 
+SEEK_SECONDS = 5.0
+"""How far an arrow key seeks a replay."""
+
+
+def timeline_request(key: str, snap: TickSnapshot, tel: Telemetry) -> Request | None:
+    """What a key asks of a replay's timeline (None: nothing, or not a replay): the arrows
+    seek `SEEK_SECONDS`, comma and full stop step a tick, the brackets halve and double the
+    speed within `PLAYBACK_SPEEDS`."""
+    p = tel.playback
+    if p is None:
+        return None
+    now = snap.tick / tel.target_rate
+    lo, hi = PLAYBACK_SPEEDS
+    match key:
+        case "left":
+            return Seek(max(0.0, now - SEEK_SECONDS))
+        case "right":
+            return Seek(now + SEEK_SECONDS)
+        case ",":
+            return Step(-1)
+        case ".":
+            return Step(1)
+        case "[":
+            return Speed(max(lo, p.speed / 2))
+        case "]":
+            return Speed(min(hi, p.speed * 2))
+    return None
+
+
 def keys_help(tel: Telemetry | None) -> list[tuple[str, str]]:
     """The help overlay's lines: each key and what it does."""
+    timeline = []
+    if tel is not None and tel.playback is not None:
+        timeline = [
+            ("left, right", f"seek {SEEK_SECONDS:g} s back, on"),
+            (", .", "step a tick back, on"),
+            ("[ ]", "half, double speed"),
+        ]
     return [
         ("click", "set the target"),
         ("tab", "steer the next dancer (or all)"),
         *((str(i + 1), f"mode {name}") for i, name in enumerate(mode_keys(tel))),
         ("space", "pause / resume"),
+        *timeline,
         ("c", "clear the target"),
         ("g", "gesture actions on / off"),
         ("h", "this help"),
@@ -159,6 +206,24 @@ class StageView:
         tip = self.to_screen(x + 0.45 * math.sin(h), z + 0.45 * math.cos(h))
         pygame.draw.line(surf, color, self.to_screen(x, z), tip, 2)
         pygame.draw.circle(surf, color, tip, 5)
+
+    def _timeline(self, surf: pygame.Surface, snap: TickSnapshot, tel: Telemetry) -> None:
+        """A replay's timeline along the bottom: how far, how fast, paused."""
+        import pygame
+
+        p = tel.playback
+        assert p is not None
+        w, h = self.size
+        y = h - 52
+        pygame.draw.line(surf, GRID, (12, y), (w - 12, y), 4)
+        done = 12 + round((w - 24) * min(1.0, p.tick / max(1, p.ticks)))
+        pygame.draw.line(surf, TARGET, (12, y), (done, y), 4)
+        pygame.draw.circle(surf, TARGET, (done, y), 7)
+        rate = tel.target_rate
+        state = "paused" if p.paused else f"x{p.speed:g}"
+        what = "WHAT IF" if p.what_if else "REPLAY"
+        text = f"{what}  {_clock(p.tick / rate)} / {_clock(p.ticks / rate)}  {state}"
+        surf.blit(self.font.render(text, True, TEXT), (12, y - 26))
 
     def draw(
         self,
@@ -279,6 +344,8 @@ class StageView:
         surf.blit(self.font.render(hint, True, GRID), (self.size[0] - 70, 12))
         if snap.note:
             surf.blit(self.font.render(snap.note, True, (248, 113, 113)), (12, self.size[1] - 24))
+        if tel.playback is not None:
+            self._timeline(surf, snap, tel)
         if self.show_help:
             keys = keys_help(tel)
             box = pygame.Surface((360, 34 + 24 * len(keys)), pygame.SRCALPHA)
@@ -361,6 +428,10 @@ def run(
                 _send(control, GesturesOn(not cur[0].gestures_on))
             elif ev.key == pygame.K_h and view is not None:
                 view.show_help = not view.show_help
+            elif cur is not None:
+                request = timeline_request(pygame.key.name(ev.key), cur[0], cur[1])
+                if request is not None:
+                    _send(control, request)
 
     def draw(screen: pygame.Surface) -> None:
         nonlocal view, cur, prev, arrived
@@ -392,6 +463,11 @@ def run(
         seconds=seconds,
         should_stop=should_stop,
     )
+
+
+def _clock(seconds: float) -> str:
+    m, s = divmod(int(seconds), 60)
+    return f"{m // 60}:{m % 60:02d}:{s:02d}" if m >= 60 else f"{m}:{s:02d}"
 
 
 def next_dancer(names: list[str], selected: str | None) -> str | None:

@@ -43,7 +43,13 @@ from frontends import bones, grid_lines
 from pyengine.net import LOOPBACK, is_loopback_host
 from pyengine.show.addresses import DEFAULT_WEB_PORT, web_address
 from pyengine.show.codec import to_plain
-from pyengine.show.control import ControlError, Modes, Reply, decode_request_json
+from pyengine.show.control import (
+    PLAYBACK_SPEEDS,
+    ControlError,
+    Modes,
+    Reply,
+    decode_request_json,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -224,6 +230,7 @@ def setup_message(
         "beats_per_measure": tel.beats_per_measure,
         "source": tel.source,
         "rate": rate,
+        "speeds": list(PLAYBACK_SPEEDS),
     }
 
 
@@ -299,6 +306,7 @@ def frame_message(snap: TickSnapshot, tel: Telemetry) -> dict[str, Any]:
         "performer": performer,
         "clock": clock,
         "warnings": warnings_of(snap, tel),
+        "playback": None if tel.playback is None else to_plain(tel.playback),
     }
 
 

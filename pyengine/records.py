@@ -420,6 +420,19 @@ class OutputState:
 
 
 @dataclass(frozen=True)
+class PlaybackState:
+    """A replay's timeline (`duet replay LOG --frontend`): where it is, how fast it plays."""
+
+    tick: int
+    ticks: int
+    """The log's ticks."""
+    speed: float
+    paused: bool
+    what_if: bool = False
+    """The dancers are not the show's: the same inputs with something changed."""
+
+
+@dataclass(frozen=True)
 class Telemetry:
     """What a frontend shows besides the snapshot: facts about the show, not the tick."""
 
@@ -452,6 +465,8 @@ class Telemetry:
     carrier: int = 0
     """The dancer's joint placed on the stage (the core's carrier): the joints above it are a
     dummy root that never moves, which no view draws as a bone."""
+    playback: PlaybackState | None = None
+    """A replay's timeline; None in a live show."""
 
     def colour(self, name: str) -> tuple[int, int, int]:
         """The colour dancer ``name`` is drawn in (the first dancer's default without one)."""

@@ -357,3 +357,44 @@ def test_in_an_ensemble_commands_go_to_the_dancer_chosen_or_all(
         show.stop()
         runner.join(10)
         show.close()
+
+
+def plan_point(plan: Plan) -> tuple[float, float]:
+    """The screen point of the stage's centre in ``plan``."""
+    return ((plan.left + plan.right) / 2, (plan.top + plan.bottom) / 2)
+
+
+def test_a_replay_s_timeline_on_the_page(driver: Any, tmp_path: Any) -> None:
+    import pyengine.log as plog
+    from pyengine.show.playback import Playback
+    from tests.test_log import logged_show
+
+    path = tmp_path / "show.duetlog"
+    logged_show(path, 2.0)
+    playback = Playback(plog.open(path))
+    runner = threading.Thread(target=playback.run, daemon=True)
+    runner.start()
+    web = WebServer(ShowSource(playback), 0).start()  # type: ignore[arg-type]
+    try:
+        opened(driver, f"http://127.0.0.1:{web.port}/")
+        timeline = driver.find_element("id", "timeline")
+        wait(lambda: timeline.is_displayed(), message="the timeline")
+        driver.find_element("id", "pause").click()
+        wait(lambda: playback.paused, message="paused")
+        tick = playback.tick
+        driver.find_element("id", "step").click()
+        wait(lambda: playback.tick == tick + 1, message="a tick on")
+        driver.find_element("id", "stepback").click()
+        wait(lambda: playback.tick == tick, message="a tick back")
+        driver.find_element("id", "faster").click()
+        wait(lambda: playback.speed == 2.0, message="twice as fast")
+        assert "replay" in driver.find_element("id", "when").text
+        # A target (the show's own kind of command) is refused, and the page says why.
+        plan = Plan(picture(driver))
+        tap(driver, *plan_point(plan))
+        toast = driver.find_element("id", "toast")
+        wait(lambda: toast.is_displayed() and "what if" in toast.text, message="the refusal")
+    finally:
+        web.stop()
+        playback.stop()
+        runner.join(10)

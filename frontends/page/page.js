@@ -464,6 +464,7 @@
     g.disabled = !frame.gestures_read; // nothing to turn on: no recordings, or no skeleton
     const gl = frame.gestures_read ? (frame.gestures_on ? "Gestures on" : "Gestures off") : "No gestures";
     if (g.textContent !== gl) g.textContent = gl;
+    timeline(frame);
     const key = about.mode + "|" + (state.selected || "");
     if (force || shownParams !== key) { shownParams = key; buildParams(about); }
     for (const row of $("params").querySelectorAll(".param")) {
@@ -475,6 +476,44 @@
       }
     }
   }
+
+  // A replay's timeline (duet replay LOG --web): where it is, how fast, seek and step.
+  let seeking = false;
+  function clock(seconds) {
+    const s = Math.floor(seconds), m = Math.floor(s / 60);
+    return m + ":" + String(s % 60).padStart(2, "0");
+  }
+  function timeline(frame) {
+    const p = frame.playback, box = $("timeline");
+    box.hidden = !p;
+    if (!p) return;
+    const rate = state.setup.tick_rate;
+    const seek = $("seek");
+    seek.max = String(p.ticks);
+    if (!seeking) seek.value = String(p.tick);
+    $("when").textContent = (p.what_if ? "what if " : "replay ") + clock(p.tick / rate) + " / " + clock(p.ticks / rate);
+    $("speed").textContent = p.paused ? "paused" : "x" + p.speed;
+  }
+  function seekBy(seconds) {
+    const f = state.frame;
+    if (f && f.playback) send({ cmd: "seek", seconds: Math.max(0, f.playback.tick / state.setup.tick_rate + seconds) });
+  }
+  $("seek").addEventListener("pointerdown", () => { seeking = true; });
+  $("seek").addEventListener("change", () => {
+    seeking = false;
+    send({ cmd: "seek", seconds: Number($("seek").value) / state.setup.tick_rate });
+  });
+  $("back").addEventListener("click", () => seekBy(-5));
+  $("on").addEventListener("click", () => seekBy(5));
+  $("stepback").addEventListener("click", () => send({ cmd: "step", ticks: -1 }));
+  $("step").addEventListener("click", () => send({ cmd: "step", ticks: 1 }));
+  const speedBy = (k) => {
+    const f = state.frame;
+    const [lo, hi] = state.setup.speeds; // the replay's bounds, from the engine's side
+    if (f && f.playback) send({ cmd: "speed", factor: Math.min(hi, Math.max(lo, f.playback.speed * k)) });
+  };
+  $("slower").addEventListener("click", () => speedBy(0.5));
+  $("faster").addEventListener("click", () => speedBy(2));
 
   function show(v, unit, step) {
     const digits = Number(step) >= 1 ? 0 : Number(step) >= 0.1 ? 1 : 2;

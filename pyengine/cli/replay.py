@@ -8,7 +8,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pyengine.cli.args import int_in, param
+from pyengine.cli.args import int_in, param, size
+from pyengine.show.control import PLAYBACK_SPEEDS
 
 if TYPE_CHECKING:
     import argparse
@@ -28,6 +29,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             seed=args.seed,
             graph=args.graph,
         )
+    if args.frontend != "none" or args.web is not None:
+        return _play(args, log, settings)
     started = time.perf_counter()
     replayer = Replayer(log, settings)
     report = replayer.run()
@@ -69,6 +72,29 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 1 if report.mismatch is not None else 0
 
 
+def _play(args: argparse.Namespace, log: Any, settings: Any) -> int:
+    """The log played back to frontends, its timeline theirs to steer."""
+    import contextlib
+
+    from pyengine.cli.show import _serve, _web_server
+    from pyengine.show.playback import Playback
+
+    playback = Playback(log, settings, speed=args.speed)
+    with contextlib.ExitStack() as stack:
+        where = f"replay {args.log.name}"
+        if args.web is not None:
+            from frontends.web import ShowSource
+            from pyengine.show.addresses import web_address
+            from pyengine.show.settings import WebSettings
+
+            host, port = web_address(args.web)
+            page = stack.enter_context(
+                _web_server(ShowSource(playback), WebSettings(host, port))  # type: ignore[arg-type]
+            )
+            where += "  page " + page.links()[0]
+        return _serve(playback, args, where)  # type: ignore[arg-type]
+
+
 def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Register ``duet replay``."""
     r = sub.add_parser(
@@ -91,6 +117,23 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     r.add_argument("--seed", type=int_in(0, 2**63 - 1), help="what if the seed had been this")
     r.add_argument("--graph", type=Path, help="what if the show had danced on this graph")
     r.add_argument("--json", action="store_true", help="the report as JSON")
+    r.add_argument(
+        "--frontend",
+        choices=["monitor", "stage", "view3d", "none"],
+        default="none",
+        help="play it back to this frontend (its timeline: space pauses, the arrows seek 5 s, "
+        "comma and full stop step a tick, [ and ] change speed); none: check it headless",
+    )
+    r.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help=f"playback speed, {PLAYBACK_SPEEDS[0]:g} to {PLAYBACK_SPEEDS[1]:g} (default 1)",
+    )
+    r.add_argument("--web", metavar="[HOST:]PORT", help="serve the tablet page of the playback")
+    r.add_argument("--seconds", type=float, help="stop the playback after this long")
+    r.add_argument("--screenshot", type=Path, help="with --frontend stage|view3d: one picture")
+    r.add_argument("--size", type=size, help="window or picture size, WxH")
     r.set_defaults(func=_cmd_replay)
     add_export(sub)
 

@@ -92,6 +92,31 @@ class Modes:
 
 
 @dataclass(frozen=True)
+class Seek:
+    """In a replay (`duet replay --frontend`): go to ``seconds`` into the show."""
+
+    seconds: float
+
+
+@dataclass(frozen=True)
+class Speed:
+    """In a replay: play at ``factor`` times real time (`PLAYBACK_SPEEDS` bounds it)."""
+
+    factor: float
+
+
+@dataclass(frozen=True)
+class Step:
+    """In a replay: pause, and go ``ticks`` ticks on (back, negative)."""
+
+    ticks: int = 1
+
+
+PLAYBACK_SPEEDS = (0.25, 4.0)
+"""The slowest and fastest a replay plays."""
+
+
+@dataclass(frozen=True)
 class Status:
     """Ask for the state of ``dancer`` (the first for None); changes nothing."""
 
@@ -99,7 +124,19 @@ class Status:
 
 
 Request = (
-    SetMode | SetTarget | Pause | Resume | Tap | Cue | MapGesture | GesturesOn | Status | Modes
+    SetMode
+    | SetTarget
+    | Pause
+    | Resume
+    | Tap
+    | Cue
+    | MapGesture
+    | GesturesOn
+    | Status
+    | Modes
+    | Seek
+    | Speed
+    | Step
 )
 
 COMMANDS: dict[str, type[Request]] = {
@@ -113,6 +150,9 @@ COMMANDS: dict[str, type[Request]] = {
     "gestures": GesturesOn,
     "status": Status,
     "modes": Modes,
+    "seek": Seek,
+    "speed": Speed,
+    "step": Step,
 }
 _NAMES = {cls: name for name, cls in COMMANDS.items()}
 

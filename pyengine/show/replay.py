@@ -32,7 +32,7 @@ from pyengine.show.log import (
 from pyengine.show.wire import pack_snapshot
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Mapping
+    from collections.abc import Callable, Iterator, Mapping
     from pathlib import Path
 
     from pyengine.engine.ensemble import Ensemble
@@ -170,6 +170,7 @@ class Replayer:
             self.ensemble.clock = self.clock  # type: ignore[assignment]
         # A subscriber, as in the show: the engine then makes its snapshots the same way.
         self.ensemble.subscribe(lambda _s: None)
+        self.report = ReplayReport()
 
     def run(
         self,
@@ -181,12 +182,27 @@ class Replayer:
         tick; ``on_tick(replayed, logged)`` after each (``logged`` the tick's record: its wall
         time, its whole snapshot at a keyframe), ``on_input(record)`` before each input is
         applied. Stops at the first mismatch when checking."""
+        check = check and not self.what_if
+        for snap, record in self.ticks(on_input):
+            if check:
+                self.report.mismatch = compare(snap, record)
+                if self.report.mismatch is not None:
+                    break
+            if on_tick is not None:
+                on_tick(snap, record)
+        self.report.cut = self.log.cut
+        return self.report
+
+    def ticks(
+        self, on_input: Callable[[Record], object] | None = None
+    ) -> Iterator[tuple[TickSnapshot, Tick]]:
+        """Each tick the replay makes, with its logged record, as the inputs before it are
+        applied (a playback steps through these at its own pace); `report` counts."""
         from pyengine.natnet.client import skipped_note
         from pyengine.show.control import ControlError, request_from_plain
         from pyengine.show.server import apply_request
 
-        report = ReplayReport()
-        check = check and not self.what_if
+        report = self.report
         e = self.ensemble
         for record in self.log.records():
             if on_input is not None and not isinstance(record, Tick):
@@ -219,16 +235,9 @@ class Replayer:
                 case Tick():
                     snap = e.step(1)
                     report.ticks += 1
-                    if check:
-                        report.mismatch = compare(snap, record)
-                        if report.mismatch is not None:
-                            break
-                    if on_tick is not None:
-                        on_tick(snap, record)
+                    yield snap, record
                 case End():
-                    break
-        report.cut = self.log.cut
-        return report
+                    return
 
 
 def compare(replayed: TickSnapshot, logged: Tick) -> Mismatch | None:

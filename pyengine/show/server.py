@@ -37,9 +37,12 @@ from pyengine.show.control import (
     Reply,
     Request,
     Resume,
+    Seek,
     SetMode,
     SetTarget,
+    Speed,
     Status,
+    Step,
     Tap,
 )
 from pyengine.show.keys import authenticator, is_loopback, load_server_keys, secure_server
@@ -97,6 +100,12 @@ def apply_request(e: Ensemble, request: Request, modes: tuple[ModeSpec, ...] = (
                 about = e.addressed(dancer)[0]
             case Modes():
                 pass
+            case Seek() | Speed() | Step():
+                return Reply(
+                    ok=False,
+                    error="seek, speed and step are for a replay (duet replay LOG --frontend "
+                    "...); this is a live show",
+                )
     except (ValueError, TypeError) as err:
         return Reply(ok=False, error=f"{type(err).__name__}: {err}")
     return Reply(
