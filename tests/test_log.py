@@ -111,9 +111,13 @@ def test_a_logged_show_replays_bit_for_bit(tmp_path: Path) -> None:
     assert modes == {"avoid", "seek", "mirror"}
 
 
-def test_an_ensemble_replays_bit_for_bit(tmp_path: Path) -> None:
+@pytest.mark.parametrize("clock", ["fixed:120/4", "audio"], ids=["fixed", "audio-file"])
+def test_an_ensemble_replays_bit_for_bit(tmp_path: Path, clock: str) -> None:
+    """Three dancers, commands, a pause; a fixed clock, or the embedded drum track heard
+    (beat-tracked as it plays) leading a measure-synchronous graph."""
     path = tmp_path / "three.duetlog"
-    logged_show(path, 4.0, steer, dancers=3, clock="fixed:120/4")
+    # The track's beats are heard after a few seconds of it: a longer show.
+    logged_show(path, 4.0 if clock != "audio" else 9.0, steer, dancers=3, clock=clock)
     log = plog.open(path)
     assert len(log.header.dancers) == 3
     tick = next(log.ticks())
@@ -121,6 +125,8 @@ def test_an_ensemble_replays_bit_for_bit(tmp_path: Path) -> None:
     report = Replayer(log).run()
     assert report.mismatch is None, report.mismatch
     assert report.ticks > 300
+    assert report.commands == 9
+    assert any(k.decoded().clock is not None for k in log.ticks() if k.snapshot)  # type: ignore[union-attr]
 
 
 def _rewrite(src: Path, dst: Path, change: Callable[[Any], Any]) -> None:

@@ -152,3 +152,21 @@ def test_the_monitor_and_the_stage_view_show_the_timeline(log: Any, tmp_path: Pa
     assert len(cols) > 5
     # The bar's yellow part is as long as the share played.
     assert (cols.max() - 12) / (800 - 24) == pytest.approx(played, abs=0.03)
+
+
+def test_what_if_beside_the_show(log: Any, made: dict[int, Any]) -> None:
+    from pyengine.show.replay import settings_of, what_if
+
+    p = Playback(log, what_if(settings_of(log), mode="mirror"), beside=True)
+    p.handle(Seek(2.5))
+    snap, tel = p.latest()  # type: ignore[misc]
+    new, shown = snap.dancers
+    assert (new.dancer, new.mode) == ("dancer", "mirror")
+    assert shown.dancer == "dancer (show)"
+    # The show's own dancer is the show's, tick for tick; the new one dances otherwise.
+    np.testing.assert_array_equal(shown.positions, made[250].positions)
+    assert shown.mode == made[250].mode
+    assert not np.array_equal(new.positions, shown.positions)
+    assert [d.name for d in tel.dancers] == ["dancer", "dancer (show)"]
+    assert tel.playback is not None
+    assert tel.playback.what_if

@@ -79,7 +79,7 @@ def _play(args: argparse.Namespace, log: Any, settings: Any) -> int:
     from pyengine.cli.show import _serve, _web_server
     from pyengine.show.playback import Playback
 
-    playback = Playback(log, settings, speed=args.speed)
+    playback = Playback(log, settings, speed=args.speed, beside=args.beside)
     with contextlib.ExitStack() as stack:
         where = f"replay {args.log.name}"
         if args.web is not None:
@@ -131,6 +131,11 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         help=f"playback speed, {PLAYBACK_SPEEDS[0]:g} to {PLAYBACK_SPEEDS[1]:g} (default 1)",
     )
     r.add_argument("--web", metavar="[HOST:]PORT", help="serve the tablet page of the playback")
+    r.add_argument(
+        "--beside",
+        action="store_true",
+        help="in a what-if played back, the show's own dancers too, beside the new ones",
+    )
     r.add_argument("--seconds", type=float, help="stop the playback after this long")
     r.add_argument("--screenshot", type=Path, help="with --frontend stage|view3d: one picture")
     r.add_argument("--size", type=size, help="window or picture size, WxH")

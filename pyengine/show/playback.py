@@ -17,7 +17,7 @@ import threading
 import time
 from typing import TYPE_CHECKING
 
-from pyengine.records import PlaybackState, Telemetry
+from pyengine.records import DancerInfo, PlaybackState, Telemetry
 from pyengine.show.control import (
     PLAYBACK_SPEEDS,
     Modes,
@@ -45,9 +45,16 @@ class Playback:
     """``log`` played back at ``speed`` (with ``settings`` changed: a what-if)."""
 
     def __init__(
-        self, log: ShowLog, settings: ShowSettings | None = None, speed: float = 1.0
+        self,
+        log: ShowLog,
+        settings: ShowSettings | None = None,
+        speed: float = 1.0,
+        beside: bool = False,
     ) -> None:
+        """``beside``, in a what-if: the show's own dancers danced too, beside the new ones
+        (named ``NAME (show)``, in a paler colour)."""
         self.log, self.settings = log, settings
+        self.beside = beside and settings is not None
         self.ticks = sum(1 for _ in log.ticks())
         """The log's ticks."""
         if self.ticks == 0:
@@ -73,6 +80,10 @@ class Playback:
         self.ensemble = self.replayer.ensemble
         self.dt = self.replayer.graph.frame_time
         self._it: Iterator[tuple[TickSnapshot, Tick]] = self.replayer.ticks(self._input)
+        self._shown: Iterator[tuple[TickSnapshot, Tick]] | None = None
+        if self.beside:
+            self.original = Replayer(self.log)
+            self._shown = self.original.ticks()
         self.tick = 0
         self._snap: TickSnapshot | None = None
 
@@ -86,6 +97,12 @@ class Playback:
             if got is None:
                 return
             self._snap, _ = got
+            if self._shown is not None:
+                theirs = next(self._shown, None)
+                if theirs is not None:
+                    self._snap = self._snap.with_others(
+                        (*self._snap.others, *(_shown(d) for d in theirs[0].dancers))
+                    )
             self.tick = self._snap.tick
 
     def seek(self, tick: int) -> None:
@@ -108,6 +125,15 @@ class Playback:
         graph = self.replayer.graph
         parents = tuple(int(p) for p in graph.clip_motion(0).parents)
         what_if = self.replayer.what_if
+        dancers = self.ensemble.dancers
+        if self.beside:
+            dancers = (
+                *dancers,
+                *(
+                    DancerInfo(_SHOWN.format(d.name), _pale(d.colour))
+                    for d in self.original.ensemble.dancers
+                ),
+            )
         return Telemetry(
             target_rate=1.0 / self.dt,
             actual_rate=0.0 if self.paused or self.ended else self.speed / self.dt,
@@ -119,7 +145,7 @@ class Playback:
             natnet=None,
             source=f"replay of {self.log.path.name}" + (" (what if)" if what_if else ""),
             downstage=(DOWNSTAGE[0], DOWNSTAGE[1]),
-            dancers=self.ensemble.dancers,
+            dancers=dancers,
             carrier=list(graph.joint_names).index(graph.carrier),
             playback=PlaybackState(
                 self.tick, self.ticks, self.speed, self.paused or self.ended, what_if
@@ -209,6 +235,22 @@ class Playback:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+_SHOWN = "{} (show)"
+"""The show's own dancer's name beside a what-if's."""
+
+
+def _shown(snap: TickSnapshot) -> TickSnapshot:
+    import dataclasses
+
+    return dataclasses.replace(snap, dancer=_SHOWN.format(snap.dancer), others=())
+
+
+def _pale(colour: tuple[int, int, int]) -> tuple[int, int, int]:
+    """``colour`` halfway to grey: the show's own dancer beside the what-if's."""
+    r, g, b = colour
+    return ((r + 150) // 2, (g + 150) // 2, (b + 150) // 2)
 
 
 def _speed(factor: float) -> float:
