@@ -484,3 +484,31 @@ def _posed(parents: Any, offsets: Any, rotations: Any, root: Any) -> np.ndarray:
             pos[j] = pos[p] + _rotate(rot[p], np.asarray(offsets[j], dtype=np.float64))
             rot[j] = _compose(rot[p], q)
     return pos
+
+
+def test_motive_records_its_own_take_and_the_log_keeps_its_timecode(tmp_path: Path) -> None:
+    from pyengine.natnet.protocol import pack_timecode, timecode_text
+    from pyengine.show.export import export
+
+    path = tmp_path / "night-one.duetlog"
+    seen: dict[str, Any] = {}
+
+    def during(show: Any) -> None:
+        while show.ensemble.tick < 100:
+            time.sleep(0.01)
+        seen["take"], seen["recording"] = show.server.take_name, show.server.recording
+        seen["server"] = show.server
+
+    logged_show(path, 2.0, during, motive_record=True)
+    # Motive (here the replay server, which answers as Motive does) recorded under the log's
+    # name while the show ran, and stopped when it ended.
+    assert seen["take"] == "night-one"
+    assert seen["recording"] is True
+    assert seen["server"].recording is False
+    frames = [r for r in plog.open(path).records() if isinstance(r, PerformerFrame)]
+    codes = [r.timecode for r in frames]
+    assert all(c != 0 for c in codes)
+    assert codes == sorted(codes)  # the stream's timecode, as it came
+    assert timecode_text(pack_timecode(21, 14, 3, 12)) == "21:14:03:12"
+    done = export(plog.open(path), tmp_path / "out")
+    assert done.timecode == timecode_text(frames[0].timecode, frames[0].subframe)

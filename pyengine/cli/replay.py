@@ -160,6 +160,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
     )
     for path in done.paths:
         print(f"  {path}")
+    if done.timecode:
+        print(f"the performer take starts at Motive's timecode {done.timecode}")
     if done.mismatch is not None:
         print(
             f"duet: warning: the replay differs from the show at {done.mismatch}", file=sys.stderr

@@ -452,6 +452,11 @@ def _add_show_options(p: argparse.ArgumentParser, demo: bool) -> None:
         help="log every input and tick of the show to this new file, for duet replay",
     )
     p.add_argument(
+        "--motive-record",
+        action="store_true",
+        help="ask Motive to record its own take meanwhile, named as the log",
+    )
+    p.add_argument(
         "--frontend",
         choices=["monitor", "stage", "view3d", "none"],
         default="monitor" if demo else "none",

@@ -674,7 +674,16 @@ class NatNetClient:
             if f.skeletons:
                 self._want_models = True  # a skeleton we have no description for
             return
-        pose = make_pose(solver, bones, f.frame_number, f.timestamp, now, self._velocity, transit)
+        pose = make_pose(
+            solver,
+            bones,
+            f.frame_number,
+            f.timestamp,
+            now,
+            self._velocity,
+            transit,
+            (f.timecode, f.timecode_subframe),
+        )
         if pose is None:
             with self._lock:
                 self._non_finite += 1

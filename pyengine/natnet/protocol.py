@@ -223,6 +223,7 @@ class FrameOfData(NamedTuple):
     force_plates: tuple[tuple[int, tuple[npt.NDArray[np.float32], ...]], ...] = ()
     devices: tuple[tuple[int, tuple[npt.NDArray[np.float32], ...]], ...] = ()
     timecode: int = 0
+    """SMPTE timecode, packed as Motive packs it (`timecode_text`, `pack_timecode`)."""
     timecode_subframe: int = 0
     timestamp: float = 0.0
     """Seconds since the server started."""
@@ -808,3 +809,21 @@ def skeleton_frame_bones(
     bones["rot"] = rotations
     bones["params"] = 1
     return bones
+
+
+def pack_timecode(hours: int, minutes: int, seconds: int, frames: int) -> int:
+    """SMPTE timecode as NatNet packs it: a byte each, hours highest."""
+    return (hours & 255) << 24 | (minutes & 255) << 16 | (seconds & 255) << 8 | (frames & 255)
+
+
+def timecode_text(timecode: int, subframe: int = 0) -> str:
+    """A packed timecode as ``HH:MM:SS:FF`` (``.S`` with a subframe); empty for none."""
+    if timecode == 0 and subframe == 0:
+        return ""
+    h, m, s, f = (
+        (timecode >> 24) & 255,
+        (timecode >> 16) & 255,
+        (timecode >> 8) & 255,
+        timecode & 255,
+    )
+    return f"{h:02d}:{m:02d}:{s:02d}:{f:02d}" + (f".{subframe}" if subframe else "")

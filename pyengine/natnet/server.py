@@ -204,6 +204,12 @@ class ReplayServer:
         self._clients: dict[tuple[str, int], _Client] = {}
         self._lock = threading.Lock()
         self.frames_sent = 0
+        self.take_name: str | None = None
+        """The take Motive was asked to record under (``SetRecordTakeName``)."""
+        now = time.localtime()
+        self._day_start = now.tm_hour * 3600.0 + now.tm_min * 60.0 + now.tm_sec
+        self.recording = False
+        """``StartRecording`` came, and no ``StopRecording`` after it."""
         self.refused = 0
         """Commands ignored: from an address that never connected, or over `MAX_CLIENTS`."""
         self.send_errors = 0
@@ -433,6 +439,15 @@ class ReplayServer:
         if key == "timelinestop":
             self._playing = False
             return encode_response(0)
+        if key == "setrecordtakename":
+            self.take_name = arg.strip() or None
+            return encode_response(0)
+        if key == "startrecording":
+            self.recording = True
+            return encode_response(0)
+        if key == "stoprecording":
+            self.recording = False
+            return encode_response(0)
         if key == "setplaybackcurrentframe":
             try:
                 self._cursor = max(0, min(int(arg), len(self._bones) - 1))
@@ -450,6 +465,9 @@ class ReplayServer:
                 SkeletonData(k + 1, self._bones[index, k]) for k in range(self._bones.shape[1])
             ),
             timestamp=self.frames_sent / self.rate,
+            # A house clock's SMPTE timecode, as Motive stamps it with a timecode source: here
+            # the time of day the stream began, and its own time since, at 30 frames a second.
+            timecode=_timecode(self._day_start + self.frames_sent / self.rate),
             stamp_camera_mid_exposure=due_ticks,
             stamp_data_received=due_ticks,
             stamp_transmit=self.ticks(),
@@ -569,3 +587,15 @@ class LiveServer(ReplayServer):
                 self._bones["pos"][0, k] = trans
                 self._bones["rot"][0, k] = rot
         self._send_frame(time.perf_counter_ns())
+
+
+TIMECODE_RATE = 30
+"""Frames a second of the replay server's timecode."""
+
+
+def _timecode(seconds: float) -> int:
+    from pyengine.natnet.protocol import pack_timecode
+
+    whole = int(seconds)
+    frames = int((seconds - whole) * TIMECODE_RATE)
+    return pack_timecode(whole // 3600 % 24, whole // 60 % 60, whole % 60, frames)

@@ -146,6 +146,9 @@ class PerformerPose:
     transit: float | None = None
     """Seconds from the server sending the frame to its arrival here (clocks synchronised by
     echo; None until the first echo)."""
+    timecode: int = 0
+    """Motive's SMPTE timecode of the frame, packed (`timecode_text`); 0 without a source."""
+    timecode_subframe: int = 0
 
 
 def _frozen(a: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
@@ -279,6 +282,7 @@ def make_pose(
     received: float,
     velocity: VelocityEstimator,
     transit: float | None = None,
+    timecode: tuple[int, int] = (0, 0),
 ) -> PerformerPose | None:
     """The pose of one frame's bones, or None when any value in it is not finite (a NaN
     from a tracking glitch must reach neither the engine nor a recording)."""
@@ -304,4 +308,6 @@ def make_pose(
         coordinates=mode,
         complete=complete,
         transit=transit,
+        timecode=timecode[0],
+        timecode_subframe=timecode[1],
     )

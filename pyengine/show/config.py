@@ -68,6 +68,7 @@ token = "..."                # default: one kept in the cache folder (web.token)
 
 [log]
 file = "rehearsal.duetlog"   # the show log: every input, for duet replay (never overwritten)
+motive_record = true         # Motive records its own take under the log's name meanwhile
 
 [publish]
 address = "tcp://127.0.0.1:5570"
@@ -120,7 +121,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     },
     "publish": {"address": str, "control": str, "keys": str},
     "web": {"address": (str, int), "rate": int, "token": str},
-    "log": {"file": str},
+    "log": {"file": str, "motive_record": bool},
     "gestures": {"recordings": str, "refractory": (int, float), "actions": dict},
     "outputs": {
         "osc": list,

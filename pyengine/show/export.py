@@ -10,7 +10,7 @@ written as
 - ``beats.csv``: every beat of the show's clock (its engine time, wall-clock time, beat of
   the measure, tempo);
 - ``ticks.csv``: a row a tick and dancer (where, facing where, in which mode, clip, edge and
-  measure, the target and the performer).
+  measure, the target and the performer, and Motive's timecode of the performer frame).
 """
 
 from __future__ import annotations
@@ -51,6 +51,7 @@ TICK_COLUMNS = (
     "target_z",
     "performer_x",
     "performer_z",
+    "timecode",
 )
 BEAT_COLUMNS = ("time", "wall", "tick", "beat", "downbeat", "bpm")
 
@@ -90,6 +91,8 @@ class Exported:
     ticks: int = 0
     beats: int = 0
     performer_frames: int = 0
+    timecode: str = ""
+    """Motive's timecode of the performer take's first frame (empty without one)."""
     mismatch: Mismatch | None = None
     """Where the replay differed from the show (the takes are the replay's), or None."""
 
@@ -147,7 +150,7 @@ def export(
                 parents, d.positions.astype(np.float64), d.rotations.astype(np.float64)
             )
             writer.append_local(rot.astype(np.float64), trans.astype(np.float64))
-            rows.writerow(_row(snap, d, logged, dt))
+            rows.writerow(_row(snap, d, logged, dt, latest[0] if latest else None))
         _performer_frame(out, dt, body, latest, performer, done)
         c = snap.clock
         if c is not None and c.bpm > 0:
@@ -217,10 +220,18 @@ def _performer_frame(
     performer[0].append_local(
         np.asarray(f.rotations, dtype=np.float64), np.asarray(f.translations, dtype=np.float64)
     )
+    if done.performer_frames == 0:
+        from pyengine.natnet.protocol import timecode_text
+
+        done.timecode = timecode_text(f.timecode, f.subframe)
     done.performer_frames += 1
 
 
-def _row(snap: TickSnapshot, d: TickSnapshot, logged: Tick, dt: float) -> tuple[Any, ...]:
+def _row(
+    snap: TickSnapshot, d: TickSnapshot, logged: Tick, dt: float, frame: PerformerFrame | None
+) -> tuple[Any, ...]:
+    from pyengine.natnet.protocol import timecode_text
+
     p = d.performer
     return (
         snap.tick,
@@ -240,4 +251,5 @@ def _row(snap: TickSnapshot, d: TickSnapshot, logged: Tick, dt: float) -> tuple[
         "" if d.target is None else f"{d.target[1]:.4f}",
         "" if p is None else f"{p.position[0]:.4f}",
         "" if p is None else f"{p.position[1]:.4f}",
+        "" if frame is None else timecode_text(frame.timecode, frame.subframe),
     )

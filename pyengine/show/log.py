@@ -108,6 +108,10 @@ class PerformerFrame:
     """Local bone rotations (J, 4) xyzw, as Motive sent them (for the performer's take)."""
     translations: npt.NDArray[np.float32] | None = None
     """Local bone translations (J, 3), metres."""
+    timecode: int = 0
+    """Motive's SMPTE timecode of the frame, packed (`pyengine.natnet.protocol.timecode_text`;
+    0 where the stream has none)."""
+    subframe: int = 0
 
 
 @dataclass(frozen=True)

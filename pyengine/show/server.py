@@ -154,6 +154,8 @@ class _LoggedPerformer:
                 np.asarray(pose.positions, dtype=np.float32),
                 np.asarray(pose.local_rotations, dtype=np.float32),
                 np.asarray(pose.local_translations, dtype=np.float32),
+                pose.timecode,
+                pose.timecode_subframe,
             )
         )
 
@@ -182,6 +184,7 @@ class Show:
         insecure: bool = False,
         outputs: Sequence[Output] = (),
         log: LogWriter | None = None,
+        motive_take: str | None = None,
     ) -> None:
         from pyengine.engine.ensemble import Ensemble
         from pyengine.natnet.client import follow
@@ -297,6 +300,10 @@ class Show:
 
                 self.ensemble.clock = LoggingClock(clock, log, lambda: self.ensemble.tick)  # type: ignore[assignment]
         self._follow = follow(self.ensemble, client, observer) if client is not None else None
+        self.motive_recording = False
+        """Motive is recording its own take (``motive_take``), asked by this show."""
+        if motive_take is not None:
+            self._start_motive_take(motive_take)
         self._sub = self.ensemble.subscribe(self._on_tick)
 
     # -- the engine thread ----------------------------------------------------------------
@@ -382,6 +389,19 @@ class Show:
             with contextlib.suppress(OSError):
                 recorder.close()
             del self.recorders[snap.dancer]
+
+    def _start_motive_take(self, name: str) -> None:
+        """Ask Motive to record a take named ``name`` (NatNet's ``SetRecordTakeName`` and
+        ``StartRecording``), so its take and the show log line up; said if it will not."""
+        if self.client is None:
+            self._warn("--motive-record: no Motive to ask (the performer is not from NatNet)")
+            return
+        named = self.client.request(f"SetRecordTakeName,{name}", timeout=2.0)
+        started = self.client.request("StartRecording", timeout=2.0)
+        if named == 0 and started == 0:
+            self.motive_recording = True
+        else:
+            self._warn(f"Motive did not start recording the take {name!r} ({named}, {started})")
 
     def _warn(self, note: str) -> None:
         """Show ``note`` in the next snapshots, logged: a note is an input of the snapshot."""
@@ -540,6 +560,9 @@ class Show:
             self._ctx.term()
             self._ctx = None
         if self.client is not None:
+            if getattr(self, "motive_recording", False):
+                self.client.request("StopRecording", timeout=2.0)
+                self.motive_recording = False
             self.client.close()
         if self.server is not None:
             self.server.stop()

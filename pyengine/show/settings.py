@@ -62,6 +62,7 @@ OPTIONS = (
     "web",
     "web_rate",
     "log",
+    "motive_record",
 )
 """The options `resolve` reads, named as ``duet run``'s (``--natnet-out`` is ``natnet_out``;
 ``plugin_budget`` in milliseconds, as on the command line)."""
@@ -167,6 +168,8 @@ class ShowSettings:
     """The tablet page, when asked for."""
     log: Path | None = None
     """The show log's file (`pyengine.show.log`), when asked for."""
+    motive_record: bool = False
+    """Ask Motive to record its own take, named as the log, while the show runs."""
 
 
 def _beside(cfg: Config, value: object) -> Path:
@@ -268,6 +271,7 @@ def resolve(cfg: Config, options: Mapping[str, Any], *, demo: bool = False) -> S
         gestures=_gestures(cfg, options),
         web=_web(cfg, options),
         log=_log_file(cfg, options),
+        motive_record=bool(options.get("motive_record") or cfg.log.get("motive_record")),
     )
 
 
@@ -397,6 +401,7 @@ def open_show(settings: ShowSettings, *, progress: bool = False) -> Show:
         return Show(
             ensemble,
             log=log,
+            motive_take=_motive_take(settings) if settings.motive_record else None,
             outputs=open_outputs(ensemble, settings.outputs, client),
             client=client,
             server=server,
@@ -415,6 +420,15 @@ def open_show(settings: ShowSettings, *, progress: bool = False) -> Show:
         if server is not None:
             server.stop()
         raise
+
+
+def _motive_take(settings: ShowSettings) -> str:
+    """The name Motive records its take under: the log's, else the time the show began."""
+    import time
+
+    if settings.log is not None:
+        return settings.log.stem
+    return time.strftime("duet-%Y%m%d-%H%M%S")
 
 
 def open_log(settings: ShowSettings, graph: MotionGraph, ensemble: Ensemble) -> LogWriter:
