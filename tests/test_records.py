@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from pyengine import records
-from pyengine.show import codec, control, wire
+from pyengine.show import codec, control, log, wire
 
 RECORDS = [
     records.Decision,
@@ -29,6 +29,10 @@ RECORDS = [
     control.SetTarget,
     control.Pause,
     control.Reply,
+    control.Seek,
+    control.Step,
+    records.PlaybackState,
+    *log.KINDS.values(),
 ]
 
 
@@ -69,6 +73,10 @@ def generate(hint: Any, rng: random.Random, none: bool, depth: int = 0) -> Any:
         return rng.uniform(-1e6, 1e6)
     if hint is str:
         return "".join(rng.choice("abcé ñ:/") for _ in range(rng.randint(0, 12)))
+    if hint is bytes:
+        return rng.randbytes(rng.randint(0, 40))
+    if hint is Any:
+        return rng.choice([None, 3, -2.5, "x", (1, "y")])
     raise AssertionError(f"the test cannot generate {hint!r}: teach it")
 
 
@@ -119,6 +127,31 @@ def test_the_compiled_encoders_give_what_walking_the_hints_gives(cls: type) -> N
     assert plain == codec._walk(odd)
     assert type(plain["time"]) is float
     assert type(plain["tick"]) is int
+
+
+@pytest.mark.parametrize("cls", RECORDS, ids=lambda c: c.__name__)
+def test_the_compiled_decoders_read_what_walking_the_hints_reads(cls: type) -> None:
+    # The decoders made once per type (a log's replay reads a record a tick) against the walk
+    # that reads the hints at every value: the same records, and the same errors.
+    rng = random.Random(hash(cls.__name__) & 0xFF)
+    for none in (False, True):
+        for _ in range(10):
+            plain = msgpack.unpackb(codec.encode(generate(cls, rng, none)), raw=False)
+            same(codec._from_plain_walk(plain, cls), codec.from_plain(plain, cls), cls.__name__)
+            broken = dict(plain)
+            if not broken:
+                continue  # a record without fields: nothing to break
+            key = rng.choice(sorted(broken))
+            for bad in ("?", 1.5, [], None):
+                broken[key] = bad
+                errors = []
+                for read in (codec._from_plain_walk, codec.from_plain):
+                    try:
+                        read(broken, cls)
+                        errors.append(None)
+                    except (codec.CodecError, TypeError) as e:
+                        errors.append(str(e))
+                assert errors[0] == errors[1], (cls.__name__, key, bad)
 
 
 def test_a_snapshot_message_round_trips_whole() -> None:

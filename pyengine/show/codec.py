@@ -187,7 +187,114 @@ def _fail(path: str, want: str, got: Any) -> CodecError:
 
 
 def from_plain(data: Any, hint: Any, path: str = "value") -> Any:
-    """Data decoded by msgpack back to the type ``hint`` names, checked on the way."""
+    """Data decoded by msgpack back to the type ``hint`` names, checked on the way (by the
+    decoder made once for ``hint``, `_decoder`: it does what `_from_plain_walk` does)."""
+    return _decoder(hint)(data, path)
+
+
+Decoder = typing.Callable[[Any, str], Any]
+_DECODERS: dict[Any, Decoder] = {}
+
+
+def _decoder(hint: Any) -> Decoder:
+    """The function that reads a value of type ``hint`` back, made once per type from its
+    hints (walking them for every value cost 10 us a value: a show log's replay spent half
+    its time there). Records, optionals, arrays, tuples and the scalars have their own; any
+    other hint is walked."""
+    try:
+        return _DECODERS[hint]
+    except KeyError:
+        pass
+    except TypeError:  # an unhashable hint
+        return lambda d, p: _from_plain_walk(d, hint, p)
+    dec: Decoder
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        record = hint
+        fields: list[tuple[str, Decoder, bool]] = []
+
+        def dec(d: Any, p: str) -> Any:
+            if not isinstance(d, Mapping):
+                raise _fail(p, f"a {record.__name__} map", d)
+            out = {}
+            for name, f, required in fields:
+                if name in d:
+                    out[name] = f(d[name], f"{p}.{name}")
+                elif required:
+                    raise CodecError(f"{p}.{name}: missing")
+            return record(**out)
+
+        _DECODERS[hint] = dec  # first: a record may hold records of its own type
+        optional = _optional(record)
+        fields += [(name, _decoder(h), name not in optional) for name, h in _hints(record)]
+        return dec
+    if (origin is typing.Union or origin is types.UnionType) and args:
+        arms = [a for a in args if a is not type(None)]
+        nullable = type(None) in args
+        if len(arms) == 1:
+            arm = _decoder(arms[0])
+
+            def dec(d: Any, p: str) -> Any:
+                if d is None:
+                    if nullable:
+                        return None
+                    raise _fail(p, "a value", d)
+                return arm(d, p)
+        else:
+            return lambda d, p: _from_plain_walk(d, hint, p)
+    elif origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+        item = _decoder(args[0])
+
+        def dec(d: Any, p: str) -> Any:
+            if not isinstance(d, (list, tuple)):
+                raise _fail(p, "an array", d)
+            return tuple(item(v, f"{p}[{i}]") for i, v in enumerate(d))
+    elif origin is tuple and args:
+        items = [_decoder(a) for a in args]
+        n = len(items)
+
+        def dec(d: Any, p: str) -> Any:
+            if not isinstance(d, (list, tuple)):
+                raise _fail(p, "an array", d)
+            if len(d) != n:
+                raise _fail(p, f"{n} items", d)
+            return tuple(f(v, f"{p}[{i}]") for i, (f, v) in enumerate(zip(items, d, strict=True)))
+    elif hint is float:
+
+        def dec(d: Any, p: str) -> Any:
+            if isinstance(d, bool) or not isinstance(d, (int, float)):
+                raise _fail(p, "a number", d)
+            return float(d)
+    elif hint is int:
+
+        def dec(d: Any, p: str) -> Any:
+            if isinstance(d, bool) or not isinstance(d, int):
+                raise _fail(p, "an integer", d)
+            return d
+    elif hint is str:
+
+        def dec(d: Any, p: str) -> Any:
+            if not isinstance(d, str):
+                raise _fail(p, "a string", d)
+            return d
+    elif hint is bool:
+
+        def dec(d: Any, p: str) -> Any:
+            if not isinstance(d, bool):
+                raise _fail(p, "a boolean", d)
+            return d
+    else:
+
+        def dec(d: Any, p: str) -> Any:
+            return _from_plain_walk(d, hint, p)
+
+    _DECODERS[hint] = dec
+    return dec
+
+
+def _from_plain_walk(data: Any, hint: Any, path: str = "value") -> Any:
+    """`from_plain` reading the hints at every value: the definition the decoders follow."""
     origin = typing.get_origin(hint)
     if origin is typing.Union or origin is types.UnionType:
         args = typing.get_args(hint)
