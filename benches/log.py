@@ -34,7 +34,10 @@ class TakeClient:
         self.positions = m.global_positions().astype(np.float32)
         scale = 0.01 if float(np.ptp(self.positions[:, :, 1])) > 20 else 1.0
         self.positions *= scale
+        self.scale = scale
         self.rate = 1.0 / m.frame_time
+        self.rotations = m.local_rotations().astype(np.float32)
+        self.translations = (m.local_translations() * 1.0).astype(np.float32)
         self.engine = engine
         self.names = tuple(m.joint_names)
         rest = m.global_positions()[0].astype(np.float32) * scale
@@ -44,6 +47,7 @@ class TakeClient:
             {
                 "names": self.names,
                 "parents": tuple(int(p) for p in m.parents),
+                "offsets": np.asarray(m.offsets, dtype=np.float64) * scale,
                 "rest_positions": staticmethod(lambda: rest),
             },
         )()
@@ -63,6 +67,10 @@ class TakeClient:
                 "root": (float(p[0, 0]), float(p[0, 1]), float(p[0, 2])),
                 "velocity": (float(v[0]), float(v[1])),
                 "positions": p,
+                "local_rotations": self.rotations[n % len(self.positions)],
+                "local_translations": self.translations[n % len(self.positions)] * self.scale,
+                "timecode": 0,
+                "timecode_subframe": 0,
             },
         )()
 
