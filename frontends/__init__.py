@@ -14,6 +14,7 @@ if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
     from pyengine.records import Telemetry, TickSnapshot
+    from pyengine.show.control import Request
 
 
 WINDOW_SIZE = (1280, 860)
@@ -49,6 +50,54 @@ def bones(parents: Sequence[int], carrier: int = 0) -> list[tuple[int, int]]:
         above.add(j)
         j = parents[j]
     return [(p, j) for j, p in enumerate(parents) if p >= 0 and p not in above]
+
+
+SEEK_SECONDS = 5.0
+"""How far an arrow key seeks a replay."""
+
+
+def timeline_request(key: str, snap: TickSnapshot, tel: Telemetry) -> Request | None:
+    """What a key (pygame's name for it) asks of a replay's timeline, in every view (None:
+    nothing, or not a replay): the arrows seek `SEEK_SECONDS`, comma and full stop step a
+    tick, the brackets halve and double the speed within `PLAYBACK_SPEEDS`."""
+    from pyengine.show.control import PLAYBACK_SPEEDS, Seek, Speed, Step
+
+    p = tel.playback
+    if p is None:
+        return None
+    now = snap.tick / tel.target_rate
+    lo, hi = PLAYBACK_SPEEDS
+    match key:
+        case "left":
+            return Seek(max(0.0, now - SEEK_SECONDS))
+        case "right":
+            return Seek(now + SEEK_SECONDS)
+        case ",":
+            return Step(-1)
+        case ".":
+            return Step(1)
+        case "[":
+            return Speed(max(lo, p.speed / 2))
+        case "]":
+            return Speed(min(hi, p.speed * 2))
+    return None
+
+
+def timeline_caption(tel: Telemetry) -> str:
+    """A replay's timeline in words: ``REPLAY 1:23 / 20:00 x1``, or empty in a live show."""
+    p = tel.playback
+    if p is None:
+        return ""
+    rate = tel.target_rate
+    state = "paused" if p.paused else f"x{p.speed:g}"
+    what = "WHAT IF" if p.what_if else "REPLAY"
+    return f"{what}  {clock_text(p.tick / rate)} / {clock_text(p.ticks / rate)}  {state}"
+
+
+def clock_text(seconds: float) -> str:
+    """``M:SS``, or ``H:MM:SS`` from an hour."""
+    m, s = divmod(int(seconds), 60)
+    return f"{m // 60}:{m % 60:02d}:{s:02d}" if m >= 60 else f"{m}:{s:02d}"
 
 
 def drawable_stage(stage: tuple[float, float]) -> bool:

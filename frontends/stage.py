@@ -17,20 +17,19 @@ import os
 import time
 from typing import TYPE_CHECKING, Any
 
-from frontends import PICTURE_SIZE, WINDOW_SIZE, bones, drawable_stage, grid_lines
+from frontends import (
+    PICTURE_SIZE,
+    SEEK_SECONDS,
+    WINDOW_SIZE,
+    bones,
+    drawable_stage,
+    grid_lines,
+    timeline_caption,
+    timeline_request,
+)
 from frontends.window import NoDisplay, check_display, run_window, settled
 from pyengine.records import DANCER_COLOURS
-from pyengine.show.control import (
-    PLAYBACK_SPEEDS,
-    GesturesOn,
-    Pause,
-    Resume,
-    Seek,
-    SetMode,
-    SetTarget,
-    Speed,
-    Step,
-)
+from pyengine.show.control import GesturesOn, Pause, Resume, SetMode, SetTarget
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -68,35 +67,6 @@ the modes that engine has."""
 def mode_keys(tel: Telemetry | None) -> list[str]:
     """The modes on the number keys, in key order."""
     return [] if tel is None else list(tel.modes[:MODE_KEY_COUNT])
-
-
-SEEK_SECONDS = 5.0
-"""How far an arrow key seeks a replay."""
-
-
-def timeline_request(key: str, snap: TickSnapshot, tel: Telemetry) -> Request | None:
-    """What a key asks of a replay's timeline (None: nothing, or not a replay): the arrows
-    seek `SEEK_SECONDS`, comma and full stop step a tick, the brackets halve and double the
-    speed within `PLAYBACK_SPEEDS`."""
-    p = tel.playback
-    if p is None:
-        return None
-    now = snap.tick / tel.target_rate
-    lo, hi = PLAYBACK_SPEEDS
-    match key:
-        case "left":
-            return Seek(max(0.0, now - SEEK_SECONDS))
-        case "right":
-            return Seek(now + SEEK_SECONDS)
-        case ",":
-            return Step(-1)
-        case ".":
-            return Step(1)
-        case "[":
-            return Speed(max(lo, p.speed / 2))
-        case "]":
-            return Speed(min(hi, p.speed * 2))
-    return None
 
 
 def keys_help(tel: Telemetry | None) -> list[tuple[str, str]]:
@@ -219,11 +189,7 @@ class StageView:
         done = 12 + round((w - 24) * min(1.0, p.tick / max(1, p.ticks)))
         pygame.draw.line(surf, TARGET, (12, y), (done, y), 4)
         pygame.draw.circle(surf, TARGET, (done, y), 7)
-        rate = tel.target_rate
-        state = "paused" if p.paused else f"x{p.speed:g}"
-        what = "WHAT IF" if p.what_if else "REPLAY"
-        text = f"{what}  {_clock(p.tick / rate)} / {_clock(p.ticks / rate)}  {state}"
-        surf.blit(self.font.render(text, True, TEXT), (12, y - 26))
+        surf.blit(self.font.render(timeline_caption(tel), True, TEXT), (12, y - 26))
 
     def draw(
         self,
@@ -463,11 +429,6 @@ def run(
         seconds=seconds,
         should_stop=should_stop,
     )
-
-
-def _clock(seconds: float) -> str:
-    m, s = divmod(int(seconds), 60)
-    return f"{m // 60}:{m % 60:02d}:{s:02d}" if m >= 60 else f"{m}:{s:02d}"
 
 
 def next_dancer(names: list[str], selected: str | None) -> str | None:

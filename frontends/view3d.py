@@ -14,8 +14,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from frontends import PICTURE_SIZE, WINDOW_SIZE, bones, drawable_stage, grid_lines
+from frontends import (
+    PICTURE_SIZE,
+    WINDOW_SIZE,
+    bones,
+    drawable_stage,
+    grid_lines,
+    timeline_caption,
+    timeline_request,
+)
 from frontends.window import run_window, save_png, settled
+from pyengine.show.control import Pause, Resume
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -24,6 +33,7 @@ if TYPE_CHECKING:
     import numpy.typing as npt
 
     from pyengine.records import Telemetry, TickSnapshot
+    from pyengine.show.control import Request
 
     Source = Callable[[], tuple[TickSnapshot, Telemetry] | None]
 
@@ -300,21 +310,37 @@ def screenshot(
 
 def run(
     source: Source,
+    control: Callable[[Request], object] | None = None,
     *,
     size: tuple[int, int] = WINDOW_SIZE,
     seconds: float | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> int:
-    """The interactive window at 60 fps until closed. Returns the frames drawn."""
+    """The interactive window at 60 fps until closed; ``control(request)`` takes space
+    (pause, resume) and, in a replay, the timeline's keys (`frontends.timeline_request`),
+    whose state the window's title says. Returns the frames drawn."""
     import moderngl
     import pygame
 
     scene: Scene | None = None
     dragging = False
+    shown: list[tuple[TickSnapshot, Telemetry] | None] = [None]
+    title = [""]
 
     def handle(ev: Any) -> None:
         nonlocal dragging
-        if ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1:
+        cur = shown[0]
+        if ev.type == pygame.KEYDOWN and control is not None and cur is not None:
+            if ev.key == pygame.K_SPACE:
+                request: Request | None = Resume() if cur[1].paused else Pause()
+            else:
+                request = timeline_request(pygame.key.name(ev.key), *cur)
+            if request is not None:
+                try:
+                    control(request)
+                except (OSError, ValueError) as e:
+                    print(f"duet view3d: {e}")
+        elif ev.type == pygame.MOUSEBUTTONDOWN and ev.button == 1:
             dragging = True
         elif ev.type == pygame.MOUSEBUTTONUP and ev.button == 1:
             dragging = False
@@ -329,7 +355,12 @@ def run(
             scene = Scene(moderngl.create_context())
         got = source()
         if got is not None:
+            shown[0] = got
             scene.draw(*got, size)
+            caption = " ".join(("Duet: 3D", timeline_caption(got[1]))).strip()
+            if caption != title[0]:
+                title[0] = caption
+                pygame.display.set_caption(caption)
 
     return run_window(
         size, "Duet: 3D", draw, handle=handle, opengl=True, seconds=seconds, should_stop=should_stop

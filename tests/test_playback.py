@@ -99,7 +99,8 @@ def test_it_plays_to_the_end_and_stands_there(log: Any, made: dict[int, Any]) ->
 
 
 def test_the_stage_views_keys_drive_the_timeline(log: Any) -> None:
-    from frontends.stage import keys_help, timeline_request
+    from frontends import timeline_caption, timeline_request
+    from frontends.stage import keys_help
 
     p = Playback(log)
     p.handle(Seek(2.0))
@@ -112,12 +113,14 @@ def test_the_stage_views_keys_drive_the_timeline(log: Any) -> None:
     assert timeline_request("[", snap, tel) == Speed(0.5)
     assert timeline_request("x", snap, tel) is None
     assert any("seek" in what for _, what in keys_help(tel))
+    assert timeline_caption(tel) == f"REPLAY  0:02 / 0:{p.ticks // 100:02d}  x1"
     # A live show's telemetry has no timeline: the keys ask nothing of it.
     import dataclasses
 
     live = dataclasses.replace(tel, playback=None)
     assert timeline_request("right", snap, live) is None
     assert not any("seek" in what for _, what in keys_help(live))
+    assert timeline_caption(live) == ""
 
 
 def test_the_monitor_and_the_stage_view_show_the_timeline(log: Any, tmp_path: Path) -> None:

@@ -188,7 +188,7 @@ def _graphical(
         if shot is not None:
             view3d.screenshot(source, str(shot), size=size or PICTURE_SIZE, settle=1.0)
         else:
-            view3d.run(source, size=size or WINDOW_SIZE, should_stop=should_stop)
+            view3d.run(source, control, size=size or WINDOW_SIZE, should_stop=should_stop)
     if shot is not None:
         print(f"wrote {shot}", file=sys.stderr)
 
