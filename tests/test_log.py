@@ -512,3 +512,36 @@ def test_motive_records_its_own_take_and_the_log_keeps_its_timecode(tmp_path: Pa
     assert timecode_text(pack_timecode(21, 14, 3, 12)) == "21:14:03:12"
     done = export(plog.open(path), tmp_path / "out")
     assert done.timecode == timecode_text(frames[0].timecode, frames[0].subframe)
+
+
+def test_a_show_with_gestures_replays_bit_for_bit(tmp_path: Path) -> None:
+    """The performer (a take replayed over NatNet) raises both arms and claps: the gestures
+    are read and their actions applied in the show, and the replay makes the same."""
+    import pyengine
+    from pyengine.engine.gestures import SUFFIX
+    from tests.gestures import write_take_with_gestures
+    from tests.test_gestures import recordings
+
+    db = pyengine.load_default_database()
+    take = tmp_path / "gestures.bvh"
+    write_take_with_gestures(db["travel"].motion, take, [(150, "arms_up"), (450, "clap")])
+    folder = tmp_path / "recordings"
+    folder.mkdir()
+    for i, r in enumerate(recordings(db["party"].motion, [100, 400, 700])):
+        r.save(folder / f"{r.name}-{i}{SUFFIX}")
+    path = tmp_path / "gestures.duetlog"
+    logged_show(
+        path,
+        9.0,
+        replay=str(take),
+        gestures=str(folder),
+        gesture=["arms_up=mode:partner", "clap=target:performer"],
+    )
+    log = plog.open(path)
+    seen: list[Any] = []
+    report = Replayer(log).run(on_tick=lambda snap, _t: seen.append(snap))
+    assert report.mismatch is None, report.mismatch
+    fired = {s.gesture.name for s in seen if s.gesture is not None}
+    assert fired == {"arms_up", "clap"}
+    assert "partner" in {s.mode for s in seen}
+    assert any(s.target is not None for s in seen)
