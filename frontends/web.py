@@ -52,7 +52,7 @@ from pyengine.show.control import (
 )
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Callable, Sequence
 
     from websockets.asyncio.server import ServerConnection
     from websockets.http11 import Request as HttpRequest
@@ -356,8 +356,11 @@ class WebServer:
         rate: int = DEFAULT_RATE,
         token: str | None = None,
         require_token: bool | None = None,
+        events: Callable[[str], object] | None = None,
     ) -> None:
         self.source = source
+        self.events = events
+        """Told when a page comes and goes (a show log keeps it)."""
         self.host, self.port = web_address(address)
         if not 1 <= rate <= MAX_RATE:
             raise ValueError(f"web rate {rate}: 1 to {MAX_RATE} frames a second")
@@ -572,6 +575,8 @@ class WebServer:
             with contextlib.suppress(OSError):
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER)
         self.pages[id(ws)] = page
+        where = _peer(ws)
+        self._event(f"a tablet page connected from {where} ({len(self.pages)} now)")
         push = asyncio.create_task(self._push(ws, page))
         try:
             async for message in ws:
@@ -583,6 +588,12 @@ class WebServer:
             with contextlib.suppress(asyncio.CancelledError, ConnectionClosed):
                 await push
             self.pages.pop(id(ws), None)
+            self._event(f"the tablet page from {where} left ({len(self.pages)} now)")
+
+    def _event(self, text: str) -> None:
+        if self.events is not None:
+            with contextlib.suppress(Exception):  # a log's trouble is not the page's
+                self.events(text)
 
     async def _push(self, ws: ServerConnection, page: _Page) -> None:
         """The newest frame at the page's rate; a send that waits (a slow tablet) makes the
@@ -633,6 +644,11 @@ class WebServer:
             except TimeoutError:
                 reply = Reply(ok=False, error="the engine did not answer in time")
         await ws.send(json.dumps(reply_message(reply, ident), separators=(",", ":")))
+
+
+def _peer(ws: ServerConnection) -> str:
+    addr = ws.remote_address
+    return "?" if not addr else f"{addr[0]}:{addr[1]}"
 
 
 def print_links(server: WebServer, out: Any) -> None:

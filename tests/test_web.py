@@ -440,10 +440,13 @@ async def _steer(url: str, timeout: float = 60.0) -> tuple[dict[str, Any], ...]:
             await asyncio.sleep(0.2)
 
 
-def test_duet_demo_web_and_duet_web_connect_serve_the_page() -> None:
+def test_duet_demo_web_and_duet_web_connect_serve_the_page(tmp_path: Path) -> None:
     publish, web, attached = free_tcp_pair(), _free_port(), _free_port()
+    log = tmp_path / "show.duetlog"
     demo = _duet(
         "demo",
+        "--log",
+        str(log),
         "--web",
         f"127.0.0.1:{web}",
         "--publish",
@@ -485,6 +488,14 @@ def test_duet_demo_web_and_duet_web_connect_serve_the_page() -> None:
                 said[name] = p.communicate(timeout=30)[1]
     assert f"the tablet page: http://127.0.0.1:{web}/" in said["demo"]
     assert f"the tablet page: http://127.0.0.1:{attached}/" in said["web"]
+    # The show's log tells the page's coming and going, and its command.
+    import pyengine.log as plog
+
+    records = list(plog.open(log).records())
+    events = [r.text for r in records if isinstance(r, plog.Event)]
+    assert any("a tablet page connected from 127.0.0.1" in e for e in events), events
+    commands = [r for r in records if isinstance(r, plog.Command)]
+    assert any(c.request["cmd"] == "mode" and c.request["name"] == "seek" for c in commands)
 
 
 def test_a_request_wakes_the_show_between_ticks(graph: pyengine.MotionGraph) -> None:

@@ -83,7 +83,9 @@ def _show(args: argparse.Namespace, demo: bool = False) -> tuple[Show, ShowSetti
     return open_show(settings, progress=not args.quiet), settings
 
 
-def _web_server(source: Source, web: WebSettings) -> WebServer:
+def _web_server(
+    source: Source, web: WebSettings, events: Callable[[str], object] | None = None
+) -> WebServer:
     """The tablet page over ``source``, listening (its links printed); beyond loopback with
     the setup's token or the one kept in the cache folder."""
     import websockets  # noqa: F401  (missing, the command says to install duet[web])
@@ -96,7 +98,11 @@ def _web_server(source: Source, web: WebSettings) -> WebServer:
     if token is None and not is_loopback_host(web.host):
         token = keep_token(cache_dir())
     server = WebServer(
-        source, f"[{web.host}]:{web.port}", rate=web.rate or DEFAULT_RATE, token=token
+        source,
+        f"[{web.host}]:{web.port}",
+        rate=web.rate or DEFAULT_RATE,
+        token=token,
+        events=events,
     ).start()
     print_links(server, sys.stderr)
     return server
@@ -236,7 +242,9 @@ def _cmd_run(args: argparse.Namespace, demo: bool = False) -> int:
         if settings.web is not None:
             from frontends.web import ShowSource
 
-            page = stack.enter_context(_web_server(ShowSource(show), settings.web))
+            page = stack.enter_context(
+                _web_server(ShowSource(show), settings.web, events=show.event)
+            )
             where.append("page " + page.links()[0])
         recorders = dict(show.recorders)
         code = _serve(show, args, "  ".join(where) or None)

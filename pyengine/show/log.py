@@ -143,6 +143,16 @@ class Note:
 
 
 @dataclass(frozen=True)
+class Event:
+    """Something that happened around the show and is not an input of the engine (a tablet
+    page connected or left): kept for the rehearsal's story, passed over by a replay."""
+
+    tick: int
+    time: float
+    text: str
+
+
+@dataclass(frozen=True)
 class ClockRead:
     """A reading of a clock that listens to the world, at engine time ``at``."""
 
@@ -186,7 +196,16 @@ class End:
 
 
 Record = (
-    LogHeader | PerformerBody | PerformerFrame | Command | Paused | Note | ClockRead | Tick | End
+    LogHeader
+    | PerformerBody
+    | PerformerFrame
+    | Command
+    | Paused
+    | Note
+    | Event
+    | ClockRead
+    | Tick
+    | End
 )
 KINDS: dict[str, type[Record]] = {
     "header": LogHeader,
@@ -195,6 +214,7 @@ KINDS: dict[str, type[Record]] = {
     "command": Command,
     "paused": Paused,
     "note": Note,
+    "event": Event,
     "clock": ClockRead,
     "tick": Tick,
     "end": End,

@@ -403,6 +403,14 @@ class Show:
         else:
             self._warn(f"Motive did not start recording the take {name!r} ({named}, {started})")
 
+    def event(self, text: str) -> None:
+        """Log ``text``, something that happened around the show (a frontend came or went);
+        from any thread (the log's queue takes it)."""
+        if self.log is not None:
+            from pyengine.show.log import Event
+
+            self.log.write(Event(self.ensemble.tick, self.log.now(), text))
+
     def _warn(self, note: str) -> None:
         """Show ``note`` in the next snapshots, logged: a note is an input of the snapshot."""
         if self.log is not None:
