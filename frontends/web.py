@@ -33,7 +33,6 @@ import math
 import secrets
 import socket
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -338,7 +337,6 @@ class _Page:
 
     rate: int
     sent: int = 0
-    skipped: int = 0
 
 
 class WebServer:
@@ -619,7 +617,6 @@ class WebServer:
                 due += period
                 now = loop.time()
                 if due < now:  # late: this page skips to the present
-                    page.skipped += int((now - due) / period)
                     due = now
                 await asyncio.sleep(due - now)
         except ConnectionClosed:
@@ -666,13 +663,3 @@ def print_links(server: WebServer, out: Any) -> None:
         return
     segno.make(links[0], error="m").terminal(out=out, compact=True)
     out.flush()
-
-
-def wait_for_page(server: WebServer, timeout: float) -> bool:
-    """True once a page is connected (for scripts and tests), False after ``timeout``."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if server.pages:
-            return True
-        time.sleep(0.02)
-    return False

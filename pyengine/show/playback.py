@@ -31,6 +31,7 @@ from pyengine.show.control import (
 )
 from pyengine.show.log import PerformerBody
 from pyengine.show.replay import Replayer
+from pyengine.show.server import state_reply
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -195,16 +196,7 @@ class Playback:
                     "another mode, a parameter or a seed ask what if: duet replay LOG --mode M",
                 )
         self._show()
-        lead = self.ensemble.lead
-        return Reply(
-            ok=True,
-            tick=self.tick,
-            mode=lead.mode,
-            paused=self.paused,
-            target=lead.target,
-            dancer=lead.name,
-            dancers=tuple(d.name for d in self.ensemble.dancers),
-        )
+        return state_reply(self.ensemble, self.ensemble.lead, self.paused)
 
     def run(self, seconds: float | None = None) -> None:
         """Play until `stop` (or ``seconds`` of wall time), applying requests between ticks;

@@ -108,15 +108,23 @@ def apply_request(e: Ensemble, request: Request, modes: tuple[ModeSpec, ...] = (
                 )
     except (ValueError, TypeError) as err:
         return Reply(ok=False, error=f"{type(err).__name__}: {err}")
+    return state_reply(e, about, e.paused, modes if isinstance(request, Modes) else ())
+
+
+def state_reply(
+    e: Ensemble, about: Engine, paused: bool, modes: tuple[ModeSpec, ...] = ()
+) -> Reply:
+    """A request's answer: the tick, ``about``'s mode and target, whether paused, every
+    dancer's name (and ``modes``, for `Modes`)."""
     return Reply(
         ok=True,
         tick=e.tick,
         mode=about.mode,
-        paused=e.paused,
+        paused=paused,
         target=about.target,
         dancer=about.name,
         dancers=tuple(d.name for d in e.dancers),
-        modes=modes if isinstance(request, Modes) else (),
+        modes=modes,
     )
 
 
@@ -289,6 +297,9 @@ class Show:
         self._packed: tuple[TickSnapshot, bytes, list[bytes]] | None = None
         observer = None
         if log is not None:
+            from pyengine.show.log import KEYFRAME_SECONDS
+
+            self._keyframe_every = max(1, round(KEYFRAME_SECONDS / self.ensemble.graph.frame_time))
             # First of the tick's subscribers: a tick's snapshot is logged before the inputs
             # that come after it (the performer's next frame), as the engine saw them.
             self._log_sub = self.ensemble.subscribe(self._log_tick)
@@ -427,10 +438,9 @@ class Show:
 
     def _log_tick(self, snap: TickSnapshot) -> None:
         assert self.log is not None
-        from pyengine.show.log import KEYFRAME_SECONDS, Tick, motion_digest
+        from pyengine.show.log import Tick, motion_digest
 
-        every = max(1, round(KEYFRAME_SECONDS / self.ensemble.graph.frame_time))
-        key = self.log.tick == 0 or snap.tick % every == 0
+        key = self.log.tick == 0 or snap.tick % self._keyframe_every == 0
         self.log.tick = snap.tick
         digests = tuple(motion_digest(d) for d in snap.dancers)
         whole = self._pack(snap)[0] if key else None
